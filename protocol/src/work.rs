@@ -1,0 +1,71 @@
+//! The worker path: leases and reports (postcard).
+
+use serde::{Deserialize, Serialize};
+
+use crate::trial::{TrialOutcome, TrialSpec};
+
+/// Worker → coordinator on `prehend/work/lease`: "give me up to `max` items".
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LeaseRequest {
+    pub worker: String,
+    pub max: u32,
+}
+
+/// The coordinator's answer: a batch of items that must be reported before `deadline_ms`
+/// (relative to the reply), or they go back to the queue. Empty when there is no work.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LeaseReply {
+    pub lease: u64,
+    pub deadline_ms: u64,
+    pub items: Vec<WorkItem>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorkItem {
+    pub exp: String,
+    pub item: u64,
+    /// 1 for the first lease of this item, 2 after one reclaim, ...
+    pub attempt: u32,
+    pub spec: TrialSpec,
+}
+
+/// Worker → coordinator on `prehend/work/report`. Retried until acked; commits are idempotent
+/// on (exp, item), so a retry never double-counts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub worker: String,
+    pub lease: u64,
+    pub results: Vec<ItemResult>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ItemResult {
+    pub exp: String,
+    pub item: u64,
+    pub attempt: u32,
+    pub result: ItemStatus,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ItemStatus {
+    /// The trial ran; its outcome goes into the trial log.
+    Done(TrialOutcome),
+    /// The trial could not run or crashed (bad spec, simulation blew up): logged as failed.
+    Failed(String),
+    /// Not run (the worker is shutting down): back to the queue, no attempt counted.
+    Released,
+}
+
+/// Sent only after every committed outcome of the report has been flushed to disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReportAck {
+    /// Outcomes newly written to the trial log.
+    pub committed: u32,
+    /// Outcomes for items that were already committed (a retry or a reclaimed item's twin).
+    pub duplicates: u32,
+    /// Items returned to the queue.
+    pub released: u32,
+    /// Results the coordinator did not accept (unknown experiment or item, cancelled run).
+    pub rejected: u32,
+}
