@@ -49,8 +49,11 @@ struct EnvelopeRef<'a, T> {
 
 pub fn to_postcard<T: Serialize>(value: &T) -> Vec<u8> {
     // Serialising our own in-memory types into a Vec cannot fail.
-    postcard::to_stdvec(&EnvelopeRef { version: WIRE_VERSION, body: value })
-        .expect("postcard serialisation of an owned value")
+    postcard::to_stdvec(&EnvelopeRef {
+        version: WIRE_VERSION,
+        body: value,
+    })
+    .expect("postcard serialisation of an owned value")
 }
 
 pub fn from_postcard<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolError> {
@@ -60,12 +63,18 @@ pub fn from_postcard<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolErr
     let (version, rest): (u16, &[u8]) =
         postcard::take_from_bytes(bytes).map_err(|e| ProtocolError::Decode(e.to_string()))?;
     if version != WIRE_VERSION {
-        return Err(ProtocolError::Version { found: version, expected: WIRE_VERSION });
+        return Err(ProtocolError::Version {
+            found: version,
+            expected: WIRE_VERSION,
+        });
     }
     let (body, rest) = postcard::take_from_bytes::<T>(rest)
         .map_err(|e| ProtocolError::Decode(format!("postcard: {e}")))?;
     if !rest.is_empty() {
-        return Err(ProtocolError::Decode(format!("{} trailing bytes", rest.len())));
+        return Err(ProtocolError::Decode(format!(
+            "{} trailing bytes",
+            rest.len()
+        )));
     }
     Ok(body)
 }
@@ -104,21 +113,33 @@ mod tests {
 
     #[test]
     fn postcard_round_trip() {
-        let req = LeaseRequest { worker: "w1".into(), max: 64 };
+        let req = LeaseRequest {
+            worker: "w1".into(),
+            max: 64,
+        };
         let bytes = to_postcard(&req);
         assert_eq!(from_postcard::<LeaseRequest>(&bytes).unwrap(), req);
     }
 
     #[test]
     fn postcard_rejects_other_versions_garbage_and_truncation() {
-        let req = LeaseRequest { worker: "w1".into(), max: 64 };
+        let req = LeaseRequest {
+            worker: "w1".into(),
+            max: 64,
+        };
         let mut bytes = to_postcard(&req);
         let truncated = &bytes[..bytes.len() - 1];
-        assert!(matches!(from_postcard::<LeaseRequest>(truncated), Err(ProtocolError::Decode(_))));
+        assert!(matches!(
+            from_postcard::<LeaseRequest>(truncated),
+            Err(ProtocolError::Decode(_))
+        ));
         bytes[0] = 2; // varint 2: a future version
         assert!(matches!(
             from_postcard::<LeaseRequest>(&bytes),
-            Err(ProtocolError::Version { found: 2, expected: 1 })
+            Err(ProtocolError::Version {
+                found: 2,
+                expected: 1
+            })
         ));
         assert!(from_postcard::<LeaseRequest>(&[]).is_err());
         assert!(from_postcard::<LeaseRequest>(&[1, 0xff, 0xff, 0xff]).is_err());
@@ -128,7 +149,14 @@ mod tests {
     /// a version-1 message.
     #[test]
     fn previous_version_is_refused_with_a_version_error() {
-        let v0 = postcard::to_stdvec(&(0u16, LeaseRequest { worker: "w".into(), max: 1 })).unwrap();
+        let v0 = postcard::to_stdvec(&(
+            0u16,
+            LeaseRequest {
+                worker: "w".into(),
+                max: 1,
+            },
+        ))
+        .unwrap();
         assert!(matches!(
             from_postcard::<LeaseRequest>(&v0),
             Err(ProtocolError::Version { found: 0, .. })
@@ -147,7 +175,10 @@ mod tests {
     #[test]
     fn encoding_parameter() {
         assert_eq!(Encoding::from_parameters("").unwrap(), Encoding::Json);
-        assert_eq!(Encoding::from_parameters("enc=postcard").unwrap(), Encoding::Postcard);
+        assert_eq!(
+            Encoding::from_parameters("enc=postcard").unwrap(),
+            Encoding::Postcard
+        );
         assert!(Encoding::from_parameters("enc=xml").is_err());
     }
 }

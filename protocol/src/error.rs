@@ -31,7 +31,10 @@ pub struct ErrorReply {
 
 impl ErrorReply {
     pub fn new(code: &str, message: impl Into<String>) -> Self {
-        Self { error: code.to_string(), message: message.into() }
+        Self {
+            error: code.to_string(),
+            message: message.into(),
+        }
     }
     pub fn bad_request(message: impl Into<String>) -> Self {
         Self::new("bad_request", message)

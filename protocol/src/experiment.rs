@@ -98,7 +98,12 @@ pub fn builtin(name: &str) -> Option<ExperimentSpec> {
         "null" => ExperimentKind::Null,
         _ => return None,
     };
-    Some(ExperimentSpec { name: name.to_string(), kind, seed: 1, trials: None })
+    Some(ExperimentSpec {
+        name: name.to_string(),
+        kind,
+        seed: 1,
+        trials: None,
+    })
 }
 
 #[cfg(test)]
@@ -107,14 +112,16 @@ mod tests {
 
     #[test]
     fn parses_a_file() {
-        let s = ExperimentSpec::from_toml("name = \"a\"\nkind = \"smoke\"\nseed = 3\ntrials = 5\n").unwrap();
+        let s = ExperimentSpec::from_toml("name = \"a\"\nkind = \"smoke\"\nseed = 3\ntrials = 5\n")
+            .unwrap();
         assert_eq!(s.trials(), 5);
         assert_eq!(s.kind, ExperimentKind::Smoke);
     }
 
     #[test]
     fn unknown_field_names_line_and_field() {
-        let err = ExperimentSpec::from_toml("name = \"a\"\nkind = \"smoke\"\ntrails = 5\n").unwrap_err();
+        let err =
+            ExperimentSpec::from_toml("name = \"a\"\nkind = \"smoke\"\ntrails = 5\n").unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("line 3"), "{msg}");
         assert!(msg.contains("trails"), "{msg}");

@@ -16,7 +16,9 @@ impl Default for Keys {
 
 impl Keys {
     pub fn new(prefix: &str) -> Self {
-        Self { prefix: prefix.trim_end_matches('/').to_string() }
+        Self {
+            prefix: prefix.trim_end_matches('/').to_string(),
+        }
     }
     pub fn prefix(&self) -> &str {
         &self.prefix
@@ -97,7 +99,9 @@ impl Keys {
 pub fn valid_segment(name: &str) -> bool {
     !name.is_empty()
         && name.len() <= 128
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
 }
 
 #[cfg(test)]
@@ -108,7 +112,10 @@ mod tests {
     fn keys_and_segments() {
         let k = Keys::new("lab/");
         assert_eq!(k.experiment("e1"), "lab/experiments/e1");
-        assert_eq!(k.segments_after("lab/experiments/e1/cancel", "experiments"), Some(vec!["e1", "cancel"]));
+        assert_eq!(
+            k.segments_after("lab/experiments/e1/cancel", "experiments"),
+            Some(vec!["e1", "cancel"])
+        );
         assert_eq!(k.worker_of("lab/workers/w-3"), Some("w-3"));
         assert_eq!(k.worker_of("other/workers/w-3"), None);
         assert!(valid_segment("w-1.a_b"));
