@@ -1,1 +1,296 @@
+//! Prehend's embedded store on sled: experiments, work items, the append-only trial log and
+//! versioned model snapshots.
+//!
+//! sled stays behind this crate's narrow API (DESIGN.md: sled 0.34 has open reports of stores that
+//! will not reopen after an abrupt stop). Durability comes only from [`Store::flush`]: callers
+//! group many commits per flush and acknowledge nothing before it returns.
 
+mod keys;
+mod records;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use sled::transaction::{ConflictableTransactionError, TransactionError, Transactional};
+
+pub use records::{
+    CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome,
+};
+
+/// Bumped whenever a record layout changes; a store written by another schema is refused.
+pub const SCHEMA_VERSION: u32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error(
+        "cannot open the store at {path}: {source}. If a previous run was killed, retry once; if it \
+         still fails, move the directory aside and start with a fresh --store"
+    )]
+    Open { path: PathBuf, source: sled::Error },
+    #[error(
+        "the store at {path} has schema version {found}, but this build of prehend reads version \
+         {expected}; use a prehend release that matches it, or a fresh --store"
+    )]
+    Schema {
+        path: PathBuf,
+        found: u32,
+        expected: u32,
+    },
+    #[error("store I/O error: {0}")]
+    Io(#[from] sled::Error),
+    #[error("corrupt record in tree '{tree}': {message}")]
+    Corrupt { tree: &'static str, message: String },
+}
+
+pub type Result<T> = std::result::Result<T, StoreError>;
+
+pub struct Store {
+    path: PathBuf,
+    db: sled::Db,
+    meta: sled::Tree,
+    experiments: sled::Tree,
+    items: sled::Tree,
+    outcomes: sled::Tree,
+    models: sled::Tree,
+    /// Next trial-log position per experiment, recovered from the log on first use.
+    next_seq: Mutex<HashMap<String, u64>>,
+}
+
+impl Store {
+    pub fn open(path: &Path) -> Result<Self> {
+        let db = sled::Config::new()
+            .path(path)
+            .mode(sled::Mode::HighThroughput)
+            .open()
+            .map_err(|source| StoreError::Open {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        let tree = |name: &str| db.open_tree(name).map_err(StoreError::Io);
+        let store = Self {
+            path: path.to_path_buf(),
+            meta: tree("meta")?,
+            experiments: tree("experiments")?,
+            items: tree("items")?,
+            outcomes: tree("outcomes")?,
+            models: tree("models")?,
+            db,
+            next_seq: Mutex::new(HashMap::new()),
+        };
+        store.check_schema()?;
+        Ok(store)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn check_schema(&self) -> Result<()> {
+        match self.meta.get(keys::SCHEMA)? {
+            Some(v) => {
+                let found = v.as_ref().try_into().map(u32::from_be_bytes).map_err(|_| {
+                    StoreError::Corrupt {
+                        tree: "meta",
+                        message: "schema version".into(),
+                    }
+                })?;
+                if found != SCHEMA_VERSION {
+                    return Err(StoreError::Schema {
+                        path: self.path.clone(),
+                        found,
+                        expected: SCHEMA_VERSION,
+                    });
+                }
+            }
+            None => {
+                self.meta
+                    .insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes())?;
+                self.db.flush()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Sets the schema version by hand; for tests of the refusal path.
+    #[doc(hidden)]
+    pub fn force_schema_version(&self, version: u32) -> Result<()> {
+        self.meta.insert(keys::SCHEMA, &version.to_be_bytes())?;
+        self.db.flush()?;
+        Ok(())
+    }
+
+    /// A fresh, never reused experiment number.
+    pub fn next_experiment_number(&self) -> Result<u64> {
+        let n = self.db.generate_id()? + 1;
+        Ok(n)
+    }
+
+    pub fn put_experiment(&self, rec: &ExperimentRecord) -> Result<()> {
+        self.experiments
+            .insert(rec.id.as_bytes(), records::encode(rec))?;
+        Ok(())
+    }
+
+    pub fn experiments(&self) -> Result<Vec<ExperimentRecord>> {
+        self.experiments
+            .iter()
+            .map(|kv| records::decode("experiments", &kv?.1))
+            .collect()
+    }
+
+    /// Plans new work items (not yet leased) in one atomic batch.
+    pub fn put_items(&self, exp: &str, items: &[(u64, ItemRecord)]) -> Result<()> {
+        let mut batch = sled::Batch::default();
+        for (item, rec) in items {
+            batch.insert(keys::item(exp, *item), records::encode(rec));
+        }
+        self.items.apply_batch(batch)?;
+        Ok(())
+    }
+
+    pub fn item(&self, exp: &str, item: u64) -> Result<Option<ItemRecord>> {
+        self.items
+            .get(keys::item(exp, item))?
+            .map(|v| records::decode("items", &v))
+            .transpose()
+    }
+
+    /// Every item of an experiment, in item order.
+    pub fn items(&self, exp: &str) -> impl Iterator<Item = Result<(u64, ItemRecord)>> + '_ {
+        self.items.scan_prefix(keys::exp_prefix(exp)).map(|kv| {
+            let (k, v) = kv?;
+            Ok((keys::suffix_u64(&k), records::decode("items", &v)?))
+        })
+    }
+
+    /// Records a lease's attempt numbers; not flushed (losing them only under-counts attempts).
+    pub fn record_attempts(&self, updates: &[(&str, u64, u32)]) -> Result<()> {
+        let mut batch = sled::Batch::default();
+        for &(exp, item, attempt) in updates {
+            if let Some(mut rec) = self.item(exp, item)? {
+                if rec.state == ItemState::Pending && attempt > rec.attempts {
+                    rec.attempts = attempt;
+                    batch.insert(keys::item(exp, item), records::encode(&rec));
+                }
+            }
+        }
+        self.items.apply_batch(batch)?;
+        Ok(())
+    }
+
+    /// Commits a group of outcomes in one transaction over `items` and `outcomes`.
+    ///
+    /// Idempotent on (experiment, item): an item already committed yields
+    /// [`CommitOutcome::Duplicate`] and writes nothing. Nothing is durable until [`Store::flush`].
+    pub fn commit(&self, group: &[CommitRequest]) -> Result<Vec<CommitOutcome>> {
+        let mut next_seq = self.next_seq.lock().unwrap_or_else(|p| p.into_inner());
+        for req in group {
+            if !next_seq.contains_key(&req.exp) {
+                let n = self.log_len(&req.exp)?;
+                next_seq.insert(req.exp.clone(), n);
+            }
+        }
+        let result = (&self.items, &self.outcomes).transaction(|(items, outcomes)| {
+            let mut seqs = next_seq.clone();
+            let mut results = Vec::with_capacity(group.len());
+            for req in group {
+                let key = keys::item(&req.exp, req.item);
+                let Some(raw) = items.get(&key)? else {
+                    results.push(CommitOutcome::UnknownItem);
+                    continue;
+                };
+                let mut rec: ItemRecord =
+                    records::decode("items", &raw).map_err(ConflictableTransactionError::Abort)?;
+                if rec.state != ItemState::Pending {
+                    results.push(CommitOutcome::Duplicate);
+                    continue;
+                }
+                let seq = seqs.get_mut(&req.exp).expect("seeded above");
+                let this = *seq;
+                *seq += 1;
+                rec.state = if req.result.is_ok() {
+                    ItemState::Done { seq: this }
+                } else {
+                    ItemState::Failed { seq: this }
+                };
+                rec.attempts = rec.attempts.max(req.attempt);
+                let logged = LoggedOutcome {
+                    item: req.item,
+                    attempt: req.attempt,
+                    worker: req.worker.clone(),
+                    result: req.result.clone(),
+                };
+                outcomes.insert(keys::item(&req.exp, this), records::encode(&logged))?;
+                items.insert(key, records::encode(&rec))?;
+                results.push(CommitOutcome::Committed { seq: this });
+            }
+            Ok((results, seqs))
+        });
+        match result {
+            Ok((results, seqs)) => {
+                *next_seq = seqs;
+                Ok(results)
+            }
+            Err(TransactionError::Abort(e)) => Err(e),
+            Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
+        }
+    }
+
+    /// Number of outcomes in an experiment's trial log.
+    pub fn log_len(&self, exp: &str) -> Result<u64> {
+        Ok(
+            match self.outcomes.scan_prefix(keys::exp_prefix(exp)).next_back() {
+                Some(kv) => keys::suffix_u64(&kv?.0) + 1,
+                None => 0,
+            },
+        )
+    }
+
+    /// The trial log of one experiment, in commit order, starting at position `from`.
+    pub fn log(
+        &self,
+        exp: &str,
+        from: u64,
+    ) -> impl Iterator<Item = Result<(u64, LoggedOutcome)>> + '_ {
+        self.outcomes
+            .range(keys::item(exp, from)..keys::exp_end(exp))
+            .map(|kv| {
+                let (k, v) = kv?;
+                Ok((keys::suffix_u64(&k), records::decode("outcomes", &v)?))
+            })
+    }
+
+    pub fn put_model(&self, exp: &str, model: &str, version: u64, body: &[u8]) -> Result<()> {
+        self.models.insert(keys::model(exp, model, version), body)?;
+        Ok(())
+    }
+
+    /// The newest snapshot of a model: (version, body).
+    pub fn latest_model(&self, exp: &str, model: &str) -> Result<Option<(u64, Vec<u8>)>> {
+        Ok(
+            match self
+                .models
+                .scan_prefix(keys::model_prefix(exp, model))
+                .next_back()
+            {
+                Some(kv) => {
+                    let (k, v) = kv?;
+                    Some((keys::suffix_u64(&k), v.to_vec()))
+                }
+                None => None,
+            },
+        )
+    }
+
+    /// Makes every write so far durable. Group many commits per call.
+    pub async fn flush(&self) -> Result<()> {
+        self.db.flush_async().await?;
+        Ok(())
+    }
+
+    pub fn flush_blocking(&self) -> Result<()> {
+        self.db.flush()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,45 @@
+//! Byte layouts of the store's keys: `<exp id> 0x00 <u64 big-endian>`, so that a prefix scan
+//! returns one experiment's records in numeric order. Experiment ids never contain NUL.
+
+pub const SCHEMA: &[u8] = b"schema";
+
+pub fn exp_prefix(exp: &str) -> Vec<u8> {
+    let mut k = Vec::with_capacity(exp.len() + 9);
+    k.extend_from_slice(exp.as_bytes());
+    k.push(0);
+    k
+}
+
+/// The first key after every key of `exp`.
+pub fn exp_end(exp: &str) -> Vec<u8> {
+    let mut k = exp.as_bytes().to_vec();
+    k.push(1);
+    k
+}
+
+pub fn item(exp: &str, n: u64) -> Vec<u8> {
+    let mut k = exp_prefix(exp);
+    k.extend_from_slice(&n.to_be_bytes());
+    k
+}
+
+pub fn model_prefix(exp: &str, model: &str) -> Vec<u8> {
+    let mut k = exp_prefix(exp);
+    k.extend_from_slice(model.as_bytes());
+    k.push(0);
+    k
+}
+
+pub fn model(exp: &str, model: &str, version: u64) -> Vec<u8> {
+    let mut k = model_prefix(exp, model);
+    k.extend_from_slice(&version.to_be_bytes());
+    k
+}
+
+pub fn suffix_u64(key: &[u8]) -> u64 {
+    let mut b = [0u8; 8];
+    if key.len() >= 8 {
+        b.copy_from_slice(&key[key.len() - 8..]);
+    }
+    u64::from_be_bytes(b)
+}

@@ -1,0 +1,75 @@
+//! The records kept in the trees (postcard, internal to the store).
+
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::public::ExperimentState;
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+
+use crate::StoreError;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExperimentRecord {
+    pub id: String,
+    pub spec: ExperimentSpec,
+    pub state: ExperimentState,
+    /// Index of the current phase.
+    pub phase: u32,
+    pub created_unix: u64,
+    /// Wall seconds spent running before the last coordinator restart.
+    pub elapsed_before_s: f64,
+    pub error: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ItemRecord {
+    pub phase: u32,
+    pub spec: TrialSpec,
+    pub state: ItemState,
+    pub attempts: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ItemState {
+    Pending,
+    Done { seq: u64 },
+    Failed { seq: u64 },
+}
+
+/// One entry of the trial log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoggedOutcome {
+    pub item: u64,
+    pub attempt: u32,
+    pub worker: String,
+    pub result: Result<TrialOutcome, String>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommitRequest {
+    pub exp: String,
+    pub item: u64,
+    pub attempt: u32,
+    pub worker: String,
+    pub result: Result<TrialOutcome, String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommitOutcome {
+    Committed { seq: u64 },
+    Duplicate,
+    UnknownItem,
+}
+
+pub(crate) fn encode<T: Serialize>(value: &T) -> Vec<u8> {
+    postcard::to_stdvec(value).expect("postcard encoding of an owned record")
+}
+
+pub(crate) fn decode<T: DeserializeOwned>(
+    tree: &'static str,
+    bytes: &[u8],
+) -> Result<T, StoreError> {
+    postcard::from_bytes(bytes).map_err(|e| StoreError::Corrupt {
+        tree,
+        message: e.to_string(),
+    })
+}
