@@ -1,1 +1,24 @@
+//! Prehend's learning algorithms: pure, deterministic, no I/O.
+//!
+//! * [`contact`], [`wrench`], [`quality`], [`control`]: the control-basis grasp math of seeds
+//!   000/001 — wrench residuals and their gradients, the subject-to null-space composition,
+//!   virtual fingers, and the grasp-quality measures μ₀ and Ferrari–Canny.
+//! * [`dynamic_model`], [`membership`], [`qlearning`], [`supervisor`]: the haptic-category
+//!   learning loop of seed 000 (dynamic models of (ε, ε̇), Bayesian membership, sparse Q-learning
+//!   with Boltzmann exploration, and a DEDS-style supervisor restricting exploration).
+//!
+//! Every parameter the papers leave open is documented at its definition and in
+//! `docs/learning.md`.
 
+pub mod contact;
+pub mod control;
+pub mod dynamic_model;
+pub mod error;
+pub mod membership;
+pub mod qlearning;
+pub mod quality;
+pub mod supervisor;
+pub mod wrench;
+
+pub use contact::Contact;
+pub use error::LearnError;

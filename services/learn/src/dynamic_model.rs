@@ -1,0 +1,1 @@
+//! Haptic learning: work in progress (see docs/learning.md).
