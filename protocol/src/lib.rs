@@ -8,7 +8,10 @@
 pub mod codec;
 pub mod error;
 pub mod experiment;
+pub mod grasp;
 pub mod keys;
+#[cfg(feature = "net")]
+pub mod net;
 pub mod public;
 pub mod trial;
 pub mod work;

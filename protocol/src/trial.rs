@@ -12,6 +12,8 @@ pub enum TrialSpec {
     Null,
     /// Drop a random object onto a table and simulate until rest.
     Smoke(SmokeSpec),
+    /// A simulated hand grasps an object with control-basis controllers.
+    Grasp(crate::grasp::GraspSpec),
 }
 
 impl TrialSpec {
@@ -19,6 +21,7 @@ impl TrialSpec {
         match self {
             Self::Null => "null",
             Self::Smoke(_) => "smoke",
+            Self::Grasp(_) => "grasp",
         }
     }
 }
@@ -33,6 +36,7 @@ pub struct SmokeSpec {
 pub enum TrialOutcome {
     Null,
     Smoke(SmokeOutcome),
+    Grasp(crate::grasp::GraspOutcome),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

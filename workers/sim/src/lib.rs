@@ -1,6 +1,12 @@
 //! Prehend's simulated robots: rapier scenes, hands, objects, sensors, controllers and the trial
 //! runners that turn a [`TrialSpec`] into a [`TrialOutcome`]. Pure: no network, no disk.
 
+pub mod convert;
+pub mod grasp;
+pub mod hand;
+pub mod object;
+pub mod physical;
+pub mod scene;
 pub mod smoke;
 
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
@@ -19,5 +25,6 @@ pub fn run_trial(spec: &TrialSpec) -> Result<TrialOutcome, TrialError> {
     match spec {
         TrialSpec::Null => Ok(TrialOutcome::Null),
         TrialSpec::Smoke(s) => smoke::run(s).map(TrialOutcome::Smoke),
+        TrialSpec::Grasp(g) => grasp::run(g).map(TrialOutcome::Grasp),
     }
 }

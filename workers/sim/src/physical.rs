@@ -1,0 +1,189 @@
+//! The physical grasp test: close with force, lift 10 cm against gravity, shake.
+//!
+//! Profile (all wrist motions smooth, see docs/simulation.md):
+//! 1. squeeze 0.3 s: the object is released onto its support (dynamic, gravity on) and each
+//!    contacting finger's motor target moves `squeeze_depth` past its contact along the inward
+//!    normal; the joint position motors then press with their stiffness;
+//! 2. lift 0.6 s: the wrist rises 10 cm on a half-cosine;
+//! 3. hold 0.2 s;
+//! 4. shake: 3 Hz translations of 1.5 cm amplitude along world x, then y, then z, two cycles
+//!    each under a sin² envelope (peak acceleration ≈ 0.4 g), then a 2 Hz yaw oscillation of
+//!    0.25 rad for two cycles;
+//! 5. hold 0.2 s.
+//!
+//! Success: the object's centre stays within 1 cm of where it sat in the palm frame at the end
+//! of the squeeze, throughout phases 2–5.
+
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use prehend_protocol::grasp::ShakeResult;
+
+use crate::TrialError;
+use crate::convert::pose_to_rapier;
+use crate::object::Object;
+use crate::scene::{DT, Scene, SensedContact};
+
+pub const SQUEEZE_S: f64 = 0.3;
+pub const LIFT_S: f64 = 0.6;
+pub const LIFT_M: f64 = 0.10;
+pub const HOLD_S: f64 = 0.2;
+pub const SHAKE_AMPLITUDE_M: f64 = 0.015;
+pub const SHAKE_HZ: f64 = 3.0;
+pub const SHAKE_CYCLES: f64 = 2.0;
+pub const YAW_AMPLITUDE: f64 = 0.25;
+pub const YAW_HZ: f64 = 2.0;
+pub const SUCCESS_SLIP_M: f64 = 0.01;
+/// The test stops early once the object has clearly been lost.
+const LOST_SLIP_M: f64 = 0.03;
+
+fn envelope(u: f64) -> f64 {
+    (std::f64::consts::PI * u).sin().powi(2)
+}
+
+/// Wrist offset (translation, yaw) from its grasp pose at time `t` after the squeeze began.
+pub fn wrist_offset(t: f64) -> (Vector3<f64>, f64) {
+    let tau = std::f64::consts::TAU;
+    let mut t = t - SQUEEZE_S;
+    if t < 0.0 {
+        return (Vector3::zeros(), 0.0);
+    }
+    let lift = if t < LIFT_S {
+        LIFT_M * 0.5 * (1.0 - (std::f64::consts::PI * t / LIFT_S).cos())
+    } else {
+        LIFT_M
+    };
+    let up = Vector3::z() * lift;
+    t -= LIFT_S + HOLD_S;
+    if t < 0.0 {
+        return (up, 0.0);
+    }
+    let seg = SHAKE_CYCLES / SHAKE_HZ;
+    for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
+        if t < seg {
+            let d = SHAKE_AMPLITUDE_M * (tau * SHAKE_HZ * t).sin() * envelope(t / seg);
+            return (up + axis * d, 0.0);
+        }
+        t -= seg;
+    }
+    let yseg = SHAKE_CYCLES / YAW_HZ;
+    if t < yseg {
+        let yaw = YAW_AMPLITUDE * (tau * YAW_HZ * t).sin() * envelope(t / yseg);
+        return (up, yaw);
+    }
+    (up, 0.0)
+}
+
+pub fn total_duration() -> f64 {
+    SQUEEZE_S + LIFT_S + HOLD_S + 3.0 * SHAKE_CYCLES / SHAKE_HZ + SHAKE_CYCLES / YAW_HZ + HOLD_S
+}
+
+/// Squeeze targets: the contacting fingers' tips `squeeze_depth` past their contacts.
+fn squeeze_targets(scene: &Scene, contacts: &[SensedContact]) -> Vec<f64> {
+    let palm_inv = scene.palm_pose().inverse();
+    let r_tip = scene.hand.desc.fingertip_radius;
+    let depth = scene.hand.desc.squeeze_depth;
+    let open = scene.hand.open_joints();
+    let mut q = open.clone();
+    for c in contacts {
+        let fi = &scene.hand.fingers[c.finger];
+        let range = fi.offset..fi.offset + fi.joints.len();
+        let current = scene.q[range.clone()].to_vec();
+        // Deepest reachable squeeze; the motor saturates at the reach limit otherwise.
+        let mut chosen = current.clone();
+        for frac in [1.0, 0.75, 0.5, 0.25] {
+            let target = c.point - c.normal * r_tip + c.normal * depth * frac;
+            let tip = palm_inv * Point3::from(target);
+            if let Ok(qn) = scene.hand.ik(c.finger, &tip.coords, &current) {
+                chosen = qn;
+                break;
+            }
+        }
+        q[range].copy_from_slice(&chosen);
+    }
+    q
+}
+
+pub fn lift_and_shake(
+    scene: &mut Scene,
+    contacts: &[SensedContact],
+    _object: &Object,
+) -> Result<ShakeResult, TrialError> {
+    // Fingers that are not part of the grasp open.
+    let mut start = scene.hand.open_joints();
+    for c in contacts {
+        let fi = &scene.hand.fingers[c.finger];
+        let range = fi.offset..fi.offset + fi.joints.len();
+        start[range.clone()].copy_from_slice(&scene.q[range]);
+    }
+    scene.set_joints(&start)?;
+    let targets = squeeze_targets(scene, contacts);
+    scene.set_motor_targets(&targets)?;
+
+    let base: Isometry3<f64> = scene.palm_pose();
+    {
+        let rb = &mut scene.world.bodies[scene.object_body];
+        rb.set_body_type(rapier3d::prelude::RigidBodyType::Dynamic, true);
+    }
+
+    let steps = (total_duration() / DT as f64).ceil() as usize;
+    let mut reference: Option<Vector3<f64>> = None;
+    let mut max_slip: f64 = 0.0;
+    let mut slip = 0.0;
+    let mut failed_at = None;
+    for k in 1..=steps {
+        let t = k as f64 * DT as f64;
+        let (d, yaw) = wrist_offset(t);
+        let pose = Isometry3::from_parts(
+            (base.translation.vector + d).into(),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * base.rotation,
+        );
+        scene.world.bodies[scene.palm].set_next_kinematic_position(pose_to_rapier(&pose));
+        scene.world.step();
+        let obj = scene.object_pose();
+        let com = obj.translation.vector;
+        if !com.iter().all(|x| x.is_finite()) {
+            return Err(TrialError::Diverged("object pose became non-finite".into()));
+        }
+        let in_palm = (scene.palm_pose().inverse() * Point3::from(com)).coords;
+        if t < SQUEEZE_S {
+            continue;
+        }
+        let r = *reference.get_or_insert(in_palm);
+        slip = (in_palm - r).norm();
+        if slip > max_slip {
+            max_slip = slip;
+        }
+        if slip > SUCCESS_SLIP_M && failed_at.is_none() {
+            failed_at = Some(t);
+        }
+        if slip > LOST_SLIP_M {
+            break;
+        }
+    }
+    Ok(ShakeResult {
+        success: failed_at.is_none() && reference.is_some(),
+        max_slip_m: max_slip,
+        final_slip_m: slip,
+        failed_at_s: failed_at,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrist_profile_is_continuous_and_returns_to_the_lifted_pose() {
+        let mut prev = wrist_offset(0.0);
+        let mut t = 0.0;
+        while t < total_duration() {
+            t += 1e-3;
+            let now = wrist_offset(t);
+            assert!((now.0 - prev.0).norm() < 2e-3, "jump at {t}");
+            assert!((now.1 - prev.1).abs() < 5e-3, "yaw jump at {t}");
+            prev = now;
+        }
+        let (d, yaw) = wrist_offset(total_duration());
+        assert!((d - Vector3::z() * LIFT_M).norm() < 1e-12);
+        assert_eq!(yaw, 0.0);
+    }
+}

@@ -1,0 +1,377 @@
+//! The rapier scene of a grasp trial: a support, an object, and a hand whose palm is a
+//! kinematic body (the 6-DoF wrist, controlled in pose) carrying one multibody of fingers with
+//! motorised, limited revolute joints. Contacts are read from rapier's narrow phase.
+//!
+//! Probing places the fingers kinematically through their joints (joint coordinates are set and
+//! forward kinematics run) and then refreshes collision detection only, which is cheap; the
+//! physical test steps the full dynamics.
+
+use ::nalgebra::{Isometry3, Point3, Vector3};
+use rapier3d::prelude::*;
+
+use crate::TrialError;
+use crate::convert::{from_rapier, pose_from_rapier, pose_to_rapier, to_rapier};
+use crate::hand::Hand;
+use crate::object::Object;
+
+pub const HAND_GROUP: Group = Group::GROUP_1;
+pub const OBJECT_GROUP: Group = Group::GROUP_2;
+pub const SUPPORT_GROUP: Group = Group::GROUP_3;
+
+/// Simulation step of the physical test.
+pub const DT: f32 = 1.0 / 240.0;
+/// A narrow-phase point counts as touching within this gap (m).
+pub const TOUCH_GAP: f64 = 5e-4;
+
+/// One fingertip contact as sensed from the narrow phase, world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensedContact {
+    pub finger: usize,
+    pub point: Vector3<f64>,
+    /// Unit normal pointing into the object.
+    pub normal: Vector3<f64>,
+    /// Separation (negative: penetration).
+    pub dist: f64,
+    /// Normal force of the last dynamics step, N (0 after collision detection only).
+    pub force: f64,
+}
+
+pub struct Scene {
+    pub world: PhysicsWorld,
+    pub hand: Hand,
+    pub palm: RigidBodyHandle,
+    /// Multibody link ids, flattened in the hand's joint order.
+    pub link_ids: Vec<usize>,
+    /// Rigid bodies of the links, flattened in the hand's joint order.
+    pub link_bodies: Vec<RigidBodyHandle>,
+    pub root_joint: MultibodyJointHandle,
+    pub tips: Vec<ColliderHandle>,
+    pub object_body: RigidBodyHandle,
+    pub object_collider: ColliderHandle,
+    pub support: ColliderHandle,
+    pub q: Vec<f64>,
+}
+
+impl Scene {
+    pub fn new(
+        hand: Hand,
+        object: &Object,
+        palm_pose: &Isometry3<f64>,
+    ) -> Result<Self, TrialError> {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = DT;
+        // Hand-scale scene: 0.1 m length unit gives 2 mm contact prediction and 0.5 mm slop.
+        world.integration_parameters.length_unit = 0.1;
+        world.integration_parameters.num_solver_iterations = 8;
+
+        let support = world.insert_collider(
+            ColliderBuilder::cuboid(0.3, 0.3, 0.02)
+                .translation(Vector::new(0.0, 0.0, -0.02))
+                .friction(0.6)
+                .collision_groups(InteractionGroups::new(
+                    SUPPORT_GROUP,
+                    HAND_GROUP | OBJECT_GROUP,
+                    InteractionTestMode::And,
+                )),
+            None,
+        );
+
+        // The object is held fixed while it is probed and made dynamic for the physical test.
+        let object_body = world.insert_body(
+            RigidBodyBuilder::fixed()
+                .pose(pose_to_rapier(&object.world_pose()))
+                .can_sleep(false),
+        );
+        let object_collider = world.insert_collider(
+            object.collider()?.collision_groups(InteractionGroups::new(
+                OBJECT_GROUP,
+                HAND_GROUP | SUPPORT_GROUP,
+                InteractionTestMode::And,
+            )),
+            Some(object_body),
+        );
+
+        let desc = &hand.desc;
+        let he = desc.palm_half_extents;
+        let palm = world.insert_body(
+            RigidBodyBuilder::kinematic_position_based()
+                .pose(pose_to_rapier(palm_pose))
+                .can_sleep(false),
+        );
+        let hand_groups = InteractionGroups::new(
+            HAND_GROUP,
+            OBJECT_GROUP | SUPPORT_GROUP,
+            InteractionTestMode::And,
+        );
+        world.insert_collider(
+            ColliderBuilder::cuboid(he[0] as f32, he[1] as f32, he[2] as f32)
+                .mass(desc.palm_mass as f32)
+                .friction(1.0)
+                .collision_groups(hand_groups),
+            Some(palm),
+        );
+
+        let q = hand.open_joints();
+        let mut link_bodies = Vec::new();
+        let mut joint_handles = Vec::new();
+        let mut tips = Vec::new();
+        for (fi, finger) in hand.fingers.iter().enumerate() {
+            let poses = hand.link_poses(fi, hand.finger_q(fi, &q));
+            let mut parent = palm;
+            for (k, j) in finger.joints.iter().enumerate() {
+                let world_pose = palm_pose * poses[k];
+                let body = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .pose(pose_to_rapier(&world_pose))
+                        .can_sleep(false)
+                        .additional_mass_properties(MassProperties::new(
+                            Vector::ZERO,
+                            j.mass as f32,
+                            // Radius of gyration 2 cm: a finger segment of a few centimetres.
+                            Vector::splat(j.mass as f32 * 4e-4),
+                        )),
+                );
+                // The link's segment runs from this joint to the next joint (or the tip).
+                let end = finger
+                    .joints
+                    .get(k + 1)
+                    .map(|n| n.origin)
+                    .unwrap_or(finger.tip);
+                if end.norm() > 1e-6 {
+                    world.insert_collider(
+                        ColliderBuilder::capsule_from_endpoints(
+                            Vector::ZERO,
+                            to_rapier(&end),
+                            desc.link_radius as f32,
+                        )
+                        .density(0.0)
+                        .friction(1.0)
+                        .collision_groups(hand_groups),
+                        Some(body),
+                    );
+                }
+                if k + 1 == finger.joints.len() {
+                    let tip = world.insert_collider(
+                        ColliderBuilder::ball(desc.fingertip_radius as f32)
+                            .translation(to_rapier(&finger.tip))
+                            .density(0.0)
+                            .friction(1.0)
+                            .collision_groups(hand_groups),
+                        Some(body),
+                    );
+                    tips.push(tip);
+                }
+                let joint = RevoluteJointBuilder::new(to_rapier(&j.axis))
+                    .local_anchor1(to_rapier(&j.origin))
+                    .local_anchor2(Vector::ZERO)
+                    .limits([j.lo as f32, j.hi as f32])
+                    .motor_model(MotorModel::ForceBased)
+                    .motor_position(
+                        j.clamp(q[finger.offset + k]) as f32,
+                        j.stiffness as f32,
+                        j.damping as f32,
+                    );
+                let h = world
+                    .multibody_joints
+                    .insert(parent, body, joint, true)
+                    .ok_or_else(|| TrialError::InvalidSpec("hand is not a tree".into()))?;
+                joint_handles.push(h);
+                link_bodies.push(body);
+                parent = body;
+            }
+        }
+        let mut link_ids = Vec::new();
+        for h in &joint_handles {
+            let (_, id) = world
+                .multibody_joints
+                .get(*h)
+                .ok_or_else(|| TrialError::Diverged("multibody joint vanished".into()))?;
+            link_ids.push(id);
+        }
+        let root_joint = joint_handles[0];
+        let mut scene = Self {
+            world,
+            hand,
+            palm,
+            link_ids,
+            link_bodies,
+            root_joint,
+            tips,
+            object_body,
+            object_collider,
+            support,
+            q,
+        };
+        let q0 = scene.q.clone();
+        scene.set_joints(&q0)?;
+        Ok(scene)
+    }
+
+    pub fn palm_pose(&self) -> Isometry3<f64> {
+        pose_from_rapier(self.world.bodies[self.palm].position())
+    }
+
+    pub fn object_pose(&self) -> Isometry3<f64> {
+        pose_from_rapier(self.world.bodies[self.object_body].position())
+    }
+
+    /// Places the fingers at joint angles `q` (clamped to the limits) kinematically, sets the
+    /// motor targets there, and refreshes the narrow phase.
+    pub fn set_joints(&mut self, q: &[f64]) -> Result<(), TrialError> {
+        let mut q = q.to_vec();
+        self.hand.clamp_all(&mut q);
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get_mut(self.root_joint)
+            .ok_or_else(|| TrialError::Diverged("hand multibody vanished".into()))?;
+        let mut disp = vec![0.0f32; mb.ndofs()];
+        for (k, id) in self.link_ids.iter().enumerate() {
+            let link = mb
+                .link_mut(*id)
+                .ok_or_else(|| TrialError::Diverged("hand link vanished".into()))?;
+            let current = link.joint.coords()[3];
+            disp[link.assembly_id()] = q[k] as f32 - current;
+        }
+        mb.apply_displacements(&disp);
+        mb.generalized_velocity_mut().fill(0.0);
+        mb.forward_kinematics(&self.world.bodies, true);
+        // `update_rigid_bodies` moves the bodies but does not flag their colliders for the
+        // collision pipeline; setting each pose through the public setter does.
+        let poses: Vec<(RigidBodyHandle, Pose)> = self
+            .link_ids
+            .iter()
+            .filter_map(|id| {
+                mb.link(*id)
+                    .map(|l| (l.rigid_body_handle(), *l.local_to_world()))
+            })
+            .collect();
+        for (h, pose) in poses {
+            if let Some(rb) = self.world.bodies.get_mut(h) {
+                rb.set_position(pose, false);
+            }
+        }
+        self.q = q;
+        self.set_motor_targets(&self.q.clone())?;
+        self.world.detect_collisions(&(), &());
+        Ok(())
+    }
+
+    /// Sets the joint position-motor targets, clamped to the limits (see [`Hand::clamp_all`]).
+    pub fn set_motor_targets(&mut self, q: &[f64]) -> Result<(), TrialError> {
+        let mut q = q.to_vec();
+        self.hand.clamp_all(&mut q);
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get_mut(self.root_joint)
+            .ok_or_else(|| TrialError::Diverged("hand multibody vanished".into()))?;
+        let mut k = 0;
+        for f in &self.hand.fingers {
+            for j in &f.joints {
+                if let Some(link) = mb.link_mut(self.link_ids[k]) {
+                    link.joint.data.set_motor_position(
+                        JointAxis::AngX,
+                        q[k] as f32,
+                        j.stiffness as f32,
+                        j.damping as f32,
+                    );
+                }
+                k += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Joint angles as the encoders read them.
+    pub fn read_joints(&self) -> Vec<f64> {
+        let Some((mb, _)) = self.world.multibody_joints.get(self.root_joint) else {
+            return self.q.clone();
+        };
+        self.link_ids
+            .iter()
+            .map(|id| {
+                mb.link(*id)
+                    .map(|l| l.joint.coords()[3] as f64)
+                    .unwrap_or(0.0)
+            })
+            .collect()
+    }
+
+    /// World position of finger `f`'s fingertip centre as rapier has it.
+    pub fn tip_world(&self, f: usize) -> Vector3<f64> {
+        let c = &self.world.colliders[self.tips[f]];
+        from_rapier(c.position().translation)
+    }
+
+    /// The fingertip contact of finger `f` with the object, from the narrow phase.
+    pub fn sense_tip(&self, f: usize) -> Option<SensedContact> {
+        let pair = self
+            .world
+            .narrow_phase
+            .contact_pair(self.tips[f], self.object_collider)?;
+        let object_is_1 = pair.collider1 == self.object_collider;
+        let co_obj = &self.world.colliders[self.object_collider];
+        let obj_pose = pose_from_rapier(co_obj.position());
+        let dt = self.world.integration_parameters.dt as f64;
+        let mut best: Option<SensedContact> = None;
+        for m in pair.manifolds() {
+            let n_local = if object_is_1 { m.local_n1 } else { m.local_n2 };
+            // Outward normal of the object → inward contact normal.
+            let normal = -(obj_pose.rotation * from_rapier(n_local));
+            for p in &m.points {
+                let dist = p.dist as f64;
+                if dist > TOUCH_GAP {
+                    continue;
+                }
+                let local = if object_is_1 { p.local_p1 } else { p.local_p2 };
+                let point = (obj_pose * Point3::from(from_rapier(local))).coords;
+                let force = p.data.impulse as f64 / dt;
+                if best.is_none_or(|b| dist < b.dist) {
+                    best = Some(SensedContact {
+                        finger: f,
+                        point,
+                        normal: normal.normalize(),
+                        dist,
+                        force,
+                    });
+                }
+            }
+        }
+        best
+    }
+
+    /// Sweeps finger `f`'s fingertip ball from `from` (world) along `dir` up to `max_dist` and
+    /// returns the fingertip centre at first touch of the object.
+    pub fn sweep_tip(
+        &self,
+        from: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        max_dist: f64,
+    ) -> Option<Vector3<f64>> {
+        let n = dir.norm();
+        if n < 1e-12 {
+            return None;
+        }
+        let d = dir / n;
+        let ball = Ball::new(self.hand.desc.fingertip_radius as f32);
+        let obj = self.object_collider;
+        let only_object = move |h: ColliderHandle, _: &Collider| h == obj;
+        let filter = QueryFilter::default().predicate(&only_object);
+        let pose = Pose::from_translation(to_rapier(from));
+        let hit = self.world.cast_shape(
+            &pose,
+            to_rapier(&d),
+            &ball,
+            rapier3d::parry::query::ShapeCastOptions {
+                max_time_of_impact: max_dist as f32,
+                target_distance: 0.0,
+                stop_at_penetration: true,
+                compute_impact_geometry_on_penetration: true,
+            },
+            filter,
+        )?;
+        Some(from + d * hit.1.time_of_impact as f64)
+    }
+}
