@@ -1,1 +1,250 @@
-fn main() {}
+//! `prehend`: run a coordinator and workers, submit and watch experiments, benchmark.
+
+mod bench;
+mod client;
+mod spec;
+mod up;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use prehend_protocol::net::NetOptions;
+
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+#[derive(Parser)]
+#[command(
+    name = "prehend",
+    version,
+    about = "Distributed experiment service for robot grasp learning"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args, Clone, Debug)]
+pub struct NetArgs {
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/10.0.0.5:7447.
+    #[arg(long = "connect", value_name = "EP")]
+    pub connect: Vec<String>,
+    /// zenoh json5 config file (mode, endpoints, TLS, access control); flags override endpoints.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Key prefix, so several deployments can share one Zenoh network.
+    #[arg(long, default_value = prehend_protocol::keys::DEFAULT_PREFIX)]
+    pub prefix: String,
+}
+
+impl NetArgs {
+    fn options(&self, listen: Vec<String>, default_connect: bool) -> NetOptions {
+        let mut connect = self.connect.clone();
+        if connect.is_empty() && default_connect && self.zenoh_config.is_none() {
+            connect.push(DEFAULT_ENDPOINT.to_string());
+        }
+        NetOptions {
+            mode: None,
+            listen,
+            connect,
+            config_file: self.zenoh_config.clone(),
+            fail_after: None,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Start a coordinator and N worker processes here, run experiments, print a summary.
+    Up(up::UpArgs),
+    /// Run the coordinator.
+    Coordinator {
+        /// Store directory (created if missing).
+        #[arg(long)]
+        store: PathBuf,
+        /// Endpoint to listen on (repeatable); default tcp/127.0.0.1:7447 unless a config file is given.
+        #[arg(long = "listen", value_name = "EP")]
+        listen: Vec<String>,
+        /// Seconds a worker may hold a lease before its items are reclaimed.
+        #[arg(long, default_value_t = 30.0)]
+        lease_timeout: f64,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Run a worker.
+    Worker {
+        /// Concurrent trials (OS threads); default: the number of cores.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Worker name (a liveliness token key segment); default: <host>-<pid>.
+        #[arg(long)]
+        name: Option<String>,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Submit an experiment (a built-in name or a TOML file); prints its id on stdout.
+    Submit {
+        experiment: String,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Show experiments' status.
+    Status {
+        id: Option<String>,
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Follow an experiment's progress live until it ends.
+    Watch {
+        id: String,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Print an experiment's items and outcomes.
+    Results {
+        id: String,
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Cancel an experiment.
+    Cancel {
+        id: String,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn init_logging(default: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("PREHEND_LOG").unwrap_or_else(|_| {
+        tracing_subscriber::EnvFilter::new(format!("{default},zenoh=warn,zenoh_transport=warn"))
+    });
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let quiet = !matches!(
+        cli.command,
+        Command::Coordinator { .. } | Command::Worker { .. }
+    );
+    init_logging(if quiet { "warn" } else { "info" });
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("prehend: cannot start the async runtime: {e}");
+            std::process::exit(1);
+        }
+    };
+    let result = runtime.block_on(dispatch(cli.command));
+    match result {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("prehend: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}
+
+async fn dispatch(command: Command) -> anyhow::Result<i32> {
+    match command {
+        Command::Up(args) => up::run(args).await,
+        Command::Coordinator {
+            store,
+            listen,
+            lease_timeout,
+            net,
+        } => {
+            let listen = if listen.is_empty() && net.zenoh_config.is_none() {
+                vec![DEFAULT_ENDPOINT.into()]
+            } else {
+                listen
+            };
+            let session = net.options(listen, false).open().await?;
+            let mut config = prehend_coordinator::CoordinatorConfig::new(store);
+            config.prefix = net.prefix.clone();
+            config.lease_timeout = std::time::Duration::from_secs_f64(lease_timeout.max(0.1));
+            prehend_coordinator::run(config, session, shutdown_signal()).await?;
+            Ok(0)
+        }
+        Command::Worker { threads, name, net } => {
+            let threads = threads.unwrap_or_else(num_cores);
+            let name = name.unwrap_or_else(default_worker_name);
+            if !prehend_protocol::keys::valid_segment(&name) {
+                anyhow::bail!("worker name '{name}' must be letters, digits, '-', '_' or '.'");
+            }
+            let session = net.options(vec![], true).open().await?;
+            let mut config = prehend_worker::WorkerConfig::new(name, threads);
+            config.prefix = net.prefix.clone();
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            tokio::spawn(async move {
+                shutdown_signal().await;
+                tracing::info!("signal received: finishing the current batch, then stopping");
+                flag.store(true, std::sync::atomic::Ordering::SeqCst);
+            });
+            prehend_worker::run(config, session.clone(), stop).await?;
+            let _ = session.close().await;
+            Ok(0)
+        }
+        Command::Submit { experiment, net } => client::submit(&net, &experiment).await,
+        Command::Status { id, json, net } => client::status(&net, id.as_deref(), json).await,
+        Command::Watch { id, net } => client::watch(&net, &id).await,
+        Command::Results { id, json, net } => client::results(&net, &id, json).await,
+        Command::Cancel { id, net } => client::cancel(&net, &id).await,
+        Command::Bench(cmd) => bench::run(cmd).await,
+    }
+}
+
+pub fn num_cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+fn default_worker_name() -> String {
+    let host = std::fs::read_to_string("/etc/hostname").unwrap_or_else(|_| "worker".into());
+    let host: String = host
+        .trim()
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || *c == '-')
+        .collect();
+    format!(
+        "{}-{}",
+        if host.is_empty() { "worker" } else { &host },
+        std::process::id()
+    )
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = match signal(SignalKind::terminate()) {
+        Ok(s) => s,
+        Err(_) => return std::future::pending().await,
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+}
+
+/// Reads an experiment argument: a built-in name or a TOML file.
+pub fn load_experiment(arg: &str) -> anyhow::Result<prehend_protocol::experiment::ExperimentSpec> {
+    spec::load(arg).context("loading the experiment")
+}

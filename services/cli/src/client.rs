@@ -1,0 +1,218 @@
+//! Client commands: submit, status, watch, results, cancel — plain Zenoh queries on the public
+//! JSON API, exactly what a Python or C client would send (docs/protocol.md).
+
+use std::time::Duration;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use prehend_protocol::Keys;
+use prehend_protocol::codec;
+use prehend_protocol::net::{self, NetOptions};
+use prehend_protocol::public::{ItemView, ProgressEvent, Status};
+
+use crate::NetArgs;
+
+const TIMEOUT: Duration = Duration::from_secs(10);
+
+async fn open(net: &NetArgs) -> anyhow::Result<(zenoh::Session, Keys)> {
+    let options = NetOptions {
+        fail_after: Some(Duration::from_secs(5)),
+        ..net.options(vec![], true)
+    };
+    let session = options
+        .open()
+        .await
+        .with_context(|| format!("connecting to {}", endpoints(net)))?;
+    Ok((session, Keys::new(&net.prefix)))
+}
+
+fn endpoints(net: &NetArgs) -> String {
+    if net.connect.is_empty() {
+        crate::DEFAULT_ENDPOINT.to_string()
+    } else {
+        net.connect.join(", ")
+    }
+}
+
+pub async fn submit(net: &NetArgs, experiment: &str) -> anyhow::Result<i32> {
+    let spec = crate::load_experiment(experiment)?;
+    let (session, keys) = open(net).await?;
+    let status = submit_spec(&session, &keys, &spec).await?;
+    eprintln!("submitted {} ({} trials)", status.id, status.total);
+    println!("{}", status.id);
+    Ok(0)
+}
+
+pub async fn submit_spec(
+    session: &zenoh::Session,
+    keys: &Keys,
+    spec: &prehend_protocol::experiment::ExperimentSpec,
+) -> anyhow::Result<Status> {
+    let bytes = net::query(
+        session,
+        &keys.experiments(),
+        Some(codec::to_json(spec)),
+        TIMEOUT,
+    )
+    .await?;
+    serde_json::from_slice(&bytes).context("undecodable status reply")
+}
+
+pub async fn fetch_status(
+    session: &zenoh::Session,
+    keys: &Keys,
+    id: &str,
+) -> anyhow::Result<Status> {
+    let bytes = net::query(session, &keys.experiment(id), None, TIMEOUT).await?;
+    serde_json::from_slice(&bytes).context("undecodable status reply")
+}
+
+pub async fn status(net: &NetArgs, id: Option<&str>, json: bool) -> anyhow::Result<i32> {
+    let (session, keys) = open(net).await?;
+    let list: Vec<Status> = match id {
+        Some(id) => vec![fetch_status(&session, &keys, id).await?],
+        None => {
+            let bytes = net::query(&session, &keys.experiments(), None, TIMEOUT).await?;
+            serde_json::from_slice(&bytes).context("undecodable experiment list")?
+        }
+    };
+    if json {
+        let text = match (id, list.as_slice()) {
+            (Some(_), [one]) => serde_json::to_string_pretty(one)?,
+            _ => serde_json::to_string_pretty(&list)?,
+        };
+        println!("{text}");
+    } else {
+        print!("{}", status_table(&list));
+    }
+    Ok(0)
+}
+
+pub fn status_table(list: &[Status]) -> String {
+    let mut out = format!(
+        "{:<24} {:<12} {:<10} {:<10} {:>15} {:>7} {:>9}  {}\n",
+        "ID", "KIND", "STATE", "PHASE", "DONE/TOTAL", "FAILED", "ELAPSED", "SCORES"
+    );
+    for s in list {
+        let scores: Vec<String> = s
+            .scores
+            .iter()
+            .map(|(k, v)| format!("{k}={}", short(*v)))
+            .collect();
+        out.push_str(&format!(
+            "{:<24} {:<12} {:<10} {:<10} {:>15} {:>7} {:>8.1}s  {}\n",
+            s.id,
+            s.kind,
+            s.state.as_str(),
+            s.phase,
+            format!("{}/{}", s.done, s.total),
+            s.failed,
+            s.elapsed_s,
+            scores.join(" ")
+        ));
+    }
+    out
+}
+
+fn short(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e9 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+pub fn progress_bar(label: &str, total: u64) -> ProgressBar {
+    let bar = ProgressBar::new(total);
+    let style = ProgressStyle::with_template(
+        "{prefix:<20} [{bar:40}] {pos}/{len} {per_sec:>12} eta {eta} {msg}",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar())
+    .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_prefix(label.to_string());
+    bar
+}
+
+pub async fn watch(net: &NetArgs, id: &str) -> anyhow::Result<i32> {
+    let (session, keys) = open(net).await?;
+    let sub = session
+        .declare_subscriber(keys.progress(id))
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut status = fetch_status(&session, &keys, id).await?;
+    let bar = progress_bar(id, status.total);
+    bar.set_position(status.done);
+    while !status.state.is_final() {
+        match tokio::time::timeout(Duration::from_secs(2), sub.recv_async()).await {
+            Ok(Ok(sample)) => {
+                if let Ok(ev) =
+                    serde_json::from_slice::<ProgressEvent>(&sample.payload().to_bytes())
+                {
+                    bar.set_length(ev.total);
+                    bar.set_position(ev.done);
+                    bar.set_message(format!("{} {}", ev.phase, ev.state.as_str()));
+                    status.state = ev.state;
+                }
+            }
+            // No event for a while: ask directly (the coordinator may have restarted).
+            _ => {
+                if let Ok(s) = fetch_status(&session, &keys, id).await {
+                    bar.set_length(s.total);
+                    bar.set_position(s.done);
+                    status = s;
+                }
+            }
+        }
+    }
+    bar.finish();
+    let status = fetch_status(&session, &keys, id).await?;
+    eprint!("{}", status_table(std::slice::from_ref(&status)));
+    Ok(
+        if status.state == prehend_protocol::public::ExperimentState::Done {
+            0
+        } else {
+            1
+        },
+    )
+}
+
+pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32> {
+    let (session, keys) = open(net).await?;
+    let bytes = net::query(&session, &keys.results(id), None, Duration::from_secs(60)).await?;
+    let items: Vec<ItemView> = serde_json::from_slice(&bytes).context("undecodable results")?;
+    if json {
+        println!("{}", serde_json::to_string(&items)?);
+    } else {
+        println!(
+            "{:>8} {:<10} {:<8} {:>8} {:>8} {:<20} OUTCOME",
+            "ITEM", "PHASE", "STATE", "ATTEMPTS", "SEQ", "WORKER"
+        );
+        for v in &items {
+            let outcome = match (&v.outcome, &v.error) {
+                (Some(o), _) => serde_json::to_string(o)?,
+                (None, Some(e)) => format!("error: {e}"),
+                _ => String::new(),
+            };
+            println!(
+                "{:>8} {:<10} {:<8} {:>8} {:>8} {:<20} {}",
+                v.item,
+                v.phase,
+                v.state,
+                v.attempts,
+                v.seq.map(|s| s.to_string()).unwrap_or_default(),
+                v.worker.clone().unwrap_or_default(),
+                outcome
+            );
+        }
+    }
+    Ok(0)
+}
+
+pub async fn cancel(net: &NetArgs, id: &str) -> anyhow::Result<i32> {
+    let (session, keys) = open(net).await?;
+    let bytes = net::query(&session, &keys.cancel(id), None, TIMEOUT).await?;
+    let status: Status = serde_json::from_slice(&bytes)?;
+    eprintln!("{} is {}", status.id, status.state.as_str());
+    Ok(0)
+}

@@ -1,0 +1,450 @@
+//! Zenoh wiring: queryables, the liveliness watch, the group-commit task and the publishers.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use prehend_protocol::codec::{self, Encoding};
+use prehend_protocol::experiment::{self, ExperimentSpec};
+use prehend_protocol::public::{ModelSnapshot, Stats};
+use prehend_protocol::work::{LeaseRequest, Report, ReportAck};
+use prehend_protocol::{ErrorReply, Keys};
+use prehend_store::Store;
+use tokio::sync::{mpsc, oneshot};
+use zenoh::query::Query;
+use zenoh::sample::SampleKind;
+
+use crate::CoordinatorConfig;
+use crate::state::{Accepted, State, Triage};
+
+/// Upper bound on the results folded into one store transaction and one flush.
+const MAX_GROUP: usize = 32_768;
+
+struct Shared {
+    state: Mutex<State>,
+    keys: Keys,
+    commits: mpsc::UnboundedSender<PendingReport>,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+struct PendingReport {
+    accepted: Vec<Accepted>,
+    /// How many results this report put into the group (they are moved out, in order).
+    count: usize,
+    triage: Triage,
+    ack: oneshot::Sender<Result<ReportAck, ErrorReply>>,
+}
+
+/// Runs the coordinator on `session` until `shutdown` resolves.
+pub async fn run(
+    config: CoordinatorConfig,
+    session: zenoh::Session,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let store = {
+        let path = config.store.clone();
+        tokio::task::spawn_blocking(move || Store::open(&path)).await??
+    };
+    let store = Arc::new(store);
+    let state = {
+        let store = store.clone();
+        let timeout = config.lease_timeout;
+        tokio::task::spawn_blocking(move || State::recover(store, timeout)).await??
+    };
+    let keys = Keys::new(&config.prefix);
+    let (tx, rx) = mpsc::unbounded_channel();
+    let shared = Arc::new(Shared {
+        state: Mutex::new(state),
+        keys: keys.clone(),
+        commits: tx,
+    });
+
+    let experiments_q = session
+        .declare_queryable(format!("{}/experiments/**", keys.prefix()))
+        .await
+        .map_err(zerr)?;
+    let lease_q = session
+        .declare_queryable(keys.lease())
+        .await
+        .map_err(zerr)?;
+    let report_q = session
+        .declare_queryable(keys.report())
+        .await
+        .map_err(zerr)?;
+    let models_q = session
+        .declare_queryable(format!("{}/models/**", keys.prefix()))
+        .await
+        .map_err(zerr)?;
+    let policies_q = session
+        .declare_queryable(format!("{}/policies/**", keys.prefix()))
+        .await
+        .map_err(zerr)?;
+    let workers_sub = session
+        .liveliness()
+        .declare_subscriber(keys.workers_any())
+        .history(true)
+        .await
+        .map_err(zerr)?;
+    tracing::info!(store = %config.store.display(), prefix = keys.prefix(), "coordinator ready");
+
+    let tasks = vec![
+        tokio::spawn(serve(experiments_q, shared.clone(), handle_experiments)),
+        tokio::spawn(serve(lease_q, shared.clone(), handle_lease)),
+        tokio::spawn(serve(models_q, shared.clone(), handle_models)),
+        tokio::spawn(serve(policies_q, shared.clone(), handle_policies)),
+        tokio::spawn(serve_reports(report_q, shared.clone())),
+        tokio::spawn(commit_loop(rx, shared.clone())),
+        tokio::spawn(watch_workers(workers_sub, shared.clone())),
+        tokio::spawn(publish_loop(session.clone(), shared.clone())),
+    ];
+    shutdown.await;
+    for t in &tasks {
+        t.abort();
+    }
+    store.flush().await.context("final flush")?;
+    tracing::info!("coordinator stopped");
+    Ok(())
+}
+
+fn zerr(e: zenoh::Error) -> anyhow::Error {
+    anyhow::anyhow!("zenoh: {e}")
+}
+
+type Handler = fn(&Shared, &Query) -> Result<(String, Vec<u8>), ErrorReply>;
+
+async fn serve(
+    q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
+    shared: Arc<Shared>,
+    handler: Handler,
+) {
+    while let Ok(query) = q.recv_async().await {
+        let result = handler(&shared, &query);
+        reply(&query, result).await;
+    }
+}
+
+async fn reply(query: &Query, result: Result<(String, Vec<u8>), ErrorReply>) {
+    let sent = match result {
+        Ok((key, bytes)) => query.reply(key, bytes).await,
+        Err(e) => {
+            tracing::debug!(key = %query.key_expr(), "error reply: {}", e.message);
+            query.reply_err(e.to_json()).await
+        }
+    };
+    if let Err(e) = sent {
+        tracing::warn!("cannot send a reply: {e}");
+    }
+}
+
+fn payload(query: &Query) -> Vec<u8> {
+    query
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default()
+}
+
+fn encoding(query: &Query) -> Result<Encoding, ErrorReply> {
+    Encoding::from_parameters(query.parameters().as_str()).map_err(|e| ErrorReply::from(&e))
+}
+
+fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
+    // Replies go on the query's own key: a reply must intersect what was asked for.
+    let key = query.key_expr().as_str().to_string();
+    let enc = encoding(query)?;
+    let segments = shared
+        .keys
+        .segments_after(&key, "experiments")
+        .unwrap_or_default();
+    let body = payload(query);
+    let reply = match segments.as_slice() {
+        [] if body.is_empty() => enc.encode(&shared.lock().list()),
+        [] => {
+            let spec = parse_submission(&body)?;
+            enc.encode(&shared.lock().submit(spec)?)
+        }
+        [id] if id.contains('*') => enc.encode(&shared.lock().list()),
+        [id] => enc.encode(&shared.lock().status(id)?),
+        [id, "results"] => enc.encode(&shared.lock().results(id)?),
+        [id, "cancel"] => enc.encode(&shared.lock().cancel(id)?),
+        _ => {
+            return Err(ErrorReply::not_found(format!(
+                "no such key: {key} (see docs/protocol.md)"
+            )));
+        }
+    };
+    Ok((key, reply))
+}
+
+/// A submission is an experiment spec in JSON, or `{"builtin": "<name>"}`, or TOML text.
+fn parse_submission(body: &[u8]) -> Result<ExperimentSpec, ErrorReply> {
+    let text = std::str::from_utf8(body)
+        .map_err(|_| ErrorReply::bad_request("submission is not UTF-8 text"))?;
+    let trimmed = text.trim_start();
+    if trimmed.starts_with('{') {
+        if let Ok(serde_json::Value::Object(obj)) = serde_json::from_str::<serde_json::Value>(text)
+        {
+            if let Some(name) = obj.get("builtin") {
+                let name = name.as_str().unwrap_or_default();
+                return experiment::builtin(name).ok_or_else(|| {
+                    ErrorReply::not_found(format!(
+                        "no built-in experiment '{name}'; built-ins: {}",
+                        experiment::BUILTINS.join(", ")
+                    ))
+                });
+            }
+        }
+        ExperimentSpec::from_json(body).map_err(|e| ErrorReply::from(&e))
+    } else {
+        ExperimentSpec::from_toml(text).map_err(|e| ErrorReply::from(&e))
+    }
+}
+
+fn handle_lease(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
+    let req: LeaseRequest =
+        codec::from_postcard(&payload(query)).map_err(|e| ErrorReply::from(&e))?;
+    if req.max == 0 || req.max > 65_536 {
+        return Err(ErrorReply::bad_request(format!(
+            "lease max = {} is out of range (1..=65536)",
+            req.max
+        )));
+    }
+    let reply = shared.lock().lease(&req.worker, req.max, Instant::now());
+    Ok((shared.keys.lease(), codec::to_postcard(&reply)))
+}
+
+async fn serve_reports(
+    q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
+    shared: Arc<Shared>,
+) {
+    while let Ok(query) = q.recv_async().await {
+        let report: Report = match codec::from_postcard(&payload(&query)) {
+            Ok(r) => r,
+            Err(e) => {
+                reply(&query, Err(ErrorReply::from(&e))).await;
+                continue;
+            }
+        };
+        let (accepted, triage) = shared
+            .lock()
+            .triage(&report.worker, report.lease, report.results);
+        let (ack_tx, ack_rx) = oneshot::channel();
+        if shared
+            .commits
+            .send(PendingReport {
+                count: accepted.len(),
+                accepted,
+                triage,
+                ack: ack_tx,
+            })
+            .is_err()
+        {
+            reply(
+                &query,
+                Err(ErrorReply::new(
+                    "unavailable",
+                    "coordinator is shutting down",
+                )),
+            )
+            .await;
+            continue;
+        }
+        let key = shared.keys.report();
+        // Each report waits for its group's flush on its own task, so reports keep flowing.
+        tokio::spawn(async move {
+            let result = match ack_rx.await {
+                Ok(Ok(ack)) => Ok((key, codec::to_postcard(&ack))),
+                Ok(Err(e)) => Err(e),
+                Err(_) => Err(ErrorReply::new("unavailable", "commit was interrupted")),
+            };
+            reply(&query, result).await;
+        });
+    }
+}
+
+/// Group commit: every report waiting when a commit starts goes into one transaction and one
+/// flush; acks go out only after the flush.
+async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc<Shared>) {
+    let store = shared.lock().store.clone();
+    while let Some(first) = rx.recv().await {
+        let mut pending = vec![first];
+        let mut size = pending[0].accepted.len();
+        while size < MAX_GROUP {
+            match rx.try_recv() {
+                Ok(p) => {
+                    size += p.accepted.len();
+                    pending.push(p);
+                }
+                Err(_) => break,
+            }
+        }
+        let group: Vec<Accepted> = pending
+            .iter_mut()
+            .flat_map(|p| std::mem::take(&mut p.accepted))
+            .collect();
+        let requests: Vec<_> = group.iter().map(|a| a.request.clone()).collect();
+        let commit = {
+            let store = store.clone();
+            tokio::task::spawn_blocking(move || store.commit(&requests)).await
+        };
+        let outcomes = match commit {
+            Ok(Ok(o)) => o,
+            Ok(Err(e)) => fatal(&format!("commit failed: {e}")),
+            Err(e) => fatal(&format!("commit task failed: {e}")),
+        };
+        if let Err(e) = store.flush().await {
+            fatal(&format!("flush failed: {e}"));
+        }
+        let fresh = shared.lock().apply(&group, &outcomes);
+        // Hand each report its own counts, in the order its results were grouped.
+        let mut offset = 0;
+        for p in pending {
+            let n = p.count;
+            let mut ack = ReportAck {
+                committed: 0,
+                duplicates: p.triage.duplicates,
+                released: p.triage.released,
+                rejected: p.triage.rejected,
+            };
+            for (k, is_fresh) in fresh[offset..offset + n].iter().enumerate() {
+                match outcomes[offset + k] {
+                    prehend_store::CommitOutcome::UnknownItem => ack.rejected += 1,
+                    _ if *is_fresh => ack.committed += 1,
+                    _ => ack.duplicates += 1,
+                }
+            }
+            offset += n;
+            let _ = p.ack.send(Ok(ack));
+        }
+    }
+}
+
+/// The store is the source of truth: if it cannot commit or flush, acknowledging anything
+/// would be a lie. Exit, and let a restart recover from what is on disk.
+fn fatal(message: &str) -> ! {
+    tracing::error!(
+        "{message}; stopping the coordinator so that nothing unflushed is acknowledged"
+    );
+    eprintln!("prehend coordinator: {message}");
+    std::process::exit(70)
+}
+
+async fn watch_workers(
+    sub: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    shared: Arc<Shared>,
+) {
+    while let Ok(sample) = sub.recv_async().await {
+        let key = sample.key_expr().as_str().to_string();
+        let Some(name) = shared.keys.worker_of(&key).map(str::to_string) else {
+            continue;
+        };
+        let mut state = shared.lock();
+        match sample.kind() {
+            SampleKind::Put => {
+                tracing::info!(worker = %name, "worker joined");
+                state.workers.insert(name);
+            }
+            SampleKind::Delete => {
+                let n = state.worker_lost(&name);
+                tracing::info!(worker = %name, reclaimed = n, "worker left");
+            }
+        }
+    }
+}
+
+/// Progress events (on change, at most every 100 ms), lease deadlines, and stats (every second).
+async fn publish_loop(session: zenoh::Session, shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    let mut last_stats = Instant::now();
+    let mut last_total = shared.lock().committed_total;
+    loop {
+        tick.tick().await;
+        let (events, stats) = {
+            let mut state = shared.lock();
+            state.reclaim_expired(Instant::now());
+            let events = state.take_progress();
+            let stats = (last_stats.elapsed() >= Duration::from_secs(1)).then(|| {
+                let dt = last_stats.elapsed().as_secs_f64();
+                let s = Stats {
+                    trials_per_s: (state.committed_total - last_total) as f64 / dt,
+                    committed_total: state.committed_total,
+                    queued: state.queued(),
+                    leased: state.leased(),
+                    workers: state.workers.iter().cloned().collect(),
+                };
+                last_total = state.committed_total;
+                last_stats = Instant::now();
+                s
+            });
+            (events, stats)
+        };
+        for ev in events {
+            let _ = session
+                .put(shared.keys.progress(&ev.id), codec::to_json(&ev))
+                .await;
+        }
+        if let Some(s) = stats {
+            let _ = session.put(shared.keys.stats(), codec::to_json(&s)).await;
+        }
+    }
+}
+
+fn handle_models(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
+    let key = query.key_expr().as_str().to_string();
+    let enc = encoding(query)?;
+    let state = shared.lock();
+    match shared
+        .keys
+        .segments_after(&key, "models")
+        .unwrap_or_default()
+        .as_slice()
+    {
+        [id] => {
+            let names = state.experiment(id)?.model_names();
+            Ok((key, enc.encode(&names)))
+        }
+        [id, model] => {
+            let exp = state.experiment(id)?;
+            let (version, body) = exp.model(model).ok_or_else(|| {
+                ErrorReply::not_found(format!(
+                    "experiment '{id}' has no model '{model}'; it has: [{}]",
+                    exp.model_names().join(", ")
+                ))
+            })?;
+            let snap = ModelSnapshot {
+                experiment: id.to_string(),
+                model: model.to_string(),
+                version,
+                log_position: state.log_position(id),
+                body,
+            };
+            Ok((key, enc.encode(&snap)))
+        }
+        _ => Err(ErrorReply::not_found(format!(
+            "no such key: {key}; use <prefix>/models/<id>/<model>"
+        ))),
+    }
+}
+
+fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
+    let key = query.key_expr().as_str().to_string();
+    let state = shared.lock();
+    match shared
+        .keys
+        .segments_after(&key, "policies")
+        .unwrap_or_default()
+        .as_slice()
+    {
+        [id, policy] => {
+            let answer = state.experiment(id)?.policy(policy, &payload(query))?;
+            Ok((key, answer))
+        }
+        _ => Err(ErrorReply::not_found(format!(
+            "no such key: {key}; use <prefix>/policies/<id>/<policy>"
+        ))),
+    }
+}

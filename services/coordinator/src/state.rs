@@ -1,0 +1,672 @@
+//! The coordinator's in-memory state: experiments, their items, the work queue and the leases.
+//! No networking here; `server` drives it. Every change that must survive a crash goes to the
+//! store before it is acknowledged.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use prehend_protocol::ErrorReply;
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::public::{CurvePoint, ExperimentState, ItemView, ProgressEvent, Status};
+use prehend_protocol::trial::TrialSpec;
+use prehend_protocol::work::{ItemResult, ItemStatus, LeaseReply, WorkItem};
+use prehend_store::{
+    CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, Store, StoreError,
+};
+
+use crate::experiments::{self, Committed, Experiment, Plan, Planned};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SlotState {
+    Queued,
+    Leased(u64),
+    Done,
+    Failed,
+}
+
+struct Slot {
+    phase: u32,
+    spec: TrialSpec,
+    state: SlotState,
+    attempts: u32,
+}
+
+pub struct ExpRuntime {
+    pub rec: ExperimentRecord,
+    exp: Box<dyn Experiment>,
+    slots: Vec<Slot>,
+    queue: VecDeque<u64>,
+    pub done: u64,
+    pub failed: u64,
+    /// Next trial-log position (= outcomes committed so far).
+    pub log_position: u64,
+    started: Option<Instant>,
+    points: Vec<CurvePoint>,
+    /// Something a dashboard would plot changed since the last progress event.
+    pub dirty: bool,
+}
+
+struct Lease {
+    worker: String,
+    deadline: Instant,
+    items: BTreeSet<(String, u64)>,
+}
+
+pub struct State {
+    pub store: Arc<Store>,
+    exps: BTreeMap<String, ExpRuntime>,
+    /// Submission order; leases serve experiments round-robin in this order.
+    order: Vec<String>,
+    cursor: usize,
+    leases: HashMap<u64, Lease>,
+    next_lease: u64,
+    pub workers: BTreeSet<String>,
+    pub lease_timeout: Duration,
+    pub committed_total: u64,
+}
+
+/// One result accepted for commit, with where its ack goes.
+pub struct Accepted {
+    pub lease: u64,
+    pub request: CommitRequest,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Triage {
+    pub released: u32,
+    pub rejected: u32,
+    pub duplicates: u32,
+}
+
+fn now_unix() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}
+
+impl State {
+    /// Loads every experiment from the store and replays its trial log.
+    pub fn recover(store: Arc<Store>, lease_timeout: Duration) -> Result<Self, StoreError> {
+        let mut state = Self {
+            store: store.clone(),
+            exps: BTreeMap::new(),
+            order: Vec::new(),
+            cursor: 0,
+            leases: HashMap::new(),
+            next_lease: 1,
+            workers: BTreeSet::new(),
+            lease_timeout,
+            committed_total: 0,
+        };
+        let mut records = store.experiments()?;
+        records.sort_by_key(|r| (r.created_unix, r.id.clone()));
+        for rec in records {
+            let mut exp = match experiments::create(&rec.spec) {
+                Ok(e) => e,
+                Err(e) => {
+                    tracing::error!(id = %rec.id, "cannot rebuild experiment: {e}");
+                    continue;
+                }
+            };
+            let mut slots = Vec::new();
+            for entry in store.items(&rec.id) {
+                let (item, ir) = entry?;
+                debug_assert_eq!(item, slots.len() as u64);
+                exp.restore(
+                    item,
+                    &Planned {
+                        phase: ir.phase,
+                        spec: ir.spec.clone(),
+                    },
+                );
+                let state = match ir.state {
+                    ItemState::Pending => SlotState::Queued,
+                    ItemState::Done { .. } => SlotState::Done,
+                    ItemState::Failed { .. } => SlotState::Failed,
+                };
+                slots.push(Slot {
+                    phase: ir.phase,
+                    spec: ir.spec,
+                    state,
+                    attempts: ir.attempts,
+                });
+            }
+            let mut rt = ExpRuntime {
+                queue: VecDeque::new(),
+                done: 0,
+                failed: 0,
+                log_position: 0,
+                started: None,
+                points: Vec::new(),
+                dirty: true,
+                exp,
+                slots,
+                rec,
+            };
+            for entry in store.log(&rt.rec.id, 0) {
+                let (seq, logged) = entry?;
+                let Some(slot) = rt.slots.get(logged.item as usize) else {
+                    return Err(StoreError::Corrupt {
+                        tree: "outcomes",
+                        message: format!("unknown item {}", logged.item),
+                    });
+                };
+                rt.exp.absorb(&Committed {
+                    item: logged.item,
+                    seq,
+                    phase: slot.phase,
+                    spec: &slot.spec,
+                    result: &logged.result,
+                });
+                rt.done += 1;
+                rt.failed += u64::from(logged.result.is_err());
+                rt.log_position = seq + 1;
+            }
+            if !rt.rec.state.is_final() {
+                rt.queue = rt
+                    .slots
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| s.state == SlotState::Queued)
+                    .map(|(i, _)| i as u64)
+                    .collect();
+                if rt.rec.state == ExperimentState::Running {
+                    rt.started = Some(Instant::now());
+                }
+            }
+            state.committed_total += rt.done;
+            tracing::info!(id = %rt.rec.id, done = rt.done, queued = rt.queue.len(), "recovered experiment");
+            state.order.push(rt.rec.id.clone());
+            state.exps.insert(rt.rec.id.clone(), rt);
+        }
+        state.advance();
+        Ok(state)
+    }
+
+    pub fn submit(&mut self, spec: ExperimentSpec) -> Result<Status, ErrorReply> {
+        spec.validate()
+            .map_err(|e| ErrorReply::bad_request(e.to_string()))?;
+        let exp = experiments::create(&spec).map_err(ErrorReply::bad_request)?;
+        let n = self.store.next_experiment_number().map_err(internal)?;
+        let id = format!("{}-{n}", spec.name);
+        let rec = ExperimentRecord {
+            id: id.clone(),
+            spec,
+            state: ExperimentState::Queued,
+            phase: 0,
+            created_unix: now_unix(),
+            elapsed_before_s: 0.0,
+            error: None,
+        };
+        self.store.put_experiment(&rec).map_err(internal)?;
+        let rt = ExpRuntime {
+            rec,
+            exp,
+            slots: Vec::new(),
+            queue: VecDeque::new(),
+            done: 0,
+            failed: 0,
+            log_position: 0,
+            started: None,
+            points: Vec::new(),
+            dirty: true,
+        };
+        self.order.push(id.clone());
+        self.exps.insert(id.clone(), rt);
+        self.advance_one(&id);
+        // The experiment and its first items must be on disk before we say it exists.
+        self.store.flush_blocking().map_err(internal)?;
+        tracing::info!(%id, "experiment submitted");
+        self.status(&id)
+    }
+
+    /// Plans new items for every experiment that has none queued, and finishes those that are done.
+    pub fn advance(&mut self) {
+        let ids: Vec<String> = self.order.clone();
+        for id in ids {
+            self.advance_one(&id);
+        }
+    }
+
+    fn advance_one(&mut self, id: &str) {
+        let Some(rt) = self.exps.get_mut(id) else {
+            return;
+        };
+        if rt.rec.state.is_final() || !rt.queue.is_empty() {
+            return;
+        }
+        let next_item = rt.slots.len() as u64;
+        let outstanding = next_item - rt.done;
+        match rt.exp.plan(next_item, outstanding) {
+            Ok(Plan::Items(items)) if !items.is_empty() => {
+                let records: Vec<(u64, ItemRecord)> = items
+                    .iter()
+                    .enumerate()
+                    .map(|(k, p)| {
+                        let rec = ItemRecord {
+                            phase: p.phase,
+                            spec: p.spec.clone(),
+                            state: ItemState::Pending,
+                            attempts: 0,
+                        };
+                        (next_item + k as u64, rec)
+                    })
+                    .collect();
+                if let Err(e) = self.store.put_items(id, &records) {
+                    tracing::error!(%id, "cannot store planned items: {e}");
+                    return;
+                }
+                for (item, rec) in records {
+                    rt.queue.push_back(item);
+                    rt.slots.push(Slot {
+                        phase: rec.phase,
+                        spec: rec.spec,
+                        state: SlotState::Queued,
+                        attempts: 0,
+                    });
+                }
+                let phase = rt.exp.phase();
+                if phase != rt.rec.phase {
+                    rt.rec.phase = phase;
+                    let _ = self.store.put_experiment(&rt.rec);
+                }
+                rt.dirty = true;
+            }
+            Ok(Plan::Items(_)) | Ok(Plan::Wait) => {}
+            Ok(Plan::Done) => self.finish(id, ExperimentState::Done, None),
+            Err(e) => self.finish(id, ExperimentState::Failed, Some(e)),
+        }
+    }
+
+    fn finish(&mut self, id: &str, state: ExperimentState, error: Option<String>) {
+        let Some(rt) = self.exps.get_mut(id) else {
+            return;
+        };
+        rt.rec.elapsed_before_s = elapsed(rt);
+        rt.started = None;
+        rt.rec.state = state;
+        rt.rec.error = error;
+        rt.queue.clear();
+        rt.dirty = true;
+        if let Err(e) = self
+            .store
+            .put_experiment(&rt.rec)
+            .and_then(|_| self.store.flush_blocking())
+        {
+            tracing::error!(%id, "cannot store the experiment's final state: {e}");
+        }
+        tracing::info!(%id, state = state.as_str(), done = rt.done, failed = rt.failed, "experiment finished");
+    }
+
+    pub fn cancel(&mut self, id: &str) -> Result<Status, ErrorReply> {
+        let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
+        if !rt.rec.state.is_final() {
+            self.finish(id, ExperimentState::Cancelled, None);
+        }
+        self.status(id)
+    }
+
+    /// Hands out up to `max` queued items, round-robin over running experiments.
+    pub fn lease(&mut self, worker: &str, max: u32, now: Instant) -> LeaseReply {
+        let lease = self.next_lease;
+        let mut items = Vec::new();
+        let mut keys = BTreeSet::new();
+        let n = self.order.len();
+        let mut idle_rounds = 0;
+        while items.len() < max as usize && n > 0 && idle_rounds < n {
+            self.cursor = (self.cursor + 1) % n;
+            let id = &self.order[self.cursor];
+            let Some(rt) = self.exps.get_mut(id) else {
+                idle_rounds += 1;
+                continue;
+            };
+            let before = items.len();
+            // Take a contiguous share from one experiment: cheaper to report and fair enough.
+            let share = (max as usize - items.len()).max(1);
+            while items.len() - before < share {
+                let Some(item) = rt.queue.pop_front() else {
+                    break;
+                };
+                let slot = &mut rt.slots[item as usize];
+                if slot.state != SlotState::Queued {
+                    continue; // committed by a late report while it waited in the queue
+                }
+                slot.state = SlotState::Leased(lease);
+                slot.attempts += 1;
+                items.push(WorkItem {
+                    exp: id.clone(),
+                    item,
+                    attempt: slot.attempts,
+                    spec: slot.spec.clone(),
+                });
+                keys.insert((id.clone(), item));
+            }
+            if items.len() > before {
+                if rt.rec.state == ExperimentState::Queued {
+                    rt.rec.state = ExperimentState::Running;
+                    let _ = self.store.put_experiment(&rt.rec);
+                    rt.dirty = true;
+                }
+                if rt.started.is_none() {
+                    rt.started = Some(now);
+                }
+                idle_rounds = 0;
+            } else {
+                idle_rounds += 1;
+            }
+        }
+        if items.is_empty() {
+            return LeaseReply {
+                lease: 0,
+                deadline_ms: 0,
+                items,
+            };
+        }
+        self.next_lease += 1;
+        let attempts: Vec<(&str, u64, u32)> = items
+            .iter()
+            .map(|w| (w.exp.as_str(), w.item, w.attempt))
+            .collect();
+        if let Err(e) = self.store.record_attempts(&attempts) {
+            tracing::warn!("cannot record attempts: {e}");
+        }
+        self.leases.insert(
+            lease,
+            Lease {
+                worker: worker.to_string(),
+                deadline: now + self.lease_timeout,
+                items: keys,
+            },
+        );
+        LeaseReply {
+            lease,
+            deadline_ms: self.lease_timeout.as_millis() as u64,
+            items,
+        }
+    }
+
+    /// Sorts a report's results: releases go back to the queue at once, unknown or already
+    /// committed items are answered without touching the store, the rest are returned for commit.
+    pub fn triage(
+        &mut self,
+        worker: &str,
+        lease: u64,
+        results: Vec<ItemResult>,
+    ) -> (Vec<Accepted>, Triage) {
+        let mut accepted = Vec::new();
+        let mut t = Triage::default();
+        for r in results {
+            let Some(rt) = self.exps.get_mut(&r.exp) else {
+                t.rejected += 1;
+                continue;
+            };
+            let Some(slot) = rt.slots.get_mut(r.item as usize) else {
+                t.rejected += 1;
+                continue;
+            };
+            match (&r.result, slot.state) {
+                (_, SlotState::Done | SlotState::Failed) => t.duplicates += 1,
+                (ItemStatus::Released, SlotState::Leased(l)) if l == lease => {
+                    slot.state = SlotState::Queued;
+                    slot.attempts = slot.attempts.saturating_sub(1);
+                    rt.queue.push_front(r.item);
+                    if let Some(le) = self.leases.get_mut(&lease) {
+                        le.items.remove(&(r.exp.clone(), r.item));
+                    }
+                    t.released += 1;
+                }
+                (ItemStatus::Released, _) => t.released += 1,
+                _ if rt.rec.state.is_final() => t.rejected += 1,
+                (ItemStatus::Done(o), _) => accepted.push(Accepted {
+                    lease,
+                    request: CommitRequest {
+                        exp: r.exp,
+                        item: r.item,
+                        attempt: r.attempt,
+                        worker: worker.into(),
+                        result: Ok(o.clone()),
+                    },
+                }),
+                (ItemStatus::Failed(msg), _) => accepted.push(Accepted {
+                    lease,
+                    request: CommitRequest {
+                        exp: r.exp,
+                        item: r.item,
+                        attempt: r.attempt,
+                        worker: worker.into(),
+                        result: Err(msg.clone()),
+                    },
+                }),
+            }
+        }
+        (accepted, t)
+    }
+
+    /// Applies a durably committed group to memory: experiments absorb in commit order.
+    pub fn apply(&mut self, group: &[Accepted], outcomes: &[CommitOutcome]) -> Vec<bool> {
+        let mut fresh = Vec::with_capacity(group.len());
+        for (acc, outcome) in group.iter().zip(outcomes) {
+            let req = &acc.request;
+            let CommitOutcome::Committed { seq } = *outcome else {
+                fresh.push(false);
+                continue;
+            };
+            fresh.push(true);
+            if let Some(lease) = self.leases.get_mut(&acc.lease) {
+                lease.items.remove(&(req.exp.clone(), req.item));
+                if lease.items.is_empty() {
+                    self.leases.remove(&acc.lease);
+                }
+            }
+            let Some(rt) = self.exps.get_mut(&req.exp) else {
+                continue;
+            };
+            let slot = &mut rt.slots[req.item as usize];
+            slot.state = if req.result.is_ok() {
+                SlotState::Done
+            } else {
+                SlotState::Failed
+            };
+            slot.attempts = slot.attempts.max(req.attempt);
+            let points = rt.exp.absorb(&Committed {
+                item: req.item,
+                seq,
+                phase: slot.phase,
+                spec: &slot.spec,
+                result: &req.result,
+            });
+            rt.points.extend(points);
+            rt.done += 1;
+            rt.failed += u64::from(req.result.is_err());
+            rt.log_position = seq + 1;
+            rt.dirty = true;
+            self.committed_total += 1;
+        }
+        self.advance();
+        fresh
+    }
+
+    /// Returns the items of expired leases to the front of their queues.
+    pub fn reclaim_expired(&mut self, now: Instant) -> usize {
+        let expired: Vec<u64> = self
+            .leases
+            .iter()
+            .filter(|(_, l)| l.deadline <= now)
+            .map(|(id, _)| *id)
+            .collect();
+        expired
+            .into_iter()
+            .map(|id| self.reclaim(id, "deadline passed"))
+            .sum()
+    }
+
+    /// A worker's liveliness token went away: everything it held goes back to the queue.
+    pub fn worker_lost(&mut self, worker: &str) -> usize {
+        self.workers.remove(worker);
+        let held: Vec<u64> = self
+            .leases
+            .iter()
+            .filter(|(_, l)| l.worker == worker)
+            .map(|(id, _)| *id)
+            .collect();
+        held.into_iter()
+            .map(|id| self.reclaim(id, "worker lost"))
+            .sum()
+    }
+
+    fn reclaim(&mut self, lease: u64, why: &str) -> usize {
+        let Some(l) = self.leases.remove(&lease) else {
+            return 0;
+        };
+        let mut n = 0;
+        for (exp, item) in l.items.iter().rev() {
+            let Some(rt) = self.exps.get_mut(exp) else {
+                continue;
+            };
+            let slot = &mut rt.slots[*item as usize];
+            if slot.state == SlotState::Leased(lease) {
+                slot.state = SlotState::Queued;
+                if !rt.rec.state.is_final() {
+                    rt.queue.push_front(*item);
+                }
+                n += 1;
+            }
+        }
+        if n > 0 {
+            tracing::info!(lease, worker = %l.worker, items = n, "reclaimed lease: {why}");
+        }
+        n
+    }
+
+    pub fn status(&self, id: &str) -> Result<Status, ErrorReply> {
+        let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
+        let phases = rt.exp.phases();
+        Ok(Status {
+            id: rt.rec.id.clone(),
+            name: rt.rec.spec.name.clone(),
+            kind: rt.rec.spec.kind.as_str().to_string(),
+            state: rt.rec.state,
+            phase: phases
+                .get(rt.exp.phase() as usize)
+                .cloned()
+                .unwrap_or_default(),
+            phases,
+            done: rt.done,
+            total: rt.exp.total().max(rt.slots.len() as u64),
+            failed: rt.failed,
+            workers: self.workers.len() as u32,
+            elapsed_s: elapsed(rt),
+            scores: rt.exp.scores(),
+            error: rt.rec.error.clone(),
+            spec: rt.rec.spec.clone(),
+        })
+    }
+
+    pub fn list(&self) -> Vec<Status> {
+        self.order
+            .iter()
+            .filter_map(|id| self.status(id).ok())
+            .collect()
+    }
+
+    /// Progress events for experiments that changed since the last call.
+    pub fn take_progress(&mut self) -> Vec<ProgressEvent> {
+        let mut events = Vec::new();
+        for id in &self.order {
+            let Some(rt) = self.exps.get_mut(id) else {
+                continue;
+            };
+            if !rt.dirty {
+                continue;
+            }
+            rt.dirty = false;
+            let phases = rt.exp.phases();
+            events.push(ProgressEvent {
+                id: id.clone(),
+                state: rt.rec.state,
+                phase: phases
+                    .get(rt.exp.phase() as usize)
+                    .cloned()
+                    .unwrap_or_default(),
+                done: rt.done,
+                total: rt.exp.total().max(rt.slots.len() as u64),
+                failed: rt.failed,
+                elapsed_s: elapsed(rt),
+                log_position: rt.log_position,
+                scores: rt.exp.scores(),
+                points: std::mem::take(&mut rt.points),
+            });
+        }
+        events
+    }
+
+    pub fn results(&self, id: &str) -> Result<Vec<ItemView>, ErrorReply> {
+        let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
+        let phases = rt.exp.phases();
+        let mut views: Vec<ItemView> = rt
+            .slots
+            .iter()
+            .enumerate()
+            .map(|(i, s)| ItemView {
+                item: i as u64,
+                phase: phases.get(s.phase as usize).cloned().unwrap_or_default(),
+                attempts: s.attempts,
+                state: match s.state {
+                    SlotState::Done => "done",
+                    SlotState::Failed => "failed",
+                    _ => "pending",
+                }
+                .into(),
+                seq: None,
+                worker: None,
+                outcome: None,
+                error: None,
+            })
+            .collect();
+        for entry in self.store.log(id, 0) {
+            let (seq, logged) = entry.map_err(internal)?;
+            if let Some(v) = views.get_mut(logged.item as usize) {
+                v.seq = Some(seq);
+                v.worker = Some(logged.worker);
+                match logged.result {
+                    Ok(o) => v.outcome = Some(o),
+                    Err(e) => v.error = Some(e),
+                }
+            }
+        }
+        Ok(views)
+    }
+
+    pub fn experiment(&self, id: &str) -> Result<&dyn Experiment, ErrorReply> {
+        self.exps
+            .get(id)
+            .map(|rt| rt.exp.as_ref())
+            .ok_or_else(|| unknown(id))
+    }
+
+    pub fn log_position(&self, id: &str) -> u64 {
+        self.exps.get(id).map_or(0, |rt| rt.log_position)
+    }
+
+    pub fn queued(&self) -> u64 {
+        self.exps.values().map(|rt| rt.queue.len() as u64).sum()
+    }
+
+    pub fn leased(&self) -> u64 {
+        self.leases.values().map(|l| l.items.len() as u64).sum()
+    }
+}
+
+fn elapsed(rt: &ExpRuntime) -> f64 {
+    rt.rec.elapsed_before_s + rt.started.map_or(0.0, |s| s.elapsed().as_secs_f64())
+}
+
+fn unknown(id: &str) -> ErrorReply {
+    ErrorReply::not_found(format!("no experiment with id '{id}'"))
+}
+
+fn internal(e: StoreError) -> ErrorReply {
+    ErrorReply::new("internal", e.to_string())
+}
