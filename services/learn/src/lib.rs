@@ -5,7 +5,8 @@
 //!   virtual fingers, and the grasp-quality measures μ₀ and Ferrari–Canny.
 //! * [`dynamic_model`], [`membership`], [`qlearning`], [`supervisor`]: the haptic-category
 //!   learning loop of seed 000 (dynamic models of (ε, ε̇), Bayesian membership, sparse Q-learning
-//!   with Boltzmann exploration, and a DEDS-style supervisor restricting exploration).
+//!   with Boltzmann exploration, and a DEDS-style supervisor restricting exploration), and
+//!   [`policy`]: the policy snapshot workers run and the coordinator serves.
 //!
 //! Every parameter the papers leave open is documented at its definition and in
 //! `docs/learning.md`.
@@ -15,6 +16,7 @@ pub mod control;
 pub mod dynamic_model;
 pub mod error;
 pub mod membership;
+pub mod policy;
 pub mod qlearning;
 pub mod quality;
 pub mod supervisor;

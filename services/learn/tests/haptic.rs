@@ -480,3 +480,73 @@ fn library_and_patterns_serialise_with_postcard_and_json() {
     let js = serde_json::to_string(&s).unwrap();
     assert_eq!(serde_json::from_str::<HapticState>(&js).unwrap(), s);
 }
+
+#[test]
+fn recorder_and_policy_answers() {
+    use prehend_learn::policy::{EpisodeRecorder, HapticPolicy};
+    use prehend_learn::supervisor::Supervisor;
+    let (lib, params) = three_model_library();
+    let mut rec = EpisodeRecorder::new();
+    let s0 = HapticState::start();
+    let s1 = HapticState {
+        controller: Some(ContactSubset::T1),
+        pattern: Pattern(vec![0]),
+    };
+    rec.decide(s0.clone(), ActionMask(0b1111), Action::T1);
+    rec.decide(s1.clone(), ActionMask::ALL, Action::Terminate);
+    assert_eq!(rec.decisions(), 2);
+    let ts = rec.finish(0.8);
+    assert_eq!(ts.len(), 2);
+    assert_eq!(
+        (ts[0].reward, ts[0].next.clone(), ts[0].next_allowed),
+        (0.0, Some(s1.clone()), ActionMask::ALL)
+    );
+    assert_eq!((ts[1].reward, ts[1].next.clone()), (0.8, None));
+    let mut table = QTable::new(QConfig::default()).unwrap();
+    table.absorb_episode(&ts).unwrap();
+    let policy = HapticPolicy {
+        library: lib,
+        table,
+        supervisor: Supervisor::seed000(),
+    };
+    let ans = policy.answer(&s1, ActionMask::ALL).unwrap();
+    assert_eq!(ans.greedy, Action::Terminate);
+    assert!(!ans.unvisited);
+    let (k, e0, s) = params[0];
+    let h = linear_run(k, e0, s, 0.6, 1.6, 5, 77);
+    assert_eq!(
+        policy
+            .answer_history(ContactSubset::T1, &h, ActionMask::ALL)
+            .unwrap()
+            .state,
+        s1
+    );
+    // Malformed and unknown states are clear errors.
+    let unknown = HapticState {
+        controller: Some(ContactSubset::T1),
+        pattern: Pattern(vec![99]),
+    };
+    assert!(policy.answer(&unknown, ActionMask::ALL).is_err());
+    let unsorted = HapticState {
+        controller: Some(ContactSubset::T1),
+        pattern: Pattern(vec![2, 0]),
+    };
+    assert!(policy.answer(&unsorted, ActionMask::ALL).is_err());
+    let wrong_set = HapticState {
+        controller: Some(ContactSubset::T2),
+        pattern: Pattern(vec![0]),
+    };
+    assert!(policy.answer(&wrong_set, ActionMask::ALL).is_err());
+    let start_with_ids = HapticState {
+        controller: None,
+        pattern: Pattern(vec![0]),
+    };
+    assert!(policy.answer(&start_with_ids, ActionMask::ALL).is_err());
+    assert!(policy.answer(&s1, ActionMask::NONE).is_err());
+    let nan = vec![Vector2::new(f64::NAN, 0.0)];
+    assert!(
+        policy
+            .answer_history(ContactSubset::T1, &nan, ActionMask::ALL)
+            .is_err()
+    );
+}
