@@ -60,20 +60,21 @@ pub fn score(mu0: f64) -> f64 {
     1.0 - mu0.clamp(0.0, 2.0)
 }
 
-fn check_contacts(contacts: &[Contact], center: &Vector3<f64>) -> Result<(), LearnError> {
+/// Validate and normalise: non-finite input is an error, normals are rescaled to unit length
+/// (sensor normals converted from f32 are off by ~1e-7; the quality measures are defined for unit
+/// normals), and a (near) zero normal is an error.
+fn check_contacts(contacts: &[Contact], center: &Vector3<f64>) -> Result<Vec<Contact>, LearnError> {
     if contacts.iter().any(|c| !c.is_finite()) || center.iter().any(|x| !x.is_finite()) {
         return Err(LearnError::NonFinite("contacts/center"));
     }
-    for c in contacts {
-        let l = c.normal.norm();
-        if (l - 1.0).abs() > 1e-6 {
-            return Err(LearnError::DegenerateNormal(l));
-        }
-    }
-    Ok(())
+    contacts
+        .iter()
+        .map(|c| Contact::new(c.position, c.normal))
+        .collect()
 }
 
-/// μ₀ (see the module docs). Never panics: non-finite input or non-unit normals give NaN, a
+/// μ₀ (see the module docs). Normals need not be exactly unit: they are normalised. Never
+/// panics: non-finite input or a zero normal gives NaN, a
 /// solver failure gives NaN; fewer than two contacts give `f64::INFINITY` (one contact can not
 /// be in equilibrium). Use [`try_mu0`] for typed errors.
 pub fn mu0(contacts: &[Contact], center: &Vector3<f64>) -> f64 {
@@ -82,11 +83,11 @@ pub fn mu0(contacts: &[Contact], center: &Vector3<f64>) -> f64 {
 
 /// [`mu0`] with typed errors.
 pub fn try_mu0(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, LearnError> {
-    check_contacts(contacts, center)?;
+    let contacts = check_contacts(contacts, center)?;
     match contacts.len() {
         0 | 1 => Ok(f64::INFINITY),
         2 => Ok(mu0_two_contacts(&contacts[0], &contacts[1])),
-        _ => mu0_socp(contacts, center),
+        _ => mu0_socp(&contacts, center),
     }
 }
 
@@ -127,11 +128,11 @@ pub fn mu0_two_contacts(c1: &Contact, c2: &Contact) -> f64 {
 
 /// μ₀ by bisection with SOCP feasibility (see the module docs), for any number of contacts.
 pub fn mu0_socp(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, LearnError> {
-    check_contacts(contacts, center)?;
+    let contacts = check_contacts(contacts, center)?;
     if contacts.len() < 2 {
         return Ok(f64::INFINITY);
     }
-    let problem = Mu0Problem::new(contacts, center);
+    let problem = Mu0Problem::new(&contacts, center);
     if !problem.feasible(MU_MAX)? {
         return Ok(f64::INFINITY);
     }
@@ -157,7 +158,7 @@ pub fn min_residual(
     center: &Vector3<f64>,
     mu: f64,
 ) -> Result<f64, LearnError> {
-    check_contacts(contacts, center)?;
+    let contacts = check_contacts(contacts, center)?;
     if !mu.is_finite() || mu < 0.0 {
         return Err(LearnError::InvalidParameter {
             name: "mu",
@@ -167,7 +168,7 @@ pub fn min_residual(
     if contacts.is_empty() {
         return Err(LearnError::NotEnough("no contacts"));
     }
-    Mu0Problem::new(contacts, center).residual(mu)
+    Mu0Problem::new(&contacts, center).residual(mu)
 }
 
 struct Mu0Problem {
@@ -327,7 +328,7 @@ pub fn try_ferrari_canny(
     mu: f64,
     cone_edges: usize,
 ) -> Result<f64, LearnError> {
-    check_contacts(contacts, center)?;
+    let contacts = check_contacts(contacts, center)?;
     if !mu.is_finite() || mu < 0.0 {
         return Err(LearnError::InvalidParameter {
             name: "mu",
@@ -347,9 +348,9 @@ pub fn try_ferrari_canny(
             reason: "contacts × cone_edges exceeds FC_MAX_PRIMITIVES",
         });
     }
-    let lambda = length_scale(contacts, center);
+    let lambda = length_scale(&contacts, center);
     let mut w: Vec<Vector6<f64>> = Vec::with_capacity(contacts.len() * edges);
-    for c in contacts {
+    for c in &contacts {
         let r = (c.position - center) / lambda;
         let (t1, t2) = tangent_basis(&c.normal);
         for j in 0..edges {

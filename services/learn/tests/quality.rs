@@ -278,9 +278,14 @@ fn bad_input_gives_errors_not_panics() {
     bad[0].position.x = f64::NAN;
     assert!(mu0(&bad, &origin()).is_nan());
     assert!(try_mu0(&bad, &origin()).is_err());
+    // Normals are normalised, so a scaled normal gives the same μ₀; a zero one is an error.
     let mut unnorm = good;
     unnorm[1].normal *= 3.0;
-    assert!(try_mu0(&unnorm, &origin()).is_err());
+    assert_eq!(mu0(&unnorm, &origin()), mu0(&good, &origin()));
+    let mut zero = good;
+    zero[1].normal = Vector3::zeros();
+    assert!(try_mu0(&zero, &origin()).is_err());
+    assert!(ferrari_canny(&zero, &origin(), 0.5, 4).is_nan());
     assert!(ferrari_canny(&bad, &origin(), 0.5, 8).is_nan());
     assert!(try_ferrari_canny(&good, &origin(), f64::NAN, 8).is_err());
     assert!(try_ferrari_canny(&good, &origin(), 0.5, 2).is_err());
