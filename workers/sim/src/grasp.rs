@@ -22,16 +22,24 @@ use crate::object::Object;
 use crate::scene::{Scene, SensedContact};
 
 /// Largest contact displacement of one probe, m.
-pub const MAX_STEP: f64 = 0.01;
+pub const MAX_STEP: f64 = 0.006;
+/// Largest turn of a contact normal per probe that the local model is trusted for, rad.
+pub const TURN_PER_PROBE: f64 = 0.25;
 /// Initial and largest descent gain K (ε is unitless, positions in `length_scale` units).
-pub const GAIN0: f64 = 0.15;
-pub const GAIN_MAX: f64 = 0.6;
+pub const GAIN0: f64 = 0.5;
+pub const GAIN_MAX: f64 = 1.0;
+/// A probe that raises ε by more than this fraction (plus δ), or the second rise in a row, is
+/// undone: the fingers return to the contacts before the rise.
+pub const BACKOFF_RATIO: f64 = 1.0;
+/// The controller gives up descending (converged at its resolution) below this gain fraction.
+pub const MIN_GAIN_FRACTION: f64 = 1.0 / 16.0;
 /// Lift-off clearance of a re-contact, m.
 pub const CLEARANCE: f64 = 0.006;
 /// Preshape: fingertips start this far outside the object's footprint circle, m.
 pub const PRESHAPE_MARGIN: f64 = 0.015;
-/// Palm height above the object's top, m.
-pub const PALM_CLEARANCE: f64 = 0.05;
+/// The reach puts the palm centre this far above the object's centre, m (the fingers are 13 cm
+/// long; this depth leaves them room to curl in and to open out).
+pub const PALM_DEPTH: f64 = 0.105;
 /// Friction-cone edges for the Ferrari–Canny metric.
 /// Four edges keep the exact 6-D facet search near 0.1 ms; the pyramid is inscribed in the cone,
 /// so the metric is conservative.
@@ -90,7 +98,7 @@ pub fn run_full(spec: &GraspSpec) -> Result<GraspRun, TrialError> {
         Vector3::new(
             spec.wrist.dx,
             spec.wrist.dy,
-            object.height() + PALM_CLEARANCE + hand.desc.palm_half_extents[2],
+            0.5 * object.height() + PALM_DEPTH,
         ),
         Vector3::z() * spec.wrist.yaw,
     );
@@ -157,10 +165,22 @@ pub fn run_full(spec: &GraspSpec) -> Result<GraspRun, TrialError> {
             converged: false,
         });
         let mut gain = GAIN0;
+        // Consecutive probes that raised ε: one transient rise (crossing an edge) is allowed.
+        let mut rises = 0;
+        let mut saved = p.save();
         loop {
             if p.probes >= spec.max_probes {
                 timed_out = true;
                 break 'controllers;
+            }
+            if gain < GAIN0 * MIN_GAIN_FRACTION {
+                // Every step the local model proposes makes ε worse: a minimum at the
+                // controller's resolution.
+                converged = true;
+                if let Some(last) = p.trace.last_mut() {
+                    last.converged = true;
+                }
+                break;
             }
             let Some(moves) = p.plan(fingers, gain, spec.law) else {
                 // A stationary point of the potential: nothing left to move.
@@ -170,6 +190,9 @@ pub fn run_full(spec: &GraspSpec) -> Result<GraspRun, TrialError> {
                 }
                 break;
             };
+            if rises == 0 {
+                saved = p.save();
+            }
             p.probe(fingers, &moves)?;
             p.probes += 1;
             let new = p.epsilon(fingers);
@@ -182,6 +205,33 @@ pub fn run_full(spec: &GraspSpec) -> Result<GraspRun, TrialError> {
                 epsilon_dot: eps_dot,
                 converged,
             });
+            rises = if eps_dot > spec.convergence_delta {
+                rises + 1
+            } else {
+                0
+            };
+            if rises >= 2 || eps_dot > BACKOFF_RATIO * eps + spec.convergence_delta {
+                rises = 0;
+                // Back off: the local model over-reached. Return to the remembered contacts
+                // (itself a probe) and halve the gain.
+                gain *= 0.5;
+                if p.probes >= spec.max_probes {
+                    timed_out = true;
+                    break 'controllers;
+                }
+                p.restore(&saved)?;
+                p.probes += 1;
+                let back = p.epsilon(fingers);
+                p.trace.push(TracePoint {
+                    controller: ci as u8,
+                    probe: p.probes,
+                    epsilon: back,
+                    epsilon_dot: back - new,
+                    converged: false,
+                });
+                eps = back;
+                continue;
+            }
             gain = if eps_dot > 0.0 {
                 gain * 0.5
             } else {
@@ -283,6 +333,12 @@ struct Move {
     delta: Vector3<f64>,
 }
 
+struct Saved {
+    q: Vec<f64>,
+    contacts: Vec<Option<SensedContact>>,
+    previous: Vec<Option<SensedContact>>,
+}
+
 struct Prober {
     scene: Scene,
     contacts: Vec<Option<SensedContact>>,
@@ -333,6 +389,29 @@ impl Prober {
         wrench::epsilon(&c, &Vector3::zeros())
     }
 
+    fn save(&self) -> Saved {
+        Saved {
+            q: self.scene.q.clone(),
+            contacts: self.contacts.clone(),
+            previous: self.previous.clone(),
+        }
+    }
+
+    /// Returns the fingers to a saved configuration: the same joint angles touch the fixed
+    /// object at the same points, which the narrow phase confirms.
+    fn restore(&mut self, s: &Saved) -> Result<(), TrialError> {
+        self.scene.set_joints(&s.q)?;
+        for (f, c) in s.contacts.iter().enumerate() {
+            self.contacts[f] = if c.is_some() {
+                self.scene.sense_tip(f).or(*c)
+            } else {
+                None
+            };
+        }
+        self.previous = s.previous.clone();
+        Ok(())
+    }
+
     /// Lifts the fingers outside `fingers` back to the open preshape.
     fn retract_others(&mut self, fingers: &[usize]) -> Result<(), TrialError> {
         let open = self.scene.hand.open_joints();
@@ -368,14 +447,22 @@ impl Prober {
             }
             let az = self.scene.hand.desc.fingers[f].azimuth_deg.to_radians();
             let u = Vector3::new(az.cos(), az.sin(), 0.0);
-            let radius = self.footprint + r_tip + PRESHAPE_MARGIN;
-            let start_palm = u * radius + Vector3::z() * depth;
             let fi = self.scene.hand.fingers[f].clone();
             let qf = q[fi.offset..fi.offset + fi.joints.len()].to_vec();
-            if self.scene.hand.ik(f, &start_palm, &qf).is_err() {
+            let Some(radius) = [PRESHAPE_MARGIN, 0.5 * PRESHAPE_MARGIN, 0.002]
+                .iter()
+                .map(|m| self.footprint + r_tip + m)
+                .find(|r| {
+                    self.scene
+                        .hand
+                        .ik(f, &(u * *r + Vector3::z() * depth), &qf)
+                        .is_ok()
+                })
+            else {
                 tracing::debug!(finger = f, "preshape unreachable");
                 continue;
-            }
+            };
+            let start_palm = u * radius + Vector3::z() * depth;
             let start = palm * Point3::from(start_palm);
             let dir = palm.rotation * (-u);
             let Some(hit) = self.scene.sweep_tip(&start.coords, &dir, radius + 0.03) else {
@@ -431,12 +518,19 @@ impl Prober {
         let step: Vec<Vector3<f64>> = match law {
             ControlLaw::WrenchDescent => {
                 let gf = wrench::force_potential_gradient(&c, &kappa);
-                let gm = wrench::moment_potential_gradient(&c, &center, &[]);
-                gf.iter().zip(&gm).map(|(a, b)| -(a + b) * gain).collect()
+                let gm = wrench::moment_potential_gradient(&c, &center, &kappa);
+                // Diagonal Newton-like scaling: the force residual's curvature along a contact's
+                // surface grows with κ², and k contacts moving at once add up.
+                let k = c.len() as f64;
+                gf.iter()
+                    .zip(&gm)
+                    .zip(&kappa)
+                    .map(|((a, b), kap)| -(a + b) * (gain / (k * (1.0 + kap * kap))))
+                    .collect()
             }
             ControlLaw::SubjectTo => {
                 let gf = wrench::force_potential_gradient_tangent(&c, &kappa);
-                let gm = wrench::moment_potential_gradient_tangent(&c, &center, &[]);
+                let gm = wrench::moment_potential_gradient_tangent(&c, &center, &kappa);
                 let gk = self.kinematic_gradient_tangent(&active, &c);
                 let sf = control::descent_step(&gf, gain);
                 let sm = control::descent_step(&gm, gain);
@@ -447,14 +541,17 @@ impl Prober {
         };
         let mut moves = Vec::new();
         let mut any = false;
-        for (f, s) in active.iter().zip(step) {
+        for ((f, s), k) in active.iter().zip(step).zip(&kappa) {
             let mut d = s * self.length;
             let n = d.norm();
             if !n.is_finite() {
                 return None;
             }
-            if n > MAX_STEP {
-                d *= MAX_STEP / n;
+            // Trust region: the normal may turn by at most TURN_PER_PROBE radians per probe
+            // under the local model (an edge rolled over by the fingertip is very curved).
+            let max = MAX_STEP.min(TURN_PER_PROBE * self.length / k.max(1e-9));
+            if n > max {
+                d *= max / n;
             }
             if n > 1e-5 {
                 any = true;
@@ -575,12 +672,12 @@ mod explore {
     #[test]
     #[ignore]
     fn debug_reach() {
-        let spec = GraspSpec::seed000(0, ObjectFamily::RectPrism, ContactSubset::T1);
+        let spec = GraspSpec::seed000(2, ObjectFamily::TriPrism, ContactSubset::T1);
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
         let hand = Hand::builtin(spec.hand).unwrap();
         let object = Object::from_spec(&spec.object, &mut rng).unwrap();
         let palm_pose = Isometry3::new(
-            Vector3::new(0.0, 0.0, object.height() + PALM_CLEARANCE + 0.01),
+            Vector3::new(0.0, 0.0, 0.5 * object.height() + PALM_DEPTH),
             Vector3::zeros(),
         );
         let scene = Scene::new(hand, &object, &palm_pose).unwrap();

@@ -22,7 +22,8 @@ pub struct HandDesc {
     pub fingertip_radius: f64,
     pub link_radius: f64,
     pub length_scale: f64,
-    pub squeeze_depth: f64,
+    /// Physical test: each contacting finger presses with this force (N) along its normal.
+    pub grip_force: f64,
     pub fingers: Vec<FingerDesc>,
     /// Joint couplings `[(finger, driven joint, master joint, ratio)]`: the driven joint follows
     /// `ratio × master` (compliant hand's distal pair).
@@ -135,7 +136,8 @@ impl Hand {
         if desc.fingers.is_empty() {
             return Err(err("no fingers".into()));
         }
-        if !(desc.fingertip_radius > 0.0 && desc.length_scale > 0.0) {
+        let positive = desc.fingertip_radius > 0.0 && desc.length_scale > 0.0;
+        if !positive {
             return Err(err("fingertip_radius and length_scale must be > 0".into()));
         }
         let mut fingers = Vec::new();
@@ -149,7 +151,8 @@ impl Hand {
                 if axis.norm() < 1e-9 {
                     return Err(err(format!("finger {} joint {k}: zero axis", f.name)));
                 }
-                if !(j.limits[0] < j.limits[1]) || !(j.mass > 0.0) {
+                let ordered = j.limits[0] < j.limits[1] && j.mass > 0.0;
+                if !ordered {
                     return Err(err(format!(
                         "finger {} joint {k}: need limits[0] < limits[1] and mass > 0",
                         f.name

@@ -8,6 +8,8 @@ pub mod object;
 pub mod physical;
 pub mod scene;
 pub mod smoke;
+#[cfg(test)]
+mod tests;
 
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 

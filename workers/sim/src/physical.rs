@@ -2,8 +2,8 @@
 //!
 //! Profile (all wrist motions smooth, see docs/simulation.md):
 //! 1. squeeze 0.3 s: the object is released onto its support (dynamic, gravity on) and each
-//!    contacting finger's motor target moves `squeeze_depth` past its contact along the inward
-//!    normal; the joint position motors then press with their stiffness;
+//!    contacting finger's joint-motor targets are offset by `K⁻¹ Jᵀ n F` so that the joint
+//!    springs press with `grip_force` along the contact normal; fingers not in the grasp open;
 //! 2. lift 0.6 s: the wrist rises 10 cm on a half-cosine;
 //! 3. hold 0.2 s;
 //! 4. shake: 3 Hz translations of 1.5 cm amplitude along world x, then y, then z, two cycles
@@ -76,36 +76,45 @@ pub fn total_duration() -> f64 {
     SQUEEZE_S + LIFT_S + HOLD_S + 3.0 * SHAKE_CYCLES / SHAKE_HZ + SHAKE_CYCLES / YAW_HZ + HOLD_S
 }
 
-/// Squeeze targets: the contacting fingers' tips `squeeze_depth` past their contacts.
+/// Squeeze targets: for each contacting finger, motor targets offset from the contact
+/// configuration by `Δq = K⁻¹ Jᵀ n F`, so that the joint springs press the fingertip with force
+/// `F = grip_force` along the contact normal `n` (a joint-space spring displaced along the
+/// Cartesian normal would push partly sideways and make the object slide).
 fn squeeze_targets(scene: &Scene, contacts: &[SensedContact]) -> Vec<f64> {
     let palm_inv = scene.palm_pose().inverse();
-    let r_tip = scene.hand.desc.fingertip_radius;
-    let depth = scene.hand.desc.squeeze_depth;
-    let open = scene.hand.open_joints();
-    let mut q = open.clone();
+    let force = scene.hand.desc.grip_force;
+    let mut q = scene.hand.open_joints();
     for c in contacts {
         let fi = &scene.hand.fingers[c.finger];
         let range = fi.offset..fi.offset + fi.joints.len();
         let current = scene.q[range.clone()].to_vec();
-        // Deepest reachable squeeze; the motor saturates at the reach limit otherwise.
-        let mut chosen = current.clone();
-        for frac in [1.0, 0.75, 0.5, 0.25] {
-            let target = c.point - c.normal * r_tip + c.normal * depth * frac;
-            let tip = palm_inv * Point3::from(target);
-            if let Ok(qn) = scene.hand.ik(c.finger, &tip.coords, &current) {
-                chosen = qn;
-                break;
-            }
+        let jac = scene.hand.jacobian(c.finger, &current);
+        let n = palm_inv.rotation * c.normal * force;
+        let tau = jac.transpose() * n;
+        for (k, j) in fi.joints.iter().enumerate() {
+            let stiff = j.stiffness.max(1e-6);
+            q[fi.offset + k] = current[k] + tau[k] / stiff;
         }
-        q[range].copy_from_slice(&chosen);
     }
+    // Targets never leave the limits (rapier NaN with limits + motor otherwise).
+    scene.hand.clamp_all(&mut q);
     q
 }
 
 pub fn lift_and_shake(
     scene: &mut Scene,
     contacts: &[SensedContact],
+    object: &Object,
+) -> Result<ShakeResult, TrialError> {
+    lift_and_shake_traced(scene, contacts, object, &mut |_, _| {})
+}
+
+/// [`lift_and_shake`], calling `observe(t, slip)` after every step past the squeeze.
+pub fn lift_and_shake_traced(
+    scene: &mut Scene,
+    contacts: &[SensedContact],
     _object: &Object,
+    observe: &mut dyn FnMut(&Scene, f64),
 ) -> Result<ShakeResult, TrialError> {
     // Fingers that are not part of the grasp open.
     let mut start = scene.hand.open_joints();
@@ -118,6 +127,12 @@ pub fn lift_and_shake(
     let targets = squeeze_targets(scene, contacts);
     scene.set_motor_targets(&targets)?;
 
+    // One Coulomb cone per contact point: the default simplified model lets a held object
+    // creep down under gravity.
+    scene.world.integration_parameters.friction_model = rapier3d::prelude::FrictionModel::Coulomb;
+    // Penetration recovery along slightly tilted narrow-phase normals would otherwise push the
+    // object down at a steady 2 mm/s with friction switched off in the bias pass.
+    scene.world.integration_parameters.friction_in_bias_pass = true;
     let base: Isometry3<f64> = scene.palm_pose();
     {
         let rb = &mut scene.world.bodies[scene.object_body];
@@ -136,7 +151,7 @@ pub fn lift_and_shake(
             (base.translation.vector + d).into(),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * base.rotation,
         );
-        scene.world.bodies[scene.palm].set_next_kinematic_position(pose_to_rapier(&pose));
+        scene.world.bodies[scene.wrist].set_next_kinematic_position(pose_to_rapier(&pose));
         scene.world.step();
         let obj = scene.object_pose();
         let com = obj.translation.vector;
@@ -149,6 +164,7 @@ pub fn lift_and_shake(
         }
         let r = *reference.get_or_insert(in_palm);
         slip = (in_palm - r).norm();
+        observe(scene, t);
         if slip > max_slip {
             max_slip = slip;
         }

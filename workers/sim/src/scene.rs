@@ -39,6 +39,8 @@ pub struct SensedContact {
 pub struct Scene {
     pub world: PhysicsWorld,
     pub hand: Hand,
+    /// The kinematic wrist: set its next pose to move the hand.
+    pub wrist: RigidBodyHandle,
     pub palm: RigidBodyHandle,
     /// Multibody link ids, flattened in the hand's joint order.
     pub link_ids: Vec<usize>,
@@ -94,11 +96,23 @@ impl Scene {
 
         let desc = &hand.desc;
         let he = desc.palm_half_extents;
-        let palm = world.insert_body(
+        // The wrist is a kinematic body controlled in pose (6 DoF). rapier writes a multibody
+        // root's pose back every step, so a kinematic *root* cannot be driven; instead the palm
+        // is the dynamic root of the finger multibody and a fixed impulse joint ties it to the
+        // wrist.
+        let wrist = world.insert_body(
             RigidBodyBuilder::kinematic_position_based()
                 .pose(pose_to_rapier(palm_pose))
                 .can_sleep(false),
         );
+        let palm = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(pose_to_rapier(palm_pose))
+                .can_sleep(false),
+        );
+        world
+            .impulse_joints
+            .insert(wrist, palm, FixedJointBuilder::new(), true);
         let hand_groups = InteractionGroups::new(
             HAND_GROUP,
             OBJECT_GROUP | SUPPORT_GROUP,
@@ -193,6 +207,7 @@ impl Scene {
         let mut scene = Self {
             world,
             hand,
+            wrist,
             palm,
             link_ids,
             link_bodies,
@@ -203,6 +218,13 @@ impl Scene {
             support,
             q,
         };
+        // One dynamics step registers every body with the island manager; the collision-only
+        // updates of probing never do, and a later dynamics step would then find dynamic bodies
+        // outside any island.
+        let g = scene.world.gravity;
+        scene.world.gravity = Vector::ZERO;
+        scene.world.step();
+        scene.world.gravity = g;
         let q0 = scene.q.clone();
         scene.set_joints(&q0)?;
         Ok(scene)

@@ -1,0 +1,319 @@
+//! Trial-level tests of the grasp simulation (hand computations and closed forms where they
+//! exist; see docs/simulation.md for the bounds used here).
+
+use nalgebra::{Point3, Vector3};
+use prehend_protocol::grasp::{
+    ContactSubset, GraspSpec, ObjectFamily, ObjectPose, ObjectSpec, WristPose,
+};
+
+use crate::grasp::{run, run_full};
+
+fn spec(family: ObjectFamily, params: Vec<f64>, yaw: f64, c: ContactSubset) -> GraspSpec {
+    let mut s = GraspSpec::seed000(11, family, c);
+    s.object = ObjectSpec {
+        family,
+        params: Some(params),
+        pose: Some(ObjectPose {
+            x: 0.0,
+            y: 0.0,
+            yaw,
+        }),
+        material: None,
+    };
+    s
+}
+
+#[test]
+fn same_spec_gives_bit_identical_outcomes() {
+    for family in ObjectFamily::SEED000 {
+        for c in [ContactSubset::T1, ContactSubset::T12] {
+            let mut s = GraspSpec::seed000(42, family, c);
+            s.physical_test = true;
+            let a = run(&s).unwrap();
+            let b = run(&s).unwrap();
+            assert_eq!(
+                postcard::to_allocvec(&a).unwrap(),
+                postcard::to_allocvec(&b).unwrap()
+            );
+        }
+    }
+}
+
+#[test]
+fn different_seeds_draw_different_objects() {
+    let a = run(&GraspSpec::seed000(
+        1,
+        ObjectFamily::TriPrism,
+        ContactSubset::T1,
+    ))
+    .unwrap();
+    let b = run(&GraspSpec::seed000(
+        2,
+        ObjectFamily::TriPrism,
+        ContactSubset::T1,
+    ))
+    .unwrap();
+    assert_ne!(a.object_params, b.object_params);
+}
+
+#[test]
+fn rapier_fingertips_sit_where_the_hand_model_puts_them() {
+    let run = run_full(&GraspSpec::seed000(
+        5,
+        ObjectFamily::Cylinder,
+        ContactSubset::T12,
+    ))
+    .unwrap();
+    let scene = &run.scene;
+    let palm = scene.palm_pose();
+    for f in 0..3 {
+        let model = palm * Point3::from(scene.hand.tip(f, scene.hand.finger_q(f, &scene.q)));
+        assert!((scene.tip_world(f) - model.coords).norm() < 1e-5);
+    }
+}
+
+/// Bound for (T,1,2) on a cube, documented in docs/simulation.md: three unit normals on a
+/// square's faces leave |Σ n| ≥ 1 (ε ≥ 1) unless contacts roll onto the rounded edges; the
+/// controller must get well below that face-only floor.
+const CUBE_T12_EPS_BOUND: f64 = 0.5;
+
+#[test]
+fn t12_on_a_cube_converges_below_the_documented_bound() {
+    for k in 0..6 {
+        let yaw = k as f64 * 0.26;
+        let o = run(&spec(
+            ObjectFamily::RectPrism,
+            vec![0.05, 0.05, 0.05],
+            yaw,
+            ContactSubset::T12,
+        ))
+        .unwrap();
+        assert!(
+            o.converged,
+            "yaw {yaw}: did not converge in {} probes",
+            o.probes
+        );
+        assert_eq!(o.contacts.len(), 3);
+        assert!(
+            o.epsilon < CUBE_T12_EPS_BOUND,
+            "yaw {yaw}: ε = {}",
+            o.epsilon
+        );
+        assert!(
+            o.mu0.is_some_and(|m| m < 0.5),
+            "yaw {yaw}: μ₀ = {:?}",
+            o.mu0
+        );
+    }
+}
+
+#[test]
+fn epsilon_decreases_along_the_trace_on_a_cylinder() {
+    for c in ContactSubset::ALL {
+        for k in 0..4 {
+            let yaw = 0.4 + k as f64 * 0.7;
+            let s = spec(ObjectFamily::Cylinder, vec![0.03, 0.08], yaw, c);
+            let o = run(&s).unwrap();
+            assert!(o.converged, "{c:?} yaw {yaw}");
+            for w in o.trace.windows(2) {
+                assert!(
+                    w[1].epsilon <= w[0].epsilon + s.convergence_delta,
+                    "{c:?} yaw {yaw}: ε rose {} → {}",
+                    w[0].epsilon,
+                    w[1].epsilon
+                );
+            }
+            let first = o.trace[0].epsilon;
+            assert!(
+                o.epsilon < 0.01 + 0.05 * first,
+                "{c:?}: ε {first} → {}",
+                o.epsilon
+            );
+            // Antipodal (or 120°) contacts on a cylinder need next to no friction.
+            assert!(o.mu0.is_some_and(|m| m < 0.1), "{c:?}: μ₀ {:?}", o.mu0);
+        }
+    }
+}
+
+#[test]
+fn probe_budget_times_out() {
+    let mut s = spec(
+        ObjectFamily::Cylinder,
+        vec![0.03, 0.08],
+        0.3,
+        ContactSubset::T1,
+    );
+    s.max_probes = 2;
+    let o = run(&s).unwrap();
+    assert_eq!(o.probes, 2);
+    assert!(o.timed_out && !o.converged);
+}
+
+/// An irregular triangle (angles ≈ 70°, 60°, 50°) has three two-finger face-pair attractors,
+/// whose μ₀ differ. Runs every two-finger controller from many wrist yaws and clusters μ₀.
+#[test]
+fn irregular_triangular_prism_has_three_two_finger_attractors_with_distinct_mu0() {
+    let corners = [0.042, 0.0, -0.018, 0.036, -0.024, -0.03];
+    let mut params = corners.to_vec();
+    params.push(0.08);
+    let mut mus: Vec<f64> = Vec::new();
+    for c in [ContactSubset::T1, ContactSubset::T2, ContactSubset::OneTwo] {
+        for k in 0..12 {
+            let mut s = spec(ObjectFamily::TriPrism, params.clone(), 0.0, c);
+            s.wrist = WristPose {
+                yaw: k as f64 * std::f64::consts::TAU / 12.0,
+                dx: 0.0,
+                dy: 0.0,
+            };
+            let o = run(&s).unwrap();
+            if let (true, 2, Some(m)) = (o.converged, o.contacts.len(), o.mu0) {
+                mus.push(m);
+            }
+        }
+    }
+    mus.sort_by(f64::total_cmp);
+    let mut clusters: Vec<Vec<f64>> = Vec::new();
+    for m in mus {
+        match clusters.last_mut() {
+            Some(cl) if m - cl[cl.len() - 1] < 0.05 => cl.push(m),
+            _ => clusters.push(vec![m]),
+        }
+    }
+    // Attractors reached at least twice.
+    let centres: Vec<f64> = clusters
+        .iter()
+        .filter(|c| c.len() >= 2)
+        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+        .collect();
+    assert!(centres.len() >= 3, "attractor μ₀ clusters: {clusters:?}");
+}
+
+#[test]
+fn a_converged_low_friction_grasp_passes_the_shake_test_and_one_finger_fails() {
+    let mut s = spec(
+        ObjectFamily::Cylinder,
+        vec![0.03, 0.08],
+        0.3,
+        ContactSubset::T12,
+    );
+    s.physical_test = true;
+    let o = run(&s).unwrap();
+    assert!(o.converged && o.mu0.is_some_and(|m| m < 0.2));
+    let shake = o.shake.unwrap();
+    assert!(shake.success, "{shake:?}");
+
+    // The same grasp held by one finger only: the object drops.
+    s.physical_test = false;
+    let mut r = run_full(&s).unwrap();
+    let contact = r.scene.sense_tip(0).unwrap();
+    let one = crate::physical::lift_and_shake(&mut r.scene, &[contact], &r.object).unwrap();
+    assert!(!one.success && one.max_slip_m > 0.02, "{one:?}");
+}
+
+#[test]
+fn motor_targets_beyond_the_limits_are_clamped_and_the_hand_stays_finite() {
+    // Regression: rapier 0.36 multibodies with limits and a position motor produced NaN when the
+    // target left the limits. Drive every joint far past both limits and simulate.
+    let r = run_full(&GraspSpec::seed000(
+        3,
+        ObjectFamily::Cylinder,
+        ContactSubset::T1,
+    ))
+    .unwrap();
+    let mut scene = r.scene;
+    for sign in [1.0, -1.0] {
+        let q = vec![sign * 10.0; scene.hand.ndofs];
+        scene.set_motor_targets(&q).unwrap();
+        for _ in 0..120 {
+            scene.world.step();
+        }
+        let joints = scene.read_joints();
+        assert!(joints.iter().all(|x| x.is_finite()), "{joints:?}");
+        for f in &scene.hand.fingers {
+            for (k, j) in f.joints.iter().enumerate() {
+                let q = joints[f.offset + k];
+                assert!(
+                    q > j.lo - 0.1 && q < j.hi + 0.1,
+                    "joint left its limits: {q}"
+                );
+            }
+        }
+        let tip: Vector3<f64> = scene.tip_world(0);
+        assert!(tip.iter().all(|x| x.is_finite()));
+    }
+}
+
+#[test]
+fn invalid_specs_are_errors_not_panics() {
+    let mut s = GraspSpec::seed000(1, ObjectFamily::Cylinder, ContactSubset::T1);
+    s.controllers.clear();
+    assert!(run(&s).is_err());
+    let mut s = GraspSpec::seed000(1, ObjectFamily::Cylinder, ContactSubset::T1);
+    s.convergence_delta = f64::NAN;
+    assert!(run(&s).is_err());
+    let mut s = GraspSpec::seed000(1, ObjectFamily::Cylinder, ContactSubset::T1);
+    s.start_joints = Some(vec![0.0; 3]);
+    assert!(run(&s).is_err());
+    let mut s = GraspSpec::seed000(1, ObjectFamily::TriPrism, ContactSubset::T1);
+    s.object.params = Some(vec![0.0, 0.0, 0.01, 0.0, 0.02, 0.0, 0.05]);
+    assert!(run(&s).is_err());
+}
+
+#[test]
+#[ignore]
+fn debug_one_finger() {
+    let mut s = spec(
+        ObjectFamily::Cylinder,
+        vec![0.03, 0.08],
+        0.3,
+        ContactSubset::T12,
+    );
+    s.object.material = Some(prehend_protocol::grasp::Material {
+        mass: 0.113,
+        friction: 2.0,
+        restitution: 0.1,
+    });
+    let mut r = run_full(&s).unwrap();
+    let contact = r.scene.sense_tip(0).unwrap();
+    eprintln!(
+        "body type before {:?}",
+        r.scene.world.bodies[r.scene.object_body].body_type()
+    );
+    let cs: Vec<_> = (0..3).filter_map(|f| r.scene.sense_tip(f)).collect();
+    let _ = contact;
+    let mut k = 0;
+    let one = crate::physical::lift_and_shake_traced(&mut r.scene, &cs, &r.object, &mut |sc, t| {
+        k += 1;
+        if k % 24 == 0 {
+            let f: Vec<String> = (0..3)
+                .map(|f| format!("{:.2}", sc.sense_tip(f).map(|c| c.force).unwrap_or(0.0)))
+                .collect();
+            let o = sc.palm_pose().inverse() * Point3::from(sc.object_pose().translation.vector);
+            let q: Vec<String> = sc
+                .read_joints()
+                .iter()
+                .take(3)
+                .map(|x| format!("{x:.4}"))
+                .collect();
+            let tp = sc.palm_pose().inverse() * Point3::from(sc.tip_world(0));
+            eprintln!(
+                "t {t:.2} obj_in_palm {:.4} {:.4} {:.4} forces {f:?} q0 {q:?} tip0 {:.4} {:.4}",
+                o.x, o.y, o.z, tp.x, tp.z
+            );
+        }
+    })
+    .unwrap();
+    eprintln!(
+        "{one:?} obj {:?} palm {:?} type {:?}",
+        r.scene.object_pose().translation,
+        r.scene.palm_pose().translation,
+        r.scene.world.bodies[r.scene.object_body].body_type()
+    );
+    for f in 0..3 {
+        eprintln!(
+            "tip {f} {:?} contact {:?}",
+            r.scene.tip_world(f).as_slice(),
+            r.scene.sense_tip(f)
+        );
+    }
+}
