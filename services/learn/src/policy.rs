@@ -152,7 +152,7 @@ impl HapticPolicy {
             .table
             .greedy(state, allowed)
             .ok_or(LearnError::NotEnough("no action allowed"))?;
-        let unvisited = !self.table.entries().any(|(s, _)| s == state);
+        let unvisited = self.table.get(state).is_none();
         Ok(PolicyAnswer {
             state: state.clone(),
             values: self.table.values(state),

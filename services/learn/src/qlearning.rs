@@ -206,6 +206,11 @@ impl QTable {
         self.entries.iter()
     }
 
+    /// The entry of a visited state.
+    pub fn get(&self, s: &HapticState) -> Option<&QEntry> {
+        self.entries.get(s)
+    }
+
     /// Action values of a state (`q_init` for unvisited states), in `Action::ALL` order.
     pub fn values(&self, s: &HapticState) -> [f64; N_ACTIONS] {
         self.entries
