@@ -8,6 +8,7 @@
 pub mod codec;
 pub mod error;
 pub mod experiment;
+pub mod finite;
 pub mod grasp;
 pub mod keys;
 #[cfg(feature = "net")]

@@ -216,3 +216,31 @@ pub async fn cancel(net: &NetArgs, id: &str) -> anyhow::Result<i32> {
     eprintln!("{} is {}", status.id, status.state.as_str());
     Ok(0)
 }
+
+pub async fn workers(net: &NetArgs, json: bool) -> anyhow::Result<i32> {
+    let (session, keys) = open(net).await?;
+    let replies = session
+        .liveliness()
+        .get(keys.workers_any())
+        .timeout(Duration::from_secs(2))
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness query: {e}"))?;
+    let mut names = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            if let Some(name) = keys.worker_of(sample.key_expr().as_str()) {
+                names.push(name.to_string());
+            }
+        }
+    }
+    names.sort();
+    if json {
+        println!("{}", serde_json::to_string(&names)?);
+    } else {
+        for n in &names {
+            println!("{n}");
+        }
+        eprintln!("{} workers alive", names.len());
+    }
+    Ok(0)
+}

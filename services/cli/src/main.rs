@@ -81,6 +81,9 @@ enum Command {
         /// Worker name (a liveliness token key segment); default: <host>-<pid>.
         #[arg(long)]
         name: Option<String>,
+        /// Sleep this many milliseconds before each trial (fault-injection tests, demos).
+        #[arg(long, default_value_t = 0)]
+        throttle_ms: u64,
         #[command(flatten)]
         net: NetArgs,
     },
@@ -107,6 +110,13 @@ enum Command {
     /// Print an experiment's items and outcomes.
     Results {
         id: String,
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// List the live workers (their liveliness tokens).
+    Workers {
         #[arg(long)]
         json: bool,
         #[command(flatten)]
@@ -182,7 +192,12 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             prehend_coordinator::run(config, session, shutdown_signal()).await?;
             Ok(0)
         }
-        Command::Worker { threads, name, net } => {
+        Command::Worker {
+            threads,
+            name,
+            throttle_ms,
+            net,
+        } => {
             let threads = threads.unwrap_or_else(num_cores);
             let name = name.unwrap_or_else(default_worker_name);
             if !prehend_protocol::keys::valid_segment(&name) {
@@ -191,6 +206,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             let session = net.options(vec![], true).open().await?;
             let mut config = prehend_worker::WorkerConfig::new(name, threads);
             config.prefix = net.prefix.clone();
+            config.throttle = std::time::Duration::from_millis(throttle_ms);
             let stop = Arc::new(AtomicBool::new(false));
             let flag = stop.clone();
             tokio::spawn(async move {
@@ -206,6 +222,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
         Command::Status { id, json, net } => client::status(&net, id.as_deref(), json).await,
         Command::Watch { id, net } => client::watch(&net, &id).await,
         Command::Results { id, json, net } => client::results(&net, &id, json).await,
+        Command::Workers { json, net } => client::workers(&net, json).await,
         Command::Cancel { id, net } => client::cancel(&net, &id).await,
         Command::Bench(cmd) => bench::run(cmd).await,
     }

@@ -419,26 +419,25 @@ impl State {
                 }
                 (ItemStatus::Released, _) => t.released += 1,
                 _ if rt.rec.state.is_final() => t.rejected += 1,
-                (ItemStatus::Done(o), _) => accepted.push(Accepted {
-                    lease,
-                    request: CommitRequest {
+                (status, _) => {
+                    let result = match status {
+                        // A NaN would poison every learner downstream: log the trial as failed.
+                        ItemStatus::Done(o) => match prehend_protocol::finite::check(o) {
+                            Ok(()) => Ok(o.clone()),
+                            Err(e) => Err(format!("worker reported a non-finite outcome: {e}")),
+                        },
+                        ItemStatus::Failed(msg) => Err(msg.clone()),
+                        ItemStatus::Released => continue,
+                    };
+                    let request = CommitRequest {
                         exp: r.exp,
                         item: r.item,
                         attempt: r.attempt,
                         worker: worker.into(),
-                        result: Ok(o.clone()),
-                    },
-                }),
-                (ItemStatus::Failed(msg), _) => accepted.push(Accepted {
-                    lease,
-                    request: CommitRequest {
-                        exp: r.exp,
-                        item: r.item,
-                        attempt: r.attempt,
-                        worker: worker.into(),
-                        result: Err(msg.clone()),
-                    },
-                }),
+                        result,
+                    };
+                    accepted.push(Accepted { lease, request });
+                }
             }
         }
         (accepted, t)

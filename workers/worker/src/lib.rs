@@ -26,6 +26,9 @@ pub struct WorkerConfig {
     pub batch_target: Duration,
     /// Upper bound on one lease's size.
     pub max_batch: u32,
+    /// Sleep this long before each trial: fault-injection tests use it to make runs long
+    /// enough to kill something mid-run.
+    pub throttle: Duration,
 }
 
 impl WorkerConfig {
@@ -36,6 +39,7 @@ impl WorkerConfig {
             prefix: prehend_protocol::keys::DEFAULT_PREFIX.into(),
             batch_target: Duration::from_millis(250),
             max_batch: 4096,
+            throttle: Duration::ZERO,
         }
     }
 }
@@ -84,7 +88,7 @@ pub async fn run(
         idle = Duration::from_millis(20);
         let started = Instant::now();
         let n = lease.items.len();
-        let results = run_batch(lease.items, config.threads, stop.clone()).await?;
+        let results = run_batch(lease.items, config.threads, config.throttle, stop.clone()).await?;
         batch = next_batch_size(&config, n, started.elapsed());
 
         let permit = reports.clone().acquire_owned().await?;
@@ -169,18 +173,27 @@ async fn report_until_acked(session: &zenoh::Session, keys: &Keys, report: &Repo
 async fn run_batch(
     items: Vec<WorkItem>,
     threads: usize,
+    throttle: Duration,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<Vec<ItemResult>> {
-    Ok(tokio::task::spawn_blocking(move || run_items(&items, threads, &stop)).await?)
+    Ok(tokio::task::spawn_blocking(move || run_items(&items, threads, throttle, &stop)).await?)
 }
 
-pub fn run_items(items: &[WorkItem], threads: usize, stop: &AtomicBool) -> Vec<ItemResult> {
+pub fn run_items(
+    items: &[WorkItem],
+    threads: usize,
+    throttle: Duration,
+    stop: &AtomicBool,
+) -> Vec<ItemResult> {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let run_share = || {
         let mut out = Vec::new();
         loop {
             let k = next.fetch_add(1, Ordering::Relaxed);
             let Some(item) = items.get(k) else { break };
+            if !throttle.is_zero() {
+                std::thread::sleep(throttle);
+            }
             let status = if stop.load(Ordering::SeqCst) {
                 ItemStatus::Released
             } else {

@@ -1,0 +1,255 @@
+//! Garbage, truncated, wrong-version and NaN payloads on every queryable get an error reply, and
+//! the coordinator goes on serving. The test process opens its own Zenoh session to a real
+//! coordinator process.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use prehend_protocol::codec;
+use prehend_protocol::net::{self, NetError, NetOptions};
+use prehend_protocol::trial::{SmokeOutcome, TrialOutcome};
+use prehend_protocol::work::{ItemResult, ItemStatus, LeaseRequest, Report, ReportAck};
+
+const T: Duration = Duration::from_secs(5);
+
+async fn expect_error(s: &zenoh::Session, key: &str, payload: Option<Vec<u8>>, needle: &str) {
+    match net::query(s, key, payload.clone(), T).await {
+        Err(NetError::Remote { message, .. }) => {
+            assert!(
+                message.to_lowercase().contains(&needle.to_lowercase()),
+                "{key} with {payload:?}: '{message}' lacks '{needle}'"
+            )
+        }
+        other => panic!("{key} with {payload:?}: expected an error reply, got {other:?}"),
+    }
+    // ...and the coordinator still serves the next request.
+    let list = net::query(s, "prehend/experiments", None, T)
+        .await
+        .expect("coordinator still answers");
+    assert!(
+        serde_json::from_slice::<serde_json::Value>(&list)
+            .unwrap()
+            .is_array()
+    );
+}
+
+#[test]
+fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
+    let mut c = Cluster::new();
+    c.start_coordinator(&[]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = NetOptions {
+            connect: vec![c.ep.clone()],
+            ..Default::default()
+        }
+        .open()
+        .await
+        .unwrap();
+
+        // Submissions.
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(vec![0xff, 0xfe, 0x00]),
+            "UTF-8",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(b"{\"name\": \"x\", \"kind\":".to_vec()),
+            "JSON",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(br#"{"version": 99, "name": "x", "kind": "smoke"}"#.to_vec()),
+            "version 99",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(br#"{"name": "x", "kind": "smoke", "trails": 3}"#.to_vec()),
+            "trails",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(br#"{"name": "x", "kind": "quantum"}"#.to_vec()),
+            "quantum",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(br#"{"name": "x", "kind": "smoke", "trials": 0}"#.to_vec()),
+            "out of range",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(br#"{"builtin": "nope"}"#.to_vec()),
+            "no built-in",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(b"name = \"x\"\nkind = \"smoke\"\nseed = nan\n".to_vec()),
+            "line 3",
+        )
+        .await;
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(b"name = \"x\"\nkind = [\n".to_vec()),
+            "line",
+        )
+        .await;
+
+        // Unknown experiments, on every per-experiment key.
+        for key in [
+            "prehend/experiments/nope-1",
+            "prehend/experiments/nope-1/results",
+            "prehend/experiments/nope-1/cancel",
+            "prehend/models/nope-1/q-table",
+            "prehend/policies/nope-1/haptic",
+        ] {
+            expect_error(&s, key, None, "nope-1").await;
+        }
+        expect_error(&s, "prehend/experiments/a/b/c", None, "no such key").await;
+        expect_error(&s, "prehend/experiments?enc=xml", None, "encoding").await;
+
+        // The worker path: garbage, truncated, wrong version, out-of-range.
+        let lease = codec::to_postcard(&LeaseRequest {
+            worker: "probe".into(),
+            max: 8,
+        });
+        let mut future = lease.clone();
+        future[0] = 9;
+        for (payload, needle) in [
+            (vec![], "empty"),
+            (vec![0xde, 0xad, 0xbe, 0xef, 0x01], "undecodable"),
+            (lease[..lease.len() - 1].to_vec(), "undecodable"),
+            (future, "version 9"),
+            (
+                codec::to_postcard(&LeaseRequest {
+                    worker: "probe".into(),
+                    max: 0,
+                }),
+                "out of range",
+            ),
+        ] {
+            expect_error(&s, "prehend/work/lease", Some(payload), needle).await;
+        }
+        let report = codec::to_postcard(&Report {
+            worker: "probe".into(),
+            lease: 1,
+            results: vec![],
+        });
+        let mut old = report.clone();
+        old[0] = 0;
+        for (payload, needle) in [
+            (vec![1, 0xff], "undecodable"),
+            (report[..report.len() - 1].to_vec(), "undecodable"),
+            (old, "version 0"),
+        ] {
+            expect_error(&s, "prehend/work/report", Some(payload), needle).await;
+        }
+
+        // A report for items nobody leased is acknowledged as rejected, not committed.
+        let stray = Report {
+            worker: "probe".into(),
+            lease: 77,
+            results: vec![ItemResult {
+                exp: "nope-1".into(),
+                item: 0,
+                attempt: 1,
+                result: ItemStatus::Done(TrialOutcome::Null),
+            }],
+        };
+        let ack: ReportAck = codec::from_postcard(
+            &net::query(
+                &s,
+                "prehend/work/report",
+                Some(codec::to_postcard(&stray)),
+                T,
+            )
+            .await
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!((ack.committed, ack.rejected), (0, 1));
+
+        // A NaN outcome is logged as a failed trial with the field named, never as data.
+        let status = net::query(
+            &s,
+            "prehend/experiments",
+            Some(br#"{"name": "nan", "kind": "smoke", "trials": 1}"#.to_vec()),
+            T,
+        )
+        .await
+        .unwrap();
+        let id = serde_json::from_slice::<serde_json::Value>(&status).unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        let leased: prehend_protocol::work::LeaseReply = codec::from_postcard(
+            &net::query(&s, "prehend/work/lease", Some(lease.clone()), T)
+                .await
+                .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(leased.items.len(), 1);
+        let bad = SmokeOutcome {
+            shape: "box".into(),
+            rest_position: [0.0, f64::NAN, 0.0],
+            rest_rotation: [0.0, 0.0, 0.0, 1.0],
+            settle_time_s: 1.0,
+            contacts: 4,
+            settled: true,
+        };
+        let report = Report {
+            worker: "probe".into(),
+            lease: leased.lease,
+            results: vec![ItemResult {
+                exp: id.clone(),
+                item: 0,
+                attempt: 1,
+                result: ItemStatus::Done(TrialOutcome::Smoke(bad)),
+            }],
+        };
+        let ack: ReportAck = codec::from_postcard(
+            &net::query(
+                &s,
+                "prehend/work/report",
+                Some(codec::to_postcard(&report)),
+                T,
+            )
+            .await
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(ack.committed, 1);
+        let results = net::query(&s, &format!("prehend/experiments/{id}/results"), None, T)
+            .await
+            .unwrap();
+        let results: serde_json::Value = serde_json::from_slice(&results).unwrap();
+        assert_eq!(results[0]["state"], "failed");
+        assert!(
+            results[0]["error"]
+                .as_str()
+                .unwrap()
+                .contains("rest_position is NaN"),
+            "{results}"
+        );
+        let _ = s.close().await;
+    });
+}

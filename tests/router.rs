@@ -1,0 +1,96 @@
+//! A run through a real zenohd router: coordinator and workers in client mode with the shipped
+//! deploy/ configs. `.ci/run` installs zenohd; this test fails (never skips) when it is missing.
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+
+fn zenohd() -> PathBuf {
+    let candidates = [
+        std::env::var("ZENOHD").ok().map(PathBuf::from),
+        std::env::var("HOME")
+            .ok()
+            .map(|h| PathBuf::from(h).join(".cargo/bin/zenohd")),
+        Some(PathBuf::from("/usr/local/bin/zenohd")),
+        Some(PathBuf::from("/usr/bin/zenohd")),
+    ];
+    for c in candidates.into_iter().flatten() {
+        if c.exists() {
+            return c;
+        }
+    }
+    panic!(
+        "zenohd is not installed: run `cargo install zenohd --version 1.10.2 --locked` (as .ci/run does)"
+    );
+}
+
+fn deploy(file: &str) -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../deploy")
+        .join(file)
+        .to_str()
+        .unwrap()
+        .to_string()
+}
+
+#[test]
+fn smoke_run_through_a_zenohd_router() {
+    let mut c = Cluster::new();
+    let router_log = std::fs::File::create(c.dir.path().join("zenohd.log")).unwrap();
+    let mut router = Command::new(zenohd())
+        .args([
+            "--config",
+            &deploy("zenohd.json5"),
+            "--listen",
+            &c.ep,
+            "--no-multicast-scouting",
+        ])
+        .stdout(router_log.try_clone().unwrap())
+        .stderr(router_log)
+        .spawn()
+        .expect("start zenohd");
+    let _guard = Proc {
+        name: "zenohd".into(),
+        child: Command::new("true").spawn().unwrap(),
+    };
+    std::thread::sleep(Duration::from_millis(500));
+
+    let store = c.store();
+    let coordinator_args = [
+        "coordinator",
+        "--store",
+        store.to_str().unwrap(),
+        "--zenoh-config",
+        &deploy("coordinator.json5"),
+        "--connect",
+        &c.ep,
+    ];
+    c.coordinator = Some(Proc::spawn("coordinator", &coordinator_args, c.dir.path()));
+    for i in 0..2 {
+        let name = format!("rw{i}");
+        let args = [
+            "worker",
+            "--zenoh-config",
+            &deploy("worker.json5"),
+            "--connect",
+            &c.ep,
+            "--name",
+            &name,
+            "--threads",
+            "1",
+        ];
+        c.workers.push(Proc::spawn(&name, &args, c.dir.path()));
+    }
+    c.wait_ready();
+    let id = c.submit(&c.write_experiment("smoke60", &smoke_file(60)));
+    let status = c.wait_done(&id, Duration::from_secs(120));
+    assert_eq!(status["done"], 60);
+    assert_exactly_once(&c.results(&id), 60);
+    let _ = router.kill();
+    let _ = router.wait();
+    let _ = Stdio::null();
+}
