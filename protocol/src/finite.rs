@@ -55,7 +55,7 @@ macro_rules! ok_scalars {
     ($($f:ident: $t:ty),*) => { $(fn $f(self, _v: $t) -> Result<(), NotFinite> { Ok(()) })* };
 }
 
-impl<'a> ser::Serializer for &'a mut Walker {
+impl ser::Serializer for &mut Walker {
     type Ok = ();
     type Error = NotFinite;
     type SerializeSeq = Self;
@@ -167,7 +167,7 @@ walk_elements!(
     SerializeTupleVariant::serialize_field
 );
 
-impl<'a> ser::SerializeMap for &'a mut Walker {
+impl ser::SerializeMap for &mut Walker {
     type Ok = ();
     type Error = NotFinite;
     fn serialize_key<T: Serialize + ?Sized>(&mut self, _: &T) -> Result<(), NotFinite> {

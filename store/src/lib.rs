@@ -168,11 +168,12 @@ impl Store {
     pub fn record_attempts(&self, updates: &[(&str, u64, u32)]) -> Result<()> {
         let mut batch = sled::Batch::default();
         for &(exp, item, attempt) in updates {
-            if let Some(mut rec) = self.item(exp, item)? {
-                if rec.state == ItemState::Pending && attempt > rec.attempts {
-                    rec.attempts = attempt;
-                    batch.insert(keys::item(exp, item), records::encode(&rec));
-                }
+            if let Some(mut rec) = self.item(exp, item)?
+                && rec.state == ItemState::Pending
+                && attempt > rec.attempts
+            {
+                rec.attempts = attempt;
+                batch.insert(keys::item(exp, item), records::encode(&rec));
             }
         }
         self.items.apply_batch(batch)?;
