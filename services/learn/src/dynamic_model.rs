@@ -314,6 +314,25 @@ impl DynamicModel {
         self.log_membership(e, d).exp()
     }
 
+    /// The prediction line `ε̇ = −K(ε − ε₀)` clipped to the domain box, as two (ε, ε̇) end points
+    /// (for phase portraits); `None` when the line misses the box.
+    pub fn segment(&self) -> Option<[(f64, f64); 2]> {
+        let d = &self.domain;
+        let (a, b) = (self.theta.k * self.theta.eps0, -self.theta.k);
+        let (mut lo, mut hi) = (d.eps_lo, d.eps_hi);
+        if b == 0.0 {
+            if a < d.eps_dot_lo || a > d.eps_dot_hi {
+                return None;
+            }
+        } else {
+            let e1 = (d.eps_dot_lo - a) / b;
+            let e2 = (d.eps_dot_hi - a) / b;
+            lo = lo.max(e1.min(e2));
+            hi = hi.min(e1.max(e2));
+        }
+        (lo <= hi).then_some([(lo, a + b * lo), (hi, a + b * hi)])
+    }
+
     /// Mean μ₀ of the merged runs that reported one.
     pub fn mu0_mean(&self) -> Option<f64> {
         (self.mu0_count > 0).then(|| self.mu0_sum / self.mu0_count as f64)

@@ -131,6 +131,14 @@ fn membership_density_integrates_to_one_over_its_domain() {
     }
     assert!((total - 1.0).abs() < 2e-3, "∫M = {total}");
     assert_eq!(m.membership(d.eps_hi + 1.0, 0.0), 0.0);
+    // The drawn segment lies on the line and inside the box.
+    let [(e1, v1), (e2, v2)] = m.segment().unwrap();
+    for (e, v) in [(e1, v1), (e2, v2)] {
+        assert!(e >= d.eps_lo && e <= d.eps_hi);
+        assert!(v >= d.eps_dot_lo - 1e-12 && v <= d.eps_dot_hi + 1e-12);
+        assert!((v - m.theta.predict(e)).abs() < 1e-12);
+    }
+    assert!(e2 > e1);
     assert_eq!(m.membership(f64::NAN, 0.0), 0.0);
 }
 
