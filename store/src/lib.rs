@@ -164,22 +164,6 @@ impl Store {
         })
     }
 
-    /// Records a lease's attempt numbers; not flushed (losing them only under-counts attempts).
-    pub fn record_attempts(&self, updates: &[(&str, u64, u32)]) -> Result<()> {
-        let mut batch = sled::Batch::default();
-        for &(exp, item, attempt) in updates {
-            if let Some(mut rec) = self.item(exp, item)?
-                && rec.state == ItemState::Pending
-                && attempt > rec.attempts
-            {
-                rec.attempts = attempt;
-                batch.insert(keys::item(exp, item), records::encode(&rec));
-            }
-        }
-        self.items.apply_batch(batch)?;
-        Ok(())
-    }
-
     /// Commits a group of outcomes in one transaction over `items` and `outcomes`.
     ///
     /// Idempotent on (experiment, item): an item already committed yields

@@ -128,14 +128,3 @@ fn unknown_schema_version_is_refused_with_a_clear_error() {
     assert!(err.contains("schema version 99"), "{err}");
     assert!(err.contains(&dir.path().display().to_string()), "{err}");
 }
-
-#[test]
-fn attempts_are_recorded_for_pending_items_only() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(dir.path()).unwrap();
-    store.put_items("e", &[(0, item(0)), (1, item(0))]).unwrap();
-    store.commit(&[req("e", 1)]).unwrap();
-    store.record_attempts(&[("e", 0, 2), ("e", 1, 5)]).unwrap();
-    assert_eq!(store.item("e", 0).unwrap().unwrap().attempts, 2);
-    assert_eq!(store.item("e", 1).unwrap().unwrap().attempts, 1);
-}

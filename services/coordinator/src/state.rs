@@ -365,13 +365,8 @@ impl State {
             };
         }
         self.next_lease += 1;
-        let attempts: Vec<(&str, u64, u32)> = items
-            .iter()
-            .map(|w| (w.exp.as_str(), w.item, w.attempt))
-            .collect();
-        if let Err(e) = self.store.record_attempts(&attempts) {
-            tracing::warn!("cannot record attempts: {e}");
-        }
+        // Attempts live in memory and reach the store with the commit: writing them at lease
+        // time could race a concurrent commit of a reclaimed twin and overwrite its Done record.
         self.leases.insert(
             lease,
             Lease {
