@@ -87,7 +87,7 @@ pub fn try_mu0(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, Learn
     match contacts.len() {
         0 | 1 => Ok(f64::INFINITY),
         2 => Ok(mu0_two_contacts(&contacts[0], &contacts[1])),
-        _ => mu0_socp(&contacts, center),
+        _ => mu0_bracketed(&contacts, center),
     }
 }
 
@@ -136,10 +136,16 @@ pub fn mu0_socp(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, Lear
     if !problem.feasible(MU_MAX)? {
         return Ok(f64::INFINITY);
     }
+    bisect(&problem, MU_MAX)
+}
+
+/// Smallest feasible μ in `[0, hi]`, `hi` known feasible: 0 if frictionless works, else
+/// bisection to [`MU_TOL`].
+fn bisect(problem: &Mu0Problem, hi: f64) -> Result<f64, LearnError> {
     if problem.feasible(0.0)? {
         return Ok(0.0);
     }
-    let (mut lo, mut hi) = (0.0, MU_MAX);
+    let (mut lo, mut hi) = (0.0, hi);
     while hi - lo > MU_TOL {
         let mid = 0.5 * (lo + hi);
         if problem.feasible(mid)? {
@@ -149,6 +155,30 @@ pub fn mu0_socp(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, Lear
         }
     }
     Ok(hi)
+}
+
+/// μ₀ of three or more contacts, bracketed by the best pair: a pair's equilibrium (the others
+/// carrying no force) is an equilibrium of the whole set, so `μ₀ ≤ min over pairs` of the
+/// closed form. A zero bound needs no solver at all; a finite one replaces the check at
+/// [`MU_MAX`] and shortens the bisection.
+fn mu0_bracketed(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, LearnError> {
+    let mut bound = f64::INFINITY;
+    for i in 0..contacts.len() {
+        for j in i + 1..contacts.len() {
+            bound = bound.min(mu0_two_contacts(&contacts[i], &contacts[j]));
+        }
+    }
+    if bound == 0.0 {
+        return Ok(0.0);
+    }
+    let problem = Mu0Problem::new(contacts, center);
+    if bound.is_infinite() {
+        if !problem.feasible(MU_MAX)? {
+            return Ok(f64::INFINITY);
+        }
+        bound = MU_MAX;
+    }
+    bisect(&problem, bound)
 }
 
 /// The minimal net-wrench norm `min ‖W f‖` over forces in cones of friction `mu` with

@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use nalgebra::Vector3;
 use prehend_learn::Contact;
 use prehend_learn::contact::tangent_basis;
-use prehend_learn::quality::{ferrari_canny, mu0_socp};
+use prehend_learn::quality::{ferrari_canny, mu0_socp, try_mu0};
 
 fn lcg(seed: u64) -> impl FnMut() -> f64 {
     let mut s = seed;
@@ -140,6 +140,12 @@ fn mu0_and_ferrari_canny_agree_with_scipy() {
             .collect();
         let (ref_mu, ref_fc) = (v[0], v[1]);
         let mu = mu0_socp(&c.contacts, &c.center).unwrap();
+        // The production path (pair-bracketed bisection) agrees with the plain one.
+        let fast = try_mu0(&c.contacts, &c.center).unwrap();
+        assert!(
+            (fast - mu).abs() < 2e-6 || (fast.is_infinite() && mu.is_infinite()),
+            "bracketed {fast} vs plain {mu}"
+        );
         if ref_mu.is_infinite() {
             // The 64-gon is an inner approximation: it may miss a closure right at the bound.
             assert!(mu.is_infinite() || mu > 10.0 * shrink, "ours {mu}, scipy ∞");
