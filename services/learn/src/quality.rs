@@ -419,7 +419,7 @@ pub fn hull_inradius(points: &[Vector6<f64>]) -> f64 {
         outside: false,
         basis: Vec::with_capacity(5),
         coef: Vec::with_capacity(5),
-        alpha: vec![vec![0.0; n]],
+        alpha: vec![0.0; 6 * n],
     };
     search.descend(0);
     if search.outside || !search.best.is_finite() {
@@ -439,8 +439,9 @@ struct Ridges<'a> {
     basis: Vec<Vector6<f64>>,
     /// a₀ = Σ coef_m e_m solves a₀·w_s = 1 for the chosen points s.
     coef: Vec<f64>,
-    /// alpha[k][j] = a₀(first k chosen)·w_j.
-    alpha: Vec<Vec<f64>>,
+    /// `alpha[k·N + j]` = a₀(first k chosen)·w_j, levels 0..=5 in one buffer (no allocation
+    /// in the search).
+    alpha: Vec<f64>,
 }
 
 impl Ridges<'_> {
@@ -461,16 +462,14 @@ impl Ridges<'_> {
                 continue; // linearly dependent on the chosen ones
             }
             let e = v / rkk;
-            let c = (1.0 - self.alpha[k][i]) / rkk;
-            let next: Vec<f64> = self
-                .w
-                .iter()
-                .zip(&self.alpha[k])
-                .map(|(wj, a)| a + c * e.dot(wj))
-                .collect();
+            let c = (1.0 - self.alpha[k * n + i]) / rkk;
+            let (cur, next) = self.alpha.split_at_mut((k + 1) * n);
+            let cur = &cur[k * n..];
+            for (j, wj) in self.w.iter().enumerate() {
+                next[j] = cur[j] + c * e.dot(wj);
+            }
             self.basis.push(e);
             self.coef.push(c);
-            self.alpha.push(next);
             if k + 1 == 5 {
                 self.ridge();
             } else {
@@ -478,7 +477,6 @@ impl Ridges<'_> {
             }
             self.basis.pop();
             self.coef.pop();
-            self.alpha.pop();
         }
     }
 
@@ -486,7 +484,8 @@ impl Ridges<'_> {
     /// `a = a₀ + t z` with `a·w_j ≤ 1` for all j.
     fn ridge(&mut self) {
         let z = complement(&self.basis);
-        let alpha = &self.alpha[5];
+        let n = self.w.len();
+        let alpha = &self.alpha[5 * n..6 * n];
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY); // a·w ≤ 1 side
         let (mut lo2, mut hi2) = (f64::NEG_INFINITY, f64::INFINITY); // a·w ≥ 1 side (origin out)
         let (mut ok, mut ok2) = (true, true);
@@ -510,6 +509,15 @@ impl Ridges<'_> {
             } else {
                 lo = lo.max(t);
                 hi2 = hi2.min(t);
+            }
+            // Most 5-subsets are no ridge: stop as soon as neither side can still be a facet
+            // (and the origin-plane test has seen both signs).
+            if any_pos
+                && any_neg
+                && (!ok || lo > hi + self.tol * (1.0 + hi.abs()))
+                && (!ok2 || lo2 > hi2 + self.tol * (1.0 + lo2.abs()))
+            {
+                return;
             }
         }
         if !(any_pos && any_neg) {
