@@ -22,8 +22,9 @@
 //! ∂ε/∂p_i   = ∂φ_f/∂p_i + ∂φ_m/∂p_i
 //! ```
 //!
-//! Each gradient is a 3-vector **in the tangent plane** at `p_i` (its normal component is zero),
-//! in the contacts' frame. Gradient descent moves the contact by `−K ∇_i` and re-projects it onto
+//! Each gradient is a 3-vector **in the tangent plane** at `p_i`, in the contacts' frame. Its
+//! normal component is exactly zero, and correctly so: displacing `p_i` along `n_i` changes
+//! neither `n_i` nor `r_i × n_i` (`(δ n_i) × n_i = 0`), so ε does not depend on it. Gradient descent moves the contact by `−K ∇_i` and re-projects it onto
 //! the surface. [`epsilon_gradient_tangent`] gives the same gradient as 2 tangent coordinates per
 //! contact (basis [`crate::contact::tangent_basis`]), the natural space for [`crate::control`].
 //!
