@@ -1,7 +1,9 @@
 //! Prehend's simulated robots: rapier scenes, hands, objects, sensors, controllers and the trial
 //! runners that turn a [`TrialSpec`] into a [`TrialOutcome`]. Pure: no network, no disk.
 
+pub mod bench;
 pub mod convert;
+pub mod episode;
 pub mod grasp;
 pub mod hand;
 pub mod object;
@@ -28,5 +30,6 @@ pub fn run_trial(spec: &TrialSpec) -> Result<TrialOutcome, TrialError> {
         TrialSpec::Null => Ok(TrialOutcome::Null),
         TrialSpec::Smoke(s) => smoke::run(s).map(TrialOutcome::Smoke),
         TrialSpec::Grasp(g) => grasp::run(g).map(TrialOutcome::Grasp),
+        TrialSpec::Haptic(h) => episode::run(h).map(TrialOutcome::Haptic),
     }
 }

@@ -1,0 +1,253 @@
+//! The haptic experiment's policy-driven episode (seed 000 Sec. 5), as a worker runs it.
+//!
+//! 1. Decode the policy snapshot (model library, Q-table, supervisor) from the spec.
+//! 2. First decision in the start state (no controller): the supervisor forbids `Terminate`, so
+//!    a controller is chosen — greedily, or by Boltzmann exploration from the spec's seed.
+//! 3. Run that controller ([`crate::grasp::run_observed`]); after every probe feed (ε, ε̇) to a
+//!    [`MembershipTracker`] of the controller's model set. When the pattern changes, decide
+//!    again: the same controller continues; another controller or `Terminate` stops this one.
+//! 4. When a controller converges (or reaches a stationary point), decide again in its final
+//!    state. Re-running the converged controller is removed from the choices (it would only
+//!    spend probes at the same equilibrium) — the one rule this runner adds to the supervisor's.
+//! 5. A new controller resumes from the previous segment's joint angles (`start_joints`) on the
+//!    same object (its drawn geometry and pose are passed on explicitly).
+//! 6. `Terminate`, or the 50-probe budget, ends the episode: the reward is `score(μ₀)` of the
+//!    final contacts; the final grasp takes the lift/shake test when the spec asks for it.
+//!
+//! Every random choice comes from the spec (object seed, explorer seed), so the outcome is a
+//! pure function of the spec.
+//!
+//! (Written by the learning engineer against `run_observed`; restored by the sim owner after a
+//! concurrent edit removed it.)
+
+use prehend_learn::membership::MembershipTracker;
+use prehend_learn::policy::{EpisodeRecorder, HapticPolicy};
+use prehend_learn::qlearning::{Explorer, HapticState, Transition};
+use prehend_learn::quality;
+use prehend_learn::supervisor::{Action, ActionMask, Context, finger_bits};
+use prehend_protocol::codec;
+use prehend_protocol::grasp::{ContactSubset, ObjectSpec, TracePoint};
+use prehend_protocol::haptic::{
+    Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, Segment, WireState, WireTransition,
+};
+
+use crate::TrialError;
+use crate::grasp::{Flow, GraspRun, run_observed};
+
+/// Takes decisions and records them.
+struct Decider<'a> {
+    policy: &'a HapticPolicy,
+    explorer: Option<Explorer>,
+    recorder: EpisodeRecorder,
+}
+
+impl Decider<'_> {
+    fn decide(&mut self, state: HapticState, allowed: ActionMask) -> Action {
+        let allowed = if allowed.is_empty() {
+            ActionMask::only(Action::Terminate)
+        } else {
+            allowed
+        };
+        let chosen = match &mut self.explorer {
+            Some(e) => e.choose(&self.policy.table, &state, allowed),
+            None => self.policy.table.greedy(&state, allowed),
+        }
+        .unwrap_or(Action::Terminate);
+        self.recorder.decide(state, allowed, chosen);
+        chosen
+    }
+}
+
+fn wire_state(s: &HapticState) -> WireState {
+    WireState {
+        controller: s.controller,
+        pattern: s.pattern.0.clone(),
+    }
+}
+
+/// A learn-crate transition in its wire form.
+pub fn to_wire(t: &Transition) -> WireTransition {
+    WireTransition {
+        state: wire_state(&t.state),
+        action: t.action.index() as u8,
+        reward: t.reward,
+        next: t.next.as_ref().map(wire_state),
+        next_allowed: t.next_allowed.0,
+    }
+}
+
+/// Runs one episode to its end on the calling thread.
+pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError> {
+    let policy: HapticPolicy = codec::from_postcard(&spec.policy)
+        .map_err(|e| TrialError::InvalidSpec(format!("haptic: policy snapshot: {e}")))?;
+    if spec.grasp.start_joints.is_some() {
+        return Err(TrialError::InvalidSpec(
+            "haptic: the episode starts from the open preshape (start_joints must be None)".into(),
+        ));
+    }
+    let budget = spec.grasp.max_probes;
+    if budget == 0 || budget > crate::grasp::MAX_PROBE_BUDGET {
+        return Err(TrialError::InvalidSpec(
+            "haptic: max_probes must be 1..=1000".into(),
+        ));
+    }
+    let mut decider = Decider {
+        policy: &policy,
+        explorer: match spec.chooser {
+            Chooser::Explore { seed } => Some(Explorer::new(seed)),
+            Chooser::Greedy => None,
+        },
+        recorder: EpisodeRecorder::new(),
+    };
+    let supervisor = &policy.supervisor;
+    let start_ctx = Context {
+        controller: None,
+        touching: 0,
+        available: 0b111,
+        probes_used: 0,
+        probe_budget: budget,
+        converged: false,
+    };
+    let mut action = decider.decide(HapticState::start(), supervisor.allowed(&start_ctx));
+
+    let mut object: ObjectSpec = spec.grasp.object.clone();
+    let mut joints: Option<Vec<f64>> = None;
+    let mut segments: Vec<Segment> = Vec::new();
+    let mut trace: Vec<TracePoint> = Vec::new();
+    let mut probes = 0u32;
+    let mut timed_out = false;
+    let mut last: Option<(ContactSubset, GraspRun)> = None;
+
+    while let Some(c) = action.controller() {
+        if probes >= budget {
+            timed_out = true;
+            break;
+        }
+        let mut g = spec.grasp.clone();
+        g.controllers = vec![c];
+        g.start_joints = joints.clone();
+        g.max_probes = budget - probes;
+        g.physical_test = false;
+        g.object = object.clone();
+        let mut tracker = MembershipTracker::new(c);
+        let mut switch: Option<Action> = None;
+        let offset = probes;
+        let run = run_observed(&g, &mut |v| {
+            let changed = tracker
+                .observe(&policy.library, v.point.epsilon, v.point.epsilon_dot)
+                .is_some();
+            if !changed || v.point.converged {
+                // Converged points are decided on after the segment ends.
+                return Flow::Continue;
+            }
+            let ctx = Context {
+                controller: Some(c),
+                touching: v.touching & finger_bits(c),
+                available: 0b111,
+                probes_used: offset + v.point.probe,
+                probe_budget: budget,
+                converged: false,
+            };
+            let state = HapticState {
+                controller: Some(c),
+                pattern: tracker.current.clone(),
+            };
+            let a = decider.decide(state, supervisor.allowed(&ctx));
+            if a == Action::run(c) {
+                Flow::Continue
+            } else {
+                switch = Some(a);
+                Flow::Stop
+            }
+        })?;
+        let o = &run.outcome;
+        let index = segments.len() as u8;
+        trace.extend(o.trace.iter().map(|p| TracePoint {
+            controller: index,
+            probe: p.probe + offset,
+            ..*p
+        }));
+        probes += o.probes;
+        segments.push(Segment {
+            controller: c,
+            probes: o.probes,
+            converged: switch.is_none() && o.converged,
+        });
+        object = ObjectSpec {
+            params: Some(o.object_params.clone()),
+            pose: Some(o.object_pose),
+            ..object
+        };
+        joints = Some(o.final_joints.clone());
+        let touching = o
+            .contacts
+            .iter()
+            .fold(0u8, |acc, k| acc | (1u8 << (k.finger & 7)));
+        let timed = o.timed_out;
+        last = Some((c, run));
+        if let Some(a) = switch {
+            action = a;
+            continue;
+        }
+        if timed || probes >= budget {
+            timed_out = true;
+            break;
+        }
+        // The controller converged: decide in its final state.
+        let ctx = Context {
+            controller: Some(c),
+            touching,
+            available: 0b111,
+            probes_used: probes,
+            probe_budget: budget,
+            converged: true,
+        };
+        let mut allowed = supervisor.allowed(&ctx);
+        allowed.remove(Action::run(c));
+        let state = HapticState {
+            controller: Some(c),
+            pattern: tracker.current.clone(),
+        };
+        action = decider.decide(state, allowed);
+    }
+
+    let Some((c, mut run)) = last else {
+        return Err(TrialError::InvalidSpec(
+            "haptic: the policy terminated before any controller ran".into(),
+        ));
+    };
+    let o = &run.outcome;
+    let mu0 = o.mu0;
+    let score = quality::score(mu0.unwrap_or(f64::INFINITY));
+    let shake = if spec.grasp.physical_test {
+        let contacts: Vec<_> = c
+            .fingers()
+            .iter()
+            .filter_map(|f| run.scene.sense_tip(*f))
+            .collect();
+        Some(crate::physical::lift_and_shake(
+            &mut run.scene,
+            &contacts,
+            &run.object,
+        )?)
+    } else {
+        None
+    };
+    let o = &run.outcome;
+    let transitions = decider.recorder.finish(score);
+    Ok(HapticEpisodeOutcome {
+        run: spec.run,
+        index: spec.index,
+        family: spec.grasp.object.family,
+        object_params: o.object_params.clone(),
+        object_pose: o.object_pose,
+        segments,
+        mu0,
+        score,
+        probes,
+        timed_out,
+        trace,
+        transitions: transitions.iter().map(to_wire).collect(),
+        shake,
+    })
+}
