@@ -1,0 +1,1 @@
+"""Prehend live dashboard (Dash) and static snapshots (matplotlib)."""

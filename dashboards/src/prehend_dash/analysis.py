@@ -1,0 +1,71 @@
+"""Pure helpers shared by the live dashboard and the static snapshot."""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any, Dict, Iterable, List, Sequence, Tuple
+
+Points = Sequence[Tuple[float, float]]
+
+
+def metrics(series_names: Iterable[str]) -> List[str]:
+    """The metrics of a set of series (``score/box`` → ``score``), ``score`` first."""
+    ms = sorted({s.split("/", 1)[0] for s in series_names})
+    if "score" in ms:
+        ms.remove("score")
+        ms.insert(0, "score")
+    return ms
+
+
+def series_of(curves: Dict[str, Points], metric: str) -> List[str]:
+    """The series of one metric: the overall one (``score``) first, then per object."""
+    names = [s for s in curves if s == metric or s.startswith(metric + "/")]
+    return sorted(names, key=lambda s: (s != metric, s))
+
+
+def label(series: str, metric: str) -> str:
+    return "all" if series == metric else series[len(metric) + 1 :]
+
+
+def window_for(n: int) -> int:
+    """A moving-average window that smooths without flattening: ~n/10, between 1 and 50."""
+    return max(1, min(50, n // 10 or 1))
+
+
+def moving_average(points: Points, window: int) -> Tuple[List[float], List[float]]:
+    """Trailing moving average of y over the last ``window`` points (sorted by x)."""
+    pts = sorted(points)
+    xs, ys, acc = [], [], 0.0
+    for i, (x, y) in enumerate(pts):
+        acc += y
+        if i >= window:
+            acc -= pts[i - window][1]
+        xs.append(x)
+        ys.append(acc / min(i + 1, window))
+    return xs, ys
+
+
+def outcome_category(item: Dict[str, Any]) -> str:
+    """A short category for one result, for the distribution of trial outcomes."""
+    state = item.get("state", "?")
+    if state != "done":
+        return state  # pending / failed
+    outcome = item.get("outcome")
+    if isinstance(outcome, dict) and outcome:
+        kind, body = next(iter(outcome.items()))
+        if kind == "smoke" and isinstance(body, dict):
+            return f"{body.get('shape', 'object')} {'settled' if body.get('settled') else 'moving'}"
+        if kind == "grasp" and isinstance(body, dict):
+            if body.get("timed_out"):
+                return "grasp timed out"
+            if body.get("ferrari_canny", 0) > 0:
+                return "force closure"
+            return "converged" if body.get("converged") else "no closure"
+        return kind
+    if isinstance(outcome, str):
+        return outcome
+    return "done"
+
+
+def outcome_counts(results: Iterable[Dict[str, Any]]) -> Dict[str, int]:
+    return dict(sorted(Counter(outcome_category(r) for r in results).items()))
