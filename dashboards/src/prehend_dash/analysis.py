@@ -32,6 +32,16 @@ def window_for(n: int) -> int:
     return max(1, min(50, n // 10 or 1))
 
 
+def decimate(xs: Sequence[float], ys: Sequence[float], limit: int) -> Tuple[List[float], List[float]]:
+    """At most ``limit`` evenly spaced points (always keeping the last), for drawing."""
+    n = len(xs)
+    if n <= limit:
+        return list(xs), list(ys)
+    step = n / float(limit)
+    idx = sorted({int(i * step) for i in range(limit)} | {n - 1})
+    return [xs[i] for i in idx], [ys[i] for i in idx]
+
+
 def moving_average(points: Points, window: int) -> Tuple[List[float], List[float]]:
     """Trailing moving average of y over the last ``window`` points (sorted by x)."""
     pts = sorted(points)

@@ -35,6 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     common(snap)
     snap.add_argument("id", help="experiment id, e.g. smoke-1")
     snap.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    snap.add_argument("--window", type=int, default=None, help="moving-average window (default automatic; 1: as published)")
     return p
 
 
@@ -49,7 +50,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.command == "snapshot":
             from .snapshot import snapshot
 
-            out = snapshot(client, args.id, args.out)
+            out = snapshot(client, args.id, args.out, args.window)
             print(out)
             return 0
         from .live import build_app

@@ -7,7 +7,10 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import plotly.graph_objects as go
 
-from .analysis import label, metrics, moving_average, series_of, window_for
+from .analysis import decimate, label, metrics, moving_average, series_of, window_for
+
+# Drawn points per series at most (the moving average is computed over all of them).
+MAX_DRAWN = 2000
 
 COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf"]
 
@@ -25,7 +28,11 @@ def _base(title: str, height: int = 340) -> go.Figure:
     return fig
 
 
-def curves_figure(curves: Dict[str, Sequence[Tuple[float, float]]], metric: Optional[str]) -> go.Figure:
+def curves_figure(
+    curves: Dict[str, Sequence[Tuple[float, float]]], metric: Optional[str], window: Optional[int] = None
+) -> go.Figure:
+    """Per-object curves of one metric: raw points as faint dots, and their moving average
+    (``window`` points; automatic when None, 1 to draw the series as published)."""
     ms = metrics(curves)
     if not ms:
         fig = _base("Learning curves: no curve points yet")
@@ -34,24 +41,26 @@ def curves_figure(curves: Dict[str, Sequence[Tuple[float, float]]], metric: Opti
     metric = metric if metric in ms else ms[0]
     names = series_of(curves, metric)
     n = max(len(curves[s]) for s in names)
-    w = window_for(n)
-    fig = _base(f"{metric}: moving average over {w} trials, per object")
+    w = window if window else window_for(n)
+    how = f"moving average over {w} points" if w > 1 else "as published"
+    fig = _base(f"{metric}: {how}, per object")
     for i, s in enumerate(names):
         pts = curves[s]
         color = COLORS[i % len(COLORS)]
+        rx, ry = decimate([p[0] for p in pts], [p[1] for p in pts], MAX_DRAWN)
         fig.add_trace(
             go.Scatter(
-                x=[p[0] for p in pts],
-                y=[p[1] for p in pts],
+                x=rx,
+                y=ry,
                 mode="markers",
-                marker={"size": 4, "color": color, "opacity": 0.25},
+                marker={"size": 4, "color": color, "opacity": 0.3},
                 name=f"{label(s, metric)} trials",
                 legendgroup=s,
                 showlegend=False,
                 hoverinfo="x+y",
             )
         )
-        xs, ys = moving_average(pts, w)
+        xs, ys = decimate(*moving_average(pts, w), MAX_DRAWN)
         fig.add_trace(
             go.Scatter(
                 x=xs,
@@ -62,7 +71,7 @@ def curves_figure(curves: Dict[str, Sequence[Tuple[float, float]]], metric: Opti
                 legendgroup=s,
             )
         )
-    fig.update_xaxes(title="trial (log position)")
+    fig.update_xaxes(title="episode" if metric.startswith("score") else "trial (log position)")
     fig.update_yaxes(title=metric)
     return fig
 

@@ -74,6 +74,14 @@ def build_app(monitor: Monitor, endpoints: List[str], interval_ms: int = 1000) -
                             ),
                             html.B("Curve"),
                             dcc.Dropdown(id="metric", placeholder="score (automatic)", style={"width": "260px"}),
+                            html.B("Smoothing"),
+                            dcc.Dropdown(
+                                id="window",
+                                placeholder="automatic",
+                                options=[{"label": "none (as published)", "value": 1}]
+                                + [{"label": f"moving average of {k}", "value": k} for k in (5, 10, 25, 50, 100, 250)],
+                                style={"width": "240px"},
+                            ),
                         ],
                     ),
                     html.Div(id="progress", style={"marginTop": "10px"}),
@@ -104,8 +112,9 @@ def build_app(monitor: Monitor, endpoints: List[str], interval_ms: int = 1000) -
         Input("tick", "n_intervals"),
         Input("experiment", "value"),
         Input("metric", "value"),
+        Input("window", "value"),
     )
-    def update(_n: Any, chosen: Optional[str], metric: Optional[str]):
+    def update(_n: Any, chosen: Optional[str], metric: Optional[str], window: Optional[int]):
         monitor.watched = chosen
         id = chosen or monitor.default_experiment()
         snap = monitor.snapshot(id)
@@ -124,7 +133,7 @@ def build_app(monitor: Monitor, endpoints: List[str], interval_ms: int = 1000) -
             [{"label": f"{e['id']} ({e.get('state', '?')})", "value": e["id"]} for e in snap["experiments"]],
             [{"label": m, "value": m} for m in metrics(snap["curves"])],
             _progress(snap["experiment"]),
-            curves_figure(snap["curves"], metric),
+            curves_figure(snap["curves"], metric, window),
             throughput_figure(snap["stats"]),
             outcomes_figure(snap["outcomes"]),
         )

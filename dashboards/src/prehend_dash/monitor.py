@@ -23,7 +23,7 @@ class Monitor:
         self.refresh_s = refresh_s
         self._lock = threading.Lock()
         self.experiments: Dict[str, Dict[str, Any]] = {}
-        self.curves: Dict[str, Dict[str, Dict[float, float]]] = {}
+        self.curves: Dict[str, Dict[str, Dict[Tuple[float, float], None]]] = {}
         self.outcomes: Dict[str, Dict[str, int]] = {}
         self._outcomes_final: set = set()
         self._backfilled: set = set()
@@ -68,7 +68,10 @@ class Monitor:
             curves = self.curves.setdefault(id, {})
             for p in ev.get("points") or []:
                 try:
-                    curves.setdefault(p["series"], {})[float(p["x"])] = float(p["y"])
+                    # Keyed by (x, y), not x: several runs of one experiment may publish the
+                    # same x on one series (episode k of each run); the backfill and the live
+                    # stream may overlap, and give the very same (x, y) then.
+                    curves.setdefault(p["series"], {})[(float(p["x"]), float(p["y"]))] = None
                 except (KeyError, TypeError, ValueError):
                     continue
 
@@ -121,7 +124,7 @@ class Monitor:
             for series, pts in history.items():
                 c = curves.setdefault(series, {})
                 for x, y in pts:
-                    c.setdefault(x, y)
+                    c[(float(x), float(y))] = None
             self._backfilled.add(id)
 
     def _refresh_outcomes(self, id: str) -> None:
@@ -159,7 +162,7 @@ class Monitor:
                 "experiments": [dict(e) for e in exps],
                 "experiment": dict(self.experiments.get(id, {})) if id else None,
                 "curves": {
-                    s: sorted(pts.items()) for s, pts in self.curves.get(id, {}).items()
+                    s: sorted(pts) for s, pts in self.curves.get(id, {}).items()
                 }
                 if id
                 else {},

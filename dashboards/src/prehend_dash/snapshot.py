@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import matplotlib
 
@@ -21,6 +21,7 @@ def render(
     curves: Dict[str, Sequence[Tuple[float, float]]],
     results: List[Dict[str, Any]],
     out: Path,
+    window: Optional[int] = None,
 ) -> Path:
     ms = metrics(curves)
     rows = max(1, len(ms))
@@ -41,15 +42,16 @@ def render(
             continue
         metric = ms[row]
         names = series_of(curves, metric)
-        w = window_for(max(len(curves[s]) for s in names))
+        w = window or window_for(max(len(curves[s]) for s in names))
         for i, s in enumerate(names):
             pts = curves[s]
             c = COLORS[i % len(COLORS)]
             ax.scatter([p[0] for p in pts], [p[1] for p in pts], s=6, color=c, alpha=0.25)
             xs, ys = moving_average(pts, w)
             ax.plot(xs, ys, color=c, lw=2.5 if s == metric else 1.8, label=f"{label(s, metric)} ({len(pts)})")
-        ax.set_title(f"{metric}: moving average over {w} trials, per object")
-        ax.set_xlabel("trial (log position)")
+        how = f"moving average over {w} points" if w > 1 else "as published"
+        ax.set_title(f"{metric}: {how}, per object")
+        ax.set_xlabel("episode" if metric.startswith("score") else "trial (log position)")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=9)
@@ -71,6 +73,6 @@ def render(
     return out
 
 
-def snapshot(client: Client, id: str, out: Path) -> Path:
+def snapshot(client: Client, id: str, out: Path, window: Optional[int] = None) -> Path:
     status = client.status(id)
-    return render(status, client.curves(id), client.results(id), out)
+    return render(status, client.curves(id), client.results(id), out, window)
