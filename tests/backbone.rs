@@ -43,7 +43,8 @@ fn three_workers_complete_300_smoke_trials() {
 #[test]
 fn kill_9_a_worker_mid_run_loses_and_duplicates_nothing() {
     let mut c = Cluster::new();
-    c.start_coordinator(&[]);
+    // A lease deadline far beyond the test: only the liveliness token's loss can reclaim.
+    c.start_coordinator(&["--lease-timeout", "600"]);
     for i in 0..3 {
         c.start_worker(&format!("w{i}"), &["--throttle-ms", "10"]);
     }
@@ -111,6 +112,34 @@ fn kill_9_the_coordinator_repeatedly_keeps_every_acked_outcome() {
     assert_eq!(status["done"], 300);
     assert!(!seen.is_empty());
     assert_exactly_once(&c.results(&id), 300);
+}
+
+#[test]
+fn a_frozen_worker_loses_its_lease_at_the_deadline_and_its_late_report_is_a_duplicate() {
+    let mut c = Cluster::new();
+    c.start_coordinator(&["--lease-timeout", "2"]);
+    c.start_worker("frozen", &["--throttle-ms", "20"]);
+    c.wait_workers(1);
+    let id = c.submit(&c.write_experiment("smoke120", &smoke_file(120)));
+    c.wait_for(&id, Duration::from_secs(60), |s| {
+        s["done"].as_u64().unwrap() >= 5
+    });
+    // SIGSTOP: the process (and its liveliness token) stays, but it stops working.
+    unsafe { libc::kill(c.workers[0].child.id() as i32, libc::SIGSTOP) };
+    c.start_worker("healthy", &[]);
+    let status = c.wait_done(&id, Duration::from_secs(120));
+    assert_eq!(status["done"], 120);
+    let before = c.results(&id);
+    assert!(
+        before.iter().any(|r| r["attempts"].as_u64().unwrap() >= 2),
+        "the frozen lease was never reclaimed"
+    );
+    // Thaw it: it finishes its stale batch and reports it; every result must be a duplicate.
+    unsafe { libc::kill(c.workers[0].child.id() as i32, libc::SIGCONT) };
+    std::thread::sleep(Duration::from_secs(3));
+    let after = c.results(&id);
+    assert_exactly_once(&after, 120);
+    assert_eq!(before, after, "a late report changed committed results");
 }
 
 #[test]
