@@ -49,6 +49,30 @@ impl HapticState {
             pattern: Pattern::default(),
         }
     }
+
+    /// A state from wire parts; the pattern must be sorted ascending without duplicates (as
+    /// [`crate::membership::pattern`] produces it), and the start state has an empty pattern.
+    pub fn from_parts(
+        controller: Option<ContactSubset>,
+        pattern: Vec<u32>,
+    ) -> Result<Self, LearnError> {
+        if pattern.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(LearnError::InvalidParameter {
+                name: "pattern",
+                reason: "model ids must be sorted ascending and unique",
+            });
+        }
+        if controller.is_none() && !pattern.is_empty() {
+            return Err(LearnError::InvalidParameter {
+                name: "pattern",
+                reason: "the start state (no controller) has an empty pattern",
+            });
+        }
+        Ok(Self {
+            controller,
+            pattern: Pattern(pattern),
+        })
+    }
 }
 
 /// Learning parameters (see the module docs for the defaults and why).
@@ -116,6 +140,40 @@ pub struct Transition {
     /// Actions the supervisor allows in `next` (the max of the target runs over these; empty or
     /// `next = None` makes the target the reward alone).
     pub next_allowed: ActionMask,
+}
+
+impl Transition {
+    /// A transition from wire parts (action as its `Action::ALL` index, the next state's allowed
+    /// actions as a 5-bit mask). Rejects an unknown action, a non-finite reward and mask bits
+    /// beyond the five actions.
+    pub fn from_parts(
+        state: HapticState,
+        action: u8,
+        reward: f64,
+        next: Option<HapticState>,
+        next_allowed: u8,
+    ) -> Result<Self, LearnError> {
+        let action = Action::from_index(usize::from(action)).ok_or(LearnError::Unknown {
+            what: "action index",
+            id: u64::from(action),
+        })?;
+        if !reward.is_finite() {
+            return Err(LearnError::NonFinite("reward"));
+        }
+        if next_allowed & !ActionMask::ALL.0 != 0 {
+            return Err(LearnError::InvalidParameter {
+                name: "next_allowed",
+                reason: "bits beyond the five actions",
+            });
+        }
+        Ok(Self {
+            state,
+            action,
+            reward,
+            next,
+            next_allowed: ActionMask(next_allowed),
+        })
+    }
 }
 
 /// The sparse Q-table.

@@ -558,3 +558,17 @@ fn recorder_and_policy_answers() {
             .is_err()
     );
 }
+
+#[test]
+fn transitions_from_wire_parts_are_validated() {
+    let s = HapticState::from_parts(Some(ContactSubset::T1), vec![0, 2]).unwrap();
+    assert_eq!(s.pattern, Pattern(vec![0, 2]));
+    assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![2, 0]).is_err());
+    assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![1, 1]).is_err());
+    assert!(HapticState::from_parts(None, vec![1]).is_err());
+    let t = Transition::from_parts(s.clone(), 4, 0.7, None, 0).unwrap();
+    assert_eq!(t.action, Action::Terminate);
+    assert!(Transition::from_parts(s.clone(), 5, 0.7, None, 0).is_err());
+    assert!(Transition::from_parts(s.clone(), 0, f64::INFINITY, None, 0).is_err());
+    assert!(Transition::from_parts(s, 0, 0.0, Some(HapticState::start()), 0b10_0000).is_err());
+}
