@@ -27,6 +27,9 @@ pub struct ExperimentSpec {
     /// Number of trials for single-phase kinds (smoke, null). Defaults per kind.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trials: Option<u64>,
+    /// Parameters of the `haptic` kind (`[haptic]` table); defaults to the full configuration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub haptic: Option<crate::haptic::HapticParams>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -36,6 +39,8 @@ pub enum ExperimentKind {
     Smoke,
     /// Trials that return at once: measures dispatch.
     Null,
+    /// Seed 000/001: dynamic models of grasp controllers, a Q-learned switching policy, tests.
+    Haptic,
 }
 
 impl ExperimentKind {
@@ -43,12 +48,14 @@ impl ExperimentKind {
         match self {
             Self::Smoke => "smoke",
             Self::Null => "null",
+            Self::Haptic => "haptic",
         }
     }
     fn default_trials(self) -> u64 {
         match self {
             Self::Smoke => 200,
             Self::Null => 10_000,
+            Self::Haptic => crate::haptic::HapticParams::default().total_trials(),
         }
     }
 }
@@ -69,7 +76,15 @@ impl ExperimentSpec {
     }
 
     pub fn trials(&self) -> u64 {
+        if self.kind == ExperimentKind::Haptic {
+            return self.haptic_params().total_trials();
+        }
         self.trials.unwrap_or_else(|| self.kind.default_trials())
+    }
+
+    /// The `[haptic]` table, or the full configuration's defaults.
+    pub fn haptic_params(&self) -> crate::haptic::HapticParams {
+        self.haptic.clone().unwrap_or_default()
     }
 
     pub fn validate(&self) -> Result<(), ProtocolError> {
@@ -78,6 +93,21 @@ impl ExperimentSpec {
                 "experiment name '{}' must be 1-128 characters of letters, digits, '-', '_' or '.'",
                 self.name
             )));
+        }
+        if self.haptic.is_some() && self.kind != ExperimentKind::Haptic {
+            return Err(ProtocolError::Spec(format!(
+                "a [haptic] table is only allowed with kind = \"haptic\", not \"{}\"",
+                self.kind.as_str()
+            )));
+        }
+        if self.kind == ExperimentKind::Haptic {
+            if self.trials.is_some() {
+                return Err(ProtocolError::Spec(
+                    "kind = \"haptic\" takes its trial counts from the [haptic] table, not `trials`"
+                        .into(),
+                ));
+            }
+            self.haptic_params().validate()?;
         }
         let trials = self.trials();
         if trials == 0 || trials > MAX_TRIALS {
@@ -90,9 +120,23 @@ impl ExperimentSpec {
 }
 
 /// The names accepted wherever an experiment file is.
-pub const BUILTINS: &[&str] = &["smoke", "null"];
+pub const BUILTINS: &[&str] = &["smoke", "null", "haptic-quick", "haptic-full"];
 
 pub fn builtin(name: &str) -> Option<ExperimentSpec> {
+    let haptic = match name {
+        "haptic-quick" => Some(crate::haptic::HapticParams::quick()),
+        "haptic-full" => Some(crate::haptic::HapticParams::default()),
+        _ => None,
+    };
+    if let Some(params) = haptic {
+        return Some(ExperimentSpec {
+            name: name.to_string(),
+            kind: ExperimentKind::Haptic,
+            seed: 1,
+            trials: None,
+            haptic: Some(params),
+        });
+    }
     let kind = match name {
         "smoke" => ExperimentKind::Smoke,
         "null" => ExperimentKind::Null,
@@ -103,6 +147,7 @@ pub fn builtin(name: &str) -> Option<ExperimentSpec> {
         kind,
         seed: 1,
         trials: None,
+        haptic: None,
     })
 }
 
@@ -148,5 +193,30 @@ mod tests {
         }
         assert_eq!(builtin("null").unwrap().trials(), 10_000);
         assert_eq!(builtin("smoke").unwrap().trials(), 200);
+        assert_eq!(
+            builtin("haptic-full").unwrap().trials(),
+            420 + 15 * 1600 + 2100
+        );
+    }
+
+    #[test]
+    fn haptic_table_is_checked() {
+        let s = ExperimentSpec::from_toml(
+            "name = \"h\"\nkind = \"haptic\"\n[haptic]\nruns = 2\nlearning_trials = 50\n",
+        )
+        .unwrap();
+        assert_eq!(s.haptic_params().runs, 2);
+        let err =
+            ExperimentSpec::from_toml("name = \"h\"\nkind = \"haptic\"\n[haptic]\nrunz = 2\n")
+                .unwrap_err();
+        assert!(err.to_string().contains("runz"), "{err}");
+        assert!(
+            ExperimentSpec::from_toml("name = \"h\"\nkind = \"haptic\"\n[haptic]\nruns = 0\n")
+                .is_err()
+        );
+        assert!(
+            ExperimentSpec::from_toml("name = \"h\"\nkind = \"smoke\"\n[haptic]\nruns = 2\n")
+                .is_err()
+        );
     }
 }

@@ -10,6 +10,7 @@ pub mod error;
 pub mod experiment;
 pub mod finite;
 pub mod grasp;
+pub mod haptic;
 pub mod keys;
 #[cfg(feature = "net")]
 pub mod net;

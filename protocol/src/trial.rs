@@ -14,6 +14,8 @@ pub enum TrialSpec {
     Smoke(SmokeSpec),
     /// A simulated hand grasps an object with control-basis controllers.
     Grasp(crate::grasp::GraspSpec),
+    /// A policy-driven grasp episode of the haptic experiment.
+    Haptic(crate::haptic::HapticEpisodeSpec),
 }
 
 impl TrialSpec {
@@ -22,6 +24,7 @@ impl TrialSpec {
             Self::Null => "null",
             Self::Smoke(_) => "smoke",
             Self::Grasp(_) => "grasp",
+            Self::Haptic(_) => "haptic",
         }
     }
 }
@@ -37,6 +40,7 @@ pub enum TrialOutcome {
     Null,
     Smoke(SmokeOutcome),
     Grasp(crate::grasp::GraspOutcome),
+    Haptic(crate::haptic::HapticEpisodeOutcome),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

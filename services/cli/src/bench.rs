@@ -68,6 +68,7 @@ async fn dispatch(workers: usize, trials: u64, repeats: usize) -> anyhow::Result
             kind: ExperimentKind::Null,
             seed: 1,
             trials: Some(n),
+            haptic: None,
         };
         let (session, keys) = (cluster.session.clone(), cluster.keys.clone());
         async move {

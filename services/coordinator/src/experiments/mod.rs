@@ -2,6 +2,7 @@
 //! commit order. Absorbing is deterministic, so a restart rebuilds an experiment exactly by
 //! replaying its trial log.
 
+pub mod haptic;
 mod trials;
 
 use std::collections::BTreeMap;
@@ -71,5 +72,6 @@ pub trait Experiment: Send {
 pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
     Ok(match spec.kind {
         ExperimentKind::Smoke | ExperimentKind::Null => Box::new(trials::Trials::new(spec)),
+        ExperimentKind::Haptic => Box::new(haptic::Haptic::new(spec)?),
     })
 }

@@ -39,7 +39,8 @@ impl Trials {
 
     fn spec_for(&self, index: u64) -> TrialSpec {
         match self.kind {
-            ExperimentKind::Null => TrialSpec::Null,
+            // Haptic experiments have their own planner (haptic.rs); never built as `Trials`.
+            ExperimentKind::Null | ExperimentKind::Haptic => TrialSpec::Null,
             // A per-trial seed that differs between experiments with different master seeds.
             ExperimentKind::Smoke => TrialSpec::Smoke(SmokeSpec {
                 seed: mix(self.seed, index),
