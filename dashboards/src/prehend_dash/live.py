@@ -73,7 +73,7 @@ def build_app(monitor: Monitor, endpoints: List[str], interval_ms: int = 1000) -
                                 style={"width": "320px"},
                             ),
                             html.B("Curve"),
-                            dcc.Dropdown(id="metric", placeholder="score (automatic)", style={"width": "260px"}),
+                            dcc.Dropdown(id="metric", placeholder="automatic (score first)", style={"width": "260px"}),
                             html.B("Smoothing"),
                             dcc.Dropdown(
                                 id="window",
