@@ -17,7 +17,7 @@ from prehend_client import NotFound, PrehendError
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--connect", action="append", metavar="EP", help="Zenoh endpoint (default tcp/127.0.0.1:7447)")
-ap.add_argument("--policy", default=None, help="policy name (default: the experiment's first model name)")
+ap.add_argument("--policy", default=None, help="policy name (default: the experiment's kind, e.g. haptic)")
 ap.add_argument("--query", default="{}", help="the policy query, as JSON")
 args = ap.parse_args()
 
@@ -48,7 +48,9 @@ print("scores:", json.dumps(latest["scores"], indent=None))
 # %% What does it serve?
 models = client.models(latest["id"])
 print("models:", models or "none")
-policy = args.policy or (models[0] if models else "policy")
+# There is no key that lists an experiment's policies; learning kinds serve one named after the
+# kind (a wrong name gets a not_found reply that names the right one).
+policy = args.policy or latest["kind"]
 
 # %% Ask the policy
 query = json.loads(args.query)
@@ -60,12 +62,12 @@ except NotFound as e:
     sys.exit(0)
 except PrehendError as e:
     sys.exit(f"the policy refused the query ({e.code}): {e.message}")
-print(f"policy {policy} answered:")
+print(f"policy {policy} answered {json.dumps(query)} with:")
 print(json.dumps(answer, indent=2))
 
 # %% A model snapshot, when there is one
 if models:
     snap = client.model(latest["id"], models[0])
     print(f"model {snap['model']} v{snap['version']} at log position {snap['log_position']}:")
-    print(json.dumps(snap.get("value"), indent=2)[:2000])
+    print(json.dumps(snap.get("value"))[:600])
 client.close()

@@ -70,11 +70,19 @@ class Proc:
         self._log.close()
 
 
+def start_dash(endpoint: str, port: int, logdir: Path) -> Proc:
+    """`prehend-dash live` as a real process (the installed console script)."""
+    exe = shutil.which("prehend-dash")
+    argv = [exe] if exe else [sys.executable, "-m", "prehend_dash.cli"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return Proc(f"dash-{port}", argv + ["live", "--connect", endpoint, "--port", str(port)], logdir, env)
+
+
 class System:
-    def __init__(self, tmp: Path):
+    def __init__(self, tmp: Path, port: Optional[int] = None):
         self.bin = prehend_bin()
         self.tmp = tmp
-        self.port = free_port()
+        self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.procs: List[Proc] = []
         self.coordinator = self._spawn(
@@ -119,12 +127,9 @@ class System:
         )
 
     def dash(self, port: int) -> Proc:
-        exe = shutil.which("prehend-dash")
-        argv = [exe] if exe else [sys.executable, "-m", "prehend_dash.cli"]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        return self._spawn(
-            f"dash-{port}", argv + ["live", "--connect", self.endpoint, "--port", str(port)], env
-        )
+        p = start_dash(self.endpoint, port, self.tmp)
+        self.procs.append(p)
+        return p
 
     def wait_workers(self, names: List[str], timeout: float = 20) -> None:
         deadline = time.monotonic() + timeout

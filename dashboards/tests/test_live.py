@@ -13,7 +13,7 @@ import pytest
 from selenium import webdriver
 from selenium.webdriver.chrome.service import Service
 
-from conftest import free_port
+from conftest import System, free_port, start_dash
 
 # Curve points drawn on the page: the raw-trial marker traces of the curve graph.
 CURVE_POINTS_JS = """
@@ -137,3 +137,40 @@ def test_live_page_shows_the_experiment_and_its_curve_grows(system, workers, bro
         Path(shot).parent.mkdir(parents=True, exist_ok=True)
         browser.save_screenshot(shot)
     dash.stop()
+
+
+def test_a_late_dashboard_draws_the_whole_curve_of_a_finished_experiment(system, workers, browser):
+    c = system.client
+    id = c.submit({"name": "late", "kind": "smoke", "seed": 6, "trials": 30})["id"]
+    workers("w-late")
+    assert c.wait(id, timeout=60)["state"] == "done"
+    port = free_port()
+    dash = system.dash(port)
+    url = f"http://127.0.0.1:{port}/"
+    wait_http(url, dash)
+    browser.get(url)
+    poll(lambda: id in text(browser, "progress") and "done" in text(browser, "progress"), 20, f"{id} done")
+    # No progress event will come any more: the points are the history read at start.
+    poll(lambda: browser.execute_script(CURVE_POINTS_JS) == 30, 20, "the 30 points of the history")
+    dash.stop()
+
+
+def test_the_dashboard_waits_for_a_coordinator_started_after_it(tmp_path, browser):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    http = free_port()
+    dash = start_dash(endpoint, http, tmp_path)
+    s = None
+    try:
+        poll(lambda: "retrying" in dash.log(), 30, "the dashboard to say it is waiting")
+        assert dash.alive()
+        s = System(tmp_path, port=port)
+        url = f"http://127.0.0.1:{http}/"
+        wait_http(url, dash)
+        id = s.client.submit({"name": "after", "kind": "null", "trials": 10})["id"]
+        browser.get(url)
+        poll(lambda: id in text(browser, "experiments"), 20, f"{id} on the page")
+    finally:
+        dash.stop()
+        if s is not None:
+            s.stop_all()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 from typing import List, Optional
 
@@ -41,11 +42,23 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        client = connect(args.connect, prefix=args.prefix, timeout=args.timeout)
-    except PrehendError as e:
-        print(f"prehend-dash: {e.message}", file=sys.stderr)
-        return 2
+    waiting = False
+    while True:
+        try:
+            client = connect(args.connect, prefix=args.prefix, timeout=args.timeout)
+            break
+        except PrehendError as e:
+            if args.command != "live":
+                print(f"prehend-dash: {e.message}", file=sys.stderr)
+                return 2
+            # The dashboard may be started before the coordinator: wait for it.
+            if not waiting:
+                print(f"prehend-dash: {e.message}; retrying every 2 s (Ctrl-C to stop)", file=sys.stderr, flush=True)
+                waiting = True
+            try:
+                time.sleep(2)
+            except KeyboardInterrupt:
+                return 130
     try:
         if args.command == "snapshot":
             from .snapshot import snapshot
@@ -56,9 +69,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         from .live import build_app
         from .monitor import Monitor
 
+        try:
+            client.experiments()
+        except PrehendError as e:
+            print(f"prehend-dash: warning: {e} (the page keeps retrying)", file=sys.stderr)
         monitor = Monitor(client).start()
-        if monitor.error:
-            print(f"prehend-dash: warning: {monitor.error} (the page will keep retrying)", file=sys.stderr)
         app = build_app(monitor, client.endpoints, interval_ms=args.interval_ms)
         print(f"Prehend dashboard: http://{args.host}:{args.port}/", flush=True)
         app.run(host=args.host, port=args.port, debug=False)

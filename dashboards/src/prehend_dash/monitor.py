@@ -42,7 +42,6 @@ class Monitor:
         self._subs.append(self.client.subscribe_progress(self._on_progress))
         self._subs.append(self.client.subscribe_stats(self._on_stats))
         self._subs.append(self.client.subscribe_workers(self._on_worker))
-        self.refresh()
         self._thread = threading.Thread(target=self._loop, name="prehend-monitor", daemon=True)
         self._thread.start()
         return self
@@ -87,12 +86,14 @@ class Monitor:
                 self.workers.pop(name, None)
 
     def _loop(self) -> None:
-        while not self._stop.wait(self.refresh_s):
+        while True:
             self.refresh()
+            if self._stop.wait(self.refresh_s):
+                return
 
     def refresh(self) -> None:
-        """Reads the experiment list, backfills curves of new experiments, and the outcome
-        distribution of the watched one. Errors are kept for the page, never raised."""
+        """Reads the experiment list, and for the watched experiment its curve history (once)
+        and its outcome distribution. Errors are kept for the page, never raised."""
         try:
             listing = self.client.experiments()
         except PrehendError as e:
@@ -107,11 +108,11 @@ class Monitor:
                 if cur.get("done", -1) > st.get("done", 0) and st["state"] not in FINAL_STATES:
                     st = {**st, **{k: cur[k] for k in ("done", "failed", "elapsed_s", "scores") if k in cur}}
                 self.experiments[st["id"]] = {**cur, **st}
-            todo = [s["id"] for s in listing if s["id"] not in self._backfilled]
-        for id in todo:
-            self._backfill(id)
+        # Curve history and outcomes only for the experiment on the page (cheap with many).
         watched = self.watched or self.default_experiment()
         if watched:
+            if watched not in self._backfilled:
+                self._backfill(watched)
             self._refresh_outcomes(watched)
 
     def _backfill(self, id: str) -> None:
