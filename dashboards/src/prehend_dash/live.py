@@ -207,5 +207,6 @@ def _progress(e: Optional[Dict[str, Any]]):
                 "  ·  ".join(f"{k} = {v:.3g}" for k, v in scores.items()),
                 style={"color": "#444", "fontSize": "13px"},
             ),
+            html.Div(f"error: {e['error']}", style={"color": STATE_COLORS["failed"]}) if e.get("error") else None,
         ]
     )

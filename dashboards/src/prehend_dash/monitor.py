@@ -26,6 +26,8 @@ class Monitor:
         self.curves: Dict[str, Dict[str, Dict[Tuple[float, float], None]]] = {}
         self.outcomes: Dict[str, Dict[str, int]] = {}
         self._outcomes_final: set = set()
+        self._outcomes_read: Dict[str, Tuple[float, Any]] = {}
+        self.results_every_s = 4.0
         self._backfilled: set = set()
         self.stats: deque = deque(maxlen=stats_history)
         self.workers: Dict[str, bool] = {}
@@ -129,11 +131,20 @@ class Monitor:
             self._backfilled.add(id)
 
     def _refresh_outcomes(self, id: str) -> None:
+        """Re-reads the results (they can be large) only when the count of committed trials
+        moved, and at most every ``results_every_s`` while the experiment runs."""
         if id in self._outcomes_final:
             return
         with self._lock:
+            st = self.experiments.get(id, {})
             # Only results read after the state was final are final.
-            final = self.experiments.get(id, {}).get("state") in FINAL_STATES
+            final = st.get("state") in FINAL_STATES
+            done = st.get("done")
+        last = self._outcomes_read.get(id)
+        now = time.monotonic()
+        if last is not None and not final and (last[1] == done or now - last[0] < self.results_every_s):
+            return
+        self._outcomes_read[id] = (now, done)
         try:
             results = self.client.results(id)
         except PrehendError:
