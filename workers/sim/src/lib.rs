@@ -2,6 +2,7 @@
 //! runners that turn a [`TrialSpec`] into a [`TrialOutcome`]. Pure: no network, no disk.
 
 pub mod bench;
+pub mod camera;
 pub mod convert;
 pub mod episode;
 pub mod grasp;
