@@ -188,6 +188,32 @@ pub fn grasp_view(scene: &Scene, width: u32, height: u32) -> Camera {
     )
 }
 
+/// Re-runs a grasp trial (deterministic) and renders its start, first contact and final grasp
+/// from [`grasp_view`], noise-free. Returns `(name, image)` pairs; the first-contact image is
+/// absent when no finger ever touched.
+pub fn grasp_snapshots(
+    spec: &prehend_protocol::grasp::GraspSpec,
+    width: u32,
+    height: u32,
+) -> Result<Vec<(&'static str, Image)>, crate::TrialError> {
+    let mut s = spec.clone();
+    s.physical_test = false;
+    let mut run = crate::grasp::run_full(&s)?;
+    let cam = grasp_view(&run.scene, width, height);
+    let mut out = Vec::new();
+    let snaps = run.snapshots.clone();
+    let mut shots: Vec<(&'static str, Vec<f64>)> = vec![("start", snaps.start)];
+    if let Some(q) = snaps.first_contact {
+        shots.push(("first-contact", q));
+    }
+    shots.push(("final", snaps.final_grasp));
+    for (name, q) in shots {
+        run.scene.set_joints(&q)?;
+        out.push((name, cam.render(&run.scene, None)));
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -275,30 +301,4 @@ mod tests {
         }
         assert!(diffs > 0, "noise changed nothing");
     }
-}
-
-/// Re-runs a grasp trial (deterministic) and renders its start, first contact and final grasp
-/// from [`grasp_view`], noise-free. Returns `(name, image)` pairs; the first-contact image is
-/// absent when no finger ever touched.
-pub fn grasp_snapshots(
-    spec: &prehend_protocol::grasp::GraspSpec,
-    width: u32,
-    height: u32,
-) -> Result<Vec<(&'static str, Image)>, crate::TrialError> {
-    let mut s = spec.clone();
-    s.physical_test = false;
-    let mut run = crate::grasp::run_full(&s)?;
-    let cam = grasp_view(&run.scene, width, height);
-    let mut out = Vec::new();
-    let snaps = run.snapshots.clone();
-    let mut shots: Vec<(&'static str, Vec<f64>)> = vec![("start", snaps.start)];
-    if let Some(q) = snaps.first_contact {
-        shots.push(("first-contact", q));
-    }
-    shots.push(("final", snaps.final_grasp));
-    for (name, q) in shots {
-        run.scene.set_joints(&q)?;
-        out.push((name, cam.render(&run.scene, None)));
-    }
-    Ok(out)
 }
