@@ -317,3 +317,34 @@ fn debug_one_finger() {
         );
     }
 }
+
+#[test]
+fn subject_to_composition_converges_on_cylinder_and_cube() {
+    use prehend_protocol::grasp::ControlLaw;
+    for (family, params) in [
+        (ObjectFamily::Cylinder, vec![0.03, 0.08]),
+        (ObjectFamily::RectPrism, vec![0.05, 0.05, 0.05]),
+    ] {
+        for c in [ContactSubset::T1, ContactSubset::T12] {
+            let mut s = spec(family, params.clone(), 0.2, c);
+            s.law = ControlLaw::SubjectTo;
+            let o = run(&s).unwrap();
+            let first = o.trace[0].epsilon;
+            eprintln!(
+                "{family:?} {c:?}: probes {} ε {first:.3} → {:.4} μ₀ {:?}",
+                o.probes, o.epsilon, o.mu0
+            );
+            assert!(o.converged, "{family:?} {c:?}");
+            assert!(
+                o.epsilon <= first + s.convergence_delta,
+                "{family:?} {c:?}: {first} → {}",
+                o.epsilon
+            );
+            assert!(
+                o.mu0.is_some_and(|m| m < 1.2),
+                "{family:?} {c:?}: μ₀ {:?}",
+                o.mu0
+            );
+        }
+    }
+}
