@@ -39,3 +39,15 @@ def test_outcome_counts():
         {"state": "pending", "outcome": None},
     ]
     assert outcome_counts(items) == {"box moving": 1, "box settled": 1, "failed": 1, "null": 1, "pending": 1}
+
+
+def test_outcome_categories_of_scored_multi_phase_kinds():
+    items = [
+        {"phase": "learning", "state": "done", "outcome": {"haptic": {"score": 0.95, "timed_out": False}}},
+        {"phase": "learning", "state": "done", "outcome": {"haptic": {"score": 0.2, "timed_out": False}}},
+        {"phase": "test", "state": "done", "outcome": {"haptic": {"score": 0.1, "timed_out": True}}},
+        {"phase": "models", "state": "failed", "outcome": None},
+    ]
+    assert outcome_counts(items) == {
+        "learning: score < 0.7": 1, "learning: score ≥ 0.7": 1, "models: failed": 1, "test: timed out": 1,
+    }

@@ -55,8 +55,18 @@ def moving_average(points: Points, window: int) -> Tuple[List[float], List[float
     return xs, ys
 
 
+SCORE_THRESHOLD = 0.7
+
+
 def outcome_category(item: Dict[str, Any]) -> str:
-    """A short category for one result, for the distribution of trial outcomes."""
+    """A short category for one result, for the distribution of trial outcomes; prefixed by
+    the phase for multi-phase kinds (phases other than ``trials``)."""
+    phase = item.get("phase")
+    cat = _category(item)
+    return f"{phase}: {cat}" if phase and phase != "trials" else cat
+
+
+def _category(item: Dict[str, Any]) -> str:
     state = item.get("state", "?")
     if state != "done":
         return state  # pending / failed
@@ -65,6 +75,10 @@ def outcome_category(item: Dict[str, Any]) -> str:
         kind, body = next(iter(outcome.items()))
         if kind == "smoke" and isinstance(body, dict):
             return f"{body.get('shape', 'object')} {'settled' if body.get('settled') else 'moving'}"
+        if isinstance(body, dict) and body.get("timed_out"):
+            return "timed out"
+        if isinstance(body, dict) and isinstance(body.get("score"), (int, float)):
+            return f"score ≥ {SCORE_THRESHOLD}" if body["score"] >= SCORE_THRESHOLD else f"score < {SCORE_THRESHOLD}"
         if kind == "grasp" and isinstance(body, dict):
             if body.get("timed_out"):
                 return "grasp timed out"

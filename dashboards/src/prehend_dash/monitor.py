@@ -104,12 +104,22 @@ class Monitor:
             return
         with self._lock:
             self.error = None
+            fresh: Dict[str, Dict[str, Any]] = {}
             for st in listing:
                 cur = self.experiments.get(st["id"], {})
                 # A progress event may be newer than the listing: keep the larger count.
                 if cur.get("done", -1) > st.get("done", 0) and st["state"] not in FINAL_STATES:
                     st = {**st, **{k: cur[k] for k in ("done", "failed", "elapsed_s", "scores") if k in cur}}
-                self.experiments[st["id"]] = {**cur, **st}
+                fresh[st["id"]] = {**cur, **st}
+            # The listing is the whole truth: drop what it no longer has (a coordinator
+            # restarted on another store), with its curves and outcomes.
+            for gone in set(self.experiments) - set(fresh):
+                self.curves.pop(gone, None)
+                self.outcomes.pop(gone, None)
+                self._backfilled.discard(gone)
+                self._outcomes_final.discard(gone)
+                self._outcomes_read.pop(gone, None)
+            self.experiments = fresh
         # Curve history and outcomes only for the experiment on the page (cheap with many).
         watched = self.watched or self.default_experiment()
         if watched:
