@@ -45,3 +45,30 @@ def test_snapshot_of_an_unknown_experiment_reports_the_coordinators_message(syst
     assert r.returncode != 0
     assert "no-such-1" in r.stderr and "not_found" in r.stderr, r.stderr
     assert not out.exists()
+
+
+def test_snapshot_follow_waits_for_the_end(system, workers, tmp_path):
+    c = system.client
+    id = c.submit({"name": "snap-follow", "kind": "smoke", "seed": 2, "trials": 40})["id"]
+    out = tmp_path / "follow.png"
+    p = subprocess.Popen(
+        dash_cmd() + ["snapshot", id, "--follow", "--out", str(out), "--connect", system.endpoint],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        # Queued, no worker: it must wait, not draw an empty figure.
+        try:
+            p.wait(3)
+            raise AssertionError(f"snapshot --follow returned before the experiment ran: {p.communicate()}")
+        except subprocess.TimeoutExpired:
+            pass
+        assert not out.exists()
+        workers("w-follow", throttle_ms=20)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    assert c.status(id)["state"] == "done"
+    img = np.asarray(Image.open(out).convert("RGB"), dtype=float)
+    assert img.std() > 10

@@ -36,6 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     common(snap)
     snap.add_argument("id", help="experiment id, e.g. smoke-1")
     snap.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    snap.add_argument("--follow", action="store_true", help="wait for the experiment to end, collecting its live curve points")
     snap.add_argument("--window", type=int, default=None, help="moving-average window (default automatic; 1: as published)")
     return p
 
@@ -63,7 +64,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.command == "snapshot":
             from .snapshot import snapshot
 
-            out = snapshot(client, args.id, args.out, args.window)
+            out = snapshot(client, args.id, args.out, args.window, args.follow)
             print(out)
             return 0
         from .live import build_app

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -73,6 +74,26 @@ def render(
     return out
 
 
-def snapshot(client: Client, id: str, out: Path, window: Optional[int] = None) -> Path:
+def snapshot(client: Client, id: str, out: Path, window: Optional[int] = None, follow: bool = False) -> Path:
+    """Writes the figure. ``follow``: first wait for the experiment to end, collecting the
+    curve points it publishes meanwhile (the only way to get a learning kind's curves while the
+    coordinator serves no curve history)."""
+    live: Dict[str, set] = {}
+    if follow:
+        with client.progress(id) as stream:
+            for ev in stream:
+                for p in ev.get("points") or []:
+                    live.setdefault(p["series"], set()).add((float(p["x"]), float(p["y"])))
     status = client.status(id)
-    return render(status, client.curves(id), client.results(id), out, window)
+    curves = {s: set(pts) for s, pts in client.curves(id).items()}
+    for s, pts in live.items():
+        curves.setdefault(s, set()).update(pts)
+    merged = {s: sorted(pts) for s, pts in curves.items()}
+    if not merged and status.get("done", 0) > 0:
+        print(
+            f"prehend-dash: no curve points for {id}: the coordinator serves no curve history for "
+            f"kind '{status.get('kind')}' (progress events carry only new points); "
+            "use --follow while it runs, or the live dashboard",
+            file=sys.stderr,
+        )
+    return render(status, merged, client.results(id), out, window)
