@@ -4,7 +4,6 @@ binary, on a free loopback port, with a temporary store. Nothing is mocked."""
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -70,10 +69,15 @@ class Proc:
         self._log.close()
 
 
+def dash_command() -> List[str]:
+    """The installed `prehend-dash` console script of this Python (not another one on PATH)."""
+    exe = Path(sys.executable).parent / "prehend-dash"
+    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "prehend_dash.cli"]
+
+
 def start_dash(endpoint: str, port: int, logdir: Path) -> Proc:
     """`prehend-dash live` as a real process (the installed console script)."""
-    exe = shutil.which("prehend-dash")
-    argv = [exe] if exe else [sys.executable, "-m", "prehend_dash.cli"]
+    argv = dash_command()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return Proc(f"dash-{port}", argv + ["live", "--connect", endpoint, "--port", str(port)], logdir, env)
 

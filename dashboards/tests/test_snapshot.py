@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
-import sys
 
 import numpy as np
 from PIL import Image
 
 
 def dash_cmd():
-    exe = shutil.which("prehend-dash")
-    return [exe] if exe else [sys.executable, "-m", "prehend_dash.cli"]
+    from conftest import dash_command
+
+    return dash_command()
 
 
 def test_snapshot_png_is_written_and_not_blank(system, workers, tmp_path):
