@@ -4,7 +4,7 @@
 mod common;
 
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use common::*;
@@ -41,7 +41,7 @@ fn deploy(file: &str) -> String {
 fn smoke_run_through_a_zenohd_router() {
     let mut c = Cluster::new();
     let router_log = std::fs::File::create(c.dir.path().join("zenohd.log")).unwrap();
-    let mut router = Command::new(zenohd())
+    let router = Command::new(zenohd())
         .args([
             "--config",
             &deploy("zenohd.json5"),
@@ -90,7 +90,6 @@ fn smoke_run_through_a_zenohd_router() {
     let status = c.wait_done(&id, Duration::from_secs(120));
     assert_eq!(status["done"], 60);
     assert_exactly_once(&c.results(&id), 60);
-    let _ = router.kill();
-    let _ = router.wait();
-    let _ = Stdio::null();
+    // The router carried it all: it is still up, and only it listens on the endpoint.
+    assert!(router.child.try_wait().unwrap().is_none(), "zenohd exited; see zenohd.log");
 }
