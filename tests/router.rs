@@ -53,9 +53,9 @@ fn smoke_run_through_a_zenohd_router() {
         .stderr(router_log)
         .spawn()
         .expect("start zenohd");
-    let _guard = Proc {
+    let mut router = Proc {
         name: "zenohd".into(),
-        child: Command::new("true").spawn().unwrap(),
+        child: router,
     };
     std::thread::sleep(Duration::from_millis(500));
 
@@ -91,5 +91,8 @@ fn smoke_run_through_a_zenohd_router() {
     assert_eq!(status["done"], 60);
     assert_exactly_once(&c.results(&id), 60);
     // The router carried it all: it is still up, and only it listens on the endpoint.
-    assert!(router.child.try_wait().unwrap().is_none(), "zenohd exited; see zenohd.log");
+    assert!(
+        router.child.try_wait().unwrap().is_none(),
+        "zenohd exited; see zenohd.log"
+    );
 }
