@@ -47,6 +47,24 @@ pub struct ExpRuntime {
     pub dirty: bool,
 }
 
+impl ExpRuntime {
+    /// An experiment with nothing queued or absorbed yet.
+    fn new(rec: ExperimentRecord, exp: Box<dyn Experiment>, slots: Vec<Slot>) -> Self {
+        Self {
+            rec,
+            exp,
+            slots,
+            queue: VecDeque::new(),
+            done: 0,
+            failed: 0,
+            log_position: 0,
+            started: None,
+            points: Vec::new(),
+            dirty: true,
+        }
+    }
+}
+
 struct Lease {
     worker: String,
     deadline: Instant,
@@ -133,18 +151,7 @@ impl State {
                     attempts: ir.attempts,
                 });
             }
-            let mut rt = ExpRuntime {
-                queue: VecDeque::new(),
-                done: 0,
-                failed: 0,
-                log_position: 0,
-                started: None,
-                points: Vec::new(),
-                dirty: true,
-                exp,
-                slots,
-                rec,
-            };
+            let mut rt = ExpRuntime::new(rec, exp, slots);
             for entry in store.log(&rt.rec.id, 0) {
                 let (seq, logged) = entry?;
                 let Some(slot) = rt.slots.get(logged.item as usize) else {
@@ -201,18 +208,7 @@ impl State {
             error: None,
         };
         self.store.put_experiment(&rec).map_err(internal)?;
-        let rt = ExpRuntime {
-            rec,
-            exp,
-            slots: Vec::new(),
-            queue: VecDeque::new(),
-            done: 0,
-            failed: 0,
-            log_position: 0,
-            started: None,
-            points: Vec::new(),
-            dirty: true,
-        };
+        let rt = ExpRuntime::new(rec, exp, Vec::new());
         self.order.push(id.clone());
         self.exps.insert(id.clone(), rt);
         self.advance_one(&id);
