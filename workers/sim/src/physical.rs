@@ -127,8 +127,8 @@ pub fn lift_and_shake_traced(
     let targets = squeeze_targets(scene, contacts);
     scene.set_motor_targets(&targets)?;
 
-    // One Coulomb cone per contact point: the default simplified model lets a held object
-    // creep down under gravity.
+    // One Coulomb cone per contact point (rapier's "simplified" model with its per-manifold
+    // twist constraint held fewer two-finger cylinder grasps in a 20-seed comparison).
     scene.world.integration_parameters.friction_model = rapier3d::prelude::FrictionModel::Coulomb;
     // Penetration recovery along slightly tilted narrow-phase normals would otherwise push the
     // object down at a steady 2 mm/s with friction switched off in the bias pass.

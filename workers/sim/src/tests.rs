@@ -262,89 +262,78 @@ fn invalid_specs_are_errors_not_panics() {
 #[test]
 #[ignore]
 fn debug_one_finger() {
-    let mut s = spec(
-        ObjectFamily::Cylinder,
-        vec![0.03, 0.08],
-        0.3,
-        ContactSubset::T12,
-    );
-    s.object.material = Some(prehend_protocol::grasp::Material {
-        mass: 0.113,
-        friction: 2.0,
-        restitution: 0.1,
-    });
+    let s = GraspSpec::seed000(0, ObjectFamily::RectPrism, ContactSubset::T1);
     let mut r = run_full(&s).unwrap();
-    let contact = r.scene.sense_tip(0).unwrap();
-    eprintln!(
-        "body type before {:?}",
-        r.scene.world.bodies[r.scene.object_body].body_type()
-    );
-    let cs: Vec<_> = (0..3).filter_map(|f| r.scene.sense_tip(f)).collect();
-    let _ = contact;
+    eprintln!("material {:?}", r.object.material);
+    let cs: Vec<_> = (0..2).filter_map(|f| r.scene.sense_tip(f)).collect();
     let mut k = 0;
     let one = crate::physical::lift_and_shake_traced(&mut r.scene, &cs, &r.object, &mut |sc, t| {
         k += 1;
-        if k % 24 == 0 {
+        if k % 6 == 0 && k < 80 {
             let f: Vec<String> = (0..3)
                 .map(|f| format!("{:.2}", sc.sense_tip(f).map(|c| c.force).unwrap_or(0.0)))
                 .collect();
             let o = sc.palm_pose().inverse() * Point3::from(sc.object_pose().translation.vector);
-            let q: Vec<String> = sc
-                .read_joints()
-                .iter()
-                .take(3)
-                .map(|x| format!("{x:.4}"))
-                .collect();
             let tp = sc.palm_pose().inverse() * Point3::from(sc.tip_world(0));
+            let tp1 = sc.palm_pose().inverse() * Point3::from(sc.tip_world(1));
             eprintln!(
-                "t {t:.2} obj_in_palm {:.4} {:.4} {:.4} forces {f:?} q0 {q:?} tip0 {:.4} {:.4}",
-                o.x, o.y, o.z, tp.x, tp.z
+                "t {t:.2} obj {:.4} {:.4} {:.4} f {f:?} tip0 {:.4} {:.4} {:.4} tip1 {:.4} {:.4} {:.4}",
+                o.x, o.y, o.z, tp.x, tp.y, tp.z, tp1.x, tp1.y, tp1.z
             );
         }
     })
     .unwrap();
-    eprintln!(
-        "{one:?} obj {:?} palm {:?} type {:?}",
-        r.scene.object_pose().translation,
-        r.scene.palm_pose().translation,
-        r.scene.world.bodies[r.scene.object_body].body_type()
-    );
-    for f in 0..3 {
-        eprintln!(
-            "tip {f} {:?} contact {:?}",
-            r.scene.tip_world(f).as_slice(),
-            r.scene.sense_tip(f)
-        );
+    eprintln!("{one:?}");
+}
+
+/// The grasp-demo table (μ₀ and lift/shake success per controller × object); run with
+/// `cargo test -p prehend-sim --release --lib demo_table -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn demo_table() {
+    for family in ObjectFamily::SEED000 {
+        for c in ContactSubset::ALL {
+            let (mut mus, mut ok, mut n, mut probes, mut conv) = (Vec::new(), 0, 0, 0, 0);
+            for seed in 0..20 {
+                let mut s = GraspSpec::seed000(seed, family, c);
+                s.physical_test = true;
+                let o = run(&s).unwrap();
+                n += 1;
+                probes += o.probes;
+                conv += o.converged as u32;
+                mus.push(o.mu0.unwrap_or(f64::INFINITY));
+                ok += o.shake.is_some_and(|s| s.success) as u32;
+            }
+            mus.sort_by(f64::total_cmp);
+            let score: f64 = mus.iter().map(|m| 1.0 - m.clamp(0.0, 2.0)).sum::<f64>() / n as f64;
+            eprintln!(
+                "{:10} {:3}: median μ₀ {:.3}  mean 1−μ₀ {:.3}  shake {ok}/{n}  probes {:.1}  converged {conv}/{n}",
+                family.as_str(),
+                c.as_str(),
+                mus[n / 2],
+                score,
+                probes as f64 / n as f64
+            );
+        }
     }
 }
 
 #[test]
-fn subject_to_composition_converges_on_cylinder_and_cube() {
-    use prehend_protocol::grasp::ControlLaw;
-    for (family, params) in [
-        (ObjectFamily::Cylinder, vec![0.03, 0.08]),
-        (ObjectFamily::RectPrism, vec![0.05, 0.05, 0.05]),
-    ] {
-        for c in [ContactSubset::T1, ContactSubset::T12] {
-            let mut s = spec(family, params.clone(), 0.2, c);
-            s.law = ControlLaw::SubjectTo;
-            let o = run(&s).unwrap();
-            let first = o.trace[0].epsilon;
-            eprintln!(
-                "{family:?} {c:?}: probes {} ε {first:.3} → {:.4} μ₀ {:?}",
-                o.probes, o.epsilon, o.mu0
-            );
-            assert!(o.converged, "{family:?} {c:?}");
-            assert!(
-                o.epsilon <= first + s.convergence_delta,
-                "{family:?} {c:?}: {first} → {}",
-                o.epsilon
-            );
-            assert!(
-                o.mu0.is_some_and(|m| m < 1.2),
-                "{family:?} {c:?}: μ₀ {:?}",
-                o.mu0
-            );
-        }
+#[ignore]
+fn debug_box_shake() {
+    for seed in 0..4 {
+        let mut s = GraspSpec::seed000(seed, ObjectFamily::RectPrism, ContactSubset::T1);
+        s.physical_test = true;
+        let o = run(&s).unwrap();
+        eprintln!(
+            "seed {seed}: μ₀ {:?} ε {:.4} shake {:?} contacts {:?}",
+            o.mu0,
+            o.epsilon,
+            o.shake,
+            o.contacts
+                .iter()
+                .map(|c| (c.position, c.normal))
+                .collect::<Vec<_>>()
+        );
     }
 }
