@@ -25,10 +25,12 @@ pub struct ExperimentSpec {
     #[serde(default)]
     pub seed: u64,
     /// Number of trials for single-phase kinds (smoke, null). Defaults per kind.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    // No `skip_serializing_if`: the store encodes specs with postcard, which is positional, so a
+    // skipped `None` would shift every later field (a stored haptic spec did not decode).
+    #[serde(default)]
     pub trials: Option<u64>,
     /// Parameters of the `haptic` kind (`[haptic]` table); defaults to the full configuration.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub haptic: Option<crate::haptic::HapticParams>,
 }
 
@@ -195,8 +197,18 @@ mod tests {
         assert_eq!(builtin("smoke").unwrap().trials(), 200);
         assert_eq!(
             builtin("haptic-full").unwrap().trials(),
-            420 + 15 * 1600 + 2100
+            420 + 15 * 1600 + 1900
         );
+    }
+
+    #[test]
+    fn specs_survive_postcard() {
+        for name in BUILTINS {
+            let s = builtin(name).unwrap();
+            let back: ExperimentSpec =
+                crate::codec::from_postcard(&crate::codec::to_postcard(&s)).unwrap();
+            assert_eq!(back, s, "{name}");
+        }
     }
 
     #[test]

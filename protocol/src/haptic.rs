@@ -125,7 +125,7 @@ impl Default for HapticParams {
             in_flight: 4,
             max_probes: 50,
             convergence_delta: 1e-3,
-            merge_delta: 1.0,
+            merge_delta: 3.0,
         }
     }
 }
@@ -136,15 +136,18 @@ impl HapticParams {
         Self {
             model_trials: 10,
             runs: 3,
-            learning_trials: 400,
-            test_trials: 60,
+            learning_trials: 300,
+            test_trials: 20,
+            in_flight: 8,
             ..Self::default()
         }
     }
 
-    /// Arms of the test phase: every run's policy, random native, 4 fixed controllers, oracle.
+    /// Test-phase arms that run trials: every run's policy and the 4 fixed controllers (the
+    /// random native controller and the oracle reuse the fixed-controller trials on the same
+    /// objects: same spec, same outcome).
     pub fn test_arms(&self) -> u64 {
-        u64::from(self.runs) + 6
+        u64::from(self.runs) + 4
     }
 
     pub fn total_trials(&self) -> u64 {

@@ -2,6 +2,7 @@
 
 mod bench;
 mod client;
+mod report;
 mod spec;
 mod up;
 
@@ -131,6 +132,15 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Write a haptic experiment's report (Markdown and PNG figures) into a directory.
+    Report {
+        id: String,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        net: NetArgs,
+    },
 }
 
 fn init_logging(default: &str) {
@@ -225,6 +235,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
         Command::Workers { json, net } => client::workers(&net, json).await,
         Command::Cancel { id, net } => client::cancel(&net, &id).await,
         Command::Bench(cmd) => bench::run(cmd).await,
+        Command::Report { id, out, net } => report::run(&net, &id, &out).await,
     }
 }
 

@@ -14,7 +14,10 @@
 //!    Runs are interleaved so that every worker stays busy.
 //! 2. **test**: `test_trials` objects (families in turn, geometry and pose from the seed) shared
 //!    by every arm: each run's greedy policy, a random native controller, each fixed controller
-//!    and the oracle. Every final grasp takes the lift/shake test.
+//!    and the oracle. Every final grasp takes the lift/shake test. The random native controller
+//!    and the oracle pick one of the fixed controllers per object, and that controller's
+//!    fixed-arm trial on the same object *is* their trial (same spec, deterministic outcome), so
+//!    only the learned and fixed arms are run: `test_trials × (runs + 4)` trials.
 //!
 //! Everything is absorbed in commit order and is a pure function of the trial log.
 
@@ -165,6 +168,21 @@ pub struct Haptic {
     episodes: u64,
 }
 
+/// The experiment's Q-learning parameters: the learn crate's defaults except
+/// * **γ = 1**: the only reward is the final score, and an episode is at most 50 probes long;
+///   with γ < 1 every *decision* (not probe) is discounted, and since the policy decides at each
+///   membership-pattern change, γ = 0.9 made terminating right after the first contact look
+///   better than finishing a 3-finger grasp (measured: 71% > 0.7 with γ = 0.9 in haptic-quick);
+/// * **temperature schedule scaled to the run length**: `e_τ = learning_trials / 4`, so every
+///   configuration ends at τ ≈ 0.029 (the default `e_τ = 400` is the full 1,600-trial run's).
+pub fn q_config(p: &HapticParams) -> QConfig {
+    QConfig {
+        gamma: 1.0,
+        tau_episodes: (f64::from(p.learning_trials) / 4.0).max(1.0),
+        ..QConfig::default()
+    }
+}
+
 fn fam(f: ObjectFamily) -> u8 {
     ObjectFamily::SEED000
         .iter()
@@ -192,7 +210,7 @@ impl Haptic {
         let runs = (0..params.runs)
             .map(|_| {
                 Ok(RunState {
-                    table: QTable::new(QConfig::default()).map_err(|e| e.to_string())?,
+                    table: QTable::new(q_config(&params)).map_err(|e| e.to_string())?,
                     planned: 0,
                     committed: 0,
                     curve: Vec::new(),
@@ -284,7 +302,12 @@ impl Haptic {
             g.physical_test = true;
             g
         };
-        match self.test_arms[(k / n) as usize] {
+        match self
+            .test_arms
+            .get(k as usize)
+            .copied()
+            .unwrap_or(Arm::Oracle)
+        {
             Arm::Learned(run) => TrialSpec::Haptic(HapticEpisodeSpec {
                 run,
                 index: j as u32,
@@ -295,18 +318,10 @@ impl Haptic {
                     .map(|p| encode(&p))
                     .unwrap_or_default(),
             }),
-            Arm::Native => {
-                let c = ContactSubset::ALL[(mix(seed, 77) % 4) as usize];
-                TrialSpec::Grasp(physical(self.grasp(seed, family, c)))
-            }
             Arm::Fixed(c) => TrialSpec::Grasp(physical(self.grasp(seed, family, c))),
-            Arm::Oracle => {
-                let c = self
-                    .oracle
-                    .get(&fam(family))
-                    .copied()
-                    .unwrap_or(ContactSubset::T12);
-                TrialSpec::Grasp(physical(self.grasp(seed, family, c)))
+            // Never planned: these arms reuse the fixed-controller trials (see `absorb_test`).
+            Arm::Native | Arm::Oracle => {
+                TrialSpec::Grasp(physical(self.grasp(seed, family, ContactSubset::T12)))
             }
         }
     }
@@ -470,6 +485,19 @@ impl Haptic {
             }
         };
         self.test.entry(arm).or_default().push(r);
+        // The random native controller and the oracle run the very same spec as the fixed
+        // controller they pick on the same object (deterministic simulation), so their trials
+        // are these fixed-controller trials, not re-run.
+        if let Arm::Fixed(c) = arm {
+            let n = u64::from(self.params.test_trials);
+            let j = item_in_phase % n;
+            if c == native_controller(mix(self.seed ^ SALT_TEST, j)) {
+                self.test.entry(Arm::Native).or_default().push(r);
+            }
+            if self.oracle.get(&fam(r.family)).copied() == Some(c) {
+                self.test.entry(Arm::Oracle).or_default().push(r);
+            }
+        }
     }
 
     /// The learned arm pooled over runs.
@@ -563,12 +591,15 @@ fn test_arms(p: &HapticParams) -> Vec<Arm> {
     for r in 0..p.runs {
         push(Arm::Learned(r));
     }
-    push(Arm::Native);
     for c in ContactSubset::ALL {
         push(Arm::Fixed(c));
     }
-    push(Arm::Oracle);
     arms
+}
+
+/// The random native controller of the test object with this seed.
+fn native_controller(object_seed: u64) -> ContactSubset {
+    ContactSubset::ALL[(mix(object_seed, 77) % 4) as usize]
 }
 
 /// The snapshot as the worker's episode runner decodes it (versioned postcard envelope).
@@ -844,7 +875,7 @@ impl Experiment for Haptic {
         })?;
         if self.phase == 0 {
             return Err(ErrorReply::new(
-                "not-ready",
+                "unavailable",
                 "no policy yet: the models phase is still running",
             ));
         }
@@ -926,4 +957,180 @@ fn hex(b: &[u8]) -> String {
             let _ = write!(s, "{x:02x}");
             s
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prehend_protocol::experiment::ExperimentKind;
+
+    fn spec() -> ExperimentSpec {
+        ExperimentSpec {
+            name: "h".into(),
+            kind: ExperimentKind::Haptic,
+            seed: 5,
+            trials: None,
+            haptic: Some(HapticParams {
+                model_trials: 2,
+                runs: 2,
+                learning_trials: 12,
+                test_trials: 3,
+                in_flight: 3,
+                ..HapticParams::default()
+            }),
+        }
+    }
+
+    struct Logged {
+        item: u64,
+        phase: u32,
+        spec: TrialSpec,
+        result: Result<TrialOutcome, String>,
+    }
+
+    /// Runs the whole experiment in-process with the real simulation, committing each planned
+    /// batch in reverse order (any order is a valid commit order). Returns the experiment, the
+    /// planned items and the log.
+    fn run_all() -> (Haptic, Vec<Planned>, Vec<Logged>) {
+        let mut exp = Haptic::new(&spec()).unwrap();
+        let mut planned: Vec<Planned> = Vec::new();
+        let mut log: Vec<Logged> = Vec::new();
+        let mut costs = [(0u32, 0.0f64); 3];
+        loop {
+            let next = planned.len() as u64;
+            let outstanding = next - log.len() as u64;
+            match exp.plan(next, outstanding).unwrap() {
+                Plan::Done => break,
+                Plan::Wait => panic!("waiting with nothing outstanding"),
+                Plan::Items(items) => {
+                    let base = planned.len() as u64;
+                    planned.extend(items.iter().cloned());
+                    for (k, p) in items.iter().enumerate().rev() {
+                        let t = std::time::Instant::now();
+                        let result = prehend_sim_run(&p.spec);
+                        let cost = &mut costs[p.phase as usize];
+                        cost.0 += 1;
+                        cost.1 += t.elapsed().as_secs_f64();
+                        let entry = Logged {
+                            item: base + k as u64,
+                            phase: p.phase,
+                            spec: p.spec.clone(),
+                            result,
+                        };
+                        exp.absorb(&Committed {
+                            item: entry.item,
+                            seq: log.len() as u64,
+                            phase: entry.phase,
+                            spec: &entry.spec,
+                            result: &entry.result,
+                        });
+                        log.push(entry);
+                    }
+                }
+            }
+        }
+        for (phase, (n, t)) in costs.iter().enumerate() {
+            eprintln!(
+                "phase {phase}: {n} trials, {:.2} ms per trial",
+                1e3 * t / f64::from((*n).max(1))
+            );
+        }
+        (exp, planned, log)
+    }
+
+    fn prehend_sim_run(spec: &TrialSpec) -> Result<TrialOutcome, String> {
+        prehend_sim::run_trial(spec).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn replay_rebuilds_the_served_q_tables_bit_for_bit() {
+        let (exp, planned, log) = run_all();
+        assert_eq!(log.len() as u64, exp.total());
+        assert!(log.iter().all(|l| l.result.is_ok()), "a trial failed");
+        assert!(exp.library().models.len() > 3);
+        // Every learning episode was absorbed by its run's table.
+        for r in 0..2 {
+            let t = &exp.runs[r].table;
+            assert_eq!(t.episodes(), 12);
+            assert!(!t.is_empty());
+        }
+
+        let mut replay = Haptic::new(&spec()).unwrap();
+        for (i, p) in planned.iter().enumerate() {
+            replay.restore(i as u64, p);
+        }
+        for (seq, l) in log.iter().enumerate() {
+            replay.absorb(&Committed {
+                item: l.item,
+                seq: seq as u64,
+                phase: l.phase,
+                spec: &l.spec,
+                result: &l.result,
+            });
+        }
+        for r in 0..2 {
+            assert_eq!(exp.table_bytes(r), replay.table_bytes(r), "run {r}");
+        }
+        assert_eq!(exp.model("q-table"), replay.model("q-table"));
+        assert_eq!(exp.model("dynamic-models"), replay.model("dynamic-models"));
+        assert_eq!(exp.report(), replay.report());
+        // After the replay, the planner agrees that nothing is left.
+        assert!(matches!(
+            replay.plan(planned.len() as u64, 0).unwrap(),
+            Plan::Done
+        ));
+
+        // The served q-table body carries the exact bytes of the table it was built from.
+        let (_, body) = exp.model("q-table").unwrap();
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        let served = v["runs"][1]["postcard_hex"].as_str().unwrap().to_string();
+        assert_eq!(served, hex(&replay.table_bytes(1).unwrap()));
+
+        // The test phase filled every arm, native and oracle from the fixed-controller trials.
+        let report = exp.report();
+        for arm in ["learned", "native-random", "oracle", "fixed-T12"] {
+            let row = report
+                .rows
+                .iter()
+                .find(|r| r.arm == arm && r.family == "all")
+                .unwrap_or_else(|| panic!("no row {arm}"));
+            assert_eq!(row.stats.n, if arm == "learned" { 6 } else { 3 }, "{arm}");
+        }
+    }
+
+    #[test]
+    fn policy_queries_with_bad_states_get_clear_errors() {
+        let (exp, _, _) = run_all();
+        let ask = |q: &str| exp.policy("haptic", q.as_bytes());
+        let ok = ask(r#"{"run": 0, "controller": null}"#).unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&ok).unwrap();
+        assert!(v["greedy"].is_string(), "{v}");
+        let ok = ask(r#"{"run": 1, "controller": "t12", "history": [[0.5, -0.1], [0.4, -0.1]]}"#);
+        assert!(ok.is_ok(), "{ok:?}");
+        for (q, needle) in [
+            ("not json", "policy query"),
+            (r#"{"run": 0, "controler": "t1"}"#, "controler"),
+            (
+                r#"{"run": 9, "controller": "t1", "pattern": []}"#,
+                "no learning run 9",
+            ),
+            (r#"{"controller": "t1", "pattern": [999999]}"#, "unknown"),
+            (r#"{"controller": "t1", "pattern": [3, 1]}"#, "sorted"),
+            (r#"{"controller": null, "pattern": [1]}"#, "start state"),
+            (r#"{"controller": "t5", "pattern": []}"#, "t5"),
+            (r#"{"history": [[0.1, 0.2]]}"#, "needs the 'controller'"),
+            (
+                r#"{"controller": "t1", "pattern": [], "history": []}"#,
+                "not both",
+            ),
+        ] {
+            let err = ask(q).unwrap_err();
+            assert!(
+                err.message.contains(needle),
+                "{q}: {} does not mention {needle}",
+                err.message
+            );
+        }
+        assert_eq!(exp.policy("other", b"{}").unwrap_err().error, "not_found");
+    }
 }
