@@ -47,6 +47,10 @@ impl Keys {
     pub fn results(&self, id: &str) -> String {
         format!("{}/experiments/{id}/results", self.prefix)
     }
+    /// Every curve point since the experiment started.
+    pub fn curves(&self, id: &str) -> String {
+        format!("{}/experiments/{id}/curves", self.prefix)
+    }
     pub fn cancel(&self, id: &str) -> String {
         format!("{}/experiments/{id}/cancel", self.prefix)
     }

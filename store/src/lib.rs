@@ -128,14 +128,14 @@ impl Store {
 
     pub fn put_experiment(&self, rec: &ExperimentRecord) -> Result<()> {
         self.experiments
-            .insert(rec.id.as_bytes(), records::encode(rec))?;
+            .insert(rec.id.as_bytes(), records::encode_json(rec))?;
         Ok(())
     }
 
     pub fn experiments(&self) -> Result<Vec<ExperimentRecord>> {
         self.experiments
             .iter()
-            .map(|kv| records::decode("experiments", &kv?.1))
+            .map(|kv| records::decode_json("experiments", &kv?.1))
             .collect()
     }
 

@@ -73,3 +73,19 @@ pub(crate) fn decode<T: DeserializeOwned>(
         message: e.to_string(),
     })
 }
+
+/// Experiment records are few and carry the experiment spec, which grows as kinds are added:
+/// JSON keeps old records readable when a spec gains an optional field.
+pub(crate) fn encode_json<T: Serialize>(value: &T) -> Vec<u8> {
+    serde_json::to_vec(value).expect("JSON encoding of an owned record")
+}
+
+pub(crate) fn decode_json<T: DeserializeOwned>(
+    tree: &'static str,
+    bytes: &[u8],
+) -> Result<T, StoreError> {
+    serde_json::from_slice(bytes).map_err(|e| StoreError::Corrupt {
+        tree,
+        message: e.to_string(),
+    })
+}

@@ -170,6 +170,7 @@ fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>
         [id] if id.contains('*') => enc.encode(&shared.lock().list()),
         [id] => enc.encode(&shared.lock().status(id)?),
         [id, "results"] => enc.encode(&shared.lock().results(id)?),
+        [id, "curves"] => enc.encode(&shared.lock().curves(id)?),
         [id, "cancel"] => enc.encode(&shared.lock().cancel(id)?),
         _ => {
             return Err(ErrorReply::not_found(format!(
@@ -439,6 +440,10 @@ fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), 
         .unwrap_or_default()
         .as_slice()
     {
+        [id] => {
+            let names = state.experiment(id)?.policy_names();
+            Ok((key, codec::to_json(&names)))
+        }
         [id, policy] => {
             let answer = state.experiment(id)?.policy(policy, &payload(query))?;
             Ok((key, answer))

@@ -42,7 +42,10 @@ pub struct ExpRuntime {
     /// Next trial-log position (= outcomes committed so far).
     pub log_position: u64,
     started: Option<Instant>,
+    /// Points not yet published.
     points: Vec<CurvePoint>,
+    /// Every curve point since the start (rebuilt by replay), for late-joining dashboards.
+    curves: Vec<CurvePoint>,
     /// Something a dashboard would plot changed since the last progress event.
     pub dirty: bool,
 }
@@ -60,6 +63,7 @@ impl ExpRuntime {
             log_position: 0,
             started: None,
             points: Vec::new(),
+            curves: Vec::new(),
             dirty: true,
         }
     }
@@ -160,13 +164,14 @@ impl State {
                         message: format!("unknown item {}", logged.item),
                     });
                 };
-                rt.exp.absorb(&Committed {
+                let points = rt.exp.absorb(&Committed {
                     item: logged.item,
                     seq,
                     phase: slot.phase,
                     spec: &slot.spec,
                     result: &logged.result,
                 });
+                rt.curves.extend(points);
                 rt.done += 1;
                 rt.failed += u64::from(logged.result.is_err());
                 rt.log_position = seq + 1;
@@ -467,6 +472,7 @@ impl State {
                 spec: &slot.spec,
                 result: &req.result,
             });
+            rt.curves.extend(points.iter().cloned());
             rt.points.extend(points);
             rt.done += 1;
             rt.failed += u64::from(req.result.is_err());
@@ -627,6 +633,14 @@ impl State {
             }
         }
         Ok(views)
+    }
+
+    /// Every curve point the experiment has produced, in commit order.
+    pub fn curves(&self, id: &str) -> Result<&[CurvePoint], ErrorReply> {
+        self.exps
+            .get(id)
+            .map(|rt| rt.curves.as_slice())
+            .ok_or_else(|| unknown(id))
     }
 
     pub fn experiment(&self, id: &str) -> Result<&dyn Experiment, ErrorReply> {

@@ -61,6 +61,10 @@ pub trait Experiment: Send {
     fn model(&self, _name: &str) -> Option<(u64, String)> {
         None
     }
+    /// Names of the policies this experiment serves on `prehend/policies/<id>/<name>`.
+    fn policy_names(&self) -> Vec<String> {
+        Vec::new()
+    }
     /// Answers `prehend/policies/<id>/<name>`: JSON query in, JSON answer out.
     fn policy(&self, name: &str, _query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
         Err(ErrorReply::not_found(format!(
