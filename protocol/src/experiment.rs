@@ -43,6 +43,9 @@ pub enum ExperimentKind {
     Null,
     /// Seed 000/001: dynamic models of grasp controllers, a Q-learned switching policy, tests.
     Haptic,
+    /// Grasp trials (with the lift/shake test) over the three seed-000 object families with each
+    /// of the four controllers; summarises μ₀ and shake success per controller × object.
+    GraspDemo,
 }
 
 impl ExperimentKind {
@@ -51,6 +54,7 @@ impl ExperimentKind {
             Self::Smoke => "smoke",
             Self::Null => "null",
             Self::Haptic => "haptic",
+            Self::GraspDemo => "grasp-demo",
         }
     }
     fn default_trials(self) -> u64 {
@@ -58,6 +62,8 @@ impl ExperimentKind {
             Self::Smoke => 200,
             Self::Null => 10_000,
             Self::Haptic => crate::haptic::HapticParams::default().total_trials(),
+            // 3 families × 4 controllers × 10 seeds.
+            Self::GraspDemo => 120,
         }
     }
 }
@@ -122,7 +128,7 @@ impl ExperimentSpec {
 }
 
 /// The names accepted wherever an experiment file is.
-pub const BUILTINS: &[&str] = &["smoke", "null", "haptic-quick", "haptic-full"];
+pub const BUILTINS: &[&str] = &["smoke", "null", "haptic-quick", "haptic-full", "grasp-demo"];
 
 pub fn builtin(name: &str) -> Option<ExperimentSpec> {
     let haptic = match name {
@@ -142,6 +148,7 @@ pub fn builtin(name: &str) -> Option<ExperimentSpec> {
     let kind = match name {
         "smoke" => ExperimentKind::Smoke,
         "null" => ExperimentKind::Null,
+        "grasp-demo" => ExperimentKind::GraspDemo,
         _ => return None,
     };
     Some(ExperimentSpec {

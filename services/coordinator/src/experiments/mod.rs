@@ -2,6 +2,7 @@
 //! commit order. Absorbing is deterministic, so a restart rebuilds an experiment exactly by
 //! replaying its trial log.
 
+pub mod grasp_demo;
 pub mod haptic;
 mod trials;
 
@@ -77,5 +78,6 @@ pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
     Ok(match spec.kind {
         ExperimentKind::Smoke | ExperimentKind::Null => Box::new(trials::Trials::new(spec)),
         ExperimentKind::Haptic => Box::new(haptic::Haptic::new(spec)?),
+        ExperimentKind::GraspDemo => Box::new(grasp_demo::GraspDemo::new(spec)),
     })
 }

@@ -39,8 +39,10 @@ impl Trials {
 
     fn spec_for(&self, index: u64) -> TrialSpec {
         match self.kind {
-            // Haptic experiments have their own planner (haptic.rs); never built as `Trials`.
-            ExperimentKind::Null | ExperimentKind::Haptic => TrialSpec::Null,
+            // Haptic and grasp-demo experiments have their own planners; never built as `Trials`.
+            ExperimentKind::Null | ExperimentKind::Haptic | ExperimentKind::GraspDemo => {
+                TrialSpec::Null
+            }
             // A per-trial seed that differs between experiments with different master seeds.
             ExperimentKind::Smoke => TrialSpec::Smoke(SmokeSpec {
                 seed: mix(self.seed, index),
