@@ -3,7 +3,8 @@
 //! 1. Decode the policy snapshot (model library, Q-table, supervisor) from the spec.
 //! 2. First decision in the start state (no controller): the supervisor forbids `Terminate`, so
 //!    a controller is chosen — greedily, or by Boltzmann exploration from the spec's seed.
-//! 3. Run that controller ([`crate::grasp::run_observed`]); after every probe feed (ε, ε̇) to a
+//! 3. Run that controller ([`crate::grasp::run_observed`]); after every probe (not the
+//!    segment's first point, whose ε̇ = 0 is a convention, as in the model fit) feed (ε, ε̇) to a
 //!    [`MembershipTracker`] of the controller's model set. When the pattern changes, decide
 //!    again: the same controller continues; another controller or `Terminate` stops this one.
 //! 4. When a controller converges (or reaches a stationary point), decide again in its final
@@ -132,7 +133,14 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
         let mut tracker = MembershipTracker::new(c);
         let mut switch: Option<Action> = None;
         let offset = probes;
+        let mut first = true;
         let run = run_observed(&g, &mut |v| {
+            if std::mem::take(&mut first) {
+                // A segment's first point has ε̇ = 0 by convention (no probe of this controller
+                // yet): not an observation. Skipping it also means every segment spends at
+                // least one probe before the next decision (no zero-probe switching loops).
+                return Flow::Continue;
+            }
             let changed = tracker
                 .observe(&policy.library, v.point.epsilon, v.point.epsilon_dot)
                 .is_some();

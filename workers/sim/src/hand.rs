@@ -108,11 +108,13 @@ pub enum IkError {
 }
 
 const JPL3: &str = include_str!("../hands/jpl3.toml");
+const BARRETT: &str = include_str!("../hands/barrett.toml");
 
 impl Hand {
     pub fn builtin(kind: HandKind) -> Result<Self, HandError> {
         match kind {
             HandKind::Jpl3 => Self::from_toml(JPL3),
+            HandKind::Barrett => Self::from_toml(BARRETT),
             other => Err(HandError::Description {
                 name: other.as_str().into(),
                 msg: "this hand is not built yet".into(),
@@ -392,6 +394,24 @@ mod tests {
         // finger folded back over the palm.
         let over = Vector3::new(-0.06, 0.0, 0.05);
         assert!(h.ik(0, &over, &[0.0, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn barrett_spread_turns_fingers_about_the_palm_normal() {
+        let h = Hand::builtin(HandKind::Barrett).unwrap();
+        assert_eq!(h.ndofs, 8);
+        assert_eq!(h.fingers[0].joints.len(), 2);
+        // Spread of finger 1 with the finger bent: the tip turns about the vertical through the
+        // finger's base, keeping its height and its distance from that axis.
+        let base = h.fingers[1].joints[0].origin;
+        let a = h.tip(1, &[0.0, 0.6, 0.4]);
+        let b = h.tip(1, &[0.5, 0.6, 0.4]);
+        assert!((a.z - b.z).abs() < 1e-12);
+        let ra = (a - base).xy().norm();
+        let rb = (b - base).xy().norm();
+        assert!((ra - rb).abs() < 1e-12);
+        let turn = ((a - base).xy().angle(&(b - base).xy()) - 0.5).abs();
+        assert!(turn < 1e-9);
     }
 
     #[test]

@@ -337,3 +337,18 @@ fn debug_box_shake() {
         );
     }
 }
+
+#[test]
+fn barrett_hand_grasps_a_cylinder() {
+    let mut s = spec(
+        ObjectFamily::Cylinder,
+        vec![0.03, 0.08],
+        0.3,
+        ContactSubset::T12,
+    );
+    s.hand = prehend_protocol::grasp::HandKind::Barrett;
+    let o = run(&s).unwrap();
+    assert_eq!(o.contacts.len(), 3, "{o:?}");
+    assert!(o.converged);
+    assert!(o.mu0.is_some_and(|m| m < 0.2), "μ₀ {:?}", o.mu0);
+}
