@@ -255,3 +255,63 @@ pub struct GraspOutcome {
     pub final_joints: Vec<f64>,
     pub shake: Option<ShakeResult>,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trial::{TrialOutcome, TrialSpec};
+
+    fn outcome() -> GraspOutcome {
+        GraspOutcome {
+            object_params: vec![0.03, 0.08],
+            object_pose: ObjectPose {
+                x: 0.001,
+                y: -0.002,
+                yaw: 1.0,
+            },
+            contacts: vec![GraspContact {
+                finger: 0,
+                position: [0.03, 0.0, 0.0],
+                normal: [-1.0, 0.0, 0.0],
+                position_hand: [0.0, 0.0, -0.1],
+                normal_force: 0.0,
+            }],
+            mu0: None,
+            epsilon: 0.5,
+            ferrari_canny: 0.0,
+            probes: 3,
+            converged: true,
+            timed_out: false,
+            trace: vec![TracePoint {
+                controller: 0,
+                probe: 1,
+                epsilon: 0.5,
+                epsilon_dot: -0.1,
+                converged: false,
+            }],
+            first_contact_probe: vec![1, u32::MAX, 1],
+            final_joints: vec![0.1; 9],
+            shake: Some(ShakeResult {
+                success: false,
+                max_slip_m: 0.03,
+                final_slip_m: 0.03,
+                failed_at_s: Some(0.5),
+            }),
+        }
+    }
+
+    #[test]
+    fn grasp_messages_round_trip_through_postcard_and_json() {
+        let mut spec = GraspSpec::seed000(9, ObjectFamily::TriPrism, ContactSubset::T12);
+        spec.start_joints = Some(vec![0.0; 9]);
+        let s = TrialSpec::Grasp(spec);
+        let o = TrialOutcome::Grasp(outcome());
+        let bytes = postcard::to_allocvec(&s).unwrap();
+        assert_eq!(postcard::from_bytes::<TrialSpec>(&bytes).unwrap(), s);
+        let bytes = postcard::to_allocvec(&o).unwrap();
+        assert_eq!(postcard::from_bytes::<TrialOutcome>(&bytes).unwrap(), o);
+        let json = serde_json::to_string(&o).unwrap();
+        assert_eq!(serde_json::from_str::<TrialOutcome>(&json).unwrap(), o);
+        assert_eq!(s.kind(), "grasp");
+    }
+}
