@@ -133,16 +133,69 @@ pub enum ObjectFamily {
     /// Upright irregular triangular prism; params `[x0, y0, x1, y1, x2, y2, height]`: the
     /// triangle's corners (any frame; re-centred on the centroid).
     TriPrism,
+    /// Seed 003: small can, upright cylinder; params `[radius, height]`.
+    SmallCan,
+    /// Seed 003: big can, upright cylinder; params `[radius, height]`.
+    BigCan,
+    /// Seed 003: box; params `[x, y, z]`.
+    Box,
+    /// Seed 003: ruler lying flat; params `[length, width, thickness]`.
+    Ruler,
+    /// Seed 004: open cup (cylindrical wall and bottom); params `[radius, height, wall]`.
+    Cup,
+    /// Seed 004: block (near-cube); params `[x, y, z]`.
+    Block,
+    /// Seed 004: mug, a cup with a handle on its +x side; params `[radius, height, wall, handle]`.
+    Mug,
+    /// Seed 004: spray bottle, a cylinder body with a head and a nozzle towards +x; params
+    /// `[radius, body height, head height]`.
+    SprayBottle,
+    /// Seed 004: handrail, a horizontal rail along x on two posts; params
+    /// `[rail radius, length, height]`.
+    Handrail,
+    /// Seed 004: hammer lying on the support, handle along x, head at +x; params
+    /// `[handle length, handle radius, head length (along y), head width]`.
+    Hammer,
+    /// Seed 002: a stand (post and top plate) to put objects on; params `[post radius, height,
+    /// plate radius]`.
+    Stand,
 }
 
 impl ObjectFamily {
     pub const SEED000: [ObjectFamily; 3] = [Self::Cylinder, Self::RectPrism, Self::TriPrism];
+    pub const ALL: [ObjectFamily; 14] = [
+        Self::Cylinder,
+        Self::RectPrism,
+        Self::TriPrism,
+        Self::SmallCan,
+        Self::BigCan,
+        Self::Box,
+        Self::Ruler,
+        Self::Cup,
+        Self::Block,
+        Self::Mug,
+        Self::SprayBottle,
+        Self::Handrail,
+        Self::Hammer,
+        Self::Stand,
+    ];
 
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Cylinder => "cylinder",
             Self::RectPrism => "rect-prism",
             Self::TriPrism => "tri-prism",
+            Self::SmallCan => "small-can",
+            Self::BigCan => "big-can",
+            Self::Box => "box",
+            Self::Ruler => "ruler",
+            Self::Cup => "cup",
+            Self::Block => "block",
+            Self::Mug => "mug",
+            Self::SprayBottle => "spray-bottle",
+            Self::Handrail => "handrail",
+            Self::Hammer => "hammer",
+            Self::Stand => "stand",
         }
     }
 }
@@ -190,7 +243,8 @@ pub struct WristPose {
 pub struct GraspContact {
     /// Finger index (0 = T, 1, 2).
     pub finger: u8,
-    /// Contact point, object frame (origin at the centre of mass), metres.
+    /// Contact point, object frame, metres (origin at the centre of mass for the seed-000
+    /// families, at the bounding-box centre for compound objects such as mugs).
     pub position: [f64; 3],
     /// Unit normal pointing into the object, object frame.
     pub normal: [f64; 3],

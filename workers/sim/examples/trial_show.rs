@@ -1,5 +1,6 @@
 //! Renders one grasp trial with the cli's `trial show` code (compiled in from
-//! services/cli/src/trial_show.rs): `cargo run -p prehend-sim --example trial_show -- OUT_DIR`.
+//! services/cli/src/trial_show.rs):
+//! `cargo run -p prehend-sim --example trial_show -- OUT_DIR [FAMILY]`.
 
 #[path = "../../../services/cli/src/trial_show.rs"]
 mod trial_show;
@@ -11,7 +12,11 @@ fn main() -> anyhow::Result<()> {
     let out = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "trial-show".into());
-    let mut g = GraspSpec::seed000(7, ObjectFamily::TriPrism, ContactSubset::T12);
+    let family = std::env::args()
+        .nth(2)
+        .and_then(|f| ObjectFamily::ALL.into_iter().find(|x| x.as_str() == f))
+        .unwrap_or(ObjectFamily::TriPrism);
+    let mut g = GraspSpec::seed000(7, family, ContactSubset::T12);
     g.physical_test = true;
     let spec = TrialSpec::Grasp(g.clone());
     let outcome = TrialOutcome::Grasp(prehend_sim::grasp::run(&g)?);

@@ -144,7 +144,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
             let changed = tracker
                 .observe(&policy.library, v.point.epsilon, v.point.epsilon_dot)
                 .is_some();
-            if !changed || v.point.converged {
+            if !changed || v.point.converged || !spec.switch_mid_run {
                 // Converged points are decided on after the segment ends.
                 return Flow::Continue;
             }

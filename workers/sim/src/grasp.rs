@@ -511,7 +511,8 @@ struct Prober {
 impl Prober {
     fn new(scene: Scene, object: &Object, _spec: &GraspSpec) -> Self {
         let nf = scene.hand.fingers.len();
-        let com = scene.object_pose().translation.vector;
+        // Seed 000 measures ε at the centre of mass (the body origin, except for compounds).
+        let com = (scene.object_pose() * Point3::from(object.local_com())).coords;
         let length = scene.hand.desc.length_scale;
         Self {
             scene,

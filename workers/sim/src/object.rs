@@ -22,6 +22,105 @@ pub enum Geometry {
         corners: [[f64; 2]; 3],
         height: f64,
     },
+    /// Several convex parts; the body origin is the centre of their bounding box.
+    Compound {
+        parts: Vec<Part>,
+        height: f64,
+    },
+}
+
+/// A convex part of a compound object, in the object frame.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Part {
+    /// A box turned by `yaw` about z.
+    Box {
+        center: [f64; 3],
+        half: [f64; 3],
+        yaw: f64,
+    },
+    /// A cylinder along z.
+    CylZ {
+        center: [f64; 3],
+        radius: f64,
+        half_height: f64,
+    },
+    /// A cylinder along x.
+    CylX {
+        center: [f64; 3],
+        radius: f64,
+        half_length: f64,
+    },
+}
+
+impl Part {
+    fn volume(&self) -> f64 {
+        match self {
+            Part::Box { half, .. } => 8.0 * half[0] * half[1] * half[2],
+            Part::CylZ {
+                radius,
+                half_height,
+                ..
+            } => std::f64::consts::PI * radius * radius * 2.0 * half_height,
+            Part::CylX {
+                radius,
+                half_length,
+                ..
+            } => std::f64::consts::PI * radius * radius * 2.0 * half_length,
+        }
+    }
+    fn center(&self) -> [f64; 3] {
+        match self {
+            Part::Box { center, .. } | Part::CylZ { center, .. } | Part::CylX { center, .. } => {
+                *center
+            }
+        }
+    }
+    /// Horizontal distance from the object axis that the part reaches.
+    fn reach(&self) -> f64 {
+        let c = self.center();
+        let r = c[0].hypot(c[1]);
+        r + match self {
+            Part::Box { half, .. } => half[0].hypot(half[1]),
+            Part::CylZ { radius, .. } => *radius,
+            Part::CylX {
+                radius,
+                half_length,
+                ..
+            } => radius.hypot(*half_length),
+        }
+    }
+    fn shape(&self) -> (Pose, SharedShape) {
+        let c = self.center();
+        let t = Vector::new(c[0] as f32, c[1] as f32, c[2] as f32);
+        match self {
+            Part::Box { half, yaw, .. } => (
+                Pose::from_parts(t, Rotation::from_axis_angle(Vector::Z, *yaw as f32)),
+                SharedShape::cuboid(half[0] as f32, half[1] as f32, half[2] as f32),
+            ),
+            Part::CylZ {
+                radius,
+                half_height,
+                ..
+            } => (
+                Pose::from_parts(
+                    t,
+                    Rotation::from_axis_angle(Vector::X, std::f32::consts::FRAC_PI_2),
+                ),
+                SharedShape::cylinder(*half_height as f32, *radius as f32),
+            ),
+            Part::CylX {
+                radius,
+                half_length,
+                ..
+            } => (
+                Pose::from_parts(
+                    t,
+                    Rotation::from_axis_angle(Vector::Z, std::f32::consts::FRAC_PI_2),
+                ),
+                SharedShape::cylinder(*half_length as f32, *radius as f32),
+            ),
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -89,8 +188,28 @@ impl Object {
 
     pub fn height(&self) -> f64 {
         match &self.geometry {
-            Geometry::Cylinder { height, .. } | Geometry::Prism { height, .. } => *height,
+            Geometry::Cylinder { height, .. }
+            | Geometry::Prism { height, .. }
+            | Geometry::Compound { height, .. } => *height,
             Geometry::Box { half } => 2.0 * half[2],
+        }
+    }
+
+    /// Centre of mass in the object frame (uniform density; overlaps of compound parts are
+    /// counted twice, as rapier does).
+    pub fn local_com(&self) -> ::nalgebra::Vector3<f64> {
+        match &self.geometry {
+            Geometry::Compound { parts, .. } => {
+                let mut v = 0.0;
+                let mut c = ::nalgebra::Vector3::zeros();
+                for p in parts {
+                    let w = p.volume();
+                    c += ::nalgebra::Vector3::from(p.center()) * w;
+                    v += w;
+                }
+                if v > 0.0 { c / v } else { c }
+            }
+            _ => ::nalgebra::Vector3::zeros(),
         }
     }
 
@@ -102,6 +221,7 @@ impl Object {
             Geometry::Prism { corners, .. } => {
                 corners.iter().map(|c| c[0].hypot(c[1])).fold(0.0, f64::max)
             }
+            Geometry::Compound { parts, .. } => parts.iter().map(Part::reach).fold(0.0, f64::max),
         }
     }
 
@@ -139,6 +259,9 @@ impl Object {
                     TrialError::InvalidSpec("triangular prism is degenerate".into())
                 })?
             }
+            Geometry::Compound { parts, .. } => {
+                ColliderBuilder::compound(parts.iter().map(Part::shape).collect())
+            }
         };
         Ok(b.mass(self.material.mass as f32)
             .friction(self.material.friction as f32)
@@ -151,6 +274,7 @@ fn volume(g: &Geometry) -> f64 {
         Geometry::Cylinder { radius, height } => std::f64::consts::PI * radius * radius * height,
         Geometry::Box { half } => 8.0 * half[0] * half[1] * half[2],
         Geometry::Prism { corners, height } => triangle_area(corners) * height,
+        Geometry::Compound { parts, .. } => parts.iter().map(Part::volume).sum(),
     }
 }
 
@@ -209,19 +333,201 @@ pub fn sample_params(family: ObjectFamily, rng: &mut ChaCha8Rng) -> Vec<f64> {
             p.push(h);
             p
         }
+        ObjectFamily::SmallCan => {
+            vec![rng.random_range(0.026..0.032), rng.random_range(0.09..0.11)]
+        }
+        ObjectFamily::BigCan => vec![rng.random_range(0.036..0.042), rng.random_range(0.11..0.14)],
+        ObjectFamily::Box => vec![
+            rng.random_range(0.05..0.07),
+            rng.random_range(0.035..0.05),
+            rng.random_range(0.09..0.13),
+        ],
+        ObjectFamily::Ruler => vec![
+            rng.random_range(0.25..0.31),
+            rng.random_range(0.025..0.035),
+            rng.random_range(0.003..0.005),
+        ],
+        ObjectFamily::Cup => vec![
+            rng.random_range(0.03..0.04),
+            rng.random_range(0.07..0.10),
+            rng.random_range(0.003..0.005),
+        ],
+        ObjectFamily::Block => {
+            let a = rng.random_range(0.04..0.06);
+            vec![
+                a * rng.random_range(0.9..1.1),
+                a * rng.random_range(0.9..1.1),
+                a * rng.random_range(0.9..1.1),
+            ]
+        }
+        ObjectFamily::Mug => vec![
+            rng.random_range(0.03..0.04),
+            rng.random_range(0.08..0.10),
+            rng.random_range(0.003..0.005),
+            rng.random_range(0.02..0.03),
+        ],
+        ObjectFamily::SprayBottle => vec![
+            rng.random_range(0.028..0.035),
+            rng.random_range(0.12..0.16),
+            rng.random_range(0.03..0.05),
+        ],
+        ObjectFamily::Handrail => vec![
+            rng.random_range(0.012..0.02),
+            rng.random_range(0.25..0.35),
+            rng.random_range(0.08..0.12),
+        ],
+        ObjectFamily::Hammer => vec![
+            rng.random_range(0.22..0.30),
+            rng.random_range(0.011..0.015),
+            rng.random_range(0.08..0.11),
+            rng.random_range(0.022..0.03),
+        ],
+        ObjectFamily::Stand => vec![
+            rng.random_range(0.01..0.015),
+            rng.random_range(0.08..0.15),
+            rng.random_range(0.04..0.06),
+        ],
     }
+}
+
+/// The wall of a cylindrical shell as `n` boxes, z from `z0` to `z1`.
+fn shell(radius: f64, wall: f64, z0: f64, z1: f64, n: usize) -> Vec<Part> {
+    let half_t = (std::f64::consts::PI * radius / n as f64) * 1.08;
+    (0..n)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / n as f64;
+            let rc = radius - 0.5 * wall;
+            Part::Box {
+                center: [rc * a.cos(), rc * a.sin(), 0.5 * (z0 + z1)],
+                half: [0.5 * wall, half_t, 0.5 * (z1 - z0)],
+                yaw: a,
+            }
+        })
+        .collect()
+}
+
+fn cup_parts(r: f64, h: f64, wall: f64) -> Vec<Part> {
+    let z0 = -0.5 * h;
+    let mut parts = vec![Part::CylZ {
+        center: [0.0, 0.0, z0 + 0.5 * wall],
+        radius: r,
+        half_height: 0.5 * wall,
+    }];
+    parts.extend(shell(r, wall, z0 + wall, 0.5 * h, 16));
+    parts
+}
+
+/// Parts of the compound families, body origin at the bounding box centre.
+fn compound(family: ObjectFamily, p: &[f64]) -> Option<Geometry> {
+    let g = match (family, p) {
+        (ObjectFamily::Cup, [r, h, w]) => Geometry::Compound {
+            parts: cup_parts(*r, *h, *w),
+            height: *h,
+        },
+        (ObjectFamily::Mug, [r, h, w, handle]) => {
+            let mut parts = cup_parts(*r, *h, *w);
+            let t = 0.006;
+            let x_out = r + handle;
+            for z in [0.3 * h, -0.25 * h] {
+                parts.push(Part::Box {
+                    center: [r + 0.5 * handle, 0.0, z],
+                    half: [0.5 * handle + 0.002, t, t],
+                    yaw: 0.0,
+                });
+            }
+            parts.push(Part::Box {
+                center: [x_out, 0.0, 0.025 * h],
+                half: [t, t, 0.275 * h + t],
+                yaw: 0.0,
+            });
+            Geometry::Compound { parts, height: *h }
+        }
+        (ObjectFamily::SprayBottle, [r, hb, hh]) => {
+            let h = hb + hh;
+            let z0 = -0.5 * h;
+            let parts = vec![
+                Part::CylZ {
+                    center: [0.0, 0.0, z0 + 0.5 * hb],
+                    radius: *r,
+                    half_height: 0.5 * hb,
+                },
+                Part::Box {
+                    center: [0.0, 0.0, z0 + hb + 0.5 * hh],
+                    half: [0.6 * r, 0.45 * r, 0.5 * hh],
+                    yaw: 0.0,
+                },
+                Part::Box {
+                    center: [0.6 * r + 0.012, 0.0, z0 + hb + 0.7 * hh],
+                    half: [0.012, 0.006, 0.006],
+                    yaw: 0.0,
+                },
+            ];
+            Geometry::Compound { parts, height: h }
+        }
+        (ObjectFamily::Handrail, [rr, len, h]) => {
+            let post = 0.012;
+            let z_rail = 0.5 * h - rr;
+            let mut parts = vec![Part::CylX {
+                center: [0.0, 0.0, z_rail],
+                radius: *rr,
+                half_length: 0.5 * len,
+            }];
+            for x in [-0.4 * len, 0.4 * len] {
+                parts.push(Part::CylZ {
+                    center: [x, 0.0, 0.5 * (z_rail - 0.5 * h)],
+                    radius: post,
+                    half_height: 0.5 * (z_rail + 0.5 * h),
+                });
+            }
+            Geometry::Compound { parts, height: *h }
+        }
+        (ObjectFamily::Hammer, [len, rh, head_len, head_w]) => {
+            let h = head_w.max(2.0 * rh);
+            let parts = vec![
+                Part::CylX {
+                    center: [0.0, 0.0, -0.5 * h + rh],
+                    radius: *rh,
+                    half_length: 0.5 * len,
+                },
+                Part::Box {
+                    center: [0.5 * len, 0.0, 0.0],
+                    half: [0.5 * head_w, 0.5 * head_len, 0.5 * h],
+                    yaw: 0.0,
+                },
+            ];
+            Geometry::Compound { parts, height: h }
+        }
+        (ObjectFamily::Stand, [rp, h, plate]) => {
+            let t = 0.01;
+            let parts = vec![
+                Part::CylZ {
+                    center: [0.0, 0.0, -0.5 * t],
+                    radius: *rp,
+                    half_height: 0.5 * (h - t),
+                },
+                Part::CylZ {
+                    center: [0.0, 0.0, 0.5 * h - 0.5 * t],
+                    radius: *plate,
+                    half_height: 0.5 * t,
+                },
+            ];
+            Geometry::Compound { parts, height: *h }
+        }
+        _ => return None,
+    };
+    Some(g)
 }
 
 fn geometry(family: ObjectFamily, p: &[f64]) -> Result<Geometry, TrialError> {
     let bad = |what: &str| TrialError::InvalidSpec(format!("{}: {what}", family.as_str()));
-    let size_ok = |x: f64| (0.005..=0.5).contains(&x);
+    let size_ok = |x: f64| (0.002..=0.5).contains(&x);
     match family {
         ObjectFamily::Cylinder => {
             let [r, h] = p else {
                 return Err(bad("params are [radius, height]"));
             };
             if !size_ok(*r) || !size_ok(*h) {
-                return Err(bad("sizes must be within 5 mm .. 0.5 m"));
+                return Err(bad("sizes must be within 2 mm .. 0.5 m"));
             }
             Ok(Geometry::Cylinder {
                 radius: *r,
@@ -233,11 +539,26 @@ fn geometry(family: ObjectFamily, p: &[f64]) -> Result<Geometry, TrialError> {
                 return Err(bad("params are [x, y, z]"));
             };
             if ![x, y, z].iter().all(|v| size_ok(**v)) {
-                return Err(bad("sizes must be within 5 mm .. 0.5 m"));
+                return Err(bad("sizes must be within 2 mm .. 0.5 m"));
             }
             Ok(Geometry::Box {
                 half: [0.5 * x, 0.5 * y, 0.5 * z],
             })
+        }
+        ObjectFamily::SmallCan | ObjectFamily::BigCan => geometry(ObjectFamily::Cylinder, p),
+        ObjectFamily::Box | ObjectFamily::Ruler | ObjectFamily::Block => {
+            geometry(ObjectFamily::RectPrism, p)
+        }
+        ObjectFamily::Cup
+        | ObjectFamily::Mug
+        | ObjectFamily::SprayBottle
+        | ObjectFamily::Handrail
+        | ObjectFamily::Hammer
+        | ObjectFamily::Stand => {
+            if !p.iter().all(|v| (0.002..=0.5).contains(v)) {
+                return Err(bad("sizes must be within 2 mm .. 0.5 m"));
+            }
+            compound(family, p).ok_or_else(|| bad("wrong number of params (see ObjectFamily)"))
         }
         ObjectFamily::TriPrism => {
             if p.len() != 7 {
@@ -251,7 +572,7 @@ fn geometry(family: ObjectFamily, p: &[f64]) -> Result<Geometry, TrialError> {
             }
             if area < 1e-5 || !size_ok(p[6]) {
                 return Err(bad(
-                    "triangle area must exceed 0.1 cm² and height 5 mm .. 0.5 m",
+                    "triangle area must exceed 0.1 cm² and height 2 mm .. 0.5 m",
                 ));
             }
             let cx = (c[0][0] + c[1][0] + c[2][0]) / 3.0;
@@ -285,6 +606,39 @@ mod tests {
             let a = interior_angles(&corners);
             assert!((a.iter().sum::<f64>() - std::f64::consts::PI).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn every_family_builds_a_collider_from_its_random_params() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        for family in ObjectFamily::ALL {
+            for _ in 0..5 {
+                let spec = ObjectSpec {
+                    family,
+                    params: None,
+                    pose: None,
+                    material: None,
+                };
+                let o = Object::from_spec(&spec, &mut rng).unwrap();
+                assert!(o.collider().is_ok(), "{family:?}");
+                assert!(o.material.mass > 0.0 && o.height() > 0.0, "{family:?}");
+                assert!(o.footprint_radius() > 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn mug_centre_of_mass_leans_towards_its_handle() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let spec = ObjectSpec {
+            family: ObjectFamily::Mug,
+            params: Some(vec![0.035, 0.09, 0.004, 0.025]),
+            pose: None,
+            material: None,
+        };
+        let o = Object::from_spec(&spec, &mut rng).unwrap();
+        assert!(o.local_com().x > 0.0);
+        assert!(o.footprint_radius() > 0.035 + 0.025);
     }
 
     #[test]

@@ -352,3 +352,14 @@ fn barrett_hand_grasps_a_cylinder() {
     assert!(o.converged);
     assert!(o.mu0.is_some_and(|m| m < 0.2), "μ₀ {:?}", o.mu0);
 }
+
+#[test]
+fn every_object_family_runs_a_grasp_trial() {
+    for family in ObjectFamily::ALL {
+        let mut s = GraspSpec::seed000(21, family, ContactSubset::T12);
+        s.physical_test = true;
+        let o = run(&s).unwrap_or_else(|e| panic!("{family:?}: {e}"));
+        assert!(o.probes >= 1, "{family:?}");
+        assert!(o.trace.iter().all(|p| p.epsilon.is_finite()), "{family:?}");
+    }
+}
