@@ -26,6 +26,9 @@ pub struct HapticEpisodeSpec {
     pub chooser: Chooser,
     /// postcard bytes of `prehend_learn::policy::HapticPolicy` (library, Q-table, supervisor).
     pub policy: Vec<u8>,
+    /// Decide at every membership-pattern change of the running controller (seed 000), or only
+    /// when it reaches an equilibrium (`false`).
+    pub switch_mid_run: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -113,6 +116,10 @@ pub struct HapticParams {
     pub convergence_delta: f64,
     /// Model merge threshold δ (distance in (K/0.1, ε₀/0.1) units).
     pub merge_delta: f64,
+    /// Q-learning discount per decision.
+    pub gamma: f64,
+    /// Decide at every membership-pattern change (true), or only at equilibria (false).
+    pub switch_mid_run: bool,
 }
 
 impl Default for HapticParams {
@@ -126,6 +133,8 @@ impl Default for HapticParams {
             max_probes: 50,
             convergence_delta: 1e-3,
             merge_delta: 3.0,
+            gamma: 0.9,
+            switch_mid_run: false,
         }
     }
 }
@@ -179,6 +188,12 @@ impl HapticParams {
             return Err(crate::ProtocolError::Spec(format!(
                 "[haptic] convergence_delta = {} must be in (0, 1]",
                 self.convergence_delta
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return Err(crate::ProtocolError::Spec(format!(
+                "[haptic] gamma = {} must be in [0, 1]",
+                self.gamma
             )));
         }
         if !(self.merge_delta.is_finite() && self.merge_delta > 0.0 && self.merge_delta <= 100.0) {

@@ -362,6 +362,7 @@ fn family_colour(f: ObjectFamily) -> RGBColor {
         ObjectFamily::Cylinder => RGBColor(31, 119, 180),
         ObjectFamily::RectPrism => RGBColor(255, 127, 14),
         ObjectFamily::TriPrism => RGBColor(44, 160, 44),
+        _ => RGBColor(120, 120, 120),
     }
 }
 

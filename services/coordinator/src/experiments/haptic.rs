@@ -28,7 +28,7 @@ use prehend_learn::membership::Pattern;
 use prehend_learn::policy::HapticPolicy;
 use prehend_learn::qlearning::{HapticState, QConfig, QTable, Transition};
 use prehend_learn::quality;
-use prehend_learn::supervisor::{Action, ActionMask, Supervisor};
+use prehend_learn::supervisor::{Action, ActionMask, Rule, Supervisor};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
@@ -169,18 +169,28 @@ pub struct Haptic {
 }
 
 /// The experiment's Q-learning parameters: the learn crate's defaults except
-/// * **γ = 1**: the only reward is the final score, and an episode is at most 50 probes long;
-///   with γ < 1 every *decision* (not probe) is discounted, and since the policy decides at each
-///   membership-pattern change, γ = 0.9 made terminating right after the first contact look
-///   better than finishing a 3-finger grasp (measured: 71% > 0.7 with γ = 0.9 in haptic-quick);
+/// * **γ** from `[haptic] gamma` (default 0.9, the learn crate's): with decisions only at
+///   equilibria, γ < 1 makes every extra controller segment cost 10% of the final score, which
+///   favours short finger gaits;
 /// * **temperature schedule scaled to the run length**: `e_τ = learning_trials / 4`, so every
 ///   configuration ends at τ ≈ 0.029 (the default `e_τ = 400` is the full 1,600-trial run's).
 pub fn q_config(p: &HapticParams) -> QConfig {
     QConfig {
-        gamma: 1.0,
+        gamma: p.gamma,
         tau_episodes: (f64::from(p.learning_trials) / 4.0).max(1.0),
         ..QConfig::default()
     }
+}
+
+/// The experiment's supervisor: seed 000's rules (probe budget, ≥ 2 contacts to terminate, no
+/// terminate at the start, controllers need their fingers) plus `TerminateOnlyWhenConverged`:
+/// the policy stops only at an equilibrium, as the native controllers do. Without it (and with
+/// decisions at every pattern change) the learned policies stopped right after the first probe
+/// on mediocre contacts (see docs/haptic.md).
+pub fn supervisor() -> Supervisor {
+    let mut s = Supervisor::seed000();
+    s.rules.push(Rule::TerminateOnlyWhenConverged);
+    s
 }
 
 fn fam(f: ObjectFamily) -> u8 {
@@ -270,7 +280,7 @@ impl Haptic {
         Some(HapticPolicy {
             library: self.library.clone(),
             table: r.table.clone(),
-            supervisor: Supervisor::seed000(),
+            supervisor: supervisor(),
         })
     }
 
@@ -290,6 +300,7 @@ impl Haptic {
                 seed: mix(rs ^ SALT_EXPLORE, t),
             },
             policy,
+            switch_mid_run: self.params.switch_mid_run,
         })
     }
 
@@ -317,6 +328,7 @@ impl Haptic {
                     .policy_of(run as usize)
                     .map(|p| encode(&p))
                     .unwrap_or_default(),
+                switch_mid_run: self.params.switch_mid_run,
             }),
             Arm::Fixed(c) => TrialSpec::Grasp(physical(self.grasp(seed, family, c))),
             // Never planned: these arms reuse the fixed-controller trials (see `absorb_test`).
