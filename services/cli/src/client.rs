@@ -93,11 +93,16 @@ pub fn status_table(list: &[Status]) -> String {
         "{:<24} {:<12} {:<10} {:<10} {:>15} {:>7} {:>9}  {}\n",
         "ID", "KIND", "STATE", "PHASE", "DONE/TOTAL", "FAILED", "ELAPSED", "SCORES"
     );
+    let mut breakdowns = String::new();
     for s in list {
-        let scores: Vec<String> = s
+        // Scores named `metric/row/column` go into a table of their own below.
+        let (flat, nested): (Vec<_>, Vec<_>) = s
             .scores
             .iter()
-            .map(|(k, v)| format!("{k}={}", short(*v)))
+            .partition(|(k, _)| k.matches('/').count() != 2);
+        let scores: Vec<String> = flat
+            .iter()
+            .map(|(k, v)| format!("{k}={}", short(**v)))
             .collect();
         out.push_str(&format!(
             "{:<24} {:<12} {:<10} {:<10} {:>15} {:>7} {:>8.1}s  {}\n",
@@ -110,6 +115,45 @@ pub fn status_table(list: &[Status]) -> String {
             s.elapsed_s,
             scores.join(" ")
         ));
+        if !nested.is_empty() {
+            breakdowns.push_str(&score_breakdown(&s.id, &nested));
+        }
+    }
+    out + &breakdowns
+}
+
+/// One table per metric: rows and columns from `metric/row/column` score names.
+fn score_breakdown(id: &str, scores: &[(&String, &f64)]) -> String {
+    use std::collections::{BTreeMap, BTreeSet};
+    let mut metrics: BTreeMap<&str, BTreeMap<(&str, &str), f64>> = BTreeMap::new();
+    let mut columns: BTreeSet<&str> = BTreeSet::new();
+    for (key, value) in scores {
+        let mut parts = key.splitn(3, '/');
+        let (Some(m), Some(r), Some(c)) = (parts.next(), parts.next(), parts.next()) else {
+            continue;
+        };
+        metrics.entry(m).or_default().insert((r, c), **value);
+        columns.insert(c);
+    }
+    let mut out = String::new();
+    for (metric, cells) in &metrics {
+        out.push_str(&format!("\n{id}: {metric}\n{:<14}", ""));
+        for c in &columns {
+            out.push_str(&format!("{c:>10}"));
+        }
+        out.push('\n');
+        let rows: BTreeSet<&str> = cells.keys().map(|(r, _)| *r).collect();
+        for r in rows {
+            out.push_str(&format!("{r:<14}"));
+            for c in &columns {
+                let cell = cells
+                    .get(&(r, *c))
+                    .map(|v| short(*v))
+                    .unwrap_or_else(|| "-".into());
+                out.push_str(&format!("{cell:>10}"));
+            }
+            out.push('\n');
+        }
     }
     out
 }
