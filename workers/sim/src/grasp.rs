@@ -838,7 +838,14 @@ mod explore {
     #[test]
     #[ignore]
     fn debug_reach() {
-        let spec = GraspSpec::seed000(2, ObjectFamily::TriPrism, ContactSubset::T1);
+        let mut spec = GraspSpec::seed000(11, ObjectFamily::SmallCan, ContactSubset::T12);
+        spec.hand = prehend_protocol::grasp::HandKind::Compliant3;
+        spec.object.params = Some(vec![0.03, 0.1]);
+        spec.object.pose = Some(prehend_protocol::grasp::ObjectPose {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.3,
+        });
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
         let hand = Hand::builtin(spec.hand).unwrap();
         let object = Object::from_spec(&spec.object, &mut rng).unwrap();

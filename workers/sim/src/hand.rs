@@ -92,6 +92,10 @@ pub struct Finger {
     pub tip: Vector3<f64>,
     /// Index of this finger's first joint in the hand's joint vector.
     pub offset: usize,
+    /// Couplings within this finger: (driven, master, ratio), finger-local joint indices.
+    pub couplings: Vec<(usize, usize, f64)>,
+    /// Taxel normals in the last link's frame (empty without taxels).
+    pub taxels: Vec<Vector3<f64>>,
 }
 
 #[derive(Debug, Clone)]
@@ -109,16 +113,14 @@ pub enum IkError {
 
 const JPL3: &str = include_str!("../hands/jpl3.toml");
 const BARRETT: &str = include_str!("../hands/barrett.toml");
+const COMPLIANT3: &str = include_str!("../hands/compliant3.toml");
 
 impl Hand {
     pub fn builtin(kind: HandKind) -> Result<Self, HandError> {
         match kind {
             HandKind::Jpl3 => Self::from_toml(JPL3),
             HandKind::Barrett => Self::from_toml(BARRETT),
-            other => Err(HandError::Description {
-                name: other.as_str().into(),
-                msg: "this hand is not built yet".into(),
-            }),
+            HandKind::Compliant3 => Self::from_toml(COMPLIANT3),
         }
     }
 
@@ -175,11 +177,26 @@ impl Hand {
                 return Err(err(format!("finger {} has no joints", f.name)));
             }
             let n = joints.len();
+            let fi = fingers.len();
+            let mut couplings = Vec::new();
+            for c in desc.couplings.iter().filter(|c| c.finger == fi) {
+                if c.driven >= n || c.master >= n || c.driven == c.master || !c.ratio.is_finite() {
+                    return Err(err(format!("finger {}: bad coupling {c:?}", f.name)));
+                }
+                couplings.push((c.driven, c.master, c.ratio));
+            }
+            let taxels = desc
+                .taxel_normals
+                .iter()
+                .map(|t| (rot * Vector3::from(*t)).normalize())
+                .collect();
             fingers.push(Finger {
                 name: f.name.clone(),
                 joints,
                 tip: rot * Vector3::from(f.tip),
                 offset,
+                couplings,
+                taxels,
             });
             offset += n;
         }
@@ -210,7 +227,20 @@ impl Hand {
             for (k, j) in f.joints.iter().enumerate() {
                 q[f.offset + k] = j.clamp(q[f.offset + k]);
             }
+            for &(d, m, r) in &f.couplings {
+                q[f.offset + d] = f.joints[d].clamp(r * q[f.offset + m]);
+            }
         }
+    }
+
+    /// Number of actuated joints (coupled joints follow their master).
+    pub fn actuated_dofs(&self) -> usize {
+        self.ndofs
+            - self
+                .fingers
+                .iter()
+                .map(|f| f.couplings.len())
+                .sum::<usize>()
     }
 
     /// Poses of finger `f`'s links in the palm frame, one per joint.
@@ -248,20 +278,30 @@ impl Hand {
     }
 
     /// Joint angles that put finger `f`'s tip centre at `target` (palm frame), within limits.
-    /// Damped least squares from `q0`, then from the middle of the limits and the open pose.
+    /// Damped least squares from `q0`, then from zero, the middle of the limits, the open pose and
+    /// a quarter of the way up the limits.
     pub fn ik(&self, f: usize, target: &Vector3<f64>, q0: &[f64]) -> Result<Vec<f64>, IkError> {
         const TOL: f64 = 5e-5;
         let finger = &self.fingers[f];
         let mid: Vec<f64> = finger.joints.iter().map(|j| 0.5 * (j.lo + j.hi)).collect();
         let open: Vec<f64> = finger.joints.iter().map(|j| j.open).collect();
+        let zero: Vec<f64> = finger.joints.iter().map(|j| j.clamp(0.0)).collect();
+        let low: Vec<f64> = finger
+            .joints
+            .iter()
+            .map(|j| j.lo + 0.25 * (j.hi - j.lo))
+            .collect();
         let mut best = f64::INFINITY;
-        for start in [q0, &mid[..], &open[..]] {
+        for start in [q0, &zero[..], &mid[..], &open[..], &low[..]] {
             let mut q: Vec<f64> = finger
                 .joints
                 .iter()
                 .zip(start)
                 .map(|(j, q)| j.clamp(*q))
                 .collect();
+            for &(d, m, r) in &finger.couplings {
+                q[d] = finger.joints[d].clamp(r * q[m]);
+            }
             let mut err = f64::INFINITY;
             for _ in 0..200 {
                 let e = target - self.tip(f, &q);
@@ -269,7 +309,14 @@ impl Hand {
                 if err < TOL {
                     break;
                 }
-                let jac = self.jacobian(f, &q);
+                let mut jac = self.jacobian(f, &q);
+                // A coupled joint moves with its master: fold its column into the master's.
+                for &(d, m, r) in &finger.couplings {
+                    let col = jac.column(d) * r;
+                    let mut mcol = jac.column_mut(m);
+                    mcol += col;
+                    jac.column_mut(d).fill(0.0);
+                }
                 let jjt: Matrix3<f64> = (&jac * jac.transpose()).fixed_view::<3, 3>(0, 0).into();
                 let damp = 1e-7 + err * err;
                 let Some(inv) = (jjt + Matrix3::identity() * damp).try_inverse() else {
@@ -282,6 +329,9 @@ impl Hand {
                     let new = j.clamp(q[k] + step);
                     moved += (new - q[k]).abs();
                     q[k] = new;
+                }
+                for &(d, m, r) in &finger.couplings {
+                    q[d] = finger.joints[d].clamp(r * q[m]);
                 }
                 if moved < 1e-10 {
                     break;
@@ -412,6 +462,27 @@ mod tests {
         assert!((ra - rb).abs() < 1e-12);
         let turn = ((a - base).xy().angle(&(b - base).xy()) - 0.5).abs();
         assert!(turn < 1e-9);
+    }
+
+    #[test]
+    fn compliant_hand_has_seven_actuated_dofs_and_coupled_distal_joints() {
+        let h = Hand::builtin(HandKind::Compliant3).unwrap();
+        assert_eq!(h.ndofs, 9);
+        assert_eq!(h.actuated_dofs(), 7);
+        assert!(h.fingers.iter().all(|f| f.taxels.len() == 12));
+        // IK on the index finger keeps the distal joint equal to the middle one.
+        let mut q_true = vec![0.5, 0.6, 0.6];
+        let mut all = h.open_joints();
+        all[h.fingers[1].offset..h.fingers[1].offset + 3].copy_from_slice(&q_true);
+        h.clamp_all(&mut all);
+        q_true.copy_from_slice(&all[h.fingers[1].offset..h.fingers[1].offset + 3]);
+        let target = h.tip(1, &q_true);
+        let q = h.ik(1, &target, &[0.0, 0.0, 0.0]).unwrap();
+        assert!((q[2] - q[1]).abs() < 1e-12, "{q:?}");
+        assert!((h.tip(1, &q) - target).norm() < 5e-5);
+        // Stiffer proximally.
+        let j = &h.fingers[1].joints;
+        assert!(j[0].stiffness > j[1].stiffness && j[1].stiffness > j[2].stiffness);
     }
 
     #[test]

@@ -20,6 +20,8 @@ pub const SUPPORT_GROUP: Group = Group::GROUP_3;
 
 /// Simulation step of the physical test.
 pub const DT: f32 = 1.0 / 240.0;
+/// Taxel tuning exponent: a taxel answers within about ±40° of its normal.
+pub const TAXEL_SHARPNESS: i32 = 4;
 /// A narrow-phase point counts as touching within this gap (m).
 pub const TOUCH_GAP: f64 = 5e-4;
 
@@ -364,6 +366,39 @@ impl Scene {
         best
     }
 
+    /// Taxel responses of finger `f` (one per taxel normal of its fingertip): the contact's
+    /// normal force `F` tuned by `max(0, d · n_i)^TAXEL_SHARPNESS`, `d` the direction of the
+    /// contact on the fingertip (the object's inward normal in the last link's frame), plus
+    /// non-negative rest noise `|N(0, rest_sigma)|` when `rng` is given. Zero force (probing, or
+    /// no contact) gives noise only.
+    pub fn taxels(
+        &self,
+        f: usize,
+        rest_sigma: f64,
+        rng: Option<&mut rand_chacha::ChaCha8Rng>,
+    ) -> Vec<f64> {
+        let finger = &self.hand.fingers[f];
+        let mut out = vec![0.0; finger.taxels.len()];
+        if let Some(c) = self.sense_tip(f) {
+            let last = self.link_bodies[finger.offset + finger.joints.len() - 1];
+            let pose = pose_from_rapier(self.world.bodies[last].position());
+            let d = pose.rotation.inverse() * c.normal;
+            for (o, n) in out.iter_mut().zip(&finger.taxels) {
+                *o = c.force.max(0.0) * d.dot(n).max(0.0).powi(TAXEL_SHARPNESS);
+            }
+        }
+        if let Some(rng) = rng {
+            use rand::Rng;
+            for o in &mut out {
+                let u1: f64 = 1.0 - rng.random::<f64>();
+                let u2: f64 = rng.random();
+                let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                *o += (g * rest_sigma).abs();
+            }
+        }
+        out
+    }
+
     /// Sweeps finger `f`'s fingertip ball from `from` (world) along `dir` up to `max_dist` and
     /// returns the fingertip centre at first touch of the object.
     pub fn sweep_tip(
@@ -393,7 +428,20 @@ impl Scene {
                 compute_impact_geometry_on_penetration: true,
             },
             filter,
-        )?;
-        Some(from + d * hit.1.time_of_impact as f64)
+        );
+        if let Some((_, h)) = hit {
+            return Some(from + d * h.time_of_impact as f64);
+        }
+        // parry's ball-vs-cylinder cast occasionally misses a head-on approach; fall back to a
+        // ray along the motion and stop the ball where it touches the plane of the hit.
+        let only_object = move |h: ColliderHandle, _: &Collider| h == obj;
+        let filter = QueryFilter::default().predicate(&only_object);
+        let ray = Ray::new(to_rapier(from), to_rapier(&d));
+        let (_, ri) = self
+            .world
+            .cast_ray_and_get_normal(&ray, max_dist as f32, true, filter)?;
+        let cos = d.dot(&from_rapier(ri.normal)).abs().max(0.2);
+        let t = ri.time_of_impact as f64 - self.hand.desc.fingertip_radius / cos;
+        (t > 0.0).then(|| from + d * t)
     }
 }

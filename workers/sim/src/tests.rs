@@ -363,3 +363,73 @@ fn every_object_family_runs_a_grasp_trial() {
         assert!(o.trace.iter().all(|p| p.epsilon.is_finite()), "{family:?}");
     }
 }
+
+#[test]
+fn compliant_hand_taxels_answer_to_the_squeeze() {
+    let mut s = spec(
+        ObjectFamily::SmallCan,
+        vec![0.03, 0.1],
+        0.3,
+        ContactSubset::T12,
+    );
+    s.hand = prehend_protocol::grasp::HandKind::Compliant3;
+    let mut r = run_full(&s).unwrap();
+    assert_eq!(r.outcome.contacts.len(), 3, "{:?}", r.outcome);
+    // Probing runs no dynamics: no force, so the taxels read zero without noise.
+    assert!(r.scene.taxels(0, 0.0, None).iter().all(|v| *v == 0.0));
+    let contacts: Vec<_> = (0..3).filter_map(|f| r.scene.sense_tip(f)).collect();
+    type Seen = (Vec<f64>, f64, Vector3<f64>, nalgebra::Isometry3<f64>);
+    let mut seen: Option<Seen> = None;
+    crate::physical::lift_and_shake_traced(&mut r.scene, &contacts, &r.object, &mut |sc, _| {
+        if seen.is_none()
+            && let Some(c) = sc.sense_tip(1)
+        {
+            let f = &sc.hand.fingers[1];
+            let last = sc.link_bodies[f.offset + f.joints.len() - 1];
+            let pose = crate::convert::pose_from_rapier(sc.world.bodies[last].position());
+            seen = Some((sc.taxels(1, 0.0, None), c.force, c.normal, pose));
+        }
+    })
+    .unwrap();
+    let (taxels, force, normal, pose) = seen.expect("finger 1 touched during the squeeze");
+    assert!(force > 0.5, "squeeze force {force}");
+    // The strongest taxel is the one whose normal is closest to the contact direction.
+    let d = pose.rotation.inverse() * normal;
+    let f = &r.scene.hand.fingers[1];
+    let best = (0..12)
+        .max_by(|a, b| taxels[*a].total_cmp(&taxels[*b]))
+        .unwrap();
+    let closest = (0..12)
+        .max_by(|a, b| d.dot(&f.taxels[*a]).total_cmp(&d.dot(&f.taxels[*b])))
+        .unwrap();
+    assert_eq!(best, closest);
+    assert!(taxels[best] <= force + 1e-12 && taxels[best] > 0.0);
+    // Noise is non-negative and seeded.
+    use rand::SeedableRng;
+    let a = r.scene.taxels(
+        0,
+        0.05,
+        Some(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1)),
+    );
+    let b = r.scene.taxels(
+        0,
+        0.05,
+        Some(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1)),
+    );
+    assert_eq!(a, b);
+    assert!(a.iter().all(|v| *v >= 0.0));
+}
+
+#[test]
+#[ignore]
+fn debug_thumb() {
+    let h = crate::hand::Hand::builtin(prehend_protocol::grasp::HandKind::Compliant3).unwrap();
+    let depth = -0.105;
+    for r in [0.054, 0.047, 0.041, 0.035] {
+        let t = Vector3::new(-r, 0.0, depth);
+        eprintln!("r {r}: {:?}", h.ik(0, &t, &[0.0, 0.0, 0.0]));
+    }
+    eprintln!("straight tip {:?}", h.tip(0, &[0.0, 0.0, 0.0]));
+    let t = Vector3::new(-0.036139 - 1e-4, 0.0, -0.105);
+    eprintln!("exact: {:?}", h.ik(0, &t, &[0.0, -1.0, 0.3]));
+}
