@@ -398,7 +398,11 @@ fn draw_portraits_inner(report: &Report, path: &Path) -> DrawResult {
             .x_label_area_size(35)
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..emax * 1.05, dmin * 1.05..dmax * 1.05)?;
-        chart.configure_mesh().x_desc("ε").y_desc("ε̇").draw()?;
+        chart
+            .configure_mesh()
+            .x_desc("ε")
+            .y_desc("dε/dt (Δε per probe)")
+            .draw()?;
         for t in &traces {
             let col = family_colour(t.family);
             chart.draw_series(LineSeries::new(
