@@ -17,6 +17,7 @@ use crate::object::Object;
 pub const HAND_GROUP: Group = Group::GROUP_1;
 pub const OBJECT_GROUP: Group = Group::GROUP_2;
 pub const SUPPORT_GROUP: Group = Group::GROUP_3;
+pub const CLUTTER_GROUP: Group = Group::GROUP_4;
 
 /// Simulation step of the physical test.
 pub const DT: f32 = 1.0 / 240.0;
@@ -53,6 +54,8 @@ pub struct Scene {
     pub object_body: RigidBodyHandle,
     pub object_collider: ColliderHandle,
     pub support: ColliderHandle,
+    /// Clutter colliders added by [`Scene::add_clutter`].
+    pub clutter: Vec<ColliderHandle>,
     pub q: Vec<f64>,
 }
 
@@ -75,7 +78,7 @@ impl Scene {
                 .friction(0.6)
                 .collision_groups(InteractionGroups::new(
                     SUPPORT_GROUP,
-                    HAND_GROUP | OBJECT_GROUP,
+                    HAND_GROUP | OBJECT_GROUP | CLUTTER_GROUP,
                     InteractionTestMode::And,
                 )),
             None,
@@ -90,7 +93,7 @@ impl Scene {
         let object_collider = world.insert_collider(
             object.collider()?.collision_groups(InteractionGroups::new(
                 OBJECT_GROUP,
-                HAND_GROUP | SUPPORT_GROUP,
+                HAND_GROUP | SUPPORT_GROUP | CLUTTER_GROUP,
                 InteractionTestMode::And,
             )),
             Some(object_body),
@@ -117,7 +120,7 @@ impl Scene {
             .insert(wrist, palm, FixedJointBuilder::new(), true);
         let hand_groups = InteractionGroups::new(
             HAND_GROUP,
-            OBJECT_GROUP | SUPPORT_GROUP,
+            OBJECT_GROUP | SUPPORT_GROUP | CLUTTER_GROUP,
             InteractionTestMode::And,
         );
         world.insert_collider(
@@ -218,6 +221,7 @@ impl Scene {
             object_body,
             object_collider,
             support,
+            clutter: Vec::new(),
             q,
         };
         // One dynamics step registers every body with the island manager; the collision-only
@@ -364,6 +368,120 @@ impl Scene {
             }
         }
         best
+    }
+
+    /// Adds seeded clutter (seed 002): `n` small boxes and cylinders (2–4 cm) standing on the
+    /// support in the annulus from `inner` to `outer` metres around the object's centre, not
+    /// overlapping each other (footprint circles), dynamic. Returns how many were placed (fewer
+    /// than `n` when the annulus is full after 50 tries per item).
+    pub fn add_clutter(
+        &mut self,
+        rng: &mut rand_chacha::ChaCha8Rng,
+        n: usize,
+        inner: f64,
+        outer: f64,
+    ) -> usize {
+        use rand::Rng;
+        let centre = self.object_pose().translation.vector;
+        let mut placed: Vec<(f64, f64, f64)> = Vec::new();
+        for _ in 0..n {
+            for _ in 0..50 {
+                let a = rng.random_range(0.0..std::f64::consts::TAU);
+                let r = rng.random_range(inner..outer.max(inner + 1e-3));
+                let size = rng.random_range(0.02..0.04);
+                let height = rng.random_range(0.03..0.08);
+                let (x, y) = (centre.x + r * a.cos(), centre.y + r * a.sin());
+                let rad = 0.75 * size;
+                if placed
+                    .iter()
+                    .any(|(px, py, pr)| (px - x).hypot(py - y) < pr + rad + 0.005)
+                {
+                    continue;
+                }
+                let cylinder = rng.random_bool(0.5);
+                let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+                self.insert_clutter_item(x, y, yaw, size, height, cylinder);
+                placed.push((x, y, rad));
+                break;
+            }
+        }
+        // Register the new bodies with the island manager (a collision-only update would not;
+        // see `Scene::new`), then put the fingers back exactly where they were.
+        let g = self.world.gravity;
+        self.world.gravity = Vector::ZERO;
+        self.world.step();
+        self.world.gravity = g;
+        let q = self.q.clone();
+        if self.set_joints(&q).is_err() {
+            tracing::warn!("hand multibody vanished while adding clutter");
+        }
+        placed.len()
+    }
+
+    /// One clutter item standing on the support at `(x, y)`: a box (`size` × `size` ×
+    /// `height`) or a cylinder (diameter `size`). Call [`Scene::add_clutter`] (or step the
+    /// world) before collision-only updates so the body joins the island manager.
+    pub fn insert_clutter_item(
+        &mut self,
+        x: f64,
+        y: f64,
+        yaw: f64,
+        size: f64,
+        height: f64,
+        cylinder: bool,
+    ) -> ColliderHandle {
+        let body = self.world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(pose_to_rapier(&Isometry3::new(
+                    Vector3::new(x, y, 0.5 * height),
+                    Vector3::z() * yaw,
+                )))
+                .can_sleep(false),
+        );
+        let shape =
+            if cylinder {
+                ColliderBuilder::cylinder(0.5 * height as f32, 0.5 * size as f32)
+                    .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+            } else {
+                ColliderBuilder::cuboid(0.5 * size as f32, 0.5 * size as f32, 0.5 * height as f32)
+            };
+        let h = self.world.insert_collider(
+            shape
+                .density(500.0)
+                .friction(0.6)
+                .collision_groups(InteractionGroups::new(
+                    CLUTTER_GROUP,
+                    HAND_GROUP | OBJECT_GROUP | SUPPORT_GROUP | CLUTTER_GROUP,
+                    InteractionTestMode::And,
+                )),
+            Some(body),
+        );
+        self.clutter.push(h);
+        h
+    }
+
+    /// Hand colliders touching clutter now (seed 002's clutter-contact metric).
+    pub fn clutter_contacts(&self) -> usize {
+        self.clutter
+            .iter()
+            .map(|c| {
+                self.world
+                    .narrow_phase
+                    .contact_pairs_with(*c)
+                    .filter(|p| {
+                        let other = if p.collider1 == *c {
+                            p.collider2
+                        } else {
+                            p.collider1
+                        };
+                        let is_hand = self.world.colliders.get(other).is_some_and(|co| {
+                            co.collision_groups().memberships.contains(HAND_GROUP)
+                        });
+                        is_hand && p.has_any_active_contact()
+                    })
+                    .count()
+            })
+            .sum()
     }
 
     /// Taxel responses of finger `f` (one per taxel normal of its fingertip): the contact's

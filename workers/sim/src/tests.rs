@@ -433,3 +433,42 @@ fn debug_thumb() {
     let t = Vector3::new(-0.036139 - 1e-4, 0.0, -0.105);
     eprintln!("exact: {:?}", h.ik(0, &t, &[0.0, -1.0, 0.3]));
 }
+
+#[test]
+fn clutter_stands_around_the_object_and_hand_contacts_with_it_are_counted() {
+    use rand::SeedableRng;
+    let mut r = run_full(&GraspSpec::seed000(
+        2,
+        ObjectFamily::Cylinder,
+        ContactSubset::T1,
+    ))
+    .unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    // Far clutter (beyond the open fingers' 16 cm): placed, untouched by the hand.
+    let n = r.scene.add_clutter(&mut rng, 6, 0.2, 0.28);
+    assert_eq!(n, 6);
+    assert_eq!(r.scene.clutter_contacts(), 0);
+    let centre = r.scene.object_pose().translation.vector;
+    for c in &r.scene.clutter {
+        let p = crate::convert::from_rapier(r.scene.world.colliders[*c].position().translation);
+        assert!((p - centre).xy().norm() >= 0.2 - 1e-6);
+    }
+    // A block right under the open finger 2's tip, reaching 3 mm above the tip's lowest
+    // point: the hand touches it.
+    let tip = r.scene.tip_world(2);
+    let r_tip = r.scene.hand.desc.fingertip_radius;
+    r.scene
+        .insert_clutter_item(tip.x, tip.y, 0.0, 0.03, tip.z - r_tip + 0.003, false);
+    assert_eq!(r.scene.add_clutter(&mut rng, 0, 0.2, 0.28), 0);
+    assert!(r.scene.clutter_contacts() > 0);
+    // It all stands on the support under gravity.
+    let body = r.scene.object_body;
+    r.scene.world.bodies[body].set_body_type(rapier3d::prelude::RigidBodyType::Dynamic, true);
+    for _ in 0..120 {
+        r.scene.world.step();
+    }
+    for c in &r.scene.clutter {
+        let z = r.scene.world.colliders[*c].position().translation.z;
+        assert!(z.is_finite() && z > 0.0 && z < 0.1, "clutter at z = {z}");
+    }
+}
