@@ -97,6 +97,13 @@ pub struct ItemView {
     pub error: Option<String>,
 }
 
+/// Reply of `prehend/experiments/<id>/items/<item>`: one item with the spec it ran.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ItemDetail {
+    pub view: ItemView,
+    pub spec: crate::trial::TrialSpec,
+}
+
 /// Published on `prehend/stats` about once a second.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Stats {

@@ -24,6 +24,14 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// CPU per grasp trial, and its ratio to a raw rapier step of the same scene.
+    Sim {
+        /// Seed-000 grasp trials per repeat (cycling over 3 families x 4 controllers).
+        #[arg(long, default_value_t = 120)]
+        trials: usize,
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
     /// A bare queryable that echoes its payload (the baseline's server side).
     #[command(hide = true)]
     EchoServer {
@@ -39,6 +47,13 @@ pub async fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
             trials,
             repeats,
         } => dispatch(workers, trials, repeats.max(1)).await,
+        BenchCommand::Sim { trials, repeats } => {
+            let report =
+                tokio::task::spawn_blocking(move || prehend_sim::bench::bench_sim(trials, repeats))
+                    .await??;
+            print!("{report}");
+            Ok(0)
+        }
         BenchCommand::EchoServer { listen } => echo_server(&listen).await,
     }
 }

@@ -288,3 +288,32 @@ pub async fn workers(net: &NetArgs, json: bool) -> anyhow::Result<i32> {
     }
     Ok(0)
 }
+
+pub async fn trial_show(
+    net: &NetArgs,
+    id: &str,
+    item: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<i32> {
+    let (session, keys) = open(net).await?;
+    let key = format!("{}/items/{item}", keys.experiment(id));
+    let bytes = net::query(&session, &key, None, Duration::from_secs(60)).await?;
+    let detail: prehend_protocol::public::ItemDetail =
+        serde_json::from_slice(&bytes).context("undecodable item")?;
+    let Some(outcome) = detail.view.outcome else {
+        anyhow::bail!(
+            "item {item} of {id} has no outcome yet (state {})",
+            detail.view.state
+        );
+    };
+    let spec = detail.spec;
+    let out_dir = out.to_path_buf();
+    let paths = tokio::task::spawn_blocking(move || {
+        crate::trial_show::write_trial_pngs(&spec, &outcome, &out_dir)
+    })
+    .await??;
+    for p in paths {
+        println!("{}", p.display());
+    }
+    Ok(0)
+}

@@ -4,6 +4,7 @@ mod bench;
 mod client;
 mod report;
 mod spec;
+mod trial_show;
 mod up;
 
 use std::path::PathBuf;
@@ -129,6 +130,9 @@ enum Command {
         #[command(flatten)]
         net: NetArgs,
     },
+    /// Inspect one trial.
+    #[command(subcommand)]
+    Trial(TrialCommand),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -136,6 +140,19 @@ enum Command {
     Report {
         id: String,
         /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+}
+
+#[derive(Subcommand)]
+enum TrialCommand {
+    /// PNG renders of a grasp trial's start, first contact and final grasp, and its (ε, ε̇) trace.
+    Show {
+        id: String,
+        item: u64,
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
@@ -234,6 +251,9 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
         Command::Results { id, json, net } => client::results(&net, &id, json).await,
         Command::Workers { json, net } => client::workers(&net, json).await,
         Command::Cancel { id, net } => client::cancel(&net, &id).await,
+        Command::Trial(TrialCommand::Show { id, item, out, net }) => {
+            client::trial_show(&net, &id, item, &out).await
+        }
         Command::Bench(cmd) => bench::run(cmd).await,
         Command::Report { id, out, net } => report::run(&net, &id, &out).await,
     }

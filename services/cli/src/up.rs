@@ -26,7 +26,8 @@ pub struct UpArgs {
     /// Store directory (default: a fresh one under the user's data directory).
     #[arg(long)]
     pub store: Option<PathBuf>,
-    /// Experiments to run: built-in names or TOML files (repeatable; default: smoke).
+    /// Experiments to run: built-in names or TOML files (repeatable; default: haptic-quick, the
+    /// quick configuration of the haptic learning experiment).
     #[arg(long = "experiment", value_name = "NAME|FILE")]
     pub experiments: Vec<String>,
     /// Keep serving (status, models, policies, dashboards) after the experiments finish.
@@ -184,7 +185,7 @@ pub fn default_store() -> PathBuf {
 
 pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
     let names = if args.experiments.is_empty() {
-        vec!["smoke".to_string()]
+        vec!["haptic-quick".to_string()]
     } else {
         args.experiments.clone()
     };
@@ -223,6 +224,17 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
         started.elapsed().as_secs_f64(),
         cluster.store.display()
     );
+    // Learning experiments come with a written report (Markdown and PNG figures).
+    for s in finals
+        .iter()
+        .filter(|s| s.kind == "haptic" && s.state == ExperimentState::Done)
+    {
+        let dir = cluster.store.join("reports").join(&s.id);
+        match crate::report::fetch_and_write(&cluster.session, &cluster.keys, &s.id, &dir).await {
+            Ok(path) => eprintln!("report for {}: {}", s.id, path.display()),
+            Err(e) => eprintln!("could not write the report for {}: {e:#}", s.id),
+        }
+    }
     let ok = finals.iter().all(|s| s.state == ExperimentState::Done);
     if args.serve {
         eprintln!("serving on {}; press Ctrl-C to stop", args.listen);

@@ -171,6 +171,7 @@ fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>
         [id] => enc.encode(&shared.lock().status(id)?),
         [id, "results"] => enc.encode(&shared.lock().results(id)?),
         [id, "curves"] => enc.encode(&shared.lock().curves(id)?),
+        [id, "items", item] => enc.encode(&shared.lock().item(id, item)?),
         [id, "cancel"] => enc.encode(&shared.lock().cancel(id)?),
         _ => {
             return Err(ErrorReply::not_found(format!(

@@ -8,7 +8,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::public::{CurvePoint, ExperimentState, ItemView, ProgressEvent, Status};
+use prehend_protocol::public::{
+    CurvePoint, ExperimentState, ItemDetail, ItemView, ProgressEvent, Status,
+};
 use prehend_protocol::trial::TrialSpec;
 use prehend_protocol::work::{ItemResult, ItemStatus, LeaseReply, WorkItem};
 use prehend_store::{
@@ -596,6 +598,28 @@ impl State {
             });
         }
         events
+    }
+
+    /// One item with its spec (`prehend trial show` re-runs it from the spec).
+    pub fn item(&self, id: &str, item: &str) -> Result<ItemDetail, ErrorReply> {
+        let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
+        let n: u64 = item
+            .parse()
+            .map_err(|_| ErrorReply::bad_request(format!("item '{item}' is not a number")))?;
+        let slot = rt.slots.get(n as usize).ok_or_else(|| {
+            ErrorReply::not_found(format!(
+                "experiment '{id}' has items 0..{}, not {n}",
+                rt.slots.len()
+            ))
+        })?;
+        let spec = slot.spec.clone();
+        // The log position is in the store's item record; the outcome is in the log.
+        let view = self
+            .results(id)?
+            .into_iter()
+            .nth(n as usize)
+            .ok_or_else(|| unknown(id))?;
+        Ok(ItemDetail { view, spec })
     }
 
     pub fn results(&self, id: &str) -> Result<Vec<ItemView>, ErrorReply> {
