@@ -117,7 +117,10 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
         // Unknown experiments, on every per-experiment key.
         for key in [
             "prehend/experiments/nope-1",
-            "prehend/experiments/nope-1/results", "prehend/experiments/nope-1/curves", "prehend/policies/nope-1", "prehend/models/nope-1",
+            "prehend/experiments/nope-1/results",
+            "prehend/experiments/nope-1/curves",
+            "prehend/policies/nope-1",
+            "prehend/models/nope-1",
             "prehend/experiments/nope-1/cancel",
             "prehend/models/nope-1/q-table",
             "prehend/policies/nope-1/haptic",
