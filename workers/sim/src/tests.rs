@@ -472,3 +472,25 @@ fn clutter_stands_around_the_object_and_hand_contacts_with_it_are_counted() {
         assert!(z.is_finite() && z > 0.0 && z < 0.1, "clutter at z = {z}");
     }
 }
+
+#[test]
+fn virtual_finger_of_two_contacts_is_their_mean_contact() {
+    let o = run(&spec(
+        ObjectFamily::Cylinder,
+        vec![0.03, 0.08],
+        0.3,
+        ContactSubset::T12,
+    ))
+    .unwrap();
+    assert_eq!(o.contacts.len(), 3);
+    let vf = crate::grasp::virtual_fingers(&o.contacts, &[&[0], &[1, 2]]);
+    assert_eq!(vf.len(), 2);
+    let c1 = o.contacts.iter().find(|c| c.finger == 1).unwrap();
+    let c2 = o.contacts.iter().find(|c| c.finger == 2).unwrap();
+    let mean = (Vector3::from(c1.position) + Vector3::from(c2.position)) / 2.0;
+    assert!((vf[1].position - mean).norm() < 1e-12);
+    let n = Vector3::from(c1.normal) + Vector3::from(c2.normal);
+    assert!((vf[1].normal - n.normalize()).norm() < 1e-12);
+    // Three contacts at ~120° on a cylinder: T opposes the virtual finger of 1 and 2.
+    assert!(vf[0].normal.dot(&vf[1].normal) < -0.95, "{vf:?}");
+}
