@@ -830,6 +830,27 @@ impl Prober {
     }
 }
 
+/// Seed 001 Eq. 4–5: the outcome's contacts grouped into virtual fingers (each group of finger
+/// indices acts as one frictionless contact at the mean position with the normalised mean
+/// normal), object frame. Groups with no sensed contact are skipped; a group whose normals
+/// cancel gives a NaN normal (see `prehend_learn::control::virtual_finger`).
+pub fn virtual_fingers(contacts: &[GraspContact], groups: &[&[u8]]) -> Vec<Contact> {
+    groups
+        .iter()
+        .filter_map(|g| {
+            let members: Vec<Contact> = contacts
+                .iter()
+                .filter(|c| g.contains(&c.finger))
+                .map(|c| Contact {
+                    position: Vector3::from(c.position),
+                    normal: Vector3::from(c.normal),
+                })
+                .collect();
+            (!members.is_empty()).then(|| control::virtual_finger(&members))
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod explore {
     use super::*;
@@ -936,25 +957,4 @@ mod explore {
             }
         }
     }
-}
-
-/// Seed 001 Eq. 4–5: the outcome's contacts grouped into virtual fingers (each group of finger
-/// indices acts as one frictionless contact at the mean position with the normalised mean
-/// normal), object frame. Groups with no sensed contact are skipped; a group whose normals
-/// cancel gives a NaN normal (see `prehend_learn::control::virtual_finger`).
-pub fn virtual_fingers(contacts: &[GraspContact], groups: &[&[u8]]) -> Vec<Contact> {
-    groups
-        .iter()
-        .filter_map(|g| {
-            let members: Vec<Contact> = contacts
-                .iter()
-                .filter(|c| g.contains(&c.finger))
-                .map(|c| Contact {
-                    position: Vector3::from(c.position),
-                    normal: Vector3::from(c.normal),
-                })
-                .collect();
-            (!members.is_empty()).then(|| control::virtual_finger(&members))
-        })
-        .collect()
 }
