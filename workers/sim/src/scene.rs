@@ -70,7 +70,7 @@ impl Scene {
         world.integration_parameters.dt = DT;
         // Hand-scale scene: 0.1 m length unit gives 2 mm contact prediction and 0.5 mm slop.
         world.integration_parameters.length_unit = 0.1;
-        world.integration_parameters.num_solver_iterations = 8;
+        world.integration_parameters.num_solver_iterations = 4;
 
         let support = world.insert_collider(
             ColliderBuilder::cuboid(0.3, 0.3, 0.02)
