@@ -450,12 +450,30 @@ impl Session {
         let mut scene = p.scene;
         let final_joints = scene.q.clone();
 
+        let mut contacts = contacts;
         let shake = if physical_test {
-            Some(crate::physical::lift_and_shake(
+            // Normal forces at the end of the squeeze (the first observation of the test).
+            let mut forces: Option<Vec<f64>> = None;
+            let fingers: Vec<usize> = contacts.iter().map(|c| c.finger as usize).collect();
+            let result = crate::physical::lift_and_shake_traced(
                 &mut scene,
                 &final_contacts,
                 &object,
-            )?)
+                &mut |sc, _| {
+                    if forces.is_none() {
+                        forces = Some(
+                            fingers
+                                .iter()
+                                .map(|f| sc.sense_tip(*f).map(|c| c.force).unwrap_or(0.0))
+                                .collect(),
+                        );
+                    }
+                },
+            )?;
+            for (c, f) in contacts.iter_mut().zip(forces.unwrap_or_default()) {
+                c.normal_force = f;
+            }
+            Some(result)
         } else {
             None
         };

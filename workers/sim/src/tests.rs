@@ -494,3 +494,27 @@ fn virtual_finger_of_two_contacts_is_their_mean_contact() {
     // Three contacts at ~120° on a cylinder: T opposes the virtual finger of 1 and 2.
     assert!(vf[0].normal.dot(&vf[1].normal) < -0.95, "{vf:?}");
 }
+
+#[test]
+fn physical_test_reports_the_squeeze_forces() {
+    let mut s = spec(
+        ObjectFamily::Cylinder,
+        vec![0.03, 0.08],
+        0.3,
+        ContactSubset::T12,
+    );
+    s.physical_test = true;
+    let o = run(&s).unwrap();
+    // Each finger presses with about the hand's 4 N grip force.
+    for c in &o.contacts {
+        assert!(c.normal_force > 1.0 && c.normal_force < 10.0, "{c:?}");
+    }
+    s.physical_test = false;
+    assert!(
+        run(&s)
+            .unwrap()
+            .contacts
+            .iter()
+            .all(|c| c.normal_force == 0.0)
+    );
+}
