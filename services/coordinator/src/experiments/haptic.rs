@@ -163,6 +163,14 @@ pub struct Haptic {
     test: BTreeMap<Arm, Vec<TrialResult>>,
     /// Arm of each test item, in planning order.
     test_arms: Vec<Arm>,
+    /// Index into `test[Learned(run)]` of the result of (run, object j).
+    learned_index: BTreeMap<(u32, u32), usize>,
+    /// Learned test episodes grouped by (object j, controller sequence): identical sequences on
+    /// one object reach the same final grasp (deterministic simulation).
+    sequences: BTreeMap<(u32, Vec<ContactSubset>), Vec<u32>>,
+    /// The lift/shake trials of the learned arms, one per group, in planning order (known once
+    /// every first-stage test trial is committed).
+    shake_groups: Option<Vec<(u32, Vec<u32>)>>,
     log_position: u64,
     /// Learning episodes absorbed over all runs (the q-table model's version).
     episodes: u64,
@@ -242,6 +250,9 @@ impl Haptic {
             oracle: BTreeMap::new(),
             runs,
             test: BTreeMap::new(),
+            learned_index: BTreeMap::new(),
+            sequences: BTreeMap::new(),
+            shake_groups: None,
             log_position: 0,
             episodes: 0,
         })
@@ -319,10 +330,11 @@ impl Haptic {
             .copied()
             .unwrap_or(Arm::Oracle)
         {
+            // The lift/shake test of learned episodes is a second stage (`shake_item`).
             Arm::Learned(run) => TrialSpec::Haptic(HapticEpisodeSpec {
                 run,
                 index: j as u32,
-                grasp: physical(self.grasp(seed, family, ContactSubset::T12)),
+                grasp: self.grasp(seed, family, ContactSubset::T12),
                 chooser: Chooser::Greedy,
                 policy: self
                     .policy_of(run as usize)
@@ -336,6 +348,27 @@ impl Haptic {
                 TrialSpec::Grasp(physical(self.grasp(seed, family, ContactSubset::T12)))
             }
         }
+    }
+
+    /// The second test stage: group `g`'s episode again (the spec of its first run), with the
+    /// lift/shake test of its final grasp.
+    fn shake_item(&self, g: usize) -> TrialSpec {
+        let Some((j, runs)) = self.shake_groups.as_ref().and_then(|v| v.get(g)) else {
+            return TrialSpec::Null;
+        };
+        let run = runs.first().copied().unwrap_or(0);
+        let k = u64::from(run) * u64::from(self.params.test_trials) + u64::from(*j);
+        match self.test_item(k) {
+            TrialSpec::Haptic(mut h) => {
+                h.grasp.physical_test = true;
+                TrialSpec::Haptic(h)
+            }
+            other => other,
+        }
+    }
+
+    fn shake_total(&self) -> u64 {
+        self.shake_groups.as_ref().map_or(0, |g| g.len() as u64)
     }
 
     /// Freezes the library and picks the oracle's controllers (end of the models phase).
@@ -363,8 +396,17 @@ impl Haptic {
     }
 
     fn advance_phase(&mut self) {
-        while self.phase < 3 && self.committed[self.phase as usize] >= self.phase_total(self.phase)
-        {
+        while self.phase < 3 {
+            let done = match self.phase {
+                2 => {
+                    self.shake_groups.is_some()
+                        && self.committed[2] >= self.phase_total(2) + self.shake_total()
+                }
+                p => self.committed[p as usize] >= self.phase_total(p),
+            };
+            if !done {
+                break;
+            }
             if self.phase == 0 {
                 self.finish_models();
             } else {
@@ -496,6 +538,15 @@ impl Haptic {
                 return;
             }
         };
+        if let (Arm::Learned(run), Ok(TrialOutcome::Haptic(o))) = (arm, result) {
+            let j = o.index;
+            let v = self.test.entry(arm).or_default();
+            self.learned_index.insert((run, j), v.len());
+            v.push(r);
+            let seq: Vec<ContactSubset> = o.segments.iter().map(|s| s.controller).collect();
+            self.sequences.entry((j, seq)).or_default().push(run);
+            return;
+        }
         self.test.entry(arm).or_default().push(r);
         // The random native controller and the oracle run the very same spec as the fixed
         // controller they pick on the same object (deterministic simulation), so their trials
@@ -509,6 +560,48 @@ impl Haptic {
             if self.oracle.get(&fam(r.family)).copied() == Some(c) {
                 self.test.entry(Arm::Oracle).or_default().push(r);
             }
+        }
+    }
+
+    /// A second-stage lift/shake result: it holds for every run of its group.
+    fn absorb_shake(&mut self, g: u64, result: &Result<TrialOutcome, String>) {
+        let Some((j, runs)) = self
+            .shake_groups
+            .as_ref()
+            .and_then(|v| v.get(g as usize))
+            .cloned()
+        else {
+            return;
+        };
+        let Ok(TrialOutcome::Haptic(o)) = result else {
+            self.failed[2] += 1;
+            return;
+        };
+        let shake = o.shake.map(|s| s.success);
+        for run in runs {
+            if let Some(&i) = self.learned_index.get(&(run, j))
+                && let Some(r) = self
+                    .test
+                    .get_mut(&Arm::Learned(run))
+                    .and_then(|v| v.get_mut(i))
+            {
+                r.shake = shake;
+            }
+        }
+    }
+
+    /// Groups the learned test episodes once the first test stage is committed.
+    fn build_shake_groups(&mut self) {
+        if self.shake_groups.is_none()
+            && self.phase == 2
+            && self.committed[2] >= self.phase_total(2)
+        {
+            self.shake_groups = Some(
+                self.sequences
+                    .iter()
+                    .map(|((j, _), runs)| (*j, runs.clone()))
+                    .collect(),
+            );
         }
     }
 
@@ -714,8 +807,14 @@ impl Experiment for Haptic {
         self.phase.min(2)
     }
 
+    /// Until the learned test episodes are grouped, the second test stage counts at its upper
+    /// bound (one lift/shake trial per learned episode).
     fn total(&self) -> u64 {
-        self.params.total_trials()
+        let shakes = match &self.shake_groups {
+            Some(g) => g.len() as u64,
+            None => u64::from(self.params.runs) * u64::from(self.params.test_trials),
+        };
+        self.params.total_trials() + shakes
     }
 
     fn restore(&mut self, _item: u64, planned: &Planned) {
@@ -772,6 +871,13 @@ impl Experiment for Haptic {
                     spec: self.test_item(k),
                 })
                 .collect(),
+            2 if self.shake_total() > 0 && self.planned[2] == self.phase_total(2) => (0..self
+                .shake_total())
+                .map(|g| Planned {
+                    phase: 2,
+                    spec: self.shake_item(g as usize),
+                })
+                .collect(),
             3 if outstanding == 0 => return Ok(Plan::Done),
             _ => return Ok(Plan::Wait),
         };
@@ -790,11 +896,16 @@ impl Experiment for Haptic {
             1 => self.absorb_learning(c.spec, c.result),
             _ => {
                 let k = self.committed_test_index(c);
-                self.absorb_test(k, c.result, c.spec);
+                if k < self.phase_total(2) {
+                    self.absorb_test(k, c.result, c.spec);
+                } else {
+                    self.absorb_shake(k - self.phase_total(2), c.result);
+                }
                 Vec::new()
             }
         };
         self.committed[ph] += 1;
+        self.build_shake_groups();
         self.advance_phase();
         points
     }
@@ -1097,6 +1208,40 @@ mod tests {
         let v: serde_json::Value = serde_json::from_str(&body).unwrap();
         let served = v["runs"][1]["postcard_hex"].as_str().unwrap().to_string();
         assert_eq!(served, hex(&replay.table_bytes(1).unwrap()));
+
+        // Every learned test episode got its lift/shake result from a second-stage trial, which
+        // re-ran the same episode (same score and probes) with the physical test.
+        let a_end = exp.test_base() + exp.phase_total(2);
+        let stage_b: Vec<&Logged> = log.iter().filter(|l| l.item >= a_end).collect();
+        assert!(
+            !stage_b.is_empty() && stage_b.len() <= 6,
+            "{}",
+            stage_b.len()
+        );
+        for b in &stage_b {
+            let Ok(TrialOutcome::Haptic(bo)) = &b.result else {
+                panic!("stage b outcome")
+            };
+            assert!(bo.shake.is_some());
+            let a = log
+                .iter()
+                .find(|l| {
+                    l.item < a_end
+                        && matches!(&l.result, Ok(TrialOutcome::Haptic(o)) if o.run == bo.run && o.index == bo.index && l.phase == 2)
+                })
+                .unwrap();
+            let Ok(TrialOutcome::Haptic(ao)) = &a.result else {
+                unreachable!()
+            };
+            assert!(ao.shake.is_none());
+            assert_eq!(
+                (ao.score, ao.probes, &ao.segments),
+                (bo.score, bo.probes, &bo.segments)
+            );
+        }
+        for r in 0..2 {
+            assert!(exp.test[&Arm::Learned(r)].iter().all(|t| t.shake.is_some()));
+        }
 
         // The test phase filled every arm, native and oracle from the fixed-controller trials.
         let report = exp.report();
