@@ -126,6 +126,7 @@ pub fn lift_and_shake_traced(
     scene.set_joints(&start)?;
     let targets = squeeze_targets(scene, contacts);
     scene.set_motor_targets(&targets)?;
+    scene.rebuild_contacts();
 
     // One Coulomb cone per contact point (rapier's "simplified" model with its per-manifold
     // twist constraint held fewer two-finger cylinder grasps in a 20-seed comparison).

@@ -370,6 +370,36 @@ impl Scene {
         best
     }
 
+    /// Re-creates every collider so that the next dynamics step builds all contact pairs
+    /// itself. Pairs made by collision-only updates (probing, `set_joints`) are not linked into
+    /// rapier's persistent islands, and rapier 0.36's debug check panics on them ("touching pair
+    /// not linked in the persistent islands") once the dynamics run. Handles are remapped.
+    pub fn rebuild_contacts(&mut self) {
+        let handles: Vec<ColliderHandle> = self.world.colliders.iter().map(|(h, _)| h).collect();
+        let mut map: Vec<(ColliderHandle, ColliderHandle)> = Vec::with_capacity(handles.len());
+        for h in handles {
+            let parent = self.world.colliders.get(h).and_then(|c| c.parent());
+            if let Some(co) = self.world.remove_collider(h) {
+                let new = self.world.insert_collider(co, parent);
+                map.push((h, new));
+            }
+        }
+        let remap = |h: ColliderHandle| {
+            map.iter()
+                .find(|(old, _)| *old == h)
+                .map(|(_, new)| *new)
+                .unwrap_or(h)
+        };
+        for t in &mut self.tips {
+            *t = remap(*t);
+        }
+        for c in &mut self.clutter {
+            *c = remap(*c);
+        }
+        self.object_collider = remap(self.object_collider);
+        self.support = remap(self.support);
+    }
+
     /// Adds seeded clutter (seed 002): `n` small boxes and cylinders (2–4 cm) standing on the
     /// support in the annulus from `inner` to `outer` metres around the object's centre, not
     /// overlapping each other (footprint circles), dynamic. Returns how many were placed (fewer

@@ -518,3 +518,25 @@ fn physical_test_reports_the_squeeze_forces() {
             .all(|c| c.normal_force == 0.0)
     );
 }
+
+/// Regression: a grasp resumed from `start_joints` (a multi-segment haptic episode) used to trip
+/// rapier's debug check "touching pair not linked in the persistent islands" when lifted,
+/// because its contacts were created by collision-only updates.
+#[test]
+fn resumed_grasps_survive_the_physical_test() {
+    for seed in 0..24 {
+        let family = ObjectFamily::SEED000[seed as usize % 3];
+        let c1 = ContactSubset::ALL[seed as usize % 4];
+        let c2 = ContactSubset::ALL[(seed as usize / 4 + 1) % 4];
+        let mut first = GraspSpec::seed000(seed, family, c1);
+        first.max_probes = 1 + (seed as u32 % 3);
+        let a = run(&first).unwrap();
+        let mut second = GraspSpec::seed000(seed, family, c2);
+        second.start_joints = Some(a.final_joints.clone());
+        second.object.params = Some(a.object_params.clone());
+        second.object.pose = Some(a.object_pose);
+        second.physical_test = true;
+        let b = run(&second).unwrap();
+        assert!(b.shake.is_some());
+    }
+}
