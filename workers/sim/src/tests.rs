@@ -259,33 +259,6 @@ fn invalid_specs_are_errors_not_panics() {
     assert!(run(&s).is_err());
 }
 
-#[test]
-#[ignore]
-fn debug_one_finger() {
-    let s = GraspSpec::seed000(0, ObjectFamily::RectPrism, ContactSubset::T1);
-    let mut r = run_full(&s).unwrap();
-    eprintln!("material {:?}", r.object.material);
-    let cs: Vec<_> = (0..2).filter_map(|f| r.scene.sense_tip(f)).collect();
-    let mut k = 0;
-    let one = crate::physical::lift_and_shake_traced(&mut r.scene, &cs, &r.object, &mut |sc, t| {
-        k += 1;
-        if k % 6 == 0 && k < 80 {
-            let f: Vec<String> = (0..3)
-                .map(|f| format!("{:.2}", sc.sense_tip(f).map(|c| c.force).unwrap_or(0.0)))
-                .collect();
-            let o = sc.palm_pose().inverse() * Point3::from(sc.object_pose().translation.vector);
-            let tp = sc.palm_pose().inverse() * Point3::from(sc.tip_world(0));
-            let tp1 = sc.palm_pose().inverse() * Point3::from(sc.tip_world(1));
-            eprintln!(
-                "t {t:.2} obj {:.4} {:.4} {:.4} f {f:?} tip0 {:.4} {:.4} {:.4} tip1 {:.4} {:.4} {:.4}",
-                o.x, o.y, o.z, tp.x, tp.y, tp.z, tp1.x, tp1.y, tp1.z
-            );
-        }
-    })
-    .unwrap();
-    eprintln!("{one:?}");
-}
-
 /// The grasp-demo table (μ₀ and lift/shake success per controller × object); run with
 /// `cargo test -p prehend-sim --release --lib demo_table -- --ignored --nocapture`.
 #[test]
@@ -315,26 +288,6 @@ fn demo_table() {
                 probes as f64 / n as f64
             );
         }
-    }
-}
-
-#[test]
-#[ignore]
-fn debug_box_shake() {
-    for seed in 0..4 {
-        let mut s = GraspSpec::seed000(seed, ObjectFamily::RectPrism, ContactSubset::T1);
-        s.physical_test = true;
-        let o = run(&s).unwrap();
-        eprintln!(
-            "seed {seed}: μ₀ {:?} ε {:.4} shake {:?} contacts {:?}",
-            o.mu0,
-            o.epsilon,
-            o.shake,
-            o.contacts
-                .iter()
-                .map(|c| (c.position, c.normal))
-                .collect::<Vec<_>>()
-        );
     }
 }
 
@@ -418,20 +371,6 @@ fn compliant_hand_taxels_answer_to_the_squeeze() {
     );
     assert_eq!(a, b);
     assert!(a.iter().all(|v| *v >= 0.0));
-}
-
-#[test]
-#[ignore]
-fn debug_thumb() {
-    let h = crate::hand::Hand::builtin(prehend_protocol::grasp::HandKind::Compliant3).unwrap();
-    let depth = -0.105;
-    for r in [0.054, 0.047, 0.041, 0.035] {
-        let t = Vector3::new(-r, 0.0, depth);
-        eprintln!("r {r}: {:?}", h.ik(0, &t, &[0.0, 0.0, 0.0]));
-    }
-    eprintln!("straight tip {:?}", h.tip(0, &[0.0, 0.0, 0.0]));
-    let t = Vector3::new(-0.036139 - 1e-4, 0.0, -0.105);
-    eprintln!("exact: {:?}", h.ik(0, &t, &[0.0, -1.0, 0.3]));
 }
 
 #[test]
