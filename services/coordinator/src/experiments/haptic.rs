@@ -17,7 +17,9 @@
 //!    and the oracle. Every final grasp takes the lift/shake test. The random native controller
 //!    and the oracle pick one of the fixed controllers per object, and that controller's
 //!    fixed-arm trial on the same object *is* their trial (same spec, deterministic outcome), so
-//!    only the learned and fixed arms are run: `test_trials × (runs + 4)` trials.
+//!    only the learned and fixed arms are run: `test_trials × (runs + 4)` trials. The learned
+//!    episodes run without the physical test first; then one episode per (object, controller
+//!    sequence) group runs again with it, and its lift/shake result holds for the whole group.
 //!
 //! Everything is absorbed in commit order and is a pure function of the trial log.
 
