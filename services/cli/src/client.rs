@@ -271,10 +271,10 @@ pub async fn workers(net: &NetArgs, json: bool) -> anyhow::Result<i32> {
         .map_err(|e| anyhow::anyhow!("liveliness query: {e}"))?;
     let mut names = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            if let Some(name) = keys.worker_of(sample.key_expr().as_str()) {
-                names.push(name.to_string());
-            }
+        if let Ok(sample) = reply.result()
+            && let Some(name) = keys.worker_of(sample.key_expr().as_str())
+        {
+            names.push(name.to_string());
         }
     }
     names.sort();

@@ -189,16 +189,15 @@ fn parse_submission(body: &[u8]) -> Result<ExperimentSpec, ErrorReply> {
     let trimmed = text.trim_start();
     if trimmed.starts_with('{') {
         if let Ok(serde_json::Value::Object(obj)) = serde_json::from_str::<serde_json::Value>(text)
+            && let Some(name) = obj.get("builtin")
         {
-            if let Some(name) = obj.get("builtin") {
-                let name = name.as_str().unwrap_or_default();
-                return experiment::builtin(name).ok_or_else(|| {
-                    ErrorReply::not_found(format!(
-                        "no built-in experiment '{name}'; built-ins: {}",
-                        experiment::BUILTINS.join(", ")
-                    ))
-                });
-            }
+            let name = name.as_str().unwrap_or_default();
+            return experiment::builtin(name).ok_or_else(|| {
+                ErrorReply::not_found(format!(
+                    "no built-in experiment '{name}'; built-ins: {}",
+                    experiment::BUILTINS.join(", ")
+                ))
+            });
         }
         ExperimentSpec::from_json(body).map_err(|e| ErrorReply::from(&e))
     } else {
