@@ -145,8 +145,8 @@ impl HapticParams {
         Self {
             model_trials: 10,
             runs: 3,
-            learning_trials: 300,
-            test_trials: 20,
+            learning_trials: 600,
+            test_trials: 30,
             in_flight: 8,
             ..Self::default()
         }
