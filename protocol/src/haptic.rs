@@ -120,6 +120,9 @@ pub struct HapticParams {
     pub gamma: f64,
     /// Decide at every membership-pattern change (true), or only at equilibria (false).
     pub switch_mid_run: bool,
+    /// Allow `Terminate` before the running controller has converged (drops the supervisor's
+    /// `TerminateOnlyWhenConverged` rule; only meaningful with `switch_mid_run`).
+    pub terminate_early: bool,
 }
 
 impl Default for HapticParams {
@@ -135,6 +138,7 @@ impl Default for HapticParams {
             merge_delta: 3.0,
             gamma: 0.9,
             switch_mid_run: false,
+            terminate_early: false,
         }
     }
 }

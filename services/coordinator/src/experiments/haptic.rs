@@ -197,9 +197,11 @@ pub fn q_config(p: &HapticParams) -> QConfig {
 /// the policy stops only at an equilibrium, as the native controllers do. Without it (and with
 /// decisions at every pattern change) the learned policies stopped right after the first probe
 /// on mediocre contacts (see docs/haptic.md).
-pub fn supervisor() -> Supervisor {
+pub fn supervisor(p: &HapticParams) -> Supervisor {
     let mut s = Supervisor::seed000();
-    s.rules.push(Rule::TerminateOnlyWhenConverged);
+    if !p.terminate_early {
+        s.rules.push(Rule::TerminateOnlyWhenConverged);
+    }
     s
 }
 
@@ -293,7 +295,7 @@ impl Haptic {
         Some(HapticPolicy {
             library: self.library.clone(),
             table: r.table.clone(),
-            supervisor: supervisor(),
+            supervisor: supervisor(&self.params),
         })
     }
 
