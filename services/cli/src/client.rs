@@ -14,7 +14,8 @@ use crate::NetArgs;
 
 const TIMEOUT: Duration = Duration::from_secs(10);
 
-async fn open(net: &NetArgs) -> anyhow::Result<(zenoh::Session, Keys)> {
+/// A short-lived client session: fails after 5 s if no endpoint answers.
+pub async fn open(net: &NetArgs) -> anyhow::Result<(zenoh::Session, Keys)> {
     let options = NetOptions {
         fail_after: Some(Duration::from_secs(5)),
         ..net.options(vec![], true)

@@ -14,7 +14,7 @@ use plotters::prelude::*;
 use prehend_coordinator::experiments::haptic::{CURVE_WINDOW, Report, ReportRow, Stats};
 use prehend_protocol::Keys;
 use prehend_protocol::grasp::{ContactSubset, ObjectFamily};
-use prehend_protocol::net::{self, NetOptions};
+use prehend_protocol::net;
 use prehend_protocol::public::{ModelSnapshot, Status};
 
 use crate::NetArgs;
@@ -22,15 +22,7 @@ use crate::NetArgs;
 const TIMEOUT: Duration = Duration::from_secs(30);
 
 pub async fn run(net: &NetArgs, id: &str, out: &Path) -> anyhow::Result<i32> {
-    let options = NetOptions {
-        fail_after: Some(Duration::from_secs(5)),
-        ..net.options(vec![], true)
-    };
-    let session = options
-        .open()
-        .await
-        .context("connecting to the coordinator")?;
-    let keys = Keys::new(&net.prefix);
+    let (session, keys) = crate::client::open(net).await?;
     let path = fetch_and_write(&session, &keys, id, out).await?;
     println!("{}", path.display());
     Ok(0)

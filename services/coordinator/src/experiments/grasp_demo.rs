@@ -72,21 +72,13 @@ impl Experiment for GraspDemo {
         self.planned += 1;
     }
     fn plan(&mut self, next_item: u64, outstanding: u64) -> Result<Plan, String> {
-        if self.planned < self.total {
-            let items = (next_item..next_item + (self.total - self.planned))
-                .map(|i| Planned {
-                    phase: 0,
-                    spec: TrialSpec::Grasp(spec_for(self.seed, i)),
-                })
-                .collect::<Vec<_>>();
-            self.planned = self.total;
-            return Ok(Plan::Items(items));
-        }
-        Ok(if outstanding > 0 {
-            Plan::Wait
-        } else {
-            Plan::Done
-        })
+        Ok(super::plan_single_phase(
+            &mut self.planned,
+            self.total,
+            next_item,
+            outstanding,
+            |i| TrialSpec::Grasp(spec_for(self.seed, i)),
+        ))
     }
     fn absorb(&mut self, c: &Committed) -> Vec<CurvePoint> {
         let (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) = (c.spec, c.result) else {

@@ -74,6 +74,31 @@ pub trait Experiment: Send {
     }
 }
 
+/// Planning for single-phase kinds: every item at once, then wait for them, then done.
+pub fn plan_single_phase(
+    planned: &mut u64,
+    total: u64,
+    next_item: u64,
+    outstanding: u64,
+    spec_for: impl Fn(u64) -> TrialSpec,
+) -> Plan {
+    if *planned < total {
+        let items = (next_item..next_item + (total - *planned))
+            .map(|i| Planned {
+                phase: 0,
+                spec: spec_for(i),
+            })
+            .collect();
+        *planned = total;
+        return Plan::Items(items);
+    }
+    if outstanding > 0 {
+        Plan::Wait
+    } else {
+        Plan::Done
+    }
+}
+
 pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
     Ok(match spec.kind {
         ExperimentKind::Smoke | ExperimentKind::Null => Box::new(trials::Trials::new(spec)),

@@ -36,18 +36,18 @@ impl Trials {
             summary: Summary::default(),
         }
     }
+}
 
-    fn spec_for(&self, index: u64) -> TrialSpec {
-        match self.kind {
-            // Haptic and grasp-demo experiments have their own planners; never built as `Trials`.
-            ExperimentKind::Null | ExperimentKind::Haptic | ExperimentKind::GraspDemo => {
-                TrialSpec::Null
-            }
-            // A per-trial seed that differs between experiments with different master seeds.
-            ExperimentKind::Smoke => TrialSpec::Smoke(SmokeSpec {
-                seed: mix(self.seed, index),
-            }),
+fn spec_for(kind: ExperimentKind, seed: u64, index: u64) -> TrialSpec {
+    match kind {
+        // Haptic and grasp-demo experiments have their own planners; never built as `Trials`.
+        ExperimentKind::Null | ExperimentKind::Haptic | ExperimentKind::GraspDemo => {
+            TrialSpec::Null
         }
+        // A per-trial seed that differs between experiments with different master seeds.
+        ExperimentKind::Smoke => TrialSpec::Smoke(SmokeSpec {
+            seed: mix(seed, index),
+        }),
     }
 }
 
@@ -76,21 +76,14 @@ impl Experiment for Trials {
         self.planned += 1;
     }
     fn plan(&mut self, next_item: u64, outstanding: u64) -> Result<Plan, String> {
-        if self.planned < self.total {
-            let items = (next_item..next_item + (self.total - self.planned))
-                .map(|i| Planned {
-                    phase: 0,
-                    spec: self.spec_for(i),
-                })
-                .collect::<Vec<_>>();
-            self.planned = self.total;
-            return Ok(Plan::Items(items));
-        }
-        Ok(if outstanding > 0 {
-            Plan::Wait
-        } else {
-            Plan::Done
-        })
+        let (kind, seed) = (self.kind, self.seed);
+        Ok(super::plan_single_phase(
+            &mut self.planned,
+            self.total,
+            next_item,
+            outstanding,
+            |i| spec_for(kind, seed, i),
+        ))
     }
     fn absorb(&mut self, c: &Committed) -> Vec<CurvePoint> {
         let s = &mut self.summary;
