@@ -997,7 +997,7 @@ impl Experiment for Haptic {
         }
         let q: PolicyQuery = serde_json::from_slice(query).map_err(|e| {
             ErrorReply::bad_request(format!(
-                "policy query: {e}; expected JSON {{\"run\": 0, \"controller\": \"T1\", \"pattern\": [ids]}} or {{\"run\": 0, \"controller\": \"T1\", \"history\": [[eps, eps_dot], ...]}}"
+                "policy query: {e}; expected JSON {{\"run\": 0, \"controller\": \"t1\", \"pattern\": [ids]}} or {{\"run\": 0, \"controller\": \"t1\", \"history\": [[eps, eps_dot], ...]}} (controllers: t1, t2, one-two, t12; null at the start)"
             ))
         })?;
         if self.phase == 0 {
