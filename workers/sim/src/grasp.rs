@@ -90,18 +90,7 @@ fn validate(spec: &GraspSpec) -> Result<(), TrialError> {
 
 /// Runs the trial and keeps the scene (and joint snapshots) for rendering.
 pub fn run_full(spec: &GraspSpec) -> Result<GraspRun, TrialError> {
-    let mut session = Session::start(spec)?;
-    for subset in &spec.controllers {
-        if session.run_controller(*subset, &mut |_| Flow::Continue)? == SegmentEnd::TimedOut {
-            break;
-        }
-    }
-    let last = spec
-        .controllers
-        .last()
-        .copied()
-        .unwrap_or(ContactSubset::T12);
-    session.finish(last, spec.physical_test)
+    run_observed(spec, &mut |_| Flow::Continue)
 }
 
 /// What an observer of a running controller wants after each trace point.
