@@ -172,6 +172,18 @@ impl LocalCluster {
     }
 }
 
+/// On any early exit (an error before `stop`), no worker process is left behind.
+impl Drop for LocalCluster {
+    fn drop(&mut self) {
+        for child in &mut self.workers {
+            if matches!(child.try_wait(), Ok(None)) {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+        }
+    }
+}
+
 pub fn default_store() -> PathBuf {
     let base = dirs::data_dir()
         .unwrap_or_else(std::env::temp_dir)
