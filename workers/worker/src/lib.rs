@@ -45,6 +45,8 @@ impl WorkerConfig {
 }
 
 const QUERY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a stopping worker keeps retrying unacknowledged reports.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(30);
 
 /// Runs until `stop` is set, then drains: what was leased is either reported or released.
 pub async fn run(
@@ -103,8 +105,14 @@ pub async fn run(
             drop(permit);
         });
     }
-    // Wait for outstanding reports before the token goes away.
-    let _ = reports.acquire_many(2).await?;
+    // Wait for outstanding reports before the token goes away, but not for ever: with no
+    // coordinator to ack them, the coordinator that comes back reclaims those items anyway.
+    if tokio::time::timeout(SHUTDOWN_GRACE, reports.acquire_many(2))
+        .await
+        .is_err()
+    {
+        tracing::warn!(worker = %config.name, "reports still unacknowledged after {SHUTDOWN_GRACE:?}; their items will be re-run");
+    }
     tracing::info!(worker = %config.name, "worker stopped");
     Ok(())
 }
