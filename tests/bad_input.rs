@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use common::*;
 use prehend_protocol::codec;
-use prehend_protocol::net::{self, NetError, NetOptions};
+use prehend_protocol::net::{self, NetError};
 use prehend_protocol::trial::{SmokeOutcome, TrialOutcome};
 use prehend_protocol::work::{ItemResult, ItemStatus, LeaseRequest, Report, ReportAck};
 
@@ -41,13 +41,7 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
     c.start_coordinator(&[]);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let s = NetOptions {
-            connect: vec![c.ep.clone()],
-            ..Default::default()
-        }
-        .open()
-        .await
-        .unwrap();
+        let s = c.session().await;
 
         // Submissions.
         expect_error(

@@ -11,7 +11,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use prehend_protocol::net::{self, NetError, NetOptions};
+use prehend_protocol::net::{self, NetError};
 use serde_json::Value;
 
 const T: Duration = Duration::from_secs(10);
@@ -68,13 +68,7 @@ fn quick_haptic_experiment_learns_serves_replays_and_reports() {
 
     let rt = tokio::runtime::Runtime::new().unwrap();
     let (tables, models) = rt.block_on(async {
-        let s = NetOptions {
-            connect: vec![c.ep.clone()],
-            ..Default::default()
-        }
-        .open()
-        .await
-        .unwrap();
+        let s = c.session().await;
         // Well-formed queries: the start state, a pattern, a raw history.
         let a = ask(&s, &id, r#"{"run": 0, "controller": null}"#)
             .await
@@ -142,13 +136,7 @@ fn quick_haptic_experiment_learns_serves_replays_and_reports() {
     c.coordinator.as_mut().unwrap().kill9();
     c.start_coordinator(&[]);
     let (tables2, models2) = rt.block_on(async {
-        let s = NetOptions {
-            connect: vec![c.ep.clone()],
-            ..Default::default()
-        }
-        .open()
-        .await
-        .unwrap();
+        let s = c.session().await;
         (
             model(&s, &id, "q-table").await,
             model(&s, &id, "dynamic-models").await,

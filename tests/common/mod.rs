@@ -132,6 +132,18 @@ impl Cluster {
         self.workers.push(Proc::spawn(name, &args, self.dir.path()));
     }
 
+    /// A Zenoh session of the test process itself, connected to the coordinator's endpoint.
+    pub async fn session(&self) -> zenoh::Session {
+        let options = prehend_protocol::net::NetOptions {
+            connect: vec![self.ep.clone()],
+            ..Default::default()
+        };
+        options
+            .open()
+            .await
+            .expect("open a zenoh session to the coordinator")
+    }
+
     /// Polls `prehend status` until the coordinator answers.
     pub fn wait_ready(&self) {
         let deadline = Instant::now() + Duration::from_secs(30);

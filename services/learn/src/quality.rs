@@ -189,12 +189,7 @@ pub fn min_residual(
     mu: f64,
 ) -> Result<f64, LearnError> {
     let contacts = check_contacts(contacts, center)?;
-    if !mu.is_finite() || mu < 0.0 {
-        return Err(LearnError::InvalidParameter {
-            name: "mu",
-            reason: "must be finite and >= 0",
-        });
-    }
+    check_mu(mu)?;
     if contacts.is_empty() {
         return Err(LearnError::NotEnough("no contacts"));
     }
@@ -359,12 +354,7 @@ pub fn try_ferrari_canny(
     cone_edges: usize,
 ) -> Result<f64, LearnError> {
     let contacts = check_contacts(contacts, center)?;
-    if !mu.is_finite() || mu < 0.0 {
-        return Err(LearnError::InvalidParameter {
-            name: "mu",
-            reason: "must be finite and >= 0",
-        });
-    }
+    check_mu(mu)?;
     let edges = if mu == 0.0 { 1 } else { cone_edges };
     if mu > 0.0 && cone_edges < 3 {
         return Err(LearnError::InvalidParameter {
@@ -564,4 +554,15 @@ fn complement(basis: &[Vector6<f64>]) -> Vector6<f64> {
         best -= e * e.dot(&best);
     }
     best / best.norm()
+}
+
+/// A friction coefficient must be a finite, non-negative number.
+fn check_mu(mu: f64) -> Result<(), LearnError> {
+    if !mu.is_finite() || mu < 0.0 {
+        return Err(LearnError::InvalidParameter {
+            name: "mu",
+            reason: "must be finite and >= 0",
+        });
+    }
+    Ok(())
 }
