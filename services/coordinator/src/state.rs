@@ -313,6 +313,10 @@ impl State {
 
     /// Hands out up to `max` queued items, round-robin over running experiments.
     pub fn lease(&mut self, worker: &str, max: u32, now: Instant) -> LeaseReply {
+        // No worker takes more than its share of what is queued, so one fast worker cannot
+        // hoard a short run while the others sleep between polls.
+        let live = self.workers.len().max(1) as u64;
+        let max = max.min(self.queued().div_ceil(live).max(1) as u32);
         let lease = self.next_lease;
         let mut items = Vec::new();
         let mut keys = BTreeSet::new();
