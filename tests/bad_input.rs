@@ -153,8 +153,11 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
         });
         let mut old = report.clone();
         old[0] = 0;
+        let mut previous = report.clone();
+        previous[0] = 1;
         for (payload, needle) in [
-            (vec![1, 0xff], "undecodable"),
+            (vec![codec::WIRE_VERSION as u8, 0xff], "undecodable"),
+            (previous, "version 1"),
             (report[..report.len() - 1].to_vec(), "undecodable"),
             (old, "version 0"),
         ] {

@@ -5,7 +5,7 @@ use serde::{Serialize, de::DeserializeOwned};
 use crate::ProtocolError;
 
 /// Bumped whenever a message on the wire changes shape. Decoders keep a test for the previous one.
-pub const WIRE_VERSION: u16 = 1;
+pub const WIRE_VERSION: u16 = 2;
 
 /// How a public-API payload is encoded. Clients choose postcard with the `enc=postcard` query
 /// parameter; JSON is the default.
@@ -133,12 +133,20 @@ mod tests {
             from_postcard::<LeaseRequest>(truncated),
             Err(ProtocolError::Decode(_))
         ));
-        bytes[0] = 2; // varint 2: a future version
+        bytes[0] = 3; // varint 3: a future version
         assert!(matches!(
             from_postcard::<LeaseRequest>(&bytes),
             Err(ProtocolError::Version {
-                found: 2,
-                expected: 1
+                found: 3,
+                expected: 2
+            })
+        ));
+        bytes[0] = 1; // the previous version (transitions without probe counts)
+        assert!(matches!(
+            from_postcard::<LeaseRequest>(&bytes),
+            Err(ProtocolError::Version {
+                found: 1,
+                expected: 2
             })
         ));
         assert!(from_postcard::<LeaseRequest>(&[]).is_err());
@@ -146,7 +154,7 @@ mod tests {
     }
 
     /// The version-0 draft had no envelope; its first byte (a string length) must not be taken for
-    /// a version-1 message.
+    /// a current message.
     #[test]
     fn previous_version_is_refused_with_a_version_error() {
         let v0 = postcard::to_stdvec(&(
@@ -165,7 +173,8 @@ mod tests {
 
     #[test]
     fn json_checks_version() {
-        let ok: LeaseRequest = from_json(br#"{"version":1,"worker":"a","max":3}"#).unwrap();
+        let ok: LeaseRequest = from_json(br#"{"version":2,"worker":"a","max":3}"#).unwrap();
+        assert!(from_json::<LeaseRequest>(br#"{"version":1,"worker":"a","max":3}"#).is_err());
         assert_eq!(ok.max, 3);
         let err = from_json::<LeaseRequest>(br#"{"version":7,"worker":"a","max":3}"#).unwrap_err();
         assert!(err.to_string().contains("version 7"));

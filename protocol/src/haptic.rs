@@ -65,6 +65,8 @@ pub struct WireTransition {
     /// Index into the action order T1, T2, 12, T12, terminate.
     pub action: u8,
     pub reward: f64,
+    /// Probes between this decision and the next one (or the end).
+    pub probes: u32,
     pub next: Option<WireState>,
     /// Bit mask of the actions allowed in `next`.
     pub next_allowed: u8,
@@ -116,13 +118,26 @@ pub struct HapticParams {
     pub convergence_delta: f64,
     /// Model merge threshold δ (distance in (K/0.1, ε₀/0.1) units).
     pub merge_delta: f64,
+    /// Piecewise dynamic models: bands per decade of ε (0 = one model per controller run).
+    pub bands_per_decade: u32,
+    /// Q-learning: the initial action value (1 = the best possible score: optimistic, so every
+    /// action of a new state gets tried).
+    pub q_init: f64,
+    /// Q-learning: the smallest learning rate α (α = max(1/n, alpha_min)).
+    pub alpha_min: f64,
     /// Q-learning discount per decision.
     pub gamma: f64,
+    /// Q-learning discount per probe (a transition of k probes is discounted by
+    /// `gamma_probe^k`; 1 = none).
+    pub gamma_probe: f64,
     /// Decide at every membership-pattern change (true), or only at equilibria (false).
     pub switch_mid_run: bool,
     /// Allow `Terminate` before the running controller has converged (drops the supervisor's
     /// `TerminateOnlyWhenConverged` rule; only meaningful with `switch_mid_run`).
     pub terminate_early: bool,
+    /// Allow switching to another controller before the running one has converged (drops the
+    /// supervisor's `SwitchOnlyWhenConverged` rule; only meaningful with `switch_mid_run`).
+    pub switch_early: bool,
 }
 
 impl Default for HapticParams {
@@ -135,10 +150,15 @@ impl Default for HapticParams {
             in_flight: 4,
             max_probes: 50,
             convergence_delta: 1e-3,
-            merge_delta: 3.0,
-            gamma: 0.9,
-            switch_mid_run: false,
-            terminate_early: false,
+            merge_delta: 10.0,
+            bands_per_decade: 1,
+            q_init: 1.0,
+            alpha_min: 0.02,
+            gamma: 1.0,
+            gamma_probe: 0.97,
+            switch_mid_run: true,
+            terminate_early: true,
+            switch_early: false,
         }
     }
 }
@@ -185,6 +205,7 @@ impl HapticParams {
         range("test_trials", self.test_trials, 1, 10_000)?;
         range("in_flight", self.in_flight, 1, 64)?;
         range("max_probes", self.max_probes, 1, 1000)?;
+        range("bands_per_decade", self.bands_per_decade, 0, 10)?;
         if !(self.convergence_delta.is_finite()
             && self.convergence_delta > 0.0
             && self.convergence_delta <= 1.0)
@@ -198,6 +219,24 @@ impl HapticParams {
             return Err(crate::ProtocolError::Spec(format!(
                 "[haptic] gamma = {} must be in [0, 1]",
                 self.gamma
+            )));
+        }
+        if !(-1.0..=1.0).contains(&self.q_init) {
+            return Err(crate::ProtocolError::Spec(format!(
+                "[haptic] q_init = {} must be in [-1, 1]",
+                self.q_init
+            )));
+        }
+        if !(self.alpha_min > 0.0 && self.alpha_min <= 1.0) {
+            return Err(crate::ProtocolError::Spec(format!(
+                "[haptic] alpha_min = {} must be in (0, 1]",
+                self.alpha_min
+            )));
+        }
+        if !(self.gamma_probe > 0.0 && self.gamma_probe <= 1.0) {
+            return Err(crate::ProtocolError::Spec(format!(
+                "[haptic] gamma_probe = {} must be in (0, 1]",
+                self.gamma_probe
             )));
         }
         if !(self.merge_delta.is_finite() && self.merge_delta > 0.0 && self.merge_delta <= 100.0) {

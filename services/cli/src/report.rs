@@ -23,19 +23,20 @@ const TIMEOUT: Duration = Duration::from_secs(30);
 
 pub async fn run(net: &NetArgs, id: &str, out: &Path) -> anyhow::Result<i32> {
     let (session, keys) = crate::client::open(net).await?;
-    let path = fetch_and_write(&session, &keys, id, out).await?;
+    let (path, _) = fetch_and_write(&session, &keys, id, out).await?;
     println!("{}", path.display());
     Ok(0)
 }
 
 /// Fetches the report model and the status of `id` and writes the report into `out`; returns
-/// the Markdown file's path. Usable by `prehend up` at the end of a run.
+/// the Markdown file's path and the console summary ([`summary`]). Usable by `prehend up` at the
+/// end of a run.
 pub async fn fetch_and_write(
     session: &zenoh::Session,
     keys: &Keys,
     id: &str,
     out: &Path,
-) -> anyhow::Result<PathBuf> {
+) -> anyhow::Result<(PathBuf, String)> {
     let bytes = net::query(session, &keys.model(id, "report"), None, TIMEOUT)
         .await
         .with_context(|| format!("asking for the report model of '{id}'"))?;
@@ -44,7 +45,35 @@ pub async fn fetch_and_write(
     let report: Report = serde_json::from_str(&snap.body).context("undecodable report model")?;
     let status_bytes = net::query(session, &keys.experiment(id), None, TIMEOUT).await?;
     let status: Status = serde_json::from_slice(&status_bytes).context("undecodable status")?;
-    write(&report, &status, out)
+    Ok((write(&report, &status, out)?, summary(&report)))
+}
+
+/// The result table for a terminal: the learned policy, the random native controller and the
+/// oracle, overall and per object.
+pub fn summary(report: &Report) -> String {
+    let mut s = format!(
+        "{:<11} {:<14} {:>5} {:>7} {:>6} {:>7} {:>11}\n",
+        "object", "arm", "n", "> 0.7", "mean", "probes", "lift/shake"
+    );
+    for family in ["all", "cylinder", "rect-prism", "tri-prism"] {
+        for r in report.rows.iter().filter(|r| {
+            r.family == family && matches!(r.arm.as_str(), "learned" | "native-random" | "oracle")
+        }) {
+            let st = &r.stats;
+            let _ = writeln!(
+                s,
+                "{:<11} {:<14} {:>5} {:>7} {:>6.3} {:>7.1} {:>11}",
+                family,
+                r.arm,
+                st.n,
+                pct(st.above_07),
+                st.mean,
+                st.median_probes,
+                pct(st.shake_success)
+            );
+        }
+    }
+    s
 }
 
 /// Writes `report.md`, `learning_curves.png` and `phase_portraits.png` into `out`.

@@ -243,7 +243,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
     {
         let dir = cluster.store.join("reports").join(&s.id);
         match crate::report::fetch_and_write(&cluster.session, &cluster.keys, &s.id, &dir).await {
-            Ok(path) => eprintln!("report for {}: {}", s.id, path.display()),
+            Ok((path, table)) => {
+                println!("\n{} (test phase):\n{table}", s.id);
+                eprintln!("report for {}: {}", s.id, path.display());
+            }
             Err(e) => eprintln!("could not write the report for {}: {e:#}", s.id),
         }
     }

@@ -5,6 +5,12 @@
 //! model closer than δ to an existing one of the same controller is merged into it.
 //!
 //! # Choices (the paper leaves them open)
+//! * **Pieces** (optional, [`MergeConfig::bands_per_decade`]): a run is cut where ε crosses a
+//!   band edge (decades of ε by default in the haptic experiment), and each piece is fitted,
+//!   bounded and merged as its own model — the paper's "union of models, each valid only in a
+//!   bounded domain". A whole-run model's domain spans the run's whole ε range, so membership
+//!   says which kind of run this is but not how far along it is; pieces say both. Pieces of
+//!   different bands never merge.
 //! * **Fit**: ordinary least squares of ε̇ on ε (`ε̇ = a + b ε`, `K = −b`, `ε₀ = a/K`), from
 //!   running co-moments (Welford), so that runs merge exactly by pooling statistics (Chan et al.).
 //!   `σ² = SSR/(n − 2)`, floored at [`SIGMA2_MIN`]. A run with fewer than 3 points, no spread in
@@ -275,6 +281,10 @@ pub struct DynamicModel {
     /// Σ μ₀ and count over the merged runs that reported a finite μ₀ (to label attractors).
     pub mu0_sum: f64,
     pub mu0_count: u32,
+    /// The ε band of the pieces it was fitted from ([`band_of`]); only models of one band
+    /// merge.
+    #[serde(default)]
+    pub band: i32,
 }
 
 impl DynamicModel {
@@ -296,6 +306,7 @@ impl DynamicModel {
             runs: 1,
             mu0_sum: 0.0,
             mu0_count: 0,
+            band: 0,
         })
     }
 
@@ -344,6 +355,7 @@ impl DynamicModel {
         merged.runs = self.runs + other.runs;
         merged.mu0_sum = self.mu0_sum + other.mu0_sum;
         merged.mu0_count = self.mu0_count + other.mu0_count;
+        merged.band = self.band;
         *self = merged;
         Ok(())
     }
@@ -358,6 +370,10 @@ pub struct MergeConfig {
     pub eps0_scale: f64,
     /// Merge when the scaled distance is below this.
     pub delta: f64,
+    /// Piecewise models: each run is cut where its ε crosses a band edge (`bands_per_decade`
+    /// bands per decade of ε, see [`band_of`]) and every piece is fitted as its own model, so
+    /// each model's domain is one stretch of the trajectory. 0 = one model per run.
+    pub bands_per_decade: u32,
 }
 
 impl Default for MergeConfig {
@@ -366,6 +382,7 @@ impl Default for MergeConfig {
             k_scale: 0.1,
             eps0_scale: 0.1,
             delta: 1.0,
+            bands_per_decade: 0,
         }
     }
 }
@@ -393,6 +410,18 @@ impl MergeConfig {
         }
         Ok(())
     }
+}
+
+/// ε below this shares the lowest band (ε = 0 has no logarithm).
+pub const BAND_FLOOR: f64 = 1e-4;
+
+/// The ε band of an observation: `⌊log₁₀(max(ε, BAND_FLOOR)) · bands_per_decade⌋`; 0 for
+/// everything when bands are off.
+pub fn band_of(eps: f64, bands_per_decade: u32) -> i32 {
+    if bands_per_decade == 0 {
+        return 0;
+    }
+    (eps.max(BAND_FLOOR).log10() * f64::from(bands_per_decade)).floor() as i32
 }
 
 /// One controller run's observations, ready to fit.
@@ -478,16 +507,51 @@ impl ModelLibrary {
         self.models.iter().find(|m| m.id == id)
     }
 
-    /// Fit one run and add it, merging per the module docs. Returns the id of the model that
-    /// now holds the run. Empty or non-finite runs are errors and change nothing.
+    /// Fit one run and add it, merging per the module docs (with bands on, each band piece is
+    /// fitted and merged on its own, in trajectory order). Returns the id of the model that now
+    /// holds the run's last piece (its attractor). Empty or non-finite runs are errors and
+    /// change nothing.
     pub fn absorb(&mut self, run: &RunTrace) -> Result<ModelId, LearnError> {
+        if run.observations.iter().any(|o| !o.x.is_finite() || !o.y.is_finite()) {
+            return Err(LearnError::NonFinite("observation (ε, ε̇)"));
+        }
+        let bpd = self.config.bands_per_decade;
+        let mut pieces: Vec<RunTrace> = Vec::new();
+        let mut last_band = None;
+        for o in &run.observations {
+            let b = band_of(o.x, bpd);
+            if last_band != Some(b) {
+                pieces.push(RunTrace {
+                    controller: run.controller,
+                    observations: Vec::new(),
+                    mu0: None,
+                });
+                last_band = Some(b);
+            }
+            if let Some(p) = pieces.last_mut() {
+                p.observations.push(*o);
+            }
+        }
+        let Some(last) = pieces.last_mut() else {
+            return Err(LearnError::NotEnough("no observations to fit"));
+        };
+        last.mu0 = run.mu0;
+        self.runs_absorbed += 1;
+        let mut id = 0;
+        for p in &pieces {
+            id = self.absorb_piece(p, band_of(p.observations[0].x, bpd))?;
+        }
+        Ok(id)
+    }
+
+    fn absorb_piece(&mut self, run: &RunTrace, band: i32) -> Result<ModelId, LearnError> {
         let stats = FitStats::from_observations(&run.observations)?;
         let mut cand = DynamicModel::from_stats(self.next_id, run.controller, stats)?;
+        cand.band = band;
         if let Some(m) = run.mu0.filter(|m| m.is_finite()) {
             cand.mu0_sum = m;
             cand.mu0_count = 1;
         }
-        self.runs_absorbed += 1;
         let Some(target) = self.nearest(&cand, None) else {
             let id = cand.id;
             self.models.push(cand);
@@ -515,7 +579,7 @@ impl ModelLibrary {
     fn nearest(&self, cand: &DynamicModel, skip: Option<usize>) -> Option<usize> {
         let mut best: Option<(f64, usize)> = None;
         for (i, m) in self.models.iter().enumerate() {
-            if Some(i) == skip || m.controller != cand.controller {
+            if Some(i) == skip || m.controller != cand.controller || m.band != cand.band {
                 continue;
             }
             let d = self.config.distance(&m.theta, &cand.theta);

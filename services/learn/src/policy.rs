@@ -9,7 +9,11 @@
 //!    [`crate::membership::MembershipTracker`]. When it reports a new pattern (or the
 //!    controller converges and the pattern is unchanged — the worker's choice, documented in its
 //!    own crate), form the new state, ask the supervisor and decide again (step 1).
-//! 3. On `Terminate` or timeout: `recorder.finish(score(μ₀))` gives the transitions to report.
+//!    Where `Terminate` is allowed but another action is taken, also record what stopping
+//!    would have scored (`recorder.stop_value`): the reward is μ₀ of the sensed contacts, known
+//!    without trying, so the stop value of every visited state is learned off-policy.
+//! 3. On `Terminate` or timeout: `recorder.finish(score(μ₀), probes)` gives the transitions to
+//!    report.
 //!
 //! The coordinator absorbs each trial's transitions with [`QTable::absorb_episode`] in commit
 //! order.
@@ -28,7 +32,8 @@ use crate::supervisor::{Action, ActionMask, Supervisor};
 /// the last decision).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRecorder {
-    pending: Option<(HapticState, Action)>,
+    /// The open decision and the trial's probe count when it was taken.
+    pending: Option<(HapticState, Action, u32)>,
     transitions: Vec<Transition>,
 }
 
@@ -37,19 +42,35 @@ impl EpisodeRecorder {
         Self::default()
     }
 
-    /// Record a decision: `chosen` in `state`, where the supervisor allowed `allowed`. Closes
-    /// the previous decision's transition (reward 0, next = `state`).
-    pub fn decide(&mut self, state: HapticState, allowed: ActionMask, chosen: Action) {
-        if let Some((s, a)) = self.pending.take() {
+    /// Record a decision: `chosen` in `state`, where the supervisor allowed `allowed`, after
+    /// `probes` probes of the trial. Closes the previous decision's transition (reward 0,
+    /// next = `state`).
+    pub fn decide(&mut self, state: HapticState, allowed: ActionMask, chosen: Action, probes: u32) {
+        if let Some((s, a, at)) = self.pending.take() {
             self.transitions.push(Transition {
                 state: s,
                 action: a,
                 reward: 0.0,
+                probes: probes.saturating_sub(at),
                 next: Some(state.clone()),
                 next_allowed: allowed,
             });
         }
-        self.pending = Some((state, chosen));
+        self.pending = Some((state, chosen, probes));
+    }
+
+    /// Record what `Terminate` would have scored in `state`, where another action was chosen:
+    /// the reward is a function of the sensed contacts, so stopping's outcome is known at every
+    /// decision without trying it (an off-policy update of that one action).
+    pub fn stop_value(&mut self, state: HapticState, reward: f64) {
+        self.transitions.push(Transition {
+            state,
+            action: Action::Terminate,
+            reward,
+            probes: 0,
+            next: None,
+            next_allowed: ActionMask::NONE,
+        });
     }
 
     /// Decisions recorded so far.
@@ -57,14 +78,16 @@ impl EpisodeRecorder {
         self.transitions.len() + usize::from(self.pending.is_some())
     }
 
-    /// End the episode with the final reward (e.g. `quality::score(μ₀)`), whether by
-    /// `Terminate` or by timeout. Returns the transitions in decision order.
-    pub fn finish(mut self, reward: f64) -> Vec<Transition> {
-        if let Some((s, a)) = self.pending.take() {
+    /// End the episode after `probes` probes with the final reward (e.g.
+    /// `quality::score(μ₀)`), whether by `Terminate` or by timeout. Returns the transitions in
+    /// decision order.
+    pub fn finish(mut self, reward: f64, probes: u32) -> Vec<Transition> {
+        if let Some((s, a, at)) = self.pending.take() {
             self.transitions.push(Transition {
                 state: s,
                 action: a,
                 reward,
+                probes: probes.saturating_sub(at),
                 next: None,
                 next_allowed: ActionMask::NONE,
             });

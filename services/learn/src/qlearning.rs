@@ -4,14 +4,21 @@
 //! # Parameters (the paper gives none) — [`QConfig::default`]
 //! * **Q-init** 0: rewards are `1 − min(μ₀, 2)` ∈ [−1, 1] (see [`crate::quality::score`]); 0 is
 //!   the mid-point, neither optimistic nor pessimistic, and unvisited states cost no memory.
+//!   (The haptic experiment starts optimistic at 1, so every action of a new state is tried.)
 //! * **α** per state-action: `max(1/n, 0.05)`, `n` its visit count after the update: the first
 //!   visits average exactly (fast with 1,600 trials), later ones track a 0.05 exponential
 //!   average (the policy, hence the transition statistics, keeps changing).
-//! * **γ** 0.9: the reward comes only at the end, so γ < 1 favours reaching a good grasp in fewer
-//!   decisions — the experiment also scores probe counts.
+//! * **γ** 0.9 per decision, and **γ_probe** 1 (none) per probe: a transition that spent `k`
+//!   probes is discounted by `γ_probe^k · γ` (semi-Markov discounting: decisions are events,
+//!   their durations differ). With a terminal reward only, γ < 1 favours fewer decisions and
+//!   γ_probe < 1 fewer probes.
 //! * **Temperature** `τ(e) = τ_min + (τ₀ − τ_min) exp(−e / e_τ)` with `τ₀ = 0.5`,
 //!   `τ_min = 0.02`, `e_τ = 400`, `e` = episodes absorbed by the table: near-uniform exploration
 //!   at first (Q-differences ≪ 0.5), close to greedy after ~1,600 trials (τ ≈ 0.029).
+//! * **Episodes are absorbed last decision first** ([`QTable::absorb_episode`]), so the final
+//!   reward reaches every decision of the episode in one pass.
+//! * **Greedy ties** (every action of an unvisited state) go to the native behaviour: keep the
+//!   running controller, else terminate ([`QTable::greedy`]).
 //!
 //! # Determinism
 //! The table is a `BTreeMap` updated only by [`QTable::update`]; the same transitions in the same
@@ -81,6 +88,9 @@ pub struct QConfig {
     pub q_init: f64,
     pub alpha_min: f64,
     pub gamma: f64,
+    /// Discount per probe (semi-Markov: a transition of `k` probes is discounted by
+    /// `gamma_probe^k`); 1 = none.
+    pub gamma_probe: f64,
     pub tau0: f64,
     pub tau_min: f64,
     pub tau_episodes: f64,
@@ -92,6 +102,7 @@ impl Default for QConfig {
             q_init: 0.0,
             alpha_min: 0.05,
             gamma: 0.9,
+            gamma_probe: 1.0,
             tau0: 0.5,
             tau_min: 0.02,
             tau_episodes: 400.0,
@@ -110,6 +121,9 @@ impl QConfig {
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return bad("gamma", "must be in [0, 1]");
+        }
+        if !(self.gamma_probe > 0.0 && self.gamma_probe <= 1.0) {
+            return bad("gamma_probe", "must be in (0, 1]");
         }
         if !(self.tau_min > 0.0 && self.tau0 >= self.tau_min && self.tau0.is_finite()) {
             return bad("tau", "need 0 < tau_min <= tau0 < inf");
@@ -135,6 +149,9 @@ pub struct Transition {
     pub action: Action,
     /// Immediate reward: 0 between decisions, `score(μ₀)` at the end.
     pub reward: f64,
+    /// Probes spent between this decision and the next one (or the end): the transition's
+    /// duration, over which [`QConfig::gamma_probe`] discounts.
+    pub probes: u32,
     /// The next decision state, `None` when the episode ended (terminate or timeout).
     pub next: Option<HapticState>,
     /// Actions the supervisor allows in `next` (the max of the target runs over these; empty or
@@ -150,6 +167,7 @@ impl Transition {
         state: HapticState,
         action: u8,
         reward: f64,
+        probes: u32,
         next: Option<HapticState>,
         next_allowed: u8,
     ) -> Result<Self, LearnError> {
@@ -170,6 +188,7 @@ impl Transition {
             state,
             action,
             reward,
+            probes,
             next,
             next_allowed: ActionMask(next_allowed),
         })
@@ -283,12 +302,24 @@ impl QTable {
         c.tau_min + (c.tau0 - c.tau_min) * (-(self.episodes as f64) / c.tau_episodes).exp()
     }
 
-    /// The best allowed action (ties: the lowest index); `None` for an empty mask.
+    /// The best allowed action; `None` for an empty mask. Ties (every action of a state the
+    /// table has never visited) go to the native behaviour: continue the running controller,
+    /// else terminate, else the lowest index.
     pub fn greedy(&self, s: &HapticState, allowed: ActionMask) -> Option<Action> {
         let q = self.values(s);
+        let rank = |a: Action| {
+            let native = if Some(a) == s.controller.map(Action::run) {
+                2
+            } else if a == Action::Terminate {
+                1
+            } else {
+                0
+            };
+            (q[a.index()], native)
+        };
         let mut best: Option<Action> = None;
         for a in allowed.iter() {
-            if best.is_none_or(|b| q[a.index()] > q[b.index()]) {
+            if best.is_none_or(|b| rank(a) > rank(b)) {
                 best = Some(a);
             }
         }
@@ -320,7 +351,8 @@ impl QTable {
         p
     }
 
-    /// Apply one transition: `Q(s,a) += α (r + γ max_{a' ∈ allowed(s')} Q(s',a') − Q(s,a))`.
+    /// Apply one transition of `k` probes:
+    /// `Q(s,a) += α (γ_p^k (r + γ max_{a' ∈ allowed(s')} Q(s',a')) − Q(s,a))`.
     /// A non-finite reward is rejected and changes nothing.
     pub fn update(&mut self, t: &Transition) -> Result<(), LearnError> {
         if !t.reward.is_finite() {
@@ -336,7 +368,8 @@ impl QTable {
             }
             _ => 0.0,
         };
-        let target = t.reward + self.config.gamma * future;
+        let duration = self.config.gamma_probe.powi(t.probes.min(i32::MAX as u32) as i32);
+        let target = duration * (t.reward + self.config.gamma * future);
         let init = self.config.q_init;
         let alpha_min = self.config.alpha_min;
         let e = self.entries.entry(t.state.clone()).or_insert(QEntry {
@@ -362,7 +395,9 @@ impl QTable {
         if transitions.iter().any(|t| !t.reward.is_finite()) {
             return Err(LearnError::NonFinite("reward"));
         }
-        for t in transitions {
+        // Last decision first: the final reward reaches every earlier decision of the episode
+        // in this one pass (in decision order it would move back one decision per episode).
+        for t in transitions.iter().rev() {
             self.update(t)?;
         }
         self.end_episode();

@@ -140,6 +140,10 @@ pub enum Rule {
     /// in the seed-000 default: it makes the policy wait for equilibria as the native
     /// controllers do).
     TerminateOnlyWhenConverged,
+    /// While a controller runs (not converged), the only choices are to let it continue or to
+    /// terminate: switching to another controller waits for an equilibrium (finger gaits are
+    /// sequences of attractors; mid-run decisions are about when to stop).
+    SwitchOnlyWhenConverged,
 }
 
 /// A declared, ordered rule set.
@@ -196,6 +200,15 @@ impl Supervisor {
                 Rule::TerminateOnlyWhenConverged => {
                     if !ctx.converged {
                         mask.remove(Action::Terminate);
+                    }
+                }
+                Rule::SwitchOnlyWhenConverged => {
+                    if let Some(running) = ctx.controller.filter(|_| !ctx.converged) {
+                        for c in ContactSubset::ALL {
+                            if c != running {
+                                mask.remove(Action::run(c));
+                            }
+                        }
                     }
                 }
             }

@@ -383,6 +383,7 @@ fn run_episodes(
                 state: state(s),
                 action: a,
                 reward: pick.2,
+                probes: 1,
                 next: pick.1.map(state),
                 next_allowed: if pick.1.is_some() {
                     ActionMask::ALL
@@ -390,14 +391,14 @@ fn run_episodes(
                     ActionMask::NONE
                 },
             };
-            table.update(&t).unwrap();
             episode.push(t);
             match pick.1 {
                 Some(n) => s = n,
                 None => break,
             }
         }
-        table.end_episode();
+        // As the coordinator does: the episode's transitions at its end, last decision first.
+        table.absorb_episode(&episode).unwrap();
         log.push(episode);
     }
     log
@@ -500,16 +501,16 @@ fn recorder_and_policy_answers() {
         controller: Some(ContactSubset::T1),
         pattern: Pattern(vec![0]),
     };
-    rec.decide(s0.clone(), ActionMask(0b1111), Action::T1);
-    rec.decide(s1.clone(), ActionMask::ALL, Action::Terminate);
+    rec.decide(s0.clone(), ActionMask(0b1111), Action::T1, 0);
+    rec.decide(s1.clone(), ActionMask::ALL, Action::Terminate, 6);
     assert_eq!(rec.decisions(), 2);
-    let ts = rec.finish(0.8);
+    let ts = rec.finish(0.8, 6);
     assert_eq!(ts.len(), 2);
     assert_eq!(
-        (ts[0].reward, ts[0].next.clone(), ts[0].next_allowed),
-        (0.0, Some(s1.clone()), ActionMask::ALL)
+        (ts[0].reward, ts[0].probes, ts[0].next.clone(), ts[0].next_allowed),
+        (0.0, 6, Some(s1.clone()), ActionMask::ALL)
     );
-    assert_eq!((ts[1].reward, ts[1].next.clone()), (0.8, None));
+    assert_eq!((ts[1].reward, ts[1].probes, ts[1].next.clone()), (0.8, 0, None));
     let mut table = QTable::new(QConfig::default()).unwrap();
     table.absorb_episode(&ts).unwrap();
     let policy = HapticPolicy {
@@ -566,9 +567,9 @@ fn transitions_from_wire_parts_are_validated() {
     assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![2, 0]).is_err());
     assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![1, 1]).is_err());
     assert!(HapticState::from_parts(None, vec![1]).is_err());
-    let t = Transition::from_parts(s.clone(), 4, 0.7, None, 0).unwrap();
+    let t = Transition::from_parts(s.clone(), 4, 0.7, 0, None, 0).unwrap();
     assert_eq!(t.action, Action::Terminate);
-    assert!(Transition::from_parts(s.clone(), 5, 0.7, None, 0).is_err());
-    assert!(Transition::from_parts(s.clone(), 0, f64::INFINITY, None, 0).is_err());
-    assert!(Transition::from_parts(s, 0, 0.0, Some(HapticState::start()), 0b10_0000).is_err());
+    assert!(Transition::from_parts(s.clone(), 5, 0.7, 0, None, 0).is_err());
+    assert!(Transition::from_parts(s.clone(), 0, f64::INFINITY, 0, None, 0).is_err());
+    assert!(Transition::from_parts(s, 0, 0.0, 1, Some(HapticState::start()), 0b10_0000).is_err());
 }

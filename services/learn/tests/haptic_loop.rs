@@ -106,7 +106,7 @@ fn episode(
             Chooser::Greedy => table.greedy(&state, allowed).unwrap(),
         };
         assert!(allowed.contains(a));
-        rec.decide(state, allowed, a);
+        rec.decide(state, allowed, a, ctx.probes_used);
         a
     };
     let mut action = decide(HapticState::start(), &ctx, &mut rec);
@@ -142,7 +142,7 @@ fn episode(
         }
     }
     let s = score(WORLD[obj][idx(last)].2);
-    (s, ctx.probes_used, rec.finish(s))
+    (s, ctx.probes_used, rec.finish(s, ctx.probes_used))
 }
 
 fn native(obj: usize, rng: &mut ChaCha8Rng) -> (f64, u32) {

@@ -35,6 +35,7 @@ fn arb_rules() -> impl Strategy<Value = Vec<Rule>> {
             Just(Rule::NoTerminateAtStart),
             Just(Rule::FingersAvailable),
             Just(Rule::TerminateOnlyWhenConverged),
+            Just(Rule::SwitchOnlyWhenConverged),
         ],
         0..6,
     )
@@ -48,6 +49,7 @@ fn table_with(values: &[f64; 5], state: &HapticState) -> QTable {
             state: state.clone(),
             action: Action::ALL[i],
             reward: *v,
+            probes: 0,
             next: None,
             next_allowed: ActionMask::NONE,
         })
@@ -102,6 +104,15 @@ proptest! {
                         prop_assert!(!allowed.contains(Action::Terminate)),
                     Rule::TerminateOnlyWhenConverged if !ctx.converged =>
                         prop_assert!(!allowed.contains(Action::Terminate)),
+                    Rule::SwitchOnlyWhenConverged => {
+                        if let (Some(running), false) = (ctx.controller, ctx.converged) {
+                            for c in ContactSubset::ALL {
+                                if c != running {
+                                    prop_assert!(!allowed.contains(Action::run(c)));
+                                }
+                            }
+                        }
+                    }
                     Rule::FingersAvailable => {
                         for c in ContactSubset::ALL {
                             if ctx.available & finger_bits(c) != finger_bits(c) {

@@ -12,6 +12,9 @@
 //!    spend probes at the same equilibrium) — the one rule this runner adds to the supervisor's.
 //! 5. A new controller resumes from the previous segment's joint angles (`start_joints`) on the
 //!    same object (its drawn geometry and pose are passed on explicitly).
+//!    At every decision where `Terminate` is allowed but not taken, the score of stopping
+//!    there (μ₀ of the running subset's sensed contacts) is reported as a terminal transition
+//!    too (see `prehend_learn::policy`); every transition carries the probes it spent.
 //! 6. `Terminate`, or the 50-probe budget, ends the episode: the reward is `score(μ₀)` of the
 //!    final contacts; the final grasp takes the lift/shake test when the spec asks for it.
 //!
@@ -21,6 +24,7 @@
 //! (Written by the learning engineer against `run_observed`; restored by the sim owner after a
 //! concurrent edit removed it.)
 
+use nalgebra::Vector3;
 use prehend_learn::membership::MembershipTracker;
 use prehend_learn::policy::{EpisodeRecorder, HapticPolicy};
 use prehend_learn::qlearning::{Explorer, HapticState, Transition};
@@ -43,7 +47,16 @@ struct Decider<'a> {
 }
 
 impl Decider<'_> {
-    fn decide(&mut self, state: HapticState, allowed: ActionMask) -> Action {
+    /// Decide in `state` after `probes` probes; `stop_score` gives what terminating now would
+    /// score (evaluated only when `Terminate` is allowed but another action is chosen, and
+    /// reported as that action's outcome).
+    fn decide(
+        &mut self,
+        state: HapticState,
+        allowed: ActionMask,
+        probes: u32,
+        stop_score: impl FnOnce() -> f64,
+    ) -> Action {
         let allowed = if allowed.is_empty() {
             ActionMask::only(Action::Terminate)
         } else {
@@ -54,7 +67,10 @@ impl Decider<'_> {
             None => self.policy.table.greedy(&state, allowed),
         }
         .unwrap_or(Action::Terminate);
-        self.recorder.decide(state, allowed, chosen);
+        if allowed.contains(Action::Terminate) && chosen != Action::Terminate {
+            self.recorder.stop_value(state.clone(), stop_score());
+        }
+        self.recorder.decide(state, allowed, chosen, probes);
         chosen
     }
 }
@@ -72,6 +88,7 @@ pub fn to_wire(t: &Transition) -> WireTransition {
         state: wire_state(&t.state),
         action: t.action.index() as u8,
         reward: t.reward,
+        probes: t.probes,
         next: t.next.as_ref().map(wire_state),
         next_allowed: t.next_allowed.0,
     }
@@ -109,7 +126,12 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
         probe_budget: budget,
         converged: false,
     };
-    let mut action = decider.decide(HapticState::start(), supervisor.allowed(&start_ctx));
+    let mut action = decider.decide(
+        HapticState::start(),
+        supervisor.allowed(&start_ctx),
+        0,
+        || -1.0,
+    );
 
     let mut object: ObjectSpec = spec.grasp.object.clone();
     let mut joints: Option<Vec<f64>> = None;
@@ -160,7 +182,9 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
                 controller: Some(c),
                 pattern: tracker.current.clone(),
             };
-            let a = decider.decide(state, supervisor.allowed(&ctx));
+            let a = decider.decide(state, supervisor.allowed(&ctx), ctx.probes_used, || {
+                quality::score(quality::mu0(&v.contacts, &Vector3::zeros()))
+            });
             if a == Action::run(c) {
                 Flow::Continue
             } else {
@@ -192,6 +216,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
             .iter()
             .fold(0u8, |acc, k| acc | (1u8 << (k.finger & 7)));
         let timed = o.timed_out;
+        let stop = quality::score(o.mu0.unwrap_or(f64::INFINITY));
         last = Some((c, run));
         if let Some(a) = switch {
             action = a;
@@ -216,7 +241,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
             controller: Some(c),
             pattern: tracker.current.clone(),
         };
-        action = decider.decide(state, allowed);
+        action = decider.decide(state, allowed, probes, || stop);
     }
 
     let Some((c, mut run)) = last else {
@@ -242,7 +267,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
         None
     };
     let o = &run.outcome;
-    let transitions = decider.recorder.finish(score);
+    let transitions = decider.recorder.finish(score, probes);
     Ok(HapticEpisodeOutcome {
         run: spec.run,
         index: spec.index,

@@ -102,11 +102,14 @@ pub enum Flow {
 }
 
 /// What an observer sees after each trace point.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
     pub point: TracePoint,
     /// Fingers touching the object (bit `1 << finger`).
     pub touching: u8,
+    /// The running subset's sensed contacts, in the units of the wrench residual (centre of
+    /// mass at the origin): what the grasp would be scored on if the trial stopped here.
+    pub contacts: Vec<Contact>,
 }
 
 /// Runs `spec`'s controllers like [`run_full`], calling `observe` after every trace point; a
@@ -273,10 +276,7 @@ impl Session {
             converged: false,
         };
         p.trace.push(first);
-        if observe(&Observation {
-            point: first,
-            touching: p.touching(),
-        }) == Flow::Stop
+        if observe(&p.observation(first, fingers)) == Flow::Stop
         {
             return Ok(SegmentEnd::Stopped);
         }
@@ -326,10 +326,7 @@ impl Session {
                 // Back off: the local model over-reached. Return to the remembered contacts
                 // (itself a probe) and halve the gain.
                 gain *= 0.5;
-                if observe(&Observation {
-                    point,
-                    touching: p.touching(),
-                }) == Flow::Stop
+                if observe(&p.observation(point, fingers)) == Flow::Stop
                 {
                     return Ok(SegmentEnd::Stopped);
                 }
@@ -349,10 +346,7 @@ impl Session {
                 };
                 p.trace.push(point);
                 eps = back;
-                if observe(&Observation {
-                    point,
-                    touching: p.touching(),
-                }) == Flow::Stop
+                if observe(&p.observation(point, fingers)) == Flow::Stop
                 {
                     return Ok(SegmentEnd::Stopped);
                 }
@@ -366,16 +360,10 @@ impl Session {
             eps = new;
             if converged {
                 self.converged = true;
-                observe(&Observation {
-                    point,
-                    touching: p.touching(),
-                });
+                observe(&p.observation(point, fingers));
                 return Ok(SegmentEnd::Converged);
             }
-            if observe(&Observation {
-                point,
-                touching: p.touching(),
-            }) == Flow::Stop
+            if observe(&p.observation(point, fingers)) == Flow::Stop
             {
                 return Ok(SegmentEnd::Stopped);
             }
@@ -547,6 +535,14 @@ impl Prober {
 
     fn subset_contacts(&self, fingers: &[usize]) -> Vec<SensedContact> {
         fingers.iter().filter_map(|f| self.contacts[*f]).collect()
+    }
+
+    fn observation(&self, point: TracePoint, fingers: &[usize]) -> Observation {
+        Observation {
+            point,
+            touching: self.touching(),
+            contacts: self.learn_contacts(&self.subset_contacts(fingers)),
+        }
     }
 
     fn epsilon(&self, fingers: &[usize]) -> f64 {

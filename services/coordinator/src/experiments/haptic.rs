@@ -178,29 +178,33 @@ pub struct Haptic {
     episodes: u64,
 }
 
-/// The experiment's Q-learning parameters: the learn crate's defaults except
-/// * **γ** from `[haptic] gamma` (default 0.9, the learn crate's): with decisions only at
-///   equilibria, γ < 1 makes every extra controller segment cost 10% of the final score, which
-///   favours short finger gaits;
-/// * **temperature schedule scaled to the run length**: `e_τ = learning_trials / 4`, so every
-///   configuration ends at τ ≈ 0.029 (the default `e_τ = 400` is the full 1,600-trial run's).
+/// The experiment's Q-learning parameters: the `[haptic]` table's `gamma` (default 1 per
+/// decision), `gamma_probe` (0.97 per probe), `q_init` (1, optimistic) and `alpha_min` (0.02),
+/// and a **temperature schedule scaled to the run length**: `e_τ = learning_trials / 4`, so
+/// every configuration ends at τ ≈ 0.029 (the learn default `e_τ = 400` is the full 1,600-trial
+/// run's). Why these values: docs/haptic.md.
 pub fn q_config(p: &HapticParams) -> QConfig {
     QConfig {
         gamma: p.gamma,
+        gamma_probe: p.gamma_probe,
+        alpha_min: p.alpha_min,
+        q_init: p.q_init,
         tau_episodes: (f64::from(p.learning_trials) / 4.0).max(1.0),
         ..QConfig::default()
     }
 }
 
 /// The experiment's supervisor: seed 000's rules (probe budget, ≥ 2 contacts to terminate, no
-/// terminate at the start, controllers need their fingers) plus `TerminateOnlyWhenConverged`:
-/// the policy stops only at an equilibrium, as the native controllers do. Without it (and with
-/// decisions at every pattern change) the learned policies stopped right after the first probe
-/// on mediocre contacts (see docs/haptic.md).
+/// terminate at the start, controllers need their fingers), plus by default
+/// `SwitchOnlyWhenConverged` (mid-run decisions are continue-or-stop; finger gaits switch at
+/// equilibria), and `TerminateOnlyWhenConverged` when `terminate_early = false`.
 pub fn supervisor(p: &HapticParams) -> Supervisor {
     let mut s = Supervisor::seed000();
     if !p.terminate_early {
         s.rules.push(Rule::TerminateOnlyWhenConverged);
+    }
+    if !p.switch_early {
+        s.rules.push(Rule::SwitchOnlyWhenConverged);
     }
     s
 }
@@ -226,6 +230,7 @@ impl Haptic {
         params.validate().map_err(|e| e.to_string())?;
         let library = ModelLibrary::new(MergeConfig {
             delta: params.merge_delta,
+            bands_per_decade: params.bands_per_decade,
             ..MergeConfig::default()
         })
         .map_err(|e| e.to_string())?;
@@ -729,6 +734,7 @@ pub fn from_wire(t: &WireTransition) -> Option<Transition> {
         state: state_from_wire(&t.state),
         action: Action::from_index(t.action as usize)?,
         reward: t.reward,
+        probes: t.probes,
         next: t.next.as_ref().map(state_from_wire),
         next_allowed: ActionMask(t.next_allowed & ActionMask::ALL.0),
     })
