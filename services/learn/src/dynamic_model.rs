@@ -512,7 +512,11 @@ impl ModelLibrary {
     /// holds the run's last piece (its attractor). Empty or non-finite runs are errors and
     /// change nothing.
     pub fn absorb(&mut self, run: &RunTrace) -> Result<ModelId, LearnError> {
-        if run.observations.iter().any(|o| !o.x.is_finite() || !o.y.is_finite()) {
+        if run
+            .observations
+            .iter()
+            .any(|o| !o.x.is_finite() || !o.y.is_finite())
+        {
             return Err(LearnError::NonFinite("observation (ε, ε̇)"));
         }
         let bpd = self.config.bands_per_decade;

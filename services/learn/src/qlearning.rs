@@ -368,7 +368,10 @@ impl QTable {
             }
             _ => 0.0,
         };
-        let duration = self.config.gamma_probe.powi(t.probes.min(i32::MAX as u32) as i32);
+        let duration = self
+            .config
+            .gamma_probe
+            .powi(t.probes.min(i32::MAX as u32) as i32);
         let target = duration * (t.reward + self.config.gamma * future);
         let init = self.config.q_init;
         let alpha_min = self.config.alpha_min;

@@ -507,10 +507,18 @@ fn recorder_and_policy_answers() {
     let ts = rec.finish(0.8, 6);
     assert_eq!(ts.len(), 2);
     assert_eq!(
-        (ts[0].reward, ts[0].probes, ts[0].next.clone(), ts[0].next_allowed),
+        (
+            ts[0].reward,
+            ts[0].probes,
+            ts[0].next.clone(),
+            ts[0].next_allowed
+        ),
         (0.0, 6, Some(s1.clone()), ActionMask::ALL)
     );
-    assert_eq!((ts[1].reward, ts[1].probes, ts[1].next.clone()), (0.8, 0, None));
+    assert_eq!(
+        (ts[1].reward, ts[1].probes, ts[1].next.clone()),
+        (0.8, 0, None)
+    );
     let mut table = QTable::new(QConfig::default()).unwrap();
     table.absorb_episode(&ts).unwrap();
     let policy = HapticPolicy {

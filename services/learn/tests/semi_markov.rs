@@ -39,9 +39,16 @@ fn per_probe_discount_trades_score_for_probes() {
         table.absorb_episode(&ts).unwrap();
         let q = table.values(&a);
         // First visits average exactly (α = 1), and the backward pass has already valued B.
-        assert!((q[Action::T12.index()] - gp.powi(5) * 0.9).abs() < 1e-12, "{q:?}");
+        assert!(
+            (q[Action::T12.index()] - gp.powi(5) * 0.9).abs() < 1e-12,
+            "{q:?}"
+        );
         assert_eq!(q[Action::Terminate.index()], 0.8);
-        assert_eq!(table.greedy(&a, ActionMask::ALL), Some(expect), "γ_p = {gp}");
+        assert_eq!(
+            table.greedy(&a, ActionMask::ALL),
+            Some(expect),
+            "γ_p = {gp}"
+        );
     }
 }
 
@@ -54,7 +61,15 @@ fn a_stop_value_is_recorded_as_a_terminal_transition() {
     rec.decide(a.clone(), ActionMask::ALL, Action::T1, 3);
     let ts = rec.finish(0.1, 9);
     let stop = ts.iter().find(|t| t.action == Action::Terminate).unwrap();
-    assert_eq!((stop.state.clone(), stop.reward, stop.probes, stop.next.clone()), (a, 0.42, 0, None));
+    assert_eq!(
+        (
+            stop.state.clone(),
+            stop.reward,
+            stop.probes,
+            stop.next.clone()
+        ),
+        (a, 0.42, 0, None)
+    );
     assert_eq!(ts.len(), 3);
 }
 

@@ -276,8 +276,7 @@ impl Session {
             converged: false,
         };
         p.trace.push(first);
-        if observe(&p.observation(first, fingers)) == Flow::Stop
-        {
+        if observe(&p.observation(first, fingers)) == Flow::Stop {
             return Ok(SegmentEnd::Stopped);
         }
         let mut gain = GAIN0;
@@ -326,8 +325,7 @@ impl Session {
                 // Back off: the local model over-reached. Return to the remembered contacts
                 // (itself a probe) and halve the gain.
                 gain *= 0.5;
-                if observe(&p.observation(point, fingers)) == Flow::Stop
-                {
+                if observe(&p.observation(point, fingers)) == Flow::Stop {
                     return Ok(SegmentEnd::Stopped);
                 }
                 if p.probes >= self.max_probes {
@@ -346,8 +344,7 @@ impl Session {
                 };
                 p.trace.push(point);
                 eps = back;
-                if observe(&p.observation(point, fingers)) == Flow::Stop
-                {
+                if observe(&p.observation(point, fingers)) == Flow::Stop {
                     return Ok(SegmentEnd::Stopped);
                 }
                 continue;
@@ -363,8 +360,7 @@ impl Session {
                 observe(&p.observation(point, fingers));
                 return Ok(SegmentEnd::Converged);
             }
-            if observe(&p.observation(point, fingers)) == Flow::Stop
-            {
+            if observe(&p.observation(point, fingers)) == Flow::Stop {
                 return Ok(SegmentEnd::Stopped);
             }
         }
