@@ -171,6 +171,38 @@ fn markdown(report: &Report, status: &Status) -> String {
         p.convergence_delta,
         p.merge_delta
     );
+    let _ = writeln!(
+        s,
+        "Learning: decisions {}{}; γ = {} per decision, γ_probe = {} per probe, Q-init {}, α ≥ {}; {}.\n",
+        if p.switch_mid_run {
+            "at every membership-pattern change"
+        } else {
+            "at equilibria only"
+        },
+        match (p.switch_mid_run, p.terminate_early, p.switch_early) {
+            (false, ..) => "",
+            (true, true, false) => " (mid-run: continue or stop; controllers switch at equilibria)",
+            (true, true, true) => " (mid-run: any action)",
+            (true, false, false) => " (mid-run: continue only)",
+            (true, false, true) => " (mid-run: continue or switch; stop at equilibria)",
+        },
+        p.gamma,
+        p.gamma_probe,
+        p.q_init,
+        p.alpha_min,
+        if p.bands_per_decade == 0 {
+            "one dynamic model per controller run".to_string()
+        } else {
+            format!(
+                "dynamic models per {} of ε along each run",
+                if p.bands_per_decade == 1 {
+                    "decade".to_string()
+                } else {
+                    format!("1/{} decade", p.bands_per_decade)
+                }
+            )
+        }
+    );
     s.push_str("## Models phase\n\n");
     let _ = writeln!(
         s,

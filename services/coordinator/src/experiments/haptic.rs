@@ -167,9 +167,10 @@ pub struct Haptic {
     test_arms: Vec<Arm>,
     /// Index into `test[Learned(run)]` of the result of (run, object j).
     learned_index: BTreeMap<(u32, u32), usize>,
-    /// Learned test episodes grouped by (object j, controller sequence): identical sequences on
-    /// one object reach the same final grasp (deterministic simulation).
-    sequences: BTreeMap<(u32, Vec<ContactSubset>), Vec<u32>>,
+    /// Learned test episodes grouped by (object j, segments as (controller, probes)): the same
+    /// controllers stopped after the same probes on one object reach the same final grasp
+    /// (deterministic simulation). The probes matter: a policy may stop a controller mid-run.
+    sequences: BTreeMap<(u32, Vec<(ContactSubset, u32)>), Vec<u32>>,
     /// The lift/shake trials of the learned arms, one per group, in planning order (known once
     /// every first-stage test trial is committed).
     shake_groups: Option<Vec<(u32, Vec<u32>)>>,
@@ -552,7 +553,11 @@ impl Haptic {
             let v = self.test.entry(arm).or_default();
             self.learned_index.insert((run, j), v.len());
             v.push(r);
-            let seq: Vec<ContactSubset> = o.segments.iter().map(|s| s.controller).collect();
+            let seq: Vec<(ContactSubset, u32)> = o
+                .segments
+                .iter()
+                .map(|s| (s.controller, s.probes))
+                .collect();
             self.sequences.entry((j, seq)).or_default().push(run);
             return;
         }
@@ -1252,6 +1257,25 @@ mod tests {
         for r in 0..2 {
             assert!(exp.test[&Arm::Learned(r)].iter().all(|t| t.shake.is_some()));
         }
+        // A group's runs share its lift/shake result, so they must have run the very same
+        // episode: same object, same controllers stopped after the same probes.
+        let stage_a = |run: u32, j: u32| {
+            log.iter()
+                .filter(|l| l.item < a_end && l.phase == 2)
+                .find_map(|l| match &l.result {
+                    Ok(TrialOutcome::Haptic(o)) if o.run == run && o.index == j => {
+                        Some(o.segments.clone())
+                    }
+                    _ => None,
+                })
+                .unwrap()
+        };
+        for (j, runs) in exp.shake_groups.as_ref().unwrap() {
+            let first = stage_a(runs[0], *j);
+            for r in runs {
+                assert_eq!(stage_a(*r, *j), first, "object {j}, run {r}");
+            }
+        }
 
         // The test phase filled every arm, native and oracle from the fixed-controller trials.
         let report = exp.report();
@@ -1263,6 +1287,54 @@ mod tests {
                 .unwrap_or_else(|| panic!("no row {arm}"));
             assert_eq!(row.stats.n, if arm == "learned" { 6 } else { 3 }, "{arm}");
         }
+    }
+
+    /// Two runs that ran T12 on the same object but stopped it after different probes reached
+    /// different grasps: they must not share a lift/shake group.
+    #[test]
+    fn shake_groups_tell_apart_runs_that_stopped_at_different_probes() {
+        use prehend_protocol::grasp::ObjectPose;
+        use prehend_protocol::haptic::{HapticEpisodeOutcome, Segment};
+        let mut exp = Haptic::new(&spec()).unwrap();
+        let outcome = |run: u32, probes: u32| {
+            Ok(TrialOutcome::Haptic(HapticEpisodeOutcome {
+                run,
+                index: 0,
+                family: ObjectFamily::TriPrism,
+                object_params: vec![],
+                object_pose: ObjectPose {
+                    x: 0.0,
+                    y: 0.0,
+                    yaw: 0.0,
+                },
+                segments: vec![Segment {
+                    controller: ContactSubset::T12,
+                    probes,
+                    converged: false,
+                }],
+                mu0: Some(0.1),
+                score: 0.9,
+                probes,
+                timed_out: false,
+                trace: vec![],
+                transitions: vec![],
+                shake: None,
+            }))
+        };
+        let n = u64::from(exp.params.test_trials);
+        for (run, probes) in [(0u32, 2u32), (1, 5)] {
+            let k = u64::from(run) * n;
+            assert_eq!(exp.test_arms[k as usize], Arm::Learned(run));
+            let spec = exp.test_item(k);
+            exp.absorb_test(k, &outcome(run, probes), &spec);
+        }
+        assert_eq!(exp.sequences.len(), 2);
+        // The same stop point on the same object is one group.
+        let k = n;
+        let spec = exp.test_item(k);
+        exp.absorb_test(k, &outcome(1, 2), &spec);
+        assert_eq!(exp.sequences.len(), 2);
+        assert_eq!(exp.sequences.values().map(Vec::len).max(), Some(2));
     }
 
     #[test]
