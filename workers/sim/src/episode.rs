@@ -67,10 +67,13 @@ impl Decider<'_> {
             None => self.policy.table.greedy(&state, allowed),
         }
         .unwrap_or(Action::Terminate);
-        if allowed.contains(Action::Terminate) && chosen != Action::Terminate {
-            self.recorder.stop_value(state.clone(), stop_score());
-        }
+        let stop = (allowed.contains(Action::Terminate) && chosen != Action::Terminate)
+            .then(|| (state.clone(), stop_score()));
         self.recorder.decide(state, allowed, chosen, probes);
+        // After the transition that led here, so the list stays in time order.
+        if let Some((state, score)) = stop {
+            self.recorder.stop_value(state, score);
+        }
         chosen
     }
 }
@@ -283,4 +286,95 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
         transitions: transitions.iter().map(to_wire).collect(),
         shake,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prehend_learn::dynamic_model::{MergeConfig, ModelLibrary, split_trace};
+    use prehend_learn::qlearning::{QConfig, QTable};
+    use prehend_learn::supervisor::{Rule, Supervisor};
+    use prehend_protocol::grasp::{GraspSpec, ObjectFamily};
+
+    /// A greedy policy that runs T12 and, in states it never visited, keeps running it and
+    /// stops at its equilibrium; models from a few native runs, one per decade of ε.
+    fn t12_policy() -> HapticPolicy {
+        let mut library = ModelLibrary::new(MergeConfig {
+            delta: 10.0,
+            bands_per_decade: 1,
+            ..MergeConfig::default()
+        })
+        .unwrap();
+        for seed in 0..6 {
+            for family in ObjectFamily::SEED000 {
+                let g = GraspSpec::seed000(seed, family, ContactSubset::T12);
+                let o = crate::grasp::run(&g).unwrap();
+                for r in split_trace(&o.trace, &g.controllers, o.mu0).unwrap() {
+                    library.absorb(&r).unwrap();
+                }
+            }
+        }
+        let mut table = QTable::new(QConfig::default()).unwrap();
+        table
+            .update(&Transition {
+                state: HapticState::start(),
+                action: Action::T12,
+                reward: 1.0,
+                probes: 0,
+                next: None,
+                next_allowed: ActionMask::NONE,
+            })
+            .unwrap();
+        let mut supervisor = Supervisor::seed000();
+        supervisor.rules.push(Rule::SwitchOnlyWhenConverged);
+        HapticPolicy {
+            library,
+            table,
+            supervisor,
+        }
+    }
+
+    fn spec(policy: &HapticPolicy, seed: u64, max_probes: u32) -> HapticEpisodeSpec {
+        let mut grasp = GraspSpec::seed000(seed, ObjectFamily::TriPrism, ContactSubset::T12);
+        grasp.max_probes = max_probes;
+        HapticEpisodeSpec {
+            run: 0,
+            index: 0,
+            grasp,
+            chooser: Chooser::Greedy,
+            policy: codec::to_postcard(policy),
+            switch_mid_run: true,
+        }
+    }
+
+    /// The score reported for stopping at a decision is the score the trial gets when it does
+    /// end there: the same object with the probe budget cut at that decision.
+    #[test]
+    fn reported_stop_values_are_the_scores_of_stopping_there() {
+        let policy = t12_policy();
+        let mut checked = 0;
+        for seed in 100..104 {
+            let full = run(&spec(&policy, seed, 50)).unwrap();
+            assert!(full.segments.iter().all(|s| s.controller == ContactSubset::T12));
+            // Stop values are the terminal transitions before the last, in time order: each at
+            // the probe count reached by the transitions before it.
+            let mut probes = 0;
+            let mut stops = Vec::new();
+            let n = full.transitions.len();
+            for (i, t) in full.transitions.iter().enumerate() {
+                probes += t.probes;
+                if t.action == Action::Terminate.index() as u8 && t.next.is_none() && i + 1 < n {
+                    stops.push((probes, t.reward));
+                }
+            }
+            assert_eq!(probes, full.probes);
+            for (k, value) in stops {
+                let cut = run(&spec(&policy, seed, k)).unwrap();
+                assert_eq!(cut.probes, k);
+                assert_eq!(cut.score, value, "seed {seed}, stop at probe {k}");
+                checked += 1;
+            }
+        }
+        assert!(checked >= 4, "only {checked} stop values checked");
+    }
 }
