@@ -355,7 +355,11 @@ mod tests {
         let mut checked = 0;
         for seed in 100..104 {
             let full = run(&spec(&policy, seed, 50)).unwrap();
-            assert!(full.segments.iter().all(|s| s.controller == ContactSubset::T12));
+            assert!(
+                full.segments
+                    .iter()
+                    .all(|s| s.controller == ContactSubset::T12)
+            );
             // Stop values are the terminal transitions before the last, in time order: each at
             // the probe count reached by the transitions before it.
             let mut probes = 0;

@@ -54,6 +54,9 @@ const PORTRAIT_TRACES: usize = 6;
 /// Moving-average window of the learning curves.
 pub const CURVE_WINDOW: usize = 10;
 
+/// A controller segment as the lift/shake groups tell episodes apart: (controller, probes).
+type SegmentKey = (ContactSubset, u32);
+
 /// A test-phase arm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -170,7 +173,7 @@ pub struct Haptic {
     /// Learned test episodes grouped by (object j, segments as (controller, probes)): the same
     /// controllers stopped after the same probes on one object reach the same final grasp
     /// (deterministic simulation). The probes matter: a policy may stop a controller mid-run.
-    sequences: BTreeMap<(u32, Vec<(ContactSubset, u32)>), Vec<u32>>,
+    sequences: BTreeMap<(u32, Vec<SegmentKey>), Vec<u32>>,
     /// The lift/shake trials of the learned arms, one per group, in planning order (known once
     /// every first-stage test trial is committed).
     shake_groups: Option<Vec<(u32, Vec<u32>)>>,
@@ -553,7 +556,7 @@ impl Haptic {
             let v = self.test.entry(arm).or_default();
             self.learned_index.insert((run, j), v.len());
             v.push(r);
-            let seq: Vec<(ContactSubset, u32)> = o
+            let seq: Vec<SegmentKey> = o
                 .segments
                 .iter()
                 .map(|s| (s.controller, s.probes))
