@@ -11,7 +11,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use plotters::prelude::*;
-use prehend_coordinator::experiments::haptic::{CURVE_WINDOW, Report, ReportRow, Stats};
+use prehend_coordinator::experiments::haptic::{
+    CURVE_WINDOW, CurveEntry, Report, ReportRow, Stats,
+};
 use prehend_protocol::Keys;
 use prehend_protocol::grasp::{ContactSubset, ObjectFamily};
 use prehend_protocol::net;
@@ -76,11 +78,16 @@ pub fn summary(report: &Report) -> String {
     s
 }
 
-/// Writes `report.md`, `learning_curves.png` and `phase_portraits.png` into `out`.
+/// Writes `report.md`, `learning_curves.png`, `probe_curves.png` and `phase_portraits.png` into
+/// `out`.
 pub fn write(report: &Report, status: &Status, out: &Path) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let curves = out.join("learning_curves.png");
-    draw_curves(report, &curves).with_context(|| format!("drawing {}", curves.display()))?;
+    draw_curves(report, Metric::Score, &curves)
+        .with_context(|| format!("drawing {}", curves.display()))?;
+    let probe_curves = out.join("probe_curves.png");
+    draw_curves(report, Metric::Probes, &probe_curves)
+        .with_context(|| format!("drawing {}", probe_curves.display()))?;
     let portraits = out.join("phase_portraits.png");
     draw_portraits(report, &portraits)
         .with_context(|| format!("drawing {}", portraits.display()))?;
@@ -292,12 +299,36 @@ fn markdown(report: &Report, status: &Status) -> String {
         s,
         "![learning curves](learning_curves.png)\n\nLearning curves: the {CURVE_WINDOW}-trial moving average of the score per run; the line is the median across runs, the band the inter-quartile range.\n"
     );
+    let _ = writeln!(
+        s,
+        "![probe curves](probe_curves.png)\n\nThe same for the probes per learning trial (red line: the paper's learned median, 4 probes).\n"
+    );
     s.push_str("![phase portraits](phase_portraits.png)\n\nPhase portraits: models-phase (ε, ε̇) traces per controller (colour = object family), with every kept model's line ε̇ = −K(ε − ε₀) over its domain (black).\n");
     s
 }
 
 /// Per run, the moving average of the scores (all, or one family) indexed by the run's episode.
-fn moving_average(report: &Report, family: Option<ObjectFamily>) -> Vec<Vec<(f64, f64)>> {
+/// What a learning-curve figure plots per episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Metric {
+    Score,
+    Probes,
+}
+
+impl Metric {
+    fn of(self, e: &CurveEntry) -> f64 {
+        match self {
+            Metric::Score => e.score,
+            Metric::Probes => f64::from(e.probes),
+        }
+    }
+}
+
+fn moving_average(
+    report: &Report,
+    family: Option<ObjectFamily>,
+    metric: Metric,
+) -> Vec<Vec<(f64, f64)>> {
     report
         .curves
         .iter()
@@ -308,7 +339,7 @@ fn moving_average(report: &Report, family: Option<ObjectFamily>) -> Vec<Vec<(f64
                 if family.is_some_and(|f| f != e.family) {
                     continue;
                 }
-                window.push_back(e.score);
+                window.push_back(metric.of(e));
                 if window.len() > CURVE_WINDOW {
                     window.pop_front();
                 }
@@ -359,11 +390,11 @@ fn bands(runs: &[Vec<(f64, f64)>], xmax: f64) -> Vec<(f64, f64, f64, f64)> {
 
 type DrawResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
 
-fn draw_curves(report: &Report, path: &Path) -> anyhow::Result<()> {
-    draw_curves_inner(report, path).map_err(|e| anyhow::anyhow!("{e}"))
+fn draw_curves(report: &Report, metric: Metric, path: &Path) -> anyhow::Result<()> {
+    draw_curves_inner(report, metric, path).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-fn draw_curves_inner(report: &Report, path: &Path) -> DrawResult {
+fn draw_curves_inner(report: &Report, metric: Metric, path: &Path) -> DrawResult {
     let root = BitMapBackend::new(path, (1200, 900)).into_drawing_area();
     root.fill(&WHITE)?;
     let panels = root.split_evenly((2, 2));
@@ -375,21 +406,30 @@ fn draw_curves_inner(report: &Report, path: &Path) -> DrawResult {
         (Some(ObjectFamily::TriPrism), "tri-prism"),
     ];
     for (panel, (family, title)) in panels.iter().zip(series) {
-        let runs = moving_average(report, family);
+        let runs = moving_average(report, family, metric);
         let b = bands(&runs, xmax);
+        let (name, y_desc, y_range, reference) = match metric {
+            Metric::Score => ("score", "score 1 − μ₀", -1.0..1.0, 0.7),
+            Metric::Probes => (
+                "probes",
+                "probes per trial",
+                0.0..f64::from(report.params.max_probes),
+                4.0,
+            ),
+        };
         let mut chart = ChartBuilder::on(panel)
             .caption(
-                format!("score, {CURVE_WINDOW}-trial moving average: {title}"),
+                format!("{name}, {CURVE_WINDOW}-trial moving average: {title}"),
                 ("sans-serif", 18),
             )
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(45)
-            .build_cartesian_2d(0.0..xmax, -1.0..1.0)?;
+            .build_cartesian_2d(0.0..xmax, y_range)?;
         chart
             .configure_mesh()
             .x_desc("trial of the run")
-            .y_desc("score 1 − μ₀")
+            .y_desc(y_desc)
             .draw()?;
         if !b.is_empty() {
             let mut poly: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.3)).collect();
@@ -400,7 +440,10 @@ fn draw_curves_inner(report: &Report, path: &Path) -> DrawResult {
                 BLUE.stroke_width(2),
             ))?;
         }
-        chart.draw_series(LineSeries::new([(0.0, 0.7), (xmax, 0.7)], RED.mix(0.6)))?;
+        chart.draw_series(LineSeries::new(
+            [(0.0, reference), (xmax, reference)],
+            RED.mix(0.6),
+        ))?;
     }
     root.present()?;
     Ok(())
