@@ -237,5 +237,25 @@ mod tests {
             ExperimentSpec::from_toml("name = \"h\"\nkind = \"smoke\"\n[haptic]\nruns = 2\n")
                 .is_err()
         );
+        // Real-valued keys name the key, the value and the interval; ends are as documented.
+        for (line, message) in [
+            ("gamma_probe = 0.0", "gamma_probe = 0 must be in (0, 1]"),
+            ("gamma = 1.5", "gamma = 1.5 must be in [0, 1]"),
+            ("q_init = -1.5", "q_init = -1.5 must be in [-1, 1]"),
+            ("alpha_min = nan", "alpha_min = NaN must be in (0, 1]"),
+            ("merge_delta = inf", "merge_delta = inf must be in (0, 100]"),
+            (
+                "convergence_delta = 0.0",
+                "convergence_delta = 0 must be in (0, 1]",
+            ),
+        ] {
+            let toml = format!("name = \"h\"\nkind = \"haptic\"\n[haptic]\n{line}\n");
+            let err = ExperimentSpec::from_toml(&toml).unwrap_err();
+            assert!(err.to_string().contains(message), "{line}: {err}");
+        }
+        for line in ["gamma = 0.0", "q_init = -1.0", "gamma_probe = 1.0"] {
+            let toml = format!("name = \"h\"\nkind = \"haptic\"\n[haptic]\n{line}\n");
+            assert!(ExperimentSpec::from_toml(&toml).is_ok(), "{line}");
+        }
     }
 }

@@ -206,45 +206,24 @@ impl HapticParams {
         range("in_flight", self.in_flight, 1, 64)?;
         range("max_probes", self.max_probes, 1, 1000)?;
         range("bands_per_decade", self.bands_per_decade, 0, 10)?;
-        if !(self.convergence_delta.is_finite()
-            && self.convergence_delta > 0.0
-            && self.convergence_delta <= 1.0)
-        {
-            return Err(crate::ProtocolError::Spec(format!(
-                "[haptic] convergence_delta = {} must be in (0, 1]",
-                self.convergence_delta
-            )));
-        }
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return Err(crate::ProtocolError::Spec(format!(
-                "[haptic] gamma = {} must be in [0, 1]",
-                self.gamma
-            )));
-        }
-        if !(-1.0..=1.0).contains(&self.q_init) {
-            return Err(crate::ProtocolError::Spec(format!(
-                "[haptic] q_init = {} must be in [-1, 1]",
-                self.q_init
-            )));
-        }
-        if !(self.alpha_min > 0.0 && self.alpha_min <= 1.0) {
-            return Err(crate::ProtocolError::Spec(format!(
-                "[haptic] alpha_min = {} must be in (0, 1]",
-                self.alpha_min
-            )));
-        }
-        if !(self.gamma_probe > 0.0 && self.gamma_probe <= 1.0) {
-            return Err(crate::ProtocolError::Spec(format!(
-                "[haptic] gamma_probe = {} must be in (0, 1]",
-                self.gamma_probe
-            )));
-        }
-        if !(self.merge_delta.is_finite() && self.merge_delta > 0.0 && self.merge_delta <= 100.0) {
-            return Err(crate::ProtocolError::Spec(format!(
-                "[haptic] merge_delta = {} must be in (0, 100]",
-                self.merge_delta
-            )));
-        }
+        // Real-valued keys: in [lo, hi] or in (lo, hi]; NaN fails both comparisons.
+        let real = |name: &str, v: f64, lo: f64, hi: f64, open_lo: bool| {
+            let above = if open_lo { v > lo } else { v >= lo };
+            if above && v <= hi {
+                Ok(())
+            } else {
+                let bracket = if open_lo { '(' } else { '[' };
+                Err(crate::ProtocolError::Spec(format!(
+                    "[haptic] {name} = {v} must be in {bracket}{lo}, {hi}]"
+                )))
+            }
+        };
+        real("convergence_delta", self.convergence_delta, 0.0, 1.0, true)?;
+        real("gamma", self.gamma, 0.0, 1.0, false)?;
+        real("q_init", self.q_init, -1.0, 1.0, false)?;
+        real("alpha_min", self.alpha_min, 0.0, 1.0, true)?;
+        real("gamma_probe", self.gamma_probe, 0.0, 1.0, true)?;
+        real("merge_delta", self.merge_delta, 0.0, 100.0, true)?;
         Ok(())
     }
 }
