@@ -4,7 +4,7 @@
 //! convergence. (A trial stopped at k probes is the same trial with `max_probes = k`: the
 //! simulation is deterministic.) docs/haptic.md quotes its output.
 //!
-//! cargo run --release -p prehend-sim --example probe_profile -- [N=30]
+//! cargo run --release -p prehend-sim --example probe_profile -- [N=30] [δ=1e-3]
 
 use prehend_learn::quality;
 use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
@@ -21,6 +21,10 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(30);
+    let delta: f64 = std::env::args()
+        .nth(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1e-3);
     let header: Vec<String> = (1..=K_MAX).map(|k| format!("{k:>4}")).collect();
     println!(
         "% of grasps > 0.7 after k probes\n{:<11} {:>4} {:>9} {:>6} |{}",
@@ -36,7 +40,8 @@ fn main() {
             let mut probes = Vec::new();
             let mut finals = 0;
             for s in 0..n {
-                let spec = GraspSpec::seed000(1_000_000 + s * 7919, family, c);
+                let mut spec = GraspSpec::seed000(1_000_000 + s * 7919, family, c);
+                spec.convergence_delta = delta;
                 let full = prehend_sim::grasp::run(&spec).expect("seed-000 trial");
                 probes.push(full.probes);
                 finals += u64::from(quality::score(full.mu0.unwrap_or(f64::INFINITY)) > 0.7);
