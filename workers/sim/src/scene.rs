@@ -249,11 +249,7 @@ impl Scene {
     pub fn set_joints(&mut self, q: &[f64]) -> Result<(), TrialError> {
         let mut q = q.to_vec();
         self.hand.clamp_all(&mut q);
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get_mut(self.root_joint)
-            .ok_or_else(|| TrialError::Diverged("hand multibody vanished".into()))?;
+        let mb = hand_multibody(&mut self.world.multibody_joints, self.root_joint)?;
         let mut disp = vec![0.0f32; mb.ndofs()];
         for (k, id) in self.link_ids.iter().enumerate() {
             let link = mb
@@ -290,11 +286,7 @@ impl Scene {
     pub fn set_motor_targets(&mut self, q: &[f64]) -> Result<(), TrialError> {
         let mut q = q.to_vec();
         self.hand.clamp_all(&mut q);
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get_mut(self.root_joint)
-            .ok_or_else(|| TrialError::Diverged("hand multibody vanished".into()))?;
+        let mb = hand_multibody(&mut self.world.multibody_joints, self.root_joint)?;
         let mut k = 0;
         for f in &self.hand.fingers {
             for j in &f.joints {
@@ -592,4 +584,15 @@ impl Scene {
         let t = ri.time_of_impact as f64 - self.hand.desc.fingertip_radius / cos;
         (t > 0.0).then(|| from + d * t)
     }
+}
+
+/// The hand's multibody (the tree rooted at `root`).
+fn hand_multibody(
+    joints: &mut MultibodyJointSet,
+    root: MultibodyJointHandle,
+) -> Result<&mut Multibody, TrialError> {
+    joints
+        .get_mut(root)
+        .map(|(mb, _)| mb)
+        .ok_or_else(|| TrialError::Diverged("hand multibody vanished".into()))
 }
