@@ -158,42 +158,4 @@ mod tests {
         let text = r.to_string();
         assert!(text.contains(" ms per trial"), "{text}");
     }
-
-    #[test]
-    #[ignore]
-    fn print_bench() {
-        let r = bench_sim(120, 3).unwrap();
-        eprintln!("{r}");
-    }
-}
-
-#[cfg(test)]
-mod probe_cost {
-    use super::*;
-
-    #[test]
-    #[ignore]
-    fn step_breakdown() {
-        let specs = seed000_mix(1, 1000);
-        for iters in [8usize, 4] {
-            let mut r = run_full(&specs[0]).unwrap();
-            let body = r.scene.object_body;
-            r.scene.world.integration_parameters.num_solver_iterations = iters;
-            r.scene.world.bodies[body]
-                .set_body_type(rapier3d::prelude::RigidBodyType::Dynamic, true);
-            let mut ts = Vec::new();
-            for _ in 0..240 {
-                let t0 = thread_cpu_s();
-                r.scene.world.step();
-                ts.push((thread_cpu_s() - t0) * 1e6);
-            }
-            let pairs = r.scene.world.narrow_phase.contact_pairs().count();
-            eprintln!(
-                "iters {iters}: first {:.0} µs, 2-10 mean {:.0}, rest median {:.0}, pairs {pairs}",
-                ts[0],
-                ts[1..10].iter().sum::<f64>() / 9.0,
-                median(&mut ts[10..].to_vec())
-            );
-        }
-    }
 }
