@@ -14,25 +14,55 @@ above 0.7. Per family, this prints the share of episodes that
 The second share bounds how many episodes a policy that keeps ≥ `--purity` of its stops above
 0.7 can stop within that many probes, whatever it learns. docs/haptic.md quotes its output.
 
+`--state` asks the same of other state definitions, computed from the episode's trace at each
+decision: `pattern` (the policy's (controller, membership pattern), the default), `eps`
+(controller and log10 ε in `--bins` bins per decade), `pattern+eps` (both), and `score` (what
+stopping would score, in bins of 0.05: perfect information, an upper bound).
+
     prehend results haptic-full-1 --json | scripts/haptic-stop-purity.py
+    scripts/haptic-stop-purity.py results.json --state pattern+eps --bins 2
 """
 import argparse
 import collections
 import json
+import math
 import sys
 
 TERMINATE = 4
 FAMILIES = ["cylinder", "rect-prism", "tri-prism"]
 
 
-def stop_decisions(episode):
+def state_key(kind, bins, state, point, score):
+    """The decision's state under definition `kind`; `point` is its trace point (or None)."""
+    pattern = (state["controller"], tuple(state["pattern"]))
+    if kind == "pattern":
+        return pattern
+    if kind == "score":
+        return (state["controller"], math.floor(score * 20))
+    if point is None:
+        return None
+    band = math.floor(bins * math.log10(max(point["epsilon"], 1e-12)))
+    return (state["controller"], band) if kind == "eps" else pattern + (band,)
+
+
+def stop_decisions(episode, kind="pattern", bins=1):
     """(probes so far, state, stop score) at each decision that reported a stop value."""
+    # A segment's first point shares its probe count with the previous segment's last one: key
+    # the points by (controller, probes), the last one winning.
+    segments = episode.get("segments", [])
+    trace = {
+        (segments[p["controller"]]["controller"], p["probe"]): p
+        for p in episode.get("trace", [])
+        if p["controller"] < len(segments)
+    }
     probes, out = 0, []
     for t in episode["transitions"]:
         probes += t["probes"]
         s = t["state"]
         if t["action"] == TERMINATE and t["next"] is None and s["controller"] is not None:
-            out.append((probes, (s["controller"], tuple(s["pattern"])), t["reward"]))
+            key = state_key(kind, bins, s, trace.get((s["controller"], probes)), t["reward"])
+            if key is not None:
+                out.append((probes, key, t["reward"]))
     return out
 
 
@@ -42,6 +72,8 @@ def main():
     ap.add_argument("--probes", type=int, default=4)
     ap.add_argument("--purity", type=float, default=0.93)
     ap.add_argument("--min-visits", type=int, default=5)
+    ap.add_argument("--state", choices=["pattern", "eps", "pattern+eps", "score"], default="pattern")
+    ap.add_argument("--bins", type=int, default=1, help="ε bins per decade (eps states)")
     a = ap.parse_args()
     items = json.load(open(a.results) if a.results else sys.stdin)
     episodes = collections.defaultdict(list)  # phase -> [(family, decisions)]
@@ -49,7 +81,7 @@ def main():
         h = (x.get("outcome") or {}).get("haptic")
         # Test episodes that took the lift/shake test are reruns of first-stage ones.
         if h and x.get("phase") in ("learning", "test") and h.get("shake") is None:
-            episodes[x["phase"]].append((h["family"], stop_decisions(h)))
+            episodes[x["phase"]].append((h["family"], stop_decisions(h, a.state, a.bins)))
     if not episodes["learning"]:
         sys.exit("no haptic learning episodes in the input (is it a haptic experiment's results?)")
     seen = collections.defaultdict(list)

@@ -58,3 +58,46 @@ def test_refuses_results_without_haptic_episodes():
     out = run([{"phase": "trials", "outcome": {"smoke": {}}}])
     assert out.returncode != 0
     assert "no haptic learning episodes" in out.stderr
+
+
+def traced(phase, family, stops):
+    """A one-segment t12 episode with a stop decision at each (probes, epsilon, score)."""
+    transitions, trace, probes = [], [], 0
+    for at, eps, score in stops:
+        transitions += stop([7], at - probes, score)
+        probes = at
+        trace.append({"controller": 0, "probe": at, "epsilon": eps, "epsilon_dot": -0.1, "converged": False})
+    return {
+        "phase": phase,
+        "outcome": {
+            "haptic": {
+                "family": family,
+                "segments": [{"controller": "t12", "probes": probes, "converged": False}],
+                "trace": trace,
+                "transitions": transitions,
+                "shake": None,
+            }
+        },
+    }
+
+
+def test_eps_states_split_one_pattern_by_decade():
+    # One pattern throughout, but ε in [0.01, 0.1) always scores well and ε in [1, 10) never.
+    learning = [traced("learning", "tri-prism", [(2, 0.05, 0.9), (3, 2.0, 0.1)]) for _ in range(5)]
+    test = [
+        traced("test", "tri-prism", [(2, 3.0, 0.2), (4, 0.03, 0.95)]),  # low decade at probe 4
+        traced("test", "tri-prism", [(2, 3.0, 0.2), (5, 0.03, 0.95)]),  # only at probe 5
+    ]
+    by_pattern = run(learning + test)
+    by_eps = run(learning + test, "--state", "eps")
+    assert by_pattern.returncode == 0 and by_eps.returncode == 0, by_pattern.stderr + by_eps.stderr
+
+    def tri_test_row(out):
+        row = next(l for l in out.stdout.splitlines() if l.startswith("test") and "tri-prism" in l)
+        return row.split()[2:]
+
+    # The pattern mixes 5 good and 5 bad stops: not pure. By decade, (t12, -2) is pure.
+    assert "0 of 1 states are pure" in by_pattern.stdout
+    assert tri_test_row(by_pattern) == ["2", "50%", "(", "4)", "0%", "(", "4)"]
+    assert "1 of 2 states are pure" in by_eps.stdout
+    assert tri_test_row(by_eps) == ["2", "50%", "(", "4)", "50%", "(", "4)"]
