@@ -75,9 +75,13 @@ fn quick_haptic_experiment_learns_serves_replays_and_reports() {
             .unwrap();
         assert!(a["greedy"].is_string(), "{a}");
         assert_eq!(a["values"].as_array().unwrap().len(), 5);
-        let a = ask(&s, &id, r#"{"run": 1, "controller": "t12", "pattern": []}"#)
-            .await
-            .unwrap();
+        let a = ask(
+            &s,
+            &id,
+            r#"{"run": 1, "controller": "t12", "pattern": [], "band": -1}"#,
+        )
+        .await
+        .unwrap();
         assert!(a["greedy"].is_string(), "{a}");
         let a = ask(
             &s,
@@ -99,6 +103,7 @@ fn quick_haptic_experiment_learns_serves_replays_and_reports() {
             (r#"{"controller": "t1", "pattern": [5, 2]}"#, "sorted"),
             (r#"{"controller": null, "pattern": [0]}"#, "start state"),
             (r#"{"controller": "t7", "pattern": []}"#, "t7"),
+            (r#"{"controller": "t1", "pattern": []}"#, "carry the ε band"),
             (
                 r#"{"controller": "t1", "history": [[1.0, "x"]]}"#,
                 "policy query",

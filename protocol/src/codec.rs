@@ -5,7 +5,7 @@ use serde::{Serialize, de::DeserializeOwned};
 use crate::ProtocolError;
 
 /// Bumped whenever a message on the wire changes shape. Decoders keep a test for the previous one.
-pub const WIRE_VERSION: u16 = 2;
+pub const WIRE_VERSION: u16 = 3;
 
 /// How a public-API payload is encoded. Clients choose postcard with the `enc=postcard` query
 /// parameter; JSON is the default.
@@ -133,22 +133,23 @@ mod tests {
             from_postcard::<LeaseRequest>(truncated),
             Err(ProtocolError::Decode(_))
         ));
-        bytes[0] = 3; // varint 3: a future version
+        bytes[0] = 4; // varint 4: a future version
         assert!(matches!(
             from_postcard::<LeaseRequest>(&bytes),
             Err(ProtocolError::Version {
-                found: 3,
-                expected: 2
+                found: 4,
+                expected: 3
             })
         ));
-        bytes[0] = 1; // the previous version (transitions without probe counts)
-        assert!(matches!(
-            from_postcard::<LeaseRequest>(&bytes),
-            Err(ProtocolError::Version {
-                found: 1,
-                expected: 2
-            })
-        ));
+        // The previous versions: 2 (haptic states without the ε band), 1 (transitions without
+        // probe counts).
+        for old in [2u8, 1] {
+            bytes[0] = old;
+            assert!(matches!(
+                from_postcard::<LeaseRequest>(&bytes),
+                Err(ProtocolError::Version { found, expected: 3 }) if found == u16::from(old)
+            ));
+        }
         assert!(from_postcard::<LeaseRequest>(&[]).is_err());
         assert!(from_postcard::<LeaseRequest>(&[1, 0xff, 0xff, 0xff]).is_err());
     }
@@ -173,8 +174,8 @@ mod tests {
 
     #[test]
     fn json_checks_version() {
-        let ok: LeaseRequest = from_json(br#"{"version":2,"worker":"a","max":3}"#).unwrap();
-        assert!(from_json::<LeaseRequest>(br#"{"version":1,"worker":"a","max":3}"#).is_err());
+        let ok: LeaseRequest = from_json(br#"{"version":3,"worker":"a","max":3}"#).unwrap();
+        assert!(from_json::<LeaseRequest>(br#"{"version":2,"worker":"a","max":3}"#).is_err());
         assert_eq!(ok.max, 3);
         let err = from_json::<LeaseRequest>(br#"{"version":7,"worker":"a","max":3}"#).unwrap_err();
         assert!(err.to_string().contains("version 7"));

@@ -56,6 +56,8 @@ pub struct Segment {
 pub struct WireState {
     pub controller: Option<ContactSubset>,
     pub pattern: Vec<u32>,
+    /// The running ε's band (⌊b · log10 ε⌋, `b` = `state_bands`), when states carry one.
+    pub band: Option<i16>,
 }
 
 /// One decision's experience (mirrors `prehend_learn::qlearning::Transition`).
@@ -120,6 +122,9 @@ pub struct HapticParams {
     pub merge_delta: f64,
     /// Piecewise dynamic models: bands per decade of ε (0 = one model per controller run).
     pub bands_per_decade: u32,
+    /// The state also carries the running ε's band, this many per decade (0 = the paper's
+    /// state: controller and membership pattern only); a band change is a decision point too.
+    pub state_bands: u32,
     /// Q-learning: the initial action value (1 = the best possible score: optimistic, so every
     /// action of a new state gets tried).
     pub q_init: f64,
@@ -152,10 +157,11 @@ impl Default for HapticParams {
             convergence_delta: 1e-3,
             merge_delta: 10.0,
             bands_per_decade: 1,
+            state_bands: 1,
             q_init: 1.0,
             alpha_min: 0.02,
             gamma: 1.0,
-            gamma_probe: 0.97,
+            gamma_probe: 0.95,
             switch_mid_run: true,
             terminate_early: true,
             switch_early: false,
@@ -206,6 +212,7 @@ impl HapticParams {
         range("in_flight", self.in_flight, 1, 64)?;
         range("max_probes", self.max_probes, 1, 1000)?;
         range("bands_per_decade", self.bands_per_decade, 0, 10)?;
+        range("state_bands", self.state_bands, 0, 10)?;
         // Real-valued keys: in [lo, hi] or in (lo, hi]; NaN fails both comparisons.
         let real = |name: &str, v: f64, lo: f64, hi: f64, open_lo: bool| {
             let above = if open_lo { v > lo } else { v >= lo };

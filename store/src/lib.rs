@@ -19,7 +19,7 @@ pub use records::{
 };
 
 /// Bumped whenever a record layout changes; a store written by another schema is refused.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {

@@ -180,7 +180,7 @@ fn markdown(report: &Report, status: &Status) -> String {
     );
     let _ = writeln!(
         s,
-        "Learning: decisions {}{}; γ = {} per decision, γ_probe = {} per probe, Q-init {}, α ≥ {}; {}.\n",
+        "Learning: decisions {}{}; state = (controller, membership pattern{}); γ = {} per decision, γ_probe = {} per probe, Q-init {}, α ≥ {}; {}.\n",
         if p.switch_mid_run {
             "at every membership-pattern change"
         } else {
@@ -192,6 +192,13 @@ fn markdown(report: &Report, status: &Status) -> String {
             (true, true, true) => " (mid-run: any action)",
             (true, false, false) => " (mid-run: continue only)",
             (true, false, true) => " (mid-run: continue or switch; stop at equilibria)",
+        },
+        match p.state_bands {
+            0 => String::new(),
+            1 => ", decade of the latest ε: a band change is a decision point too".to_string(),
+            b => format!(
+                ", 1/{b} decade band of the latest ε: a band change is a decision point too"
+            ),
         },
         p.gamma,
         p.gamma_probe,

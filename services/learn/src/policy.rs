@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::dynamic_model::ModelLibrary;
 use crate::error::LearnError;
 use crate::membership::pattern;
-use crate::qlearning::{HapticState, N_ACTIONS, QTable, Transition};
+use crate::qlearning::{HapticState, N_ACTIONS, QTable, Transition, eps_band};
 use crate::supervisor::{Action, ActionMask, Supervisor};
 
 /// Collects one trial's decisions into transitions (intermediate rewards 0, the final reward on
@@ -114,14 +114,19 @@ pub struct HapticPolicy {
     pub library: ModelLibrary,
     pub table: QTable,
     pub supervisor: Supervisor,
+    /// Bands per decade of the latest ε that a running state carries (0: none, the paper's
+    /// state).
+    pub state_bands: u32,
 }
 
 impl HapticPolicy {
-    /// The state of a raw (ε, ε̇) history of `controller` (its membership pattern).
+    /// The state of a raw (ε, ε̇) history of `controller` (its membership pattern, and the band
+    /// of its last ε when this policy's states carry one).
     pub fn state_of(&self, controller: ContactSubset, history: &[Vector2<f64>]) -> HapticState {
         HapticState {
             controller: Some(controller),
             pattern: pattern(&self.library, controller, history),
+            band: history.last().and_then(|o| eps_band(o.x, self.state_bands)),
         }
     }
 
@@ -160,7 +165,19 @@ impl HapticPolicy {
                 }
                 Ok(())
             }
+        }?;
+        let wants_band = self.state_bands > 0 && s.controller.is_some();
+        if wants_band != s.band.is_some() {
+            return Err(LearnError::InvalidParameter {
+                name: "band",
+                reason: if wants_band {
+                    "this policy's running states carry the ε band (give 'band' or a 'history')"
+                } else {
+                    "this policy's states carry no ε band here"
+                },
+            });
         }
+        Ok(())
     }
 
     /// Answer a query for `state` with the actions `allowed` (pass `ActionMask::ALL` when the

@@ -40,12 +40,23 @@ use crate::supervisor::{Action, ActionMask};
 /// Number of actions (4 controllers + terminate).
 pub const N_ACTIONS: usize = 5;
 
-/// A discrete haptic state: the running controller (`None` before the first) and the membership
-/// pattern of its recent history.
+/// A discrete haptic state: the running controller (`None` before the first), the membership
+/// pattern of its recent history, and (when the policy's states carry one) the band of the
+/// latest ε (see [`eps_band`]).
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct HapticState {
     pub controller: Option<ContactSubset>,
     pub pattern: Pattern,
+    pub band: Option<i16>,
+}
+
+/// The band of `eps` with `per_decade` bands per decade, `⌊per_decade · log10 ε⌋` (ε below
+/// 1e-12 counts as 1e-12); `None` when `per_decade` is 0 (the paper's state has no band).
+pub fn eps_band(eps: f64, per_decade: u32) -> Option<i16> {
+    (per_decade > 0).then(|| {
+        let b = (f64::from(per_decade) * eps.max(1e-12).log10()).floor();
+        b.clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+    })
 }
 
 impl HapticState {
@@ -54,6 +65,16 @@ impl HapticState {
         Self {
             controller: None,
             pattern: Pattern::default(),
+            band: None,
+        }
+    }
+
+    /// A running controller's state without an ε band (the paper's state).
+    pub fn of(controller: ContactSubset, pattern: Pattern) -> Self {
+        Self {
+            controller: Some(controller),
+            pattern,
+            band: None,
         }
     }
 
@@ -62,6 +83,7 @@ impl HapticState {
     pub fn from_parts(
         controller: Option<ContactSubset>,
         pattern: Vec<u32>,
+        band: Option<i16>,
     ) -> Result<Self, LearnError> {
         if pattern.windows(2).any(|w| w[0] >= w[1]) {
             return Err(LearnError::InvalidParameter {
@@ -75,9 +97,16 @@ impl HapticState {
                 reason: "the start state (no controller) has an empty pattern",
             });
         }
+        if controller.is_none() && band.is_some() {
+            return Err(LearnError::InvalidParameter {
+                name: "band",
+                reason: "the start state (no controller) has no ε band",
+            });
+        }
         Ok(Self {
             controller,
             pattern: Pattern(pattern),
+            band,
         })
     }
 }

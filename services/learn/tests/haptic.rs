@@ -332,6 +332,7 @@ fn state(i: usize) -> HapticState {
             Some(ContactSubset::ALL[i])
         },
         pattern: Pattern(vec![i as u32]),
+        band: None,
     }
 }
 
@@ -484,6 +485,7 @@ fn library_and_patterns_serialise_with_postcard_and_json() {
     let s = HapticState {
         controller: Some(ContactSubset::T12),
         pattern: Pattern::from_ids(vec![3, 1, 3]),
+        band: None,
     };
     assert_eq!(s.pattern, Pattern(vec![1, 3]));
     let js = serde_json::to_string(&s).unwrap();
@@ -500,6 +502,7 @@ fn recorder_and_policy_answers() {
     let s1 = HapticState {
         controller: Some(ContactSubset::T1),
         pattern: Pattern(vec![0]),
+        band: None,
     };
     rec.decide(s0.clone(), ActionMask(0b1111), Action::T1, 0);
     rec.decide(s1.clone(), ActionMask::ALL, Action::Terminate, 6);
@@ -525,6 +528,7 @@ fn recorder_and_policy_answers() {
         library: lib,
         table,
         supervisor: Supervisor::seed000(),
+        state_bands: 0,
     };
     let ans = policy.answer(&s1, ActionMask::ALL).unwrap();
     assert_eq!(ans.greedy, Action::Terminate);
@@ -542,21 +546,25 @@ fn recorder_and_policy_answers() {
     let unknown = HapticState {
         controller: Some(ContactSubset::T1),
         pattern: Pattern(vec![99]),
+        band: None,
     };
     assert!(policy.answer(&unknown, ActionMask::ALL).is_err());
     let unsorted = HapticState {
         controller: Some(ContactSubset::T1),
         pattern: Pattern(vec![2, 0]),
+        band: None,
     };
     assert!(policy.answer(&unsorted, ActionMask::ALL).is_err());
     let wrong_set = HapticState {
         controller: Some(ContactSubset::T2),
         pattern: Pattern(vec![0]),
+        band: None,
     };
     assert!(policy.answer(&wrong_set, ActionMask::ALL).is_err());
     let start_with_ids = HapticState {
         controller: None,
         pattern: Pattern(vec![0]),
+        band: None,
     };
     assert!(policy.answer(&start_with_ids, ActionMask::ALL).is_err());
     assert!(policy.answer(&s1, ActionMask::NONE).is_err());
@@ -570,11 +578,14 @@ fn recorder_and_policy_answers() {
 
 #[test]
 fn transitions_from_wire_parts_are_validated() {
-    let s = HapticState::from_parts(Some(ContactSubset::T1), vec![0, 2]).unwrap();
+    let s = HapticState::from_parts(Some(ContactSubset::T1), vec![0, 2], None).unwrap();
     assert_eq!(s.pattern, Pattern(vec![0, 2]));
-    assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![2, 0]).is_err());
-    assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![1, 1]).is_err());
-    assert!(HapticState::from_parts(None, vec![1]).is_err());
+    assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![2, 0], None).is_err());
+    assert!(HapticState::from_parts(Some(ContactSubset::T1), vec![1, 1], None).is_err());
+    assert!(HapticState::from_parts(None, vec![1], None).is_err());
+    assert!(HapticState::from_parts(None, vec![], Some(-1)).is_err());
+    let banded = HapticState::from_parts(Some(ContactSubset::T1), vec![0], Some(-2)).unwrap();
+    assert_eq!(banded.band, Some(-2));
     let t = Transition::from_parts(s.clone(), 4, 0.7, 0, None, 0).unwrap();
     assert_eq!(t.action, Action::Terminate);
     assert!(Transition::from_parts(s.clone(), 5, 0.7, 0, None, 0).is_err());

@@ -129,10 +129,7 @@ fn episode(
             ctx.converged = d.abs() < DELTA_CONVERGED;
             let changed = tracker.observe(lib, eps, d).is_some();
             if changed || ctx.converged {
-                let state = HapticState {
-                    controller: Some(c),
-                    pattern: tracker.current.clone(),
-                };
+                let state = HapticState::of(c, tracker.current.clone());
                 let next = decide(state, &ctx, &mut rec);
                 if next != Action::run(c) {
                     action = next;

@@ -11,10 +11,7 @@ use prehend_learn::supervisor::{Action, ActionMask};
 use prehend_protocol::grasp::ContactSubset;
 
 fn st(c: ContactSubset, ids: &[u32]) -> HapticState {
-    HapticState {
-        controller: Some(c),
-        pattern: Pattern(ids.to_vec()),
-    }
+    HapticState::of(c, Pattern(ids.to_vec()))
 }
 
 /// State A: stop now for 0.8, or run T12 for 5 probes to B, where stopping gives 0.9.

@@ -73,7 +73,7 @@ proptest! {
         let sup = Supervisor { rules: rules.clone() };
         let allowed = sup.allowed(&ctx);
         prop_assert!(!allowed.is_empty());
-        let state = HapticState { controller: ctx.controller, pattern: Pattern::from_ids(pattern) };
+        let state = HapticState { controller: ctx.controller, pattern: Pattern::from_ids(pattern), band: None };
         let table = table_with(&values, &state);
         let mut ex = Explorer::new(seed);
         for _ in 0..16 {

@@ -27,7 +27,7 @@
 use nalgebra::Vector3;
 use prehend_learn::membership::MembershipTracker;
 use prehend_learn::policy::{EpisodeRecorder, HapticPolicy};
-use prehend_learn::qlearning::{Explorer, HapticState, Transition};
+use prehend_learn::qlearning::{Explorer, HapticState, Transition, eps_band};
 use prehend_learn::quality;
 use prehend_learn::supervisor::{Action, ActionMask, Context, finger_bits};
 use prehend_protocol::codec;
@@ -82,6 +82,7 @@ fn wire_state(s: &HapticState) -> WireState {
     WireState {
         controller: s.controller,
         pattern: s.pattern.0.clone(),
+        band: s.band,
     }
 }
 
@@ -159,6 +160,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
         let mut switch: Option<Action> = None;
         let offset = probes;
         let mut first = true;
+        let mut band = None;
         let run = run_observed(&g, &mut |v| {
             if std::mem::take(&mut first) {
                 // A segment's first point has ε̇ = 0 by convention (no probe of this controller
@@ -166,9 +168,12 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
                 // least one probe before the next decision (no zero-probe switching loops).
                 return Flow::Continue;
             }
-            let changed = tracker
+            let pattern_changed = tracker
                 .observe(&policy.library, v.point.epsilon, v.point.epsilon_dot)
                 .is_some();
+            let new_band = eps_band(v.point.epsilon, policy.state_bands);
+            let band_changed = new_band != std::mem::replace(&mut band, new_band);
+            let changed = pattern_changed || band_changed;
             if !changed || v.point.converged || !spec.switch_mid_run {
                 // Converged points are decided on after the segment ends.
                 return Flow::Continue;
@@ -184,6 +189,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
             let state = HapticState {
                 controller: Some(c),
                 pattern: tracker.current.clone(),
+                band,
             };
             let a = decider.decide(state, supervisor.allowed(&ctx), ctx.probes_used, || {
                 quality::score(quality::mu0(&v.contacts, &Vector3::zeros()))
@@ -220,6 +226,10 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
             .fold(0u8, |acc, k| acc | (1u8 << (k.finger & 7)));
         let timed = o.timed_out;
         let stop = quality::score(o.mu0.unwrap_or(f64::INFINITY));
+        let final_band = o
+            .trace
+            .last()
+            .and_then(|p| eps_band(p.epsilon, policy.state_bands));
         last = Some((c, run));
         if let Some(a) = switch {
             action = a;
@@ -243,6 +253,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
         let state = HapticState {
             controller: Some(c),
             pattern: tracker.current.clone(),
+            band: final_band,
         };
         action = decider.decide(state, allowed, probes, || stop);
     }
@@ -331,6 +342,7 @@ mod tests {
             library,
             table,
             supervisor,
+            state_bands: 0,
         }
     }
 
@@ -380,5 +392,36 @@ mod tests {
             }
         }
         assert!(checked >= 4, "only {checked} stop values checked");
+    }
+
+    /// With `state_bands = 1`, every running state carries the decade of ε at its decision,
+    /// and consecutive decisions of one controller differ in pattern or decade.
+    #[test]
+    fn banded_states_carry_the_decade_of_epsilon_at_each_decision() {
+        let mut policy = t12_policy();
+        policy.state_bands = 1;
+        let mut decisions = 0;
+        for seed in 100..112 {
+            let o = run(&spec(&policy, seed, 50)).unwrap();
+            let mut probes = 0;
+            let mut previous: Option<&WireState> = None;
+            for t in &o.transitions {
+                let s = &t.state;
+                if s.controller.is_some() && t.next.is_some() {
+                    // The trace point at this decision: the last one at this probe count.
+                    let p = o.trace.iter().rev().find(|p| p.probe == probes).unwrap();
+                    assert_eq!(s.band, eps_band(p.epsilon, 1), "seed {seed}, probe {probes}");
+                    if let Some(prev) = previous.filter(|_| !p.converged) {
+                        assert!(prev.pattern != s.pattern || prev.band != s.band, "{prev:?}");
+                    }
+                    previous = Some(s);
+                    decisions += 1;
+                } else if s.controller.is_none() {
+                    assert_eq!(s.band, None);
+                }
+                probes += t.probes;
+            }
+        }
+        assert!(decisions >= 12, "only {decisions} decisions checked");
     }
 }

@@ -21,8 +21,10 @@ use crate::hand::Hand;
 use crate::object::Object;
 use crate::scene::{Scene, SensedContact};
 
-/// Largest contact displacement of one probe, m.
-pub const MAX_STEP: f64 = 0.006;
+/// Largest contact displacement of one probe, m. 20 mm (a third of a typical prism face) lets a
+/// finger cross to the next face in one or two probes; the trust region below still limits
+/// steps on curved surfaces (docs/haptic.md, "How we got here", measures 6–20 mm).
+pub const MAX_STEP: f64 = 0.02;
 /// Largest turn of a contact normal per probe that the local model is trusted for, rad.
 pub const TURN_PER_PROBE: f64 = 0.25;
 /// Initial and largest descent gain K (ε is unitless, positions in `length_scale` units).

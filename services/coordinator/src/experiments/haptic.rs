@@ -305,6 +305,7 @@ impl Haptic {
             library: self.library.clone(),
             table: r.table.clone(),
             supervisor: supervisor(&self.params),
+            state_bands: self.params.state_bands,
         })
     }
 
@@ -733,6 +734,7 @@ fn state_from_wire(s: &WireState) -> HapticState {
     HapticState {
         controller: s.controller,
         pattern: Pattern(s.pattern.clone()),
+        band: s.band,
     }
 }
 
@@ -801,6 +803,10 @@ struct PolicyQuery {
     /// …or a raw (ε, ε̇) history of `controller`.
     #[serde(default)]
     history: Option<Vec<[f64; 2]>>,
+    /// With a pattern: the band of the latest ε, when the experiment's states carry one
+    /// (`state_bands` > 0; a history gives it).
+    #[serde(default)]
+    band: Option<i16>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -1011,7 +1017,7 @@ impl Experiment for Haptic {
         }
         let q: PolicyQuery = serde_json::from_slice(query).map_err(|e| {
             ErrorReply::bad_request(format!(
-                "policy query: {e}; expected JSON {{\"run\": 0, \"controller\": \"t1\", \"pattern\": [ids]}} or {{\"run\": 0, \"controller\": \"t1\", \"history\": [[eps, eps_dot], ...]}} (controllers: t1, t2, one-two, t12; null at the start)"
+                "policy query: {e}; expected JSON {{\"run\": 0, \"controller\": \"t1\", \"pattern\": [ids], \"band\": -1}} or {{\"run\": 0, \"controller\": \"t1\", \"history\": [[eps, eps_dot], ...]}} (controllers: t1, t2, one-two, t12; null at the start)"
             ))
         })?;
         if self.phase == 0 {
@@ -1034,6 +1040,11 @@ impl Experiment for Haptic {
                     "give either 'pattern' or 'history', not both",
                 ));
             }
+            (_, None, Some(_)) if q.band.is_some() => {
+                return Err(ErrorReply::bad_request(
+                    "a 'history' gives the band itself: drop 'band'",
+                ));
+            }
             (Some(c), None, Some(h)) => {
                 let h: Vec<nalgebra::Vector2<f64>> = h
                     .iter()
@@ -1050,6 +1061,7 @@ impl Experiment for Haptic {
                 let state = HapticState {
                     controller: c,
                     pattern: Pattern(p.unwrap_or_default()),
+                    band: q.band,
                 };
                 policy.answer(&state, ActionMask::ALL).map_err(bad)?
             }
@@ -1347,7 +1359,11 @@ mod tests {
         let ok = ask(r#"{"run": 0, "controller": null}"#).unwrap();
         let v: serde_json::Value = serde_json::from_slice(&ok).unwrap();
         assert!(v["greedy"].is_string(), "{v}");
-        let ok = ask(r#"{"run": 1, "controller": "t12", "history": [[0.5, -0.1], [0.4, -0.1]]}"#);
+        let ok = ask(r#"{"run": 1, "controller": "t12", "history": [[0.5, -0.1], [0.04, -0.1]]}"#);
+        let v: serde_json::Value = serde_json::from_slice(&ok.unwrap()).unwrap();
+        // The state carries the decade of the history's last ε: ⌊log10 0.04⌋ = −2.
+        assert_eq!(v["state"]["band"], -2, "{v}");
+        let ok = ask(r#"{"run": 1, "controller": "t12", "pattern": [], "band": -1}"#);
         assert!(ok.is_ok(), "{ok:?}");
         for (q, needle) in [
             ("not json", "policy query"),
@@ -1360,6 +1376,12 @@ mod tests {
             (r#"{"controller": "t1", "pattern": [3, 1]}"#, "sorted"),
             (r#"{"controller": null, "pattern": [1]}"#, "start state"),
             (r#"{"controller": "t5", "pattern": []}"#, "t5"),
+            (r#"{"controller": "t1", "pattern": []}"#, "carry the ε band"),
+            (r#"{"controller": null, "band": -1}"#, "no ε band"),
+            (
+                r#"{"controller": "t1", "history": [[0.1, 0.2]], "band": -1}"#,
+                "drop 'band'",
+            ),
             (r#"{"history": [[0.1, 0.2]]}"#, "needs the 'controller'"),
             (
                 r#"{"controller": "t1", "pattern": [], "history": []}"#,
