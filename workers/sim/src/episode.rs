@@ -410,7 +410,11 @@ mod tests {
                 if s.controller.is_some() && t.next.is_some() {
                     // The trace point at this decision: the last one at this probe count.
                     let p = o.trace.iter().rev().find(|p| p.probe == probes).unwrap();
-                    assert_eq!(s.band, eps_band(p.epsilon, 1), "seed {seed}, probe {probes}");
+                    assert_eq!(
+                        s.band,
+                        eps_band(p.epsilon, 1),
+                        "seed {seed}, probe {probes}"
+                    );
                     if let Some(prev) = previous.filter(|_| !p.converged) {
                         assert!(prev.pattern != s.pattern || prev.band != s.band, "{prev:?}");
                     }
