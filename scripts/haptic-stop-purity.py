@@ -15,7 +15,8 @@ The second share bounds how many episodes a policy that keeps ≥ `--purity` of 
 0.7 can stop within that many probes, whatever it learns. docs/haptic.md quotes its output.
 
 `--state` asks the same of other state definitions, computed from the episode's trace at each
-decision: `pattern` (the policy's (controller, membership pattern), the default), `eps`
+decision: `policy` (the state as the policy saw it, with its ε band when it had one, the
+default), `pattern` (controller and membership pattern, the paper's state), `eps`
 (controller and log10 ε in `--bins` bins per decade), `pattern+eps` (both), and `score` (what
 stopping would score, in bins of 0.05: perfect information, an upper bound).
 
@@ -35,6 +36,8 @@ FAMILIES = ["cylinder", "rect-prism", "tri-prism"]
 def state_key(kind, bins, state, point, score):
     """The decision's state under definition `kind`; `point` is its trace point (or None)."""
     pattern = (state["controller"], tuple(state["pattern"]))
+    if kind == "policy":
+        return pattern + (state.get("band"),)
     if kind == "pattern":
         return pattern
     if kind == "score":
@@ -45,7 +48,7 @@ def state_key(kind, bins, state, point, score):
     return (state["controller"], band) if kind == "eps" else pattern + (band,)
 
 
-def stop_decisions(episode, kind="pattern", bins=1):
+def stop_decisions(episode, kind="policy", bins=1):
     """(probes so far, state, stop score) at each decision that reported a stop value."""
     # A segment's first point shares its probe count with the previous segment's last one: key
     # the points by (controller, probes), the last one winning.
@@ -72,10 +75,15 @@ def main():
     ap.add_argument("--probes", type=int, default=4)
     ap.add_argument("--purity", type=float, default=0.93)
     ap.add_argument("--min-visits", type=int, default=5)
-    ap.add_argument("--state", choices=["pattern", "eps", "pattern+eps", "score"], default="pattern")
+    ap.add_argument(
+        "--state", choices=["policy", "pattern", "eps", "pattern+eps", "score"], default="policy"
+    )
     ap.add_argument("--bins", type=int, default=1, help="ε bins per decade (eps states)")
     a = ap.parse_args()
-    items = json.load(open(a.results) if a.results else sys.stdin)
+    try:
+        items = json.load(open(a.results) if a.results else sys.stdin)
+    except (OSError, json.JSONDecodeError) as e:
+        sys.exit(f"cannot read the results JSON ({e}); expected `prehend results ID --json` output")
     episodes = collections.defaultdict(list)  # phase -> [(family, decisions)]
     for x in items:
         h = (x.get("outcome") or {}).get("haptic")

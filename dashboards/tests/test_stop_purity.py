@@ -101,3 +101,9 @@ def test_eps_states_split_one_pattern_by_decade():
     assert tri_test_row(by_pattern) == ["2", "50%", "(", "4)", "0%", "(", "4)"]
     assert "1 of 2 states are pure" in by_eps.stdout
     assert tri_test_row(by_eps) == ["2", "50%", "(", "4)", "50%", "(", "4)"]
+
+
+def test_refuses_input_that_is_not_json():
+    out = subprocess.run([sys.executable, str(SCRIPT)], input="", capture_output=True, text=True)
+    assert out.returncode != 0
+    assert "cannot read the results JSON" in out.stderr
