@@ -5,8 +5,9 @@
 //!    a controller is chosen — greedily, or by Boltzmann exploration from the spec's seed.
 //! 3. Run that controller ([`crate::grasp::run_observed`]); after every probe (not the
 //!    segment's first point, whose ε̇ = 0 is a convention, as in the model fit) feed (ε, ε̇) to a
-//!    [`MembershipTracker`] of the controller's model set. When the pattern changes, decide
-//!    again: the same controller continues; another controller or `Terminate` stops this one.
+//!    [`MembershipTracker`] of the controller's model set. When the pattern changes (or, when
+//!    the policy's states carry it, the band of ε: `HapticPolicy::state_bands`), decide again:
+//!    the same controller continues; another controller or `Terminate` stops this one.
 //! 4. When a controller converges (or reaches a stationary point), decide again in its final
 //!    state. Re-running the converged controller is removed from the choices (it would only
 //!    spend probes at the same equilibrium) — the one rule this runner adds to the supervisor's.
