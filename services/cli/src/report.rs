@@ -150,6 +150,15 @@ fn row<'a>(report: &'a Report, arm: &str, family: &str) -> Option<&'a ReportRow>
         .find(|r| r.arm == arm && r.family == family)
 }
 
+/// "decade", or "1/n decade" for `n` bands per decade.
+fn band_name(per_decade: u32) -> String {
+    if per_decade == 1 {
+        "decade".to_string()
+    } else {
+        format!("1/{per_decade} decade")
+    }
+}
+
 fn markdown(report: &Report, status: &Status) -> String {
     let p = &report.params;
     let mut s = String::new();
@@ -193,12 +202,13 @@ fn markdown(report: &Report, status: &Status) -> String {
             (true, false, false) => " (mid-run: continue only)",
             (true, false, true) => " (mid-run: continue or switch; stop at equilibria)",
         },
-        match p.state_bands {
-            0 => String::new(),
-            1 => ", decade of the latest ε: a band change is a decision point too".to_string(),
-            b => format!(
-                ", 1/{b} decade band of the latest ε: a band change is a decision point too"
-            ),
+        if p.state_bands == 0 {
+            String::new()
+        } else {
+            format!(
+                ", {} of the latest ε: a band change is a decision point too",
+                band_name(p.state_bands)
+            )
         },
         p.gamma,
         p.gamma_probe,
@@ -209,11 +219,7 @@ fn markdown(report: &Report, status: &Status) -> String {
         } else {
             format!(
                 "dynamic models per {} of ε along each run",
-                if p.bands_per_decade == 1 {
-                    "decade".to_string()
-                } else {
-                    format!("1/{} decade", p.bands_per_decade)
-                }
+                band_name(p.bands_per_decade)
             )
         }
     );
@@ -314,7 +320,6 @@ fn markdown(report: &Report, status: &Status) -> String {
     s
 }
 
-/// Per run, the moving average of the scores (all, or one family) indexed by the run's episode.
 /// What a learning-curve figure plots per episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Metric {
@@ -331,6 +336,7 @@ impl Metric {
     }
 }
 
+/// Per run, the moving average of `metric` (all, or one family) indexed by the run's episode.
 fn moving_average(
     report: &Report,
     family: Option<ObjectFamily>,

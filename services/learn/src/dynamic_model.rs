@@ -421,7 +421,13 @@ pub fn band_of(eps: f64, bands_per_decade: u32) -> i32 {
     if bands_per_decade == 0 {
         return 0;
     }
-    (eps.max(BAND_FLOOR).log10() * f64::from(bands_per_decade)).floor() as i32
+    log_band(eps, bands_per_decade, BAND_FLOOR) as i32
+}
+
+/// `⌊per_decade · log₁₀(max(ε, floor))⌋`: the band arithmetic shared by the model pieces
+/// ([`band_of`]) and the policy state ([`crate::qlearning::eps_band`]).
+pub fn log_band(eps: f64, per_decade: u32, floor: f64) -> f64 {
+    (f64::from(per_decade) * eps.max(floor).log10()).floor()
 }
 
 /// One controller run's observations, ready to fit.

@@ -54,8 +54,8 @@ pub struct HapticState {
 /// 1e-12 counts as 1e-12); `None` when `per_decade` is 0 (the paper's state has no band).
 pub fn eps_band(eps: f64, per_decade: u32) -> Option<i16> {
     (per_decade > 0).then(|| {
-        let b = (f64::from(per_decade) * eps.max(1e-12).log10()).floor();
-        b.clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+        crate::dynamic_model::log_band(eps, per_decade, 1e-12)
+            .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
     })
 }
 
