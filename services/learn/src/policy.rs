@@ -46,17 +46,29 @@ impl EpisodeRecorder {
     /// `probes` probes of the trial. Closes the previous decision's transition (reward 0,
     /// next = `state`).
     pub fn decide(&mut self, state: HapticState, allowed: ActionMask, chosen: Action, probes: u32) {
-        if let Some((s, a, at)) = self.pending.take() {
+        self.close_pending(0.0, probes, Some(state.clone()), allowed);
+        self.pending = Some((state, chosen, probes));
+    }
+
+    /// Turns the open decision, if any, into its transition, ending after `probes` probes of
+    /// the trial.
+    fn close_pending(
+        &mut self,
+        reward: f64,
+        probes: u32,
+        next: Option<HapticState>,
+        next_allowed: ActionMask,
+    ) {
+        if let Some((state, action, at)) = self.pending.take() {
             self.transitions.push(Transition {
-                state: s,
-                action: a,
-                reward: 0.0,
+                state,
+                action,
+                reward,
                 probes: probes.saturating_sub(at),
-                next: Some(state.clone()),
-                next_allowed: allowed,
+                next,
+                next_allowed,
             });
         }
-        self.pending = Some((state, chosen, probes));
     }
 
     /// Record what `Terminate` would have scored in `state`, where another action was chosen:
@@ -73,7 +85,7 @@ impl EpisodeRecorder {
         });
     }
 
-    /// Decisions recorded so far.
+    /// Transitions recorded so far, the open decision and any stop values included.
     pub fn decisions(&self) -> usize {
         self.transitions.len() + usize::from(self.pending.is_some())
     }
@@ -82,16 +94,7 @@ impl EpisodeRecorder {
     /// `quality::score(μ₀)`), whether by `Terminate` or by timeout. Returns the transitions in
     /// decision order.
     pub fn finish(mut self, reward: f64, probes: u32) -> Vec<Transition> {
-        if let Some((s, a, at)) = self.pending.take() {
-            self.transitions.push(Transition {
-                state: s,
-                action: a,
-                reward,
-                probes: probes.saturating_sub(at),
-                next: None,
-                next_allowed: ActionMask::NONE,
-            });
-        }
+        self.close_pending(reward, probes, None, ActionMask::NONE);
         self.transitions
     }
 }
