@@ -5,7 +5,7 @@ use serde::{Serialize, de::DeserializeOwned};
 use crate::ProtocolError;
 
 /// Bumped whenever a message on the wire changes shape. Decoders keep a test for the previous one.
-pub const WIRE_VERSION: u16 = 3;
+pub const WIRE_VERSION: u16 = 4;
 
 /// How a public-API payload is encoded. Clients choose postcard with the `enc=postcard` query
 /// parameter; JSON is the default.
@@ -133,21 +133,22 @@ mod tests {
             from_postcard::<LeaseRequest>(truncated),
             Err(ProtocolError::Decode(_))
         ));
-        bytes[0] = 4; // varint 4: a future version
+        bytes[0] = 5; // varint 5: a future version
         assert!(matches!(
             from_postcard::<LeaseRequest>(&bytes),
             Err(ProtocolError::Version {
-                found: 4,
-                expected: 3
+                found: 5,
+                expected: 4
             })
         ));
-        // The previous versions: 2 (haptic states without the ε band), 1 (transitions without
-        // probe counts).
-        for old in [2u8, 1] {
+        // The previous versions: 3 (specs with one optional field per kind, haptic episodes
+        // carrying their whole policy), 2 (haptic states without the ε band), 1 (transitions
+        // without probe counts).
+        for old in [3u8, 2, 1] {
             bytes[0] = old;
             assert!(matches!(
                 from_postcard::<LeaseRequest>(&bytes),
-                Err(ProtocolError::Version { found, expected: 3 }) if found == u16::from(old)
+                Err(ProtocolError::Version { found, expected: 4 }) if found == u16::from(old)
             ));
         }
         assert!(from_postcard::<LeaseRequest>(&[]).is_err());
@@ -174,8 +175,8 @@ mod tests {
 
     #[test]
     fn json_checks_version() {
-        let ok: LeaseRequest = from_json(br#"{"version":3,"worker":"a","max":3}"#).unwrap();
-        assert!(from_json::<LeaseRequest>(br#"{"version":2,"worker":"a","max":3}"#).is_err());
+        let ok: LeaseRequest = from_json(br#"{"version":4,"worker":"a","max":3}"#).unwrap();
+        assert!(from_json::<LeaseRequest>(br#"{"version":3,"worker":"a","max":3}"#).is_err());
         assert_eq!(ok.max, 3);
         let err = from_json::<LeaseRequest>(br#"{"version":7,"worker":"a","max":3}"#).unwrap_err();
         assert!(err.to_string().contains("version 7"));

@@ -1,175 +1,256 @@
 //! Experiment specs: TOML files, JSON over Zenoh, and the built-in experiments.
+//!
+//! A spec is a name, a master seed and its kind's parameters ([`KindParams`], one tagged
+//! value). The public forms are flat:
+//!
+//! ```toml
+//! name = "my-smoke"
+//! kind = "smoke"
+//! seed = 7
+//! trials = 500
+//! ```
+//!
+//! and the JSON form is the same object. The store keeps the postcard form (name, seed, the
+//! tagged parameters).
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::ProtocolError;
+use crate::kinds::{self, KindParams};
 
 /// Upper bound on one experiment's trial count, so a typo cannot fill the disk.
 pub const MAX_TRIALS: u64 = 10_000_000;
 
-/// One experiment, as written in a TOML file or sent as JSON.
-///
-/// ```toml
-/// name = "my-smoke"
-/// kind = "smoke"
-/// seed = 7
-/// trials = 500
-/// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ExperimentSpec {
     /// A short label; letters, digits, `-`, `_` and `.`.
     pub name: String,
-    pub kind: ExperimentKind,
     /// Master seed; every trial's seed is derived from it and the trial's index.
-    #[serde(default)]
     pub seed: u64,
-    /// Number of trials for single-phase kinds (smoke, null). Defaults per kind.
-    // No `skip_serializing_if`: the store encodes specs with postcard, which is positional, so a
-    // skipped `None` would shift every later field (a stored haptic spec did not decode).
-    #[serde(default)]
-    pub trials: Option<u64>,
-    /// Parameters of the `haptic` kind (`[haptic]` table); defaults to the full configuration.
-    #[serde(default)]
-    pub haptic: Option<crate::haptic::HapticParams>,
+    pub params: KindParams,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ExperimentKind {
-    /// Real rapier drops of random objects onto a table.
-    Smoke,
-    /// Trials that return at once: measures dispatch.
-    Null,
-    /// Seed 000/001: dynamic models of grasp controllers, a Q-learned switching policy, tests.
-    Haptic,
-    /// Grasp trials (with the lift/shake test) over the three seed-000 object families with each
-    /// of the four controllers; summarises μ₀ and shake success per controller × object.
-    GraspDemo,
-}
-
-impl ExperimentKind {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Smoke => "smoke",
-            Self::Null => "null",
-            Self::Haptic => "haptic",
-            Self::GraspDemo => "grasp-demo",
-        }
-    }
-    fn default_trials(self) -> u64 {
-        match self {
-            Self::Smoke => 200,
-            Self::Null => 10_000,
-            Self::Haptic => crate::haptic::HapticParams::default().total_trials(),
-            // 3 families × 4 controllers × 10 seeds.
-            Self::GraspDemo => 120,
-        }
-    }
+/// The postcard (store) form.
+#[derive(Serialize, Deserialize)]
+struct Stored {
+    name: String,
+    seed: u64,
+    params: KindParams,
 }
 
 impl ExperimentSpec {
+    pub fn new(name: &str, seed: u64, params: KindParams) -> Self {
+        Self {
+            name: name.to_string(),
+            seed,
+            params,
+        }
+    }
+
+    pub fn kind(&self) -> &'static str {
+        self.params.kind()
+    }
+
+    /// Trials the experiment plans (an upper bound for kinds whose last phase depends on
+    /// earlier results; the status's `total` refines it).
+    pub fn total(&self) -> u64 {
+        self.params.total()
+    }
+
     /// Parses a TOML experiment file. Errors name the line and the offending field.
     pub fn from_toml(text: &str) -> Result<Self, ProtocolError> {
-        let spec: Self = toml::from_str(text).map_err(|e| ProtocolError::Spec(e.to_string()))?;
-        spec.validate()?;
-        Ok(spec)
+        let mut keys: toml::Table =
+            toml::from_str(text).map_err(|e| ProtocolError::Spec(e.to_string()))?;
+        let parsed = (|| {
+            let name = match keys.remove("name") {
+                Some(toml::Value::String(s)) => s,
+                other => return Err(head_error("name", other.map(|v| v.to_string()))),
+            };
+            let kind = match keys.remove("kind") {
+                Some(toml::Value::String(s)) => s,
+                other => return Err(head_error("kind", other.map(|v| v.to_string()))),
+            };
+            let seed = match keys.remove("seed") {
+                None => 0,
+                Some(toml::Value::Integer(i)) if i >= 0 => i as u64,
+                Some(other) => return Err(head_error("seed", Some(other.to_string()))),
+            };
+            let params = KindParams::from_keys(&kind, toml::Value::Table(keys))?;
+            Ok(Self { name, seed, params })
+        })();
+        let spec = parsed.and_then(|s| s.validate().map(|()| s));
+        spec.map_err(|e| match e {
+            ProtocolError::Spec(m) => ProtocolError::Spec(with_line(text, &m)),
+            other => other,
+        })
     }
 
     /// Parses a JSON spec (the public submit API).
     pub fn from_json(bytes: &[u8]) -> Result<Self, ProtocolError> {
-        let spec: Self = crate::codec::from_json(bytes)?;
+        crate::codec::from_json(bytes)
+    }
+
+    /// Reads the flat public JSON form and validates it.
+    pub fn from_value(value: serde_json::Value) -> Result<Self, ProtocolError> {
+        use serde_json::Value;
+        let Value::Object(mut keys) = value else {
+            return Err(ProtocolError::Spec(
+                "an experiment spec is an object with name, kind, seed and the kind's keys".into(),
+            ));
+        };
+        let name = match keys.remove("name") {
+            Some(Value::String(s)) => s,
+            other => return Err(head_error("name", other.map(|v| v.to_string()))),
+        };
+        let kind = match keys.remove("kind") {
+            Some(Value::String(s)) => s,
+            other => return Err(head_error("kind", other.map(|v| v.to_string()))),
+        };
+        let seed = match keys.remove("seed") {
+            None => 0,
+            Some(v) => v
+                .as_u64()
+                .ok_or_else(|| head_error("seed", Some(v.to_string())))?,
+        };
+        let params = KindParams::from_keys(&kind, Value::Object(keys))?;
+        let spec = Self { name, seed, params };
         spec.validate()?;
         Ok(spec)
     }
 
-    pub fn trials(&self) -> u64 {
-        if self.kind == ExperimentKind::Haptic {
-            return self.haptic_params().total_trials();
-        }
-        self.trials.unwrap_or_else(|| self.kind.default_trials())
-    }
-
-    /// The `[haptic]` table, or the full configuration's defaults.
-    pub fn haptic_params(&self) -> crate::haptic::HapticParams {
-        self.haptic.clone().unwrap_or_default()
+    /// The flat public form.
+    pub fn to_value(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        m.insert("name".into(), self.name.clone().into());
+        m.insert("kind".into(), self.kind().into());
+        m.insert("seed".into(), self.seed.into());
+        m.extend(self.params.to_keys());
+        serde_json::Value::Object(m)
     }
 
     pub fn validate(&self) -> Result<(), ProtocolError> {
         if !crate::keys::valid_segment(&self.name) {
             return Err(ProtocolError::Spec(format!(
                 "experiment name '{}' must be 1-128 characters of letters, digits, '-', '_' or '.'",
-                self.name
+                excerpt(&self.name)
             )));
         }
-        if self.haptic.is_some() && self.kind != ExperimentKind::Haptic {
+        self.params.validate()?;
+        let total = self.total();
+        if total == 0 || total > MAX_TRIALS {
             return Err(ProtocolError::Spec(format!(
-                "a [haptic] table is only allowed with kind = \"haptic\", not \"{}\"",
-                self.kind.as_str()
-            )));
-        }
-        if self.kind == ExperimentKind::Haptic {
-            if self.trials.is_some() {
-                return Err(ProtocolError::Spec(
-                    "kind = \"haptic\" takes its trial counts from the [haptic] table, not `trials`"
-                        .into(),
-                ));
-            }
-            self.haptic_params().validate()?;
-        }
-        let trials = self.trials();
-        if trials == 0 || trials > MAX_TRIALS {
-            return Err(ProtocolError::Spec(format!(
-                "trials = {trials} is out of range (1..={MAX_TRIALS})"
+                "this experiment would plan {total} trials; the limit is 1..={MAX_TRIALS}"
             )));
         }
         Ok(())
     }
 }
 
-/// The names accepted wherever an experiment file is.
-pub const BUILTINS: &[&str] = &["smoke", "null", "haptic-quick", "haptic-full", "grasp-demo"];
-
-pub fn builtin(name: &str) -> Option<ExperimentSpec> {
-    let haptic = match name {
-        "haptic-quick" => Some(crate::haptic::HapticParams::quick()),
-        "haptic-full" => Some(crate::haptic::HapticParams::default()),
-        _ => None,
-    };
-    if let Some(params) = haptic {
-        return Some(ExperimentSpec {
-            name: name.to_string(),
-            kind: ExperimentKind::Haptic,
-            seed: 1,
-            trials: None,
-            haptic: Some(params),
-        });
+impl Serialize for ExperimentSpec {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        if s.is_human_readable() {
+            self.to_value().serialize(s)
+        } else {
+            Stored {
+                name: self.name.clone(),
+                seed: self.seed,
+                params: self.params.clone(),
+            }
+            .serialize(s)
+        }
     }
-    let kind = match name {
-        "smoke" => ExperimentKind::Smoke,
-        "null" => ExperimentKind::Null,
-        "grasp-demo" => ExperimentKind::GraspDemo,
-        _ => return None,
+}
+
+impl<'de> Deserialize<'de> for ExperimentSpec {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        if d.is_human_readable() {
+            let value = serde_json::Value::deserialize(d)?;
+            Self::from_value(value).map_err(serde::de::Error::custom)
+        } else {
+            let s = Stored::deserialize(d)?;
+            Ok(Self {
+                name: s.name,
+                seed: s.seed,
+                params: s.params,
+            })
+        }
+    }
+}
+
+fn head_error(key: &str, found: Option<String>) -> ProtocolError {
+    let want = if key == "seed" {
+        "an integer in 0..=2^64-1"
+    } else {
+        "a string"
     };
-    Some(ExperimentSpec {
-        name: name.to_string(),
-        kind,
-        seed: 1,
-        trials: None,
-        haptic: None,
+    ProtocolError::Spec(match found {
+        None => format!("missing field `{key}`"),
+        Some(v) => format!("`{key}` must be {want}, not {}", excerpt(&v)),
     })
+}
+
+/// At most 80 characters of `s`, for error messages that quote input.
+pub fn excerpt(s: &str) -> String {
+    const MAX: usize = 80;
+    if s.chars().count() <= MAX {
+        return s.to_string();
+    }
+    let head: String = s.chars().take(MAX).collect();
+    format!("{head}… ({} bytes)", s.len())
+}
+
+/// Prefixes `message` with the line of the first key it quotes in backticks (serde's
+/// "unknown field `trails`"), when that key starts a line or a table header of `text`.
+fn with_line(text: &str, message: &str) -> String {
+    let key = message
+        .split('`')
+        .nth(1)
+        .filter(|k| !k.is_empty() && !k.contains(char::is_whitespace));
+    let line = key.and_then(|key| {
+        text.lines().position(|l| {
+            let l = l.trim_start();
+            let rest = l.strip_prefix(key).map(str::trim_start);
+            matches!(rest, Some(r) if r.starts_with('='))
+                || l.trim_end() == format!("[{key}]")
+        })
+    });
+    match line {
+        Some(i) => format!("line {}: {message}", i + 1),
+        None => message.to_string(),
+    }
+}
+
+/// The names accepted wherever an experiment file is.
+pub fn builtin_names() -> Vec<&'static str> {
+    kinds::builtin_names()
+}
+
+/// The built-in experiment called `name` (master seed 1).
+pub fn builtin(name: &str) -> Option<ExperimentSpec> {
+    kinds::builtins()
+        .find(|(_, b)| b.name == name)
+        .map(|(_, b)| ExperimentSpec::new(name, 1, (b.params)()))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::haptic::HapticKindParams;
+
+    fn haptic(s: &ExperimentSpec) -> &crate::haptic::HapticParams {
+        match &s.params {
+            KindParams::Haptic(HapticKindParams { haptic }) => haptic,
+            other => panic!("not haptic: {other:?}"),
+        }
+    }
 
     #[test]
     fn parses_a_file() {
         let s = ExperimentSpec::from_toml("name = \"a\"\nkind = \"smoke\"\nseed = 3\ntrials = 5\n")
             .unwrap();
-        assert_eq!(s.trials(), 5);
-        assert_eq!(s.kind, ExperimentKind::Smoke);
+        assert_eq!(s.total(), 5);
+        assert_eq!(s.kind(), "smoke");
+        assert_eq!(s.seed, 3);
     }
 
     #[test]
@@ -193,29 +274,64 @@ mod tests {
         assert!(ExperimentSpec::from_toml("name = \"a\"\nkind = \"smoke\"\ntrials = 0\n").is_err());
         let err = ExperimentSpec::from_toml("name = \"a\"\nkind = \"lunch\"\n").unwrap_err();
         assert!(err.to_string().contains("lunch"), "{err}");
+        assert!(err.to_string().contains("haptic"), "lists the kinds: {err}");
+        assert!(ExperimentSpec::from_toml("kind = \"smoke\"\n").is_err());
+        assert!(ExperimentSpec::from_toml("name = \"a\"\nkind = \"smoke\"\nseed = -1\n").is_err());
+        let err = ExperimentSpec::from_toml("name = \"a\"\nkind = \"null\"\ntrials = 10000001\n")
+            .unwrap_err();
+        assert!(err.to_string().contains("10000001"), "{err}");
+    }
+
+    #[test]
+    fn long_names_are_quoted_short() {
+        let name = "x".repeat(10_000);
+        let err = ExperimentSpec::from_json(
+            format!("{{\"name\": \"{name}\", \"kind\": \"smoke\"}}").as_bytes(),
+        )
+        .unwrap_err();
+        assert!(err.to_string().len() < 300, "{}", err.to_string().len());
     }
 
     #[test]
     fn builtins_are_valid() {
-        for name in BUILTINS {
+        for name in builtin_names() {
             builtin(name).unwrap().validate().unwrap();
         }
-        assert_eq!(builtin("null").unwrap().trials(), 10_000);
-        assert_eq!(builtin("smoke").unwrap().trials(), 200);
+        assert_eq!(builtin("null").unwrap().total(), 10_000);
+        assert_eq!(builtin("smoke").unwrap().total(), 200);
+        // Models, learning, the test phase's arms and at most one lift/shake re-run per learned
+        // test episode.
         assert_eq!(
-            builtin("haptic-full").unwrap().trials(),
-            420 + 15 * 1600 + 1900
+            builtin("haptic-full").unwrap().total(),
+            420 + 15 * 1600 + 1900 + 1500
         );
+        assert!(builtin("nope").is_none());
     }
 
     #[test]
-    fn specs_survive_postcard() {
-        for name in BUILTINS {
+    fn specs_survive_postcard_and_json() {
+        for name in builtin_names() {
             let s = builtin(name).unwrap();
             let back: ExperimentSpec =
                 crate::codec::from_postcard(&crate::codec::to_postcard(&s)).unwrap();
             assert_eq!(back, s, "{name}");
+            let back: ExperimentSpec =
+                crate::codec::from_json(&crate::codec::to_json(&s)).unwrap();
+            assert_eq!(back, s, "{name}");
         }
+    }
+
+    /// The public JSON form is flat, as docs/protocol.md shows.
+    #[test]
+    fn public_form_is_flat() {
+        let v = builtin("smoke").unwrap().to_value();
+        assert_eq!(
+            v,
+            serde_json::json!({"name": "smoke", "kind": "smoke", "seed": 1, "trials": 200})
+        );
+        let v = builtin("haptic-quick").unwrap().to_value();
+        assert_eq!(v["kind"], "haptic");
+        assert_eq!(v["haptic"]["runs"], 3);
     }
 
     #[test]
@@ -224,11 +340,12 @@ mod tests {
             "name = \"h\"\nkind = \"haptic\"\n[haptic]\nruns = 2\nlearning_trials = 50\n",
         )
         .unwrap();
-        assert_eq!(s.haptic_params().runs, 2);
+        assert_eq!(haptic(&s).runs, 2);
         let err =
             ExperimentSpec::from_toml("name = \"h\"\nkind = \"haptic\"\n[haptic]\nrunz = 2\n")
                 .unwrap_err();
         assert!(err.to_string().contains("runz"), "{err}");
+        assert!(err.to_string().contains("line 4"), "{err}");
         assert!(
             ExperimentSpec::from_toml("name = \"h\"\nkind = \"haptic\"\n[haptic]\nruns = 0\n")
                 .is_err()
@@ -236,6 +353,9 @@ mod tests {
         assert!(
             ExperimentSpec::from_toml("name = \"h\"\nkind = \"smoke\"\n[haptic]\nruns = 2\n")
                 .is_err()
+        );
+        assert!(
+            ExperimentSpec::from_toml("name = \"h\"\nkind = \"haptic\"\ntrials = 5\n").is_err()
         );
         // Real-valued keys name the key, the value and the interval; ends are as documented.
         for (line, message) in [

@@ -2,14 +2,24 @@
 //! whose controller sequence is chosen at run time by a Q-learned policy, and reports the
 //! decisions it took as transitions.
 //!
-//! The policy snapshot travels inside the spec as opaque postcard bytes of
-//! `prehend_learn::policy::HapticPolicy` (this crate cannot name the learn crate's types), so a
-//! trial's spec still determines its outcome and a replay of the trial log is exact. Plain serde
-//! types only (postcard-encodable).
+//! The policy snapshot travels by reference: the spec names two versioned models of its
+//! experiment (the policy without its table, stored once, and the run's Q-table at a version),
+//! which the worker fetches once and caches. A version never changes once written, so a
+//! trial's spec still determines its outcome and a replay of the trial log is exact. The models'
+//! bytes are postcard of `prehend_learn::policy::HapticPolicy` (this crate cannot name the learn
+//! crate's types). Plain serde types only (postcard-encodable).
+//!
+//! The `[haptic]` table ([`HapticParams`]), the report ([`HapticReport`]) and the policy query
+//! and reply ([`PolicyQuery`], [`PolicyReply`]) are here too, so clients never need the
+//! coordinator's crate.
 
 use serde::{Deserialize, Serialize};
 
+use std::collections::BTreeMap;
+
 use crate::grasp::{ContactSubset, GraspSpec, ObjectFamily, ObjectPose, ShakeResult, TracePoint};
+use crate::kinds::{Builtin, KindParams, Params};
+use crate::work::ModelRef;
 
 /// One episode of the learning or test phase.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -24,11 +34,19 @@ pub struct HapticEpisodeSpec {
     pub grasp: GraspSpec,
     /// How decisions are taken.
     pub chooser: Chooser,
-    /// postcard bytes of `prehend_learn::policy::HapticPolicy` (library, Q-table, supervisor).
-    pub policy: Vec<u8>,
+    /// The policy this episode runs.
+    pub policy: PolicyRef,
     /// Decide at every membership-pattern change of the running controller (seed 000), or only
     /// when it reaches an equilibrium (`false`).
     pub switch_mid_run: bool,
+}
+
+/// A policy snapshot by reference: `base` is a `HapticPolicy` whose Q-table is empty (model
+/// library, supervisor, state bands), `table` the run's `QTable` at a version.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PolicyRef {
+    pub base: ModelRef,
+    pub table: ModelRef,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -189,10 +207,29 @@ impl HapticParams {
         u64::from(self.runs) + 4
     }
 
+    /// Models phase: `model_trials` × 4 controllers × 3 families.
+    pub fn model_phase_trials(&self) -> u64 {
+        u64::from(self.model_trials) * 4 * 3
+    }
+
+    pub fn learning_phase_trials(&self) -> u64 {
+        u64::from(self.runs) * u64::from(self.learning_trials)
+    }
+
+    /// The test phase's first stage: every arm that runs trials, on `test_trials` objects.
+    pub fn test_phase_trials(&self) -> u64 {
+        u64::from(self.test_trials) * self.test_arms()
+    }
+
+    /// The test phase's second stage re-runs one learned episode per group of identical ones
+    /// with the lift/shake test: at most one per learned test episode.
+    pub fn shake_bound(&self) -> u64 {
+        u64::from(self.runs) * u64::from(self.test_trials)
+    }
+
+    /// Every phase but the second test stage.
     pub fn total_trials(&self) -> u64 {
-        u64::from(self.model_trials) * 12
-            + u64::from(self.runs) * u64::from(self.learning_trials)
-            + u64::from(self.test_trials) * self.test_arms()
+        self.model_phase_trials() + self.learning_phase_trials() + self.test_phase_trials()
     }
 
     pub fn validate(&self) -> Result<(), crate::ProtocolError> {
@@ -233,4 +270,135 @@ impl HapticParams {
         real("merge_delta", self.merge_delta, 0.0, 100.0, true)?;
         Ok(())
     }
+}
+
+/// The haptic kind's keys: the `[haptic]` table (the full configuration when absent).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HapticKindParams {
+    #[serde(default)]
+    pub haptic: HapticParams,
+}
+
+impl Params for HapticKindParams {
+    fn validate(&self) -> Result<(), crate::ProtocolError> {
+        self.haptic.validate()
+    }
+    fn total(&self) -> u64 {
+        self.haptic.total_trials() + self.haptic.shake_bound()
+    }
+}
+
+pub static BUILTINS: &[Builtin] = &[
+    Builtin {
+        name: "haptic-quick",
+        doc: "the haptic learning experiment, 3 runs × 600 learning trials (about 20 s on 2 cores)",
+        params: || {
+            KindParams::Haptic(HapticKindParams {
+                haptic: HapticParams::quick(),
+            })
+        },
+    },
+    Builtin {
+        name: "haptic-full",
+        doc: "the paper's configuration: 420 model trials, 15 runs × 1,600 learning trials, 100 test trials per arm",
+        params: || KindParams::Haptic(HapticKindParams::default()),
+    },
+];
+
+/// Summary statistics of a set of trials.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Stats {
+    pub n: u64,
+    /// Fraction with score 1 − μ₀ > 0.7.
+    pub above_07: f64,
+    pub mean: f64,
+    pub variance: f64,
+    pub median_probes: f64,
+    /// Fraction of lift/shake successes among the tested grasps.
+    pub shake_success: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReportRow {
+    pub arm: String,
+    /// `all` or an object family.
+    pub family: String,
+    pub stats: Stats,
+    /// Per-run statistics (learned arm only): the spread across runs.
+    pub runs: Vec<Stats>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CurveEntry {
+    pub family: ObjectFamily,
+    pub score: f64,
+    pub probes: u32,
+}
+
+/// A models-phase trace kept for the phase portraits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PortraitTrace {
+    pub family: ObjectFamily,
+    pub controller: ContactSubset,
+    pub mu0: Option<f64>,
+    /// (ε, ε̇) per probe (the first point of the run dropped, as for the fit).
+    pub points: Vec<[f64; 2]>,
+}
+
+/// The haptic experiment's results (the `report` model, `prehend/models/<id>/report`). The
+/// fitted dynamic models are the `dynamic-models` model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HapticReport {
+    pub params: HapticParams,
+    pub seed: u64,
+    pub phase: String,
+    pub complete: bool,
+    pub models_kept: u64,
+    pub model_runs: u64,
+    pub oracle: BTreeMap<String, String>,
+    pub models_phase: Vec<ReportRow>,
+    pub rows: Vec<ReportRow>,
+    /// Per run, its learning episodes in episode order.
+    pub curves: Vec<Vec<CurveEntry>>,
+    pub portraits: Vec<PortraitTrace>,
+    /// Failed trials per phase.
+    pub failed: [u64; 3],
+}
+
+/// A `prehend/policies/<id>/haptic` query.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyQuery {
+    /// Learning run whose table answers (default 0).
+    #[serde(default)]
+    pub run: u32,
+    /// The running controller; `null` or absent for the start state.
+    #[serde(default)]
+    pub controller: Option<ContactSubset>,
+    /// A membership pattern (model ids)…
+    #[serde(default)]
+    pub pattern: Option<Vec<u32>>,
+    /// …or a raw (ε, ε̇) history of `controller`.
+    #[serde(default)]
+    pub history: Option<Vec<[f64; 2]>>,
+    /// With a pattern: the band of the latest ε, when the experiment's states carry one
+    /// (`state_bands` > 0; a history gives it).
+    #[serde(default)]
+    pub band: Option<i16>,
+}
+
+/// The answer to a [`PolicyQuery`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyReply {
+    pub run: u32,
+    /// Episodes absorbed by the answering table.
+    pub episodes: u64,
+    pub state: WireState,
+    /// Values in action order T1, T2, 12, T12, terminate.
+    pub values: [f64; 5],
+    /// The action names, in the order of `values`.
+    pub actions: Vec<String>,
+    pub greedy: String,
+    pub unvisited: bool,
 }

@@ -51,6 +51,10 @@ impl Keys {
     pub fn curves(&self, id: &str) -> String {
         format!("{}/experiments/{id}/curves", self.prefix)
     }
+    /// The experiment's report: tables and figures (`prehend report` renders them).
+    pub fn experiment_report(&self, id: &str) -> String {
+        format!("{}/experiments/{id}/report", self.prefix)
+    }
     pub fn cancel(&self, id: &str) -> String {
         format!("{}/experiments/{id}/cancel", self.prefix)
     }
@@ -59,6 +63,10 @@ impl Keys {
     }
     pub fn report(&self) -> String {
         format!("{}/work/report", self.prefix)
+    }
+    /// Worker → coordinator: one versioned model snapshot a work item needs.
+    pub fn work_model(&self) -> String {
+        format!("{}/work/model", self.prefix)
     }
     /// Throughput and queue figures, published about once a second.
     pub fn stats(&self) -> String {

@@ -9,12 +9,15 @@ pub mod codec;
 pub mod error;
 pub mod experiment;
 pub mod finite;
+pub mod fit;
 pub mod grasp;
 pub mod haptic;
 pub mod keys;
+pub mod kinds;
 #[cfg(feature = "net")]
 pub mod net;
 pub mod public;
+pub mod report;
 pub mod trial;
 pub mod work;
 

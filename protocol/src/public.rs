@@ -95,6 +95,8 @@ pub struct ItemView {
     pub worker: Option<String>,
     pub outcome: Option<TrialOutcome>,
     pub error: Option<String>,
+    /// A short category of the outcome (for the distribution a dashboard draws).
+    pub category: Option<String>,
 }
 
 /// Reply of `prehend/experiments/<id>/items/<item>`: one item with the spec it ran.

@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::work::ModelRef;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrialSpec {
@@ -16,6 +18,8 @@ pub enum TrialSpec {
     Grasp(crate::grasp::GraspSpec),
     /// A policy-driven grasp episode of the haptic experiment.
     Haptic(crate::haptic::HapticEpisodeSpec),
+    /// A model-fitting job (run by `services/learn`, not the simulation).
+    Fit(crate::fit::FitSpec),
 }
 
 impl TrialSpec {
@@ -25,6 +29,25 @@ impl TrialSpec {
             Self::Smoke(_) => "smoke",
             Self::Grasp(_) => "grasp",
             Self::Haptic(_) => "haptic",
+            Self::Fit(_) => "fit",
+        }
+    }
+
+    /// The versioned models of its experiment this item needs (fetched by the worker).
+    pub fn model_refs(&self) -> Vec<&ModelRef> {
+        match self {
+            Self::Haptic(h) => vec![&h.policy.base, &h.policy.table],
+            Self::Fit(crate::fit::FitSpec::Gmm(g)) => vec![&g.data],
+            Self::Null | Self::Smoke(_) | Self::Grasp(_) => Vec::new(),
+        }
+    }
+
+    /// The grasp a simulated trial runs, for renders (`prehend trial show`).
+    pub fn grasp(&self) -> Option<&crate::grasp::GraspSpec> {
+        match self {
+            Self::Grasp(g) => Some(g),
+            Self::Haptic(h) => Some(&h.grasp),
+            Self::Null | Self::Smoke(_) | Self::Fit(_) => None,
         }
     }
 }
@@ -41,6 +64,38 @@ pub enum TrialOutcome {
     Smoke(SmokeOutcome),
     Grasp(crate::grasp::GraspOutcome),
     Haptic(crate::haptic::HapticEpisodeOutcome),
+    Fit(crate::fit::FitOutcome),
+}
+
+impl TrialOutcome {
+    /// A short category for the distribution of outcomes a dashboard draws.
+    pub fn category(&self) -> String {
+        match self {
+            Self::Null => "null".into(),
+            Self::Smoke(o) => format!(
+                "{} {}",
+                o.shape,
+                if o.settled { "settled" } else { "moving" }
+            ),
+            Self::Grasp(o) if o.timed_out => "grasp timed out".into(),
+            Self::Grasp(o) if o.ferrari_canny > 0.0 => "force closure".into(),
+            Self::Grasp(o) if o.converged => "converged".into(),
+            Self::Grasp(_) => "no closure".into(),
+            Self::Haptic(o) if o.timed_out => "timed out".into(),
+            Self::Haptic(o) if o.score >= 0.7 => "score ≥ 0.7".into(),
+            Self::Haptic(_) => "score < 0.7".into(),
+            Self::Fit(crate::fit::FitOutcome::Gmm(o)) => format!("K = {}", o.k),
+        }
+    }
+
+    /// The (ε, ε̇) trace of a grasp trial, for `prehend trial show`.
+    pub fn trace(&self) -> Option<&[crate::grasp::TracePoint]> {
+        match self {
+            Self::Grasp(o) => Some(&o.trace),
+            Self::Haptic(o) => Some(&o.trace),
+            Self::Null | Self::Smoke(_) | Self::Fit(_) => None,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

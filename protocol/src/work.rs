@@ -29,6 +29,27 @@ pub struct WorkItem {
     pub spec: TrialSpec,
 }
 
+/// A versioned model snapshot of the item's experiment, which a work item needs: the worker
+/// fetches it once on `prehend/work/model` and caches it (a version never changes).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct ModelRef {
+    pub name: String,
+    pub version: u64,
+}
+
+/// Worker → coordinator on `prehend/work/model`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelRequest {
+    pub exp: String,
+    pub model: ModelRef,
+}
+
+/// The answer: the snapshot's bytes as the kind wrote them (postcard of its own type).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelBlob {
+    pub bytes: Vec<u8>,
+}
+
 /// Worker → coordinator on `prehend/work/report`. Retried until acked; commits are idempotent
 /// on (exp, item), so a retry never double-counts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

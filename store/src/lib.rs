@@ -19,7 +19,7 @@ pub use records::{
 };
 
 /// Bumped whenever a record layout changes; a store written by another schema is refused.
-pub const SCHEMA_VERSION: u32 = 3;
+pub const SCHEMA_VERSION: u32 = 4;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -249,6 +249,18 @@ impl Store {
     pub fn put_model(&self, exp: &str, model: &str, version: u64, body: &[u8]) -> Result<()> {
         self.models.insert(keys::model(exp, model, version), body)?;
         Ok(())
+    }
+
+    /// One version of a model.
+    pub fn model(&self, exp: &str, model: &str, version: u64) -> Result<Option<Vec<u8>>> {
+        Ok(self
+            .models
+            .get(keys::model(exp, model, version))?
+            .map(|v| v.to_vec()))
+    }
+
+    pub fn has_model(&self, exp: &str, model: &str, version: u64) -> Result<bool> {
+        Ok(self.models.contains_key(keys::model(exp, model, version))?)
     }
 
     /// The newest snapshot of a model: (version, body).

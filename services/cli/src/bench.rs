@@ -5,7 +5,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Subcommand;
-use prehend_protocol::experiment::{ExperimentKind, ExperimentSpec};
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::kinds::{KindParams, trials::NullParams};
 use prehend_protocol::net::{self, NetOptions};
 use prehend_protocol::public::ExperimentState;
 
@@ -78,13 +79,7 @@ async fn dispatch(workers: usize, trials: u64, repeats: usize) -> anyhow::Result
     );
     let cluster = LocalCluster::start(dir.clone(), &ep, "prehend", workers, 1).await?;
     let run_one = |n: u64| {
-        let spec = ExperimentSpec {
-            name: "bench".into(),
-            kind: ExperimentKind::Null,
-            seed: 1,
-            trials: Some(n),
-            haptic: None,
-        };
+        let spec = ExperimentSpec::new("bench", 1, KindParams::Null(NullParams { trials: n }));
         let (session, keys) = (cluster.session.clone(), cluster.keys.clone());
         async move {
             let start = Instant::now();

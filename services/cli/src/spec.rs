@@ -13,7 +13,7 @@ pub fn load(arg: &str) -> anyhow::Result<ExperimentSpec> {
     if !path.exists() {
         bail!(
             "'{arg}' is neither a built-in experiment ({}) nor a file",
-            experiment::BUILTINS.join(", ")
+            experiment::builtin_names().join(", ")
         );
     }
     let text =

@@ -24,14 +24,14 @@ pub fn write_trial_pngs(
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("creating output directory {}", out_dir.display()))?;
     let mut written = Vec::new();
-    let (grasp, trace, all_snapshots) = match (spec, outcome) {
-        (TrialSpec::Grasp(g), TrialOutcome::Grasp(o)) => (g, &o.trace, true),
-        (TrialSpec::Haptic(h), TrialOutcome::Haptic(o)) => (&h.grasp, &o.trace, false),
-        (s, _) => bail!(
-            "trial kind '{}' has no renders (only grasp and haptic trials do)",
-            s.kind()
-        ),
+    let (Some(grasp), Some(trace)) = (spec.grasp(), outcome.trace()) else {
+        bail!(
+            "trial kind '{}' has no renders (only grasp trials and policy-driven episodes do)",
+            spec.kind()
+        );
     };
+    // A policy chooses an episode's controllers at run time: only its start is re-rendered.
+    let all_snapshots = matches!(spec, TrialSpec::Grasp(_));
     let shots = grasp_snapshots(grasp, W, H).context("re-running the trial for its renders")?;
     for (name, img) in shots {
         if !all_snapshots && name != "start" {

@@ -236,15 +236,15 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
         started.elapsed().as_secs_f64(),
         cluster.store.display()
     );
-    // Learning experiments come with a written report (Markdown and PNG figures).
-    for s in finals
-        .iter()
-        .filter(|s| s.kind == "haptic" && s.state == ExperimentState::Done)
-    {
+    // Every finished experiment comes with a written report (Markdown and PNG figures); its
+    // kind's summary table is printed here.
+    for s in finals.iter().filter(|s| s.state == ExperimentState::Done) {
         let dir = cluster.store.join("reports").join(&s.id);
         match crate::report::fetch_and_write(&cluster.session, &cluster.keys, &s.id, &dir).await {
             Ok((path, table)) => {
-                println!("\n{} (test phase):\n{table}", s.id);
+                if !table.is_empty() {
+                    println!("\n{}:\n{table}", s.id);
+                }
                 eprintln!("report for {}: {}", s.id, path.display());
             }
             Err(e) => eprintln!("could not write the report for {}: {e:#}", s.id),

@@ -7,7 +7,7 @@ use anyhow::Context;
 use prehend_protocol::codec::{self, Encoding};
 use prehend_protocol::experiment::{self, ExperimentSpec};
 use prehend_protocol::public::{ModelSnapshot, Stats};
-use prehend_protocol::work::{LeaseRequest, Report, ReportAck};
+use prehend_protocol::work::{LeaseRequest, ModelBlob, ModelRequest, Report, ReportAck};
 use prehend_protocol::{ErrorReply, Keys};
 use prehend_store::Store;
 use tokio::sync::{mpsc, oneshot};
@@ -15,6 +15,7 @@ use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
 use crate::CoordinatorConfig;
+use crate::experiments::{Endpoint, Experiment};
 use crate::state::{Accepted, State, Triage};
 
 /// Upper bound on the results folded into one store transaction and one flush.
@@ -76,6 +77,10 @@ pub async fn run(
         .declare_queryable(keys.report())
         .await
         .map_err(zerr)?;
+    let work_model_q = session
+        .declare_queryable(keys.work_model())
+        .await
+        .map_err(zerr)?;
     let models_q = session
         .declare_queryable(format!("{}/models/**", keys.prefix()))
         .await
@@ -96,6 +101,7 @@ pub async fn run(
         tokio::spawn(serve(experiments_q, shared.clone(), handle_experiments)),
         tokio::spawn(serve(lease_q, shared.clone(), handle_lease)),
         tokio::spawn(serve(models_q, shared.clone(), handle_models)),
+        tokio::spawn(serve(work_model_q, shared.clone(), handle_work_model)),
         tokio::spawn(serve(policies_q, shared.clone(), handle_policies)),
         tokio::spawn(serve_reports(report_q, shared.clone())),
         tokio::spawn(commit_loop(rx, shared.clone())),
@@ -171,6 +177,7 @@ fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>
         [id] => enc.encode(&shared.lock().status(id)?),
         [id, "results"] => enc.encode(&shared.lock().results(id)?),
         [id, "curves"] => enc.encode(&shared.lock().curves(id)?),
+        [id, "report"] => enc.encode(&shared.lock().experiment(id)?.document()),
         [id, "items", item] => enc.encode(&shared.lock().item(id, item)?),
         [id, "cancel"] => enc.encode(&shared.lock().cancel(id)?),
         _ => {
@@ -194,8 +201,9 @@ fn parse_submission(body: &[u8]) -> Result<ExperimentSpec, ErrorReply> {
             let name = name.as_str().unwrap_or_default();
             return experiment::builtin(name).ok_or_else(|| {
                 ErrorReply::not_found(format!(
-                    "no built-in experiment '{name}'; built-ins: {}",
-                    experiment::BUILTINS.join(", ")
+                    "no built-in experiment '{}'; built-ins: {}",
+                    experiment::excerpt(name),
+                    experiment::builtin_names().join(", ")
                 ))
             });
         }
@@ -405,17 +413,23 @@ fn handle_models(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), Er
         .as_slice()
     {
         [id] => {
-            let names = state.experiment(id)?.model_names();
+            let names = served(state.experiment(id)?, Endpoint::Model);
             Ok((key, enc.encode(&names)))
         }
         [id, model] => {
             let exp = state.experiment(id)?;
-            let (version, body) = exp.model(model).ok_or_else(|| {
+            let names = served(exp, Endpoint::Model);
+            let not_found = || {
                 ErrorReply::not_found(format!(
-                    "experiment '{id}' has no model '{model}'; it has: [{}]",
-                    exp.model_names().join(", ")
+                    "experiment '{id}' has no model '{}'; it has: [{}]",
+                    experiment::excerpt(model),
+                    names.join(", ")
                 ))
-            })?;
+            };
+            if !names.iter().any(|n| n == model) {
+                return Err(not_found());
+            }
+            let (version, body) = exp.model(model).ok_or_else(not_found)?;
             let snap = ModelSnapshot {
                 experiment: id.to_string(),
                 model: model.to_string(),
@@ -431,6 +445,35 @@ fn handle_models(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), Er
     }
 }
 
+/// The names an experiment serves on one endpoint.
+fn served(exp: &dyn Experiment, endpoint: Endpoint) -> Vec<String> {
+    exp.served()
+        .into_iter()
+        .filter(|s| s.endpoint == endpoint)
+        .map(|s| s.name.to_string())
+        .collect()
+}
+
+/// A worker fetches one versioned snapshot a work item refers to (postcard). Read from the
+/// store: no experiment state is needed, and a version never changes.
+fn handle_work_model(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
+    let req: ModelRequest =
+        codec::from_postcard(&payload(query)).map_err(|e| ErrorReply::from(&e))?;
+    let store = shared.lock().store.clone();
+    let bytes = store
+        .model(&req.exp, &req.model.name, req.model.version)
+        .map_err(|e| ErrorReply::new("internal", e.to_string()))?
+        .ok_or_else(|| {
+            ErrorReply::not_found(format!(
+                "experiment '{}' has no model '{}' version {}",
+                experiment::excerpt(&req.exp),
+                experiment::excerpt(&req.model.name),
+                req.model.version
+            ))
+        })?;
+    Ok((shared.keys.work_model(), codec::to_postcard(&ModelBlob { bytes })))
+}
+
 fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
     let key = query.key_expr().as_str().to_string();
     let state = shared.lock();
@@ -441,11 +484,20 @@ fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), 
         .as_slice()
     {
         [id] => {
-            let names = state.experiment(id)?.policy_names();
+            let names = served(state.experiment(id)?, Endpoint::Policy);
             Ok((key, codec::to_json(&names)))
         }
         [id, policy] => {
-            let answer = state.experiment(id)?.policy(policy, &payload(query))?;
+            let exp = state.experiment(id)?;
+            let names = served(exp, Endpoint::Policy);
+            if !names.iter().any(|n| n == policy) {
+                return Err(ErrorReply::not_found(format!(
+                    "experiment '{id}' serves no policy '{}'; it serves: [{}]",
+                    experiment::excerpt(policy),
+                    names.join(", ")
+                )));
+            }
+            let answer = exp.policy(policy, &payload(query))?;
             Ok((key, answer))
         }
         _ => Err(ErrorReply::not_found(format!(

@@ -11,13 +11,13 @@ use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::public::{
     CurvePoint, ExperimentState, ItemDetail, ItemView, ProgressEvent, Status,
 };
-use prehend_protocol::trial::TrialSpec;
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{ItemResult, ItemStatus, LeaseReply, WorkItem};
 use prehend_store::{
     CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, Store, StoreError,
 };
 
-use crate::experiments::{self, Committed, Experiment, Plan, Planned};
+use crate::experiments::{self, Committed, Effects, Experiment, Plan, Planned};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum SlotState {
@@ -43,6 +43,10 @@ pub struct ExpRuntime {
     pub failed: u64,
     /// Next trial-log position (= outcomes committed so far).
     pub log_position: u64,
+    /// Every item below this one has been absorbed.
+    absorbed: u64,
+    /// Committed outcomes waiting for an earlier item to be absorbed first.
+    held: BTreeMap<u64, Result<TrialOutcome, String>>,
     started: Option<Instant>,
     /// Points not yet published.
     points: Vec<CurvePoint>,
@@ -53,6 +57,32 @@ pub struct ExpRuntime {
 }
 
 impl ExpRuntime {
+    /// Absorbs a committed outcome in item order: it waits until every item before it has been
+    /// absorbed, so the experiment's state never depends on commit timing. Returns what the
+    /// kind produced (curve points, snapshots to store).
+    fn absorb_in_order(&mut self, item: u64, result: Result<TrialOutcome, String>) -> Effects {
+        let mut fx = Effects::default();
+        self.held.insert(item, result);
+        while let Some(result) = self.held.remove(&self.absorbed) {
+            let i = self.absorbed;
+            let Some(slot) = self.slots.get(i as usize) else {
+                break;
+            };
+            self.exp.absorb(
+                &Committed {
+                    item: i,
+                    phase: slot.phase,
+                    spec: &slot.spec,
+                    result: &result,
+                },
+                &mut fx,
+            );
+            self.absorbed += 1;
+        }
+        self.curves.extend(fx.points.iter().cloned());
+        fx
+    }
+
     /// An experiment with nothing queued or absorbed yet.
     fn new(rec: ExperimentRecord, exp: Box<dyn Experiment>, slots: Vec<Slot>) -> Self {
         Self {
@@ -63,6 +93,8 @@ impl ExpRuntime {
             done: 0,
             failed: 0,
             log_position: 0,
+            absorbed: 0,
+            held: BTreeMap::new(),
             started: None,
             points: Vec::new(),
             curves: Vec::new(),
@@ -160,23 +192,17 @@ impl State {
             let mut rt = ExpRuntime::new(rec, exp, slots);
             for entry in store.log(&rt.rec.id, 0) {
                 let (seq, logged) = entry?;
-                let Some(slot) = rt.slots.get(logged.item as usize) else {
+                if rt.slots.get(logged.item as usize).is_none() {
                     return Err(StoreError::Corrupt {
                         tree: "outcomes",
                         message: format!("unknown item {}", logged.item),
                     });
-                };
-                let points = rt.exp.absorb(&Committed {
-                    item: logged.item,
-                    seq,
-                    phase: slot.phase,
-                    spec: &slot.spec,
-                    result: &logged.result,
-                });
-                rt.curves.extend(points);
+                }
                 rt.done += 1;
                 rt.failed += u64::from(logged.result.is_err());
                 rt.log_position = seq + 1;
+                let fx = rt.absorb_in_order(logged.item, logged.result);
+                put_snapshots(&store, &rt.rec.id, fx);
             }
             if !rt.rec.state.is_final() {
                 rt.queue = rt
@@ -241,8 +267,14 @@ impl State {
             return;
         }
         let next_item = rt.slots.len() as u64;
-        let outstanding = next_item - rt.done;
-        match rt.exp.plan(next_item, outstanding) {
+        let outstanding = next_item - rt.absorbed;
+        let mut fx = Effects::default();
+        let plan = rt.exp.plan(next_item, outstanding, &mut fx);
+        rt.curves.extend(fx.points.iter().cloned());
+        rt.points.extend(std::mem::take(&mut fx.points));
+        // Snapshots first: the items about to be stored may refer to them.
+        put_snapshots(&self.store, id, fx);
+        match plan {
             Ok(Plan::Items(items)) if !items.is_empty() => {
                 let records: Vec<(u64, ItemRecord)> = items
                     .iter()
@@ -471,20 +503,14 @@ impl State {
                 SlotState::Failed
             };
             slot.attempts = slot.attempts.max(req.attempt);
-            let points = rt.exp.absorb(&Committed {
-                item: req.item,
-                seq,
-                phase: slot.phase,
-                spec: &slot.spec,
-                result: &req.result,
-            });
-            rt.curves.extend(points.iter().cloned());
-            rt.points.extend(points);
             rt.done += 1;
             rt.failed += u64::from(req.result.is_err());
             rt.log_position = seq + 1;
             rt.dirty = true;
             self.committed_total += 1;
+            let mut fx = rt.absorb_in_order(req.item, req.result.clone());
+            rt.points.append(&mut fx.points);
+            put_snapshots(&self.store, &req.exp, fx);
         }
         self.advance();
         fresh
@@ -548,7 +574,7 @@ impl State {
         Ok(Status {
             id: rt.rec.id.clone(),
             name: rt.rec.spec.name.clone(),
-            kind: rt.rec.spec.kind.as_str().to_string(),
+            kind: rt.rec.spec.kind().to_string(),
             state: rt.rec.state,
             phase: phases
                 .get(rt.exp.phase() as usize)
@@ -647,6 +673,7 @@ impl State {
                 worker: None,
                 outcome: None,
                 error: None,
+                category: None,
             })
             .collect();
         for entry in self.store.log(id, 0) {
@@ -655,7 +682,10 @@ impl State {
                 v.seq = Some(seq);
                 v.worker = Some(logged.worker);
                 match logged.result {
-                    Ok(o) => v.outcome = Some(o),
+                    Ok(o) => {
+                        v.category = Some(o.category());
+                        v.outcome = Some(o);
+                    }
                     Err(e) => v.error = Some(e),
                 }
             }
@@ -688,6 +718,25 @@ impl State {
 
     pub fn leased(&self) -> u64 {
         self.leases.values().map(|l| l.items.len() as u64).sum()
+    }
+}
+
+/// Writes a kind's snapshots to the `models` tree (made durable by the next flush). A version
+/// already there is left alone: it is the same pure function of the log.
+fn put_snapshots(store: &Store, exp: &str, fx: Effects) {
+    for s in fx.snapshots {
+        let written = store
+            .has_model(exp, &s.name, s.version)
+            .and_then(|there| {
+                if there {
+                    Ok(())
+                } else {
+                    store.put_model(exp, &s.name, s.version, &s.bytes)
+                }
+            });
+        if let Err(e) = written {
+            tracing::error!(%exp, model = %s.name, version = s.version, "cannot store a model snapshot: {e}");
+        }
     }
 }
 

@@ -15,6 +15,8 @@ pub mod contact;
 pub mod control;
 pub mod dynamic_model;
 pub mod error;
+pub mod fit_job;
+pub mod gmm;
 pub mod membership;
 pub mod policy;
 pub mod qlearning;

@@ -37,7 +37,7 @@ use prehend_protocol::haptic::{
     Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, Segment, WireState, WireTransition,
 };
 
-use crate::TrialError;
+use crate::{Models, TrialError};
 use crate::grasp::{Flow, GraspRun, run_observed};
 
 /// Takes decisions and records them.
@@ -99,10 +99,28 @@ pub fn to_wire(t: &Transition) -> WireTransition {
     }
 }
 
-/// Runs one episode to its end on the calling thread.
-pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError> {
-    let policy: HapticPolicy = codec::from_postcard(&spec.policy)
+/// The policy an episode names: its base snapshot with the run's table at the named version.
+pub fn resolve(spec: &HapticEpisodeSpec, models: &dyn Models) -> Result<HapticPolicy, TrialError> {
+    let fetch = |r: &prehend_protocol::work::ModelRef| {
+        models.get(r).ok_or_else(|| {
+            TrialError::InvalidSpec(format!(
+                "haptic: model '{}' version {} is not available",
+                r.name, r.version
+            ))
+        })
+    };
+    let mut policy: HapticPolicy = codec::from_postcard(fetch(&spec.policy.base)?)
         .map_err(|e| TrialError::InvalidSpec(format!("haptic: policy snapshot: {e}")))?;
+    policy.table = codec::from_postcard(fetch(&spec.policy.table)?)
+        .map_err(|e| TrialError::InvalidSpec(format!("haptic: Q-table snapshot: {e}")))?;
+    Ok(policy)
+}
+
+/// Runs one episode of `policy` to its end on the calling thread.
+pub fn run(
+    spec: &HapticEpisodeSpec,
+    policy: &HapticPolicy,
+) -> Result<HapticEpisodeOutcome, TrialError> {
     if spec.grasp.start_joints.is_some() {
         return Err(TrialError::InvalidSpec(
             "haptic: the episode starts from the open preshape (start_joints must be None)".into(),
@@ -115,7 +133,7 @@ pub fn run(spec: &HapticEpisodeSpec) -> Result<HapticEpisodeOutcome, TrialError>
         ));
     }
     let mut decider = Decider {
-        policy: &policy,
+        policy,
         explorer: match spec.chooser {
             Chooser::Explore { seed } => Some(Explorer::new(seed)),
             Chooser::Greedy => None,
@@ -307,6 +325,7 @@ mod tests {
     use prehend_learn::qlearning::{QConfig, QTable};
     use prehend_learn::supervisor::{Rule, Supervisor};
     use prehend_protocol::grasp::{GraspSpec, ObjectFamily};
+    use prehend_protocol::work::ModelRef;
 
     /// A greedy policy that runs T12 and, in states it never visited, keeps running it and
     /// stops at its equilibrium; models from a few native runs, one per decade of ε.
@@ -347,7 +366,7 @@ mod tests {
         }
     }
 
-    fn spec(policy: &HapticPolicy, seed: u64, max_probes: u32) -> HapticEpisodeSpec {
+    fn spec(seed: u64, max_probes: u32) -> HapticEpisodeSpec {
         let mut grasp = GraspSpec::seed000(seed, ObjectFamily::TriPrism, ContactSubset::T12);
         grasp.max_probes = max_probes;
         HapticEpisodeSpec {
@@ -355,7 +374,16 @@ mod tests {
             index: 0,
             grasp,
             chooser: Chooser::Greedy,
-            policy: codec::to_postcard(policy),
+            policy: prehend_protocol::haptic::PolicyRef {
+                base: ModelRef {
+                    name: "policy".into(),
+                    version: 0,
+                },
+                table: ModelRef {
+                    name: "q-run0".into(),
+                    version: 0,
+                },
+            },
             switch_mid_run: true,
         }
     }
@@ -367,7 +395,7 @@ mod tests {
         let policy = t12_policy();
         let mut checked = 0;
         for seed in 100..104 {
-            let full = run(&spec(&policy, seed, 50)).unwrap();
+            let full = run(&spec(seed, 50), &policy).unwrap();
             assert!(
                 full.segments
                     .iter()
@@ -386,7 +414,7 @@ mod tests {
             }
             assert_eq!(probes, full.probes);
             for (k, value) in stops {
-                let cut = run(&spec(&policy, seed, k)).unwrap();
+                let cut = run(&spec(seed, k), &policy).unwrap();
                 assert_eq!(cut.probes, k);
                 assert_eq!(cut.score, value, "seed {seed}, stop at probe {k}");
                 checked += 1;
@@ -403,7 +431,7 @@ mod tests {
         policy.state_bands = 1;
         let mut decisions = 0;
         for seed in 100..112 {
-            let o = run(&spec(&policy, seed, 50)).unwrap();
+            let o = run(&spec(seed, 50), &policy).unwrap();
             let mut probes = 0;
             let mut previous: Option<&WireState> = None;
             for t in &o.transitions {

@@ -14,7 +14,11 @@ pub mod smoke;
 #[cfg(test)]
 mod tests;
 
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::work::ModelRef;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrialError {
@@ -24,13 +28,47 @@ pub enum TrialError {
     Diverged(String),
 }
 
-/// Runs one trial to completion on the calling thread. Deterministic: the same spec gives a
-/// bit-identical outcome on one build.
-pub fn run_trial(spec: &TrialSpec) -> Result<TrialOutcome, TrialError> {
+/// The versioned model snapshots a trial refers to ([`TrialSpec::model_refs`]), as the worker
+/// fetched them.
+pub trait Models {
+    fn get(&self, r: &ModelRef) -> Option<&[u8]>;
+}
+
+/// For trials that refer to no model.
+pub struct NoModels;
+
+impl Models for NoModels {
+    fn get(&self, _: &ModelRef) -> Option<&[u8]> {
+        None
+    }
+}
+
+impl Models for BTreeMap<ModelRef, Vec<u8>> {
+    fn get(&self, r: &ModelRef) -> Option<&[u8]> {
+        BTreeMap::get(self, r).map(Vec::as_slice)
+    }
+}
+
+impl Models for HashMap<ModelRef, Arc<Vec<u8>>> {
+    fn get(&self, r: &ModelRef) -> Option<&[u8]> {
+        HashMap::get(self, r).map(|b| b.as_slice())
+    }
+}
+
+/// Runs one simulated trial to completion on the calling thread. Deterministic: the same spec
+/// and models give a bit-identical outcome on one build. Fit items are not simulations: the
+/// worker runs them with `prehend_learn::fit_job`.
+pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, TrialError> {
     match spec {
         TrialSpec::Null => Ok(TrialOutcome::Null),
         TrialSpec::Smoke(s) => smoke::run(s).map(TrialOutcome::Smoke),
         TrialSpec::Grasp(g) => grasp::run(g).map(TrialOutcome::Grasp),
-        TrialSpec::Haptic(h) => episode::run(h).map(TrialOutcome::Haptic),
+        TrialSpec::Haptic(h) => {
+            let policy = episode::resolve(h, models)?;
+            episode::run(h, &policy).map(TrialOutcome::Haptic)
+        }
+        TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
+            "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
+        )),
     }
 }

@@ -5,15 +5,20 @@
 //! run, so a worker is never idle waiting for a flush. On shutdown it stops starting trials,
 //! reports what it ran and releases what it did not.
 
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use prehend_protocol::codec;
 use prehend_protocol::net::{self, NetError};
+use prehend_protocol::fit::{Dataset, FitSpec};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{
-    ItemResult, ItemStatus, LeaseReply, LeaseRequest, Report, ReportAck, WorkItem,
+    ItemResult, ItemStatus, LeaseReply, LeaseRequest, ModelBlob, ModelRef, ModelRequest, Report,
+    ReportAck, WorkItem,
 };
+use prehend_sim::Models;
 use prehend_protocol::{Keys, ProtocolError};
 use tokio::sync::Semaphore;
 
@@ -63,6 +68,7 @@ pub async fn run(
     tracing::info!(worker = %config.name, threads = config.threads, "worker started");
 
     let reports = Arc::new(Semaphore::new(2));
+    let mut cache = ModelCache::default();
     let mut batch = (config.threads * 4) as u32;
     let mut idle = Duration::from_millis(20);
     let mut warned = false;
@@ -90,7 +96,9 @@ pub async fn run(
         idle = Duration::from_millis(20);
         let started = Instant::now();
         let n = lease.items.len();
-        let results = run_batch(lease.items, config.threads, config.throttle, stop.clone()).await?;
+        let (items, mut results) = cache.fetch_for(&session, &keys, lease.items).await;
+        let models = cache.snapshot_for(&items);
+        results.extend(run_batch(items, models, config.threads, config.throttle, stop.clone()).await?);
         batch = next_batch_size(&config, n, started.elapsed());
 
         let permit = reports.clone().acquire_owned().await?;
@@ -177,22 +185,143 @@ async fn report_until_acked(session: &zenoh::Session, keys: &Keys, report: &Repo
     }
 }
 
+/// The models of one experiment, by reference.
+pub type ModelMap = HashMap<ModelRef, Arc<Vec<u8>>>;
+
+/// Model snapshots fetched from the coordinator, by experiment. A version never changes, so an
+/// entry stays valid; the cache forgets the oldest entries past a size bound.
+#[derive(Default)]
+struct ModelCache {
+    models: HashMap<String, ModelMap>,
+    order: std::collections::VecDeque<(String, ModelRef)>,
+    bytes: usize,
+}
+
+/// Upper bounds on the cache.
+const CACHE_BYTES: usize = 512 << 20;
+const CACHE_ENTRIES: usize = 4096;
+
+impl ModelCache {
+    /// Fetches every model the items need that is not cached yet. Items whose models cannot
+    /// be had now are released (back to the queue) rather than failed.
+    async fn fetch_for(
+        &mut self,
+        session: &zenoh::Session,
+        keys: &Keys,
+        items: Vec<WorkItem>,
+    ) -> (Vec<WorkItem>, Vec<ItemResult>) {
+        let mut ready = Vec::with_capacity(items.len());
+        let mut released = Vec::new();
+        for item in items {
+            let mut ok = true;
+            for r in item.spec.model_refs() {
+                if self.models.get(&item.exp).is_some_and(|m| m.contains_key(r)) {
+                    continue;
+                }
+                match fetch_model(session, keys, &item.exp, r).await {
+                    Ok(bytes) => self.insert(&item.exp, r.clone(), bytes),
+                    Err(e) => {
+                        tracing::warn!(exp = %item.exp, model = %r.name, version = r.version, "cannot fetch a model: {e}; releasing the item");
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            if ok {
+                ready.push(item);
+            } else {
+                released.push(ItemResult {
+                    exp: item.exp,
+                    item: item.item,
+                    attempt: item.attempt,
+                    result: ItemStatus::Released,
+                });
+            }
+        }
+        (ready, released)
+    }
+
+    fn insert(&mut self, exp: &str, r: ModelRef, bytes: Vec<u8>) {
+        self.bytes += bytes.len();
+        self.order.push_back((exp.to_string(), r.clone()));
+        self.models
+            .entry(exp.to_string())
+            .or_default()
+            .insert(r, Arc::new(bytes));
+        while (self.bytes > CACHE_BYTES || self.order.len() > CACHE_ENTRIES)
+            && self.order.len() > 1
+        {
+            let Some((e, old)) = self.order.pop_front() else {
+                break;
+            };
+            if let Some(m) = self.models.get_mut(&e)
+                && let Some(b) = m.remove(&old)
+            {
+                self.bytes -= b.len();
+            }
+        }
+    }
+
+    /// The models of the items' experiments, shared with the trial threads.
+    fn snapshot_for(&self, items: &[WorkItem]) -> Arc<HashMap<String, ModelMap>> {
+        let mut out: HashMap<String, ModelMap> = HashMap::new();
+        for item in items {
+            for r in item.spec.model_refs() {
+                if let Some(b) = self.models.get(&item.exp).and_then(|m| m.get(r)) {
+                    out.entry(item.exp.clone())
+                        .or_default()
+                        .insert(r.clone(), b.clone());
+                }
+            }
+        }
+        Arc::new(out)
+    }
+}
+
+async fn fetch_model(
+    session: &zenoh::Session,
+    keys: &Keys,
+    exp: &str,
+    model: &ModelRef,
+) -> Result<Vec<u8>, NetError> {
+    let req = ModelRequest {
+        exp: exp.to_string(),
+        model: model.clone(),
+    };
+    let bytes = net::query(
+        session,
+        &keys.work_model(),
+        Some(codec::to_postcard(&req)),
+        QUERY_TIMEOUT,
+    )
+    .await?;
+    let blob: ModelBlob =
+        codec::from_postcard(&bytes).map_err(|e: ProtocolError| NetError::Zenoh(e.to_string()))?;
+    Ok(blob.bytes)
+}
+
 /// Runs a batch on `threads` OS threads (trials are CPU-bound and must stay off the runtime).
 async fn run_batch(
     items: Vec<WorkItem>,
+    models: Arc<HashMap<String, ModelMap>>,
     threads: usize,
     throttle: Duration,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<Vec<ItemResult>> {
-    Ok(tokio::task::spawn_blocking(move || run_items(&items, threads, throttle, &stop)).await?)
+    Ok(tokio::task::spawn_blocking(move || {
+        run_items(&items, &models, threads, throttle, &stop)
+    })
+    .await?)
 }
 
 pub fn run_items(
     items: &[WorkItem],
+    models: &HashMap<String, ModelMap>,
     threads: usize,
     throttle: Duration,
     stop: &AtomicBool,
 ) -> Vec<ItemResult> {
+    let none = ModelMap::new();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let run_share = || {
         let mut out = Vec::new();
@@ -205,7 +334,7 @@ pub fn run_items(
             let status = if stop.load(Ordering::SeqCst) {
                 ItemStatus::Released
             } else {
-                run_one(item)
+                run_one(item, models.get(&item.exp).unwrap_or(&none))
             };
             out.push((
                 k,
@@ -232,11 +361,32 @@ pub fn run_items(
     results.into_iter().map(|(_, r)| r).collect()
 }
 
-fn run_one(item: &WorkItem) -> ItemStatus {
+fn run_one(item: &WorkItem, models: &ModelMap) -> ItemStatus {
     // A panicking trial (a simulator bug) is reported as failed rather than killing the worker.
-    match std::panic::catch_unwind(|| prehend_sim::run_trial(&item.spec)) {
+    match std::panic::catch_unwind(|| run_item(&item.spec, models)) {
         Ok(Ok(outcome)) => ItemStatus::Done(outcome),
-        Ok(Err(e)) => ItemStatus::Failed(e.to_string()),
+        Ok(Err(e)) => ItemStatus::Failed(e),
         Err(_) => ItemStatus::Failed(format!("trial panicked ({})", item.spec.kind())),
+    }
+}
+
+/// Runs one work item: a fit job with `services/learn`, anything else in the simulation.
+pub fn run_item(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, String> {
+    match spec {
+        TrialSpec::Fit(fit) => {
+            let FitSpec::Gmm(g) = fit;
+            let bytes = models.get(&g.data).ok_or_else(|| {
+                format!(
+                    "fit: data set '{}' version {} is not available",
+                    g.data.name, g.data.version
+                )
+            })?;
+            let data: Dataset = codec::from_postcard(bytes)
+                .map_err(|e| format!("fit: undecodable data set: {e}"))?;
+            prehend_learn::fit_job::run(fit, &data)
+                .map(TrialOutcome::Fit)
+                .map_err(|e| format!("fit: {e}"))
+        }
+        _ => prehend_sim::run_trial(spec, models).map_err(|e| e.to_string()),
     }
 }

@@ -1,23 +1,31 @@
-//! Experiment kinds. Each one plans work items phase by phase and absorbs committed outcomes in
-//! commit order. Absorbing is deterministic, so a restart rebuilds an experiment exactly by
-//! replaying its trial log.
+//! Experiment kinds, one folder each, behind one registry ([`REGISTRY`]). Each kind plans work
+//! items phase by phase and absorbs committed outcomes **in item order**: the coordinator holds
+//! an outcome that commits early until every item before it has been absorbed. With planning
+//! that depends only on what was absorbed, the same spec and seed give the same results bit for
+//! bit, whatever the number of workers and their speed, and a restart rebuilds an experiment
+//! exactly by replaying its trial log.
+//!
+//! Adding a kind: its parameter type in `protocol/src/kinds/`, a folder here with a
+//! [`Registered`] entry, and one line in [`REGISTRY`] (docs/architecture.md, "Adding a kind").
 
+pub mod fit_demo;
 pub mod grasp_demo;
 pub mod haptic;
-mod trials;
+pub mod trials;
 
 use std::collections::BTreeMap;
 
 use prehend_protocol::ErrorReply;
-use prehend_protocol::experiment::{ExperimentKind, ExperimentSpec};
+use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::public::CurvePoint;
+use prehend_protocol::report::{Block, Document, Table};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
 /// What an experiment wants next.
 pub enum Plan {
     /// New items to queue.
     Items(Vec<Planned>),
-    /// Nothing new until more outstanding items are committed.
+    /// Nothing new until more outstanding items are absorbed.
     Wait,
     /// Every phase is complete.
     Done,
@@ -29,13 +37,44 @@ pub struct Planned {
     pub spec: TrialSpec,
 }
 
-/// A committed outcome, handed to [`Experiment::absorb`] in commit order.
+/// A committed outcome, handed to [`Experiment::absorb`] in item order.
 pub struct Committed<'a> {
     pub item: u64,
-    pub seq: u64,
     pub phase: u32,
     pub spec: &'a TrialSpec,
     pub result: &'a Result<TrialOutcome, String>,
+}
+
+/// A versioned model snapshot for the store's `models` tree. A version, once written, never
+/// changes: work items refer to it by (name, version) and workers cache it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    pub name: String,
+    pub version: u64,
+    pub bytes: Vec<u8>,
+}
+
+/// What planning and absorbing produce besides items: curve points for live progress and
+/// snapshots to store.
+#[derive(Debug, Default)]
+pub struct Effects {
+    pub points: Vec<CurvePoint>,
+    pub snapshots: Vec<Snapshot>,
+}
+
+/// What an experiment serves on `prehend/models/<id>/<name>` or `prehend/policies/<id>/<name>`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Endpoint {
+    Model,
+    Policy,
+}
+
+/// One served name. Listing and serving both read [`Experiment::served`], so a list never
+/// misses a name the experiment answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Served {
+    pub name: &'static str,
+    pub endpoint: Endpoint,
 }
 
 pub trait Experiment: Send {
@@ -43,36 +82,70 @@ pub trait Experiment: Send {
     fn phases(&self) -> Vec<String>;
     /// Index of the phase now running.
     fn phase(&self) -> u32;
-    /// Trials the whole experiment will run (for progress bars).
+    /// Trials the whole experiment will run (for progress bars); at most the spec's total.
     fn total(&self) -> u64;
     /// Called at recovery for every item already planned, in item order, before the replay.
     fn restore(&mut self, item: u64, planned: &Planned);
     /// Called whenever the experiment has no queued items. `outstanding` counts items planned
-    /// but not committed yet.
-    fn plan(&mut self, next_item: u64, outstanding: u64) -> Result<Plan, String>;
-    /// Absorbs one committed outcome; returns curve points for live progress.
-    fn absorb(&mut self, c: &Committed) -> Vec<CurvePoint>;
+    /// but not absorbed yet. What it plans must depend only on what it has absorbed.
+    fn plan(&mut self, next_item: u64, outstanding: u64, out: &mut Effects)
+    -> Result<Plan, String>;
+    /// Absorbs one committed outcome, in item order.
+    fn absorb(&mut self, c: &Committed, out: &mut Effects);
     /// Headline numbers for status and progress.
     fn scores(&self) -> BTreeMap<String, f64>;
-    /// Names of the models this experiment serves on `prehend/models/<id>/<name>`.
-    fn model_names(&self) -> Vec<String> {
+    /// Every model and policy this experiment serves.
+    fn served(&self) -> Vec<Served> {
         Vec::new()
     }
-    /// A model's current snapshot as JSON text, with its version.
+    /// A declared model's current snapshot as JSON text, with its version.
     fn model(&self, _name: &str) -> Option<(u64, String)> {
         None
     }
-    /// Names of the policies this experiment serves on `prehend/policies/<id>/<name>`.
-    fn policy_names(&self) -> Vec<String> {
-        Vec::new()
-    }
-    /// Answers `prehend/policies/<id>/<name>`: JSON query in, JSON answer out.
+    /// Answers a declared policy: JSON query in, JSON answer out.
     fn policy(&self, name: &str, _query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
         Err(ErrorReply::not_found(format!(
             "this experiment serves no policy named '{name}'"
         )))
     }
+    /// The experiment's report: tables and figures that `prehend report` renders. The default
+    /// is the table of scores.
+    fn document(&self) -> Document {
+        scores_document(&self.scores())
+    }
 }
+
+/// A report with one table: the experiment's scores.
+pub fn scores_document(scores: &BTreeMap<String, f64>) -> Document {
+    let table = Table {
+        caption: None,
+        header: vec!["score".into(), "value".into()],
+        rows: scores
+            .iter()
+            .map(|(k, v)| vec![k.clone(), format!("{v:.4}")])
+            .collect(),
+    };
+    Document {
+        title: "Scores".into(),
+        summary: Some(table.clone()),
+        blocks: vec![Block::Table(table)],
+    }
+}
+
+/// One registered kind: its name (as in the protocol's registry) and how to create it.
+pub struct Registered {
+    pub kind: &'static str,
+    pub create: fn(&ExperimentSpec) -> Result<Box<dyn Experiment>, String>,
+}
+
+/// Every kind the coordinator can run.
+pub static REGISTRY: &[Registered] = &[
+    trials::SMOKE,
+    trials::NULL,
+    haptic::KIND,
+    grasp_demo::KIND,
+    fit_demo::KIND,
+];
 
 /// Planning for single-phase kinds: every item at once, then wait for them, then done.
 pub fn plan_single_phase(
@@ -100,9 +173,41 @@ pub fn plan_single_phase(
 }
 
 pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
-    Ok(match spec.kind {
-        ExperimentKind::Smoke | ExperimentKind::Null => Box::new(trials::Trials::new(spec)),
-        ExperimentKind::Haptic => Box::new(haptic::Haptic::new(spec)?),
-        ExperimentKind::GraspDemo => Box::new(grasp_demo::GraspDemo::new(spec)),
-    })
+    let kind = spec.kind();
+    let entry = REGISTRY
+        .iter()
+        .find(|r| r.kind == kind)
+        .ok_or_else(|| format!("this coordinator cannot run experiments of kind '{kind}'"))?;
+    (entry.create)(spec)
+}
+
+/// SplitMix64 of (seed, index): independent-looking per-trial seeds.
+pub fn mix(seed: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index)
+        .wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The protocol's kinds and the coordinator's registry name the same kinds, once each.
+    #[test]
+    fn every_protocol_kind_is_registered_once() {
+        for k in prehend_protocol::kinds::KINDS {
+            let n = REGISTRY.iter().filter(|r| r.kind == k.name).count();
+            assert_eq!(n, 1, "kind {}", k.name);
+        }
+        assert_eq!(REGISTRY.len(), prehend_protocol::kinds::KINDS.len());
+        for name in prehend_protocol::experiment::builtin_names() {
+            let spec = prehend_protocol::experiment::builtin(name).unwrap();
+            let exp = create(&spec).unwrap();
+            assert!(exp.total() <= spec.total(), "{name}");
+        }
+    }
 }

@@ -2,14 +2,25 @@
 
 use std::collections::BTreeMap;
 
-use prehend_protocol::experiment::{ExperimentKind, ExperimentSpec};
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{SmokeSpec, TrialOutcome, TrialSpec};
 
-use super::{Committed, Experiment, Plan, Planned};
+use super::{Committed, Effects, Experiment, Plan, Planned, Registered, mix};
+
+pub const SMOKE: Registered = Registered {
+    kind: "smoke",
+    create: |spec| Ok(Box::new(Trials::new(spec)?)),
+};
+
+pub const NULL: Registered = Registered {
+    kind: "null",
+    create: |spec| Ok(Box::new(Trials::new(spec)?)),
+};
 
 pub struct Trials {
-    kind: ExperimentKind,
+    smoke: bool,
     seed: u64,
     total: u64,
     planned: u64,
@@ -27,39 +38,20 @@ struct Summary {
 }
 
 impl Trials {
-    pub fn new(spec: &ExperimentSpec) -> Self {
-        Self {
-            kind: spec.kind,
+    pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
+        let (smoke, total) = match &spec.params {
+            KindParams::Smoke(p) => (true, p.trials),
+            KindParams::Null(p) => (false, p.trials),
+            other => return Err(format!("not a trials kind: {}", other.kind())),
+        };
+        Ok(Self {
+            smoke,
             seed: spec.seed,
-            total: spec.trials(),
+            total,
             planned: 0,
             summary: Summary::default(),
-        }
+        })
     }
-}
-
-fn spec_for(kind: ExperimentKind, seed: u64, index: u64) -> TrialSpec {
-    match kind {
-        // Haptic and grasp-demo experiments have their own planners; never built as `Trials`.
-        ExperimentKind::Null | ExperimentKind::Haptic | ExperimentKind::GraspDemo => {
-            TrialSpec::Null
-        }
-        // A per-trial seed that differs between experiments with different master seeds.
-        ExperimentKind::Smoke => TrialSpec::Smoke(SmokeSpec {
-            seed: mix(seed, index),
-        }),
-    }
-}
-
-/// SplitMix64 of (seed, index): independent-looking per-trial seeds.
-pub fn mix(seed: u64, index: u64) -> u64 {
-    let mut z = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(index)
-        .wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 impl Experiment for Trials {
@@ -75,17 +67,25 @@ impl Experiment for Trials {
     fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
     }
-    fn plan(&mut self, next_item: u64, outstanding: u64) -> Result<Plan, String> {
-        let (kind, seed) = (self.kind, self.seed);
+    fn plan(&mut self, next_item: u64, outstanding: u64, _: &mut Effects) -> Result<Plan, String> {
+        let (smoke, seed) = (self.smoke, self.seed);
         Ok(super::plan_single_phase(
             &mut self.planned,
             self.total,
             next_item,
             outstanding,
-            |i| spec_for(kind, seed, i),
+            |i| {
+                if smoke {
+                    // A per-trial seed that differs between experiments with different master
+                    // seeds.
+                    TrialSpec::Smoke(SmokeSpec { seed: mix(seed, i) })
+                } else {
+                    TrialSpec::Null
+                }
+            },
         ))
     }
-    fn absorb(&mut self, c: &Committed) -> Vec<CurvePoint> {
+    fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         let s = &mut self.summary;
         s.committed += 1;
         match c.result {
@@ -94,23 +94,20 @@ impl Experiment for Trials {
                 s.settle_time_sum += o.settle_time_s;
                 s.contacts_sum += u64::from(o.contacts);
                 *s.shapes.entry(o.shape.clone()).or_default() += 1;
-                vec![CurvePoint {
+                out.points.push(CurvePoint {
                     series: format!("settle_time_s/{}", o.shape),
-                    x: c.seq as f64,
+                    x: c.item as f64,
                     y: o.settle_time_s,
-                }]
+                });
             }
-            Ok(_) => Vec::new(),
-            Err(_) => {
-                s.failed += 1;
-                Vec::new()
-            }
+            Ok(_) => {}
+            Err(_) => s.failed += 1,
         }
     }
     fn scores(&self) -> BTreeMap<String, f64> {
         let s = &self.summary;
         let mut out = BTreeMap::new();
-        if self.kind == ExperimentKind::Smoke {
+        if self.smoke {
             let ok = (s.committed - s.failed).max(1) as f64;
             out.insert("settled_fraction".into(), s.settled as f64 / ok);
             out.insert("mean_settle_time_s".into(), s.settle_time_sum / ok);

@@ -12,13 +12,16 @@ use std::collections::BTreeMap;
 
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
+use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
-use super::trials::mix;
-use super::{Committed, Experiment, Plan, Planned};
+use super::{Committed, Effects, Experiment, Plan, Planned, Registered, mix};
 
-const CELLS: u64 = 12;
+pub const KIND: Registered = Registered {
+    kind: "grasp-demo",
+    create: |spec| Ok(Box::new(GraspDemo::new(spec)?)),
+};
 
 /// The grasp spec of item `index`.
 pub fn spec_for(seed: u64, index: u64) -> GraspSpec {
@@ -47,14 +50,17 @@ pub struct GraspDemo {
 }
 
 impl GraspDemo {
-    pub fn new(spec: &ExperimentSpec) -> Self {
-        Self {
+    pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
+        let KindParams::GraspDemo(p) = &spec.params else {
+            return Err(format!("not a grasp-demo: {}", spec.kind()));
+        };
+        Ok(Self {
             seed: spec.seed,
-            total: spec.trials().max(CELLS),
+            total: p.trials,
             planned: 0,
             failed: 0,
             cells: BTreeMap::new(),
-        }
+        })
     }
 }
 
@@ -71,7 +77,7 @@ impl Experiment for GraspDemo {
     fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
     }
-    fn plan(&mut self, next_item: u64, outstanding: u64) -> Result<Plan, String> {
+    fn plan(&mut self, next_item: u64, outstanding: u64, _: &mut Effects) -> Result<Plan, String> {
         Ok(super::plan_single_phase(
             &mut self.planned,
             self.total,
@@ -80,10 +86,10 @@ impl Experiment for GraspDemo {
             |i| TrialSpec::Grasp(spec_for(self.seed, i)),
         ))
     }
-    fn absorb(&mut self, c: &Committed) -> Vec<CurvePoint> {
+    fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         let (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) = (c.spec, c.result) else {
             self.failed += 1;
-            return Vec::new();
+            return;
         };
         let family = g.object.family.as_str().to_string();
         let controller = g
@@ -105,11 +111,11 @@ impl Experiment for GraspDemo {
         cell.shake_ok += u64::from(o.shake.is_some_and(|s| s.success));
         cell.probes += u64::from(o.probes);
         cell.converged += u64::from(o.converged);
-        vec![CurvePoint {
+        out.points.push(CurvePoint {
             series: format!("mu0/{family}/{controller}"),
-            x: c.seq as f64,
+            x: c.item as f64,
             y: mu0.min(10.0),
-        }]
+        });
     }
     fn scores(&self) -> BTreeMap<String, f64> {
         let mut out = BTreeMap::new();

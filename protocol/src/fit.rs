@@ -1,0 +1,68 @@
+//! Fit work items: model-fitting jobs that a worker runs with `services/learn` instead of a
+//! simulation (one EM restart, one model-selection candidate). They are leased, committed and
+//! replayed like every trial.
+
+use serde::{Deserialize, Serialize};
+
+use crate::work::ModelRef;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FitSpec {
+    /// One EM restart of a full-covariance Gaussian mixture.
+    Gmm(GmmFitSpec),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GmmFitSpec {
+    /// The data set (a [`Dataset`] snapshot of the experiment).
+    pub data: ModelRef,
+    /// Components.
+    pub k: u32,
+    /// Restart index within its candidate (for the reduction's tie-break).
+    pub restart: u32,
+    /// Seed of the k-means++ initialisation.
+    pub seed: u64,
+    pub max_iter: u32,
+    pub tol: f64,
+    pub reg_covar: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FitOutcome {
+    Gmm(GmmFitOutcome),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GmmFitOutcome {
+    pub k: u32,
+    pub restart: u32,
+    /// Total log-likelihood of the data under the fitted mixture.
+    pub log_likelihood: f64,
+    pub iterations: u32,
+    pub converged: bool,
+    pub weights: Vec<f64>,
+    /// One mean per component.
+    pub means: Vec<Vec<f64>>,
+    /// One covariance per component, row-major d × d.
+    pub covariances: Vec<Vec<f64>>,
+}
+
+/// A data set as stored in the `models` tree: `values` holds `values.len() / dim` samples,
+/// row-major.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Dataset {
+    pub dim: u32,
+    pub values: Vec<f64>,
+}
+
+impl Dataset {
+    pub fn samples(&self) -> usize {
+        if self.dim == 0 {
+            0
+        } else {
+            self.values.len() / self.dim as usize
+        }
+    }
+}

@@ -1,0 +1,278 @@
+//! `fit-demo`: a Gaussian-mixture model selection spread over the workers as fit work items.
+//!
+//! Planning stores the seeded data set once (model `dataset`, version 0) and plans one fit item
+//! per (K, restart), K = 1..=max_k; each refers to the data set. Absorbing keeps each K's best
+//! restart (highest log-likelihood; the earlier restart on a tie), and the selection is the K
+//! of lowest BIC. Absorption in item order makes the result independent of how the fits were
+//! spread over the workers.
+
+use std::collections::BTreeMap;
+
+use prehend_learn::fit_job;
+use prehend_learn::gmm;
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
+use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::fit_demo::FitDemoTable;
+use prehend_protocol::public::CurvePoint;
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::work::ModelRef;
+use serde::Serialize;
+
+use super::{
+    Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, Snapshot, mix,
+};
+
+pub const KIND: Registered = Registered {
+    kind: "fit-demo",
+    create: |spec| Ok(Box::new(FitDemo::new(spec)?)),
+};
+
+const DATASET: &str = "dataset";
+/// Salt of the data set's seed.
+const SALT_DATA: u64 = 0x6461_7461;
+
+pub struct FitDemo {
+    table: FitDemoTable,
+    seed: u64,
+    planned: u64,
+    failed: u64,
+    absorbed: u64,
+    /// The best restart of each K so far.
+    best: BTreeMap<u32, GmmFitOutcome>,
+}
+
+/// One candidate of the selection.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Candidate {
+    pub k: u32,
+    pub restart: u32,
+    pub log_likelihood: f64,
+    pub bic: f64,
+    pub converged: bool,
+}
+
+impl FitDemo {
+    pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
+        let KindParams::FitDemo(p) = &spec.params else {
+            return Err(format!("not a fit-demo: {}", spec.kind()));
+        };
+        Ok(Self {
+            table: p.fit.clone(),
+            seed: spec.seed,
+            planned: 0,
+            failed: 0,
+            absorbed: 0,
+            best: BTreeMap::new(),
+        })
+    }
+
+    /// The data set every fit of this experiment runs on.
+    pub fn dataset(&self) -> Dataset {
+        let t = &self.table;
+        fit_job::planted_dataset(self.seed ^ SALT_DATA, t.samples, t.dim, t.planted)
+    }
+
+    /// The fit spec of item `i`: K = i / restarts + 1, restart i % restarts.
+    pub fn fit_spec(&self, i: u64) -> GmmFitSpec {
+        let t = &self.table;
+        let r = u64::from(t.restarts);
+        GmmFitSpec {
+            data: ModelRef {
+                name: DATASET.into(),
+                version: 0,
+            },
+            k: (i / r) as u32 + 1,
+            restart: (i % r) as u32,
+            seed: mix(self.seed, i),
+            max_iter: t.max_iter,
+            tol: t.tol,
+            reg_covar: t.reg_covar,
+        }
+    }
+
+    /// Every candidate's best restart and BIC, K ascending.
+    pub fn candidates(&self) -> Vec<Candidate> {
+        let (n, d) = (self.table.samples as usize, self.table.dim as usize);
+        self.best
+            .values()
+            .map(|o| Candidate {
+                k: o.k,
+                restart: o.restart,
+                log_likelihood: o.log_likelihood,
+                bic: gmm::bic(o.log_likelihood, n, o.k as usize, d),
+                converged: o.converged,
+            })
+            .collect()
+    }
+
+    /// The selected mixture: the candidate of lowest BIC (the smaller K on a tie).
+    pub fn selected(&self) -> Option<&GmmFitOutcome> {
+        let best = self
+            .candidates()
+            .into_iter()
+            .min_by(|a, b| a.bic.total_cmp(&b.bic).then(a.k.cmp(&b.k)))?;
+        self.best.get(&best.k)
+    }
+}
+
+impl Experiment for FitDemo {
+    fn phases(&self) -> Vec<String> {
+        vec!["fits".into()]
+    }
+    fn phase(&self) -> u32 {
+        0
+    }
+    fn total(&self) -> u64 {
+        u64::from(self.table.max_k) * u64::from(self.table.restarts)
+    }
+    fn restore(&mut self, _item: u64, _planned: &Planned) {
+        self.planned += 1;
+    }
+    fn plan(&mut self, next_item: u64, outstanding: u64, out: &mut Effects) -> Result<Plan, String> {
+        if self.planned == 0 {
+            out.snapshots.push(Snapshot {
+                name: DATASET.into(),
+                version: 0,
+                bytes: prehend_protocol::codec::to_postcard(&self.dataset()),
+            });
+        }
+        let total = self.total();
+        let mut planned = self.planned;
+        let plan = super::plan_single_phase(&mut planned, total, next_item, outstanding, |i| {
+            TrialSpec::Fit(FitSpec::Gmm(self.fit_spec(i)))
+        });
+        self.planned = planned;
+        Ok(plan)
+    }
+    fn absorb(&mut self, c: &Committed, out: &mut Effects) {
+        self.absorbed += 1;
+        let Ok(TrialOutcome::Fit(FitOutcome::Gmm(o))) = c.result else {
+            self.failed += 1;
+            return;
+        };
+        let better = self
+            .best
+            .get(&o.k)
+            .is_none_or(|b| o.log_likelihood > b.log_likelihood);
+        if better {
+            self.best.insert(o.k, o.clone());
+        }
+        out.points.push(CurvePoint {
+            series: format!("log_likelihood/K{}", o.k),
+            x: f64::from(o.restart),
+            y: o.log_likelihood,
+        });
+    }
+    fn scores(&self) -> BTreeMap<String, f64> {
+        let mut out = BTreeMap::new();
+        for c in self.candidates() {
+            out.insert(format!("bic/K{}", c.k), c.bic);
+            out.insert(format!("log_likelihood/K{}", c.k), c.log_likelihood);
+        }
+        if self.absorbed == self.total()
+            && let Some(s) = self.selected()
+        {
+            out.insert("selected_k".into(), f64::from(s.k));
+        }
+        out.insert("failed".into(), self.failed as f64);
+        out
+    }
+    fn served(&self) -> Vec<Served> {
+        vec![Served {
+            name: "selection",
+            endpoint: Endpoint::Model,
+        }]
+    }
+    fn model(&self, name: &str) -> Option<(u64, String)> {
+        (name == "selection").then(|| {
+            let body = serde_json::json!({
+                "samples": self.table.samples,
+                "dim": self.table.dim,
+                "fits_absorbed": self.absorbed,
+                "candidates": self.candidates(),
+                "selected": self.selected(),
+            });
+            (self.absorbed, body.to_string())
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> ExperimentSpec {
+        prehend_protocol::experiment::builtin("fit-demo").unwrap()
+    }
+
+    /// Runs every fit in this process, computed in the order of `order` (a permutation) and
+    /// absorbed in item order as the coordinator does; returns the selection's JSON.
+    fn select(order: impl Fn(usize) -> usize) -> (String, FitDemo) {
+        let mut exp = FitDemo::new(&spec()).unwrap();
+        let mut fx = Effects::default();
+        let Plan::Items(items) = exp.plan(0, 0, &mut fx).unwrap() else {
+            panic!("no items")
+        };
+        let data: Dataset =
+            prehend_protocol::codec::from_postcard(&fx.snapshots[0].bytes).unwrap();
+        let n = items.len();
+        let mut results: Vec<Option<Result<TrialOutcome, String>>> = vec![None; n];
+        for j in 0..n {
+            let i = order(j);
+            let TrialSpec::Fit(f) = &items[i].spec else {
+                unreachable!()
+            };
+            results[i] = Some(
+                fit_job::run(f, &data)
+                    .map(TrialOutcome::Fit)
+                    .map_err(|e| e.to_string()),
+            );
+        }
+        let results: Vec<_> = results.into_iter().map(Option::unwrap).collect();
+        for i in 0..n {
+            exp.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: 0,
+                    spec: &items[i].spec,
+                    result: &results[i],
+                },
+                &mut Effects::default(),
+            );
+        }
+        (exp.model("selection").unwrap().1, exp)
+    }
+
+    /// The distributed reduction equals the same fits run in one process, and the selection
+    /// recovers the planted number of components.
+    #[test]
+    fn selection_equals_one_process_fits_and_finds_the_planted_k() {
+        let (json, exp) = select(|i| i);
+        let (again, _) = select(|i| 29 - i);
+        assert_eq!(json, again);
+        // The same fits, straight through the learn crate.
+        let data = exp.dataset();
+        let x = fit_job::matrix(&data).unwrap();
+        let t = &exp.table;
+        let mut best: BTreeMap<u32, f64> = BTreeMap::new();
+        for i in 0..exp.total() {
+            let s = exp.fit_spec(i);
+            let cfg = gmm::EmConfig {
+                max_iter: s.max_iter,
+                tol: s.tol,
+                reg_covar: s.reg_covar,
+            };
+            let f = gmm::fit_restart(&x, s.k as usize, s.seed, &cfg).unwrap();
+            let e = best.entry(s.k).or_insert(f64::NEG_INFINITY);
+            if f.log_likelihood > *e {
+                *e = f.log_likelihood;
+            }
+        }
+        for c in exp.candidates() {
+            assert_eq!(c.log_likelihood.to_bits(), best[&c.k].to_bits(), "K = {}", c.k);
+        }
+        assert_eq!(exp.selected().unwrap().k, t.planted);
+        assert_eq!(exp.scores()["selected_k"], f64::from(t.planted));
+    }
+}

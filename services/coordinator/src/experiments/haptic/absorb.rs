@@ -1,0 +1,348 @@
+//! Absorbing: the models phase's library and oracle, each run's Q-table, the test arms and
+//! the lift/shake groups. Called in item order.
+
+use prehend_learn::dynamic_model::split_trace;
+use prehend_learn::membership::Pattern;
+use prehend_learn::qlearning::{HapticState, QTable, Transition};
+use prehend_learn::quality;
+use prehend_learn::supervisor::{Action, ActionMask};
+use prehend_protocol::grasp::{ContactSubset, ObjectFamily};
+use prehend_protocol::haptic::{HapticEpisodeSpec, PortraitTrace, WireState, WireTransition};
+use prehend_protocol::public::CurvePoint;
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+
+use super::plan::{native_controller, table_model};
+use super::summary::stats;
+use super::{
+    Arm, CURVE_WINDOW, Committed, Effects, Haptic, POLICY_MODEL, PORTRAIT_TRACES, SALT_TEST,
+    SegmentKey, TrialResult, fam, mix, q_config,
+};
+use crate::experiments::Snapshot;
+
+impl Haptic {
+    /// Freezes the library, picks the oracle's controllers and stores the policy and every
+    /// run's empty table (end of the models phase).
+    fn finish_models(&mut self, out: &mut Effects) {
+        for family in ObjectFamily::SEED000 {
+            let mut best: Option<(f64, f64, ContactSubset)> = None;
+            for c in ContactSubset::ALL {
+                let Some(v) = self.model_results.get(&(fam(family), c)) else {
+                    continue;
+                };
+                let s = stats(v);
+                let better = match best {
+                    None => true,
+                    Some((m, p, _)) => s.mean > m || (s.mean == m && s.median_probes < p),
+                };
+                if better {
+                    best = Some((s.mean, s.median_probes, c));
+                }
+            }
+            if let Some((_, _, c)) = best {
+                self.oracle.insert(fam(family), c);
+            }
+        }
+        self.phase = 1;
+        if let Some(mut base) = self.policy_of(0) {
+            base.table = QTable::new(q_config(&self.params)).unwrap_or(base.table);
+            out.snapshots.push(Snapshot {
+                name: POLICY_MODEL.into(),
+                version: 0,
+                bytes: prehend_protocol::codec::to_postcard(&base),
+            });
+        }
+        for r in 0..self.runs.len() {
+            self.snapshot_table(r, out);
+        }
+    }
+
+    /// Stores run `r`'s table at its current version.
+    fn snapshot_table(&self, r: usize, out: &mut Effects) {
+        let run = &self.runs[r];
+        out.snapshots.push(Snapshot {
+            name: table_model(r as u32),
+            version: u64::from(run.committed),
+            bytes: prehend_protocol::codec::to_postcard(&run.table),
+        });
+    }
+
+    pub(super) fn advance_phase(&mut self, out: &mut Effects) {
+        while self.phase < 3 {
+            let done = match self.phase {
+                2 => {
+                    self.shake_groups.is_some()
+                        && self.committed[2] >= self.phase_total(2) + self.shake_total()
+                }
+                p => self.committed[p as usize] >= self.phase_total(p),
+            };
+            if !done {
+                break;
+            }
+            if self.phase == 0 {
+                self.finish_models(out);
+            } else {
+                self.phase += 1;
+            }
+        }
+    }
+
+    fn absorb_model(&mut self, spec: &TrialSpec, result: &Result<TrialOutcome, String>) {
+        let (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) = (spec, result) else {
+            self.failed[0] += 1;
+            return;
+        };
+        let family = g.object.family;
+        let c = g.controllers.first().copied().unwrap_or(ContactSubset::T12);
+        self.model_results
+            .entry((fam(family), c))
+            .or_default()
+            .push(TrialResult {
+                family,
+                score: quality::score(o.mu0.unwrap_or(f64::INFINITY)),
+                probes: o.probes,
+                shake: None,
+            });
+        let Ok(runs) = split_trace(&o.trace, &g.controllers, o.mu0) else {
+            return;
+        };
+        for run in &runs {
+            if let Err(e) = self.library.absorb(run) {
+                tracing::debug!("model fit skipped: {e}");
+            }
+            let kept = self
+                .portraits
+                .iter()
+                .filter(|p| p.family == family && p.controller == run.controller)
+                .count();
+            if kept < PORTRAIT_TRACES {
+                self.portraits.push(PortraitTrace {
+                    family,
+                    controller: run.controller,
+                    mu0: run.mu0,
+                    points: run.observations.iter().map(|o| [o.x, o.y]).collect(),
+                });
+            }
+        }
+    }
+
+    fn absorb_learning(
+        &mut self,
+        spec: &TrialSpec,
+        result: &Result<TrialOutcome, String>,
+        out: &mut Effects,
+    ) {
+        let TrialSpec::Haptic(h) = spec else {
+            self.failed[1] += 1;
+            return;
+        };
+        let r = h.run as usize;
+        let Some(run) = self.runs.get_mut(r) else {
+            self.failed[1] += 1;
+            return;
+        };
+        run.committed += 1;
+        let version = run.committed;
+        self.learn_episode(r, h, result, out);
+        if self.is_stored_version(version) {
+            self.snapshot_table(r, out);
+        }
+    }
+
+    /// Absorbs one learning episode of run `r` into its table and curve.
+    fn learn_episode(
+        &mut self,
+        r: usize,
+        h: &HapticEpisodeSpec,
+        result: &Result<TrialOutcome, String>,
+        out: &mut Effects,
+    ) {
+        let run = &mut self.runs[r];
+        let Ok(TrialOutcome::Haptic(o)) = result else {
+            run.failed += 1;
+            self.failed[1] += 1;
+            return;
+        };
+        let transitions: Option<Vec<Transition>> = o.transitions.iter().map(from_wire).collect();
+        match transitions {
+            Some(ts) => {
+                if let Err(e) = run.table.absorb_episode(&ts) {
+                    tracing::warn!(run = h.run, "episode not absorbed: {e}");
+                }
+            }
+            None => tracing::warn!(run = h.run, "episode with an undecodable transition"),
+        }
+        self.episodes += 1;
+        let family = h.grasp.object.family;
+        run.curve.push((family, o.score, o.probes));
+        let x = run.curve.len() as f64;
+        let ma = |f: Option<ObjectFamily>| -> f64 {
+            let v: Vec<f64> = run
+                .curve
+                .iter()
+                .filter(|(fam, _, _)| f.is_none_or(|f| *fam == f))
+                .rev()
+                .take(CURVE_WINDOW)
+                .map(|(_, s, _)| *s)
+                .collect();
+            v.iter().sum::<f64>() / v.len().max(1) as f64
+        };
+        out.points.push(CurvePoint {
+            series: "score".into(),
+            x,
+            y: ma(None),
+        });
+        out.points.push(CurvePoint {
+            series: format!("score/{}", family.as_str()),
+            x,
+            y: ma(Some(family)),
+        });
+    }
+
+    pub(super) fn absorb_test(
+        &mut self,
+        item_in_phase: u64,
+        result: &Result<TrialOutcome, String>,
+        spec: &TrialSpec,
+    ) {
+        let Some(&arm) = self.test_arms.get(item_in_phase as usize) else {
+            return;
+        };
+        let r = match (spec, result) {
+            (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) => TrialResult {
+                family: g.object.family,
+                score: quality::score(o.mu0.unwrap_or(f64::INFINITY)),
+                probes: o.probes,
+                shake: o.shake.map(|s| s.success),
+            },
+            (_, Ok(TrialOutcome::Haptic(o))) => TrialResult {
+                family: o.family,
+                score: o.score,
+                probes: o.probes,
+                shake: o.shake.map(|s| s.success),
+            },
+            _ => {
+                self.failed[2] += 1;
+                return;
+            }
+        };
+        if let (Arm::Learned(run), Ok(TrialOutcome::Haptic(o))) = (arm, result) {
+            let j = o.index;
+            let v = self.test.entry(arm).or_default();
+            self.learned_index.insert((run, j), v.len());
+            v.push(r);
+            let seq: Vec<SegmentKey> = o
+                .segments
+                .iter()
+                .map(|s| (s.controller, s.probes))
+                .collect();
+            self.sequences.entry((j, seq)).or_default().push(run);
+            return;
+        }
+        self.test.entry(arm).or_default().push(r);
+        // The random native controller and the oracle run the very same spec as the fixed
+        // controller they pick on the same object (deterministic simulation), so their trials
+        // are these fixed-controller trials, not re-run.
+        if let Arm::Fixed(c) = arm {
+            let n = u64::from(self.params.test_trials);
+            let j = item_in_phase % n;
+            if c == native_controller(mix(self.seed ^ SALT_TEST, j)) {
+                self.test.entry(Arm::Native).or_default().push(r);
+            }
+            if self.oracle.get(&fam(r.family)).copied() == Some(c) {
+                self.test.entry(Arm::Oracle).or_default().push(r);
+            }
+        }
+    }
+
+    /// A second-stage lift/shake result: it holds for every run of its group.
+    fn absorb_shake(&mut self, g: u64, result: &Result<TrialOutcome, String>) {
+        let Some((j, runs)) = self
+            .shake_groups
+            .as_ref()
+            .and_then(|v| v.get(g as usize))
+            .cloned()
+        else {
+            return;
+        };
+        let Ok(TrialOutcome::Haptic(o)) = result else {
+            self.failed[2] += 1;
+            return;
+        };
+        let shake = o.shake.map(|s| s.success);
+        for run in runs {
+            if let Some(&i) = self.learned_index.get(&(run, j))
+                && let Some(r) = self
+                    .test
+                    .get_mut(&Arm::Learned(run))
+                    .and_then(|v| v.get_mut(i))
+            {
+                r.shake = shake;
+            }
+        }
+    }
+
+    /// Groups the learned test episodes once the first test stage is committed.
+    fn build_shake_groups(&mut self) {
+        if self.shake_groups.is_none()
+            && self.phase == 2
+            && self.committed[2] >= self.phase_total(2)
+        {
+            self.shake_groups = Some(
+                self.sequences
+                    .iter()
+                    .map(|((j, _), runs)| (*j, runs.clone()))
+                    .collect(),
+            );
+        }
+    }
+
+    pub(super) fn absorb_one(&mut self, c: &Committed, out: &mut Effects) {
+        self.absorbed += 1;
+        let ph = c.phase.min(2) as usize;
+        match ph {
+            0 => self.absorb_model(c.spec, c.result),
+            1 => self.absorb_learning(c.spec, c.result, out),
+            _ => {
+                let k = self.committed_test_index(c);
+                if k < self.phase_total(2) {
+                    self.absorb_test(k, c.result, c.spec);
+                } else {
+                    self.absorb_shake(k - self.phase_total(2), c.result);
+                }
+            }
+        }
+        self.committed[ph] += 1;
+        self.build_shake_groups();
+        self.advance_phase(out);
+    }
+
+    /// Position of a committed test item within the test phase's planning order.
+    fn committed_test_index(&self, c: &Committed) -> u64 {
+        c.item.saturating_sub(self.test_base())
+    }
+
+    /// Item number of the first test item: every model and learning item precedes it.
+    pub(super) fn test_base(&self) -> u64 {
+        self.phase_total(0) + self.phase_total(1)
+    }
+}
+
+fn state_from_wire(s: &WireState) -> HapticState {
+    HapticState {
+        controller: s.controller,
+        pattern: Pattern(s.pattern.clone()),
+        band: s.band,
+    }
+}
+
+/// A reported transition in the learn crate's form; `None` for an unknown action index.
+pub fn from_wire(t: &WireTransition) -> Option<Transition> {
+    Some(Transition {
+        state: state_from_wire(&t.state),
+        action: Action::from_index(t.action as usize)?,
+        reward: t.reward,
+        probes: t.probes,
+        next: t.next.as_ref().map(state_from_wire),
+        next_allowed: ActionMask(t.next_allowed & ActionMask::ALL.0),
+    })
+}

@@ -1,0 +1,342 @@
+//! The `haptic` experiment (seeds 000/001): dynamic models of the four grasp controllers, a
+//! Q-learned controller-switching policy per independent run, and a test against the native
+//! controllers and an oracle. See `docs/haptic.md`.
+//!
+//! # Phases
+//! 0. **models**: `model_trials` native grasps × 4 controllers × 3 families; every run's trace
+//!    is fitted and merged into the [`ModelLibrary`] in item order. At the end of the phase the
+//!    library is frozen and the **oracle** controller of each family is chosen: the controller
+//!    with the highest mean score in this phase (ties: fewer median probes, then lower index).
+//! 1. **learning**: `runs` independent Q-tables, `learning_trials` episodes each. Episode `t`
+//!    of a run explores with the run's table as it stood after exactly
+//!    [`Haptic::table_version`]`(t)` episodes (`t + 1 − in_flight`, rounded down to a multiple of
+//!    the snapshot stride): the policy is stored once as model `policy` and each table version
+//!    as model `q-run<r>`, and the episode's spec refers to them (workers fetch a version once
+//!    and cache it). Episodes are absorbed in item order, so which version an episode sees never
+//!    depends on commit timing: the same spec and seed give the same tables bit for bit.
+//!    Runs are interleaved so that every worker stays busy.
+//! 2. **test**: `test_trials` objects (families in turn, geometry and pose from the seed) shared
+//!    by every arm: each run's greedy policy, a random native controller, each fixed controller
+//!    and the oracle. Every final grasp takes the lift/shake test. The random native controller
+//!    and the oracle pick one of the fixed controllers per object, and that controller's
+//!    fixed-arm trial on the same object *is* their trial (same spec, deterministic outcome), so
+//!    only the learned and fixed arms are run: `test_trials × (runs + 4)` trials. The learned
+//!    episodes run without the physical test first; then one episode per (object, controller
+//!    sequence) group runs again with it, and its lift/shake result holds for the whole group.
+//!
+//! Everything is absorbed in item order and is a pure function of the trial log.
+//!
+//! The code is split by job: `plan` (item specs and planning), `absorb` (learning from
+//! outcomes), `summary` (statistics, the report and scores), `serve` (models and the policy
+//! query) and `document` (the report's tables and figures).
+
+mod absorb;
+mod document;
+mod plan;
+mod serve;
+mod summary;
+#[cfg(test)]
+mod tests;
+
+pub use absorb::from_wire;
+pub use summary::{median, stats};
+
+use std::collections::BTreeMap;
+
+use prehend_learn::dynamic_model::{MergeConfig, ModelLibrary};
+use prehend_learn::policy::HapticPolicy;
+use prehend_learn::qlearning::{QConfig, QTable};
+use prehend_learn::supervisor::{Rule, Supervisor};
+use prehend_protocol::ErrorReply;
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
+use prehend_protocol::haptic::{HapticParams, PortraitTrace};
+use prehend_protocol::kinds::KindParams;
+use prehend_protocol::report::Document;
+use prehend_protocol::trial::TrialSpec;
+use serde::{Deserialize, Serialize};
+
+use super::{
+    Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, mix,
+};
+
+pub const KIND: Registered = Registered {
+    kind: "haptic",
+    create: |spec| Ok(Box::new(Haptic::new(spec)?)),
+};
+
+const PHASES: [&str; 3] = ["models", "learning", "test"];
+/// Salts of the per-phase seed streams.
+const SALT_MODELS: u64 = 0x6d6f_6465_6c73;
+const SALT_TEST: u64 = 0x7465_7374;
+const SALT_EXPLORE: u64 = 0x6578_706c;
+/// Model-phase traces kept per (family, controller) for the phase portraits.
+const PORTRAIT_TRACES: usize = 6;
+/// The policy without its table (library, supervisor, state bands), stored once.
+pub const POLICY_MODEL: &str = "policy";
+/// Moving-average window of the learning curves.
+pub const CURVE_WINDOW: usize = 10;
+
+/// A controller segment as the lift/shake groups tell episodes apart: (controller, probes).
+type SegmentKey = (ContactSubset, u32);
+
+/// A test-phase arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Arm {
+    Learned(u32),
+    Native,
+    Fixed(ContactSubset),
+    Oracle,
+}
+
+impl Arm {
+    pub fn label(&self) -> String {
+        match self {
+            Arm::Learned(r) => format!("learned/run{r}"),
+            Arm::Native => "native-random".into(),
+            Arm::Fixed(c) => format!("fixed-{}", c.as_str()),
+            Arm::Oracle => "oracle".into(),
+        }
+    }
+}
+
+/// One finished trial, as the summaries need it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrialResult {
+    pub family: ObjectFamily,
+    pub score: f64,
+    pub probes: u32,
+    /// Lift/shake success, when tested.
+    pub shake: Option<bool>,
+}
+
+struct RunState {
+    table: QTable,
+    planned: u32,
+    committed: u32,
+    /// (family, score, probes) per committed episode, in commit order.
+    curve: Vec<(ObjectFamily, f64, u32)>,
+    failed: u32,
+}
+
+pub struct Haptic {
+    params: HapticParams,
+    seed: u64,
+    phase: u32,
+    planned: [u64; 3],
+    committed: [u64; 3],
+    failed: [u64; 3],
+    library: ModelLibrary,
+    model_results: BTreeMap<(u8, ContactSubset), Vec<TrialResult>>,
+    portraits: Vec<PortraitTrace>,
+    oracle: BTreeMap<u8, ContactSubset>,
+    runs: Vec<RunState>,
+    test: BTreeMap<Arm, Vec<TrialResult>>,
+    /// Arm of each test item, in planning order.
+    test_arms: Vec<Arm>,
+    /// Index into `test[Learned(run)]` of the result of (run, object j).
+    learned_index: BTreeMap<(u32, u32), usize>,
+    /// Learned test episodes grouped by (object j, segments as (controller, probes)): the same
+    /// controllers stopped after the same probes on one object reach the same final grasp
+    /// (deterministic simulation). The probes matter: a policy may stop a controller mid-run.
+    sequences: BTreeMap<(u32, Vec<SegmentKey>), Vec<u32>>,
+    /// The lift/shake trials of the learned arms, one per group, in planning order (known once
+    /// every first-stage test trial is committed).
+    shake_groups: Option<Vec<(u32, Vec<u32>)>>,
+    /// Outcomes absorbed, all phases.
+    absorbed: u64,
+    /// Learning episodes absorbed over all runs (the q-table model's version).
+    episodes: u64,
+}
+
+/// The experiment's Q-learning parameters: the `[haptic]` table's `gamma` (default 1 per
+/// decision), `gamma_probe` (0.97 per probe), `q_init` (1, optimistic) and `alpha_min` (0.02),
+/// and a **temperature schedule scaled to the run length**: `e_τ = learning_trials / 4`, so
+/// every configuration ends at τ ≈ 0.029 (the learn default `e_τ = 400` is the full 1,600-trial
+/// run's). Why these values: docs/haptic.md.
+pub fn q_config(p: &HapticParams) -> QConfig {
+    QConfig {
+        gamma: p.gamma,
+        gamma_probe: p.gamma_probe,
+        alpha_min: p.alpha_min,
+        q_init: p.q_init,
+        tau_episodes: (f64::from(p.learning_trials) / 4.0).max(1.0),
+        ..QConfig::default()
+    }
+}
+
+/// The experiment's supervisor: seed 000's rules (probe budget, ≥ 2 contacts to terminate, no
+/// terminate at the start, controllers need their fingers), plus by default
+/// `SwitchOnlyWhenConverged` (mid-run decisions are continue-or-stop; finger gaits switch at
+/// equilibria), and `TerminateOnlyWhenConverged` when `terminate_early = false`.
+pub fn supervisor(p: &HapticParams) -> Supervisor {
+    let mut s = Supervisor::seed000();
+    if !p.terminate_early {
+        s.rules.push(Rule::TerminateOnlyWhenConverged);
+    }
+    if !p.switch_early {
+        s.rules.push(Rule::SwitchOnlyWhenConverged);
+    }
+    s
+}
+
+fn fam(f: ObjectFamily) -> u8 {
+    ObjectFamily::SEED000
+        .iter()
+        .position(|x| *x == f)
+        .unwrap_or(0) as u8
+}
+
+fn fam_name(i: u8) -> &'static str {
+    ObjectFamily::SEED000[i as usize % 3].as_str()
+}
+
+fn family_of(i: u64) -> ObjectFamily {
+    ObjectFamily::SEED000[(i % 3) as usize]
+}
+
+impl Haptic {
+    pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
+        let KindParams::Haptic(p) = &spec.params else {
+            return Err(format!("not a haptic experiment: {}", spec.kind()));
+        };
+        let params = p.haptic.clone();
+        params.validate().map_err(|e| e.to_string())?;
+        let library = ModelLibrary::new(MergeConfig {
+            delta: params.merge_delta,
+            bands_per_decade: params.bands_per_decade,
+            ..MergeConfig::default()
+        })
+        .map_err(|e| e.to_string())?;
+        let runs = (0..params.runs)
+            .map(|_| {
+                Ok(RunState {
+                    table: QTable::new(q_config(&params)).map_err(|e| e.to_string())?,
+                    planned: 0,
+                    committed: 0,
+                    curve: Vec::new(),
+                    failed: 0,
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        Ok(Self {
+            test_arms: plan::test_arms(&params),
+            params,
+            seed: spec.seed,
+            phase: 0,
+            planned: [0; 3],
+            committed: [0; 3],
+            failed: [0; 3],
+            library,
+            model_results: BTreeMap::new(),
+            portraits: Vec::new(),
+            oracle: BTreeMap::new(),
+            runs,
+            test: BTreeMap::new(),
+            learned_index: BTreeMap::new(),
+            sequences: BTreeMap::new(),
+            shake_groups: None,
+            absorbed: 0,
+            episodes: 0,
+        })
+    }
+
+    fn phase_total(&self, phase: u32) -> u64 {
+        let p = &self.params;
+        match phase {
+            0 => p.model_phase_trials(),
+            1 => p.learning_phase_trials(),
+            _ => p.test_phase_trials(),
+        }
+    }
+
+    fn grasp(&self, seed: u64, family: ObjectFamily, c: ContactSubset) -> GraspSpec {
+        let mut g = GraspSpec::seed000(seed, family, c);
+        g.max_probes = self.params.max_probes;
+        g.convergence_delta = self.params.convergence_delta;
+        g
+    }
+
+
+    /// The policy snapshot of `run` as it stands.
+    pub fn policy_of(&self, run: usize) -> Option<HapticPolicy> {
+        let r = self.runs.get(run)?;
+        Some(HapticPolicy {
+            library: self.library.clone(),
+            table: r.table.clone(),
+            supervisor: supervisor(&self.params),
+            state_bands: self.params.state_bands,
+        })
+    }
+}
+
+impl Experiment for Haptic {
+    fn phases(&self) -> Vec<String> {
+        PHASES.iter().map(|s| s.to_string()).collect()
+    }
+
+    fn phase(&self) -> u32 {
+        self.phase.min(2)
+    }
+
+    /// Until the learned test episodes are grouped, the second test stage counts at its upper
+    /// bound (one lift/shake trial per learned episode), as the spec's total does.
+    fn total(&self) -> u64 {
+        let shakes = match &self.shake_groups {
+            Some(g) => g.len() as u64,
+            None => self.params.shake_bound(),
+        };
+        self.params.total_trials() + shakes
+    }
+
+    fn restore(&mut self, _item: u64, planned: &Planned) {
+        let ph = planned.phase.min(2) as usize;
+        self.planned[ph] += 1;
+        if let (1, TrialSpec::Haptic(h)) = (ph, &planned.spec)
+            && let Some(r) = self.runs.get_mut(h.run as usize)
+        {
+            r.planned += 1;
+        }
+    }
+
+    fn plan(&mut self, _next_item: u64, outstanding: u64, out: &mut Effects) -> Result<Plan, String> {
+        self.plan_next(outstanding, out)
+    }
+
+    fn absorb(&mut self, c: &Committed, out: &mut Effects) {
+        self.absorb_one(c, out)
+    }
+
+    fn scores(&self) -> BTreeMap<String, f64> {
+        self.score_table()
+    }
+
+    fn served(&self) -> Vec<Served> {
+        let model = |name| Served {
+            name,
+            endpoint: Endpoint::Model,
+        };
+        vec![
+            model("dynamic-models"),
+            model("q-table"),
+            model("report"),
+            Served {
+                name: "haptic",
+                endpoint: Endpoint::Policy,
+            },
+        ]
+    }
+
+    fn model(&self, name: &str) -> Option<(u64, String)> {
+        self.model_json(name)
+    }
+
+    fn policy(&self, name: &str, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
+        self.answer(name, query)
+    }
+
+    fn document(&self) -> Document {
+        document::document(&self.report(), &self.library)
+    }
+}
