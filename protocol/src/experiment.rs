@@ -210,8 +210,7 @@ fn with_line(text: &str, message: &str) -> String {
         text.lines().position(|l| {
             let l = l.trim_start();
             let rest = l.strip_prefix(key).map(str::trim_start);
-            matches!(rest, Some(r) if r.starts_with('='))
-                || l.trim_end() == format!("[{key}]")
+            matches!(rest, Some(r) if r.starts_with('=')) || l.trim_end() == format!("[{key}]")
         })
     });
     match line {
@@ -315,8 +314,7 @@ mod tests {
             let back: ExperimentSpec =
                 crate::codec::from_postcard(&crate::codec::to_postcard(&s)).unwrap();
             assert_eq!(back, s, "{name}");
-            let back: ExperimentSpec =
-                crate::codec::from_json(&crate::codec::to_json(&s)).unwrap();
+            let back: ExperimentSpec = crate::codec::from_json(&crate::codec::to_json(&s)).unwrap();
             assert_eq!(back, s, "{name}");
         }
     }

@@ -42,11 +42,14 @@ pub struct HapticEpisodeSpec {
 }
 
 /// A policy snapshot by reference: `base` is a `HapticPolicy` whose Q-table is empty (model
-/// library, supervisor, state bands), `table` the run's `QTable` at a version.
+/// library, supervisor, state bands), `table` the run's `QTable` at a checkpoint version, and
+/// `deltas` the chain of `QTableDelta`s that bring it to the version the episode runs, in
+/// order (empty when that version is a checkpoint).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PolicyRef {
     pub base: ModelRef,
     pub table: ModelRef,
+    pub deltas: Vec<ModelRef>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

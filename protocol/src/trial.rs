@@ -36,7 +36,10 @@ impl TrialSpec {
     /// The versioned models of its experiment this item needs (fetched by the worker).
     pub fn model_refs(&self) -> Vec<&ModelRef> {
         match self {
-            Self::Haptic(h) => vec![&h.policy.base, &h.policy.table],
+            Self::Haptic(h) => [&h.policy.base, &h.policy.table]
+                .into_iter()
+                .chain(&h.policy.deltas)
+                .collect(),
             Self::Fit(crate::fit::FitSpec::Gmm(g)) => vec![&g.data],
             Self::Null | Self::Smoke(_) | Self::Grasp(_) => Vec::new(),
         }

@@ -45,6 +45,14 @@ pub enum StoreError {
 
 pub type Result<T> = std::result::Result<T, StoreError>;
 
+/// What one tree (or one model name) holds: see [`Store::usage`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Usage {
+    pub what: String,
+    pub entries: u64,
+    pub bytes: u64,
+}
+
 pub struct Store {
     path: PathBuf,
     db: sled::Db,
@@ -278,6 +286,51 @@ impl Store {
                 None => None,
             },
         )
+    }
+
+    /// Entries and bytes (keys and values) per tree; the `models` tree also per model name.
+    pub fn usage(&self) -> Result<Vec<Usage>> {
+        let mut out = Vec::new();
+        for (name, tree) in [
+            ("experiments", &self.experiments),
+            ("items", &self.items),
+            ("outcomes", &self.outcomes),
+            ("models", &self.models),
+        ] {
+            let mut u = Usage {
+                what: name.to_string(),
+                entries: 0,
+                bytes: 0,
+            };
+            let mut per_model: std::collections::BTreeMap<String, Usage> = Default::default();
+            for kv in tree.iter() {
+                let (k, v) = kv?;
+                u.entries += 1;
+                u.bytes += (k.len() + v.len()) as u64;
+                if name == "models" {
+                    // <exp> 0 <model> 0 <version>: group by model name, versions stripped.
+                    let model = k
+                        .split(|b| *b == 0)
+                        .nth(1)
+                        .map(|m| {
+                            String::from_utf8_lossy(m)
+                                .trim_end_matches(char::is_numeric)
+                                .to_string()
+                        })
+                        .unwrap_or_default();
+                    let e = per_model.entry(model.clone()).or_insert(Usage {
+                        what: format!("models/{model}"),
+                        entries: 0,
+                        bytes: 0,
+                    });
+                    e.entries += 1;
+                    e.bytes += (k.len() + v.len()) as u64;
+                }
+            }
+            out.push(u);
+            out.extend(per_model.into_values());
+        }
+        Ok(out)
     }
 
     /// Makes every write so far durable. Group many commits per call.

@@ -70,6 +70,10 @@ def _category(item: Dict[str, Any]) -> str:
     state = item.get("state", "?")
     if state != "done":
         return state  # pending / failed
+    # The coordinator names each outcome's category (its kind decides); older coordinators
+    # did not, so the outcome is inspected below.
+    if isinstance(item.get("category"), str) and item["category"]:
+        return item["category"]
     outcome = item.get("outcome")
     if isinstance(outcome, dict) and outcome:
         kind, body = next(iter(outcome.items()))

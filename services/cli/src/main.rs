@@ -2,6 +2,7 @@
 
 mod bench;
 mod client;
+mod render;
 mod report;
 mod spec;
 mod trial_show;
@@ -136,7 +137,10 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
-    /// Write a haptic experiment's report (Markdown and PNG figures) into a directory.
+    /// Look into a store directory (the coordinator must not be running on it).
+    #[command(subcommand)]
+    Store(StoreCommand),
+    /// Write an experiment's report (Markdown and PNG figures) into a directory.
     Report {
         id: String,
         /// Output directory (created if missing).
@@ -145,6 +149,12 @@ enum Command {
         #[command(flatten)]
         net: NetArgs,
     },
+}
+
+#[derive(Subcommand)]
+enum StoreCommand {
+    /// Entries and bytes per tree, and per model name: what takes the space.
+    Usage { dir: PathBuf },
 }
 
 #[derive(Subcommand)]
@@ -158,6 +168,15 @@ enum TrialCommand {
         #[command(flatten)]
         net: NetArgs,
     },
+}
+
+fn store_usage(dir: &std::path::Path) -> anyhow::Result<i32> {
+    let store = prehend_store::Store::open(dir)?;
+    println!("{:<28} {:>10} {:>14}", "tree", "entries", "bytes");
+    for u in store.usage()? {
+        println!("{:<28} {:>10} {:>14}", u.what, u.entries, u.bytes);
+    }
+    Ok(0)
 }
 
 fn init_logging(default: &str) {
@@ -255,6 +274,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             client::trial_show(&net, &id, item, &out).await
         }
         Command::Bench(cmd) => bench::run(cmd).await,
+        Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
         Command::Report { id, out, net } => report::run(&net, &id, &out).await,
     }
 }

@@ -471,7 +471,10 @@ fn handle_work_model(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>)
                 req.model.version
             ))
         })?;
-    Ok((shared.keys.work_model(), codec::to_postcard(&ModelBlob { bytes })))
+    Ok((
+        shared.keys.work_model(),
+        codec::to_postcard(&ModelBlob { bytes }),
+    ))
 }
 
 fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {

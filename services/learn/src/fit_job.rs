@@ -19,7 +19,11 @@ pub fn matrix(data: &Dataset) -> Result<DMatrix<f64>, LearnError> {
             got: data.values.len(),
         });
     }
-    Ok(DMatrix::from_row_slice(data.values.len() / d, d, &data.values))
+    Ok(DMatrix::from_row_slice(
+        data.values.len() / d,
+        d,
+        &data.values,
+    ))
 }
 
 /// Runs one fit item on its data set.
@@ -40,7 +44,12 @@ pub fn run(spec: &FitSpec, data: &Dataset) -> Result<FitOutcome, LearnError> {
                 iterations: fit.iterations,
                 converged: fit.converged,
                 weights: fit.gmm.weights.clone(),
-                means: fit.gmm.means.iter().map(|m| m.iter().copied().collect()).collect(),
+                means: fit
+                    .gmm
+                    .means
+                    .iter()
+                    .map(|m| m.iter().copied().collect())
+                    .collect(),
                 covariances: fit
                     .gmm
                     .covariances
@@ -65,7 +74,9 @@ pub fn planted_dataset(seed: u64, samples: u32, dim: u32, planted: u32) -> Datas
         .map(|_| {
             let a = DMatrix::from_fn(d, d, |_, _| rng.random_range(-1.0..1.0));
             let cov = &a * a.transpose() + DMatrix::identity(d, d) * 0.1;
-            cov.cholesky().map(|c| c.l()).unwrap_or_else(|| DMatrix::identity(d, d))
+            cov.cholesky()
+                .map(|c| c.l())
+                .unwrap_or_else(|| DMatrix::identity(d, d))
         })
         .collect();
     let mut values = Vec::with_capacity(samples as usize * d);

@@ -273,7 +273,48 @@ impl TryFrom<QTableRepr> for QTable {
     }
 }
 
+/// What changed in a [`QTable`] between two of its versions: the entries that differ and the
+/// newer counters. Tables only ever gain or change entries, so applying the deltas of a chain
+/// to the older table gives the newer one exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QTableDelta {
+    pub entries: Vec<(HapticState, QEntry)>,
+    pub episodes: u64,
+    pub updates: u64,
+}
+
 impl QTable {
+    /// The delta that turns `older` (an earlier version of this table) into this one.
+    pub fn delta_since(&self, older: &QTable) -> QTableDelta {
+        QTableDelta {
+            entries: self
+                .entries
+                .iter()
+                .filter(|(s, e)| older.entries.get(*s) != Some(*e))
+                .map(|(s, e)| (s.clone(), *e))
+                .collect(),
+            episodes: self.episodes,
+            updates: self.updates,
+        }
+    }
+
+    /// Applies a delta of [`QTable::delta_since`].
+    pub fn apply(&mut self, delta: &QTableDelta) -> Result<(), LearnError> {
+        if delta
+            .entries
+            .iter()
+            .any(|(_, e)| e.q.iter().any(|v| !v.is_finite()))
+        {
+            return Err(LearnError::NonFinite("Q value"));
+        }
+        for (s, e) in &delta.entries {
+            self.entries.insert(s.clone(), *e);
+        }
+        self.episodes = delta.episodes;
+        self.updates = delta.updates;
+        Ok(())
+    }
+
     pub fn new(config: QConfig) -> Result<Self, LearnError> {
         config.validate()?;
         Ok(Self {

@@ -37,8 +37,8 @@ use prehend_protocol::haptic::{
     Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, Segment, WireState, WireTransition,
 };
 
-use crate::{Models, TrialError};
 use crate::grasp::{Flow, GraspRun, run_observed};
+use crate::{Models, TrialError};
 
 /// Takes decisions and records them.
 struct Decider<'a> {
@@ -113,6 +113,14 @@ pub fn resolve(spec: &HapticEpisodeSpec, models: &dyn Models) -> Result<HapticPo
         .map_err(|e| TrialError::InvalidSpec(format!("haptic: policy snapshot: {e}")))?;
     policy.table = codec::from_postcard(fetch(&spec.policy.table)?)
         .map_err(|e| TrialError::InvalidSpec(format!("haptic: Q-table snapshot: {e}")))?;
+    for d in &spec.policy.deltas {
+        let delta: prehend_learn::qlearning::QTableDelta = codec::from_postcard(fetch(d)?)
+            .map_err(|e| TrialError::InvalidSpec(format!("haptic: Q-table delta: {e}")))?;
+        policy
+            .table
+            .apply(&delta)
+            .map_err(|e| TrialError::InvalidSpec(format!("haptic: Q-table delta: {e}")))?;
+    }
     Ok(policy)
 }
 
@@ -383,6 +391,7 @@ mod tests {
                     name: "q-run0".into(),
                     version: 0,
                 },
+                deltas: Vec::new(),
             },
             switch_mid_run: true,
         }

@@ -11,15 +11,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use prehend_protocol::codec;
-use prehend_protocol::net::{self, NetError};
 use prehend_protocol::fit::{Dataset, FitSpec};
+use prehend_protocol::net::{self, NetError};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{
     ItemResult, ItemStatus, LeaseReply, LeaseRequest, ModelBlob, ModelRef, ModelRequest, Report,
     ReportAck, WorkItem,
 };
-use prehend_sim::Models;
 use prehend_protocol::{Keys, ProtocolError};
+use prehend_sim::Models;
 use tokio::sync::Semaphore;
 
 #[derive(Debug, Clone)]
@@ -98,7 +98,8 @@ pub async fn run(
         let n = lease.items.len();
         let (items, mut results) = cache.fetch_for(&session, &keys, lease.items).await;
         let models = cache.snapshot_for(&items);
-        results.extend(run_batch(items, models, config.threads, config.throttle, stop.clone()).await?);
+        results
+            .extend(run_batch(items, models, config.threads, config.throttle, stop.clone()).await?);
         batch = next_batch_size(&config, n, started.elapsed());
 
         let permit = reports.clone().acquire_owned().await?;
@@ -215,7 +216,11 @@ impl ModelCache {
         for item in items {
             let mut ok = true;
             for r in item.spec.model_refs() {
-                if self.models.get(&item.exp).is_some_and(|m| m.contains_key(r)) {
+                if self
+                    .models
+                    .get(&item.exp)
+                    .is_some_and(|m| m.contains_key(r))
+                {
                     continue;
                 }
                 match fetch_model(session, keys, &item.exp, r).await {
@@ -248,8 +253,7 @@ impl ModelCache {
             .entry(exp.to_string())
             .or_default()
             .insert(r, Arc::new(bytes));
-        while (self.bytes > CACHE_BYTES || self.order.len() > CACHE_ENTRIES)
-            && self.order.len() > 1
+        while (self.bytes > CACHE_BYTES || self.order.len() > CACHE_ENTRIES) && self.order.len() > 1
         {
             let Some((e, old)) = self.order.pop_front() else {
                 break;
@@ -308,10 +312,10 @@ async fn run_batch(
     throttle: Duration,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<Vec<ItemResult>> {
-    Ok(tokio::task::spawn_blocking(move || {
-        run_items(&items, &models, threads, throttle, &stop)
-    })
-    .await?)
+    Ok(
+        tokio::task::spawn_blocking(move || run_items(&items, &models, threads, throttle, &stop))
+            .await?,
+    )
 }
 
 pub fn run_items(

@@ -129,7 +129,12 @@ impl Experiment for FitDemo {
     fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
     }
-    fn plan(&mut self, next_item: u64, outstanding: u64, out: &mut Effects) -> Result<Plan, String> {
+    fn plan(
+        &mut self,
+        next_item: u64,
+        outstanding: u64,
+        out: &mut Effects,
+    ) -> Result<Plan, String> {
         if self.planned == 0 {
             out.snapshots.push(Snapshot {
                 name: DATASET.into(),
@@ -214,8 +219,7 @@ mod tests {
         let Plan::Items(items) = exp.plan(0, 0, &mut fx).unwrap() else {
             panic!("no items")
         };
-        let data: Dataset =
-            prehend_protocol::codec::from_postcard(&fx.snapshots[0].bytes).unwrap();
+        let data: Dataset = prehend_protocol::codec::from_postcard(&fx.snapshots[0].bytes).unwrap();
         let n = items.len();
         let mut results: Vec<Option<Result<TrialOutcome, String>>> = vec![None; n];
         for j in 0..n {
@@ -270,7 +274,12 @@ mod tests {
             }
         }
         for c in exp.candidates() {
-            assert_eq!(c.log_likelihood.to_bits(), best[&c.k].to_bits(), "K = {}", c.k);
+            assert_eq!(
+                c.log_likelihood.to_bits(),
+                best[&c.k].to_bits(),
+                "K = {}",
+                c.k
+            );
         }
         assert_eq!(exp.selected().unwrap().k, t.planted);
         assert_eq!(exp.scores()["selected_k"], f64::from(t.planted));

@@ -11,7 +11,7 @@ use prehend_protocol::haptic::{HapticEpisodeSpec, PortraitTrace, WireState, Wire
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
-use super::plan::{native_controller, table_model};
+use super::plan::{delta_model, native_controller, table_model};
 use super::summary::stats;
 use super::{
     Arm, CURVE_WINDOW, Committed, Effects, Haptic, POLICY_MODEL, PORTRAIT_TRACES, SALT_TEST,
@@ -56,14 +56,29 @@ impl Haptic {
         }
     }
 
-    /// Stores run `r`'s table at its current version.
-    fn snapshot_table(&self, r: usize, out: &mut Effects) {
-        let run = &self.runs[r];
+    /// Stores run `r`'s table at its current version: whole at checkpoints, else as the delta
+    /// against its previous stored version.
+    fn snapshot_table(&mut self, r: usize, out: &mut Effects) {
+        let version = self.runs[r].committed;
+        let whole = self.is_checkpoint(version);
+        let run = &mut self.runs[r];
+        let (name, bytes) = if whole {
+            (
+                table_model(r as u32),
+                prehend_protocol::codec::to_postcard(&run.table),
+            )
+        } else {
+            (
+                delta_model(r as u32),
+                prehend_protocol::codec::to_postcard(&run.table.delta_since(&run.stored)),
+            )
+        };
         out.snapshots.push(Snapshot {
-            name: table_model(r as u32),
-            version: u64::from(run.committed),
-            bytes: prehend_protocol::codec::to_postcard(&run.table),
+            name,
+            version: u64::from(version),
+            bytes,
         });
+        run.stored = run.table.clone();
     }
 
     pub(super) fn advance_phase(&mut self, out: &mut Effects) {

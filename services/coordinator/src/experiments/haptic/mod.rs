@@ -56,9 +56,7 @@ use prehend_protocol::report::Document;
 use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
 
-use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, mix,
-};
+use super::{Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, mix};
 
 pub const KIND: Registered = Registered {
     kind: "haptic",
@@ -113,9 +111,12 @@ pub struct TrialResult {
 
 struct RunState {
     table: QTable,
+    /// The table at its last stored version (deltas are taken against it).
+    stored: QTable,
     planned: u32,
+    /// Episodes absorbed (in item order): the table's version.
     committed: u32,
-    /// (family, score, probes) per committed episode, in commit order.
+    /// (family, score, probes) per absorbed episode, in episode order.
     curve: Vec<(ObjectFamily, f64, u32)>,
     failed: u32,
 }
@@ -211,8 +212,10 @@ impl Haptic {
         .map_err(|e| e.to_string())?;
         let runs = (0..params.runs)
             .map(|_| {
+                let table = QTable::new(q_config(&params)).map_err(|e| e.to_string())?;
                 Ok(RunState {
-                    table: QTable::new(q_config(&params)).map_err(|e| e.to_string())?,
+                    stored: table.clone(),
+                    table,
                     planned: 0,
                     committed: 0,
                     curve: Vec::new(),
@@ -258,7 +261,6 @@ impl Haptic {
         g
     }
 
-
     /// The policy snapshot of `run` as it stands.
     pub fn policy_of(&self, run: usize) -> Option<HapticPolicy> {
         let r = self.runs.get(run)?;
@@ -300,7 +302,12 @@ impl Experiment for Haptic {
         }
     }
 
-    fn plan(&mut self, _next_item: u64, outstanding: u64, out: &mut Effects) -> Result<Plan, String> {
+    fn plan(
+        &mut self,
+        _next_item: u64,
+        outstanding: u64,
+        out: &mut Effects,
+    ) -> Result<Plan, String> {
         self.plan_next(outstanding, out)
     }
 

@@ -41,7 +41,33 @@ impl Haptic {
         version % self.snapshot_stride() == 0 || version == self.params.learning_trials
     }
 
+    /// Episodes between two whole stored tables; the versions between are stored as deltas.
+    fn checkpoint_interval(&self) -> u32 {
+        self.snapshot_stride() * DELTAS_PER_CHECKPOINT
+    }
+
+    /// Whether the run's table at `version` is stored whole (else as a delta against the
+    /// stored version before it).
+    pub fn is_checkpoint(&self, version: u32) -> bool {
+        version % self.checkpoint_interval() == 0 || version == self.params.learning_trials
+    }
+
+    /// The run's table at a stored `version`: the checkpoint at or below it and the deltas
+    /// after it, in order.
     fn policy_ref(&self, run: u32, version: u32) -> PolicyRef {
+        let (checkpoint, deltas) = if self.is_checkpoint(version) {
+            (version, Vec::new())
+        } else {
+            let c = version / self.checkpoint_interval() * self.checkpoint_interval();
+            let s = self.snapshot_stride();
+            let deltas = (1..=(version - c) / s)
+                .map(|k| ModelRef {
+                    name: delta_model(run),
+                    version: u64::from(c + k * s),
+                })
+                .collect();
+            (c, deltas)
+        };
         PolicyRef {
             base: ModelRef {
                 name: POLICY_MODEL.into(),
@@ -49,8 +75,9 @@ impl Haptic {
             },
             table: ModelRef {
                 name: table_model(run),
-                version: u64::from(version),
+                version: u64::from(checkpoint),
             },
+            deltas,
         }
     }
 
@@ -124,7 +151,11 @@ impl Haptic {
         self.shake_groups.as_ref().map_or(0, |g| g.len() as u64)
     }
 
-    pub(super) fn plan_next(&mut self, outstanding: u64, out: &mut Effects) -> Result<Plan, String> {
+    pub(super) fn plan_next(
+        &mut self,
+        outstanding: u64,
+        out: &mut Effects,
+    ) -> Result<Plan, String> {
         self.advance_phase(out);
         let items: Vec<Planned> = match self.phase {
             0 if self.planned[0] == 0 => (0..self.phase_total(0))
@@ -142,9 +173,7 @@ impl Haptic {
                     let mut any = false;
                     for r in 0..self.runs.len() {
                         let run = &self.runs[r];
-                        if run.planned < total
-                            && self.table_version(run.planned) <= run.committed
-                        {
+                        if run.planned < total && self.table_version(run.planned) <= run.committed {
                             let index = run.planned;
                             items.push(Planned {
                                 phase: 1,
@@ -204,7 +233,15 @@ pub(super) fn native_controller(object_seed: u64) -> ContactSubset {
     ContactSubset::ALL[(mix(object_seed, 77) % 4) as usize]
 }
 
-/// The name of run `r`'s table model.
+/// Stored deltas between two whole stored tables of a run.
+const DELTAS_PER_CHECKPOINT: u32 = 32;
+
+/// The name of run `r`'s whole stored tables.
 pub fn table_model(run: u32) -> String {
     format!("q-run{run}")
+}
+
+/// The name of run `r`'s table deltas (version v: from the stored version before v to v).
+pub fn delta_model(run: u32) -> String {
+    format!("q-run{run}-delta")
 }

@@ -725,15 +725,13 @@ impl State {
 /// already there is left alone: it is the same pure function of the log.
 fn put_snapshots(store: &Store, exp: &str, fx: Effects) {
     for s in fx.snapshots {
-        let written = store
-            .has_model(exp, &s.name, s.version)
-            .and_then(|there| {
-                if there {
-                    Ok(())
-                } else {
-                    store.put_model(exp, &s.name, s.version, &s.bytes)
-                }
-            });
+        let written = store.has_model(exp, &s.name, s.version).and_then(|there| {
+            if there {
+                Ok(())
+            } else {
+                store.put_model(exp, &s.name, s.version, &s.bytes)
+            }
+        });
         if let Err(e) = written {
             tracing::error!(%exp, model = %s.name, version = s.version, "cannot store a model snapshot: {e}");
         }
@@ -751,3 +749,6 @@ fn unknown(id: &str) -> ErrorReply {
 fn internal(e: StoreError) -> ErrorReply {
     ErrorReply::new("internal", e.to_string())
 }
+
+#[cfg(test)]
+mod tests;

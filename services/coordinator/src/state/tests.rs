@@ -1,0 +1,240 @@
+//! The state machine on a real sled store: queue, leases, triage, commit, reclaim, in-order
+//! absorption and recovery.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use prehend_protocol::experiment::{ExperimentSpec, builtin};
+use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::trials::NullParams;
+use prehend_protocol::public::ExperimentState;
+use prehend_protocol::trial::TrialOutcome;
+use prehend_protocol::work::{ItemResult, ItemStatus, WorkItem};
+use prehend_store::Store;
+
+use super::State;
+
+const LEASE: Duration = Duration::from_secs(30);
+
+fn null(n: u64) -> ExperimentSpec {
+    ExperimentSpec::new("n", 1, KindParams::Null(NullParams { trials: n }))
+}
+
+fn fresh() -> (tempfile::TempDir, State) {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Arc::new(Store::open(&dir.path().join("s")).unwrap());
+    let state = State::recover(store, LEASE).unwrap();
+    (dir, state)
+}
+
+fn reopen(dir: &tempfile::TempDir, old: State) -> State {
+    drop(old);
+    let store = Arc::new(Store::open(&dir.path().join("s")).unwrap());
+    State::recover(store, LEASE).unwrap()
+}
+
+fn done(items: &[WorkItem]) -> Vec<ItemResult> {
+    items
+        .iter()
+        .map(|w| ItemResult {
+            exp: w.exp.clone(),
+            item: w.item,
+            attempt: w.attempt,
+            result: ItemStatus::Done(TrialOutcome::Null),
+        })
+        .collect()
+}
+
+/// Triage, commit to the store, flush and apply: what the commit loop does. Returns
+/// (committed, duplicates, released, rejected).
+fn report(state: &mut State, worker: &str, lease: u64, results: Vec<ItemResult>) -> [u32; 4] {
+    let (accepted, t) = state.triage(worker, lease, results);
+    let requests: Vec<_> = accepted.iter().map(|a| a.request.clone()).collect();
+    let outcomes = state.store.commit(&requests).unwrap();
+    state.store.flush_blocking().unwrap();
+    let fresh = state.apply(&accepted, &outcomes);
+    let committed = fresh.iter().filter(|f| **f).count() as u32;
+    let dup = fresh.len() as u32 - committed;
+    [committed, t.duplicates + dup, t.released, t.rejected]
+}
+
+#[test]
+fn lease_report_and_exactly_once() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    let id = s.submit(null(10)).unwrap().id;
+    assert_eq!(s.queued(), 10);
+    let now = Instant::now();
+    let a = s.lease("w", 4, now);
+    assert_eq!(a.items.len(), 4);
+    assert!(a.items.iter().all(|i| i.attempt == 1));
+    let b = s.lease("w", 100, now);
+    assert_eq!(b.items.len(), 6);
+    assert_ne!(a.lease, b.lease);
+    assert_eq!(s.lease("w", 5, now).items.len(), 0, "nothing left to lease");
+    assert_eq!(report(&mut s, "w", a.lease, done(&a.items)), [4, 0, 0, 0]);
+    // The same report again (a retry after a lost ack) counts as duplicates.
+    assert_eq!(report(&mut s, "w", a.lease, done(&a.items)), [0, 4, 0, 0]);
+    assert_eq!(report(&mut s, "w", b.lease, done(&b.items)), [6, 0, 0, 0]);
+    let st = s.status(&id).unwrap();
+    assert_eq!(
+        (st.done, st.total, st.state),
+        (10, 10, ExperimentState::Done)
+    );
+}
+
+#[test]
+fn a_worker_gets_at_most_its_share_of_the_queue() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("a".into());
+    s.workers.insert("b".into());
+    s.submit(null(10)).unwrap();
+    assert_eq!(s.lease("a", 100, Instant::now()).items.len(), 5);
+}
+
+#[test]
+fn unknown_items_and_experiments_are_rejected_and_releases_requeue() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    let id = s.submit(null(3)).unwrap().id;
+    let l = s.lease("w", 3, Instant::now());
+    let mut bogus = done(&l.items[..1]);
+    bogus[0].exp = "nope-9".into();
+    let mut beyond = done(&l.items[..1]);
+    beyond[0].item = 99;
+    assert_eq!(report(&mut s, "w", l.lease, bogus), [0, 0, 0, 1]);
+    assert_eq!(report(&mut s, "w", l.lease, beyond), [0, 0, 0, 1]);
+    let release = vec![ItemResult {
+        exp: id.clone(),
+        item: l.items[2].item,
+        attempt: 1,
+        result: ItemStatus::Released,
+    }];
+    assert_eq!(report(&mut s, "w", l.lease, release), [0, 0, 1, 0]);
+    assert_eq!(s.queued(), 1);
+    let again = s.lease("w", 3, Instant::now());
+    assert_eq!(again.items.len(), 1);
+    assert_eq!(
+        again.items[0].attempt, 1,
+        "a release does not count an attempt"
+    );
+}
+
+#[test]
+fn expired_and_lost_leases_are_reclaimed_and_late_reports_count_once() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    s.workers.insert("v".into());
+    s.submit(null(4)).unwrap();
+    let t0 = Instant::now();
+    let first = s.lease("w", 2, t0);
+    assert_eq!(s.reclaim_expired(t0 + LEASE / 2), 0);
+    assert_eq!(s.reclaim_expired(t0 + LEASE), 2);
+    let second = s.lease("v", 2, t0 + LEASE);
+    assert_eq!(
+        second.items.iter().map(|i| i.item).collect::<Vec<_>>(),
+        first.items.iter().map(|i| i.item).collect::<Vec<_>>(),
+        "reclaimed items go to the front of the queue"
+    );
+    assert!(second.items.iter().all(|i| i.attempt == 2));
+    // The first holder reports late: it counts once; the second holder's twin is a duplicate.
+    assert_eq!(
+        report(&mut s, "w", first.lease, done(&first.items)),
+        [2, 0, 0, 0]
+    );
+    assert_eq!(
+        report(&mut s, "v", second.lease, done(&second.items)),
+        [0, 2, 0, 0]
+    );
+    // A lost worker's leases go back to the queue (its finished twin lease reclaims nothing).
+    assert_eq!(s.worker_lost("v"), 0);
+    let third = s.lease("w", 2, t0);
+    assert_eq!(third.items.len(), 2);
+    assert_eq!(s.worker_lost("w"), 2);
+    assert_eq!(s.queued(), 2);
+}
+
+#[test]
+fn cancelled_experiments_reject_reports_and_never_lease() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    let id = s.submit(null(6)).unwrap().id;
+    let l = s.lease("w", 3, Instant::now());
+    s.cancel(&id).unwrap();
+    assert_eq!(s.lease("w", 6, Instant::now()).items.len(), 0);
+    assert_eq!(report(&mut s, "w", l.lease, done(&l.items)), [0, 0, 0, 3]);
+    assert_eq!(s.reclaim_expired(Instant::now() + LEASE), 3);
+    assert_eq!(s.lease("w", 6, Instant::now()).items.len(), 0);
+}
+
+/// An outcome that commits before an earlier item's waits for it: the experiment absorbs in
+/// item order, so its state never depends on commit timing.
+#[test]
+fn outcomes_are_absorbed_in_item_order() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    let id = s.submit(builtin("fit-demo").unwrap()).unwrap().id;
+    let l = s.lease("w", 30, Instant::now());
+    let items: Vec<_> = l.items.iter().rev().cloned().collect();
+    // Commit the last item first, with a fake fit outcome for K = 6.
+    let late = &items[0];
+    let mut results = done(std::slice::from_ref(late));
+    results[0].result = ItemStatus::Failed("a fit error".into());
+    assert_eq!(report(&mut s, "w", l.lease, results), [1, 0, 0, 0]);
+    let rt = &s.exps[&id];
+    assert_eq!(rt.absorbed, 0, "item 29 waits for items 0..29");
+    assert_eq!(rt.held.len(), 1);
+    assert_eq!(rt.done, 1);
+    let rest = done(&items[1..]);
+    report(&mut s, "w", l.lease, rest);
+    let rt = &s.exps[&id];
+    assert_eq!((rt.absorbed, rt.held.len()), (30, 0));
+}
+
+#[test]
+fn recovery_restores_counts_queue_and_learned_state() {
+    let (dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    let id = s.submit(builtin("fit-demo").unwrap()).unwrap().id;
+    let l = s.lease("w", 10, Instant::now());
+    // Run the leased fits for real, so that the model served depends on them.
+    let data = s.store.model(&id, "dataset", 0).unwrap().unwrap();
+    let models: std::collections::BTreeMap<_, _> = [(
+        prehend_protocol::work::ModelRef {
+            name: "dataset".into(),
+            version: 0,
+        },
+        data,
+    )]
+    .into_iter()
+    .collect();
+    let results: Vec<ItemResult> = l
+        .items
+        .iter()
+        .map(|w| ItemResult {
+            exp: w.exp.clone(),
+            item: w.item,
+            attempt: w.attempt,
+            result: match prehend_worker::run_item(&w.spec, &models) {
+                Ok(o) => ItemStatus::Done(o),
+                Err(e) => ItemStatus::Failed(e),
+            },
+        })
+        .collect();
+    assert_eq!(report(&mut s, "w", l.lease, results)[0], 10);
+    let before = (
+        s.status(&id).unwrap(),
+        s.experiment(&id).unwrap().model("selection"),
+        s.queued(),
+    );
+    let s = reopen(&dir, s);
+    let after = (
+        s.status(&id).unwrap(),
+        s.experiment(&id).unwrap().model("selection"),
+        s.queued(),
+    );
+    assert_eq!(before.0.done, after.0.done);
+    assert_eq!(before.0.scores, after.0.scores);
+    assert_eq!(before.1, after.1, "replay rebuilds the served model");
+    assert_eq!(after.2, 20, "pending items are queued again");
+}

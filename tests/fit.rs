@@ -1,0 +1,84 @@
+//! Fit work items over real processes: `fit-demo` spreads a Gaussian-mixture model selection
+//! (K = 1..6 × 5 EM restarts) over two workers as leased, committed items; the coordinator's
+//! reduction must equal the same fits run in this process.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use prehend_coordinator::experiments::fit_demo::FitDemo;
+use prehend_learn::{fit_job, gmm};
+use prehend_protocol::net;
+use serde_json::Value;
+
+#[test]
+fn distributed_model_selection_equals_one_process() {
+    let mut c = Cluster::new();
+    c.start_coordinator(&[]);
+    c.start_worker("w0", &[]);
+    c.start_worker("w1", &[]);
+    c.wait_workers(2);
+    let id = c.submit("fit-demo");
+    let status = c.wait_done(&id, Duration::from_secs(300));
+    assert_eq!(status["done"], 30, "{status}");
+    assert_eq!(status["failed"], 0, "{status}");
+    let results = c.results(&id);
+    assert_exactly_once(&results, 30);
+    let workers: std::collections::BTreeSet<&str> = results
+        .iter()
+        .filter_map(|r| r["worker"].as_str())
+        .collect();
+    assert_eq!(workers.len(), 2, "both workers ran fits: {workers:?}");
+
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let served: Value = rt.block_on(async {
+        let s = c.session().await;
+        let bytes = net::query(
+            &s,
+            &format!("prehend/models/{id}/selection"),
+            None,
+            Duration::from_secs(10),
+        )
+        .await
+        .unwrap();
+        let snap: Value = serde_json::from_slice(&bytes).unwrap();
+        serde_json::from_str(snap["body"].as_str().unwrap()).unwrap()
+    });
+
+    // The same fits in this process, straight through the learn crate.
+    let spec = prehend_protocol::experiment::builtin("fit-demo").unwrap();
+    let exp = FitDemo::new(&spec).unwrap();
+    let x = fit_job::matrix(&exp.dataset()).unwrap();
+    let mut best: std::collections::BTreeMap<u32, (f64, u32)> = Default::default();
+    for i in 0..30 {
+        let s = exp.fit_spec(i);
+        let cfg = gmm::EmConfig {
+            max_iter: s.max_iter,
+            tol: s.tol,
+            reg_covar: s.reg_covar,
+        };
+        let f = gmm::fit_restart(&x, s.k as usize, s.seed, &cfg).unwrap();
+        let e = best.entry(s.k).or_insert((f64::NEG_INFINITY, 0));
+        if f.log_likelihood > e.0 {
+            *e = (f.log_likelihood, s.restart);
+        }
+    }
+    let candidates = served["candidates"].as_array().unwrap();
+    assert_eq!(candidates.len(), 6);
+    for c in candidates {
+        let k = c["k"].as_u64().unwrap() as u32;
+        let (ll, restart) = best[&k];
+        assert_eq!(
+            c["log_likelihood"].as_f64().unwrap().to_bits(),
+            ll.to_bits(),
+            "K = {k}"
+        );
+        assert_eq!(c["restart"].as_u64().unwrap() as u32, restart, "K = {k}");
+    }
+    assert_eq!(
+        served["selected"]["k"], 3,
+        "the planted mixture has 3 components"
+    );
+    assert_eq!(status["scores"]["selected_k"], 3.0);
+}
