@@ -6,6 +6,7 @@
 //! group many commits per flush and acknowledge nothing before it returns.
 
 mod keys;
+pub mod migrate;
 mod records;
 
 use std::collections::HashMap;
@@ -30,7 +31,7 @@ pub enum StoreError {
     Open { path: PathBuf, source: sled::Error },
     #[error(
         "the store at {path} has schema version {found}, but this build of prehend reads version \
-         {expected}; use a prehend release that matches it, or a fresh --store"
+         {expected}; {}", schema_advice(*found)
     )]
     Schema {
         path: PathBuf,
@@ -44,6 +45,17 @@ pub enum StoreError {
 }
 
 pub type Result<T> = std::result::Result<T, StoreError>;
+
+fn schema_advice(found: u32) -> String {
+    if found == migrate::FROM_SCHEMA {
+        "copy it into a new store with `prehend store migrate OLD_DIR NEW_DIR` (smoke, null and \
+         grasp-demo experiments are copied whole; haptic experiments are re-queued from their spec), \
+         then start the coordinator on NEW_DIR"
+            .into()
+    } else {
+        "use a prehend release that matches it, or a fresh --store".into()
+    }
+}
 
 /// What one tree (or one model name) holds: see [`Store::usage`].
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -155,6 +155,9 @@ enum Command {
 enum StoreCommand {
     /// Entries and bytes per tree, and per model name: what takes the space.
     Usage { dir: PathBuf },
+    /// Copy a store written by an earlier schema (3) into a new directory. The old store is
+    /// only read.
+    Migrate { old: PathBuf, new: PathBuf },
 }
 
 #[derive(Subcommand)]
@@ -168,6 +171,21 @@ enum TrialCommand {
         #[command(flatten)]
         net: NetArgs,
     },
+}
+
+fn store_migrate(old: &std::path::Path, new: &std::path::Path) -> anyhow::Result<i32> {
+    let m = prehend_store::migrate::migrate(old, new)
+        .with_context(|| format!("migrating {} into {}", old.display(), new.display()))?;
+    for (id, n) in &m.copied {
+        eprintln!("copied {id}: spec, items and {n} logged outcomes");
+    }
+    for id in &m.requeued {
+        eprintln!(
+            "re-queued {id} from its spec: its learning log belongs to the old per-item policy snapshots"
+        );
+    }
+    println!("{}", new.display());
+    Ok(0)
 }
 
 fn store_usage(dir: &std::path::Path) -> anyhow::Result<i32> {
@@ -275,6 +293,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
         }
         Command::Bench(cmd) => bench::run(cmd).await,
         Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
+        Command::Store(StoreCommand::Migrate { old, new }) => store_migrate(&old, &new),
         Command::Report { id, out, net } => report::run(&net, &id, &out).await,
     }
 }
