@@ -8,7 +8,6 @@ use std::time::Duration;
 
 use common::*;
 use prehend_coordinator::experiments::fit_demo::FitDemo;
-use prehend_learn::{fit_job, gmm};
 use prehend_protocol::net;
 use serde_json::Value;
 
@@ -48,22 +47,7 @@ fn distributed_model_selection_equals_one_process() {
 
     // The same fits in this process, straight through the learn crate.
     let spec = prehend_protocol::experiment::builtin("fit-demo").unwrap();
-    let exp = FitDemo::new(&spec).unwrap();
-    let x = fit_job::matrix(&exp.dataset()).unwrap();
-    let mut best: std::collections::BTreeMap<u32, (f64, u32)> = Default::default();
-    for i in 0..30 {
-        let s = exp.fit_spec(i);
-        let cfg = gmm::EmConfig {
-            max_iter: s.max_iter,
-            tol: s.tol,
-            reg_covar: s.reg_covar,
-        };
-        let f = gmm::fit_restart(&x, s.k as usize, s.seed, &cfg).unwrap();
-        let e = best.entry(s.k).or_insert((f64::NEG_INFINITY, 0));
-        if f.log_likelihood > e.0 {
-            *e = (f.log_likelihood, s.restart);
-        }
-    }
+    let best = FitDemo::new(&spec).unwrap().fits_in_one_process().unwrap();
     let candidates = served["candidates"].as_array().unwrap();
     assert_eq!(candidates.len(), 6);
     for c in candidates {

@@ -48,9 +48,10 @@ print("scores:", json.dumps(latest["scores"], indent=None))
 # %% What does it serve?
 models = client.models(latest["id"])
 print("models:", models or "none")
-# There is no key that lists an experiment's policies; learning kinds serve one named after the
-# kind (a wrong name gets a not_found reply that names the right one).
-policy = args.policy or latest["kind"]
+policies = client.policies(latest["id"])
+print("policies:", policies or "none")
+# A wrong name gets a not_found reply that lists the served ones.
+policy = args.policy or (policies[0] if policies else latest["kind"])
 
 # %% Ask the policy
 query = json.loads(args.query)

@@ -89,6 +89,10 @@ def test_unknown_ids_models_and_policies_are_not_found(system):
     exp = c.submit({"name": "q", "kind": "null", "trials": 3})["id"]
     try:
         assert c.models(exp) == []
+        assert c.policies(exp) == []
+        # Every kind serves a report document; a null experiment's is its table of scores.
+        doc = c.report(exp)
+        assert doc["title"] == "Scores" and isinstance(doc["blocks"], list), doc
         with pytest.raises(prehend_client.NotFound) as info:
             c.model(exp, "q-table")
         assert "q-table" in info.value.message

@@ -21,7 +21,8 @@ def test_query_policy_example_explains_that_no_policy_is_served(system, workers)
     assert r.returncode == 0, r.stderr
     assert f"latest finished experiment: {id}" in r.stdout, r.stdout
     # The coordinator's own message, passed through.
-    assert "no policy served: this experiment serves no policy named 'grasp'" in r.stdout, r.stdout
+    assert f"no policy served: experiment '{id}' serves no policy 'grasp'; it serves: []" in r.stdout, r.stdout
+    assert "policies: none" in r.stdout, r.stdout
 
 
 def test_query_policy_example_without_coordinator_fails_clearly(tmp_path):

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 use crate::grasp::{ContactSubset, GraspSpec, ObjectFamily, ObjectPose, ShakeResult, TracePoint};
-use crate::kinds::{Builtin, KindParams, Params};
+use crate::kinds::{Builtin, KindParams, Params, check_int, check_real};
 use crate::work::ModelRef;
 
 /// One episode of the learning or test phase.
@@ -236,15 +236,7 @@ impl HapticParams {
     }
 
     pub fn validate(&self) -> Result<(), crate::ProtocolError> {
-        let range = |name: &str, v: u32, lo: u32, hi: u32| {
-            if v < lo || v > hi {
-                Err(crate::ProtocolError::Spec(format!(
-                    "[haptic] {name} = {v} is out of range ({lo}..={hi})"
-                )))
-            } else {
-                Ok(())
-            }
-        };
+        let range = |name: &str, v: u32, lo: u32, hi: u32| check_int("haptic", name, v, lo, hi);
         range("model_trials", self.model_trials, 1, 10_000)?;
         range("runs", self.runs, 1, 100)?;
         range("learning_trials", self.learning_trials, 1, 100_000)?;
@@ -253,17 +245,8 @@ impl HapticParams {
         range("max_probes", self.max_probes, 1, 1000)?;
         range("bands_per_decade", self.bands_per_decade, 0, 10)?;
         range("state_bands", self.state_bands, 0, 10)?;
-        // Real-valued keys: in [lo, hi] or in (lo, hi]; NaN fails both comparisons.
         let real = |name: &str, v: f64, lo: f64, hi: f64, open_lo: bool| {
-            let above = if open_lo { v > lo } else { v >= lo };
-            if above && v <= hi {
-                Ok(())
-            } else {
-                let bracket = if open_lo { '(' } else { '[' };
-                Err(crate::ProtocolError::Spec(format!(
-                    "[haptic] {name} = {v} must be in {bracket}{lo}, {hi}]"
-                )))
-            }
+            check_real("haptic", name, v, lo, hi, open_lo)
         };
         real("convergence_delta", self.convergence_delta, 0.0, 1.0, true)?;
         real("gamma", self.gamma, 0.0, 1.0, false)?;

@@ -235,6 +235,16 @@ class Client:
                 snap["value"] = None
         return snap
 
+    def policies(self, id: str) -> List[str]:
+        """Names of the policies the experiment serves (listed from the same declaration that
+        serves them)."""
+        return self.get(self.key("policies", id))
+
+    def report(self, id: str) -> Dict[str, Any]:
+        """The experiment's report document: {title, summary, blocks} of headings, Markdown
+        text, tables and figures (docs/protocol.md, "Reports")."""
+        return self.get(self.key("experiments", id, "report"))
+
     def policy(self, id: str, name: str, query: Any = None) -> Any:
         """Asks a learned policy: ``query`` (any JSON value) in, the decoded JSON answer out."""
         payload = json.dumps({} if query is None else query)
@@ -334,12 +344,13 @@ class ProgressStream:
 
 
 def curves_from_results(results: List[Dict[str, Any]]) -> Dict[str, List[Tuple[float, float]]]:
-    """Rebuilds curve points from an experiment's results, for the outcome kinds known here."""
+    """Rebuilds curve points from an experiment's results, for the outcome kinds known here.
+    A point's x is its item number (the coordinator absorbs outcomes in item order)."""
     out: Dict[str, List[Tuple[float, float]]] = {}
     for item in results:
         outcome = item.get("outcome")
-        seq = item.get("seq")
-        if not isinstance(outcome, dict) or seq is None:
+        seq = item.get("item")
+        if not isinstance(outcome, dict) or seq is None or item.get("seq") is None:
             continue
         smoke = outcome.get("smoke")
         if isinstance(smoke, dict) and "settle_time_s" in smoke:

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Builtin, KindParams, Params};
+use super::{Builtin, KindParams, Params, check_int, check_real};
 use crate::ProtocolError;
 
 /// The `[fit-demo]` table.
@@ -55,15 +55,7 @@ pub struct FitDemoParams {
 impl Params for FitDemoParams {
     fn validate(&self) -> Result<(), ProtocolError> {
         let t = &self.fit;
-        let range = |name: &str, v: u32, lo: u32, hi: u32| {
-            if (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(ProtocolError::Spec(format!(
-                    "[fit-demo] {name} = {v} is out of range ({lo}..={hi})"
-                )))
-            }
-        };
+        let range = |name: &str, v: u32, lo: u32, hi: u32| check_int("fit-demo", name, v, lo, hi);
         range("samples", t.samples, 2, 1_000_000)?;
         range("dim", t.dim, 1, 64)?;
         range("planted", t.planted, 1, 64)?;
@@ -76,14 +68,8 @@ impl Params for FitDemoParams {
                 t.max_k, t.samples
             )));
         }
-        for (name, v) in [("tol", t.tol), ("reg_covar", t.reg_covar)] {
-            if !(v > 0.0 && v <= 1.0) {
-                return Err(ProtocolError::Spec(format!(
-                    "[fit-demo] {name} = {v} must be in (0, 1]"
-                )));
-            }
-        }
-        Ok(())
+        check_real("fit-demo", "tol", t.tol, 0.0, 1.0, true)?;
+        check_real("fit-demo", "reg_covar", t.reg_covar, 0.0, 1.0, true)
     }
     fn total(&self) -> u64 {
         u64::from(self.fit.max_k) * u64::from(self.fit.restarts)

@@ -26,6 +26,37 @@ pub trait Params {
     fn total(&self) -> u64;
 }
 
+/// Checks an integer key of a kind's table: `[table] name = v` must be in `lo..=hi`.
+pub fn check_int(table: &str, name: &str, v: u32, lo: u32, hi: u32) -> Result<(), ProtocolError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(ProtocolError::Spec(format!(
+            "[{table}] {name} = {v} is out of range ({lo}..={hi})"
+        )))
+    }
+}
+
+/// Checks a real-valued key: in `[lo, hi]`, or in `(lo, hi]` when `open_lo`; NaN fails both.
+pub fn check_real(
+    table: &str,
+    name: &str,
+    v: f64,
+    lo: f64,
+    hi: f64,
+    open_lo: bool,
+) -> Result<(), ProtocolError> {
+    let above = if open_lo { v > lo } else { v >= lo };
+    if above && v <= hi {
+        Ok(())
+    } else {
+        let bracket = if open_lo { '(' } else { '[' };
+        Err(ProtocolError::Spec(format!(
+            "[{table}] {name} = {v} must be in {bracket}{lo}, {hi}]"
+        )))
+    }
+}
+
 /// A built-in experiment: a name accepted wherever an experiment file is.
 pub struct Builtin {
     pub name: &'static str,

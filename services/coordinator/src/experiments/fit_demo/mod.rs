@@ -8,8 +8,7 @@
 
 use std::collections::BTreeMap;
 
-use prehend_learn::fit_job;
-use prehend_learn::gmm;
+use prehend_learn::{LearnError, fit_job, gmm};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
 use prehend_protocol::kinds::KindParams;
@@ -89,6 +88,27 @@ impl FitDemo {
             tol: t.tol,
             reg_covar: t.reg_covar,
         }
+    }
+
+    /// Every fit run straight through the learn crate in this process, in item order: K →
+    /// (best log-likelihood, its restart). What the distributed reduction must equal (tests).
+    pub fn fits_in_one_process(&self) -> Result<BTreeMap<u32, (f64, u32)>, LearnError> {
+        let x = fit_job::matrix(&self.dataset())?;
+        let mut best: BTreeMap<u32, (f64, u32)> = BTreeMap::new();
+        for i in 0..self.total() {
+            let s = self.fit_spec(i);
+            let cfg = gmm::EmConfig {
+                max_iter: s.max_iter,
+                tol: s.tol,
+                reg_covar: s.reg_covar,
+            };
+            let f = gmm::fit_restart(&x, s.k as usize, s.seed, &cfg)?;
+            let e = best.entry(s.k).or_insert((f64::NEG_INFINITY, 0));
+            if f.log_likelihood > e.0 {
+                *e = (f.log_likelihood, s.restart);
+            }
+        }
+        Ok(best)
     }
 
     /// Every candidate's best restart and BIC, K ascending.
@@ -255,31 +275,16 @@ mod tests {
         let (json, exp) = select(|i| i);
         let (again, _) = select(|i| 29 - i);
         assert_eq!(json, again);
-        // The same fits, straight through the learn crate.
-        let data = exp.dataset();
-        let x = fit_job::matrix(&data).unwrap();
+        let best = exp.fits_in_one_process().unwrap();
         let t = &exp.table;
-        let mut best: BTreeMap<u32, f64> = BTreeMap::new();
-        for i in 0..exp.total() {
-            let s = exp.fit_spec(i);
-            let cfg = gmm::EmConfig {
-                max_iter: s.max_iter,
-                tol: s.tol,
-                reg_covar: s.reg_covar,
-            };
-            let f = gmm::fit_restart(&x, s.k as usize, s.seed, &cfg).unwrap();
-            let e = best.entry(s.k).or_insert(f64::NEG_INFINITY);
-            if f.log_likelihood > *e {
-                *e = f.log_likelihood;
-            }
-        }
         for c in exp.candidates() {
             assert_eq!(
                 c.log_likelihood.to_bits(),
-                best[&c.k].to_bits(),
+                best[&c.k].0.to_bits(),
                 "K = {}",
                 c.k
             );
+            assert_eq!(c.restart, best[&c.k].1, "K = {}", c.k);
         }
         assert_eq!(exp.selected().unwrap().k, t.planted);
         assert_eq!(exp.scores()["selected_k"], f64::from(t.planted));
