@@ -12,7 +12,7 @@ use crate::gmm::{self, EmConfig};
 /// The samples of a data set as an n × d matrix (rows are samples).
 pub fn matrix(data: &Dataset) -> Result<DMatrix<f64>, LearnError> {
     let d = data.dim as usize;
-    if d == 0 || data.values.is_empty() || data.values.len() % d != 0 {
+    if d == 0 || data.values.is_empty() || !data.values.len().is_multiple_of(d) {
         return Err(LearnError::Dimension {
             what: "data set values (a non-zero multiple of dim)",
             expected: d,

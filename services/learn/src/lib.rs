@@ -7,6 +7,9 @@
 //!   learning loop of seed 000 (dynamic models of (ε, ε̇), Bayesian membership, sparse Q-learning
 //!   with Boltzmann exploration, and a DEDS-style supervisor restricting exploration), and
 //!   [`policy`]: the policy snapshot workers run and the coordinator serves.
+//! * [`gmm`], [`gmr`]: the GMM/GMR grasp adaptation of seed 003 — full-covariance mixtures fitted
+//!   by EM, and Gaussian mixture regression with the reliability augmentation, the membership
+//!   function and its projection by gradient ascent (Eq. 3–7).
 //!
 //! Every parameter the papers leave open is documented at its definition and in
 //! `docs/learning.md`.
@@ -17,6 +20,7 @@ pub mod dynamic_model;
 pub mod error;
 pub mod fit_job;
 pub mod gmm;
+pub mod gmr;
 pub mod membership;
 pub mod policy;
 pub mod qlearning;

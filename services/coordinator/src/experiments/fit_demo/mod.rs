@@ -14,6 +14,7 @@ use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec, GmmFitOutcome, GmmFitS
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::fit_demo::FitDemoTable;
 use prehend_protocol::public::CurvePoint;
+use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table, palette};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 use serde::Serialize;
@@ -209,6 +210,67 @@ impl Experiment for FitDemo {
             endpoint: Endpoint::Model,
         }]
     }
+    fn document(&self) -> Document {
+        let candidates = self.candidates();
+        let selected = self.selected().map(|s| s.k);
+        let t = &self.table;
+        let table = Table {
+            caption: Some("Each K's best restart; the selection is the lowest BIC.".into()),
+            header: ["K", "best restart", "log-likelihood", "BIC", "converged", "selected"]
+                .map(String::from)
+                .to_vec(),
+            rows: candidates
+                .iter()
+                .map(|c| {
+                    vec![
+                        c.k.to_string(),
+                        c.restart.to_string(),
+                        format!("{:.3}", c.log_likelihood),
+                        format!("{:.3}", c.bic),
+                        c.converged.to_string(),
+                        if Some(c.k) == selected { "◀" } else { "" }.into(),
+                    ]
+                })
+                .collect(),
+        };
+        let points: Vec<[f64; 2]> = candidates.iter().map(|c| [f64::from(c.k), c.bic]).collect();
+        let line = |style, width| Series {
+            label: String::new(),
+            colour: palette::BLUE,
+            style,
+            width,
+            points: points.clone(),
+        };
+        let figure = Figure {
+            file: "bic.png".into(),
+            caption: format!(
+                "BIC of each K's best restart ({} samples, {} dimensions, {} planted components).",
+                t.samples, t.dim, t.planted
+            ),
+            columns: 1,
+            panel_width: 600,
+            panel_height: 400,
+            panels: vec![Panel {
+                title: "model selection".into(),
+                x_label: "K (components)".into(),
+                y_label: "BIC".into(),
+                x_range: None,
+                y_range: None,
+                series: vec![line(Style::Line, 2), line(Style::Points, 4)],
+            }],
+        };
+        Document {
+            title: format!(
+                "Gaussian-mixture model selection: K = 1..{} × {} EM restarts, selected K = {}",
+                t.max_k,
+                t.restarts,
+                selected.map_or("–".into(), |k| k.to_string())
+            ),
+            summary: Some(table.clone()),
+            blocks: vec![Block::Table(table), Block::Figure(figure)],
+        }
+    }
+
     fn model(&self, name: &str) -> Option<(u64, String)> {
         (name == "selection").then(|| {
             let body = serde_json::json!({
