@@ -1,6 +1,7 @@
 //! Experiment kinds, one folder each, behind one registry ([`REGISTRY`]). Each kind plans work
-//! items phase by phase and absorbs committed outcomes **in item order**: the coordinator holds
-//! an outcome that commits early until every item before it has been absorbed. With planning
+//! items phase by phase and absorbs committed outcomes **in item order** (within each of its
+//! absorption streams, [`Experiment::stream`]): the coordinator holds an outcome that commits
+//! early until every earlier item of its stream has been absorbed. With planning
 //! that depends only on what was absorbed, the same spec and seed give the same results bit for
 //! bit, whatever the number of workers and their speed, and a restart rebuilds an experiment
 //! exactly by replaying its trial log.
@@ -90,8 +91,15 @@ pub trait Experiment: Send {
     /// but not absorbed yet. What it plans must depend only on what it has absorbed.
     fn plan(&mut self, next_item: u64, outstanding: u64, out: &mut Effects)
     -> Result<Plan, String>;
-    /// Absorbs one committed outcome, in item order.
+    /// Absorbs one committed outcome, in item order within its stream.
     fn absorb(&mut self, c: &Committed, out: &mut Effects);
+    /// The absorption stream of a planned item. Outcomes of one stream are absorbed in item
+    /// order; different streams do not wait for each other, so a kind puts items whose
+    /// absorption commutes (independent learning runs) in different streams. Default: one
+    /// stream, every outcome in item order.
+    fn stream(&self, _planned: &Planned) -> u32 {
+        0
+    }
     /// Headline numbers for status and progress.
     fn scores(&self) -> BTreeMap<String, f64>;
     /// Every model and policy this experiment serves.

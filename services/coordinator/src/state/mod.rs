@@ -32,6 +32,8 @@ struct Slot {
     spec: TrialSpec,
     state: SlotState,
     attempts: u32,
+    /// The absorption stream ([`Experiment::stream`]).
+    stream: u32,
 }
 
 pub struct ExpRuntime {
@@ -43,9 +45,11 @@ pub struct ExpRuntime {
     pub failed: u64,
     /// Next trial-log position (= outcomes committed so far).
     pub log_position: u64,
-    /// Every item below this one has been absorbed.
+    /// Outcomes absorbed so far.
     absorbed: u64,
-    /// Committed outcomes waiting for an earlier item to be absorbed first.
+    /// Per absorption stream, its planned items not absorbed yet, in item order.
+    unabsorbed: BTreeMap<u32, VecDeque<u64>>,
+    /// Committed outcomes waiting for an earlier item of their stream to be absorbed first.
     held: BTreeMap<u64, Result<TrialOutcome, String>>,
     started: Option<Instant>,
     /// Points not yet published.
@@ -57,17 +61,46 @@ pub struct ExpRuntime {
 }
 
 impl ExpRuntime {
-    /// Absorbs a committed outcome in item order: it waits until every item before it has been
-    /// absorbed, so the experiment's state never depends on commit timing. Returns what the
-    /// kind produced (curve points, snapshots to store).
+    /// A planned item: its slot, and its place in its absorption stream.
+    fn add_slot(&mut self, phase: u32, spec: TrialSpec, state: SlotState, attempts: u32) {
+        let item = self.slots.len() as u64;
+        let stream = self.exp.stream(&Planned {
+            phase,
+            spec: spec.clone(),
+        });
+        // Every item waits here until absorbed, committed ones too: at recovery the replay
+        // of the log absorbs them.
+        self.unabsorbed.entry(stream).or_default().push_back(item);
+        self.slots.push(Slot {
+            phase,
+            spec,
+            state,
+            attempts,
+            stream,
+        });
+    }
+
+    /// Absorbs a committed outcome in item order within its stream: it waits until every
+    /// earlier item of the stream has been absorbed, so the experiment's state never depends
+    /// on commit timing. Returns what the kind produced (curve points, snapshots to store).
     fn absorb_in_order(&mut self, item: u64, result: Result<TrialOutcome, String>) -> Effects {
         let mut fx = Effects::default();
+        let Some(stream) = self.slots.get(item as usize).map(|s| s.stream) else {
+            return fx;
+        };
         self.held.insert(item, result);
-        while let Some(result) = self.held.remove(&self.absorbed) {
-            let i = self.absorbed;
-            let Some(slot) = self.slots.get(i as usize) else {
+        loop {
+            let Some(queue) = self.unabsorbed.get_mut(&stream) else {
                 break;
             };
+            let Some(&i) = queue.front() else {
+                break;
+            };
+            let Some(result) = self.held.remove(&i) else {
+                break;
+            };
+            queue.pop_front();
+            let slot = &self.slots[i as usize];
             self.exp.absorb(
                 &Committed {
                     item: i,
@@ -84,16 +117,17 @@ impl ExpRuntime {
     }
 
     /// An experiment with nothing queued or absorbed yet.
-    fn new(rec: ExperimentRecord, exp: Box<dyn Experiment>, slots: Vec<Slot>) -> Self {
+    fn new(rec: ExperimentRecord, exp: Box<dyn Experiment>) -> Self {
         Self {
             rec,
             exp,
-            slots,
+            slots: Vec::new(),
             queue: VecDeque::new(),
             done: 0,
             failed: 0,
             log_position: 0,
             absorbed: 0,
+            unabsorbed: BTreeMap::new(),
             held: BTreeMap::new(),
             started: None,
             points: Vec::new(),
@@ -159,18 +193,18 @@ impl State {
         let mut records = store.experiments()?;
         records.sort_by_key(|r| (r.created_unix, r.id.clone()));
         for rec in records {
-            let mut exp = match experiments::create(&rec.spec) {
+            let exp = match experiments::create(&rec.spec) {
                 Ok(e) => e,
                 Err(e) => {
                     tracing::error!(id = %rec.id, "cannot rebuild experiment: {e}");
                     continue;
                 }
             };
-            let mut slots = Vec::new();
-            for entry in store.items(&rec.id) {
+            let mut rt = ExpRuntime::new(rec, exp);
+            for entry in store.items(&rt.rec.id) {
                 let (item, ir) = entry?;
-                debug_assert_eq!(item, slots.len() as u64);
-                exp.restore(
+                debug_assert_eq!(item, rt.slots.len() as u64);
+                rt.exp.restore(
                     item,
                     &Planned {
                         phase: ir.phase,
@@ -182,14 +216,8 @@ impl State {
                     ItemState::Done { .. } => SlotState::Done,
                     ItemState::Failed { .. } => SlotState::Failed,
                 };
-                slots.push(Slot {
-                    phase: ir.phase,
-                    spec: ir.spec,
-                    state,
-                    attempts: ir.attempts,
-                });
+                rt.add_slot(ir.phase, ir.spec, state, ir.attempts);
             }
-            let mut rt = ExpRuntime::new(rec, exp, slots);
             for entry in store.log(&rt.rec.id, 0) {
                 let (seq, logged) = entry?;
                 if rt.slots.get(logged.item as usize).is_none() {
@@ -241,7 +269,7 @@ impl State {
             error: None,
         };
         self.store.put_experiment(&rec).map_err(internal)?;
-        let rt = ExpRuntime::new(rec, exp, Vec::new());
+        let rt = ExpRuntime::new(rec, exp);
         self.order.push(id.clone());
         self.exps.insert(id.clone(), rt);
         self.advance_one(&id);
@@ -295,12 +323,7 @@ impl State {
                 }
                 for (item, rec) in records {
                     rt.queue.push_back(item);
-                    rt.slots.push(Slot {
-                        phase: rec.phase,
-                        spec: rec.spec,
-                        state: SlotState::Queued,
-                        attempts: 0,
-                    });
+                    rt.add_slot(rec.phase, rec.spec, SlotState::Queued, 0);
                 }
                 let phase = rt.exp.phase();
                 if phase != rt.rec.phase {

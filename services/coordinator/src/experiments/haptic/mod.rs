@@ -315,6 +315,16 @@ impl Experiment for Haptic {
         self.absorb_one(c, out)
     }
 
+    /// Each learning run is a stream of its own: runs learn independent tables, so one run's
+    /// slow episode never holds up another's. The models and test phases, whose statistics
+    /// pool every item, are one stream in item order.
+    fn stream(&self, planned: &Planned) -> u32 {
+        match (&planned.phase, &planned.spec) {
+            (1, TrialSpec::Haptic(h)) => 1 + h.run,
+            _ => 0,
+        }
+    }
+
     fn scores(&self) -> BTreeMap<String, f64> {
         self.score_table()
     }
