@@ -61,6 +61,12 @@ pub struct ExpRuntime {
 }
 
 impl ExpRuntime {
+    /// The next item of `stream` to absorb, when its outcome is here.
+    fn next_ready(&self, stream: u32) -> Option<u64> {
+        let &i = self.unabsorbed.get(&stream)?.front()?;
+        self.held.contains_key(&i).then_some(i)
+    }
+
     /// A planned item: its slot, and its place in its absorption stream.
     fn add_slot(&mut self, phase: u32, spec: TrialSpec, state: SlotState, attempts: u32) {
         let item = self.slots.len() as u64;
@@ -89,14 +95,10 @@ impl ExpRuntime {
             return fx;
         };
         self.held.insert(item, result);
-        loop {
-            let Some(queue) = self.unabsorbed.get_mut(&stream) else {
-                break;
-            };
-            let Some(&i) = queue.front() else {
-                break;
-            };
-            let Some(result) = self.held.remove(&i) else {
+        while let Some(i) = self.next_ready(stream) {
+            let (Some(result), Some(queue)) =
+                (self.held.remove(&i), self.unabsorbed.get_mut(&stream))
+            else {
                 break;
             };
             queue.pop_front();

@@ -216,9 +216,16 @@ impl Experiment for FitDemo {
         let t = &self.table;
         let table = Table {
             caption: Some("Each K's best restart; the selection is the lowest BIC.".into()),
-            header: ["K", "best restart", "log-likelihood", "BIC", "converged", "selected"]
-                .map(String::from)
-                .to_vec(),
+            header: [
+                "K",
+                "best restart",
+                "log-likelihood",
+                "BIC",
+                "converged",
+                "selected",
+            ]
+            .map(String::from)
+            .to_vec(),
             rows: candidates
                 .iter()
                 .map(|c| {

@@ -38,7 +38,7 @@ impl Haptic {
 
     /// Whether the run's table at `version` is stored: every stride, and the final table.
     pub fn is_stored_version(&self, version: u32) -> bool {
-        version % self.snapshot_stride() == 0 || version == self.params.learning_trials
+        version.is_multiple_of(self.snapshot_stride()) || version == self.params.learning_trials
     }
 
     /// Episodes between two whole stored tables; the versions between are stored as deltas.
@@ -49,7 +49,7 @@ impl Haptic {
     /// Whether the run's table at `version` is stored whole (else as a delta against the
     /// stored version before it).
     pub fn is_checkpoint(&self, version: u32) -> bool {
-        version % self.checkpoint_interval() == 0 || version == self.params.learning_trials
+        version.is_multiple_of(self.checkpoint_interval()) || version == self.params.learning_trials
     }
 
     /// The run's table at a stored `version`: the checkpoint at or below it and the deltas

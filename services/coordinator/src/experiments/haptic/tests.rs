@@ -69,8 +69,8 @@ fn run_chunked_with(
         }
         let from = log.len();
         let to = planned.len().min(from.saturating_add(chunk));
-        for i in from..to {
-            let p = planned[i].clone();
+        for (i, p) in planned.iter().enumerate().take(to).skip(from) {
+            let p = p.clone();
             let t = std::time::Instant::now();
             let result = prehend_sim_run(&p.spec, &models);
             let cost = &mut costs[p.phase as usize];
