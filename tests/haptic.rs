@@ -118,6 +118,12 @@ fn quick_haptic_experiment_learns_serves_replays_and_reports() {
             other => panic!("{other:?}"),
         };
         assert!(err.contains("haptic"), "{err}");
+        // Listing names every policy the kind serves (the same declaration serves them).
+        let listed = net::query(&s, &format!("prehend/policies/{id}"), None, T)
+            .await
+            .unwrap();
+        let listed: Vec<String> = serde_json::from_slice(&listed).unwrap();
+        assert_eq!(listed, ["haptic"]);
 
         let q = model(&s, &id, "q-table").await;
         let m = model(&s, &id, "dynamic-models").await;

@@ -7,8 +7,7 @@
 //! relative, the number of EM iterations and the convergence flag exactly, and a BIC sweep
 //! K = 1..6 choosing the same K (each BIC to 1e-6 relative too).
 
-use std::io::Write;
-use std::process::{Command, Stdio};
+mod common;
 
 use nalgebra::{DMatrix, DVector};
 use prehend_learn::gmm::{
@@ -103,27 +102,12 @@ fn sklearn(cfg: &EmConfig, sets: &[(&DMatrix<f64>, Vec<Gmm>)]) -> Vec<Vec<Value>
             }))
             .collect::<Vec<_>>(),
     });
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reference/gmm_ref.py");
-    let mut child = Command::new("python3")
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python3 must be installed for the scikit-learn cross-check");
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "reference script failed (pip install numpy scikit-learn):\n{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::run_reference(
+        "gmm_ref.py",
+        request.to_string().as_bytes(),
+        "numpy scikit-learn",
     );
-    let reply: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let reply: Value = serde_json::from_slice(&out).unwrap();
     eprintln!("scikit-learn {}", reply["sklearn"]);
     let fits: Vec<Vec<Value>> = reply["datasets"]
         .as_array()

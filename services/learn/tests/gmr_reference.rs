@@ -16,8 +16,7 @@
 //! to the precision of their neighbours, not to their own tiny magnitude); responsibilities are
 //! compared with `scale` = 1e-300, i.e. purely relatively.
 
-use std::io::Write;
-use std::process::{Command, Stdio};
+mod common;
 
 use nalgebra::{DMatrix, DVector};
 use prehend_learn::gmm::{EmConfig, Gmm, fit_restart};
@@ -70,27 +69,8 @@ fn gmm_json(g: &Gmm) -> Value {
 }
 
 fn reference(request: &Value) -> Value {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reference/gmr_ref.py");
-    let mut child = Command::new("python3")
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python3 must be installed for the gmr cross-check");
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "reference script failed (pip install gmr):\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    let out = common::run_reference("gmr_ref.py", request.to_string().as_bytes(), "gmr");
+    serde_json::from_slice(&out).unwrap()
 }
 
 fn floats(v: &Value) -> Vec<f64> {

@@ -2,8 +2,7 @@
 //! `python3 tests/reference/quality_ref.py`. Needs `pip install numpy scipy`; the test FAILS
 //! (does not skip) when they are missing.
 
-use std::io::Write;
-use std::process::{Command, Stdio};
+mod common;
 
 use nalgebra::Vector3;
 use prehend_learn::Contact;
@@ -105,30 +104,8 @@ fn mu0_and_ferrari_canny_agree_with_scipy() {
         }
         input.push('\n');
     }
-    let script = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/reference/quality_ref.py"
-    );
-    let mut child = Command::new("python3")
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python3 must be installed for the scipy cross-check");
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "reference script failed (pip install numpy scipy):\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
+    let out = common::run_reference("quality_ref.py", input.as_bytes(), "numpy scipy");
+    let text = String::from_utf8(out).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), cases.len());
     let shrink = (std::f64::consts::PI / 64.0).cos();
