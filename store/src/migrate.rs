@@ -55,15 +55,54 @@ fn corrupt(tree: &'static str, message: impl Into<String>) -> StoreError {
     }
 }
 
-/// Schema 3's JSON spec had `trials` and `haptic` on every kind, null when unused.
+/// Schema 3's JSON spec had `trials` and `haptic` on every kind, null when unused; its
+/// grasp-demo ran at least 12 trials whatever `trials` said.
 fn spec_v3(mut v: serde_json::Value) -> Result<ExperimentSpec> {
     if let Some(m) = v.as_object_mut() {
         m.retain(|_, x| !x.is_null());
+        if m.get("kind").and_then(|k| k.as_str()) == Some("grasp-demo")
+            && let Some(t) = m.get("trials").and_then(|t| t.as_u64())
+        {
+            m.insert("trials".into(), t.max(12).into());
+        }
     }
     ExperimentSpec::from_value(v).map_err(|e| corrupt("experiments", e.to_string()))
 }
 
+/// Migrates into `NEW.migrating` first and renames it to `new` only when everything was
+/// copied, so a failed migration leaves nothing behind.
 pub fn migrate(old: &Path, new: &Path) -> Result<Migrated> {
+    if new.exists()
+        && std::fs::read_dir(new)
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(true)
+    {
+        return Err(corrupt(
+            "meta",
+            format!(
+                "{} is not empty; migrate into a new directory",
+                new.display()
+            ),
+        ));
+    }
+    let mut partial = new.as_os_str().to_owned();
+    partial.push(".migrating");
+    let partial = std::path::PathBuf::from(partial);
+    let _ = std::fs::remove_dir_all(&partial);
+    let result = migrate_into(old, &partial);
+    let renamed = result.and_then(|m| {
+        let _ = std::fs::remove_dir(new);
+        std::fs::rename(&partial, new)
+            .map_err(|e| corrupt("meta", format!("renaming {}: {e}", partial.display())))?;
+        Ok(m)
+    });
+    if renamed.is_err() {
+        let _ = std::fs::remove_dir_all(&partial);
+    }
+    renamed
+}
+
+fn migrate_into(old: &Path, new: &Path) -> Result<Migrated> {
     let db = sled::Config::new()
         .path(old)
         .open()
@@ -81,19 +120,6 @@ pub fn migrate(old: &Path, new: &Path) -> Result<Migrated> {
             format!(
                 "{} has schema {found:?}; `prehend store migrate` reads schema {FROM_SCHEMA}",
                 old.display()
-            ),
-        ));
-    }
-    if new.exists()
-        && std::fs::read_dir(new)
-            .map(|mut d| d.next().is_some())
-            .unwrap_or(true)
-    {
-        return Err(corrupt(
-            "meta",
-            format!(
-                "{} is not empty; migrate into a new directory",
-                new.display()
             ),
         ));
     }
@@ -183,5 +209,6 @@ pub fn migrate(old: &Path, new: &Path) -> Result<Migrated> {
     // New ids must not reuse the copied ones' numbers.
     while to.next_experiment_number()? <= numbers {}
     to.flush_blocking()?;
+    drop(to);
     Ok(report)
 }

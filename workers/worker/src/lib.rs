@@ -80,6 +80,7 @@ pub async fn run(
             }
             Err(e) => {
                 // No coordinator (yet, or restarting): keep trying, say so once.
+                cache.clear();
                 if !warned {
                     tracing::warn!("{e}; retrying");
                     warned = true;
@@ -96,10 +97,18 @@ pub async fn run(
         idle = Duration::from_millis(20);
         let started = Instant::now();
         let n = lease.items.len();
-        let (items, mut results) = cache.fetch_for(&session, &keys, lease.items).await;
-        let models = cache.snapshot_for(&items);
-        results
-            .extend(run_batch(items, models, config.threads, config.throttle, stop.clone()).await?);
+        let fetched = cache.fetch_for(&session, &keys, lease.items, &stop).await;
+        let mut results = fetched.released;
+        results.extend(
+            run_batch(
+                fetched.items,
+                fetched.models,
+                config.threads,
+                config.throttle,
+                stop.clone(),
+            )
+            .await?,
+        );
         batch = next_batch_size(&config, n, started.elapsed());
 
         let permit = reports.clone().acquire_owned().await?;
@@ -202,35 +211,54 @@ struct ModelCache {
 const CACHE_BYTES: usize = 512 << 20;
 const CACHE_ENTRIES: usize = 4096;
 
+/// What one batch runs with: the items ready to run, the models they need (held here, so the
+/// cache may forget them meanwhile), and the items released because a model could not be had.
+struct Fetched {
+    items: Vec<WorkItem>,
+    models: Arc<HashMap<String, ModelMap>>,
+    released: Vec<ItemResult>,
+}
+
 impl ModelCache {
     /// Fetches every model the items need that is not cached yet. Items whose models cannot
-    /// be had now are released (back to the queue) rather than failed.
+    /// be had now are released (back to the queue) rather than failed; a model that failed
+    /// once is not asked for again in this batch, and a stopping worker asks for none.
     async fn fetch_for(
         &mut self,
         session: &zenoh::Session,
         keys: &Keys,
         items: Vec<WorkItem>,
-    ) -> (Vec<WorkItem>, Vec<ItemResult>) {
+        stop: &AtomicBool,
+    ) -> Fetched {
         let mut ready = Vec::with_capacity(items.len());
         let mut released = Vec::new();
+        let mut models: HashMap<String, ModelMap> = HashMap::new();
+        let mut failed: std::collections::HashSet<(String, ModelRef)> = Default::default();
         for item in items {
             let mut ok = true;
             for r in item.spec.model_refs() {
-                if self
-                    .models
-                    .get(&item.exp)
-                    .is_some_and(|m| m.contains_key(r))
-                {
-                    continue;
-                }
-                match fetch_model(session, keys, &item.exp, r).await {
-                    Ok(bytes) => self.insert(&item.exp, r.clone(), bytes),
-                    Err(e) => {
-                        tracing::warn!(exp = %item.exp, model = %r.name, version = r.version, "cannot fetch a model: {e}; releasing the item");
+                let key = (item.exp.clone(), r.clone());
+                let cached = self.models.get(&item.exp).and_then(|m| m.get(r)).cloned();
+                let bytes = match cached {
+                    Some(b) => b,
+                    None if failed.contains(&key) || stop.load(Ordering::SeqCst) => {
                         ok = false;
                         break;
                     }
-                }
+                    None => match fetch_model(session, keys, &item.exp, r).await {
+                        Ok(bytes) => self.insert(&item.exp, r.clone(), bytes),
+                        Err(e) => {
+                            tracing::warn!(exp = %item.exp, model = %r.name, version = r.version, "cannot fetch a model: {e}; releasing the items that need it");
+                            failed.insert(key);
+                            ok = false;
+                            break;
+                        }
+                    },
+                };
+                models
+                    .entry(item.exp.clone())
+                    .or_default()
+                    .insert(r.clone(), bytes);
             }
             if ok {
                 ready.push(item);
@@ -243,16 +271,22 @@ impl ModelCache {
                 });
             }
         }
-        (ready, released)
+        Fetched {
+            items: ready,
+            models: Arc::new(models),
+            released,
+        }
     }
 
-    fn insert(&mut self, exp: &str, r: ModelRef, bytes: Vec<u8>) {
+    /// Caches a fetched model; returns it.
+    fn insert(&mut self, exp: &str, r: ModelRef, bytes: Vec<u8>) -> Arc<Vec<u8>> {
+        let bytes = Arc::new(bytes);
         self.bytes += bytes.len();
         self.order.push_back((exp.to_string(), r.clone()));
         self.models
             .entry(exp.to_string())
             .or_default()
-            .insert(r, Arc::new(bytes));
+            .insert(r, bytes.clone());
         while (self.bytes > CACHE_BYTES || self.order.len() > CACHE_ENTRIES) && self.order.len() > 1
         {
             let Some((e, old)) = self.order.pop_front() else {
@@ -264,21 +298,13 @@ impl ModelCache {
                 self.bytes -= b.len();
             }
         }
+        bytes
     }
 
-    /// The models of the items' experiments, shared with the trial threads.
-    fn snapshot_for(&self, items: &[WorkItem]) -> Arc<HashMap<String, ModelMap>> {
-        let mut out: HashMap<String, ModelMap> = HashMap::new();
-        for item in items {
-            for r in item.spec.model_refs() {
-                if let Some(b) = self.models.get(&item.exp).and_then(|m| m.get(r)) {
-                    out.entry(item.exp.clone())
-                        .or_default()
-                        .insert(r.clone(), b.clone());
-                }
-            }
-        }
-        Arc::new(out)
+    /// Forgets everything: after losing the coordinator, the one that answers next may serve
+    /// another store, where the same experiment id names another experiment.
+    fn clear(&mut self) {
+        *self = Self::default();
     }
 }
 

@@ -470,7 +470,10 @@ impl State {
                 (ItemStatus::Released, SlotState::Leased(l)) if l == lease => {
                     slot.state = SlotState::Queued;
                     slot.attempts = slot.attempts.saturating_sub(1);
-                    rt.queue.push_front(r.item);
+                    // A cancelled or finished experiment never leases again.
+                    if !rt.rec.state.is_final() {
+                        rt.queue.push_front(r.item);
+                    }
                     if let Some(le) = self.leases.get_mut(&lease) {
                         le.items.remove(&(r.exp.clone(), r.item));
                     }

@@ -173,10 +173,20 @@ impl Experiment for FitDemo {
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         self.absorbed += 1;
-        let Ok(TrialOutcome::Fit(FitOutcome::Gmm(o))) = c.result else {
+        let (TrialSpec::Fit(FitSpec::Gmm(spec)), Ok(TrialOutcome::Fit(FitOutcome::Gmm(o)))) =
+            (c.spec, c.result)
+        else {
             self.failed += 1;
             return;
         };
+        // K and the restart come from the planned spec; a report that disagrees is a failure.
+        if (o.k, o.restart) != (spec.k, spec.restart)
+            || o.weights.len() != spec.k as usize
+            || !o.log_likelihood.is_finite()
+        {
+            self.failed += 1;
+            return;
+        }
         let better = self
             .best
             .get(&o.k)

@@ -229,8 +229,9 @@ impl Haptic {
                 probes: o.probes,
                 shake: o.shake.map(|s| s.success),
             },
-            (_, Ok(TrialOutcome::Haptic(o))) => TrialResult {
-                family: o.family,
+            // The object comes from the spec the coordinator planned, never from the report.
+            (TrialSpec::Haptic(h), Ok(TrialOutcome::Haptic(o))) => TrialResult {
+                family: h.grasp.object.family,
                 score: o.score,
                 probes: o.probes,
                 shake: o.shake.map(|s| s.success),
@@ -240,8 +241,10 @@ impl Haptic {
                 return;
             }
         };
-        if let (Arm::Learned(run), Ok(TrialOutcome::Haptic(o))) = (arm, result) {
-            let j = o.index;
+        if let (Arm::Learned(run), TrialSpec::Haptic(h), Ok(TrialOutcome::Haptic(o))) =
+            (arm, spec, result)
+        {
+            let j = h.index;
             let v = self.test.entry(arm).or_default();
             self.learned_index.insert((run, j), v.len());
             v.push(r);
