@@ -273,8 +273,8 @@ impl TryFrom<QTableRepr> for QTable {
     }
 }
 
-/// What changed in a [`QTable`] between two of its versions: the entries that differ and the
-/// newer counters. Tables only ever gain or change entries, so applying the deltas of a chain
+/// What changed in a [`QTable`] between two of its versions: the entries updated since the
+/// older one and the newer counters. Tables only ever gain or change entries, so applying the deltas of a chain
 /// to the older table gives the newer one exactly.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct QTableDelta {
@@ -284,21 +284,20 @@ pub struct QTableDelta {
 }
 
 impl QTable {
-    /// The delta that turns `older` (an earlier version of this table) into this one.
-    pub fn delta_since(&self, older: &QTable) -> QTableDelta {
+    /// The delta that brings an earlier version of this table up to this one, given the
+    /// states updated since then ([`QTable::update`] changes only its transition's state).
+    pub fn delta_of<'a>(&self, updated: impl IntoIterator<Item = &'a HapticState>) -> QTableDelta {
         QTableDelta {
-            entries: self
-                .entries
-                .iter()
-                .filter(|(s, e)| older.entries.get(*s) != Some(*e))
-                .map(|(s, e)| (s.clone(), *e))
+            entries: updated
+                .into_iter()
+                .filter_map(|s| self.entries.get(s).map(|e| (s.clone(), *e)))
                 .collect(),
             episodes: self.episodes,
             updates: self.updates,
         }
     }
 
-    /// Applies a delta of [`QTable::delta_since`].
+    /// Applies a delta of [`QTable::delta_of`].
     pub fn apply(&mut self, delta: &QTableDelta) -> Result<(), LearnError> {
         if delta
             .entries

@@ -70,7 +70,7 @@ impl Haptic {
         } else {
             (
                 delta_model(r as u32),
-                prehend_protocol::codec::to_postcard(&run.table.delta_since(&run.stored)),
+                prehend_protocol::codec::to_postcard(&run.table.delta_of(&run.touched)),
             )
         };
         out.snapshots.push(Snapshot {
@@ -78,7 +78,7 @@ impl Haptic {
             version: u64::from(version),
             bytes,
         });
-        run.stored = run.table.clone();
+        run.touched.clear();
     }
 
     pub(super) fn advance_phase(&mut self, out: &mut Effects) {
@@ -180,8 +180,9 @@ impl Haptic {
         let transitions: Option<Vec<Transition>> = o.transitions.iter().map(from_wire).collect();
         match transitions {
             Some(ts) => {
-                if let Err(e) = run.table.absorb_episode(&ts) {
-                    tracing::warn!(run = h.run, "episode not absorbed: {e}");
+                match run.table.absorb_episode(&ts) {
+                    Ok(()) => run.touched.extend(ts.into_iter().map(|t| t.state)),
+                    Err(e) => tracing::warn!(run = h.run, "episode not absorbed: {e}"),
                 }
             }
             None => tracing::warn!(run = h.run, "episode with an undecodable transition"),

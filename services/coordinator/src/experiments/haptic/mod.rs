@@ -41,11 +41,11 @@ mod tests;
 pub use absorb::from_wire;
 pub use summary::{median, stats};
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use prehend_learn::dynamic_model::{MergeConfig, ModelLibrary};
 use prehend_learn::policy::HapticPolicy;
-use prehend_learn::qlearning::{QConfig, QTable};
+use prehend_learn::qlearning::{HapticState, QConfig, QTable};
 use prehend_learn::supervisor::{Rule, Supervisor};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
@@ -111,8 +111,8 @@ pub struct TrialResult {
 
 struct RunState {
     table: QTable,
-    /// The table at its last stored version (deltas are taken against it).
-    stored: QTable,
+    /// States updated since the table's last stored version: the next delta's entries.
+    touched: BTreeSet<HapticState>,
     planned: u32,
     /// Episodes absorbed (in item order): the table's version.
     committed: u32,
@@ -214,7 +214,7 @@ impl Haptic {
             .map(|_| {
                 let table = QTable::new(q_config(&params)).map_err(|e| e.to_string())?;
                 Ok(RunState {
-                    stored: table.clone(),
+                    touched: BTreeSet::new(),
                     table,
                     planned: 0,
                     committed: 0,
