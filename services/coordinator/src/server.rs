@@ -23,6 +23,8 @@ const MAX_GROUP: usize = 32_768;
 
 struct Shared {
     state: Mutex<State>,
+    /// The store, for reads that need no experiment state (workers' model fetches).
+    store: Arc<Store>,
     keys: Keys,
     commits: mpsc::UnboundedSender<PendingReport>,
 }
@@ -61,6 +63,7 @@ pub async fn run(
     let (tx, rx) = mpsc::unbounded_channel();
     let shared = Arc::new(Shared {
         state: Mutex::new(state),
+        store: store.clone(),
         keys: keys.clone(),
         commits: tx,
     });
@@ -459,8 +462,8 @@ fn served(exp: &dyn Experiment, endpoint: Endpoint) -> Vec<String> {
 fn handle_work_model(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
     let req: ModelRequest =
         codec::from_postcard(&payload(query)).map_err(|e| ErrorReply::from(&e))?;
-    let store = shared.lock().store.clone();
-    let bytes = store
+    let bytes = shared
+        .store
         .model(&req.exp, &req.model.name, req.model.version)
         .map_err(|e| ErrorReply::new("internal", e.to_string()))?
         .ok_or_else(|| {

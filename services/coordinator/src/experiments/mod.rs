@@ -97,7 +97,7 @@ pub trait Experiment: Send {
     /// order; different streams do not wait for each other, so a kind puts items whose
     /// absorption commutes (independent learning runs) in different streams. Default: one
     /// stream, every outcome in item order.
-    fn stream(&self, _planned: &Planned) -> u32 {
+    fn stream(&self, _phase: u32, _spec: &TrialSpec) -> u32 {
         0
     }
     /// Headline numbers for status and progress.

@@ -70,10 +70,7 @@ impl ExpRuntime {
     /// A planned item: its slot, and its place in its absorption stream.
     fn add_slot(&mut self, phase: u32, spec: TrialSpec, state: SlotState, attempts: u32) {
         let item = self.slots.len() as u64;
-        let stream = self.exp.stream(&Planned {
-            phase,
-            spec: spec.clone(),
-        });
+        let stream = self.exp.stream(phase, &spec);
         // Every item waits here until absorbed, committed ones too: at recovery the replay
         // of the log absorbs them.
         self.unabsorbed.entry(stream).or_default().push_back(item);

@@ -318,8 +318,8 @@ impl Experiment for Haptic {
     /// Each learning run is a stream of its own: runs learn independent tables, so one run's
     /// slow episode never holds up another's. The models and test phases, whose statistics
     /// pool every item, are one stream in item order.
-    fn stream(&self, planned: &Planned) -> u32 {
-        match (&planned.phase, &planned.spec) {
+    fn stream(&self, phase: u32, spec: &TrialSpec) -> u32 {
+        match (phase, spec) {
             (1, TrialSpec::Haptic(h)) => 1 + h.run,
             _ => 0,
         }
