@@ -61,23 +61,18 @@ impl ExperimentSpec {
     pub fn from_toml(text: &str) -> Result<Self, ProtocolError> {
         let mut keys: toml::Table =
             toml::from_str(text).map_err(|e| ProtocolError::Spec(e.to_string()))?;
-        let parsed = (|| {
-            let name = match keys.remove("name") {
-                Some(toml::Value::String(s)) => s,
-                other => return Err(head_error("name", other.map(|v| v.to_string()))),
-            };
-            let kind = match keys.remove("kind") {
-                Some(toml::Value::String(s)) => s,
-                other => return Err(head_error("kind", other.map(|v| v.to_string()))),
-            };
-            let seed = match keys.remove("seed") {
-                None => 0,
-                Some(toml::Value::Integer(i)) if i >= 0 => i as u64,
-                Some(other) => return Err(head_error("seed", Some(other.to_string()))),
-            };
+        let parsed = take_head(
+            |k| keys.remove(k),
+            |v| match v {
+                toml::Value::String(s) => Ok(s),
+                other => Err(other),
+            },
+            |v| v.as_integer().and_then(|i| u64::try_from(i).ok()),
+        )
+        .and_then(|(name, kind, seed)| {
             let params = KindParams::from_keys(&kind, toml::Value::Table(keys))?;
             Ok(Self { name, seed, params })
-        })();
+        });
         let spec = parsed.and_then(|s| s.validate().map(|()| s));
         spec.map_err(|e| match e {
             ProtocolError::Spec(m) => ProtocolError::Spec(with_line(text, &m)),
@@ -98,20 +93,14 @@ impl ExperimentSpec {
                 "an experiment spec is an object with name, kind, seed and the kind's keys".into(),
             ));
         };
-        let name = match keys.remove("name") {
-            Some(Value::String(s)) => s,
-            other => return Err(head_error("name", other.map(|v| v.to_string()))),
-        };
-        let kind = match keys.remove("kind") {
-            Some(Value::String(s)) => s,
-            other => return Err(head_error("kind", other.map(|v| v.to_string()))),
-        };
-        let seed = match keys.remove("seed") {
-            None => 0,
-            Some(v) => v
-                .as_u64()
-                .ok_or_else(|| head_error("seed", Some(v.to_string())))?,
-        };
+        let (name, kind, seed) = take_head(
+            |k| keys.remove(k),
+            |v| match v {
+                Value::String(s) => Ok(s),
+                other => Err(other),
+            },
+            Value::as_u64,
+        )?;
         let params = KindParams::from_keys(&kind, Value::Object(keys))?;
         let spec = Self { name, seed, params };
         spec.validate()?;
@@ -175,6 +164,26 @@ impl<'de> Deserialize<'de> for ExperimentSpec {
             })
         }
     }
+}
+
+/// Takes `name`, `kind` and `seed` (default 0) out of a spec's keys, TOML or JSON alike:
+/// `take` removes a key, `string` and `u64` read a value.
+fn take_head<V: std::fmt::Display>(
+    mut take: impl FnMut(&str) -> Option<V>,
+    string: impl Fn(V) -> Result<String, V>,
+    u64: impl Fn(&V) -> Option<u64>,
+) -> Result<(String, String, u64), ProtocolError> {
+    let mut text = |key: &str| match take(key).map(&string) {
+        Some(Ok(s)) => Ok(s),
+        Some(Err(v)) => Err(head_error(key, Some(v.to_string()))),
+        None => Err(head_error(key, None)),
+    };
+    let (name, kind) = (text("name")?, text("kind")?);
+    let seed = match take("seed") {
+        None => 0,
+        Some(v) => u64(&v).ok_or_else(|| head_error("seed", Some(v.to_string())))?,
+    };
+    Ok((name, kind, seed))
 }
 
 fn head_error(key: &str, found: Option<String>) -> ProtocolError {
