@@ -72,22 +72,6 @@ fn datasets() -> Vec<Dataset> {
     ]
 }
 
-fn rows_json(m: &DMatrix<f64>) -> Value {
-    json!(
-        (0..m.nrows())
-            .map(|i| m.row(i).iter().copied().collect::<Vec<f64>>())
-            .collect::<Vec<_>>()
-    )
-}
-
-fn gmm_json(g: &Gmm) -> Value {
-    json!({
-        "weights": g.weights,
-        "means": g.means.iter().map(|m| m.iter().copied().collect::<Vec<f64>>()).collect::<Vec<_>>(),
-        "covariances": g.covariances.iter().map(rows_json).collect::<Vec<_>>(),
-    })
-}
-
 /// Runs the reference script on `(data, inits)` pairs; returns, per dataset, its fits.
 fn sklearn(cfg: &EmConfig, sets: &[(&DMatrix<f64>, Vec<Gmm>)]) -> Vec<Vec<Value>> {
     let request = json!({
@@ -97,8 +81,8 @@ fn sklearn(cfg: &EmConfig, sets: &[(&DMatrix<f64>, Vec<Gmm>)]) -> Vec<Vec<Value>
         "datasets": sets
             .iter()
             .map(|(data, inits)| json!({
-                "data": rows_json(data),
-                "inits": inits.iter().map(gmm_json).collect::<Vec<_>>(),
+                "data": common::rows_json(data),
+                "inits": inits.iter().map(common::gmm_json).collect::<Vec<_>>(),
             }))
             .collect::<Vec<_>>(),
     });

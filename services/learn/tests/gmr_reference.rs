@@ -19,7 +19,7 @@
 mod common;
 
 use nalgebra::{DMatrix, DVector};
-use prehend_learn::gmm::{EmConfig, Gmm, fit_restart};
+use prehend_learn::gmm::{EmConfig, fit_restart};
 use prehend_learn::gmr::{Conditional, Gmr};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -50,22 +50,6 @@ fn data(seed: u64) -> DMatrix<f64> {
         }
     }
     DMatrix::from_row_slice(rows.len() / d, d, &rows)
-}
-
-fn matrix_json(m: &DMatrix<f64>) -> Value {
-    json!(
-        (0..m.nrows())
-            .map(|i| m.row(i).iter().copied().collect::<Vec<f64>>())
-            .collect::<Vec<_>>()
-    )
-}
-
-fn gmm_json(g: &Gmm) -> Value {
-    json!({
-        "weights": g.weights,
-        "means": g.means.iter().map(|m| m.iter().copied().collect::<Vec<f64>>()).collect::<Vec<_>>(),
-        "covariances": g.covariances.iter().map(matrix_json).collect::<Vec<_>>(),
-    })
 }
 
 fn reference(request: &Value) -> Value {
@@ -181,7 +165,7 @@ fn gmr_matches_the_python_gmr_package() {
             json!({"in_indices": ins, "X": xs})
         })
         .collect();
-    let reply = reference(&json!({"gmm": gmm_json(&g), "cases": cases}));
+    let reply = reference(&json!({"gmm": common::gmm_json(&g), "cases": cases}));
     eprintln!("gmr {}", reply["gmr"]);
     let results = reply["cases"].as_array().unwrap();
     assert_eq!(results.len(), splits.len());

@@ -179,12 +179,10 @@ impl Haptic {
         };
         let transitions: Option<Vec<Transition>> = o.transitions.iter().map(from_wire).collect();
         match transitions {
-            Some(ts) => {
-                match run.table.absorb_episode(&ts) {
-                    Ok(()) => run.touched.extend(ts.into_iter().map(|t| t.state)),
-                    Err(e) => tracing::warn!(run = h.run, "episode not absorbed: {e}"),
-                }
-            }
+            Some(ts) => match run.table.absorb_episode(&ts) {
+                Ok(()) => run.touched.extend(ts.into_iter().map(|t| t.state)),
+                Err(e) => tracing::warn!(run = h.run, "episode not absorbed: {e}"),
+            },
             None => tracing::warn!(run = h.run, "episode with an undecodable transition"),
         }
         self.episodes += 1;
