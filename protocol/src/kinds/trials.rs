@@ -59,23 +59,17 @@ pub type GraspDemoParams = TrialCount<120, GRASP_DEMO_CELLS>;
 pub static SMOKE_BUILTINS: &[Builtin] = &[Builtin {
     name: "smoke",
     doc: "200 trials: a seeded random box, cylinder or triangular prism dropped onto a table",
-    params: || {
-        KindParams::Smoke(SmokeParams::default())
-    },
+    params: || KindParams::Smoke(SmokeParams::default()),
 }];
 
 pub static NULL_BUILTINS: &[Builtin] = &[Builtin {
     name: "null",
     doc: "10,000 trials that return at once, for dispatch benchmarks",
-    params: || {
-        KindParams::Null(NullParams::default())
-    },
+    params: || KindParams::Null(NullParams::default()),
 }];
 
 pub static GRASP_DEMO_BUILTINS: &[Builtin] = &[Builtin {
     name: "grasp-demo",
     doc: "the four seed-000 grasp controllers on cylinders, rectangular and triangular prisms, with lift/shake",
-    params: || {
-        KindParams::GraspDemo(GraspDemoParams::default())
-    },
+    params: || KindParams::GraspDemo(GraspDemoParams::default()),
 }];
