@@ -5,6 +5,7 @@
 //! wrapped in an [`Envelope`] that carries [`WIRE_VERSION`], so a peer from another release gets a
 //! clear error instead of a misdecoded message.
 
+pub mod adaptation;
 pub mod codec;
 pub mod error;
 pub mod experiment;

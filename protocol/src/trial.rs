@@ -20,6 +20,8 @@ pub enum TrialSpec {
     Haptic(crate::haptic::HapticEpisodeSpec),
     /// A model-fitting job (run by `services/learn`, not the simulation).
     Fit(crate::fit::FitSpec),
+    /// An episode of the grasp-adaptation experiment (seed 003).
+    Adapt(crate::adaptation::AdaptEpisodeSpec),
 }
 
 impl TrialSpec {
@@ -30,6 +32,7 @@ impl TrialSpec {
             Self::Grasp(_) => "grasp",
             Self::Haptic(_) => "haptic",
             Self::Fit(_) => "fit",
+            Self::Adapt(_) => "adapt",
         }
     }
 
@@ -41,6 +44,7 @@ impl TrialSpec {
                 .chain(&h.policy.deltas)
                 .collect(),
             Self::Fit(crate::fit::FitSpec::Gmm(g)) => vec![&g.data],
+            Self::Adapt(a) => a.models(),
             Self::Null | Self::Smoke(_) | Self::Grasp(_) => Vec::new(),
         }
     }
@@ -50,7 +54,7 @@ impl TrialSpec {
         match self {
             Self::Grasp(g) => Some(g),
             Self::Haptic(h) => Some(&h.grasp),
-            Self::Null | Self::Smoke(_) | Self::Fit(_) => None,
+            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) => None,
         }
     }
 }
@@ -68,6 +72,7 @@ pub enum TrialOutcome {
     Grasp(crate::grasp::GraspOutcome),
     Haptic(crate::haptic::HapticEpisodeOutcome),
     Fit(crate::fit::FitOutcome),
+    Adapt(crate::adaptation::AdaptEpisodeOutcome),
 }
 
 impl TrialOutcome {
@@ -88,6 +93,12 @@ impl TrialOutcome {
             Self::Haptic(o) if o.score >= 0.7 => "score ≥ 0.7".into(),
             Self::Haptic(_) => "score < 0.7".into(),
             Self::Fit(crate::fit::FitOutcome::Gmm(o)) => format!("K = {}", o.k),
+            Self::Adapt(o) if o.dropped => "dropped".into(),
+            Self::Adapt(o) => match &o.metrics {
+                Some(m) if m.force_closure >= 0.9 => "force closure ≥ 90%".into(),
+                Some(_) => "force closure < 90%".into(),
+                None => "held".into(),
+            },
         }
     }
 
@@ -96,7 +107,7 @@ impl TrialOutcome {
         match self {
             Self::Grasp(o) => Some(&o.trace),
             Self::Haptic(o) => Some(&o.trace),
-            Self::Null | Self::Smoke(_) | Self::Fit(_) => None,
+            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) => None,
         }
     }
 }

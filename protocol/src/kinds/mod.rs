@@ -142,6 +142,9 @@ kinds! {
     FitDemo(fit_demo::FitDemoParams) = "fit-demo",
         doc: "EM restarts of a Gaussian mixture as fit work items, with a BIC model selection",
         builtins: fit_demo::BUILTINS;
+    Adaptation(crate::adaptation::AdaptationParams) = "adaptation",
+        doc: "seed 003: grasp adaptation, GMMs learned from a demonstration, tactile corrections and self-demonstration, served through GMR",
+        builtins: crate::adaptation::BUILTINS;
 }
 
 impl KindParams {

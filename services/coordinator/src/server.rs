@@ -419,7 +419,9 @@ fn handle_models(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), Er
             let names = served(state.experiment(id)?, Endpoint::Model);
             Ok((key, enc.encode(&names)))
         }
-        [id, model] => {
+        [id, path @ ..] if !path.is_empty() => {
+            // A served name, optionally followed by a path within it (`gmm/<object>/<round>`).
+            let model = &path.join("/");
             let exp = state.experiment(id)?;
             let names = served(exp, Endpoint::Model);
             let not_found = || {
@@ -429,7 +431,7 @@ fn handle_models(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), Er
                     names.join(", ")
                 ))
             };
-            if !names.iter().any(|n| n == model) {
+            if !names.iter().any(|n| n == path[0]) {
                 return Err(not_found());
             }
             let (version, body) = exp.model(model).ok_or_else(not_found)?;

@@ -14,6 +14,7 @@
 //! Every parameter the papers leave open is documented at its definition and in
 //! `docs/learning.md`.
 
+pub mod adapt_policy;
 pub mod contact;
 pub mod control;
 pub mod dynamic_model;

@@ -1,6 +1,7 @@
 //! Prehend's simulated robots: rapier scenes, hands, objects, sensors, controllers and the trial
 //! runners that turn a [`TrialSpec`] into a [`TrialOutcome`]. Pure: no network, no disk.
 
+pub mod adaptation;
 pub mod bench;
 pub mod camera;
 pub mod convert;
@@ -67,6 +68,7 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
             let policy = episode::resolve(h, models)?;
             episode::run(h, &policy).map(TrialOutcome::Haptic)
         }
+        TrialSpec::Adapt(a) => adaptation::run(a, models).map(TrialOutcome::Adapt),
         TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
         )),

@@ -9,6 +9,7 @@
 //! Adding a kind: its parameter type in `protocol/src/kinds/`, a folder here with a
 //! [`Registered`] entry, and one line in [`REGISTRY`] (docs/architecture.md, "Adding a kind").
 
+pub mod adaptation;
 pub mod fit_demo;
 pub mod grasp_demo;
 pub mod haptic;
@@ -153,6 +154,7 @@ pub static REGISTRY: &[Registered] = &[
     haptic::KIND,
     grasp_demo::KIND,
     fit_demo::KIND,
+    adaptation::KIND,
 ];
 
 /// Planning for single-phase kinds: every item at once, then wait for them, then done.

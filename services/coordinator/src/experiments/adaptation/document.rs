@@ -1,0 +1,457 @@
+//! The report in the shape of seed 003's Tables I and II, the corruption study, and figures.
+//!
+//! Every cell is the mean ± standard deviation over lanes (objects × repetitions) of each lane's
+//! mean over its held-out evaluations, as the paper averages over objects and repetitions.
+
+use std::collections::BTreeMap;
+
+use prehend_protocol::adaptation::{AdaptMetrics, AdaptObject, FINGERTIPS, JOINT_GROUPS};
+use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table, palette};
+use rand::{Rng, SeedableRng};
+
+use super::Adaptation;
+
+/// Seed 003's Table I (averages over 4 objects), columns Ω₀ | Ω̃₁ | Ω₁ | Ω̃₂ | Ω₂.
+const PAPER_COLUMNS: [&str; 5] = ["omega0", "omega1-corrected", "omega1", "omega2-corrected", "omega2"];
+const PAPER_RANGE: [[f64; 5]; 4] = [
+    [8.7, 33.6, 51.7, 54.9, 76.1],
+    [8.5, 18.4, 25.5, 30.4, 36.2],
+    [9.9, 17.3, 22.8, 30.9, 34.3],
+    [10.2, 18.8, 27.1, 32.4, 38.7],
+];
+const PAPER_FC: [f64; 5] = [83.0, 84.0, 94.0, 82.0, 94.0];
+const PAPER_CONTACT: [f64; 5] = [5.2, 13.2, 4.4, 12.6, 3.8];
+const PAPER_SHAKE: [f64; 5] = [0.10, 0.10, 0.09, 0.09, 0.07];
+/// Table II: Ω₂^A (immediate) | Ω₁^{B|A} | Ω₁^B.
+const PAPER_REUSE: [[f64; 3]; 3] = [[74.8, 104.5, 63.8], [83.0, 92.0, 95.0], [4.9, 5.0, 4.6]];
+
+/// One metric of an evaluation, by row of the tables.
+#[derive(Clone, Copy)]
+enum Metric {
+    Range(usize),
+    ForceClosure,
+    ContactError,
+    Shakiness,
+}
+
+impl Metric {
+    const ALL: [Metric; 7] = [
+        Metric::Range(0),
+        Metric::Range(1),
+        Metric::Range(2),
+        Metric::Range(3),
+        Metric::ForceClosure,
+        Metric::ContactError,
+        Metric::Shakiness,
+    ];
+    fn of(self, m: &AdaptMetrics) -> f64 {
+        match self {
+            Metric::Range(g) => m.range_deg[g],
+            Metric::ForceClosure => 100.0 * m.force_closure,
+            Metric::ContactError => m.contact_error,
+            Metric::Shakiness => m.shakiness,
+        }
+    }
+    fn label(self) -> String {
+        match self {
+            Metric::Range(g) => format!("{} range [deg]", JOINT_GROUPS[g]),
+            Metric::ForceClosure => "time in force closure [%]".into(),
+            Metric::ContactError => "contact error ‖ŝ − s‖₁ [N]".into(),
+            Metric::Shakiness => "shakiness [deg/s]".into(),
+        }
+    }
+    fn paper(self, column: &str) -> Option<f64> {
+        let i = PAPER_COLUMNS.iter().position(|c| *c == column)?;
+        Some(match self {
+            Metric::Range(g) => PAPER_RANGE[g][i],
+            Metric::ForceClosure => PAPER_FC[i],
+            Metric::ContactError => PAPER_CONTACT[i],
+            Metric::Shakiness => PAPER_SHAKE[i],
+        })
+    }
+}
+
+/// Mean and sample standard deviation.
+pub fn mean_sd(v: &[f64]) -> Option<(f64, f64)> {
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let sd = if v.len() > 1 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    Some((m, sd))
+}
+
+fn cell(v: &[f64]) -> String {
+    match mean_sd(v) {
+        Some((m, sd)) if v.len() > 1 => format!("{m:.2} ± {sd:.2}"),
+        Some((m, _)) => format!("{m:.2}"),
+        None => "–".into(),
+    }
+}
+
+/// Two-sided exact sign-flip test of paired differences (Monte Carlo with 20,000 seeded draws
+/// beyond 16 pairs): the probability, with no effect, of a mean difference at least as large.
+pub fn sign_flip_p(d: &[f64]) -> Option<f64> {
+    if d.is_empty() {
+        return None;
+    }
+    let t = d.iter().sum::<f64>().abs() - 1e-12;
+    if d.len() <= 16 {
+        let n = d.len();
+        let hits = (0u32..1 << n)
+            .filter(|mask| {
+                let s: f64 = d
+                    .iter()
+                    .enumerate()
+                    .map(|(i, x)| if mask & (1 << i) != 0 { -x } else { *x })
+                    .sum();
+                s.abs() >= t
+            })
+            .count();
+        return Some(hits as f64 / f64::from(1u32 << n));
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let draws = 20_000;
+    let hits = (0..draws)
+        .filter(|_| {
+            let s: f64 = d.iter().map(|x| if rng.random_bool(0.5) { -x } else { *x }).sum();
+            s.abs() >= t
+        })
+        .count();
+    Some((hits + 1) as f64 / f64::from(draws + 1))
+}
+
+/// The round columns of this experiment.
+fn columns(a: &Adaptation) -> Vec<String> {
+    let mut c = vec!["omega0".to_string()];
+    for r in 1..=a.table.rounds {
+        c.push(format!("omega{r}-corrected"));
+        c.push(format!("omega{r}"));
+    }
+    c
+}
+
+/// Per DRR lane, the mean of `metric` over the lane's evaluations of `column`.
+fn lane_means(a: &Adaptation, column: &str, metric: Metric) -> Vec<f64> {
+    a.lanes
+        .iter()
+        .filter(|l| l.reused_from.is_none())
+        .filter_map(|l| {
+            let v: Vec<f64> = l.evals.get(column)?.iter().map(|m| metric.of(m)).collect();
+            mean_sd(&v).map(|(m, _)| m)
+        })
+        .collect()
+}
+
+/// Reuse columns: per reuse lane, the immediate model, the reused model after one round, and
+/// the target object's own Ω₁ from scratch (same repetition).
+fn reuse_means(a: &Adaptation, metric: Metric) -> [Vec<f64>; 3] {
+    let mut out: [Vec<f64>; 3] = Default::default();
+    for l in a.lanes.iter().filter(|l| l.reused_from.is_some()) {
+        let mean = |v: Option<&Vec<AdaptMetrics>>| {
+            v.and_then(|v| mean_sd(&v.iter().map(|m| metric.of(m)).collect::<Vec<_>>()))
+                .map(|(m, _)| m)
+        };
+        let scratch = a
+            .drr_lane(l.object, l.repetition)
+            .and_then(|d| mean(d.evals.get("omega1")));
+        if let (Some(i), Some(r), Some(s)) = (
+            mean(l.evals.get("immediate")),
+            mean(l.evals.get("reused+1")),
+            scratch,
+        ) {
+            out[0].push(i);
+            out[1].push(r);
+            out[2].push(s);
+        }
+    }
+    out
+}
+
+/// Per fingertip: paired (plain, augmented) force-closure fractions.
+fn corruption_pairs(a: &Adaptation, tip: u8) -> Vec<(f64, f64)> {
+    a.lanes
+        .iter()
+        .flat_map(|l| {
+            let plain = l.corruption.get(&(tip, false)).cloned().unwrap_or_default();
+            let aug = l.corruption.get(&(tip, true)).cloned().unwrap_or_default();
+            plain
+                .into_iter()
+                .zip(aug)
+                .map(|(p, q)| (p.force_closure, q.force_closure))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+pub fn scores(a: &Adaptation) -> BTreeMap<String, f64> {
+    let mut out = BTreeMap::new();
+    for c in columns(a) {
+        for (key, metric) in [
+            ("force_closure", Metric::ForceClosure),
+            ("thumb_opposition_range", Metric::Range(0)),
+            ("contact_error", Metric::ContactError),
+        ] {
+            if let Some((m, _)) = mean_sd(&lane_means(a, &c, metric)) {
+                out.insert(format!("{key}/{c}"), m);
+            }
+        }
+    }
+    let done = a.lanes.iter().filter(|l| l.finished()).count();
+    out.insert("lanes_finished".into(), done as f64);
+    out.insert("lanes".into(), a.lanes.len() as f64);
+    out.insert("drops".into(), a.lanes.iter().map(|l| f64::from(l.drops)).sum());
+    out.insert(
+        "failed".into(),
+        a.lanes.iter().map(|l| f64::from(l.failed)).sum::<f64>() + a.rejected as f64,
+    );
+    out
+}
+
+fn table_one(a: &Adaptation) -> Table {
+    let cols = columns(a);
+    let mut header = vec!["metric".to_string()];
+    header.extend(cols.iter().cloned());
+    let rows = Metric::ALL
+        .iter()
+        .map(|m| {
+            let mut row = vec![m.label()];
+            for c in &cols {
+                let ours = cell(&lane_means(a, c, *m));
+                row.push(match m.paper(c) {
+                    Some(p) => format!("{ours} (paper {p})"),
+                    None => ours,
+                });
+            }
+            row
+        })
+        .collect();
+    Table {
+        caption: Some(format!(
+            "Table I: DRR rounds, mean ± sd over {} object × repetition lanes of each lane's mean over {} held-out evaluations (paper: 4 objects × 3 repetitions, real hand).",
+            a.table.objects.len() as u32 * a.table.repetitions,
+            a.table.evaluations
+        )),
+        header,
+        rows,
+    }
+}
+
+fn table_two(a: &Adaptation) -> Table {
+    let metrics = [Metric::Range(0), Metric::ForceClosure, Metric::ContactError];
+    let rows = metrics
+        .iter()
+        .zip(PAPER_REUSE)
+        .map(|(m, paper)| {
+            let v = reuse_means(a, *m);
+            let mut row = vec![m.label()];
+            for i in 0..3 {
+                row.push(format!("{} (paper {})", cell(&v[i]), paper[i]));
+            }
+            row
+        })
+        .collect();
+    let pairs: Vec<String> = a
+        .table
+        .reuse_pairs()
+        .iter()
+        .map(|(x, y)| format!("{} → {}", x.as_str(), y.as_str()))
+        .collect();
+    Table {
+        caption: Some(format!(
+            "Table II: reuse on {} (A → B): A's final model on B at once, after one round of correction and replay on B, and B's own Ω₁ from scratch.",
+            if pairs.is_empty() { "no pairs".into() } else { pairs.join(", ") }
+        )),
+        header: ["metric", "Ω^A immediate", "Ω₁^{B|A}", "Ω₁^B"].map(String::from).to_vec(),
+        rows,
+    }
+}
+
+fn corruption_table(a: &Adaptation) -> Table {
+    let rows = (0..3u8)
+        .map(|tip| {
+            let pairs = corruption_pairs(a, tip);
+            let plain: Vec<f64> = pairs.iter().map(|p| 100.0 * p.0).collect();
+            let aug: Vec<f64> = pairs.iter().map(|p| 100.0 * p.1).collect();
+            let d: Vec<f64> = pairs.iter().map(|p| p.1 - p.0).collect();
+            vec![
+                FINGERTIPS[tip as usize].to_string(),
+                pairs.len().to_string(),
+                cell(&plain),
+                cell(&aug),
+                sign_flip_p(&d).map_or("–".into(), |p| format!("{p:.4}")),
+            ]
+        })
+        .collect();
+    Table {
+        caption: Some(
+            "Corruption: one fingertip's taxels dead (rest noise only), the final model plain against augmented (Eq. 4), same held-out perturbations; p from an exact paired sign-flip test (paper: p < 0.001, the thumb worst).".into(),
+        ),
+        header: ["dead fingertip", "pairs", "force closure plain [%]", "augmented [%]", "p"]
+            .map(String::from)
+            .to_vec(),
+        rows,
+    }
+}
+
+fn by_round_panel(a: &Adaptation, title: &str, y: &str, metrics: &[(Metric, &str, u8)]) -> Panel {
+    let cols = columns(a);
+    let mut series = Vec::new();
+    for (m, label, colour) in metrics {
+        let ours: Vec<[f64; 2]> = cols
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| mean_sd(&lane_means(a, c, *m)).map(|(v, _)| [i as f64, v]))
+            .collect();
+        let paper: Vec<[f64; 2]> = cols
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| m.paper(c).map(|v| [i as f64, v]))
+            .collect();
+        series.push(Series {
+            label: format!("{label} (ours)"),
+            colour: *colour,
+            style: Style::Line,
+            width: 2,
+            points: ours,
+        });
+        series.push(Series {
+            label: format!("{label} (paper)"),
+            colour: *colour,
+            style: Style::Dashed,
+            width: 1,
+            points: paper,
+        });
+    }
+    Panel {
+        title: title.into(),
+        x_label: format!("round: {}", cols.join(" | ")),
+        y_label: y.into(),
+        x_range: Some([-0.2, cols.len() as f64 - 0.8]),
+        y_range: None,
+        series,
+    }
+}
+
+/// 2σ ellipses of a mixture's components projected on two joint angles (degrees).
+fn components_panel(a: &Adaptation) -> Option<Panel> {
+    let lane = a.lanes.iter().find(|l| l.reused_from.is_none())?;
+    let (i, j) = (1usize, 3usize);
+    let mut series = Vec::new();
+    for (f, colour) in lane
+        .fitted
+        .iter()
+        .filter(|f| !f.stored.lineage.corrected_only)
+        .zip([palette::BLUE, palette::ORANGE, palette::GREEN, palette::RED, palette::PURPLE])
+    {
+        let m = &f.stored.mixture;
+        let d = m.means.first()?.len();
+        let l = &f.stored.lineage;
+        for (c, (mu, cov)) in m.means.iter().zip(&m.covariances).enumerate() {
+            let (sxx, sxy, syy) = (cov[i * d + i], cov[i * d + j], cov[j * d + j]);
+            // Ellipse from the 2 × 2 block's eigen-decomposition.
+            let tr = 0.5 * (sxx + syy);
+            let det = (sxx * syy - sxy * sxy).max(0.0);
+            let disc = (tr * tr - det).max(0.0).sqrt();
+            let (l1, l2) = (tr + disc, (tr - disc).max(0.0));
+            let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+            let points = (0..=40)
+                .map(|s| {
+                    let t = std::f64::consts::TAU * f64::from(s) / 40.0;
+                    let (u, v) = (2.0 * l1.sqrt() * t.cos(), 2.0 * l2.sqrt() * t.sin());
+                    let x = mu[i] + u * angle.cos() - v * angle.sin();
+                    let y = mu[j] + u * angle.sin() + v * angle.cos();
+                    [x.to_degrees(), y.to_degrees()]
+                })
+                .collect();
+            series.push(Series {
+                label: if c == 0 { format!("Ω{} (K = {})", l.round, l.k) } else { String::new() },
+                colour,
+                style: Style::Line,
+                width: 1,
+                points,
+            });
+        }
+    }
+    Some(Panel {
+        title: format!(
+            "{} repetition {}: components (2σ) by round",
+            lane.object.as_str(),
+            lane.repetition
+        ),
+        x_label: "thumb flexion θ₁ [deg]".into(),
+        y_label: "index flexion θ₃ [deg]".into(),
+        x_range: None,
+        y_range: None,
+        series,
+    })
+}
+
+pub fn document(a: &Adaptation) -> Document {
+    let summary = Table {
+        caption: Some("Force-closure time and thumb-opposition range by round (mean over lanes).".into()),
+        header: ["round", "force closure [%]", "thumb-opposition range [deg]", "contact error [N]"]
+            .map(String::from)
+            .to_vec(),
+        rows: columns(a)
+            .iter()
+            .map(|c| {
+                vec![
+                    c.clone(),
+                    cell(&lane_means(a, c, Metric::ForceClosure)),
+                    cell(&lane_means(a, c, Metric::Range(0))),
+                    cell(&lane_means(a, c, Metric::ContactError)),
+                ]
+            })
+            .collect(),
+    };
+    let mut panels = vec![
+        by_round_panel(
+            a,
+            "Range of motion by round",
+            "range [deg]",
+            &[
+                (Metric::Range(0), "thumb opposition", palette::BLUE),
+                (Metric::Range(1), "thumb", palette::ORANGE),
+                (Metric::Range(2), "index", palette::GREEN),
+                (Metric::Range(3), "middle", palette::RED),
+            ],
+        ),
+        by_round_panel(
+            a,
+            "Time in force closure",
+            "%",
+            &[(Metric::ForceClosure, "force closure", palette::BLUE)],
+        ),
+        by_round_panel(
+            a,
+            "Contact error",
+            "‖ŝ − s‖₁ [N]",
+            &[(Metric::ContactError, "contact error", palette::PURPLE)],
+        ),
+    ];
+    panels.extend(components_panel(a));
+    let objects: Vec<&str> = a.table.objects.iter().map(|o| AdaptObject::as_str(*o)).collect();
+    Document {
+        title: format!("Grasp adaptation (seed 003): {}", objects.join(", ")),
+        summary: Some(summary),
+        blocks: vec![
+            Block::Table(table_one(a)),
+            Block::Table(table_two(a)),
+            Block::Table(corruption_table(a)),
+            Block::Figure(Figure {
+                file: "adaptation.png".into(),
+                caption: "Ranges of motion, force-closure time and contact error by round (ours solid, paper dashed), and the components of one lane's mixtures on two joint angles.".into(),
+                columns: 2,
+                panel_width: 560,
+                panel_height: 380,
+                panels,
+            }),
+        ],
+    }
+}

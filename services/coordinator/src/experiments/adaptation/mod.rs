@@ -1,0 +1,196 @@
+//! `adaptation` (seed 003): grasp adaptation from a teleoperated demonstration, tactile
+//! corrections and self-demonstration (DRR), with the reuse and sensor-corruption studies.
+//!
+//! The experiment is a set of lanes ([`lane::Lane`]): one per (object, repetition) of DRR and
+//! one per (reuse pair, repetition). Each lane is its own absorption stream and a deterministic
+//! sequence of items: episodes (simulated on the workers) and the fit items of every data set
+//! (one EM restart each, reduced here by BIC). Every mixture is a versioned model in the store
+//! with its lineage ([`StoredMixture`]); episodes refer to models and data sets by
+//! [`ModelRef`](prehend_protocol::work::ModelRef). See docs/adaptation.md.
+
+mod document;
+pub mod lane;
+mod serve;
+#[cfg(test)]
+mod tests;
+
+use std::collections::BTreeMap;
+
+use prehend_protocol::ErrorReply;
+use prehend_protocol::adaptation::{AdaptationTable, AdaptObject};
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::fit::{FitOutcome, FitSpec};
+use prehend_protocol::kinds::KindParams;
+use prehend_protocol::public::CurvePoint;
+use prehend_protocol::report::Document;
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+
+use super::{Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served};
+use lane::Lane;
+
+pub const KIND: Registered = Registered {
+    kind: "adaptation",
+    create: |spec| Ok(Box::new(Adaptation::new(spec)?)),
+};
+
+pub struct Adaptation {
+    table: AdaptationTable,
+    lanes: Vec<Lane>,
+    absorbed: u64,
+    rejected: u64,
+}
+
+impl Adaptation {
+    pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
+        let KindParams::Adaptation(p) = &spec.params else {
+            return Err(format!("not an adaptation experiment: {}", spec.kind()));
+        };
+        let table = p.adaptation.clone();
+        let mut lanes = Vec::new();
+        for rep in 1..=table.repetitions {
+            for &o in &table.objects {
+                lanes.push(Lane::new(lanes.len() as u32, o, rep, None, spec.seed, &table));
+            }
+        }
+        for rep in 1..=table.repetitions {
+            for (a, b) in table.reuse_pairs() {
+                lanes.push(Lane::new(lanes.len() as u32, b, rep, Some(a), spec.seed, &table));
+            }
+        }
+        Ok(Self {
+            table,
+            lanes,
+            absorbed: 0,
+            rejected: 0,
+        })
+    }
+
+    /// The lane an item belongs to: episodes carry it, fits name it in their data set.
+    fn lane_of(&self, spec: &TrialSpec) -> Option<usize> {
+        let id = match spec {
+            TrialSpec::Adapt(a) => a.lane as usize,
+            TrialSpec::Fit(FitSpec::Gmm(g)) => g
+                .data
+                .name
+                .strip_prefix('L')?
+                .split('/')
+                .next()?
+                .parse()
+                .ok()?,
+            _ => return None,
+        };
+        (id < self.lanes.len()).then_some(id)
+    }
+
+    /// The DRR lane of (object, repetition).
+    fn drr_lane(&self, object: AdaptObject, repetition: u32) -> Option<&Lane> {
+        self.lanes
+            .iter()
+            .find(|l| l.reused_from.is_none() && l.object == object && l.repetition == repetition)
+    }
+}
+
+impl Experiment for Adaptation {
+    fn phases(&self) -> Vec<String> {
+        vec!["demonstration, corrections, replays, fits and evaluations".into()]
+    }
+    fn phase(&self) -> u32 {
+        0
+    }
+    fn total(&self) -> u64 {
+        self.table.planned_items()
+    }
+    fn restore(&mut self, _item: u64, planned: &Planned) {
+        if let Some(l) = self.lane_of(&planned.spec) {
+            self.lanes[l].restore();
+        }
+    }
+    fn plan(&mut self, _next: u64, outstanding: u64, _out: &mut Effects) -> Result<Plan, String> {
+        let sources: Vec<(usize, lane::Fitted)> = self
+            .lanes
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.waits_for_source())
+            .filter_map(|(i, l)| {
+                let src = self.drr_lane(l.reused_from?, l.repetition)?.final_model()?;
+                Some((i, src.clone()))
+            })
+            .collect();
+        for (i, src) in sources {
+            self.lanes[i].start_reuse(&src);
+        }
+        let mut items = Vec::new();
+        for l in &mut self.lanes {
+            l.begin();
+            items.extend(l.take_ready().into_iter().map(|spec| Planned { phase: 0, spec }));
+        }
+        if !items.is_empty() {
+            return Ok(Plan::Items(items));
+        }
+        if outstanding > 0 {
+            return Ok(Plan::Wait);
+        }
+        // Reuse lanes whose source gave up never start.
+        Ok(Plan::Done)
+    }
+    fn absorb(&mut self, c: &Committed, out: &mut Effects) {
+        self.absorbed += 1;
+        let Some(l) = self.lane_of(c.spec) else {
+            self.rejected += 1;
+            return;
+        };
+        let lane = &mut self.lanes[l];
+        match c.spec {
+            TrialSpec::Adapt(a) => {
+                let outcome = match c.result {
+                    Ok(TrialOutcome::Adapt(o)) if o.validate(a).is_ok() => Ok(o),
+                    _ => Err(()),
+                };
+                if let Some(m) = outcome.as_ref().ok().and_then(|o| o.metrics) {
+                    out.points.push(CurvePoint {
+                        series: "force_closure".into(),
+                        x: self.absorbed as f64,
+                        y: m.force_closure,
+                    });
+                }
+                lane.absorb_episode(a, outcome, &mut out.snapshots);
+            }
+            TrialSpec::Fit(FitSpec::Gmm(g)) => {
+                let o = match c.result {
+                    Ok(TrialOutcome::Fit(FitOutcome::Gmm(o))) => Some(o),
+                    _ => None,
+                };
+                lane.absorb_fit(g, o, &mut out.snapshots);
+            }
+            _ => self.rejected += 1,
+        }
+        self.lanes[l].settle();
+    }
+    fn stream(&self, _phase: u32, spec: &TrialSpec) -> u32 {
+        self.lane_of(spec).map_or(0, |l| l as u32)
+    }
+    fn scores(&self) -> BTreeMap<String, f64> {
+        document::scores(self)
+    }
+    fn served(&self) -> Vec<Served> {
+        vec![
+            Served {
+                name: "gmm",
+                endpoint: Endpoint::Model,
+            },
+            Served {
+                name: "adaptation",
+                endpoint: Endpoint::Policy,
+            },
+        ]
+    }
+    fn model(&self, name: &str) -> Option<(u64, String)> {
+        serve::model(self, name)
+    }
+    fn policy(&self, name: &str, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
+        serve::policy(self, name, query)
+    }
+    fn document(&self) -> Document {
+        document::document(self)
+    }
+}

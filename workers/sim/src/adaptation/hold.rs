@@ -1,0 +1,248 @@
+//! The held object of a grasp-adaptation episode: the compliant hand, palm down and fixed in the
+//! air, closes three fingertips on contact points laid out on the object (thumb on one side,
+//! index and middle opposite), squeezes, and takes the object's weight.
+
+use ::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use prehend_protocol::adaptation::AdaptObject;
+use prehend_protocol::grasp::{HandKind, Material, ObjectPose, ObjectSpec};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::*;
+
+use crate::TrialError;
+use crate::convert::pose_to_rapier;
+use crate::hand::Hand;
+use crate::object::{Geometry, Object};
+use crate::scene::Scene;
+
+/// Height of the palm above the support, m: the object hangs free.
+const PALM_Z: f64 = 0.45;
+/// Simulation step: five steps per 50 Hz control tick.
+pub const STEP: f32 = 1.0 / 250.0;
+/// Object masses, kg (light, as the paper's empty cans, cardboard box and plastic ruler).
+fn mass(o: AdaptObject) -> f64 {
+    match o {
+        AdaptObject::SmallCan => 0.08,
+        AdaptObject::BigCan => 0.12,
+        AdaptObject::Box => 0.08,
+        AdaptObject::Ruler => 0.03,
+    }
+}
+
+pub struct Hold {
+    pub scene: Scene,
+    pub object: Object,
+    /// Contact points on the object, object frame (thumb, index, middle).
+    pub points: [Vector3<f64>; 3],
+    /// Outward surface normals there, object frame.
+    pub normals: [Vector3<f64>; 3],
+    /// The object's pose when the hand took it (world).
+    pub rest: Isometry3<f64>,
+    /// Joint angles of the hold (all 9 joints).
+    pub q_hold: Vec<f64>,
+}
+
+/// The object of a lane: the family's seeded geometry, upright, with the light mass above.
+pub fn object(o: AdaptObject, seed: u64) -> Result<Object, TrialError> {
+    let spec = ObjectSpec {
+        family: o.family(),
+        params: None,
+        pose: Some(ObjectPose {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        }),
+        material: Some(Material {
+            mass: mass(o),
+            friction: 0.8,
+            restitution: 0.0,
+        }),
+    };
+    Object::from_spec(&spec, &mut ChaCha8Rng::seed_from_u64(seed))
+}
+
+/// The rotation from the object frame to the palm frame: the object's thinnest horizontal
+/// extent lies along the grip axis (palm x, thumb at −x).
+fn hold_rotation(object: &Object) -> UnitQuaternion<f64> {
+    match &object.geometry {
+        Geometry::Box { half } if half[2] < half[0].min(half[1]) => {
+            // A flat ruler: its length hangs down (object x → palm −z), thickness along x.
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2)
+        }
+        Geometry::Box { half } if half[1] < half[0] => {
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2)
+        }
+        _ => UnitQuaternion::identity(),
+    }
+}
+
+/// Contact points and outward normals in the palm-aligned object frame (origin at the centre).
+/// Index and middle flex in vertical planes at azimuth ±40° through the palm's axis, so their
+/// contacts lie where those planes meet the surface (fingertip centres in the planes).
+fn layout(
+    object: &Object,
+    rot: &UnitQuaternion<f64>,
+    tip_radius: f64,
+) -> ([Vector3<f64>; 3], [Vector3<f64>; 3]) {
+    let a = 40f64.to_radians();
+    match &object.geometry {
+        Geometry::Cylinder { radius, .. } => {
+            let dirs = [
+                Vector3::new(-1.0, 0.0, 0.0),
+                Vector3::new(a.cos(), a.sin(), 0.0),
+                Vector3::new(a.cos(), -a.sin(), 0.0),
+            ];
+            (dirs.map(|d| d * *radius), dirs)
+        }
+        _ => {
+            // A box: faces ±x of the palm-aligned frame (any other shape by its footprint).
+            let hx = match &object.geometry {
+                Geometry::Box { half } => (rot * Vector3::from(*half)).x.abs(),
+                _ => object.footprint_radius(),
+            };
+            let y = (hx + tip_radius) * a.tan();
+            let n = [Vector3::new(-1.0, 0.0, 0.0), Vector3::x(), Vector3::x()];
+            (
+                [
+                    Vector3::new(-hx, 0.0, 0.0),
+                    Vector3::new(hx, y, 0.0),
+                    Vector3::new(hx, -y, 0.0),
+                ],
+                n,
+            )
+        }
+    }
+}
+
+/// Joint angles (9) that put every fingertip on its contact point with the object's centre at
+/// `centre` (palm frame), or `None` when a finger cannot reach.
+pub fn reach(
+    hand: &Hand,
+    centre: &Vector3<f64>,
+    points: &[Vector3<f64>; 3],
+    normals: &[Vector3<f64>; 3],
+    q0: &[f64],
+    press: f64,
+) -> Option<Vec<f64>> {
+    let r = hand.desc.fingertip_radius;
+    let mut q = q0.to_vec();
+    for f in 0..3 {
+        let target = centre + points[f] + normals[f] * (r - press);
+        let fi = &hand.fingers[f];
+        let range = fi.offset..fi.offset + fi.joints.len();
+        let qf = hand.ik(f, &target, &q0[range.clone()]).ok()?;
+        q[range].copy_from_slice(&qf);
+    }
+    hand.clamp_all(&mut q);
+    Some(q)
+}
+
+/// Builds the scene with the hand holding the object: the depth below the palm is the one
+/// (of 5 mm steps) whose joint solution keeps furthest from the joint limits.
+pub fn take(o: AdaptObject, object_seed: u64) -> Result<Hold, TrialError> {
+    let hand = Hand::builtin(HandKind::Compliant3)
+        .map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
+    let object = object(o, object_seed)?;
+    let rot = hold_rotation(&object);
+    let (points_palm, normals_palm) = layout(&object, &rot, hand.desc.fingertip_radius);
+    let open = hand.open_joints();
+    let mut best: Option<(f64, Vec<f64>, f64)> = None;
+    for step in 0..24 {
+        let depth = 0.03 + 0.005 * step as f64;
+        let centre = Vector3::new(0.0, 0.0, -depth);
+        let Some(q) = reach(&hand, &centre, &points_palm, &normals_palm, &open, 0.0) else {
+            continue;
+        };
+        let margin = hand
+            .fingers
+            .iter()
+            .flat_map(|f| f.joints.iter().zip(&q[f.offset..]).map(|(j, v)| (v - j.lo).min(j.hi - v)))
+            .fold(f64::INFINITY, f64::min);
+        if best.as_ref().is_none_or(|b| margin > b.2) {
+            best = Some((depth, q, margin));
+        }
+    }
+    let (depth, q_hold, _) = best.ok_or_else(|| {
+        TrialError::InvalidSpec(format!("the compliant hand cannot reach around the {}", o.as_str()))
+    })?;
+    let palm = Isometry3::from_parts(Translation3::new(0.0, 0.0, PALM_Z), UnitQuaternion::identity());
+    let rest = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, PALM_Z - depth),
+        rot,
+    );
+    let mut scene = Scene::new(hand, &object, &palm)?;
+    scene.world.integration_parameters.dt = STEP;
+    scene.world.bodies[scene.object_body].set_position(pose_to_rapier(&rest), true);
+    scene.set_joints(&q_hold)?;
+    scene.rebuild_contacts();
+    scene.world.integration_parameters.friction_model = FrictionModel::Coulomb;
+    scene.world.integration_parameters.friction_in_bias_pass = true;
+    scene.world.bodies[scene.object_body].set_body_type(RigidBodyType::Dynamic, true);
+    let inv = rot.inverse();
+    Ok(Hold {
+        scene,
+        object,
+        points: points_palm.map(|p| inv * p),
+        normals: normals_palm.map(|n| inv * n),
+        rest,
+        q_hold,
+    })
+}
+
+impl Hold {
+    /// World contact point and inward normal of fingertip `f` with the object at `pose`.
+    pub fn contact_world(&self, f: usize, pose: &Isometry3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+        (
+            (pose * Point3::from(self.points[f])).coords,
+            -(pose.rotation * self.normals[f]),
+        )
+    }
+
+    /// The oracle posture: every fingertip on its contact point of the object at its current
+    /// pose, pressing `press` metres in. Fingers that cannot reach keep `prev`.
+    pub fn oracle(&self, prev: &[f64], press: f64) -> Vec<f64> {
+        let obj = self.scene.object_pose();
+        let palm_inv = self.scene.palm_pose().inverse();
+        let centre = (palm_inv * Point3::from(obj.translation.vector)).coords;
+        let rot = palm_inv.rotation * obj.rotation;
+        let points = self.points.map(|p| rot * p);
+        let normals = self.normals.map(|n| rot * n);
+        let r = self.scene.hand.desc.fingertip_radius;
+        let mut q = prev.to_vec();
+        for f in 0..3 {
+            let target = centre + points[f] + normals[f] * (r - press);
+            let fi = &self.scene.hand.fingers[f];
+            let range = fi.offset..fi.offset + fi.joints.len();
+            if let Ok(qf) = self.scene.hand.ik(f, &target, &prev[range.clone()]) {
+                q[range].copy_from_slice(&qf);
+            }
+        }
+        self.scene.hand.clamp_all(&mut q);
+        q
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn debug_reach() {
+        let hand = Hand::builtin(HandKind::Compliant3).unwrap();
+        let object = object(AdaptObject::SmallCan, 1).unwrap();
+        let rot = hold_rotation(&object);
+        let (p, n) = layout(&object, &rot, hand.desc.fingertip_radius);
+        for step in 0..24 {
+            let depth = 0.03 + 0.005 * step as f64;
+            let centre = Vector3::new(0.0, 0.0, -depth);
+            let r = hand.desc.fingertip_radius;
+            let res: Vec<String> = (0..3).map(|f| {
+                let target = centre + p[f] + n[f] * r;
+                let fi = &hand.fingers[f];
+                let q0 = hand.open_joints();
+                format!("{:?}", hand.ik(f, &target, &q0[fi.offset..fi.offset + fi.joints.len()]).map(|q| q.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>()))
+            }).collect();
+            println!("{depth:.3}: {res:?}");
+        }
+    }
+}

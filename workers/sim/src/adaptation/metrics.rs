@@ -1,0 +1,87 @@
+//! Seed 003's metrics of an evaluation episode, logged every tick (50 Hz):
+//! * range of motion (max − min) per joint group, averaged over the group's joints, over the
+//!   ticks whose reading belongs to the model (f(ζ; λ) ≥ τ, the paper's Eq. 8 filter);
+//! * time in force closure: ticks where all three fingertips physically press the object
+//!   (force > 0.05 N) and the Ferrari–Canny measure with friction cones (μ = 0.8, 4 edges) is
+//!   positive;
+//! * contact error: mean ‖ŝ − s‖₁;
+//! * shakiness: mean ‖θ̇ − mean θ̇ over a centred 0.4 s window‖, deg/s.
+
+use nalgebra::DVector;
+use prehend_learn::Contact;
+use prehend_learn::adapt_policy::Prediction;
+use prehend_learn::quality::ferrari_canny;
+use prehend_protocol::adaptation::{AdaptMetrics, RATE_HZ, THETA};
+
+use super::control::Reading;
+use super::hold::Hold;
+
+/// Joint-group members in θ.
+const GROUPS: [&[usize]; 4] = [&[0], &[1, 2], &[3, 4], &[5, 6]];
+const MU: f64 = 0.8;
+const MIN_FORCE: f64 = 0.05;
+/// Shakiness window: 0.4 s = 20 ticks.
+const WINDOW: usize = 20;
+
+#[derive(Debug, Default)]
+pub struct Meter {
+    thetas: Vec<[f64; THETA]>,
+    kept: Vec<bool>,
+    closure: u32,
+    contact_error: f64,
+}
+
+impl Meter {
+    pub fn tick(&mut self, hold: &Hold, theta: &[f64; THETA], r: &Reading, p: &Prediction, tau: f64) {
+        self.thetas.push(*theta);
+        self.kept.push(p.membership >= tau);
+        self.contact_error += (0..3).map(|f| (p.s[f] - r.s[f]).abs()).sum::<f64>();
+        let contacts: Vec<Contact> = (0..3)
+            .filter_map(|f| hold.scene.sense_tip(f))
+            .filter(|c| c.force > MIN_FORCE)
+            .filter_map(|c| Contact::new(c.point, c.normal).ok())
+            .collect();
+        if contacts.len() == 3 {
+            let centre = hold.scene.object_pose().translation.vector;
+            if ferrari_canny(&contacts, &centre, MU, 4) > 0.0 {
+                self.closure += 1;
+            }
+        }
+    }
+
+    pub fn finish(self) -> AdaptMetrics {
+        let n = self.thetas.len();
+        let mut range_deg = [0.0; 4];
+        for (g, members) in GROUPS.iter().enumerate() {
+            let mut sum = 0.0;
+            for &j in *members {
+                let kept = self.thetas.iter().zip(&self.kept).filter(|(_, k)| **k).map(|(t, _)| t[j]);
+                let (lo, hi) = kept.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+                if hi >= lo {
+                    sum += (hi - lo).to_degrees();
+                }
+            }
+            range_deg[g] = sum / members.len() as f64;
+        }
+        let vel: Vec<DVector<f64>> = self
+            .thetas
+            .windows(2)
+            .map(|w| (DVector::from_column_slice(&w[1]) - DVector::from_column_slice(&w[0])) * RATE_HZ.to_degrees())
+            .collect();
+        let mut shake = 0.0;
+        for i in 0..vel.len() {
+            let lo = i.saturating_sub(WINDOW / 2);
+            let hi = (i + WINDOW / 2).min(vel.len());
+            let mean = vel[lo..hi].iter().fold(DVector::zeros(THETA), |a, v| a + v) / (hi - lo) as f64;
+            shake += (&vel[i] - mean).norm();
+        }
+        AdaptMetrics {
+            range_deg,
+            force_closure: if n > 0 { f64::from(self.closure) / n as f64 } else { 0.0 },
+            contact_error: if n > 0 { self.contact_error / n as f64 } else { 0.0 },
+            shakiness: if vel.is_empty() { 0.0 } else { shake / vel.len() as f64 },
+            kept: self.kept.iter().filter(|k| **k).count() as u32,
+            ticks: n as u32,
+        }
+    }
+}

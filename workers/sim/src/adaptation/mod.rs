@@ -1,0 +1,256 @@
+//! Grasp-adaptation episodes (seed 003): the compliant hand holds an object while a teacher
+//! pushes it around ([`perturb`]); the hand runs a scripted teacher's posture (demonstration),
+//! a learned mixture through GMR with the blended controller ([`control`]; correction and
+//! evaluation, the teacher also pushing fingertips in correction), or a recorded sequence
+//! (self-demonstration replay). Training episodes return their 50 Hz (θ, s, ζ) samples;
+//! evaluations return the paper's metrics ([`metrics`]).
+
+pub mod control;
+pub mod hold;
+pub mod metrics;
+pub mod perturb;
+
+use nalgebra::{Point3, Vector3};
+use prehend_learn::adapt_policy::AdaptPolicy;
+use prehend_protocol::adaptation::{
+    AdaptEpisodeOutcome, AdaptEpisodeSpec, AdaptMode, DIM, PRESSURE, RATE_HZ, StoredMixture, THETA,
+};
+use prehend_protocol::fit::Dataset;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::convert::{from_rapier, to_rapier};
+use crate::{Models, TrialError};
+use control::{Reading, Touch};
+use hold::{Hold, STEP};
+use perturb::Perturbation;
+
+/// Settling before the episode starts: the hand squeezes and takes the object, s.
+const SETTLE_S: f64 = 0.4;
+/// Nominal grip force of the hold and the demonstration, N per fingertip.
+pub const NOMINAL_FORCE: f64 = 1.5;
+/// The demonstration's pressure level is off by up to ±40% (the teleoperator's error).
+const DEMO_PRESSURE_ERROR: f64 = 0.4;
+/// The teacher's fingertip push toward the oracle posture, at most this per joint per tick (rad).
+const PUSH_MAX: f64 = 0.15;
+/// Fraction of the gap to the oracle posture the teacher closes.
+const PUSH_GAIN: f64 = 0.7;
+/// The object counts as dropped when its centre leaves its hold by this much (palm frame), m.
+const DROP_M: f64 = 0.04;
+
+/// What drives the fingers.
+enum Driver {
+    Teacher { pressure: f64 },
+    Model { policy: AdaptPolicy, augmented: bool, corrupt: Option<usize>, corrected: bool },
+    Replay { rows: Vec<f64> },
+}
+
+fn policy(models: &dyn Models, r: &prehend_protocol::work::ModelRef) -> Result<AdaptPolicy, TrialError> {
+    let bytes = models
+        .get(r)
+        .ok_or_else(|| TrialError::InvalidSpec(format!("model {} v{} is missing", r.name, r.version)))?;
+    let m: StoredMixture = prehend_protocol::codec::from_postcard(bytes)
+        .map_err(|e| TrialError::InvalidSpec(format!("model {}: {e}", r.name)))?;
+    AdaptPolicy::from_mixture(&m.mixture).map_err(|e| TrialError::InvalidSpec(format!("model {}: {e}", r.name)))
+}
+
+pub fn run(spec: &AdaptEpisodeSpec, models: &dyn Models) -> Result<AdaptEpisodeOutcome, TrialError> {
+    let ok = spec.seconds.is_finite()
+        && (0.5..=600.0).contains(&spec.seconds)
+        && spec.amplitude.is_finite()
+        && (0.0..=1.2).contains(&spec.amplitude);
+    if !ok {
+        return Err(TrialError::InvalidSpec("episode needs 0.5–600 s and amplitude 0–1.2 rad".into()));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+    let (driver, pert) = match &spec.mode {
+        AdaptMode::Demonstration => (
+            Driver::Teacher {
+                pressure: NOMINAL_FORCE * (1.0 + rng.random_range(-DEMO_PRESSURE_ERROR..DEMO_PRESSURE_ERROR)),
+            },
+            Perturbation::training(spec.seed, spec.seconds, spec.amplitude),
+        ),
+        AdaptMode::Correction { model } => (
+            Driver::Model { policy: policy(models, model)?, augmented: true, corrupt: None, corrected: true },
+            Perturbation::training(spec.seed, spec.seconds, spec.amplitude),
+        ),
+        AdaptMode::Replay { targets, perturbation_seed } => {
+            let bytes = models.get(targets).ok_or_else(|| {
+                TrialError::InvalidSpec(format!("data set {} v{} is missing", targets.name, targets.version))
+            })?;
+            let d: Dataset = prehend_protocol::codec::from_postcard(bytes)
+                .map_err(|e| TrialError::InvalidSpec(format!("data set {}: {e}", targets.name)))?;
+            if d.dim as usize != DIM || d.values.is_empty() {
+                return Err(TrialError::InvalidSpec("replay targets are not (θ, s, ζ) rows".into()));
+            }
+            (
+                Driver::Replay { rows: d.values },
+                Perturbation::training(*perturbation_seed, spec.seconds, spec.amplitude),
+            )
+        }
+        AdaptMode::Evaluation { model, corrupt, augmented } => {
+            if corrupt.is_some_and(|c| c > 2) {
+                return Err(TrialError::InvalidSpec("corrupt names fingertip 0, 1 or 2".into()));
+            }
+            (
+                Driver::Model {
+                    policy: policy(models, model)?,
+                    augmented: *augmented,
+                    corrupt: corrupt.map(usize::from),
+                    corrected: false,
+                },
+                Perturbation::held_out(spec.seed, spec.amplitude),
+            )
+        }
+    };
+    let mut hold = hold::take(spec.object, spec.object_seed)?;
+    Episode::new(&mut hold, &mut rng).run(spec, &driver, &pert)
+}
+
+struct Episode<'a> {
+    hold: &'a mut Hold,
+    rng: &'a mut ChaCha8Rng,
+    /// Rest position of the object centre, palm frame.
+    rest_in_palm: Vector3<f64>,
+    oracle: Vec<f64>,
+}
+
+impl<'a> Episode<'a> {
+    fn new(hold: &'a mut Hold, rng: &'a mut ChaCha8Rng) -> Self {
+        let rest_in_palm = (hold.scene.palm_pose().inverse() * Point3::from(hold.rest.translation.vector)).coords;
+        let oracle = hold.q_hold.clone();
+        Self { hold, rng, rest_in_palm, oracle }
+    }
+
+    /// Five physics steps under the teacher's spring toward the perturbation's pose at `t`.
+    fn advance(&mut self, pert: &Perturbation, t: f64) -> Result<(), TrialError> {
+        let palm_rot = self.hold.scene.palm_pose().rotation;
+        let target = pert.target(t.max(0.0), &self.hold.rest, &palm_rot);
+        for _ in 0..((1.0 / RATE_HZ) / STEP as f64).round() as usize {
+            let scene = &mut self.hold.scene;
+            let rb = &mut scene.world.bodies[scene.object_body];
+            let pose = crate::convert::pose_from_rapier(rb.position());
+            let (f, tq) = perturb::spring(&pose, &from_rapier(rb.linvel()), &from_rapier(rb.angvel()), &target);
+            rb.reset_forces(true);
+            rb.reset_torques(true);
+            rb.add_force(to_rapier(&f), true);
+            rb.add_torque(to_rapier(&tq), true);
+            scene.world.step();
+        }
+        let c = self.hold.scene.object_pose().translation.vector;
+        if !c.iter().all(|v| v.is_finite()) {
+            return Err(TrialError::Diverged("object pose became non-finite".into()));
+        }
+        Ok(())
+    }
+
+    fn dropped(&self) -> bool {
+        let c = self.hold.scene.object_pose().translation.vector;
+        let in_palm = (self.hold.scene.palm_pose().inverse() * Point3::from(c)).coords;
+        (in_palm - self.rest_in_palm).norm() > DROP_M
+    }
+
+    /// The teacher's posture: the oracle following the object, pressing with `force`.
+    fn teacher_targets(&mut self, force: f64) -> Vec<f64> {
+        self.oracle = self.hold.oracle(&self.oracle, 0.0);
+        let dq = control::force_offsets(self.hold, &[force; 3]);
+        let mut q: Vec<f64> = self.oracle.iter().zip(&dq).map(|(a, b)| a + b).collect();
+        self.hold.scene.hand.clamp_all(&mut q);
+        q
+    }
+
+    fn run(
+        mut self,
+        spec: &AdaptEpisodeSpec,
+        driver: &Driver,
+        pert: &Perturbation,
+    ) -> Result<AdaptEpisodeOutcome, TrialError> {
+        // The teacher's finger touches each fingertip from a fixed direction (fingertip frame).
+        let touch_dirs: [Vector3<f64>; 3] = std::array::from_fn(|_| {
+            let v = Vector3::new(
+                self.rng.random_range(-1.0..1.0),
+                self.rng.random_range(-1.0..1.0),
+                self.rng.random_range(-1.0..1.0),
+            );
+            (v + Vector3::new(1e-3, 0.0, 0.0)).normalize()
+        });
+        let settle = (SETTLE_S * RATE_HZ) as usize;
+        for _ in 0..settle {
+            let q = self.teacher_targets(NOMINAL_FORCE);
+            self.hold.scene.set_motor_targets(&q)?;
+            self.advance(pert, 0.0)?;
+        }
+        let ticks = (spec.seconds * RATE_HZ).round() as usize;
+        let mut samples = Vec::with_capacity(ticks * DIM);
+        let mut meter = match driver {
+            Driver::Model { corrected: false, .. } => Some(metrics::Meter::default()),
+            _ => None,
+        };
+        let mut dropped = false;
+        for tick in 0..ticks {
+            let t = tick as f64 / RATE_HZ;
+            let q = self.hold.scene.read_joints();
+            let theta = control::actuated(&q);
+            let (targets, record) = match driver {
+                Driver::Teacher { pressure } => {
+                    let r = control::read(self.hold, self.rng, None, None);
+                    (self.teacher_targets(*pressure), r)
+                }
+                Driver::Model { policy, augmented, corrupt, corrected } => {
+                    let r = control::read(self.hold, self.rng, *corrupt, None);
+                    let (mut targets, pred, _gamma) = control::blended(self.hold, policy, &r, *augmented)?;
+                    let mut record = r;
+                    if *corrected {
+                        // The teacher pushes each finger toward the oracle posture; its touch
+                        // presses the fingertip and pollutes ζ.
+                        self.oracle = self.hold.oracle(&self.oracle, 0.0);
+                        let mut push = [0.0f64; 3];
+                        for f in 0..3 {
+                            let fi = &self.hold.scene.hand.fingers[f];
+                            for k in fi.offset..fi.offset + fi.joints.len() {
+                                let d = (PUSH_GAIN * (self.oracle[k] - targets[k])).clamp(-PUSH_MAX, PUSH_MAX);
+                                targets[k] += d;
+                                push[f] = push[f].max(d.abs());
+                            }
+                        }
+                        self.hold.scene.hand.clamp_all(&mut targets);
+                        let touches = [0, 1, 2].map(|f| Touch { dir: touch_dirs[f], force: 0.3 + 3.0 * push[f] });
+                        let polluted = control::read(self.hold, self.rng, None, Some(&touches));
+                        record = Reading { s: r.s, zeta: polluted.zeta };
+                    }
+                    if let Some(m) = meter.as_mut() {
+                        m.tick(self.hold, &theta, &r, &pred, policy.tau());
+                    }
+                    (targets, record)
+                }
+                Driver::Replay { rows } => {
+                    let n = rows.len() / DIM;
+                    let row = &rows[(tick % n) * DIM..(tick % n + 1) * DIM];
+                    let r = control::read(self.hold, self.rng, None, None);
+                    let forces = [0, 1, 2].map(|f| row[THETA + f] + control::KAPPA_P * (row[THETA + f] - r.s[f]));
+                    let dq = control::force_offsets(self.hold, &forces);
+                    let base = control::joints(self.hold, &row[..THETA]);
+                    let mut q: Vec<f64> = base.iter().zip(&dq).map(|(a, b)| a + b).collect();
+                    self.hold.scene.hand.clamp_all(&mut q);
+                    (q, r)
+                }
+            };
+            if meter.is_none() {
+                samples.extend_from_slice(&theta);
+                samples.extend_from_slice(&record.s[..PRESSURE]);
+                samples.extend_from_slice(&record.zeta);
+            }
+            self.hold.scene.set_motor_targets(&targets)?;
+            self.advance(pert, t)?;
+            if self.dropped() {
+                dropped = true;
+                break;
+            }
+        }
+        Ok(AdaptEpisodeOutcome {
+            dropped,
+            samples,
+            metrics: meter.map(|m| m.finish()),
+        })
+    }
+}
