@@ -82,6 +82,20 @@ impl Adaptation {
         (id < self.lanes.len()).then_some(id)
     }
 
+    /// Starts the reuse lanes waiting for lane `l`'s final model, once it has one. Called at
+    /// absorption (not planning), so a replay of the log starts them at the same point.
+    fn start_reuse_from(&mut self, l: usize) {
+        let (object, rep) = (self.lanes[l].object, self.lanes[l].repetition);
+        let Some(src) = self.lanes[l].final_model().cloned() else {
+            return;
+        };
+        for lane in &mut self.lanes {
+            if lane.waits_for_source() && lane.reused_from == Some(object) && lane.repetition == rep {
+                lane.start_reuse(&src);
+            }
+        }
+    }
+
     /// The DRR lane of (object, repetition).
     fn drr_lane(&self, object: AdaptObject, repetition: u32) -> Option<&Lane> {
         self.lanes
@@ -106,19 +120,6 @@ impl Experiment for Adaptation {
         }
     }
     fn plan(&mut self, _next: u64, outstanding: u64, _out: &mut Effects) -> Result<Plan, String> {
-        let sources: Vec<(usize, lane::Fitted)> = self
-            .lanes
-            .iter()
-            .enumerate()
-            .filter(|(_, l)| l.waits_for_source())
-            .filter_map(|(i, l)| {
-                let src = self.drr_lane(l.reused_from?, l.repetition)?.final_model()?;
-                Some((i, src.clone()))
-            })
-            .collect();
-        for (i, src) in sources {
-            self.lanes[i].start_reuse(&src);
-        }
         let mut items = Vec::new();
         for l in &mut self.lanes {
             l.begin();
@@ -165,6 +166,7 @@ impl Experiment for Adaptation {
             _ => self.rejected += 1,
         }
         self.lanes[l].settle();
+        self.start_reuse_from(l);
     }
     fn stream(&self, _phase: u32, spec: &TrialSpec) -> u32 {
         self.lane_of(spec).map_or(0, |l| l as u32)

@@ -2,7 +2,7 @@ use std::collections::BTreeMap;
 
 use prehend_learn::fit_job;
 use prehend_protocol::adaptation::{
-    AdaptEpisodeOutcome, AdaptMetrics, AdaptMode, AdaptQuery, AdaptReply, DIM, StoredMixture,
+    AdaptEpisodeOutcome, AdaptMetrics, AdaptMode, AdaptReply, DIM, StoredMixture,
 };
 use prehend_protocol::codec;
 use prehend_protocol::experiment::builtin;
@@ -153,8 +153,8 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
     }
     assert!(matches!(again.plan(log.len() as u64, 0, &mut fx).unwrap(), Plan::Done));
     for (a, b) in exp.lanes.iter().zip(&again.lanes) {
-        assert_eq!(a.fitted, b.fitted);
-        assert_eq!(a.evals, b.evals);
+        assert!(a.fitted == b.fitted, "lane {}: mixtures differ", a.id);
+        assert!(a.evals == b.evals, "lane {}: evaluations differ", a.id);
     }
 }
 
