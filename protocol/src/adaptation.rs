@@ -302,7 +302,7 @@ pub struct AdaptEpisodeOutcome {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AdaptMetrics {
     /// Range of motion (max − min) of each joint group ([`JOINT_GROUPS`]), degrees, over the
-    /// samples that belong to the model (membership f ≥ τ).
+    /// ticks where every fingertip presses the object.
     pub range_deg: [f64; 4],
     /// Fraction of ticks with every fingertip pressing and a force-closure grasp.
     pub force_closure: f64,

@@ -70,7 +70,8 @@ fn main() {
             }
         }
     };
-    let demo = run(spec(1, AdaptMode::Demonstration, secs, 0.1), &models);
+    let demo_amp: f64 = std::env::var("DEMO_AMP").ok().map(|s| s.parse().unwrap()).unwrap_or(0.1);
+    let demo = run(spec(1, AdaptMode::Demonstration, secs, demo_amp), &models);
     let m0 = fit(&demo.samples, 4);
     models.insert(mref("omega0"), prehend_protocol::codec::to_postcard(&m0));
     eval(&models, "omega0");

@@ -111,6 +111,9 @@ pub enum IkError {
     Unreachable { residual: f64 },
 }
 
+/// Fingertip positioning tolerance of the inverse kinematics, m.
+const IK_TOL: f64 = 5e-5;
+
 const JPL3: &str = include_str!("../hands/jpl3.toml");
 const BARRETT: &str = include_str!("../hands/barrett.toml");
 const COMPLIANT3: &str = include_str!("../hands/compliant3.toml");
@@ -281,7 +284,6 @@ impl Hand {
     /// Damped least squares from `q0`, then from zero, the middle of the limits, the open pose and
     /// a quarter of the way up the limits.
     pub fn ik(&self, f: usize, target: &Vector3<f64>, q0: &[f64]) -> Result<Vec<f64>, IkError> {
-        const TOL: f64 = 5e-5;
         let finger = &self.fingers[f];
         let mid: Vec<f64> = finger.joints.iter().map(|j| 0.5 * (j.lo + j.hi)).collect();
         let open: Vec<f64> = finger.joints.iter().map(|j| j.open).collect();
@@ -293,56 +295,71 @@ impl Hand {
             .collect();
         let mut best = f64::INFINITY;
         for start in [q0, &zero[..], &mid[..], &open[..], &low[..]] {
-            let mut q: Vec<f64> = finger
-                .joints
-                .iter()
-                .zip(start)
-                .map(|(j, q)| j.clamp(*q))
-                .collect();
-            for &(d, m, r) in &finger.couplings {
-                q[d] = finger.joints[d].clamp(r * q[m]);
-            }
-            let mut err = f64::INFINITY;
-            for _ in 0..200 {
-                let e = target - self.tip(f, &q);
-                err = e.norm();
-                if err < TOL {
-                    break;
-                }
-                let mut jac = self.jacobian(f, &q);
-                // A coupled joint moves with its master: fold its column into the master's.
-                for &(d, m, r) in &finger.couplings {
-                    let col = jac.column(d) * r;
-                    let mut mcol = jac.column_mut(m);
-                    mcol += col;
-                    jac.column_mut(d).fill(0.0);
-                }
-                let jjt: Matrix3<f64> = (&jac * jac.transpose()).fixed_view::<3, 3>(0, 0).into();
-                let damp = 1e-7 + err * err;
-                let Some(inv) = (jjt + Matrix3::identity() * damp).try_inverse() else {
-                    break;
-                };
-                let dq = jac.transpose() * (inv * e);
-                let mut moved = 0.0;
-                for (k, j) in finger.joints.iter().enumerate() {
-                    let step = dq[k].clamp(-0.5, 0.5);
-                    let new = j.clamp(q[k] + step);
-                    moved += (new - q[k]).abs();
-                    q[k] = new;
-                }
-                for &(d, m, r) in &finger.couplings {
-                    q[d] = finger.joints[d].clamp(r * q[m]);
-                }
-                if moved < 1e-10 {
-                    break;
-                }
-            }
-            if err < TOL {
+            let (q, err) = self.ik_closest(f, target, start);
+            if err < IK_TOL {
                 return Ok(q);
             }
             best = best.min(err);
         }
         Err(IkError::Unreachable { residual: best })
+    }
+
+    /// [`Hand::jacobian`] with each coupled joint's column folded into its master's (a coupled
+    /// joint moves with its master) and zeroed.
+    pub fn folded_jacobian(&self, f: usize, qf: &[f64]) -> nalgebra::DMatrix<f64> {
+        let mut jac = self.jacobian(f, qf);
+        for &(d, m, r) in &self.fingers[f].couplings {
+            let col = jac.column(d) * r;
+            let mut mcol = jac.column_mut(m);
+            mcol += col;
+            jac.column_mut(d).fill(0.0);
+        }
+        jac
+    }
+
+    /// Damped least squares from `start` only: the joint angles (within limits, couplings
+    /// kept) that bring finger `f`'s tip closest to `target`, and the remaining distance. For
+    /// targets a planar finger can only approach (off its plane of motion).
+    pub fn ik_closest(&self, f: usize, target: &Vector3<f64>, start: &[f64]) -> (Vec<f64>, f64) {
+        let finger = &self.fingers[f];
+        let mut q: Vec<f64> = finger
+            .joints
+            .iter()
+            .zip(start)
+            .map(|(j, q)| j.clamp(*q))
+            .collect();
+        for &(d, m, r) in &finger.couplings {
+            q[d] = finger.joints[d].clamp(r * q[m]);
+        }
+        let mut err = f64::INFINITY;
+        for _ in 0..200 {
+            let e = target - self.tip(f, &q);
+            err = e.norm();
+            if err < IK_TOL {
+                break;
+            }
+            let jac = self.folded_jacobian(f, &q);
+            let jjt: Matrix3<f64> = (&jac * jac.transpose()).fixed_view::<3, 3>(0, 0).into();
+            let damp = 1e-7 + err * err;
+            let Some(inv) = (jjt + Matrix3::identity() * damp).try_inverse() else {
+                break;
+            };
+            let dq = jac.transpose() * (inv * e);
+            let mut moved = 0.0;
+            for (k, j) in finger.joints.iter().enumerate() {
+                let step = dq[k].clamp(-0.5, 0.5);
+                let new = j.clamp(q[k] + step);
+                moved += (new - q[k]).abs();
+                q[k] = new;
+            }
+            for &(d, m, r) in &finger.couplings {
+                q[d] = finger.joints[d].clamp(r * q[m]);
+            }
+            if moved < 1e-10 {
+                break;
+            }
+        }
+        (q, err)
     }
 
     /// Yoshikawa manipulability ellipsoid of finger `f`: the major axis of J Jᵀ (palm frame).

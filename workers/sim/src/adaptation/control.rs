@@ -8,7 +8,10 @@
 //! springs press the fingertip with force `F` along the contact normal `n`. Eq. 9's blend is
 //! `target = (1 − γ) θ̂ + γ (θ + Δ(F))` with `γ = exp(−½ eᵀ Σ̂_θθ⁻¹ e)`, `e = θ − θ̂`, and
 //! `F = κ_s ŝ + κ_P (ŝ − s)`. The servo's stiffness and damping play the position gains' part;
-//! the paper's gains (for its real hand's motor units) do not transfer.
+//! the paper's gains (for its real hand's motor units) do not transfer. θ̂ is a posture measured
+//! in contact, so a servo aimed exactly at it presses with no force; the position branch
+//! therefore aims at `θ̂ + Δ(κ_s ŝ)` (the predicted pressure fed forward), which the paper's
+//! PID reaches through its integral term.
 
 use nalgebra::{DMatrix, DVector, Vector3};
 use prehend_learn::adapt_policy::{AdaptPolicy, Prediction, REST_NOISE};
@@ -139,10 +142,11 @@ pub fn blended(
         .map(|c| e.dot(&c.solve(&e)))
         .unwrap_or(f64::INFINITY);
     let gamma = (-0.5 * m2).exp();
+    let feed = actuated(&force_offsets(hold, &[0, 1, 2].map(|f| KAPPA_S * p.s[f])));
     let forces = [0, 1, 2].map(|f| KAPPA_S * p.s[f] + KAPPA_P * (p.s[f] - reading.s[f]));
     let offsets = actuated(&force_offsets(hold, &forces));
     let target: Vec<f64> = (0..THETA)
-        .map(|i| (1.0 - gamma) * p.theta[i] + gamma * (theta[i] + offsets[i]))
+        .map(|i| (1.0 - gamma) * (p.theta[i] + feed[i]) + gamma * (theta[i] + offsets[i]))
         .collect();
     Ok((joints(hold, &target), p, gamma))
 }

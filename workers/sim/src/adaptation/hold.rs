@@ -17,6 +17,8 @@ use crate::scene::Scene;
 
 /// Height of the palm above the support, m: the object hangs free.
 const PALM_Z: f64 = 0.45;
+/// Damping λ of the oracle's pseudo-inverse, m² (a tenth of a typical J Jᵀ eigenvalue).
+const ORACLE_DAMPING: f64 = 1e-4;
 /// Simulation step: five steps per 50 Hz control tick.
 pub const STEP: f32 = 1.0 / 250.0;
 /// Object masses, kg (light, as the paper's empty cans, cardboard box and plastic ruler).
@@ -66,8 +68,12 @@ pub fn object(o: AdaptObject, seed: u64) -> Result<Object, TrialError> {
 fn hold_rotation(object: &Object) -> UnitQuaternion<f64> {
     match &object.geometry {
         Geometry::Box { half } if half[2] < half[0].min(half[1]) => {
-            // A flat ruler: its length hangs down (object x → palm −z), thickness along x.
-            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2)
+            // A flat ruler, held on edge: thickness along the grip (object z → palm x), length
+            // across the hand (x → y), width upright (y → z); 120° about (1, 1, 1).
+            UnitQuaternion::from_axis_angle(
+                &::nalgebra::Unit::new_normalize(Vector3::new(1.0, 1.0, 1.0)),
+                2.0 * std::f64::consts::FRAC_PI_3,
+            )
         }
         Geometry::Box { half } if half[1] < half[0] => {
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2)
@@ -198,51 +204,35 @@ impl Hold {
         )
     }
 
-    /// The oracle posture: every fingertip on its contact point of the object at its current
-    /// pose, pressing `press` metres in. Fingers that cannot reach keep `prev`.
-    pub fn oracle(&self, prev: &[f64], press: f64) -> Vec<f64> {
-        let obj = self.scene.object_pose();
+    /// The oracle posture: every fingertip following its contact point of the object at `obj`
+    /// (world; the teacher's target pose, which the teacher knows), pressing `press` metres in: the hold posture moved by the damped
+    /// pseudo-inverse of each finger's Jacobian at the hold (`δq = Jᵀ (J Jᵀ + λ I)⁻¹ δx`). The
+    /// fingers are planar, so the part of a contact's motion out of a finger's plane is left
+    /// out; linear about the hold, the posture never drifts.
+    pub fn oracle(&self, obj: &Isometry3<f64>, press: f64) -> Vec<f64> {
         let palm_inv = self.scene.palm_pose().inverse();
         let centre = (palm_inv * Point3::from(obj.translation.vector)).coords;
         let rot = palm_inv.rotation * obj.rotation;
-        let points = self.points.map(|p| rot * p);
-        let normals = self.normals.map(|n| rot * n);
         let r = self.scene.hand.desc.fingertip_radius;
-        let mut q = prev.to_vec();
+        let hand = &self.scene.hand;
+        let mut q = self.q_hold.clone();
         for f in 0..3 {
-            let target = centre + points[f] + normals[f] * (r - press);
-            let fi = &self.scene.hand.fingers[f];
+            let target = centre + rot * self.points[f] + rot * self.normals[f] * (r - press);
+            let fi = &hand.fingers[f];
             let range = fi.offset..fi.offset + fi.joints.len();
-            if let Ok(qf) = self.scene.hand.ik(f, &target, &prev[range.clone()]) {
-                q[range].copy_from_slice(&qf);
+            let q0 = &self.q_hold[range.clone()];
+            let dx = target - hand.tip(f, q0);
+            let jac = hand.folded_jacobian(f, q0);
+            let jjt = &jac * jac.transpose() + ::nalgebra::DMatrix::identity(3, 3) * ORACLE_DAMPING;
+            if let Some(inv) = jjt.try_inverse() {
+                let dq = jac.transpose() * (inv * ::nalgebra::DVector::from_column_slice(dx.as_slice()));
+                for k in 0..fi.joints.len() {
+                    q[fi.offset + k] += dq[k];
+                }
             }
         }
-        self.scene.hand.clamp_all(&mut q);
+        hand.clamp_all(&mut q);
         q
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn debug_reach() {
-        let hand = Hand::builtin(HandKind::Compliant3).unwrap();
-        let object = object(AdaptObject::SmallCan, 1).unwrap();
-        let rot = hold_rotation(&object);
-        let (p, n) = layout(&object, &rot, hand.desc.fingertip_radius);
-        for step in 0..24 {
-            let depth = 0.03 + 0.005 * step as f64;
-            let centre = Vector3::new(0.0, 0.0, -depth);
-            let r = hand.desc.fingertip_radius;
-            let res: Vec<String> = (0..3).map(|f| {
-                let target = centre + p[f] + n[f] * r;
-                let fi = &hand.fingers[f];
-                let q0 = hand.open_joints();
-                format!("{:?}", hand.ik(f, &target, &q0[fi.offset..fi.offset + fi.joints.len()]).map(|q| q.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>()))
-            }).collect();
-            println!("{depth:.3}: {res:?}");
-        }
-    }
-}

@@ -1,6 +1,9 @@
 //! Seed 003's metrics of an evaluation episode, logged every tick (50 Hz):
 //! * range of motion (max − min) per joint group, averaged over the group's joints, over the
-//!   ticks whose reading belongs to the model (f(ζ; λ) ≥ τ, the paper's Eq. 8 filter);
+//!   ticks where all three fingertips press the object. (The paper keeps the samples that
+//!   belong to the model, f(ζ; λ) ≥ τ. With 9 normal components and δ = 2 even the training
+//!   samples themselves rarely pass: a χ² with 6–9 degrees of freedom is below 4 for 5–30% of
+//!   them. That fraction is reported as `kept` instead.)
 //! * time in force closure: ticks where all three fingertips physically press the object
 //!   (force > 0.05 N) and the Ferrari–Canny measure with friction cones (μ = 0.8, 4 edges) is
 //!   positive;
@@ -26,6 +29,8 @@ const WINDOW: usize = 20;
 #[derive(Debug, Default)]
 pub struct Meter {
     thetas: Vec<[f64; THETA]>,
+    /// Ticks where every fingertip presses the object.
+    holding: Vec<bool>,
     kept: Vec<bool>,
     closure: u32,
     contact_error: f64,
@@ -41,6 +46,7 @@ impl Meter {
             .filter(|c| c.force > MIN_FORCE)
             .filter_map(|c| Contact::new(c.point, c.normal).ok())
             .collect();
+        self.holding.push(contacts.len() == 3);
         if contacts.len() == 3 {
             let centre = hold.scene.object_pose().translation.vector;
             if ferrari_canny(&contacts, &centre, MU, 4) > 0.0 {
@@ -55,7 +61,7 @@ impl Meter {
         for (g, members) in GROUPS.iter().enumerate() {
             let mut sum = 0.0;
             for &j in *members {
-                let kept = self.thetas.iter().zip(&self.kept).filter(|(_, k)| **k).map(|(t, _)| t[j]);
+                let kept = self.thetas.iter().zip(&self.holding).filter(|(_, k)| **k).map(|(t, _)| t[j]);
                 let (lo, hi) = kept.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
                 if hi >= lo {
                     sum += (hi - lo).to_degrees();

@@ -9,6 +9,8 @@ pub mod control;
 pub mod hold;
 pub mod metrics;
 pub mod perturb;
+#[cfg(test)]
+mod tests;
 
 use nalgebra::{Point3, Vector3};
 use prehend_learn::adapt_policy::AdaptPolicy;
@@ -150,9 +152,15 @@ impl<'a> Episode<'a> {
         (in_palm - self.rest_in_palm).norm() > DROP_M
     }
 
-    /// The teacher's posture: the oracle following the object, pressing with `force`.
-    fn teacher_targets(&mut self, force: f64) -> Vec<f64> {
-        self.oracle = self.hold.oracle(&self.oracle, 0.0);
+    /// Where the teacher moves the object at `t` (world).
+    fn target_pose(&self, pert: &Perturbation, t: f64) -> nalgebra::Isometry3<f64> {
+        let palm_rot = self.hold.scene.palm_pose().rotation;
+        pert.target(t.max(0.0), &self.hold.rest, &palm_rot)
+    }
+
+    /// The teacher's posture: the oracle at the teacher's target pose, pressing with `force`.
+    fn teacher_targets(&mut self, pert: &Perturbation, t: f64, force: f64) -> Vec<f64> {
+        self.oracle = self.hold.oracle(&self.target_pose(pert, t), 0.0);
         let dq = control::force_offsets(self.hold, &[force; 3]);
         let mut q: Vec<f64> = self.oracle.iter().zip(&dq).map(|(a, b)| a + b).collect();
         self.hold.scene.hand.clamp_all(&mut q);
@@ -176,10 +184,15 @@ impl<'a> Episode<'a> {
         });
         let settle = (SETTLE_S * RATE_HZ) as usize;
         for _ in 0..settle {
-            let q = self.teacher_targets(NOMINAL_FORCE);
+            let q = self.teacher_targets(pert, 0.0, NOMINAL_FORCE);
             self.hold.scene.set_motor_targets(&q)?;
             self.advance(pert, 0.0)?;
         }
+        // The perturbations start from the pose the object settled in.
+        self.hold.rest = self.hold.scene.object_pose();
+        self.rest_in_palm = (self.hold.scene.palm_pose().inverse()
+            * Point3::from(self.hold.rest.translation.vector))
+        .coords;
         let ticks = (spec.seconds * RATE_HZ).round() as usize;
         let mut samples = Vec::with_capacity(ticks * DIM);
         let mut meter = match driver {
@@ -194,7 +207,7 @@ impl<'a> Episode<'a> {
             let (targets, record) = match driver {
                 Driver::Teacher { pressure } => {
                     let r = control::read(self.hold, self.rng, None, None);
-                    (self.teacher_targets(*pressure), r)
+                    (self.teacher_targets(pert, t, *pressure), r)
                 }
                 Driver::Model { policy, augmented, corrupt, corrected } => {
                     let r = control::read(self.hold, self.rng, *corrupt, None);
@@ -203,7 +216,7 @@ impl<'a> Episode<'a> {
                     if *corrected {
                         // The teacher pushes each finger toward the oracle posture; its touch
                         // presses the fingertip and pollutes ζ.
-                        self.oracle = self.hold.oracle(&self.oracle, 0.0);
+                        self.oracle = self.hold.oracle(&self.target_pose(pert, t), 0.0);
                         let mut push = [0.0f64; 3];
                         for f in 0..3 {
                             let fi = &self.hold.scene.hand.fingers[f];
@@ -239,6 +252,14 @@ impl<'a> Episode<'a> {
                 samples.extend_from_slice(&theta);
                 samples.extend_from_slice(&record.s[..PRESSURE]);
                 samples.extend_from_slice(&record.zeta);
+            }
+            if std::env::var_os("PREHEND_ADAPT_TRACE").is_some() && tick % 10 == 0 {
+                let obj = self.hold.scene.object_pose();
+                let rel = (obj.translation.vector - self.hold.rest.translation.vector).norm();
+                let palm_rot = self.hold.scene.palm_pose().rotation;
+                let want = (pert.target(t, &self.hold.rest, &palm_rot).translation.vector - self.hold.rest.translation.vector).norm();
+                let forces: Vec<String> = (0..3).map(|f| format!("{:.2}", self.hold.scene.sense_tip(f).map_or(0.0, |c| c.force))).collect();
+                eprintln!("t {t:5.2} s [{:.2} {:.2} {:.2}] F [{}] rot {rel:.3} want {want:.3} th {:?}", record.s[0], record.s[1], record.s[2], forces.join(" "), theta.map(|v| (v * 100.0).round() / 100.0));
             }
             self.hold.scene.set_motor_targets(&targets)?;
             self.advance(pert, t)?;

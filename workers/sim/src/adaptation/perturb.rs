@@ -13,12 +13,16 @@ use rand_chacha::ChaCha8Rng;
 /// Length of one training bump, s.
 const BUMP_S: f64 = 2.5;
 /// Teacher spring on the object: translation (N/m, N·s/m) and rotation (N·m/rad, N·m·s/rad).
-/// The rotational spring (0.3 N·m/rad) is a quarter of the position-controlled fingers'
-/// rotational stiffness on a 3 cm can, so the hand decides how far the object turns.
-pub const K_POS: f64 = 20.0;
-pub const C_POS: f64 = 1.0;
-pub const K_ROT: f64 = 0.3;
-pub const C_ROT: f64 = 0.004;
+/// Point contacts cannot resist a turn about the line through them, so a teacher who twisted
+/// the object would only spin it between the fingertips; the teacher moves it instead. The
+/// translational spring (200 N/m) is a quarter of the position-servoed fingers' stiffness along
+/// the grip (about 800 N/m for index and middle together): held in position control the object
+/// moves a fifth of the way, and the hand decides how far it goes. The weak rotational spring
+/// only keeps the object from spinning away.
+pub const K_POS: f64 = 200.0;
+pub const C_POS: f64 = 3.0;
+pub const K_ROT: f64 = 0.05;
+pub const C_ROT: f64 = 0.002;
 
 #[derive(Debug, Clone)]
 pub enum Perturbation {
@@ -92,13 +96,19 @@ impl Perturbation {
         }
     }
 
-    /// The teacher's target pose of the object at `t`, from its rest pose (world) and the palm's
-    /// orientation.
+    /// The teacher's target pose of the object at `t`: the rotation turns the object about a
+    /// pivot [`PIVOT_M`] below its centre (palm frame), so the contacts move along the grip and
+    /// the fingers must follow; from its rest pose (world) and the palm's orientation.
     pub fn target(&self, t: f64, rest: &Isometry3<f64>, palm: &UnitQuaternion<f64>) -> Isometry3<f64> {
         let r = palm * self.rotation(t) * palm.inverse();
-        Isometry3::from_parts(Translation3::from(rest.translation.vector), r * rest.rotation)
+        let pivot = rest.translation.vector - palm * Vector3::new(0.0, 0.0, PIVOT_M);
+        let centre = pivot + r * (rest.translation.vector - pivot);
+        Isometry3::from_parts(Translation3::from(centre), r * rest.rotation)
     }
 }
+
+/// Depth of the perturbations' pivot below the object's centre, m.
+pub const PIVOT_M: f64 = 0.06;
 
 /// The spring-damper wrench (force, torque; world) pulling a body at `pose` with velocities
 /// `v`, `w` toward `target`.

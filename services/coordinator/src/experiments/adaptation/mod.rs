@@ -106,7 +106,7 @@ impl Adaptation {
 
 impl Experiment for Adaptation {
     fn phases(&self) -> Vec<String> {
-        vec!["demonstration, corrections, replays, fits and evaluations".into()]
+        vec!["lanes".into()]
     }
     fn phase(&self) -> u32 {
         0
