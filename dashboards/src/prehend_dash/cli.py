@@ -38,6 +38,10 @@ def _parser() -> argparse.ArgumentParser:
     snap.add_argument("--out", required=True, type=Path, help="PNG file to write")
     snap.add_argument("--follow", action="store_true", help="wait for the experiment to end, collecting its live curve points")
     snap.add_argument("--window", type=int, default=None, help="moving-average window (default automatic; 1: as published)")
+    rep = sub.add_parser("report", help="write an experiment's report figures and first table as a PNG")
+    common(rep)
+    rep.add_argument("id", help="experiment id, e.g. adaptation-quick-1")
+    rep.add_argument("--out", required=True, type=Path, help="PNG file to write")
     return p
 
 
@@ -61,6 +65,11 @@ def main(argv: Optional[List[str]] = None) -> int:
             except KeyboardInterrupt:
                 return 130
     try:
+        if args.command == "report":
+            from .report_view import report_png
+
+            print(report_png(client, args.id, args.out))
+            return 0
         if args.command == "snapshot":
             from .snapshot import snapshot
 

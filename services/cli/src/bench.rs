@@ -33,6 +33,17 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// EM of the BIC sweep (seed 003's 19-D data) against scikit-learn on the same data.
+    Em {
+        #[arg(long, default_value_t = 2000)]
+        samples: u32,
+        #[arg(long, default_value_t = 8)]
+        max_k: u32,
+        #[arg(long, default_value_t = 5)]
+        restarts: u32,
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
     /// A bare queryable that echoes its payload (the baseline's server side).
     #[command(hide = true)]
     EchoServer {
@@ -55,6 +66,15 @@ pub async fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
             print!("{report}");
             Ok(0)
         }
+        BenchCommand::Em {
+            samples,
+            max_k,
+            restarts,
+            repeats,
+        } => tokio::task::spawn_blocking(move || {
+            crate::bench_em::run(samples, max_k, restarts, repeats.max(1))
+        })
+        .await?,
         BenchCommand::EchoServer { listen } => echo_server(&listen).await,
     }
 }

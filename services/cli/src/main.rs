@@ -1,6 +1,7 @@
 //! `prehend`: run a coordinator and workers, submit and watch experiments, benchmark.
 
 mod bench;
+mod bench_em;
 mod client;
 mod render;
 mod report;
