@@ -43,7 +43,10 @@ async fn mixtures(s: &zenoh::Session, id: &str) -> Vec<(String, String)> {
     let mut out = Vec::new();
     for m in index.as_array().unwrap() {
         let path = m["path"].as_str().unwrap().to_string();
-        let body = model(s, id, &path).await["body"].as_str().unwrap().to_string();
+        let body = model(s, id, &path).await["body"]
+            .as_str()
+            .unwrap()
+            .to_string();
         out.push((path, body));
     }
     out
@@ -59,7 +62,10 @@ fn adaptation_quick_learns_serves_and_replays_its_mixtures() {
     let id = c.submit("adaptation-quick");
     let status = c.wait_done(&id, Duration::from_secs(600));
     assert_eq!(status["failed"], 0, "{status}");
-    assert_eq!(status["scores"]["lanes_finished"], status["scores"]["lanes"], "{status}");
+    assert_eq!(
+        status["scores"]["lanes_finished"], status["scores"]["lanes"],
+        "{status}"
+    );
     let done = status["done"].as_u64().unwrap() as usize;
     assert_exactly_once(&c.results(&id), done);
 
@@ -119,6 +125,9 @@ fn adaptation_quick_learns_serves_and_replays_its_mixtures() {
     let o = c.cli(&["report", &id, "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    assert!(md.contains("Table I") && md.contains("paper") && md.contains("Corruption"), "{md}");
+    assert!(
+        md.contains("Table I") && md.contains("paper") && md.contains("Corruption"),
+        "{md}"
+    );
     assert!(std::fs::metadata(out.join("adaptation.png")).unwrap().len() > 1000);
 }

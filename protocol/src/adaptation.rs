@@ -326,14 +326,15 @@ impl AdaptEpisodeOutcome {
         if self.samples.len() / DIM > max_rows {
             return Err(format!("more than {max_rows} samples"));
         }
-        let bad_pressure = self
-            .samples
-            .chunks(DIM)
-            .any(|r| r[THETA..THETA + PRESSURE].iter().any(|s| !(0.0..=1e3).contains(s)));
-        let bad_angle = self
-            .samples
-            .chunks(DIM)
-            .any(|r| r[..THETA].iter().any(|a| a.abs() > 4.0) || r[THETA + PRESSURE..].iter().any(|z| z.abs() > 1.0 + 1e-6));
+        let bad_pressure = self.samples.chunks(DIM).any(|r| {
+            r[THETA..THETA + PRESSURE]
+                .iter()
+                .any(|s| !(0.0..=1e3).contains(s))
+        });
+        let bad_angle = self.samples.chunks(DIM).any(|r| {
+            r[..THETA].iter().any(|a| a.abs() > 4.0)
+                || r[THETA + PRESSURE..].iter().any(|z| z.abs() > 1.0 + 1e-6)
+        });
         if bad_pressure || bad_angle {
             return Err("a sample's angle, pressure or normal is out of range".into());
         }

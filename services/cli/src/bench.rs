@@ -71,10 +71,12 @@ pub async fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
             max_k,
             restarts,
             repeats,
-        } => tokio::task::spawn_blocking(move || {
-            crate::bench_em::run(samples, max_k, restarts, repeats.max(1))
-        })
-        .await?,
+        } => {
+            tokio::task::spawn_blocking(move || {
+                crate::bench_em::run(samples, max_k, restarts, repeats.max(1))
+            })
+            .await?
+        }
         BenchCommand::EchoServer { listen } => echo_server(&listen).await,
     }
 }

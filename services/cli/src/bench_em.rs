@@ -25,7 +25,11 @@ fn gmm_json(g: &Gmm) -> Value {
 }
 
 fn rows(x: &DMatrix<f64>) -> Value {
-    json!((0..x.nrows()).map(|i| x.row(i).iter().copied().collect::<Vec<f64>>()).collect::<Vec<_>>())
+    json!(
+        (0..x.nrows())
+            .map(|i| x.row(i).iter().copied().collect::<Vec<f64>>())
+            .collect::<Vec<_>>()
+    )
 }
 
 pub fn run(samples: u32, max_k: u32, restarts: u32, repeats: usize) -> anyhow::Result<i32> {
@@ -105,7 +109,12 @@ pub fn run(samples: u32, max_k: u32, restarts: u32, repeats: usize) -> anyhow::R
         .fold(0.0, f64::max);
     let select = |ll: &dyn Fn(usize) -> f64| {
         (0..inits.len())
-            .map(|i| (gmm::bic(ll(i), samples as usize, inits[i].0, d as usize), inits[i].0))
+            .map(|i| {
+                (
+                    gmm::bic(ll(i), samples as usize, inits[i].0, d as usize),
+                    inits[i].0,
+                )
+            })
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|b| b.1)
             .unwrap_or(0)
@@ -115,11 +124,19 @@ pub fn run(samples: u32, max_k: u32, restarts: u32, repeats: usize) -> anyhow::R
         select(&|i| their_ll[i]),
     );
     let (a, b) = (median(&mut ours), median(&mut theirs));
-    println!("EM, K = 1..{max_k} × {restarts} restarts on {samples} × {d} (one core each, median of {repeats})");
+    println!(
+        "EM, K = 1..{max_k} × {restarts} restarts on {samples} × {d} (one core each, median of {repeats})"
+    );
     println!("  prehend-learn        {a:8.3} s");
-    println!("  scikit-learn {:<7} {b:8.3} s", reply["sklearn"].as_str().unwrap_or("?"));
+    println!(
+        "  scikit-learn {:<7} {b:8.3} s",
+        reply["sklearn"].as_str().unwrap_or("?")
+    );
     println!("  speed-up             {:8.2}×  (goal ≥ 5×)", b / a);
-    println!("  log-likelihood: largest relative difference {worst:.1e} over {} fits", fits.len());
+    println!(
+        "  log-likelihood: largest relative difference {worst:.1e} over {} fits",
+        fits.len()
+    );
     println!("  BIC selects K = {k_ours} (ours), K = {k_theirs} (scikit-learn)");
     Ok(0)
 }

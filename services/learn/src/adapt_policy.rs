@@ -29,8 +29,8 @@ pub fn gmm_from_mixture(m: &Mixture) -> Result<Gmm, LearnError> {
         });
     }
     let d = m.means.first().map_or(0, Vec::len);
-    let shapes_ok = m.means.iter().all(|v| v.len() == d)
-        && m.covariances.iter().all(|c| c.len() == d * d);
+    let shapes_ok =
+        m.means.iter().all(|v| v.len() == d) && m.covariances.iter().all(|c| c.len() == d * d);
     if !shapes_ok {
         return Err(LearnError::InvalidParameter {
             name: "mixture",
@@ -39,7 +39,11 @@ pub fn gmm_from_mixture(m: &Mixture) -> Result<Gmm, LearnError> {
     }
     let g = Gmm {
         weights: m.weights.clone(),
-        means: m.means.iter().map(|v| DVector::from_column_slice(v)).collect(),
+        means: m
+            .means
+            .iter()
+            .map(|v| DVector::from_column_slice(v))
+            .collect(),
         covariances: m
             .covariances
             .iter()
@@ -54,7 +58,11 @@ pub fn gmm_from_mixture(m: &Mixture) -> Result<Gmm, LearnError> {
 pub fn mixture_from_gmm(g: &Gmm) -> Mixture {
     Mixture {
         weights: g.weights.clone(),
-        means: g.means.iter().map(|m| m.iter().copied().collect()).collect(),
+        means: g
+            .means
+            .iter()
+            .map(|m| m.iter().copied().collect())
+            .collect(),
         covariances: g
             .covariances
             .iter()
@@ -72,7 +80,8 @@ pub fn valid_rows(values: &[f64]) -> Vec<f64> {
             let s = &r[THETA..THETA + PRESSURE];
             let z = &r[THETA + PRESSURE..];
             s.iter().all(|v| *v > S_MIN)
-                && z.chunks(3).all(|n| ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() < 1e-6)
+                && z.chunks(3)
+                    .all(|n| ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() < 1e-6)
         })
         .flatten()
         .copied()

@@ -16,7 +16,10 @@ fn fit(values: &[f64], max_k: usize) -> StoredMixture {
     let rows = valid_rows(values);
     let n = rows.len() / DIM;
     let x = DMatrix::from_row_slice(n, DIM, &rows);
-    let cfg = EmConfig { reg_covar: 1e-4, ..EmConfig::default() };
+    let cfg = EmConfig {
+        reg_covar: 1e-4,
+        ..EmConfig::default()
+    };
     let mut best: Option<(f64, gmm::EmFit, usize)> = None;
     for k in 1..=max_k {
         for r in 0..2 {
@@ -28,12 +31,26 @@ fn fit(values: &[f64], max_k: usize) -> StoredMixture {
         }
     }
     let (bic, f, k) = best.unwrap();
-    println!("  fit: {n} valid rows of {}, K = {k}, BIC {bic:.0}", values.len() / DIM);
+    println!(
+        "  fit: {n} valid rows of {}, K = {k}, BIC {bic:.0}",
+        values.len() / DIM
+    );
     StoredMixture {
         mixture: mixture_from_gmm(&f.gmm),
         lineage: Lineage {
-            object: AdaptObject::SmallCan, repetition: 1, round: 0, corrected_only: false, reused_from: None,
-            parent: None, dataset: ModelRef { name: "d".into(), version: 0 }, samples: n as u32, k: k as u32, bic,
+            object: AdaptObject::SmallCan,
+            repetition: 1,
+            round: 0,
+            corrected_only: false,
+            reused_from: None,
+            parent: None,
+            dataset: ModelRef {
+                name: "d".into(),
+                version: 0,
+            },
+            samples: n as u32,
+            k: k as u32,
+            bic,
             log_likelihood: f.log_likelihood,
         },
     }
@@ -47,30 +64,76 @@ fn run(spec: AdaptEpisodeSpec, models: &BTreeMap<ModelRef, Vec<u8>>) -> AdaptEpi
     };
     println!(
         "  {:?} {:.1}s: dropped {} rows {} metrics {:?} ({:.2} s)",
-        std::mem::discriminant(&spec.mode), spec.seconds, o.dropped, o.samples.len() / DIM, o.metrics, t.elapsed().as_secs_f64()
+        std::mem::discriminant(&spec.mode),
+        spec.seconds,
+        o.dropped,
+        o.samples.len() / DIM,
+        o.metrics,
+        t.elapsed().as_secs_f64()
     );
     o
 }
 
 fn main() {
     let obj = AdaptObject::parse(&std::env::args().nth(1).unwrap_or("small-can".into())).unwrap();
-    let secs: f64 = std::env::args().nth(2).map(|s| s.parse().unwrap()).unwrap_or(10.0);
+    let secs: f64 = std::env::args()
+        .nth(2)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(10.0);
     let mut models: BTreeMap<ModelRef, Vec<u8>> = BTreeMap::new();
-    let mref = |n: &str| ModelRef { name: n.into(), version: 0 };
-    let spec = |seed, mode, seconds, amplitude| AdaptEpisodeSpec { lane: 0, seed, object: obj, object_seed: 7, mode, seconds, amplitude };
+    let mref = |n: &str| ModelRef {
+        name: n.into(),
+        version: 0,
+    };
+    let spec = |seed, mode, seconds, amplitude| AdaptEpisodeSpec {
+        lane: 0,
+        seed,
+        object: obj,
+        object_seed: 7,
+        mode,
+        seconds,
+        amplitude,
+    };
     let eval = |models: &BTreeMap<ModelRef, Vec<u8>>, name: &str| {
         println!(" eval {name}");
         for s in 0..2 {
-            run(spec(900 + s, AdaptMode::Evaluation { model: mref(name), corrupt: None, augmented: true }, 6.0, 0.35), models);
+            run(
+                spec(
+                    900 + s,
+                    AdaptMode::Evaluation {
+                        model: mref(name),
+                        corrupt: None,
+                        augmented: true,
+                    },
+                    6.0,
+                    0.35,
+                ),
+                models,
+            );
         }
         for c in 0..3 {
             for aug in [false, true] {
                 print!("  corrupt {c} aug {aug}:");
-                run(spec(950, AdaptMode::Evaluation { model: mref(name), corrupt: Some(c), augmented: aug }, 6.0, 0.35), models);
+                run(
+                    spec(
+                        950,
+                        AdaptMode::Evaluation {
+                            model: mref(name),
+                            corrupt: Some(c),
+                            augmented: aug,
+                        },
+                        6.0,
+                        0.35,
+                    ),
+                    models,
+                );
             }
         }
     };
-    let demo_amp: f64 = std::env::var("DEMO_AMP").ok().map(|s| s.parse().unwrap()).unwrap_or(0.1);
+    let demo_amp: f64 = std::env::var("DEMO_AMP")
+        .ok()
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(0.1);
     let demo = run(spec(1, AdaptMode::Demonstration, secs, demo_amp), &models);
     let m0 = fit(&demo.samples, 4);
     models.insert(mref("omega0"), prehend_protocol::codec::to_postcard(&m0));
@@ -78,13 +141,38 @@ fn main() {
     let mut prev = "omega0".to_string();
     for round in 1..=2u64 {
         let amp = 0.1 + 0.12 * round as f64;
-        let cor = run(spec(10 + round, AdaptMode::Correction { model: mref(&prev) }, secs, amp), &models);
+        let cor = run(
+            spec(
+                10 + round,
+                AdaptMode::Correction { model: mref(&prev) },
+                secs,
+                amp,
+            ),
+            &models,
+        );
         let tilde = fit(&cor.samples, 4);
         let tname = format!("omega{round}-corrected");
         models.insert(mref(&tname), prehend_protocol::codec::to_postcard(&tilde));
         let dname = format!("data{round}");
-        models.insert(mref(&dname), prehend_protocol::codec::to_postcard(&Dataset { dim: DIM as u32, values: cor.samples.clone() }));
-        let rep = run(spec(20 + round, AdaptMode::Replay { targets: mref(&dname), perturbation_seed: 10 + round }, secs, amp), &models);
+        models.insert(
+            mref(&dname),
+            prehend_protocol::codec::to_postcard(&Dataset {
+                dim: DIM as u32,
+                values: cor.samples.clone(),
+            }),
+        );
+        let rep = run(
+            spec(
+                20 + round,
+                AdaptMode::Replay {
+                    targets: mref(&dname),
+                    perturbation_seed: 10 + round,
+                },
+                secs,
+                amp,
+            ),
+            &models,
+        );
         let m = fit(&rep.samples, 4);
         let name = format!("omega{round}");
         models.insert(mref(&name), prehend_protocol::codec::to_postcard(&m));

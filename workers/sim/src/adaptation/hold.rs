@@ -146,8 +146,8 @@ pub fn reach(
 /// Builds the scene with the hand holding the object: the depth below the palm is the one
 /// (of 5 mm steps) whose joint solution keeps furthest from the joint limits.
 pub fn take(o: AdaptObject, object_seed: u64) -> Result<Hold, TrialError> {
-    let hand = Hand::builtin(HandKind::Compliant3)
-        .map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
+    let hand =
+        Hand::builtin(HandKind::Compliant3).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
     let object = object(o, object_seed)?;
     let rot = hold_rotation(&object);
     let (points_palm, normals_palm) = layout(&object, &rot, hand.desc.fingertip_radius);
@@ -162,20 +162,28 @@ pub fn take(o: AdaptObject, object_seed: u64) -> Result<Hold, TrialError> {
         let margin = hand
             .fingers
             .iter()
-            .flat_map(|f| f.joints.iter().zip(&q[f.offset..]).map(|(j, v)| (v - j.lo).min(j.hi - v)))
+            .flat_map(|f| {
+                f.joints
+                    .iter()
+                    .zip(&q[f.offset..])
+                    .map(|(j, v)| (v - j.lo).min(j.hi - v))
+            })
             .fold(f64::INFINITY, f64::min);
         if best.as_ref().is_none_or(|b| margin > b.2) {
             best = Some((depth, q, margin));
         }
     }
     let (depth, q_hold, _) = best.ok_or_else(|| {
-        TrialError::InvalidSpec(format!("the compliant hand cannot reach around the {}", o.as_str()))
+        TrialError::InvalidSpec(format!(
+            "the compliant hand cannot reach around the {}",
+            o.as_str()
+        ))
     })?;
-    let palm = Isometry3::from_parts(Translation3::new(0.0, 0.0, PALM_Z), UnitQuaternion::identity());
-    let rest = Isometry3::from_parts(
-        Translation3::new(0.0, 0.0, PALM_Z - depth),
-        rot,
+    let palm = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, PALM_Z),
+        UnitQuaternion::identity(),
     );
+    let rest = Isometry3::from_parts(Translation3::new(0.0, 0.0, PALM_Z - depth), rot);
     let mut scene = Scene::new(hand, &object, &palm)?;
     scene.world.integration_parameters.dt = STEP;
     scene.world.bodies[scene.object_body].set_position(pose_to_rapier(&rest), true);
@@ -225,7 +233,8 @@ impl Hold {
             let jac = hand.folded_jacobian(f, q0);
             let jjt = &jac * jac.transpose() + ::nalgebra::DMatrix::identity(3, 3) * ORACLE_DAMPING;
             if let Some(inv) = jjt.try_inverse() {
-                let dq = jac.transpose() * (inv * ::nalgebra::DVector::from_column_slice(dx.as_slice()));
+                let dq =
+                    jac.transpose() * (inv * ::nalgebra::DVector::from_column_slice(dx.as_slice()));
                 for k in 0..fi.joints.len() {
                     q[fi.offset + k] += dq[k];
                 }
@@ -235,4 +244,3 @@ impl Hold {
         q
     }
 }
-

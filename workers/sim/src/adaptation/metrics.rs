@@ -37,7 +37,14 @@ pub struct Meter {
 }
 
 impl Meter {
-    pub fn tick(&mut self, hold: &Hold, theta: &[f64; THETA], r: &Reading, p: &Prediction, tau: f64) {
+    pub fn tick(
+        &mut self,
+        hold: &Hold,
+        theta: &[f64; THETA],
+        r: &Reading,
+        p: &Prediction,
+        tau: f64,
+    ) {
         self.thetas.push(*theta);
         self.kept.push(p.membership >= tau);
         self.contact_error += (0..3).map(|f| (p.s[f] - r.s[f]).abs()).sum::<f64>();
@@ -61,8 +68,15 @@ impl Meter {
         for (g, members) in GROUPS.iter().enumerate() {
             let mut sum = 0.0;
             for &j in *members {
-                let kept = self.thetas.iter().zip(&self.holding).filter(|(_, k)| **k).map(|(t, _)| t[j]);
-                let (lo, hi) = kept.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+                let kept = self
+                    .thetas
+                    .iter()
+                    .zip(&self.holding)
+                    .filter(|(_, k)| **k)
+                    .map(|(t, _)| t[j]);
+                let (lo, hi) = kept.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                    (lo.min(v), hi.max(v))
+                });
                 if hi >= lo {
                     sum += (hi - lo).to_degrees();
                 }
@@ -72,20 +86,36 @@ impl Meter {
         let vel: Vec<DVector<f64>> = self
             .thetas
             .windows(2)
-            .map(|w| (DVector::from_column_slice(&w[1]) - DVector::from_column_slice(&w[0])) * RATE_HZ.to_degrees())
+            .map(|w| {
+                (DVector::from_column_slice(&w[1]) - DVector::from_column_slice(&w[0]))
+                    * RATE_HZ.to_degrees()
+            })
             .collect();
         let mut shake = 0.0;
         for i in 0..vel.len() {
             let lo = i.saturating_sub(WINDOW / 2);
             let hi = (i + WINDOW / 2).min(vel.len());
-            let mean = vel[lo..hi].iter().fold(DVector::zeros(THETA), |a, v| a + v) / (hi - lo) as f64;
+            let mean =
+                vel[lo..hi].iter().fold(DVector::zeros(THETA), |a, v| a + v) / (hi - lo) as f64;
             shake += (&vel[i] - mean).norm();
         }
         AdaptMetrics {
             range_deg,
-            force_closure: if n > 0 { f64::from(self.closure) / n as f64 } else { 0.0 },
-            contact_error: if n > 0 { self.contact_error / n as f64 } else { 0.0 },
-            shakiness: if vel.is_empty() { 0.0 } else { shake / vel.len() as f64 },
+            force_closure: if n > 0 {
+                f64::from(self.closure) / n as f64
+            } else {
+                0.0
+            },
+            contact_error: if n > 0 {
+                self.contact_error / n as f64
+            } else {
+                0.0
+            },
+            shakiness: if vel.is_empty() {
+                0.0
+            } else {
+                shake / vel.len() as f64
+            },
             kept: self.kept.iter().filter(|k| **k).count() as u32,
             ticks: n as u32,
         }

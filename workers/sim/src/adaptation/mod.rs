@@ -42,57 +42,95 @@ const DROP_M: f64 = 0.04;
 
 /// What drives the fingers.
 enum Driver {
-    Teacher { pressure: f64 },
-    Model { policy: AdaptPolicy, augmented: bool, corrupt: Option<usize>, corrected: bool },
-    Replay { rows: Vec<f64> },
+    Teacher {
+        pressure: f64,
+    },
+    Model {
+        policy: AdaptPolicy,
+        augmented: bool,
+        corrupt: Option<usize>,
+        corrected: bool,
+    },
+    Replay {
+        rows: Vec<f64>,
+    },
 }
 
-fn policy(models: &dyn Models, r: &prehend_protocol::work::ModelRef) -> Result<AdaptPolicy, TrialError> {
-    let bytes = models
-        .get(r)
-        .ok_or_else(|| TrialError::InvalidSpec(format!("model {} v{} is missing", r.name, r.version)))?;
+fn policy(
+    models: &dyn Models,
+    r: &prehend_protocol::work::ModelRef,
+) -> Result<AdaptPolicy, TrialError> {
+    let bytes = models.get(r).ok_or_else(|| {
+        TrialError::InvalidSpec(format!("model {} v{} is missing", r.name, r.version))
+    })?;
     let m: StoredMixture = prehend_protocol::codec::from_postcard(bytes)
         .map_err(|e| TrialError::InvalidSpec(format!("model {}: {e}", r.name)))?;
-    AdaptPolicy::from_mixture(&m.mixture).map_err(|e| TrialError::InvalidSpec(format!("model {}: {e}", r.name)))
+    AdaptPolicy::from_mixture(&m.mixture)
+        .map_err(|e| TrialError::InvalidSpec(format!("model {}: {e}", r.name)))
 }
 
-pub fn run(spec: &AdaptEpisodeSpec, models: &dyn Models) -> Result<AdaptEpisodeOutcome, TrialError> {
+pub fn run(
+    spec: &AdaptEpisodeSpec,
+    models: &dyn Models,
+) -> Result<AdaptEpisodeOutcome, TrialError> {
     let ok = spec.seconds.is_finite()
         && (0.5..=600.0).contains(&spec.seconds)
         && spec.amplitude.is_finite()
         && (0.0..=1.2).contains(&spec.amplitude);
     if !ok {
-        return Err(TrialError::InvalidSpec("episode needs 0.5–600 s and amplitude 0–1.2 rad".into()));
+        return Err(TrialError::InvalidSpec(
+            "episode needs 0.5–600 s and amplitude 0–1.2 rad".into(),
+        ));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let (driver, pert) = match &spec.mode {
         AdaptMode::Demonstration => (
             Driver::Teacher {
-                pressure: NOMINAL_FORCE * (1.0 + rng.random_range(-DEMO_PRESSURE_ERROR..DEMO_PRESSURE_ERROR)),
+                pressure: NOMINAL_FORCE
+                    * (1.0 + rng.random_range(-DEMO_PRESSURE_ERROR..DEMO_PRESSURE_ERROR)),
             },
             Perturbation::training(spec.seed, spec.seconds, spec.amplitude),
         ),
         AdaptMode::Correction { model } => (
-            Driver::Model { policy: policy(models, model)?, augmented: true, corrupt: None, corrected: true },
+            Driver::Model {
+                policy: policy(models, model)?,
+                augmented: true,
+                corrupt: None,
+                corrected: true,
+            },
             Perturbation::training(spec.seed, spec.seconds, spec.amplitude),
         ),
-        AdaptMode::Replay { targets, perturbation_seed } => {
+        AdaptMode::Replay {
+            targets,
+            perturbation_seed,
+        } => {
             let bytes = models.get(targets).ok_or_else(|| {
-                TrialError::InvalidSpec(format!("data set {} v{} is missing", targets.name, targets.version))
+                TrialError::InvalidSpec(format!(
+                    "data set {} v{} is missing",
+                    targets.name, targets.version
+                ))
             })?;
             let d: Dataset = prehend_protocol::codec::from_postcard(bytes)
                 .map_err(|e| TrialError::InvalidSpec(format!("data set {}: {e}", targets.name)))?;
             if d.dim as usize != DIM || d.values.is_empty() {
-                return Err(TrialError::InvalidSpec("replay targets are not (θ, s, ζ) rows".into()));
+                return Err(TrialError::InvalidSpec(
+                    "replay targets are not (θ, s, ζ) rows".into(),
+                ));
             }
             (
                 Driver::Replay { rows: d.values },
                 Perturbation::training(*perturbation_seed, spec.seconds, spec.amplitude),
             )
         }
-        AdaptMode::Evaluation { model, corrupt, augmented } => {
+        AdaptMode::Evaluation {
+            model,
+            corrupt,
+            augmented,
+        } => {
             if corrupt.is_some_and(|c| c > 2) {
-                return Err(TrialError::InvalidSpec("corrupt names fingertip 0, 1 or 2".into()));
+                return Err(TrialError::InvalidSpec(
+                    "corrupt names fingertip 0, 1 or 2".into(),
+                ));
             }
             (
                 Driver::Model {
@@ -119,9 +157,15 @@ struct Episode<'a> {
 
 impl<'a> Episode<'a> {
     fn new(hold: &'a mut Hold, rng: &'a mut ChaCha8Rng) -> Self {
-        let rest_in_palm = (hold.scene.palm_pose().inverse() * Point3::from(hold.rest.translation.vector)).coords;
+        let rest_in_palm =
+            (hold.scene.palm_pose().inverse() * Point3::from(hold.rest.translation.vector)).coords;
         let oracle = hold.q_hold.clone();
-        Self { hold, rng, rest_in_palm, oracle }
+        Self {
+            hold,
+            rng,
+            rest_in_palm,
+            oracle,
+        }
     }
 
     /// Five physics steps under the teacher's spring toward the perturbation's pose at `t`.
@@ -132,7 +176,12 @@ impl<'a> Episode<'a> {
             let scene = &mut self.hold.scene;
             let rb = &mut scene.world.bodies[scene.object_body];
             let pose = crate::convert::pose_from_rapier(rb.position());
-            let (f, tq) = perturb::spring(&pose, &from_rapier(rb.linvel()), &from_rapier(rb.angvel()), &target);
+            let (f, tq) = perturb::spring(
+                &pose,
+                &from_rapier(rb.linvel()),
+                &from_rapier(rb.angvel()),
+                &target,
+            );
             rb.reset_forces(true);
             rb.reset_torques(true);
             rb.add_force(to_rapier(&f), true);
@@ -196,7 +245,9 @@ impl<'a> Episode<'a> {
         let ticks = (spec.seconds * RATE_HZ).round() as usize;
         let mut samples = Vec::with_capacity(ticks * DIM);
         let mut meter = match driver {
-            Driver::Model { corrected: false, .. } => Some(metrics::Meter::default()),
+            Driver::Model {
+                corrected: false, ..
+            } => Some(metrics::Meter::default()),
             _ => None,
         };
         let mut dropped = false;
@@ -209,9 +260,15 @@ impl<'a> Episode<'a> {
                     let r = control::read(self.hold, self.rng, None, None);
                     (self.teacher_targets(pert, t, *pressure), r)
                 }
-                Driver::Model { policy, augmented, corrupt, corrected } => {
+                Driver::Model {
+                    policy,
+                    augmented,
+                    corrupt,
+                    corrected,
+                } => {
                     let r = control::read(self.hold, self.rng, *corrupt, None);
-                    let (mut targets, pred, _gamma) = control::blended(self.hold, policy, &r, *augmented)?;
+                    let (mut targets, pred, _gamma) =
+                        control::blended(self.hold, policy, &r, *augmented)?;
                     let mut record = r;
                     if *corrected {
                         // The teacher pushes each finger toward the oracle posture; its touch
@@ -221,15 +278,22 @@ impl<'a> Episode<'a> {
                         for f in 0..3 {
                             let fi = &self.hold.scene.hand.fingers[f];
                             for k in fi.offset..fi.offset + fi.joints.len() {
-                                let d = (PUSH_GAIN * (self.oracle[k] - targets[k])).clamp(-PUSH_MAX, PUSH_MAX);
+                                let d = (PUSH_GAIN * (self.oracle[k] - targets[k]))
+                                    .clamp(-PUSH_MAX, PUSH_MAX);
                                 targets[k] += d;
                                 push[f] = push[f].max(d.abs());
                             }
                         }
                         self.hold.scene.hand.clamp_all(&mut targets);
-                        let touches = [0, 1, 2].map(|f| Touch { dir: touch_dirs[f], force: 0.3 + 3.0 * push[f] });
+                        let touches = [0, 1, 2].map(|f| Touch {
+                            dir: touch_dirs[f],
+                            force: 0.3 + 3.0 * push[f],
+                        });
                         let polluted = control::read(self.hold, self.rng, None, Some(&touches));
-                        record = Reading { s: r.s, zeta: polluted.zeta };
+                        record = Reading {
+                            s: r.s,
+                            zeta: polluted.zeta,
+                        };
                     }
                     if let Some(m) = meter.as_mut() {
                         m.tick(self.hold, &theta, &r, &pred, policy.tau());
@@ -240,7 +304,8 @@ impl<'a> Episode<'a> {
                     let n = rows.len() / DIM;
                     let row = &rows[(tick % n) * DIM..(tick % n + 1) * DIM];
                     let r = control::read(self.hold, self.rng, None, None);
-                    let forces = [0, 1, 2].map(|f| row[THETA + f] + control::KAPPA_P * (row[THETA + f] - r.s[f]));
+                    let forces = [0, 1, 2]
+                        .map(|f| row[THETA + f] + control::KAPPA_P * (row[THETA + f] - r.s[f]));
                     let dq = control::force_offsets(self.hold, &forces);
                     let base = control::joints(self.hold, &row[..THETA]);
                     let mut q: Vec<f64> = base.iter().zip(&dq).map(|(a, b)| a + b).collect();
@@ -257,9 +322,28 @@ impl<'a> Episode<'a> {
                 let obj = self.hold.scene.object_pose();
                 let rel = (obj.translation.vector - self.hold.rest.translation.vector).norm();
                 let palm_rot = self.hold.scene.palm_pose().rotation;
-                let want = (pert.target(t, &self.hold.rest, &palm_rot).translation.vector - self.hold.rest.translation.vector).norm();
-                let forces: Vec<String> = (0..3).map(|f| format!("{:.2}", self.hold.scene.sense_tip(f).map_or(0.0, |c| c.force))).collect();
-                eprintln!("t {t:5.2} s [{:.2} {:.2} {:.2}] F [{}] rot {rel:.3} want {want:.3} th {:?}", record.s[0], record.s[1], record.s[2], forces.join(" "), theta.map(|v| (v * 100.0).round() / 100.0));
+                let want = (pert
+                    .target(t, &self.hold.rest, &palm_rot)
+                    .translation
+                    .vector
+                    - self.hold.rest.translation.vector)
+                    .norm();
+                let forces: Vec<String> = (0..3)
+                    .map(|f| {
+                        format!(
+                            "{:.2}",
+                            self.hold.scene.sense_tip(f).map_or(0.0, |c| c.force)
+                        )
+                    })
+                    .collect();
+                eprintln!(
+                    "t {t:5.2} s [{:.2} {:.2} {:.2}] F [{}] rot {rel:.3} want {want:.3} th {:?}",
+                    record.s[0],
+                    record.s[1],
+                    record.s[2],
+                    forces.join(" "),
+                    theta.map(|v| (v * 100.0).round() / 100.0)
+                );
             }
             self.hold.scene.set_motor_targets(&targets)?;
             self.advance(pert, t)?;

@@ -88,8 +88,10 @@ impl Perturbation {
             } => {
                 // Ramp in over 1 s so the start is smooth.
                 let ramp = (t / 1.0).min(1.0);
-                let a = 0.5 * amplitude * ramp * ((tau * 0.23 * t + phases[0]).sin() - phases[0].sin());
-                let b = 0.5 * amplitude * ramp * ((tau * 0.37 * t + phases[1]).sin() - phases[1].sin());
+                let a =
+                    0.5 * amplitude * ramp * ((tau * 0.23 * t + phases[0]).sin() - phases[0].sin());
+                let b =
+                    0.5 * amplitude * ramp * ((tau * 0.37 * t + phases[1]).sin() - phases[1].sin());
                 UnitQuaternion::from_axis_angle(&axes[0], a)
                     * UnitQuaternion::from_axis_angle(&axes[1], b)
             }
@@ -99,7 +101,12 @@ impl Perturbation {
     /// The teacher's target pose of the object at `t`: the rotation turns the object about a
     /// pivot [`PIVOT_M`] below its centre (palm frame), so the contacts move along the grip and
     /// the fingers must follow; from its rest pose (world) and the palm's orientation.
-    pub fn target(&self, t: f64, rest: &Isometry3<f64>, palm: &UnitQuaternion<f64>) -> Isometry3<f64> {
+    pub fn target(
+        &self,
+        t: f64,
+        rest: &Isometry3<f64>,
+        palm: &UnitQuaternion<f64>,
+    ) -> Isometry3<f64> {
         let r = palm * self.rotation(t) * palm.inverse();
         let pivot = rest.translation.vector - palm * Vector3::new(0.0, 0.0, PIVOT_M);
         let centre = pivot + r * (rest.translation.vector - pivot);

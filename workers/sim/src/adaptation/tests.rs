@@ -46,10 +46,23 @@ fn the_cans_and_the_box_are_held_through_a_demonstration() {
 
 #[test]
 fn correction_replay_and_evaluation_run_on_a_fitted_mixture_deterministically() {
-    let demo = run(&spec(AdaptObject::SmallCan, AdaptMode::Demonstration, 3.0), &crate::NoModels).unwrap();
+    let demo = run(
+        &spec(AdaptObject::SmallCan, AdaptMode::Demonstration, 3.0),
+        &crate::NoModels,
+    )
+    .unwrap();
     let rows = valid_rows(&demo.samples);
     let x = DMatrix::from_row_slice(rows.len() / DIM, DIM, &rows);
-    let fit = gmm::fit_restart(&x, 2, 1, &EmConfig { reg_covar: 1e-4, ..EmConfig::default() }).unwrap();
+    let fit = gmm::fit_restart(
+        &x,
+        2,
+        1,
+        &EmConfig {
+            reg_covar: 1e-4,
+            ..EmConfig::default()
+        },
+    )
+    .unwrap();
     let stored = StoredMixture {
         mixture: mixture_from_gmm(&fit.gmm),
         lineage: Lineage {
@@ -68,15 +81,28 @@ fn correction_replay_and_evaluation_run_on_a_fitted_mixture_deterministically() 
     };
     let mut models: BTreeMap<ModelRef, Vec<u8>> = BTreeMap::new();
     models.insert(mref("m"), to_postcard(&stored));
-    let correction = spec(AdaptObject::SmallCan, AdaptMode::Correction { model: mref("m") }, 2.0);
+    let correction = spec(
+        AdaptObject::SmallCan,
+        AdaptMode::Correction { model: mref("m") },
+        2.0,
+    );
     let c = run(&correction, &models).unwrap();
     assert_eq!(c, run(&correction, &models).unwrap(), "not deterministic");
     assert_eq!(c.samples.len(), 100 * DIM);
     c.validate(&correction).unwrap();
-    models.insert(mref("t"), to_postcard(&Dataset { dim: DIM as u32, values: c.samples.clone() }));
+    models.insert(
+        mref("t"),
+        to_postcard(&Dataset {
+            dim: DIM as u32,
+            values: c.samples.clone(),
+        }),
+    );
     let replay = spec(
         AdaptObject::SmallCan,
-        AdaptMode::Replay { targets: mref("t"), perturbation_seed: correction.seed },
+        AdaptMode::Replay {
+            targets: mref("t"),
+            perturbation_seed: correction.seed,
+        },
         2.0,
     );
     let r = run(&replay, &models).unwrap();
@@ -86,7 +112,11 @@ fn correction_replay_and_evaluation_run_on_a_fitted_mixture_deterministically() 
     for (corrupt, augmented) in [(None, true), (Some(0), false), (Some(0), true)] {
         let eval = spec(
             AdaptObject::SmallCan,
-            AdaptMode::Evaluation { model: mref("m"), corrupt, augmented },
+            AdaptMode::Evaluation {
+                model: mref("m"),
+                corrupt,
+                augmented,
+            },
             2.0,
         );
         let e = run(&eval, &models).unwrap();
@@ -95,8 +125,17 @@ fn correction_replay_and_evaluation_run_on_a_fitted_mixture_deterministically() 
         assert!(e.samples.is_empty() && m.ticks == 100, "{m:?}");
     }
     // A missing model is an invalid spec, not a panic.
-    let missing = spec(AdaptObject::SmallCan, AdaptMode::Correction { model: mref("gone") }, 2.0);
-    assert!(matches!(run(&missing, &models), Err(TrialError::InvalidSpec(_))));
+    let missing = spec(
+        AdaptObject::SmallCan,
+        AdaptMode::Correction {
+            model: mref("gone"),
+        },
+        2.0,
+    );
+    assert!(matches!(
+        run(&missing, &models),
+        Err(TrialError::InvalidSpec(_))
+    ));
 }
 
 #[test]

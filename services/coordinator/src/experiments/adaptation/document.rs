@@ -12,7 +12,13 @@ use rand::{Rng, SeedableRng};
 use super::Adaptation;
 
 /// Seed 003's Table I (averages over 4 objects), columns Ω₀ | Ω̃₁ | Ω₁ | Ω̃₂ | Ω₂.
-const PAPER_COLUMNS: [&str; 5] = ["omega0", "omega1-corrected", "omega1", "omega2-corrected", "omega2"];
+const PAPER_COLUMNS: [&str; 5] = [
+    "omega0",
+    "omega1-corrected",
+    "omega1",
+    "omega2-corrected",
+    "omega2",
+];
 const PAPER_RANGE: [[f64; 5]; 4] = [
     [8.7, 33.6, 51.7, 54.9, 76.1],
     [8.5, 18.4, 25.5, 30.4, 36.2],
@@ -119,7 +125,10 @@ pub fn sign_flip_p(d: &[f64]) -> Option<f64> {
     let draws = 20_000;
     let hits = (0..draws)
         .filter(|_| {
-            let s: f64 = d.iter().map(|x| if rng.random_bool(0.5) { -x } else { *x }).sum();
+            let s: f64 = d
+                .iter()
+                .map(|x| if rng.random_bool(0.5) { -x } else { *x })
+                .sum();
             s.abs() >= t
         })
         .count();
@@ -205,7 +214,10 @@ pub fn scores(a: &Adaptation) -> BTreeMap<String, f64> {
     let done = a.lanes.iter().filter(|l| l.finished()).count();
     out.insert("lanes_finished".into(), done as f64);
     out.insert("lanes".into(), a.lanes.len() as f64);
-    out.insert("drops".into(), a.lanes.iter().map(|l| f64::from(l.drops)).sum());
+    out.insert(
+        "drops".into(),
+        a.lanes.iter().map(|l| f64::from(l.drops)).sum(),
+    );
     out.insert(
         "failed".into(),
         a.lanes.iter().map(|l| f64::from(l.failed)).sum::<f64>() + a.rejected as f64,
@@ -265,9 +277,15 @@ fn table_two(a: &Adaptation) -> Table {
     Table {
         caption: Some(format!(
             "Table II: reuse on {} (A → B): A's final model on B at once, after one round of correction and replay on B, and B's own Ω₁ from scratch.",
-            if pairs.is_empty() { "no pairs".into() } else { pairs.join(", ") }
+            if pairs.is_empty() {
+                "no pairs".into()
+            } else {
+                pairs.join(", ")
+            }
         )),
-        header: ["metric", "Ω^A immediate", "Ω₁^{B|A}", "Ω₁^B"].map(String::from).to_vec(),
+        header: ["metric", "Ω^A immediate", "Ω₁^{B|A}", "Ω₁^B"]
+            .map(String::from)
+            .to_vec(),
         rows,
     }
 }
@@ -347,7 +365,13 @@ fn components_panel(a: &Adaptation) -> Option<Panel> {
         .fitted
         .iter()
         .filter(|f| !f.stored.lineage.corrected_only)
-        .zip([palette::BLUE, palette::ORANGE, palette::GREEN, palette::RED, palette::PURPLE])
+        .zip([
+            palette::BLUE,
+            palette::ORANGE,
+            palette::GREEN,
+            palette::RED,
+            palette::PURPLE,
+        ])
     {
         let m = &f.stored.mixture;
         let d = m.means.first()?.len();
@@ -370,7 +394,11 @@ fn components_panel(a: &Adaptation) -> Option<Panel> {
                 })
                 .collect();
             series.push(Series {
-                label: if c == 0 { format!("Ω{} (K = {})", l.round, l.k) } else { String::new() },
+                label: if c == 0 {
+                    format!("Ω{} (K = {})", l.round, l.k)
+                } else {
+                    String::new()
+                },
                 colour,
                 style: Style::Line,
                 width: 1,
@@ -394,10 +422,17 @@ fn components_panel(a: &Adaptation) -> Option<Panel> {
 
 pub fn document(a: &Adaptation) -> Document {
     let summary = Table {
-        caption: Some("Force-closure time and thumb-opposition range by round (mean over lanes).".into()),
-        header: ["round", "force closure [%]", "thumb-opposition range [deg]", "contact error [N]"]
-            .map(String::from)
-            .to_vec(),
+        caption: Some(
+            "Force-closure time and thumb-opposition range by round (mean over lanes).".into(),
+        ),
+        header: [
+            "round",
+            "force closure [%]",
+            "thumb-opposition range [deg]",
+            "contact error [N]",
+        ]
+        .map(String::from)
+        .to_vec(),
         rows: columns(a)
             .iter()
             .map(|c| {
@@ -436,7 +471,12 @@ pub fn document(a: &Adaptation) -> Document {
         ),
     ];
     panels.extend(components_panel(a));
-    let objects: Vec<&str> = a.table.objects.iter().map(|o| AdaptObject::as_str(*o)).collect();
+    let objects: Vec<&str> = a
+        .table
+        .objects
+        .iter()
+        .map(|o| AdaptObject::as_str(*o))
+        .collect();
     Document {
         title: format!("Grasp adaptation (seed 003): {}", objects.join(", ")),
         summary: Some(summary),

@@ -61,8 +61,12 @@ struct FitGroup {
 enum Stage {
     /// Waiting for the demonstration (DRR) or for the source lane's final model (reuse).
     Start,
-    Correction { round: u32 },
-    Replay { round: u32 },
+    Correction {
+        round: u32,
+    },
+    Replay {
+        round: u32,
+    },
     /// Waiting for fits (and then nothing but evaluations).
     Fitting,
     Done,
@@ -111,7 +115,10 @@ impl Lane {
             repetition,
             reused_from,
             // The same physical object for every lane of an (object, repetition).
-            object_seed: mix(seed ^ SALT_OBJECT, object as u64 * 1000 + u64::from(repetition)),
+            object_seed: mix(
+                seed ^ SALT_OBJECT,
+                object as u64 * 1000 + u64::from(repetition),
+            ),
             seed: mix(seed, u64::from(id)),
             table: table.clone(),
             stage: Stage::Start,
@@ -133,7 +140,12 @@ impl Lane {
     /// Emits the lane's first item (after recovery has restored what was planned).
     pub fn begin(&mut self) {
         if !std::mem::replace(&mut self.begun, true) && self.reused_from.is_none() {
-            self.emit_episode(AdaptMode::Demonstration, DEMO_AMPLITUDE, self.table.episode_s, None);
+            self.emit_episode(
+                AdaptMode::Demonstration,
+                DEMO_AMPLITUDE,
+                self.table.episode_s,
+                None,
+            );
         }
     }
 
@@ -314,7 +326,11 @@ impl Lane {
     }
 
     fn rounds(&self) -> u32 {
-        if self.reused_from.is_some() { 1 } else { self.table.rounds }
+        if self.reused_from.is_some() {
+            1
+        } else {
+            self.table.rounds
+        }
     }
 
     /// A training episode dropped the object or failed: redo the round's correction, or give up.
@@ -337,7 +353,9 @@ impl Lane {
         out: &mut Vec<Snapshot>,
     ) {
         if let AdaptMode::Evaluation {
-            model, corrupt, augmented,
+            model,
+            corrupt,
+            augmented,
         } = &spec.mode
         {
             let Ok(o) = result else {
@@ -365,7 +383,16 @@ impl Lane {
                 Ok(o) if !o.dropped => {
                     self.stage = Stage::Fitting;
                     let values = o.samples.clone();
-                    self.fit("demo", &values, Target { round: 0, corrected_only: false }, None, out);
+                    self.fit(
+                        "demo",
+                        &values,
+                        Target {
+                            round: 0,
+                            corrected_only: false,
+                        },
+                        None,
+                        out,
+                    );
                 }
                 _ => {
                     self.failed += 1;
@@ -405,7 +432,10 @@ impl Lane {
                     self.fit(
                         &format!("xi{round}"),
                         &values,
-                        Target { round, corrected_only: false },
+                        Target {
+                            round,
+                            corrected_only: false,
+                        },
                         Some(parent.clone()),
                         out,
                     );
@@ -414,7 +444,10 @@ impl Lane {
                         self.fit(
                             &format!("theta{round}"),
                             &corrected,
-                            Target { round, corrected_only: true },
+                            Target {
+                                round,
+                                corrected_only: true,
+                            },
                             Some(parent),
                             out,
                         );
@@ -476,12 +509,20 @@ impl Lane {
         if group.received < group.expected {
             return;
         }
-        let group = self.groups.remove(&spec.data.name).unwrap_or_else(|| unreachable!());
+        let group = self
+            .groups
+            .remove(&spec.data.name)
+            .unwrap_or_else(|| unreachable!());
         let n = group.samples as usize;
         let best = group
             .best
             .values()
-            .map(|o| (prehend_learn::gmm::bic(o.log_likelihood, n, o.k as usize, DIM), o))
+            .map(|o| {
+                (
+                    prehend_learn::gmm::bic(o.log_likelihood, n, o.k as usize, DIM),
+                    o,
+                )
+            })
             .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.k.cmp(&b.1.k)));
         let Some((bic, o)) = best else {
             self.stage = Stage::GaveUp;

@@ -17,7 +17,7 @@ mod tests;
 use std::collections::BTreeMap;
 
 use prehend_protocol::ErrorReply;
-use prehend_protocol::adaptation::{AdaptationTable, AdaptObject};
+use prehend_protocol::adaptation::{AdaptObject, AdaptationTable};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{FitOutcome, FitSpec};
 use prehend_protocol::kinds::KindParams;
@@ -49,12 +49,26 @@ impl Adaptation {
         let mut lanes = Vec::new();
         for rep in 1..=table.repetitions {
             for &o in &table.objects {
-                lanes.push(Lane::new(lanes.len() as u32, o, rep, None, spec.seed, &table));
+                lanes.push(Lane::new(
+                    lanes.len() as u32,
+                    o,
+                    rep,
+                    None,
+                    spec.seed,
+                    &table,
+                ));
             }
         }
         for rep in 1..=table.repetitions {
             for (a, b) in table.reuse_pairs() {
-                lanes.push(Lane::new(lanes.len() as u32, b, rep, Some(a), spec.seed, &table));
+                lanes.push(Lane::new(
+                    lanes.len() as u32,
+                    b,
+                    rep,
+                    Some(a),
+                    spec.seed,
+                    &table,
+                ));
             }
         }
         Ok(Self {
@@ -90,7 +104,8 @@ impl Adaptation {
             return;
         };
         for lane in &mut self.lanes {
-            if lane.waits_for_source() && lane.reused_from == Some(object) && lane.repetition == rep {
+            if lane.waits_for_source() && lane.reused_from == Some(object) && lane.repetition == rep
+            {
                 lane.start_reuse(&src);
             }
         }
@@ -123,7 +138,11 @@ impl Experiment for Adaptation {
         let mut items = Vec::new();
         for l in &mut self.lanes {
             l.begin();
-            items.extend(l.take_ready().into_iter().map(|spec| Planned { phase: 0, spec }));
+            items.extend(
+                l.take_ready()
+                    .into_iter()
+                    .map(|spec| Planned { phase: 0, spec }),
+            );
         }
         if !items.is_empty() {
             return Ok(Plan::Items(items));

@@ -45,7 +45,10 @@ pub(super) fn model(a: &Adaptation, name: &str) -> Option<(u64, String)> {
                     })
                 })
                 .collect();
-            Some((index.len() as u64, serde_json::Value::Array(index).to_string()))
+            Some((
+                index.len() as u64,
+                serde_json::Value::Array(index).to_string(),
+            ))
         }
         ["gmm", object, round] => find(a, object, round, 1).map(json),
         ["gmm", object, round, rep] => find(a, object, round, rep.parse().ok()?).map(json),
@@ -60,7 +63,8 @@ fn json(f: &Fitted) -> (u64, String) {
     )
 }
 
-const EXAMPLE: &str = r#"{"object": "small-can", "round": "omega2", "s": [1.2, 0.8, 0.9], "zeta": [9 numbers]}"#;
+const EXAMPLE: &str =
+    r#"{"object": "small-can", "round": "omega2", "s": [1.2, 0.8, 0.9], "zeta": [9 numbers]}"#;
 
 pub(super) fn policy(a: &Adaptation, name: &str, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
     if name != "adaptation" {
@@ -69,8 +73,9 @@ pub(super) fn policy(a: &Adaptation, name: &str, query: &[u8]) -> Result<Vec<u8>
             excerpt(name)
         )));
     }
-    let q: AdaptQuery = serde_json::from_slice(query)
-        .map_err(|e| ErrorReply::bad_request(format!("policy query: {e}; expected JSON {EXAMPLE}")))?;
+    let q: AdaptQuery = serde_json::from_slice(query).map_err(|e| {
+        ErrorReply::bad_request(format!("policy query: {e}; expected JSON {EXAMPLE}"))
+    })?;
     if AdaptObject::parse(&q.object).is_none() {
         return Err(ErrorReply::not_found(format!(
             "unknown object '{}'; objects: small-can, big-can, box, ruler",
@@ -90,7 +95,10 @@ pub(super) fn policy(a: &Adaptation, name: &str, query: &[u8]) -> Result<Vec<u8>
     };
     let f = find(a, &q.object, &round, rep).ok_or_else(|| {
         let have: Vec<String> = mixtures(a)
-            .filter_map(|(p, _)| p.strip_prefix(&format!("gmm/{}/", q.object)).map(String::from))
+            .filter_map(|(p, _)| {
+                p.strip_prefix(&format!("gmm/{}/", q.object))
+                    .map(String::from)
+            })
             .collect();
         ErrorReply::not_found(format!(
             "no model '{}' (repetition {rep}) of the {}; it has: [{}]",

@@ -16,7 +16,10 @@ use crate::experiments::{Committed, Effects, Plan, Planned};
 type Log = Vec<(Planned, Result<TrialOutcome, String>)>;
 
 /// A synthetic episode: a valid grasp around one posture, or a dropped object when `drop` says.
-fn episode(spec: &prehend_protocol::adaptation::AdaptEpisodeSpec, drop: bool) -> AdaptEpisodeOutcome {
+fn episode(
+    spec: &prehend_protocol::adaptation::AdaptEpisodeSpec,
+    drop: bool,
+) -> AdaptEpisodeOutcome {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed);
     if let AdaptMode::Evaluation { augmented, .. } = spec.mode {
         return AdaptEpisodeOutcome {
@@ -24,7 +27,11 @@ fn episode(spec: &prehend_protocol::adaptation::AdaptEpisodeSpec, drop: bool) ->
             samples: Vec::new(),
             metrics: Some(AdaptMetrics {
                 range_deg: [10.0 * spec.amplitude, 5.0, 6.0, 7.0],
-                force_closure: if augmented { 0.9 } else { rng.random_range(0.5..0.8) },
+                force_closure: if augmented {
+                    0.9
+                } else {
+                    rng.random_range(0.5..0.8)
+                },
                 contact_error: 1.0,
                 shakiness: 0.1,
                 kept: 10,
@@ -42,11 +49,20 @@ fn episode(spec: &prehend_protocol::adaptation::AdaptEpisodeSpec, drop: bool) ->
             samples.push(1.0 + rng.random_range(-0.1..0.1));
         }
         for _ in 0..3 {
-            let v = nalgebra::Vector3::new(1.0, rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)).normalize();
+            let v = nalgebra::Vector3::new(
+                1.0,
+                rng.random_range(-0.2..0.2),
+                rng.random_range(-0.2..0.2),
+            )
+            .normalize();
             samples.extend(v.iter());
         }
     }
-    AdaptEpisodeOutcome { dropped: drop, samples, metrics: None }
+    AdaptEpisodeOutcome {
+        dropped: drop,
+        samples,
+        metrics: None,
+    }
 }
 
 /// Runs the experiment to the end in one process, absorbing in item order; `drop(i)` decides
@@ -74,13 +90,20 @@ fn drive(exp: &mut Adaptation, drop: impl Fn(u32) -> bool) -> (Log, BTreeMap<Str
                 TrialSpec::Fit(f) => {
                     let FitSpec::Gmm(g) = f;
                     let data: Dataset = codec::from_postcard(&store[&g.data.name]).unwrap();
-                    fit_job::run(f, &data).map(TrialOutcome::Fit).map_err(|e| e.to_string())
+                    fit_job::run(f, &data)
+                        .map(TrialOutcome::Fit)
+                        .map_err(|e| e.to_string())
                 }
                 other => panic!("unexpected item {other:?}"),
             };
             let mut fx = Effects::default();
             exp.absorb(
-                &Committed { item: log.len() as u64, phase: 0, spec: &p.spec, result: &result },
+                &Committed {
+                    item: log.len() as u64,
+                    phase: 0,
+                    spec: &p.spec,
+                    result: &result,
+                },
                 &mut fx,
             );
             for s in fx.snapshots {
@@ -104,15 +127,35 @@ fn quick_runs_every_lane_to_the_end_with_lineage() {
     // 2 DRR lanes and one reuse pair (small can → box).
     assert_eq!(exp.lanes.len(), 3);
     assert!(exp.lanes.iter().all(|l| l.finished()), "{:?}", exp.scores());
-    assert!(log.len() as u64 <= exp.total(), "{} > {}", log.len(), exp.total());
+    assert!(
+        log.len() as u64 <= exp.total(),
+        "{} > {}",
+        log.len(),
+        exp.total()
+    );
     for l in exp.lanes.iter().filter(|l| l.reused_from.is_none()) {
         // Ω₀, Ω̃₁, Ω₁, Ω̃₂, Ω₂.
         assert_eq!(l.fitted.len(), 5);
         let names: Vec<String> = l.fitted.iter().map(|f| l.round_label(f)).collect();
-        assert_eq!(names, ["omega0", "omega1", "omega1-corrected", "omega2", "omega2-corrected"]);
+        assert_eq!(
+            names,
+            [
+                "omega0",
+                "omega1",
+                "omega1-corrected",
+                "omega2",
+                "omega2-corrected"
+            ]
+        );
         // Ω₁ and Ω̃₁ were taken with Ω₀ running.
-        assert_eq!(l.fitted[1].stored.lineage.parent.as_ref(), Some(&l.fitted[0].model));
-        assert_eq!(l.fitted[2].stored.lineage.parent.as_ref(), Some(&l.fitted[0].model));
+        assert_eq!(
+            l.fitted[1].stored.lineage.parent.as_ref(),
+            Some(&l.fitted[0].model)
+        );
+        assert_eq!(
+            l.fitted[2].stored.lineage.parent.as_ref(),
+            Some(&l.fitted[0].model)
+        );
         assert_eq!(l.corruption.len(), 6);
         for f in &l.fitted {
             let stored: StoredMixture = codec::from_postcard(&store[&f.model.name]).unwrap();
@@ -141,17 +184,39 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
     let half = log.len() / 2;
     let mut fx = Effects::default();
     for (i, (p, r)) in log.iter().enumerate().take(half) {
-        again.absorb(&Committed { item: i as u64, phase: 0, spec: &p.spec, result: r }, &mut fx);
+        again.absorb(
+            &Committed {
+                item: i as u64,
+                phase: 0,
+                spec: &p.spec,
+                result: r,
+            },
+            &mut fx,
+        );
     }
-    match again.plan(log.len() as u64, (log.len() - half) as u64, &mut fx).unwrap() {
+    match again
+        .plan(log.len() as u64, (log.len() - half) as u64, &mut fx)
+        .unwrap()
+    {
         Plan::Wait => {}
         Plan::Items(items) => panic!("planned {} items twice", items.len()),
         Plan::Done => panic!("done with outcomes outstanding"),
     }
     for (i, (p, r)) in log.iter().enumerate().skip(half) {
-        again.absorb(&Committed { item: i as u64, phase: 0, spec: &p.spec, result: r }, &mut fx);
+        again.absorb(
+            &Committed {
+                item: i as u64,
+                phase: 0,
+                spec: &p.spec,
+                result: r,
+            },
+            &mut fx,
+        );
     }
-    assert!(matches!(again.plan(log.len() as u64, 0, &mut fx).unwrap(), Plan::Done));
+    assert!(matches!(
+        again.plan(log.len() as u64, 0, &mut fx).unwrap(),
+        Plan::Done
+    ));
     for (a, b) in exp.lanes.iter().zip(&again.lanes) {
         assert!(a.fitted == b.fitted, "lane {}: mixtures differ", a.id);
         assert!(a.evals == b.evals, "lane {}: evaluations differ", a.id);
@@ -170,7 +235,12 @@ fn drops_redo_the_correction_and_too_many_give_up() {
     // starts; the experiment still ends.
     let mut exp = quick();
     drive(&mut exp, |_| true);
-    assert!(exp.lanes.iter().filter(|l| l.reused_from.is_none()).all(|l| l.fitted.len() == 1));
+    assert!(
+        exp.lanes
+            .iter()
+            .filter(|l| l.reused_from.is_none())
+            .all(|l| l.fitted.len() == 1)
+    );
     assert_eq!(exp.scores()["drops"], 2.0 * 3.0);
 }
 
@@ -189,28 +259,54 @@ fn models_and_policy_answer_and_bad_queries_get_errors() {
 
     let q = |v: serde_json::Value| exp.policy("adaptation", v.to_string().as_bytes());
     let zeta: Vec<f64> = (0..3).flat_map(|_| [1.0, 0.0, 0.0]).collect();
-    let ok = q(serde_json::json!({"object": "small-can", "s": [1.0, 1.0, 1.0], "zeta": zeta})).unwrap();
+    let ok =
+        q(serde_json::json!({"object": "small-can", "s": [1.0, 1.0, 1.0], "zeta": zeta})).unwrap();
     let reply: AdaptReply = serde_json::from_slice(&ok).unwrap();
     assert_eq!(reply.model.name, "gmm/small-can/omega2/1");
-    assert_eq!((reply.theta.len(), reply.s.len(), reply.covariance.len()), (7, 3, 100));
+    assert_eq!(
+        (reply.theta.len(), reply.s.len(), reply.covariance.len()),
+        (7, 3, 100)
+    );
     assert!((reply.theta[0] - 0.3).abs() < 0.05, "{:?}", reply.theta);
     // A dead thumb (s = 0) has λ = 0.
-    let dead = q(serde_json::json!({"object": "small-can", "s": [0.0, 1.0, 1.0], "zeta": zeta})).unwrap();
+    let dead =
+        q(serde_json::json!({"object": "small-can", "s": [0.0, 1.0, 1.0], "zeta": zeta})).unwrap();
     let dead: AdaptReply = serde_json::from_slice(&dead).unwrap();
     assert_eq!(dead.lambda[0], 0.0);
     for (bad, code) in [
-        (serde_json::json!({"object": "small-can", "s": [1.0, 1.0], "zeta": zeta}), "bad_request"),
-        (serde_json::json!({"object": "small-can", "s": [1.0, 1.0, 1.0], "zeta": [1.0]}), "bad_request"),
-        (serde_json::json!({"object": "mug", "s": [1.0, 1.0, 1.0], "zeta": zeta}), "not_found"),
-        (serde_json::json!({"object": "box", "round": "omega7", "s": [1.0, 1.0, 1.0], "zeta": zeta}), "not_found"),
-        (serde_json::json!({"object": "box", "s": [1.0, 1.0, 1.0], "zeta": zeta, "extra": 1}), "bad_request"),
+        (
+            serde_json::json!({"object": "small-can", "s": [1.0, 1.0], "zeta": zeta}),
+            "bad_request",
+        ),
+        (
+            serde_json::json!({"object": "small-can", "s": [1.0, 1.0, 1.0], "zeta": [1.0]}),
+            "bad_request",
+        ),
+        (
+            serde_json::json!({"object": "mug", "s": [1.0, 1.0, 1.0], "zeta": zeta}),
+            "not_found",
+        ),
+        (
+            serde_json::json!({"object": "box", "round": "omega7", "s": [1.0, 1.0, 1.0], "zeta": zeta}),
+            "not_found",
+        ),
+        (
+            serde_json::json!({"object": "box", "s": [1.0, 1.0, 1.0], "zeta": zeta, "extra": 1}),
+            "bad_request",
+        ),
     ] {
         let e = q(bad.clone()).unwrap_err();
         assert_eq!(e.error, code, "{bad}: {e:?}");
     }
     let nan = br#"{"object": "box", "s": [NaN, 1, 1], "zeta": [1,0,0,1,0,0,1,0,0]}"#;
-    assert_eq!(exp.policy("adaptation", nan).unwrap_err().error, "bad_request");
-    assert_eq!(exp.policy("adaptation", b"\xff").unwrap_err().error, "bad_request");
+    assert_eq!(
+        exp.policy("adaptation", nan).unwrap_err().error,
+        "bad_request"
+    );
+    assert_eq!(
+        exp.policy("adaptation", b"\xff").unwrap_err().error,
+        "bad_request"
+    );
 }
 
 #[test]
