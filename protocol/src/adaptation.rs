@@ -387,6 +387,28 @@ pub struct StoredMixture {
     pub lineage: Lineage,
 }
 
+impl Lineage {
+    /// The lineage of a demonstration mixture fitted outside an experiment (tests, tuning).
+    pub fn local(object: AdaptObject, samples: u32, k: u32, bic: f64, log_likelihood: f64) -> Self {
+        Self {
+            object,
+            repetition: 1,
+            round: 0,
+            corrected_only: false,
+            reused_from: None,
+            parent: None,
+            dataset: ModelRef {
+                name: "local".into(),
+                version: 0,
+            },
+            samples,
+            k,
+            bic,
+            log_likelihood,
+        }
+    }
+}
+
 /// A query on `prehend/policies/<id>/adaptation` (JSON).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

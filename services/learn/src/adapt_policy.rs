@@ -88,6 +88,46 @@ pub fn valid_rows(values: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// A mixture chosen by BIC in this process (tests and tuning; experiments spread the same
+/// sweep over the workers as fit items).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Selection {
+    pub gmm: Gmm,
+    pub k: usize,
+    pub bic: f64,
+    pub log_likelihood: f64,
+    pub samples: usize,
+}
+
+/// The BIC sweep K = 1..=max_k × `restarts` (seeds `1000 K + r`) on the valid rows of `values`.
+pub fn select_by_bic(
+    values: &[f64],
+    max_k: usize,
+    restarts: u64,
+    cfg: &crate::gmm::EmConfig,
+) -> Result<Selection, LearnError> {
+    let rows = valid_rows(values);
+    let n = rows.len() / DIM;
+    let x = DMatrix::from_row_slice(n, DIM, &rows);
+    let mut best: Option<Selection> = None;
+    for k in 1..=max_k.min(n) {
+        for r in 0..restarts {
+            let f = crate::gmm::fit_restart(&x, k, 1000 * k as u64 + r, cfg)?;
+            let bic = crate::gmm::bic(f.log_likelihood, n, k, DIM);
+            if best.as_ref().is_none_or(|b| bic < b.bic) {
+                best = Some(Selection {
+                    gmm: f.gmm,
+                    k,
+                    bic,
+                    log_likelihood: f.log_likelihood,
+                    samples: n,
+                });
+            }
+        }
+    }
+    best.ok_or(LearnError::NotEnough("valid samples to fit a mixture"))
+}
+
 /// One answer of the policy.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {

@@ -4,55 +4,35 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use nalgebra::DMatrix;
-use prehend_learn::adapt_policy::{mixture_from_gmm, valid_rows};
-use prehend_learn::gmm::{self, EmConfig};
+use prehend_learn::adapt_policy::{mixture_from_gmm, select_by_bic};
+use prehend_learn::gmm::EmConfig;
 use prehend_protocol::adaptation::*;
 use prehend_protocol::fit::Dataset;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 
 fn fit(values: &[f64], max_k: usize) -> StoredMixture {
-    let rows = valid_rows(values);
-    let n = rows.len() / DIM;
-    let x = DMatrix::from_row_slice(n, DIM, &rows);
     let cfg = EmConfig {
         reg_covar: 1e-4,
         ..EmConfig::default()
     };
-    let mut best: Option<(f64, gmm::EmFit, usize)> = None;
-    for k in 1..=max_k {
-        for r in 0..2 {
-            let f = gmm::fit_restart(&x, k, 100 * k as u64 + r, &cfg).unwrap();
-            let b = gmm::bic(f.log_likelihood, n, k, DIM);
-            if best.as_ref().is_none_or(|x| b < x.0) {
-                best = Some((b, f, k));
-            }
-        }
-    }
-    let (bic, f, k) = best.unwrap();
+    let s = select_by_bic(values, max_k, 2, &cfg).unwrap();
     println!(
-        "  fit: {n} valid rows of {}, K = {k}, BIC {bic:.0}",
-        values.len() / DIM
+        "  fit: {} valid rows of {}, K = {}, BIC {:.0}",
+        s.samples,
+        values.len() / DIM,
+        s.k,
+        s.bic
     );
     StoredMixture {
-        mixture: mixture_from_gmm(&f.gmm),
-        lineage: Lineage {
-            object: AdaptObject::SmallCan,
-            repetition: 1,
-            round: 0,
-            corrected_only: false,
-            reused_from: None,
-            parent: None,
-            dataset: ModelRef {
-                name: "d".into(),
-                version: 0,
-            },
-            samples: n as u32,
-            k: k as u32,
-            bic,
-            log_likelihood: f.log_likelihood,
-        },
+        mixture: mixture_from_gmm(&s.gmm),
+        lineage: Lineage::local(
+            AdaptObject::SmallCan,
+            s.samples as u32,
+            s.k as u32,
+            s.bic,
+            s.log_likelihood,
+        ),
     }
 }
 

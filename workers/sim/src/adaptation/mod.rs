@@ -318,33 +318,6 @@ impl<'a> Episode<'a> {
                 samples.extend_from_slice(&record.s[..PRESSURE]);
                 samples.extend_from_slice(&record.zeta);
             }
-            if std::env::var_os("PREHEND_ADAPT_TRACE").is_some() && tick % 10 == 0 {
-                let obj = self.hold.scene.object_pose();
-                let rel = (obj.translation.vector - self.hold.rest.translation.vector).norm();
-                let palm_rot = self.hold.scene.palm_pose().rotation;
-                let want = (pert
-                    .target(t, &self.hold.rest, &palm_rot)
-                    .translation
-                    .vector
-                    - self.hold.rest.translation.vector)
-                    .norm();
-                let forces: Vec<String> = (0..3)
-                    .map(|f| {
-                        format!(
-                            "{:.2}",
-                            self.hold.scene.sense_tip(f).map_or(0.0, |c| c.force)
-                        )
-                    })
-                    .collect();
-                eprintln!(
-                    "t {t:5.2} s [{:.2} {:.2} {:.2}] F [{}] rot {rel:.3} want {want:.3} th {:?}",
-                    record.s[0],
-                    record.s[1],
-                    record.s[2],
-                    forces.join(" "),
-                    theta.map(|v| (v * 100.0).round() / 100.0)
-                );
-            }
             self.hold.scene.set_motor_targets(&targets)?;
             self.advance(pert, t)?;
             if self.dropped() {

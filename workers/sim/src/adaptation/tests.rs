@@ -1,8 +1,7 @@
 use std::collections::BTreeMap;
 
-use nalgebra::DMatrix;
-use prehend_learn::adapt_policy::{S_MIN, mixture_from_gmm, valid_rows};
-use prehend_learn::gmm::{self, EmConfig};
+use prehend_learn::adapt_policy::{S_MIN, mixture_from_gmm, select_by_bic, valid_rows};
+use prehend_learn::gmm::EmConfig;
 use prehend_protocol::adaptation::*;
 use prehend_protocol::codec::to_postcard;
 use prehend_protocol::fit::Dataset;
@@ -51,33 +50,20 @@ fn correction_replay_and_evaluation_run_on_a_fitted_mixture_deterministically() 
         &crate::NoModels,
     )
     .unwrap();
-    let rows = valid_rows(&demo.samples);
-    let x = DMatrix::from_row_slice(rows.len() / DIM, DIM, &rows);
-    let fit = gmm::fit_restart(
-        &x,
-        2,
-        1,
-        &EmConfig {
-            reg_covar: 1e-4,
-            ..EmConfig::default()
-        },
-    )
-    .unwrap();
+    let cfg = EmConfig {
+        reg_covar: 1e-4,
+        ..EmConfig::default()
+    };
+    let fit = select_by_bic(&demo.samples, 2, 1, &cfg).unwrap();
     let stored = StoredMixture {
         mixture: mixture_from_gmm(&fit.gmm),
-        lineage: Lineage {
-            object: AdaptObject::SmallCan,
-            repetition: 1,
-            round: 0,
-            corrected_only: false,
-            reused_from: None,
-            parent: None,
-            dataset: mref("d"),
-            samples: (rows.len() / DIM) as u32,
-            k: 2,
-            bic: 0.0,
-            log_likelihood: fit.log_likelihood,
-        },
+        lineage: Lineage::local(
+            AdaptObject::SmallCan,
+            fit.samples as u32,
+            fit.k as u32,
+            fit.bic,
+            fit.log_likelihood,
+        ),
     };
     let mut models: BTreeMap<ModelRef, Vec<u8>> = BTreeMap::new();
     models.insert(mref("m"), to_postcard(&stored));

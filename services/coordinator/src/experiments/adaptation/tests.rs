@@ -183,17 +183,21 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
     }
     let half = log.len() / 2;
     let mut fx = Effects::default();
-    for (i, (p, r)) in log.iter().enumerate().take(half) {
-        again.absorb(
-            &Committed {
-                item: i as u64,
-                phase: 0,
-                spec: &p.spec,
-                result: r,
-            },
-            &mut fx,
-        );
-    }
+    let replay = |exp: &mut Adaptation, range: std::ops::Range<usize>, fx: &mut Effects| {
+        for i in range {
+            let (p, r) = &log[i];
+            exp.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: 0,
+                    spec: &p.spec,
+                    result: r,
+                },
+                fx,
+            );
+        }
+    };
+    replay(&mut again, 0..half, &mut fx);
     match again
         .plan(log.len() as u64, (log.len() - half) as u64, &mut fx)
         .unwrap()
@@ -202,17 +206,7 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
         Plan::Items(items) => panic!("planned {} items twice", items.len()),
         Plan::Done => panic!("done with outcomes outstanding"),
     }
-    for (i, (p, r)) in log.iter().enumerate().skip(half) {
-        again.absorb(
-            &Committed {
-                item: i as u64,
-                phase: 0,
-                spec: &p.spec,
-                result: r,
-            },
-            &mut fx,
-        );
-    }
+    replay(&mut again, half..log.len(), &mut fx);
     assert!(matches!(
         again.plan(log.len() as u64, 0, &mut fx).unwrap(),
         Plan::Done
