@@ -62,7 +62,7 @@ impl Metric {
         match self {
             Metric::Range(g) => format!("{} range [deg]", JOINT_GROUPS[g]),
             Metric::ForceClosure => "time in force closure [%]".into(),
-            Metric::ContactError => "contact error ‖ŝ − s‖₁ [N]".into(),
+            Metric::ContactError => "contact error ‖ŝ − s‖₁ [taxel units]".into(),
             Metric::Shakiness => "shakiness [deg/s]".into(),
         }
     }
@@ -155,6 +155,44 @@ fn lane_means(a: &Adaptation, column: &str, metric: Metric) -> Vec<f64> {
             mean_sd(&v).map(|(m, _)| m)
         })
         .collect()
+}
+
+/// Per object: each column's force-closure time and contact error over its DRR lanes.
+fn table_by_object(a: &Adaptation) -> Table {
+    let cols = columns(a);
+    let mut header = vec!["object".to_string()];
+    header.extend(cols.iter().cloned());
+    let rows = a
+        .table
+        .objects
+        .iter()
+        .map(|o| {
+            let mut row = vec![o.as_str().to_string()];
+            for c in &cols {
+                let per_lane = |m: Metric| -> Vec<f64> {
+                    a.lanes
+                        .iter()
+                        .filter(|l| l.reused_from.is_none() && l.object == *o)
+                        .filter_map(|l| l.evals.get(c))
+                        .filter_map(|v| mean_sd(&v.iter().map(|e| m.of(e)).collect::<Vec<_>>()))
+                        .map(|(mean, _)| mean)
+                        .collect()
+                };
+                let fc = mean_sd(&per_lane(Metric::ForceClosure));
+                let ce = mean_sd(&per_lane(Metric::ContactError));
+                row.push(match (fc, ce) {
+                    (Some(f), Some(e)) => format!("{:.0}% / {:.1}", f.0, e.0),
+                    _ => "–".into(),
+                });
+            }
+            row
+        })
+        .collect();
+    Table {
+        caption: Some("By object: time in force closure / contact error, mean over repetitions.".into()),
+        header,
+        rows,
+    }
 }
 
 /// Reuse columns: per reuse lane, the immediate model, the reused model after one round, and
@@ -466,7 +504,7 @@ pub fn document(a: &Adaptation) -> Document {
         by_round_panel(
             a,
             "Contact error",
-            "‖ŝ − s‖₁ [N]",
+            "‖ŝ − s‖₁ [taxel units]",
             &[(Metric::ContactError, "contact error", palette::PURPLE)],
         ),
     ];
@@ -482,6 +520,7 @@ pub fn document(a: &Adaptation) -> Document {
         summary: Some(summary),
         blocks: vec![
             Block::Table(table_one(a)),
+            Block::Table(table_by_object(a)),
             Block::Table(table_two(a)),
             Block::Table(corruption_table(a)),
             Block::Figure(Figure {
