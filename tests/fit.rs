@@ -15,8 +15,10 @@ use serde_json::Value;
 fn distributed_model_selection_equals_one_process() {
     let mut c = Cluster::new();
     c.start_coordinator(&[]);
-    c.start_worker("w0", &[]);
-    c.start_worker("w1", &[]);
+    // Throttled, so that neither worker can take every fit before the other leases (with fast
+    // EM the whole sweep takes well under a second).
+    c.start_worker("w0", &["--throttle-ms", "50"]);
+    c.start_worker("w1", &["--throttle-ms", "50"]);
     c.wait_workers(2);
     let id = c.submit("fit-demo");
     let status = c.wait_done(&id, Duration::from_secs(300));

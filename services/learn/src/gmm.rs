@@ -471,21 +471,24 @@ struct Prepared {
 struct Work {
     /// `x_i − μ_c`, `n × d`.
     diff: DMatrix<f64>,
-    /// One column of `(X − μ_c) L⁻ᵀ`, or `r_ic (x_ij − μ_cj)` in the M-step, length `n`.
+    /// `r_ic (x_ij − μ_cj)` in the M-step, length `n`.
     column: Vec<f64>,
-    /// `‖L⁻¹(x_i − μ_c)‖²`, length `n`.
-    maha: Vec<f64>,
     /// `n × k`: weighted log densities, then responsibilities `r_ic` after an E-step.
     resp: DMatrix<f64>,
+    /// One E-step block of centred samples, `d × E_BLOCK` (row `a`: feature `a`).
+    block: Vec<f64>,
 }
+
+/// Samples per E-step block (a multiple of the SIMD width; 8 × 19 features is 1.2 kB).
+const E_BLOCK: usize = 8;
 
 impl Work {
     fn new(n: usize, d: usize, k: usize) -> Self {
         Work {
             diff: DMatrix::zeros(n, d),
             column: vec![0.0; n],
-            maha: vec![0.0; n],
             resp: DMatrix::zeros(n, k),
+            block: vec![0.0; d * E_BLOCK],
         }
     }
 
@@ -513,25 +516,41 @@ impl Work {
         let (n, d) = data.shape();
         let k = means.len();
         for c in 0..k {
-            self.center(data, &means[c]);
             let p = &prepared[c].prec_chol;
-            self.maha.fill(0.0);
-            for j in 0..d {
-                // y_j = Σ_{a ≤ j} diff_a · P[a, j]  (P upper triangular)
-                self.column.fill(0.0);
-                for a in 0..=j {
-                    let pa = p[(a, j)];
-                    for (y, &x) in self.column.iter_mut().zip(self.diff.column(a).iter()) {
-                        *y += x * pa;
+            let mu = &means[c];
+            let offset = prepared[c].offset;
+            // Blocks of E_BLOCK samples: their centred rows and the running ‖L⁻¹(x − μ)‖² stay in
+            // L1 while every (a, j) entry of the factor is applied (the same operations in the
+            // same order per sample as a column sweep, so the same bits).
+            let mut start = 0;
+            while start < n {
+                let len = E_BLOCK.min(n - start);
+                let xs = data.as_slice();
+                for a in 0..d {
+                    let col = &xs[a * n + start..a * n + start + len];
+                    for (t, &x) in col.iter().enumerate() {
+                        self.block[a * E_BLOCK + t] = x - mu[a];
                     }
                 }
-                for (m, &y) in self.maha.iter_mut().zip(&self.column) {
-                    *m += y * y;
+                let mut maha = [0.0; E_BLOCK];
+                for j in 0..d {
+                    let mut y = [0.0; E_BLOCK];
+                    for a in 0..=j {
+                        let pa = p[(a, j)];
+                        let row = &self.block[a * E_BLOCK..a * E_BLOCK + E_BLOCK];
+                        for t in 0..E_BLOCK {
+                            y[t] += row[t] * pa;
+                        }
+                    }
+                    for t in 0..E_BLOCK {
+                        maha[t] += y[t] * y[t];
+                    }
                 }
-            }
-            let offset = prepared[c].offset;
-            for (dst, &m) in self.resp.column_mut(c).iter_mut().zip(&self.maha) {
-                *dst = offset - 0.5 * m;
+                let dst = &mut self.resp.as_mut_slice()[c * n + start..c * n + start + len];
+                for (o, m) in dst.iter_mut().zip(&maha) {
+                    *o = offset - 0.5 * m;
+                }
+                start += len;
             }
         }
         // Log-sum-exp over components, sample by sample; then responsibilities.
