@@ -189,7 +189,9 @@ fn table_by_object(a: &Adaptation) -> Table {
         })
         .collect();
     Table {
-        caption: Some("By object: time in force closure / contact error, mean over repetitions.".into()),
+        caption: Some(
+            "By object: time in force closure / contact error, mean over repetitions.".into(),
+        ),
         header,
         rows,
     }
@@ -467,7 +469,7 @@ pub fn document(a: &Adaptation) -> Document {
             "round",
             "force closure [%]",
             "thumb-opposition range [deg]",
-            "contact error [N]",
+            "contact error [taxel units]",
         ]
         .map(String::from)
         .to_vec(),
