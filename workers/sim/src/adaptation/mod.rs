@@ -275,13 +275,14 @@ impl<'a> Episode<'a> {
                         // presses the fingertip and pollutes ζ.
                         self.oracle = self.hold.oracle(&self.target_pose(pert, t), 0.0);
                         let mut push = [0.0f64; 3];
-                        for f in 0..3 {
+                        for (f, p) in push.iter_mut().enumerate() {
                             let fi = &self.hold.scene.hand.fingers[f];
-                            for k in fi.offset..fi.offset + fi.joints.len() {
-                                let d = (PUSH_GAIN * (self.oracle[k] - targets[k]))
-                                    .clamp(-PUSH_MAX, PUSH_MAX);
-                                targets[k] += d;
-                                push[f] = push[f].max(d.abs());
+                            let range = fi.offset..fi.offset + fi.joints.len();
+                            for (t, o) in targets[range.clone()].iter_mut().zip(&self.oracle[range])
+                            {
+                                let d = (PUSH_GAIN * (o - *t)).clamp(-PUSH_MAX, PUSH_MAX);
+                                *t += d;
+                                *p = p.max(d.abs());
                             }
                         }
                         self.hold.scene.hand.clamp_all(&mut targets);

@@ -9,6 +9,7 @@
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::f64::consts::TAU;
 
 /// Length of one training bump, s.
 const BUMP_S: f64 = 2.5;
@@ -64,7 +65,7 @@ impl Perturbation {
         Self::Sines {
             axes,
             amplitude,
-            phases: [rng.random_range(0.0..6.28), rng.random_range(0.0..6.28)],
+            phases: [rng.random_range(0.0..TAU), rng.random_range(0.0..TAU)],
         }
     }
 
