@@ -9,31 +9,12 @@ use std::time::Duration;
 
 use common::*;
 use prehend_protocol::adaptation::{AdaptReply, StoredMixture};
-use prehend_protocol::net::{self, NetError};
 use serde_json::Value;
 
-const T: Duration = Duration::from_secs(10);
-
-async fn model(s: &zenoh::Session, id: &str, name: &str) -> Value {
-    let bytes = net::query(s, &format!("prehend/models/{id}/{name}"), None, T)
-        .await
-        .unwrap_or_else(|e| panic!("model {name}: {e}"));
-    serde_json::from_slice(&bytes).unwrap()
-}
-
 async fn ask(s: &zenoh::Session, id: &str, q: &str) -> Result<AdaptReply, String> {
-    match net::query(
-        s,
-        &format!("prehend/policies/{id}/adaptation"),
-        Some(q.as_bytes().to_vec()),
-        T,
-    )
-    .await
-    {
-        Ok(b) => Ok(serde_json::from_slice(&b).unwrap()),
-        Err(NetError::Remote { message, .. }) => Err(message),
-        Err(e) => panic!("{q}: no answer: {e}"),
-    }
+    ask_policy(s, id, "adaptation", q)
+        .await
+        .map(|b| serde_json::from_slice(&b).unwrap())
 }
 
 /// Every served mixture: path → the JSON body (a `StoredMixture`).

@@ -20,26 +20,10 @@ const T: Duration = Duration::from_secs(10);
 /// the same test objects (measured on haptic-quick, seed 1: see docs/haptic.md).
 const MEAN_SCORE_MARGIN: f64 = 0.1;
 
-async fn model(s: &zenoh::Session, id: &str, name: &str) -> Value {
-    let bytes = net::query(s, &format!("prehend/models/{id}/{name}"), None, T)
-        .await
-        .unwrap_or_else(|e| panic!("model {name}: {e}"));
-    serde_json::from_slice(&bytes).unwrap()
-}
-
 async fn ask(s: &zenoh::Session, id: &str, q: &str) -> Result<Value, String> {
-    match net::query(
-        s,
-        &format!("prehend/policies/{id}/haptic"),
-        Some(q.as_bytes().to_vec()),
-        T,
-    )
-    .await
-    {
-        Ok(b) => Ok(serde_json::from_slice(&b).unwrap()),
-        Err(NetError::Remote { message, .. }) => Err(message),
-        Err(e) => panic!("{q}: no answer: {e}"),
-    }
+    ask_policy(s, id, "haptic", q)
+        .await
+        .map(|b| serde_json::from_slice(&b).unwrap())
 }
 
 #[test]

@@ -280,3 +280,40 @@ pub fn assert_exactly_once(results: &[Value], n: usize) {
 pub fn smoke_file(trials: u64) -> String {
     format!("name = \"smoke-it\"\nkind = \"smoke\"\nseed = 11\ntrials = {trials}\n")
 }
+
+/// Reply timeout of the model and policy queries below.
+pub const QUERY_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// A served model snapshot (`prehend/models/<id>/<name>`) as JSON.
+pub async fn model(s: &zenoh::Session, id: &str, name: &str) -> Value {
+    let bytes = prehend_protocol::net::query(
+        s,
+        &format!("prehend/models/{id}/{name}"),
+        None,
+        QUERY_TIMEOUT,
+    )
+    .await
+    .unwrap_or_else(|e| panic!("model {name}: {e}"));
+    serde_json::from_slice(&bytes).unwrap()
+}
+
+/// Asks `prehend/policies/<id>/<policy>`: the answer's bytes, or the error reply's message.
+pub async fn ask_policy(
+    s: &zenoh::Session,
+    id: &str,
+    policy: &str,
+    q: &str,
+) -> Result<Vec<u8>, String> {
+    match prehend_protocol::net::query(
+        s,
+        &format!("prehend/policies/{id}/{policy}"),
+        Some(q.as_bytes().to_vec()),
+        QUERY_TIMEOUT,
+    )
+    .await
+    {
+        Ok(b) => Ok(b),
+        Err(prehend_protocol::net::NetError::Remote { message, .. }) => Err(message),
+        Err(e) => panic!("{q}: no answer: {e}"),
+    }
+}
