@@ -235,7 +235,9 @@ pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32>
         );
         for v in &items {
             let outcome = match (&v.outcome, &v.error) {
-                (Some(o), _) => serde_json::to_string(o)?,
+                // A category and the outcome's first characters: episodes carry whole sample
+                // series (`--json` prints everything).
+                (Some(o), _) => format!("{}: {}", o.category(), clip(&serde_json::to_string(o)?)),
                 (None, Some(e)) => format!("error: {e}"),
                 _ => String::new(),
             };
@@ -252,6 +254,14 @@ pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32>
         }
     }
     Ok(0)
+}
+
+/// At most 100 characters of `text`, with an ellipsis when cut.
+fn clip(text: &str) -> String {
+    match text.char_indices().nth(100) {
+        Some((i, _)) => format!("{}…", &text[..i]),
+        None => text.to_string(),
+    }
 }
 
 pub async fn cancel(net: &NetArgs, id: &str) -> anyhow::Result<i32> {
