@@ -106,20 +106,46 @@ pub fn normal(hold: &Hold, f: usize) -> Vector3<f64> {
 
 /// Servo offsets (9 joints) that press each fingertip with `forces[f]` along its normal.
 pub fn force_offsets(hold: &Hold, forces: &[f64; 3]) -> Vec<f64> {
-    let scene = &hold.scene;
-    let palm_inv = scene.palm_pose().inverse();
-    let mut dq = vec![0.0; scene.hand.ndofs];
-    for (f, force) in forces.iter().enumerate() {
-        let fi = &scene.hand.fingers[f];
-        let range = fi.offset..fi.offset + fi.joints.len();
-        let jac = scene.hand.jacobian(f, &scene.read_joints()[range.clone()]);
-        let n = palm_inv.rotation * normal(hold, f) * force.clamp(0.0, MAX_FORCE);
-        let tau = jac.transpose() * n;
-        for (k, j) in fi.joints.iter().enumerate() {
-            dq[fi.offset + k] = tau[k] / j.stiffness.max(1e-6);
-        }
+    ForcePress::new(hold).offsets(forces)
+}
+
+/// Each finger's Jacobian and contact normal (palm frame) at the current joint angles, for
+/// servo offsets at several forces without sensing twice.
+pub struct ForcePress<'a> {
+    hold: &'a Hold,
+    fingers: Vec<(nalgebra::DMatrix<f64>, Vector3<f64>)>,
+}
+
+impl<'a> ForcePress<'a> {
+    pub fn new(hold: &'a Hold) -> Self {
+        let scene = &hold.scene;
+        let palm_inv = scene.palm_pose().inverse();
+        let q = scene.read_joints();
+        let fingers = (0..3)
+            .map(|f| {
+                let fi = &scene.hand.fingers[f];
+                let jac = scene
+                    .hand
+                    .jacobian(f, &q[fi.offset..fi.offset + fi.joints.len()]);
+                (jac, palm_inv.rotation * normal(hold, f))
+            })
+            .collect();
+        Self { hold, fingers }
     }
-    dq
+
+    /// The offsets `K⁻¹ Jᵀ n F`, each force clamped to `[0, MAX_FORCE]`.
+    pub fn offsets(&self, forces: &[f64; 3]) -> Vec<f64> {
+        let hand = &self.hold.scene.hand;
+        let mut dq = vec![0.0; hand.ndofs];
+        for (f, ((jac, n), force)) in self.fingers.iter().zip(forces).enumerate() {
+            let fi = &hand.fingers[f];
+            let tau = jac.transpose() * (n * force.clamp(0.0, MAX_FORCE));
+            for (k, j) in fi.joints.iter().enumerate() {
+                dq[fi.offset + k] = tau[k] / j.stiffness.max(1e-6);
+            }
+        }
+        dq
+    }
 }
 
 /// Eq. 9: the blended servo targets (9 joints), the prediction and γ.
@@ -142,9 +168,10 @@ pub fn blended(
         .map(|c| e.dot(&c.solve(&e)))
         .unwrap_or(f64::INFINITY);
     let gamma = (-0.5 * m2).exp();
-    let feed = actuated(&force_offsets(hold, &[0, 1, 2].map(|f| KAPPA_S * p.s[f])));
+    let press = ForcePress::new(hold);
+    let feed = actuated(&press.offsets(&[0, 1, 2].map(|f| KAPPA_S * p.s[f])));
     let forces = [0, 1, 2].map(|f| KAPPA_S * p.s[f] + KAPPA_P * (p.s[f] - reading.s[f]));
-    let offsets = actuated(&force_offsets(hold, &forces));
+    let offsets = actuated(&press.offsets(&forces));
     let target: Vec<f64> = (0..THETA)
         .map(|i| (1.0 - gamma) * (p.theta[i] + feed[i]) + gamma * (theta[i] + offsets[i]))
         .collect();

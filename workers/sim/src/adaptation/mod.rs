@@ -150,28 +150,23 @@ pub fn run(
 struct Episode<'a> {
     hold: &'a mut Hold,
     rng: &'a mut ChaCha8Rng,
-    /// Rest position of the object centre, palm frame.
-    rest_in_palm: Vector3<f64>,
     oracle: Vec<f64>,
 }
 
 impl<'a> Episode<'a> {
     fn new(hold: &'a mut Hold, rng: &'a mut ChaCha8Rng) -> Self {
-        let rest_in_palm =
-            (hold.scene.palm_pose().inverse() * Point3::from(hold.rest.translation.vector)).coords;
         let oracle = hold.q_hold.clone();
-        Self {
-            hold,
-            rng,
-            rest_in_palm,
-            oracle,
-        }
+        Self { hold, rng, oracle }
+    }
+
+    /// A world point in the palm frame.
+    fn in_palm(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        (self.hold.scene.palm_pose().inverse() * Point3::from(*p)).coords
     }
 
     /// Five physics steps under the teacher's spring toward the perturbation's pose at `t`.
     fn advance(&mut self, pert: &Perturbation, t: f64) -> Result<(), TrialError> {
-        let palm_rot = self.hold.scene.palm_pose().rotation;
-        let target = pert.target(t.max(0.0), &self.hold.rest, &palm_rot);
+        let target = self.target_pose(pert, t);
         for _ in 0..((1.0 / RATE_HZ) / STEP as f64).round() as usize {
             let scene = &mut self.hold.scene;
             let rb = &mut scene.world.bodies[scene.object_body];
@@ -195,10 +190,10 @@ impl<'a> Episode<'a> {
         Ok(())
     }
 
-    fn dropped(&self) -> bool {
+    /// The object's centre has left `rest_in_palm` (palm frame) by more than [`DROP_M`].
+    fn dropped(&self, rest_in_palm: &Vector3<f64>) -> bool {
         let c = self.hold.scene.object_pose().translation.vector;
-        let in_palm = (self.hold.scene.palm_pose().inverse() * Point3::from(c)).coords;
-        (in_palm - self.rest_in_palm).norm() > DROP_M
+        (self.in_palm(&c) - rest_in_palm).norm() > DROP_M
     }
 
     /// Where the teacher moves the object at `t` (world).
@@ -239,9 +234,7 @@ impl<'a> Episode<'a> {
         }
         // The perturbations start from the pose the object settled in.
         self.hold.rest = self.hold.scene.object_pose();
-        self.rest_in_palm = (self.hold.scene.palm_pose().inverse()
-            * Point3::from(self.hold.rest.translation.vector))
-        .coords;
+        let rest_in_palm = self.in_palm(&self.hold.rest.translation.vector);
         let ticks = (spec.seconds * RATE_HZ).round() as usize;
         let mut samples = Vec::with_capacity(ticks * DIM);
         let mut meter = match driver {
@@ -321,7 +314,7 @@ impl<'a> Episode<'a> {
             }
             self.hold.scene.set_motor_targets(&targets)?;
             self.advance(pert, t)?;
-            if self.dropped() {
+            if self.dropped(&rest_in_palm) {
                 dropped = true;
                 break;
             }

@@ -147,9 +147,19 @@ fn columns(a: &Adaptation) -> Vec<String> {
 
 /// Per DRR lane, the mean of `metric` over the lane's evaluations of `column`.
 fn lane_means(a: &Adaptation, column: &str, metric: Metric) -> Vec<f64> {
+    object_lane_means(a, column, metric, None)
+}
+
+/// [`lane_means`] over the DRR lanes of one object (all objects for `None`).
+fn object_lane_means(
+    a: &Adaptation,
+    column: &str,
+    metric: Metric,
+    object: Option<AdaptObject>,
+) -> Vec<f64> {
     a.lanes
         .iter()
-        .filter(|l| l.reused_from.is_none())
+        .filter(|l| l.reused_from.is_none() && object.is_none_or(|o| l.object == o))
         .filter_map(|l| {
             let v: Vec<f64> = l.evals.get(column)?.iter().map(|m| metric.of(m)).collect();
             mean_sd(&v).map(|(m, _)| m)
@@ -169,17 +179,8 @@ fn table_by_object(a: &Adaptation) -> Table {
         .map(|o| {
             let mut row = vec![o.as_str().to_string()];
             for c in &cols {
-                let per_lane = |m: Metric| -> Vec<f64> {
-                    a.lanes
-                        .iter()
-                        .filter(|l| l.reused_from.is_none() && l.object == *o)
-                        .filter_map(|l| l.evals.get(c))
-                        .filter_map(|v| mean_sd(&v.iter().map(|e| m.of(e)).collect::<Vec<_>>()))
-                        .map(|(mean, _)| mean)
-                        .collect()
-                };
-                let fc = mean_sd(&per_lane(Metric::ForceClosure));
-                let ce = mean_sd(&per_lane(Metric::ContactError));
+                let fc = mean_sd(&object_lane_means(a, c, Metric::ForceClosure, Some(*o)));
+                let ce = mean_sd(&object_lane_means(a, c, Metric::ContactError, Some(*o)));
                 row.push(match (fc, ce) {
                     (Some(f), Some(e)) => format!("{:.0}% / {:.1}", f.0, e.0),
                     _ => "–".into(),

@@ -166,14 +166,19 @@ impl Lane {
         self.reused_from.is_some() && self.stage == Stage::Start
     }
 
-    /// The lane's final refined model.
+    /// Whether `f` is this lane's last refined mixture (for a reuse lane, its own fit, not the
+    /// source model it started from).
+    fn is_final(&self, f: &Fitted) -> bool {
+        let l = &f.stored.lineage;
+        !l.corrected_only && l.round == self.rounds() && l.reused_from == self.reused_from
+    }
+
+    /// A DRR lane's final refined model (what reuse lanes start from).
     pub fn final_model(&self) -> Option<&Fitted> {
         if self.reused_from.is_some() {
             return None;
         }
-        self.fitted.iter().find(|f| {
-            !f.stored.lineage.corrected_only && f.stored.lineage.round == self.table.rounds
-        })
+        self.fitted.iter().find(|f| self.is_final(f))
     }
 
     fn emit(&mut self, spec: prehend_protocol::trial::TrialSpec) {
@@ -200,8 +205,10 @@ impl Lane {
     /// same for every model (and for the reuse lanes ending on this object).
     fn emit_evaluations(&mut self, model: &ModelRef, corrupt: Option<u8>, augmented: bool) {
         for j in 0..self.table.evaluations {
+            // Seeded by the object, not the lane: reuse lanes share their target object's
+            // perturbations.
             let seed = mix(
-                self.table_seed() ^ SALT_EVAL,
+                self.object_seed ^ SALT_EVAL,
                 self.object as u64 * 1_000_000 + u64::from(self.repetition) * 1000 + u64::from(j),
             );
             self.emit_episode(
@@ -215,11 +222,6 @@ impl Lane {
                 Some(seed),
             );
         }
-    }
-
-    fn table_seed(&self) -> u64 {
-        // Independent of the lane id: reuse lanes share their target object's perturbations.
-        self.object_seed
     }
 
     fn amplitude(round: u32) -> f64 {
@@ -382,10 +384,9 @@ impl Lane {
             (Stage::Start, AdaptMode::Demonstration) => match result {
                 Ok(o) if !o.dropped => {
                     self.stage = Stage::Fitting;
-                    let values = o.samples.clone();
                     self.fit(
                         "demo",
-                        &values,
+                        &o.samples,
                         Target {
                             round: 0,
                             corrected_only: false,
@@ -428,10 +429,9 @@ impl Lane {
                         return;
                     };
                     self.stage = Stage::Fitting;
-                    let values = o.samples.clone();
                     self.fit(
                         &format!("xi{round}"),
-                        &values,
+                        &o.samples,
                         Target {
                             round,
                             corrected_only: false,
@@ -581,20 +581,13 @@ impl Lane {
                 }
             }
         }
-        if self.groups.is_empty() {
-            self.stage = Stage::Done;
-        }
     }
 
-    /// Called after every absorb: a lane whose last fits are in is done.
+    /// Called after every absorb: a lane whose final mixture and last fits are in is done.
     pub fn settle(&mut self) {
         if self.stage == Stage::Fitting
             && self.groups.is_empty()
-            && self.fitted.iter().any(|f| {
-                !f.stored.lineage.corrected_only
-                    && f.stored.lineage.round == self.rounds()
-                    && (self.reused_from.is_none() || f.stored.lineage.reused_from.is_some())
-            })
+            && self.fitted.iter().any(|f| self.is_final(f))
         {
             self.stage = Stage::Done;
         }
