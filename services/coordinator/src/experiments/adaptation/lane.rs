@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use prehend_learn::adapt_policy::valid_rows;
+use prehend_learn::adapt_policy::{gmm_from_mixture, valid_rows};
 use prehend_protocol::adaptation::{
     AdaptEpisodeOutcome, AdaptEpisodeSpec, AdaptMetrics, AdaptMode, AdaptObject, AdaptationTable,
     DIM, Lineage, Mixture, StoredMixture, round_name,
@@ -494,7 +494,8 @@ impl Lane {
                     && o.weights.len() == spec.k as usize
                     && o.means.iter().all(|m| m.len() == DIM)
                     && o.covariances.iter().all(|c| c.len() == DIM * DIM)
-                    && o.log_likelihood.is_finite() =>
+                    && o.log_likelihood.is_finite()
+                    && gmm_from_mixture(&mixture_of(o)).is_ok() =>
             {
                 if group
                     .best
@@ -528,14 +529,9 @@ impl Lane {
             self.stage = Stage::GaveUp;
             return;
         };
-        let mixture = Mixture {
-            weights: o.weights.clone(),
-            means: o.means.clone(),
-            covariances: o.covariances.clone(),
-        };
         let t = group.target;
         let stored = StoredMixture {
-            mixture,
+            mixture: mixture_of(o),
             lineage: Lineage {
                 object: self.object,
                 repetition: self.repetition,
@@ -591,5 +587,14 @@ impl Lane {
         {
             self.stage = Stage::Done;
         }
+    }
+}
+
+/// A fit outcome's mixture in the stored form.
+fn mixture_of(o: &GmmFitOutcome) -> Mixture {
+    Mixture {
+        weights: o.weights.clone(),
+        means: o.means.clone(),
+        covariances: o.covariances.clone(),
     }
 }

@@ -6,7 +6,7 @@ use prehend_protocol::adaptation::{
 };
 use prehend_protocol::codec;
 use prehend_protocol::experiment::builtin;
-use prehend_protocol::fit::{Dataset, FitSpec};
+use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use rand::{Rng, SeedableRng};
 
@@ -68,6 +68,15 @@ fn episode(
 /// Runs the experiment to the end in one process, absorbing in item order; `drop(i)` decides
 /// whether the i-th correction episode drops the object.
 fn drive(exp: &mut Adaptation, drop: impl Fn(u32) -> bool) -> (Log, BTreeMap<String, Vec<u8>>) {
+    drive_with(exp, drop, |_, _| {})
+}
+
+/// [`drive`], with `tamper` changing each result before it is absorbed (a lying worker).
+fn drive_with(
+    exp: &mut Adaptation,
+    drop: impl Fn(u32) -> bool,
+    tamper: impl Fn(&TrialSpec, &mut Result<TrialOutcome, String>),
+) -> (Log, BTreeMap<String, Vec<u8>>) {
     let mut log: Log = Vec::new();
     let mut store: BTreeMap<String, Vec<u8>> = BTreeMap::new();
     let mut corrections = 0;
@@ -96,6 +105,8 @@ fn drive(exp: &mut Adaptation, drop: impl Fn(u32) -> bool) -> (Log, BTreeMap<Str
                 }
                 other => panic!("unexpected item {other:?}"),
             };
+            let mut result = result;
+            tamper(&p.spec, &mut result);
             let mut fx = Effects::default();
             exp.absorb(
                 &Committed {
@@ -301,6 +312,41 @@ fn models_and_policy_answer_and_bad_queries_get_errors() {
         exp.policy("adaptation", b"\xff").unwrap_err().error,
         "bad_request"
     );
+}
+
+/// A fit report whose covariance is not a covariance (NaN), claiming the best log-likelihood,
+/// is counted as failed and never becomes a stored mixture.
+#[test]
+fn a_fit_report_with_an_invalid_mixture_is_rejected() {
+    let mut exp = quick();
+    drive_with(
+        &mut exp,
+        |_| false,
+        |spec, result| {
+            if let (TrialSpec::Fit(FitSpec::Gmm(g)), Ok(TrialOutcome::Fit(FitOutcome::Gmm(o)))) =
+                (spec, result)
+                && g.k == 1
+                && g.restart == 0
+            {
+                o.covariances[0][0] = f64::NAN;
+                o.log_likelihood = 1e12;
+            }
+        },
+    );
+    assert!(exp.lanes.iter().all(|l| l.finished()));
+    for l in &exp.lanes {
+        for f in &l.fitted {
+            let m = &f.stored.mixture;
+            assert!(
+                m.covariances.iter().flatten().all(|v| v.is_finite()),
+                "{}",
+                f.model.name
+            );
+            assert!(f.stored.lineage.log_likelihood < 1e12, "{}", f.model.name);
+        }
+    }
+    // One lie per data set: 5 per DRR lane, 1 in the reuse lane.
+    assert_eq!(exp.scores()["failed"], 11.0);
 }
 
 #[test]
