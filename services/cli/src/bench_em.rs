@@ -127,6 +127,11 @@ pub fn run(samples: u32, max_k: u32, restarts: u32, repeats: usize) -> anyhow::R
     println!(
         "EM, K = 1..{max_k} × {restarts} restarts on {samples} × {d} (one core each, median of {repeats})"
     );
+    if cfg!(debug_assertions) {
+        println!(
+            "  (a debug build: quote figures from `cargo run --release -p prehend -- bench em`)"
+        );
+    }
     println!("  prehend-learn        {a:8.3} s");
     println!(
         "  scikit-learn {:<7} {b:8.3} s",

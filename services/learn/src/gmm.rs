@@ -35,16 +35,18 @@
 //! `means_init` and `precisions_init` reproduces our fit.
 //!
 //! # Determinism
-//! Every loop is plain Rust in a fixed order (no BLAS, no runtime CPU dispatch, no threads), so
-//! the same data, initial model and configuration give the same fit bit for bit with a given
-//! binary; [`fit_restart`] is a pure function of `(data, k, seed, cfg)`. (`exp` and `ln` come
-//! from the platform's libm: machines with different libm builds may differ in the last bits.)
+//! Every loop runs in a fixed order (no BLAS, no threads), so the same data, initial model and
+//! configuration give the same fit bit for bit on one machine; [`fit_restart`] is a pure
+//! function of `(data, k, seed, cfg)` there. The inner loops (`em_kernels`) use AVX2 and fused
+//! multiply–add when the CPU has them, so machines with and without them (and machines with
+//! different libm builds, for `exp` and `ln`) may differ in the last bits (about 1e-13).
 
 use nalgebra::{Cholesky, DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::em_kernels::{self, Blocked, Scratch};
 use crate::error::LearnError;
 
 /// `ln 2π`.
@@ -244,11 +246,11 @@ pub struct EmFit {
 /// column count is not `g.dim()`. A zero-weight component contributes nothing; if every
 /// component has zero density at a sample the result is −∞.
 pub fn log_likelihood(g: &Gmm, data: &DMatrix<f64>) -> Result<f64, LearnError> {
-    let (n, d) = check_data(data)?;
+    let (_, d) = check_data(data)?;
     g.validate_shapes()?;
     check_model_dim(g, d)?;
     let prepared = prepare(g, not_spd_input())?;
-    let mut work = Work::new(n, d, g.k());
+    let mut work = Work::new(data, g.k());
     Ok(work.e_step(data, &g.means, &prepared))
 }
 
@@ -349,7 +351,7 @@ pub fn init_from_means(
             }
         }
     }
-    let mut work = Work::new(n, d, k);
+    let mut work = Work::new(data, k);
     work.resp.fill(0.0);
     let mut counts = vec![0usize; k];
     for (i, &c) in label.iter().enumerate() {
@@ -369,7 +371,7 @@ pub fn init_from_means(
             means: vec![DVector::zeros(d)],
             covariances: vec![DMatrix::zeros(d, d)],
         };
-        let mut all = Work::new(n, d, 1);
+        let mut all = Work::new(data, 1);
         all.resp.fill(1.0);
         all.m_step(data, reg_covar, &mut whole);
         for (c, &count) in counts.iter().enumerate() {
@@ -400,7 +402,7 @@ pub fn em(data: &DMatrix<f64>, init: &Gmm, cfg: &EmConfig) -> Result<EmFit, Lear
     check_model_dim(init, d)?;
     check_k(init.k(), n)?;
     let mut g = init.clone();
-    let mut work = Work::new(n, d, g.k());
+    let mut work = Work::new(data, g.k());
     let mut prepared = prepare(&g, not_spd_input())?;
     let mut lower_bound = f64::NEG_INFINITY;
     let mut iterations = 0;
@@ -469,40 +471,20 @@ struct Prepared {
 
 /// Reusable buffers of one EM run (allocated once; the per-sample loops allocate nothing).
 struct Work {
-    /// `x_i − μ_c`, `n × d`.
-    diff: DMatrix<f64>,
-    /// `r_ic (x_ij − μ_cj)` in the M-step, length `n`.
-    column: Vec<f64>,
     /// `n × k`: weighted log densities, then responsibilities `r_ic` after an E-step.
     resp: DMatrix<f64>,
-    /// One E-step block of centred samples, `d × E_BLOCK` (row `a`: feature `a`).
-    block: Vec<f64>,
+    /// The data in the E-step's block layout.
+    blocked: Blocked,
+    scratch: Scratch,
 }
 
-/// Samples per E-step block (a multiple of the SIMD width; 8 × 19 features is 1.2 kB).
-const E_BLOCK: usize = 8;
-
 impl Work {
-    fn new(n: usize, d: usize, k: usize) -> Self {
+    fn new(data: &DMatrix<f64>, k: usize) -> Self {
+        let (n, d) = data.shape();
         Work {
-            diff: DMatrix::zeros(n, d),
-            column: vec![0.0; n],
             resp: DMatrix::zeros(n, k),
-            block: vec![0.0; d * E_BLOCK],
-        }
-    }
-
-    /// `diff = X − 1 μᵀ`.
-    fn center(&mut self, data: &DMatrix<f64>, mean: &DVector<f64>) {
-        for (j, &m) in mean.iter().enumerate() {
-            for (dst, &x) in self
-                .diff
-                .column_mut(j)
-                .iter_mut()
-                .zip(data.column(j).iter())
-            {
-                *dst = x - m;
-            }
+            blocked: Blocked::new(data.as_slice(), d),
+            scratch: Scratch::new(d),
         }
     }
 
@@ -513,74 +495,19 @@ impl Work {
         means: &[DVector<f64>],
         prepared: &[Prepared],
     ) -> f64 {
-        let (n, d) = data.shape();
+        let n = data.nrows();
         let k = means.len();
         for c in 0..k {
-            let p = &prepared[c].prec_chol;
-            let mu = &means[c];
-            let offset = prepared[c].offset;
-            // Blocks of E_BLOCK samples: their centred rows and the running ‖L⁻¹(x − μ)‖² stay in
-            // L1 while every (a, j) entry of the factor is applied (the same operations in the
-            // same order per sample as a column sweep, so the same bits).
-            let mut start = 0;
-            while start < n {
-                let len = E_BLOCK.min(n - start);
-                let xs = data.as_slice();
-                for a in 0..d {
-                    let col = &xs[a * n + start..a * n + start + len];
-                    for (t, &x) in col.iter().enumerate() {
-                        self.block[a * E_BLOCK + t] = x - mu[a];
-                    }
-                }
-                let mut maha = [0.0; E_BLOCK];
-                for j in 0..d {
-                    let mut y = [0.0; E_BLOCK];
-                    for a in 0..=j {
-                        let pa = p[(a, j)];
-                        let row = &self.block[a * E_BLOCK..a * E_BLOCK + E_BLOCK];
-                        for t in 0..E_BLOCK {
-                            y[t] += row[t] * pa;
-                        }
-                    }
-                    for t in 0..E_BLOCK {
-                        maha[t] += y[t] * y[t];
-                    }
-                }
-                let dst = &mut self.resp.as_mut_slice()[c * n + start..c * n + start + len];
-                for (o, m) in dst.iter_mut().zip(&maha) {
-                    *o = offset - 0.5 * m;
-                }
-                start += len;
-            }
+            em_kernels::log_densities(
+                &self.blocked,
+                means[c].as_slice(),
+                prepared[c].prec_chol.as_slice(),
+                prepared[c].offset,
+                self.resp.column_mut(c).as_mut_slice(),
+                &mut self.scratch,
+            );
         }
-        // Log-sum-exp over components, sample by sample; then responsibilities.
-        let mut total = 0.0;
-        let resp = self.resp.as_mut_slice(); // column-major: resp[c * n + i]
-        for i in 0..n {
-            let mut top = f64::NEG_INFINITY;
-            for c in 0..k {
-                top = top.max(resp[c * n + i]);
-            }
-            let lse = if top == f64::NEG_INFINITY {
-                f64::NEG_INFINITY
-            } else {
-                let mut s = 0.0;
-                for c in 0..k {
-                    s += (resp[c * n + i] - top).exp();
-                }
-                top + s.ln()
-            };
-            for c in 0..k {
-                let v = &mut resp[c * n + i];
-                *v = if lse == f64::NEG_INFINITY {
-                    0.0
-                } else {
-                    (*v - lse).exp()
-                };
-            }
-            total += lse;
-        }
-        total
+        em_kernels::responsibilities(self.resp.as_mut_slice(), n, &mut self.scratch)
     }
 
     /// M-step from the responsibilities in `resp`, written into `g` (its means and covariances
@@ -590,29 +517,26 @@ impl Work {
         let k = g.k();
         for c in 0..k {
             let nk = self.resp.column(c).iter().sum::<f64>() + NK_FLOOR;
-            {
-                let r = self.resp.column(c);
-                let mean = &mut g.means[c];
-                for j in 0..d {
-                    mean[j] = dot(data.column(j).as_slice(), r.as_slice()) / nk;
-                }
-            }
-            self.center(data, &g.means[c]);
+            let mean = &mut g.means[c];
+            em_kernels::weighted_sums(
+                data.as_slice(),
+                self.resp.column(c).as_slice(),
+                mean.as_mut_slice(),
+            );
+            *mean /= nk;
             let cov = &mut g.covariances[c];
+            em_kernels::scatter(
+                data.as_slice(),
+                d,
+                g.means[c].as_slice(),
+                self.resp.column(c).as_slice(),
+                cov.as_mut_slice(),
+                &mut self.scratch,
+            );
+            for v in cov.iter_mut() {
+                *v /= nk;
+            }
             for a in 0..d {
-                for ((w, &x), &r) in self
-                    .column
-                    .iter_mut()
-                    .zip(self.diff.column(a).iter())
-                    .zip(self.resp.column(c).iter())
-                {
-                    *w = r * x;
-                }
-                for b in a..d {
-                    let v = dot(&self.column, self.diff.column(b).as_slice()) / nk;
-                    cov[(a, b)] = v;
-                    cov[(b, a)] = v;
-                }
                 cov[(a, a)] += reg_covar;
             }
             g.weights[c] = nk;
@@ -730,25 +654,6 @@ fn check_model_dim(g: &Gmm, d: usize) -> Result<(), LearnError> {
 
 fn row(data: &DMatrix<f64>, i: usize) -> DVector<f64> {
     data.row(i).transpose()
-}
-
-/// `Σ_i a_i b_i` with four interleaved partial sums (so that the compiler can vectorise it; the
-/// order is fixed, so the result is deterministic).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0; 4];
-    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = a4
-        .remainder()
-        .iter()
-        .zip(b4.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in a4.zip(b4) {
-        for l in 0..4 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// `out[i] = ‖x_i − c‖²`, column by column (contiguous in nalgebra's column-major storage).

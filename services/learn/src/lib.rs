@@ -18,6 +18,7 @@ pub mod adapt_policy;
 pub mod contact;
 pub mod control;
 pub mod dynamic_model;
+mod em_kernels;
 pub mod error;
 pub mod fit_job;
 pub mod gmm;
