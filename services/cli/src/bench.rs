@@ -41,7 +41,7 @@ pub enum BenchCommand {
         max_k: u32,
         #[arg(long, default_value_t = 5)]
         restarts: u32,
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
     /// A bare queryable that echoes its payload (the baseline's server side).

@@ -167,7 +167,8 @@ fn object_lane_means(
         .collect()
 }
 
-/// Per object: each column's force-closure time and contact error over its DRR lanes.
+/// Per object: each column's force-closure time, contact error and shakiness over its DRR
+/// lanes.
 fn table_by_object(a: &Adaptation) -> Table {
     let cols = columns(a);
     let mut header = vec!["object".to_string()];
@@ -179,19 +180,26 @@ fn table_by_object(a: &Adaptation) -> Table {
         .map(|o| {
             let mut row = vec![o.as_str().to_string()];
             for c in &cols {
-                let fc = mean_sd(&object_lane_means(a, c, Metric::ForceClosure, Some(*o)));
-                let ce = mean_sd(&object_lane_means(a, c, Metric::ContactError, Some(*o)));
-                row.push(match (fc, ce) {
-                    (Some(f), Some(e)) => format!("{:.0}% / {:.1}", f.0, e.0),
-                    _ => "–".into(),
-                });
+                let mean = |m| mean_sd(&object_lane_means(a, c, m, Some(*o))).map(|v| v.0);
+                row.push(
+                    match (
+                        mean(Metric::ForceClosure),
+                        mean(Metric::ContactError),
+                        mean(Metric::Shakiness),
+                    ) {
+                        (Some(f), Some(e), Some(s)) => format!("{f:.0}% / {e:.1} / {s:.1}"),
+                        _ => "–".into(),
+                    },
+                );
             }
             row
         })
         .collect();
     Table {
         caption: Some(
-            "By object: time in force closure / contact error, mean over repetitions.".into(),
+            "By object: time in force closure / contact error / shakiness [deg/s], mean over \
+             repetitions."
+                .into(),
         ),
         header,
         rows,
