@@ -49,6 +49,17 @@ pub struct GmmFitOutcome {
     pub covariances: Vec<Vec<f64>>,
 }
 
+impl GmmFitOutcome {
+    /// The fitted mixture in its stored and served form.
+    pub fn mixture(&self) -> crate::adaptation::Mixture {
+        crate::adaptation::Mixture {
+            weights: self.weights.clone(),
+            means: self.means.clone(),
+            covariances: self.covariances.clone(),
+        }
+    }
+}
+
 /// A data set as stored in the `models` tree: `values` holds `values.len() / dim` samples,
 /// row-major.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -495,7 +495,7 @@ impl Lane {
                     && o.means.iter().all(|m| m.len() == DIM)
                     && o.covariances.iter().all(|c| c.len() == DIM * DIM)
                     && o.log_likelihood.is_finite()
-                    && gmm_from_mixture(&mixture_of(o)).is_ok() =>
+                    && gmm_from_mixture(&o.mixture()).is_ok() =>
             {
                 if group
                     .best
@@ -531,7 +531,7 @@ impl Lane {
         };
         let t = group.target;
         let stored = StoredMixture {
-            mixture: mixture_of(o),
+            mixture: o.mixture(),
             lineage: Lineage {
                 object: self.object,
                 repetition: self.repetition,
@@ -587,14 +587,5 @@ impl Lane {
         {
             self.stage = Stage::Done;
         }
-    }
-}
-
-/// A fit outcome's mixture in the stored form.
-fn mixture_of(o: &GmmFitOutcome) -> Mixture {
-    Mixture {
-        weights: o.weights.clone(),
-        means: o.means.clone(),
-        covariances: o.covariances.clone(),
     }
 }

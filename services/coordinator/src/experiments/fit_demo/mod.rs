@@ -8,6 +8,7 @@
 
 use std::collections::BTreeMap;
 
+use prehend_learn::adapt_policy::gmm_from_mixture;
 use prehend_learn::{LearnError, fit_job, gmm};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
@@ -179,10 +180,14 @@ impl Experiment for FitDemo {
             self.failed += 1;
             return;
         };
-        // K and the restart come from the planned spec; a report that disagrees is a failure.
+        // K and the restart come from the planned spec; a report that disagrees, or whose
+        // mixture is not a mixture in the data's dimension, is a failure.
+        let d = self.table.dim as usize;
         if (o.k, o.restart) != (spec.k, spec.restart)
             || o.weights.len() != spec.k as usize
             || !o.log_likelihood.is_finite()
+            || o.means.first().is_none_or(|m| m.len() != d)
+            || gmm_from_mixture(&o.mixture()).is_err()
         {
             self.failed += 1;
             return;
@@ -367,5 +372,57 @@ mod tests {
         }
         assert_eq!(exp.selected().unwrap().k, t.planted);
         assert_eq!(exp.scores()["selected_k"], f64::from(t.planted));
+    }
+
+    /// A worker that reports a better log-likelihood with a mixture that is not one (NaN,
+    /// asymmetric or indefinite covariance, wrong dimension) gets a failed fit, never the pick.
+    #[test]
+    fn a_lying_fit_report_is_failed_and_never_selected() {
+        let (_, honest) = select(|i| i);
+        let mut fx = Effects::default();
+        let mut exp = FitDemo::new(&spec()).unwrap();
+        let Plan::Items(items) = exp.plan(0, 0, &mut fx).unwrap() else {
+            panic!("no items")
+        };
+        let data: Dataset = prehend_protocol::codec::from_postcard(&fx.snapshots[0].bytes).unwrap();
+        let lies: [fn(&mut GmmFitOutcome); 4] = [
+            |o| o.covariances[0][0] = f64::NAN,
+            |o| o.covariances[0][1] += 1.0,
+            |o| o.covariances[0][0] = -1.0,
+            |o| o.means[0].push(0.0),
+        ];
+        let mut lied = 0;
+        for (i, item) in items.iter().enumerate() {
+            let TrialSpec::Fit(f) = &item.spec else {
+                unreachable!()
+            };
+            let FitOutcome::Gmm(mut o) = fit_job::run(f, &data).unwrap();
+            // Every lie claims the best log-likelihood there is.
+            if i % 3 == 0 {
+                lies[lied % lies.len()](&mut o);
+                o.log_likelihood = f64::MAX;
+                lied += 1;
+            }
+            exp.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: 0,
+                    spec: &item.spec,
+                    result: &Ok(TrialOutcome::Fit(FitOutcome::Gmm(o))),
+                },
+                &mut Effects::default(),
+            );
+        }
+        assert!(lied >= lies.len());
+        assert_eq!(exp.scores()["failed"], lied as f64);
+        assert!(exp.candidates().iter().all(|c| c.log_likelihood < 0.0));
+        let honest_best: BTreeMap<u32, f64> = honest
+            .candidates()
+            .iter()
+            .map(|c| (c.k, c.log_likelihood))
+            .collect();
+        for c in exp.candidates() {
+            assert!(c.log_likelihood <= honest_best[&c.k], "K = {}", c.k);
+        }
     }
 }
