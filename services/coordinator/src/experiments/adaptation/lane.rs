@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use prehend_learn::adapt_policy::{gmm_from_mixture, valid_rows};
 use prehend_protocol::adaptation::{
     AdaptEpisodeOutcome, AdaptEpisodeSpec, AdaptMetrics, AdaptMode, AdaptObject, AdaptationTable,
-    DIM, Lineage, Mixture, StoredMixture, round_name,
+    DIM, Lineage, StoredMixture, round_name,
 };
 use prehend_protocol::codec::to_postcard;
 use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
