@@ -95,8 +95,7 @@ pub(crate) fn log_densities(
     #[cfg(target_arch = "x86_64")]
     if has_fma() {
         // SAFETY: the CPU has AVX2 and FMA (checked at run time just above).
-        unsafe { log_densities_fma(x, mu, p, offset, out, s) };
-        return;
+        return unsafe { with_fma(|| log_densities_body::<true>(x, mu, p, offset, out, s)) };
     }
     log_densities_body::<NATIVE_FMA>(x, mu, p, offset, out, s);
 }
@@ -115,8 +114,8 @@ pub(crate) fn scatter(
     #[cfg(target_arch = "x86_64")]
     if has_fma() {
         // SAFETY: the CPU has AVX2 and FMA (checked at run time just above).
-        unsafe { scatter_fma(xs, d, mu, r, out, s) };
-        return;
+        let tile = |t: Tile<'_>| unsafe { tile_avx(t) };
+        return unsafe { with_fma(|| scatter_body(xs, d, mu, r, out, s, tile)) };
     }
     scatter_body(xs, d, mu, r, out, s, tile_portable::<NATIVE_FMA>);
 }
@@ -127,8 +126,7 @@ pub(crate) fn weighted_sums(xs: &[f64], r: &[f64], out: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     if has_fma() {
         // SAFETY: the CPU has AVX2 and FMA (checked at run time just above).
-        unsafe { weighted_sums_fma(xs, r, out) };
-        return;
+        return unsafe { with_fma(|| weighted_sums_body::<true>(xs, r, out)) };
     }
     weighted_sums_body::<NATIVE_FMA>(xs, r, out);
 }
@@ -146,13 +144,21 @@ pub(crate) fn responsibilities(resp: &mut [f64], n: usize, s: &mut Scratch) -> f
     #[cfg(target_arch = "x86_64")]
     if has_fma() {
         // SAFETY: the CPU has AVX2 and FMA (checked at run time just above).
-        return unsafe { responsibilities_fma(resp, n, s) };
+        return unsafe { with_fma(|| responsibilities_body::<true>(resp, n, s)) };
     }
     responsibilities_body::<NATIVE_FMA>(resp, n, s)
 }
 
 /// Whether the baseline target has a hardware fused multiply–add.
 const NATIVE_FMA: bool = cfg!(target_arch = "aarch64");
+
+/// Runs `f` compiled for AVX2 and FMA: the bodies are `#[inline(always)]`, so they are inlined
+/// here and vectorised with these features. Unsafe: the CPU must have both ([`has_fma`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn with_fma<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
 
 #[cfg(target_arch = "x86_64")]
 fn has_fma() -> bool {
@@ -171,33 +177,6 @@ fn force_baseline() -> bool {
     return BASELINE.with(|b| b.get());
     #[cfg(not(test))]
     false
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn log_densities_fma(
-    x: &Blocked,
-    mu: &[f64],
-    p: &[f64],
-    offset: f64,
-    out: &mut [f64],
-    s: &mut Scratch,
-) {
-    log_densities_body::<true>(x, mu, p, offset, out, s)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn scatter_fma(
-    xs: &[f64],
-    d: usize,
-    mu: &[f64],
-    r: &[f64],
-    out: &mut [f64],
-    s: &mut Scratch,
-) {
-    // SAFETY (of tile_avx): the caller checked that the CPU has AVX2 and FMA.
-    scatter_body(xs, d, mu, r, out, s, |t| unsafe { tile_avx(t) })
 }
 
 /// One chunk's contribution to a 2 × 4 tile of scatter entries `(a0 + i, b0 + j)`: 8
@@ -254,12 +233,6 @@ unsafe fn tile_avx(t: Tile) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn weighted_sums_fma(xs: &[f64], r: &[f64], out: &mut [f64]) {
-    weighted_sums_body::<true>(xs, r, out)
-}
-
 #[inline(always)]
 fn weighted_sums_body<const FMA: bool>(xs: &[f64], r: &[f64], out: &mut [f64]) {
     const W: usize = 16;
@@ -275,12 +248,6 @@ fn weighted_sums_body<const FMA: bool>(xs: &[f64], r: &[f64], out: &mut [f64]) {
         let tail: f64 = x_tail.iter().zip(r_tail).map(|(x, w)| x * w).sum();
         *o = acc.iter().sum::<f64>() + tail;
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn responsibilities_fma(resp: &mut [f64], n: usize, s: &mut Scratch) -> f64 {
-    responsibilities_body::<true>(resp, n, s)
 }
 
 /// Column by column (contiguous), so that the maxima, the exponentials and the sums vectorise.
