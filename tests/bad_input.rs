@@ -250,6 +250,100 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
                 .contains("rest_position is NaN"),
             "{results}"
         );
+
+        // Forgery, as in the issue: a client reports a queued experiment's items as failed
+        // without leasing them, and reports another worker's leased items as its own. Both are
+        // rejected and the trial log stays empty; a finite but absurd value from the holder is
+        // logged as a failed trial with the bound named.
+        let status = net::query(
+            &s,
+            "prehend/experiments",
+            Some(br#"{"name": "forge", "kind": "smoke", "trials": 3}"#.to_vec()),
+            T,
+        )
+        .await
+        .unwrap();
+        let id = serde_json::from_slice::<serde_json::Value>(&status).unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        let ask = |results: Vec<ItemResult>, worker: &str, lease: u64| {
+            let payload = codec::to_postcard(&Report {
+                worker: worker.into(),
+                lease,
+                results,
+            });
+            let s = &s;
+            async move {
+                let reply = net::query(s, "prehend/work/report", Some(payload), T)
+                    .await
+                    .unwrap();
+                codec::from_postcard::<ReportAck>(&reply).unwrap()
+            }
+        };
+        let failed = |item: u64| ItemResult {
+            exp: id.clone(),
+            item,
+            attempt: 1,
+            result: ItemStatus::Failed("forged".into()),
+        };
+        let ack = ask((0..3).map(failed).collect(), "forger", 1).await;
+        assert_eq!((ack.committed, ack.rejected), (0, 3));
+        let held: prehend_protocol::work::LeaseReply = codec::from_postcard(
+            &net::query(&s, "prehend/work/lease", Some(lease.clone()), T)
+                .await
+                .unwrap(),
+        )
+        .unwrap();
+        assert!(!held.items.is_empty());
+        let theirs: Vec<ItemResult> = held.items.iter().map(|w| failed(w.item)).collect();
+        let ack = ask(theirs, "forger", held.lease).await;
+        assert_eq!((ack.committed, ack.rejected), (0, held.items.len() as u32));
+        let results = net::query(&s, &format!("prehend/experiments/{id}/results"), None, T)
+            .await
+            .unwrap();
+        let results: serde_json::Value = serde_json::from_slice(&results).unwrap();
+        assert!(
+            results
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|r| r["state"] == "pending" && r["seq"].is_null()),
+            "nothing forged reached the trial log: {results}"
+        );
+        let absurd = SmokeOutcome {
+            shape: "box".into(),
+            rest_position: [0.0, 0.0, 0.0],
+            rest_rotation: [0.0, 0.0, 0.0, 1.0],
+            settle_time_s: 1e308,
+            contacts: 4,
+            settled: true,
+        };
+        let first = &held.items[0];
+        let ack = ask(
+            vec![ItemResult {
+                exp: id.clone(),
+                item: first.item,
+                attempt: first.attempt,
+                result: ItemStatus::Done(TrialOutcome::Smoke(absurd)),
+            }],
+            "probe",
+            held.lease,
+        )
+        .await;
+        assert_eq!(ack.committed, 1);
+        let results = net::query(&s, &format!("prehend/experiments/{id}/results"), None, T)
+            .await
+            .unwrap();
+        let results: serde_json::Value = serde_json::from_slice(&results).unwrap();
+        assert_eq!(results[0]["state"], "failed");
+        assert!(
+            results[0]["error"]
+                .as_str()
+                .unwrap()
+                .contains("beyond the bound"),
+            "{results}"
+        );
         let _ = s.close().await;
     });
 }

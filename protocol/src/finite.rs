@@ -21,26 +21,45 @@ impl ser::Error for NotFinite {
 
 /// `Err` names the first non-finite field (by its path) when there is one.
 pub fn check<T: Serialize + ?Sized>(value: &T) -> Result<(), NotFinite> {
-    value.serialize(&mut Walker { path: Vec::new() })
+    check_within(value, f64::INFINITY)
+}
+
+/// As [`check`], and also `Err` for the first finite number beyond `±limit` (a message's
+/// sanity bound: finite but absurd values such as 1e308 must not reach a learner).
+pub fn check_within<T: Serialize + ?Sized>(value: &T, limit: f64) -> Result<(), NotFinite> {
+    value.serialize(&mut Walker {
+        path: Vec::new(),
+        limit,
+    })
 }
 
 struct Walker {
     path: Vec<String>,
+    limit: f64,
 }
 
 impl Walker {
     fn float(&self, v: f64) -> Result<(), NotFinite> {
-        if v.is_finite() {
-            Ok(())
-        } else {
-            let at = if self.path.is_empty() {
+        let at = || {
+            if self.path.is_empty() {
                 "value".to_string()
             } else {
                 self.path.join(".")
-            };
+            }
+        };
+        if !v.is_finite() {
             Err(NotFinite(format!(
-                "{at} is {v}, but must be a finite number"
+                "{} is {v}, but must be a finite number",
+                at()
             )))
+        } else if v.abs() > self.limit {
+            Err(NotFinite(format!(
+                "{} is {v:e}, beyond the bound ±{:e}",
+                at(),
+                self.limit
+            )))
+        } else {
+            Ok(())
         }
     }
     fn nested<T: Serialize + ?Sized>(&mut self, name: String, v: &T) -> Result<(), NotFinite> {

@@ -17,6 +17,7 @@ pub mod keys;
 pub mod kinds;
 #[cfg(feature = "net")]
 pub mod net;
+pub mod outcome_check;
 pub mod public;
 pub mod report;
 pub mod trial;

@@ -136,11 +136,20 @@ impl ExpRuntime {
     }
 }
 
+/// A batch handed to one worker. Its items (with the attempt each was handed out as) stay
+/// here until settled, also after a reclaim: a late report under it still counts once, and a
+/// report under any other lease, or from any other worker, is rejected.
 struct Lease {
     worker: String,
     deadline: Instant,
-    items: BTreeSet<(String, u64)>,
+    items: BTreeMap<(String, u64), u32>,
+    /// When the deadline passed or the worker was lost; the items went back to the queue.
+    reclaimed: Option<Instant>,
 }
+
+/// How long a reclaimed lease still accepts late reports (then its items are forgotten; they
+/// were queued again at the reclaim, so nothing is lost).
+const LATE_REPORTS: Duration = Duration::from_secs(600);
 
 pub struct State {
     pub store: Arc<Store>,
@@ -149,7 +158,8 @@ pub struct State {
     order: Vec<String>,
     cursor: usize,
     leases: HashMap<u64, Lease>,
-    next_lease: u64,
+    /// Draws lease ids: random, so that ids differ across restarts and cannot be guessed.
+    lease_ids: rand_chacha::ChaCha20Rng,
     pub workers: BTreeSet<String>,
     pub lease_timeout: Duration,
     pub committed_total: u64,
@@ -184,7 +194,7 @@ impl State {
             order: Vec::new(),
             cursor: 0,
             leases: HashMap::new(),
-            next_lease: 1,
+            lease_ids: rand::SeedableRng::from_os_rng(),
             workers: BTreeSet::new(),
             lease_timeout,
             committed_total: 0,
@@ -371,9 +381,14 @@ impl State {
         // hoard a short run while the others sleep between polls.
         let live = self.workers.len().max(1) as u64;
         let max = max.min(self.queued().div_ceil(live).max(1) as u32);
-        let lease = self.next_lease;
+        let lease = loop {
+            let id = rand::Rng::random::<u64>(&mut self.lease_ids);
+            if id != 0 && !self.leases.contains_key(&id) {
+                break id;
+            }
+        };
         let mut items = Vec::new();
-        let mut keys = BTreeSet::new();
+        let mut keys = BTreeMap::new();
         let n = self.order.len();
         let mut idle_rounds = 0;
         while items.len() < max as usize && n > 0 && idle_rounds < n {
@@ -402,7 +417,7 @@ impl State {
                     attempt: slot.attempts,
                     spec: slot.spec.clone(),
                 });
-                keys.insert((id.clone(), item));
+                keys.insert((id.clone(), item), slot.attempts);
             }
             if items.len() > before {
                 if rt.rec.state == ExperimentState::Queued {
@@ -425,7 +440,6 @@ impl State {
                 items,
             };
         }
-        self.next_lease += 1;
         // Attempts live in memory and reach the store with the commit: writing them at lease
         // time could race a concurrent commit of a reclaimed twin and overwrite its Done record.
         self.leases.insert(
@@ -434,6 +448,7 @@ impl State {
                 worker: worker.to_string(),
                 deadline: now + self.lease_timeout,
                 items: keys,
+                reclaimed: None,
             },
         );
         LeaseReply {
@@ -443,8 +458,11 @@ impl State {
         }
     }
 
-    /// Sorts a report's results: releases go back to the queue at once, unknown or already
-    /// committed items are answered without touching the store, the rest are returned for commit.
+    /// Sorts a report's results: releases go back to the queue at once, already committed
+    /// items are answered as duplicates without touching the store, results for items this
+    /// worker does not hold under this lease (never handed out, another worker's, a forged
+    /// lease) and for cancelled or finished experiments are rejected, and the rest are returned
+    /// for commit, with the attempt they were handed out as (not the one reported).
     pub fn triage(
         &mut self,
         worker: &str,
@@ -453,6 +471,7 @@ impl State {
     ) -> (Vec<Accepted>, Triage) {
         let mut accepted = Vec::new();
         let mut t = Triage::default();
+        let mut held = self.leases.get_mut(&lease).filter(|l| l.worker == worker);
         for r in results {
             let Some(rt) = self.exps.get_mut(&r.exp) else {
                 t.rejected += 1;
@@ -462,42 +481,57 @@ impl State {
                 t.rejected += 1;
                 continue;
             };
-            match (&r.result, slot.state) {
-                (_, SlotState::Done | SlotState::Failed) => t.duplicates += 1,
-                (ItemStatus::Released, SlotState::Leased(l)) if l == lease => {
+            let key = (r.exp, r.item);
+            let attempt = held.as_ref().and_then(|l| l.items.get(&key)).copied();
+            match (&r.result, slot.state, attempt) {
+                (_, SlotState::Done | SlotState::Failed, _) => {
+                    if let Some(l) = held.as_mut() {
+                        l.items.remove(&key);
+                    }
+                    t.duplicates += 1;
+                }
+                (_, _, None) => t.rejected += 1,
+                (ItemStatus::Released, SlotState::Leased(l), Some(_)) if l == lease => {
                     slot.state = SlotState::Queued;
                     slot.attempts = slot.attempts.saturating_sub(1);
                     // A cancelled or finished experiment never leases again.
                     if !rt.rec.state.is_final() {
-                        rt.queue.push_front(r.item);
+                        rt.queue.push_front(key.1);
                     }
-                    if let Some(le) = self.leases.get_mut(&lease) {
-                        le.items.remove(&(r.exp.clone(), r.item));
+                    if let Some(l) = held.as_mut() {
+                        l.items.remove(&key);
                     }
                     t.released += 1;
                 }
-                (ItemStatus::Released, _) => t.released += 1,
+                // Released after a reclaim: already back in the queue.
+                (ItemStatus::Released, _, Some(_)) => t.released += 1,
                 _ if rt.rec.state.is_final() => t.rejected += 1,
-                (status, _) => {
+                (status, _, Some(attempt)) => {
                     let result = match status {
-                        // A NaN would poison every learner downstream: log the trial as failed.
-                        ItemStatus::Done(o) => match prehend_protocol::finite::check(o) {
-                            Ok(()) => Ok(o.clone()),
-                            Err(e) => Err(format!("worker reported a non-finite outcome: {e}")),
-                        },
+                        // A NaN or an absurd value would poison every learner downstream: log
+                        // the trial as failed, with the reason.
+                        ItemStatus::Done(o) => {
+                            match prehend_protocol::outcome_check::check(&slot.spec, o) {
+                                Ok(()) => Ok(o.clone()),
+                                Err(e) => Err(format!("worker reported an invalid outcome: {e}")),
+                            }
+                        }
                         ItemStatus::Failed(msg) => Err(msg.clone()),
                         ItemStatus::Released => continue,
                     };
                     let request = CommitRequest {
-                        exp: r.exp,
-                        item: r.item,
-                        attempt: r.attempt,
+                        exp: key.0,
+                        item: key.1,
+                        attempt,
                         worker: worker.into(),
                         result,
                     };
                     accepted.push(Accepted { lease, request });
                 }
             }
+        }
+        if held.is_some_and(|l| l.items.is_empty()) {
+            self.leases.remove(&lease);
         }
         (accepted, t)
     }
@@ -541,18 +575,32 @@ impl State {
         fresh
     }
 
-    /// Returns the items of expired leases to the front of their queues.
+    /// Returns the items of expired leases to the front of their queues, and forgets reclaimed
+    /// leases whose window for late reports has passed or whose items are all settled.
     pub fn reclaim_expired(&mut self, now: Instant) -> usize {
         let expired: Vec<u64> = self
             .leases
             .iter()
-            .filter(|(_, l)| l.deadline <= now)
+            .filter(|(_, l)| l.reclaimed.is_none() && l.deadline <= now)
             .map(|(id, _)| *id)
             .collect();
-        expired
+        let n = expired
             .into_iter()
-            .map(|id| self.reclaim(id, "deadline passed"))
-            .sum()
+            .map(|id| self.reclaim(id, "deadline passed", now))
+            .sum();
+        let exps = &self.exps;
+        self.leases.retain(|_, l| {
+            let Some(at) = l.reclaimed else {
+                return true;
+            };
+            l.items.retain(|(exp, item), _| {
+                exps.get(exp)
+                    .and_then(|rt| rt.slots.get(*item as usize))
+                    .is_some_and(|s| !matches!(s.state, SlotState::Done | SlotState::Failed))
+            });
+            !l.items.is_empty() && now.saturating_duration_since(at) < LATE_REPORTS
+        });
+        n
     }
 
     /// A worker's liveliness token went away: everything it held goes back to the queue.
@@ -561,20 +609,22 @@ impl State {
         let held: Vec<u64> = self
             .leases
             .iter()
-            .filter(|(_, l)| l.worker == worker)
+            .filter(|(_, l)| l.worker == worker && l.reclaimed.is_none())
             .map(|(id, _)| *id)
             .collect();
+        let now = Instant::now();
         held.into_iter()
-            .map(|id| self.reclaim(id, "worker lost"))
+            .map(|id| self.reclaim(id, "worker lost", now))
             .sum()
     }
 
-    fn reclaim(&mut self, lease: u64, why: &str) -> usize {
-        let Some(l) = self.leases.remove(&lease) else {
+    fn reclaim(&mut self, lease: u64, why: &str, now: Instant) -> usize {
+        let Some(l) = self.leases.get_mut(&lease) else {
             return 0;
         };
+        l.reclaimed = Some(now);
         let mut n = 0;
-        for (exp, item) in l.items.iter().rev() {
+        for (exp, item) in l.items.keys().rev() {
             let Some(rt) = self.exps.get_mut(exp) else {
                 continue;
             };
@@ -742,7 +792,11 @@ impl State {
     }
 
     pub fn leased(&self) -> u64 {
-        self.leases.values().map(|l| l.items.len() as u64).sum()
+        self.leases
+            .values()
+            .filter(|l| l.reclaimed.is_none())
+            .map(|l| l.items.len() as u64)
+            .sum()
     }
 }
 

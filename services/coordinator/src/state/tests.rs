@@ -154,6 +154,99 @@ fn expired_and_lost_leases_are_reclaimed_and_late_reports_count_once() {
     assert_eq!(s.queued(), 2);
 }
 
+/// Reports bound to leases: only the worker an item was leased to, under that lease, can
+/// settle it; a forged lease, another worker's lease or an item never handed out is rejected
+/// and nothing reaches the trial log.
+#[test]
+fn reports_for_work_not_handed_out_are_rejected() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    s.workers.insert("x".into());
+    let id = s.submit(null(6)).unwrap().id;
+    let l = s.lease("w", 2, Instant::now());
+    let other = s.lease("w", 1, Instant::now());
+    let queued: Vec<WorkItem> = (3..6)
+        .map(|item| WorkItem {
+            item,
+            ..l.items[0].clone()
+        })
+        .collect();
+    assert!(
+        queued
+            .iter()
+            .all(|w| !l.items.iter().any(|i| i.item == w.item))
+    );
+    // Never leased, under a made-up lease and under a real one.
+    assert_eq!(report(&mut s, "x", 12345, done(&queued)), [0, 0, 0, 3]);
+    assert_eq!(report(&mut s, "w", l.lease, done(&queued)), [0, 0, 0, 3]);
+    // Leased, but reported by another worker, or by the holder under another of its leases.
+    assert_eq!(report(&mut s, "x", l.lease, done(&l.items)), [0, 0, 0, 2]);
+    assert_eq!(
+        report(&mut s, "w", other.lease, done(&l.items)),
+        [0, 0, 0, 2]
+    );
+    // A release by someone else does not requeue the holder's items.
+    let mut release = done(&l.items);
+    release
+        .iter_mut()
+        .for_each(|r| r.result = ItemStatus::Released);
+    assert_eq!(report(&mut s, "x", l.lease, release), [0, 0, 0, 2]);
+    assert_eq!(s.queued(), 3);
+    assert_eq!(
+        s.store.log_len(&id).unwrap(),
+        0,
+        "nothing reached the trial log"
+    );
+    // The holder's own report still counts, with the attempt it was handed out as.
+    let mut forged_attempt = done(&l.items);
+    forged_attempt[0].attempt = 4_000_000_000;
+    assert_eq!(report(&mut s, "w", l.lease, forged_attempt), [2, 0, 0, 0]);
+    let record = s.store.item(&id, l.items[0].item).unwrap().unwrap();
+    assert_eq!(record.attempts, 1);
+}
+
+/// Lease ids are drawn at random: a restarted coordinator hands out ids unlike the old ones,
+/// and a report under a lease of the previous run is rejected (its items were queued again).
+#[test]
+fn lease_ids_differ_across_restarts_and_old_leases_are_rejected() {
+    let (dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    let id = s.submit(null(4)).unwrap().id;
+    let before = s.lease("w", 2, Instant::now());
+    let mut s = reopen(&dir, s);
+    s.workers.insert("w".into());
+    let after = s.lease("w", 4, Instant::now());
+    assert_eq!(
+        after.items.len(),
+        4,
+        "the old lease's items are queued again"
+    );
+    assert_ne!(before.lease, after.lease);
+    assert_eq!(
+        report(&mut s, "w", before.lease, done(&before.items)),
+        [0, 0, 0, 2]
+    );
+    assert_eq!(
+        report(&mut s, "w", after.lease, done(&after.items)),
+        [4, 0, 0, 0]
+    );
+    assert_eq!(s.status(&id).unwrap().done, 4);
+}
+
+/// A reclaimed lease accepts late reports for a while, then forgets its items.
+#[test]
+fn late_reports_are_accepted_within_the_window_only() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    s.submit(null(2)).unwrap();
+    let t0 = Instant::now();
+    let l = s.lease("w", 2, t0);
+    assert_eq!(s.reclaim_expired(t0 + LEASE), 2);
+    assert_eq!(s.reclaim_expired(t0 + LEASE + super::LATE_REPORTS), 0);
+    assert_eq!(report(&mut s, "w", l.lease, done(&l.items)), [0, 0, 0, 2]);
+    assert_eq!(s.queued(), 2);
+}
+
 #[test]
 fn cancelled_experiments_reject_reports_and_never_lease() {
     let (_dir, mut s) = fresh();

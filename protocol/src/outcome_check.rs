@@ -1,0 +1,302 @@
+//! Range checks of a reported outcome against the spec it answers. The coordinator runs
+//! [`check`] on every report before the outcome reaches the trial log: a worker can send
+//! anything, and a finite but absurd value (1e308) would otherwise reach a learner. An outcome
+//! that fails is logged as a failed trial with the reason (as a NaN is), never as data.
+
+use crate::adaptation::AdaptEpisodeSpec;
+use crate::finite;
+use crate::fit::{FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
+use crate::grasp::{GraspOutcome, GraspSpec, ShakeResult, TracePoint};
+use crate::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec};
+use crate::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
+
+/// No number in any outcome is larger in magnitude (positions are metres, angles radians,
+/// pressures taxel units, log-likelihoods at most ~1e6 for our data sets).
+pub const MAGNITUDE: f64 = 1e9;
+
+/// `Err` says which value is out of its range, or that the outcome answers another kind.
+pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
+    finite::check_within(outcome, MAGNITUDE).map_err(|e| e.to_string())?;
+    match (spec, outcome) {
+        (TrialSpec::Null, TrialOutcome::Null) => Ok(()),
+        (TrialSpec::Smoke(_), TrialOutcome::Smoke(o)) => smoke(o),
+        (TrialSpec::Grasp(g), TrialOutcome::Grasp(o)) => grasp(g, o),
+        (TrialSpec::Haptic(h), TrialOutcome::Haptic(o)) => haptic(h, o),
+        (TrialSpec::Fit(FitSpec::Gmm(f)), TrialOutcome::Fit(FitOutcome::Gmm(o))) => fit(f, o),
+        (TrialSpec::Adapt(a), TrialOutcome::Adapt(o)) => adapt(a, o),
+        _ => Err(format!(
+            "a {} outcome does not answer a {} trial",
+            outcome_kind(outcome),
+            spec_kind(spec)
+        )),
+    }
+}
+
+fn spec_kind(s: &TrialSpec) -> &'static str {
+    match s {
+        TrialSpec::Null => "null",
+        TrialSpec::Smoke(_) => "smoke",
+        TrialSpec::Grasp(_) => "grasp",
+        TrialSpec::Haptic(_) => "haptic",
+        TrialSpec::Fit(_) => "fit",
+        TrialSpec::Adapt(_) => "adaptation",
+    }
+}
+
+fn outcome_kind(o: &TrialOutcome) -> &'static str {
+    match o {
+        TrialOutcome::Null => "null",
+        TrialOutcome::Smoke(_) => "smoke",
+        TrialOutcome::Grasp(_) => "grasp",
+        TrialOutcome::Haptic(_) => "haptic",
+        TrialOutcome::Fit(_) => "fit",
+        TrialOutcome::Adapt(_) => "adaptation",
+    }
+}
+
+fn ensure(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {
+    if ok { Ok(()) } else { Err(what()) }
+}
+
+fn in_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+    ensure((lo..=hi).contains(&v), || {
+        format!("{name} is {v}, outside [{lo}, {hi}]")
+    })
+}
+
+fn smoke(o: &SmokeOutcome) -> Result<(), String> {
+    ensure(
+        ["box", "cylinder", "prism"].contains(&o.shape.as_str()),
+        || format!("shape '{:.40}' is not box, cylinder or prism", o.shape),
+    )?;
+    let norm = o.rest_rotation.iter().map(|q| q * q).sum::<f64>().sqrt();
+    in_range("rest_rotation's norm", norm, 1.0 - 1e-6, 1.0 + 1e-6)?;
+    for p in o.rest_position {
+        in_range("rest_position", p, -10.0, 10.0)?;
+    }
+    in_range("settle_time_s", o.settle_time_s, 0.0, 1e4)?;
+    ensure(o.contacts <= 1024, || format!("{} contacts", o.contacts))
+}
+
+/// What a grasp and a haptic episode share: probes within the budget, a trace as long as the
+/// probes (plus one first point per controller or segment), non-negative residuals and μ₀.
+fn probes_and_trace(
+    budget: u32,
+    probes: u32,
+    controllers: usize,
+    trace: &[TracePoint],
+    mu0: Option<f64>,
+    shake: Option<&ShakeResult>,
+) -> Result<(), String> {
+    ensure(probes <= budget, || {
+        format!("{probes} probes, beyond the budget of {budget}")
+    })?;
+    ensure(trace.len() <= 2 * budget as usize + controllers, || {
+        format!("a trace of {} points for {budget} probes", trace.len())
+    })?;
+    for p in trace {
+        ensure(
+            p.probe <= budget && usize::from(p.controller) < controllers,
+            || {
+                format!(
+                    "a trace point at probe {} of controller {}",
+                    p.probe, p.controller
+                )
+            },
+        )?;
+        in_range("trace epsilon", p.epsilon, 0.0, MAGNITUDE)?;
+    }
+    if let Some(m) = mu0 {
+        in_range("mu0", m, 0.0, MAGNITUDE)?;
+    }
+    if let Some(s) = shake {
+        in_range("shake max_slip_m", s.max_slip_m, 0.0, 100.0)?;
+        in_range("shake final_slip_m", s.final_slip_m, 0.0, 100.0)?;
+        if let Some(t) = s.failed_at_s {
+            in_range("shake failed_at_s", t, 0.0, 1e4)?;
+        }
+    }
+    Ok(())
+}
+
+fn grasp(g: &GraspSpec, o: &GraspOutcome) -> Result<(), String> {
+    probes_and_trace(
+        g.max_probes,
+        o.probes,
+        g.controllers.len(),
+        &o.trace,
+        o.mu0,
+        o.shake.as_ref(),
+    )?;
+    in_range("epsilon", o.epsilon, 0.0, MAGNITUDE)?;
+    in_range("ferrari_canny", o.ferrari_canny, 0.0, MAGNITUDE)?;
+    for &p in &o.first_contact_probe {
+        ensure(p <= g.max_probes || p == u32::MAX, || {
+            format!("first contact at probe {p}")
+        })?;
+    }
+    ensure(o.final_joints.len() <= 32 && o.contacts.len() <= 64, || {
+        "more joints or contacts than any hand has".into()
+    })
+}
+
+fn haptic(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String> {
+    ensure((o.run, o.index) == (h.run, h.index), || {
+        format!(
+            "run {} episode {} answers run {} episode {}",
+            o.run, o.index, h.run, h.index
+        )
+    })?;
+    let budget = h.grasp.max_probes;
+    probes_and_trace(
+        budget,
+        o.probes,
+        o.segments.len(),
+        &o.trace,
+        o.mu0,
+        o.shake.as_ref(),
+    )?;
+    in_range("score", o.score, -1.0, 1.0)?;
+    // Decisions may spend no probe, so allow twice the budget (and a few) of each.
+    let decisions = 2 * budget as usize + 8;
+    ensure(o.segments.len() <= decisions, || {
+        format!("{} segments", o.segments.len())
+    })?;
+    ensure(o.transitions.len() <= decisions, || {
+        format!("{} transitions", o.transitions.len())
+    })?;
+    for t in &o.transitions {
+        in_range("transition reward", t.reward, -1.0, 1.0)?;
+        ensure(t.probes <= budget && t.action < 5, || {
+            format!(
+                "a transition of action {} over {} probes",
+                t.action, t.probes
+            )
+        })?;
+    }
+    Ok(())
+}
+
+fn fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
+    ensure((o.k, o.restart) == (f.k, f.restart), || {
+        format!(
+            "K = {} restart {} answers K = {} restart {}",
+            o.k, o.restart, f.k, f.restart
+        )
+    })?;
+    ensure(o.iterations <= f.max_iter, || {
+        format!(
+            "{} iterations, beyond max_iter {}",
+            o.iterations, f.max_iter
+        )
+    })?;
+    for &w in &o.weights {
+        in_range("weight", w, 0.0, 1.0)?;
+    }
+    Ok(())
+}
+
+fn adapt(a: &AdaptEpisodeSpec, o: &crate::adaptation::AdaptEpisodeOutcome) -> Result<(), String> {
+    o.validate(a)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::GmmFitSpec;
+    use crate::work::ModelRef;
+
+    fn smoke_ok() -> SmokeOutcome {
+        SmokeOutcome {
+            shape: "box".into(),
+            rest_position: [0.0, 0.1, 0.02],
+            rest_rotation: [0.0, 0.0, 0.0, 1.0],
+            settle_time_s: 1.5,
+            contacts: 4,
+            settled: true,
+        }
+    }
+
+    #[test]
+    fn absurd_and_mismatched_outcomes_are_named() {
+        let smoke = TrialSpec::Smoke(crate::trial::SmokeSpec { seed: 1 });
+        assert_eq!(check(&smoke, &TrialOutcome::Smoke(smoke_ok())), Ok(()));
+        let mut huge = smoke_ok();
+        huge.settle_time_s = 1e308;
+        let e = check(&smoke, &TrialOutcome::Smoke(huge)).unwrap_err();
+        assert!(e.contains("settle_time_s") && e.contains("1e308"), "{e}");
+        let mut far = smoke_ok();
+        far.rest_position[2] = 50.0;
+        assert!(
+            check(&smoke, &TrialOutcome::Smoke(far))
+                .unwrap_err()
+                .contains("rest_position")
+        );
+        let mut skew = smoke_ok();
+        skew.rest_rotation = [0.0, 0.0, 0.0, 2.0];
+        assert!(
+            check(&smoke, &TrialOutcome::Smoke(skew))
+                .unwrap_err()
+                .contains("norm")
+        );
+        let e = check(&smoke, &TrialOutcome::Null).unwrap_err();
+        assert_eq!(e, "a null outcome does not answer a smoke trial");
+        assert_eq!(check(&TrialSpec::Null, &TrialOutcome::Null), Ok(()));
+    }
+
+    #[test]
+    fn a_fit_outcome_must_answer_its_spec() {
+        let spec = GmmFitSpec {
+            data: ModelRef {
+                name: "dataset".into(),
+                version: 0,
+            },
+            k: 1,
+            restart: 0,
+            seed: 0,
+            max_iter: 100,
+            tol: 1e-3,
+            reg_covar: 1e-6,
+        };
+        let o = GmmFitOutcome {
+            k: 1,
+            restart: 0,
+            log_likelihood: -10.0,
+            iterations: 3,
+            converged: true,
+            weights: vec![1.0],
+            means: vec![vec![0.0]],
+            covariances: vec![vec![1.0]],
+        };
+        let t = TrialSpec::Fit(FitSpec::Gmm(spec));
+        let run = |o: &GmmFitOutcome| check(&t, &TrialOutcome::Fit(FitOutcome::Gmm(o.clone())));
+        assert_eq!(run(&o), Ok(()));
+        for (lie, needle) in [
+            (GmmFitOutcome { k: 2, ..o.clone() }, "answers K = 1"),
+            (
+                GmmFitOutcome {
+                    iterations: 101,
+                    ..o.clone()
+                },
+                "max_iter",
+            ),
+            (
+                GmmFitOutcome {
+                    weights: vec![1.5],
+                    ..o.clone()
+                },
+                "weight",
+            ),
+            (
+                GmmFitOutcome {
+                    log_likelihood: -1e300,
+                    ..o.clone()
+                },
+                "bound",
+            ),
+        ] {
+            let e = run(&lie).unwrap_err();
+            assert!(e.contains(needle), "{e}");
+        }
+    }
+}
