@@ -44,8 +44,11 @@ impl NetOptions {
                 .map_err(|e| NetError::Config(format!("{}: {e}", path.display())))?,
             None => {
                 let mut c = zenoh::Config::default();
-                // Loopback-only by default: explicit endpoints, no multicast discovery.
+                // Loopback-only by default: explicit endpoints, no multicast discovery, and no
+                // listener unless one is asked for (a Zenoh peer otherwise listens on every
+                // interface, on a random port).
                 set(&mut c, "scouting/multicast/enabled", "false")?;
+                set(&mut c, "listen/endpoints", "[]")?;
                 c
             }
         };

@@ -49,8 +49,12 @@ impl NetArgs {
         if connect.is_empty() && default_connect && self.zenoh_config.is_none() {
             connect.push(DEFAULT_ENDPOINT.to_string());
         }
+        // Without a listener of its own a process joins as a Zenoh client of the peer it
+        // connects to (the coordinator, `prehend up`, or a router), which routes for it: it
+        // opens no port, and nothing can connect to it.
+        let mode = (listen.is_empty() && self.zenoh_config.is_none()).then(|| "client".to_string());
         NetOptions {
-            mode: None,
+            mode,
             listen,
             connect,
             config_file: self.zenoh_config.clone(),
@@ -88,6 +92,10 @@ enum Command {
         /// Sleep this many milliseconds before each trial (fault-injection tests, demos).
         #[arg(long, default_value_t = 0)]
         throttle_ms: u64,
+        /// Stop when the parent process goes away (`prehend up` starts its workers so, to
+        /// leave none behind however it ends).
+        #[arg(long, hide = true)]
+        exit_with_parent: bool,
         #[command(flatten)]
         net: NetArgs,
     },
@@ -261,6 +269,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             threads,
             name,
             throttle_ms,
+            exit_with_parent,
             net,
         } => {
             let threads = threads.unwrap_or_else(num_cores);
@@ -279,6 +288,9 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
                 tracing::info!("signal received: finishing the current batch, then stopping");
                 flag.store(true, std::sync::atomic::Ordering::SeqCst);
             });
+            if exit_with_parent {
+                tokio::spawn(exit_with(unsafe { libc::getppid() }, stop.clone()));
+            }
             prehend_worker::run(config, session.clone(), stop).await?;
             let _ = session.close().await;
             Ok(0)
@@ -320,6 +332,23 @@ fn default_worker_name() -> String {
 }
 
 /// Resolves on SIGINT or SIGTERM.
+/// Watches the parent: once it is gone (this process was re-parented), stops the worker, and
+/// exits a few seconds later whatever it is doing. The parent was `prehend up`, whose
+/// coordinator went with it, so nothing is waiting for the reports.
+async fn exit_with(parent: i32, stop: Arc<AtomicBool>) {
+    loop {
+        tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+        // SAFETY: getppid has no preconditions.
+        if unsafe { libc::getppid() } != parent {
+            break;
+        }
+    }
+    tracing::warn!("the parent process (prehend up) is gone: stopping");
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    tokio::time::sleep(std::time::Duration::from_secs(3)).await;
+    std::process::exit(0);
+}
+
 pub async fn shutdown_signal() {
     use tokio::signal::unix::{SignalKind, signal};
     let mut term = match signal(SignalKind::terminate()) {

@@ -116,6 +116,7 @@ impl LocalCluster {
                     prefix,
                     "--threads",
                     &threads.to_string(),
+                    "--exit-with-parent",
                 ])
                 .args(["--name", &format!("local-{}-{i}", std::process::id())])
                 .env(
@@ -213,15 +214,38 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
         args.listen, args.prefix
     );
 
-    let mut cluster =
-        LocalCluster::start(store, &args.listen, &args.prefix, workers, args.threads).await?;
+    // A signal at any point stops the run cleanly: workers finish or release their batch,
+    // nothing is left running, and the store keeps every committed trial.
+    let signal = crate::shutdown_signal();
+    tokio::pin!(signal);
+    let start = LocalCluster::start(store, &args.listen, &args.prefix, workers, args.threads);
+    let mut cluster = tokio::select! {
+        c = start => c?,
+        _ = &mut signal => return Ok(130),
+    };
     let started = Instant::now();
-    let mut ids = Vec::new();
-    for spec in &specs {
-        let status = submit_spec(&cluster.session, &cluster.keys, spec).await?;
-        ids.push(status.id);
-    }
-    let result = follow(&mut cluster, &ids).await;
+    let run = async {
+        let mut ids = Vec::new();
+        for spec in &specs {
+            ids.push(submit_spec(&cluster.session, &cluster.keys, spec).await?.id);
+        }
+        let finals = follow(&mut cluster, &ids).await?;
+        anyhow::Ok(finals)
+    };
+    let result = tokio::select! {
+        r = run => Some(r),
+        _ = &mut signal => None,
+    };
+    let Some(result) = result else {
+        eprintln!("\nsignal received: stopping the workers and the coordinator");
+        let store = cluster.store.clone();
+        cluster.stop().await?;
+        eprintln!(
+            "stopped; every committed trial is in {} (`prehend coordinator --store` resumes it)",
+            store.display()
+        );
+        return Ok(130);
+    };
     let finals = match result {
         Ok(f) => f,
         Err(e) => {

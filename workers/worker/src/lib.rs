@@ -50,6 +50,16 @@ impl WorkerConfig {
 }
 
 const QUERY_TIMEOUT: Duration = Duration::from_secs(10);
+/// The longest wait between two lease attempts while no coordinator answers.
+pub const MAX_RETRY_GAP: Duration = Duration::from_secs(5);
+
+/// Sleeps `d`, waking early when `stop` is set.
+async fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
+    let end = Instant::now() + d;
+    while !stop.load(Ordering::SeqCst) && Instant::now() < end {
+        tokio::time::sleep(Duration::from_millis(50).min(end - Instant::now())).await;
+    }
+}
 /// How long a stopping worker keeps retrying unacknowledged reports.
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(30);
 
@@ -71,21 +81,22 @@ pub async fn run(
     let mut cache = ModelCache::default();
     let mut batch = (config.threads * 4) as u32;
     let mut idle = Duration::from_millis(20);
-    let mut warned = false;
+    let mut away = Duration::ZERO;
     while !stop.load(Ordering::SeqCst) {
         let lease = match lease(&session, &keys, &config.name, batch).await {
             Ok(l) => {
-                warned = false;
+                away = Duration::ZERO;
                 l
             }
             Err(e) => {
-                // No coordinator (yet, or restarting): keep trying, say so once.
+                // No coordinator (yet, or restarting): keep trying quietly, say so once, and
+                // back off to one attempt every few seconds.
                 cache.clear();
-                if !warned {
+                if away.is_zero() {
                     tracing::warn!("{e}; retrying");
-                    warned = true;
                 }
-                tokio::time::sleep(Duration::from_millis(250)).await;
+                away = (away * 2).clamp(Duration::from_millis(250), MAX_RETRY_GAP);
+                sleep_unless_stopped(away, &stop).await;
                 continue;
             }
         };

@@ -1,0 +1,179 @@
+//! Processes end when they should and listen only where asked: `prehend up` takes its workers
+//! with it however it ends (SIGTERM, SIGKILL), a worker or client opens no listener of its own,
+//! and a worker whose coordinator stays away retries at a bounded rate.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// Processes whose parent is `pid` (from /proc).
+fn children(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(child) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid ...: comm may hold spaces, so split after the last ')'.
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        let ppid: u32 = after.split(' ').nth(1).unwrap().parse().unwrap();
+        if ppid == pid {
+            out.push(child);
+        }
+    }
+    out
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie is gone for our purpose (its parent has not reaped it yet).
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| !s[s.rfind(')').unwrap() + 2..].starts_with('Z'))
+        .unwrap_or(false)
+}
+
+fn wait_until(timeout: Duration, what: &str, mut ok: impl FnMut() -> bool) {
+    let end = Instant::now() + timeout;
+    while !ok() {
+        assert!(Instant::now() < end, "timed out waiting: {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Starts `prehend up` with two workers on a long smoke run; returns it and its workers' pids
+/// once both run.
+fn up(dir: &Path) -> (Proc, Vec<u32>) {
+    let file = dir.join("long.toml");
+    std::fs::write(&file, smoke_file(20_000)).unwrap();
+    let store = dir.join("store");
+    let ep = free_endpoint();
+    let p = Proc::spawn(
+        "up",
+        &[
+            "up",
+            "--workers",
+            "2",
+            "--store",
+            store.to_str().unwrap(),
+            "--listen",
+            &ep,
+            "--experiment",
+            file.to_str().unwrap(),
+        ],
+        dir,
+    );
+    let pid = p.child.id();
+    wait_until(Duration::from_secs(60), "two worker processes", || {
+        children(pid).len() == 2
+    });
+    (p, children(pid))
+}
+
+#[test]
+fn prehend_up_stopped_by_sigterm_stops_its_workers() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut p, workers) = up(dir.path());
+    std::thread::sleep(Duration::from_secs(2));
+    let status = p.terminate();
+    assert_eq!(status.code(), Some(130), "prehend up exits 130 on a signal");
+    for w in workers {
+        assert!(!alive(w), "worker {w} outlived prehend up");
+    }
+    let log = std::fs::read_to_string(dir.path().join("up.log")).unwrap();
+    assert!(log.contains("signal received"), "{log}");
+}
+
+#[test]
+fn prehend_up_killed_takes_its_workers_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut p, workers) = up(dir.path());
+    p.kill9();
+    wait_until(Duration::from_secs(15), "the workers to exit", || {
+        workers.iter().all(|&w| !alive(w))
+    });
+}
+
+/// Socket inodes of `pid` in the LISTEN state (from /proc/<pid>/fd and /proc/net/tcp{,6}).
+fn listening(pid: u32) -> usize {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read_link(e.path()).ok())
+        .filter_map(|l| {
+            let l = l.to_string_lossy().to_string();
+            l.strip_prefix("socket:[")
+                .and_then(|s| s.strip_suffix(']'))
+                .map(String::from)
+        })
+        .collect();
+    ["tcp", "tcp6", "udp", "udp6"]
+        .iter()
+        .flat_map(|t| {
+            std::fs::read_to_string(format!("/proc/{pid}/net/{t}"))
+                .unwrap_or_default()
+                .lines()
+                .skip(1)
+                .map(|l| l.split_whitespace().map(String::from).collect::<Vec<_>>())
+                .collect::<Vec<_>>()
+        })
+        // tcp: state 0A is LISTEN; udp: any bound socket (07) receives.
+        .filter(|f| f.len() > 9 && (f[3] == "0A" || f[3] == "07") && inodes.contains(&f[9]))
+        .count()
+}
+
+fn cpu_seconds(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    let f: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..].split(' ').collect();
+    // utime and stime are fields 14 and 15 of stat, 12 and 13 after "pid (comm) ".
+    let ticks: f64 = f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap();
+    ticks / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64
+}
+
+#[test]
+fn workers_and_clients_listen_nowhere_and_an_orphan_worker_waits_quietly() {
+    let mut c = Cluster::new();
+    c.start_coordinator(&[]);
+    c.start_worker("w1", &[]);
+    c.wait_workers(1);
+    let coordinator = c.coordinator.as_ref().unwrap().child.id();
+    assert!(
+        listening(coordinator) >= 1,
+        "the coordinator listens (the check can see it)"
+    );
+    assert_eq!(
+        listening(c.workers[0].child.id()),
+        0,
+        "the worker opened a listener"
+    );
+    // A client that stays connected a while (watch) opens none either.
+    let mut watch = Command::new(bin())
+        .args(["watch", "nope-1", "--connect", &c.ep])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    if matches!(watch.try_wait(), Ok(None)) {
+        assert_eq!(listening(watch.id()), 0, "a client opened a listener");
+    }
+    let _ = watch.kill();
+    let _ = watch.wait();
+
+    // With the coordinator gone, the worker backs off to one lease attempt every few seconds.
+    c.coordinator.as_mut().unwrap().kill9();
+    let w = c.workers[0].child.id();
+    std::thread::sleep(Duration::from_secs(3));
+    let before = cpu_seconds(w);
+    std::thread::sleep(Duration::from_secs(8));
+    let used = cpu_seconds(w) - before;
+    assert!(
+        used < 0.25,
+        "an orphan worker used {used:.2} s of CPU in 8 s"
+    );
+    assert!(alive(w), "the worker keeps waiting");
+}
