@@ -47,6 +47,24 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
         expect_error(
             &s,
             "prehend/experiments",
+            Some(vec![b' '; 2 << 20]),
+            "takes at most",
+        )
+        .await;
+        // A bad input is quoted in a short excerpt, not echoed whole.
+        let long_name = format!(
+            r#"{{"name": "{}", "kind": "null", "trials": 1}}"#,
+            "x".repeat(200_000)
+        );
+        match net::query(&s, "prehend/experiments", Some(long_name.into_bytes()), T).await {
+            Err(NetError::Remote { message, .. }) => {
+                assert!(message.len() < 1000, "{} bytes of error", message.len())
+            }
+            other => panic!("a 200 kB name was accepted: {other:?}"),
+        }
+        expect_error(
+            &s,
+            "prehend/experiments",
             Some(vec![0xff, 0xfe, 0x00]),
             "UTF-8",
         )

@@ -30,6 +30,13 @@ pub enum StoreError {
     )]
     Open { path: PathBuf, source: sled::Error },
     #[error(
+        "the store at {path} is in use by another process: a coordinator (or `prehend up`) is \
+         running on it. Stop that process first, or use it: point workers and clients at it with \
+         --connect. (A second coordinator on another store under the same prefix would split \
+         the workers between two experiment lists.)"
+    )]
+    InUse { path: PathBuf },
+    #[error(
         "the store at {path} has schema version {found}, but this build of prehend reads version \
          {expected}; {}", schema_advice(*found)
     )]
@@ -83,9 +90,21 @@ impl Store {
             .path(path)
             .mode(sled::Mode::HighThroughput)
             .open()
-            .map_err(|source| StoreError::Open {
-                path: path.to_path_buf(),
-                source,
+            .map_err(|source| match &source {
+                // sled holds an exclusive file lock while a Db is open (0.34 wraps the
+                // WouldBlock in a message).
+                sled::Error::Io(e)
+                    if e.kind() == std::io::ErrorKind::WouldBlock
+                        || e.to_string().contains("could not acquire lock") =>
+                {
+                    StoreError::InUse {
+                        path: path.to_path_buf(),
+                    }
+                }
+                _ => StoreError::Open {
+                    path: path.to_path_buf(),
+                    source,
+                },
             })?;
         let tree = |name: &str| db.open_tree(name).map_err(StoreError::Io);
         let store = Self {

@@ -128,3 +128,17 @@ fn unknown_schema_version_is_refused_with_a_clear_error() {
     assert!(err.contains("schema version 99"), "{err}");
     assert!(err.contains(&dir.path().display().to_string()), "{err}");
 }
+
+/// A store that a running coordinator holds is reported as in use, with the advice to stop it
+/// or connect to it, and never the advice to start afresh.
+#[test]
+fn a_store_in_use_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s");
+    let _held = Store::open(&path).unwrap();
+    let err = Store::open(&path).err().expect("a second open fails");
+    assert!(matches!(err, StoreError::InUse { .. }), "{err:?}");
+    let message = err.to_string();
+    assert!(message.contains("in use by another process"), "{message}");
+    assert!(!message.contains("fresh"), "{message}");
+}

@@ -141,6 +141,7 @@ async fn reply(query: &Query, result: Result<(String, Vec<u8>), ErrorReply>) {
     let sent = match result {
         Ok((key, bytes)) => query.reply(key, bytes).await,
         Err(e) => {
+            let e = capped(e);
             tracing::debug!(key = %query.key_expr(), "error reply: {}", e.message);
             query.reply_err(e.to_json()).await
         }
@@ -150,11 +151,40 @@ async fn reply(query: &Query, result: Result<(String, Vec<u8>), ErrorReply>) {
     }
 }
 
-fn payload(query: &Query) -> Vec<u8> {
-    query
-        .payload()
-        .map(|p| p.to_bytes().into_owned())
-        .unwrap_or_default()
+/// Largest payload each queryable takes. A report carries whole episodes (an adaptation
+/// episode's samples are about 230 kB), so it gets the most room.
+const MAX_REQUEST: usize = 1 << 20;
+const MAX_REPORT: usize = 64 << 20;
+
+/// The query's payload, or a `bad_request` when it is larger than `limit` bytes.
+fn payload(query: &Query, limit: usize) -> Result<Vec<u8>, ErrorReply> {
+    let Some(p) = query.payload() else {
+        return Ok(Vec::new());
+    };
+    if p.len() > limit {
+        return Err(ErrorReply::bad_request(format!(
+            "the request is {} bytes; {} takes at most {limit}",
+            p.len(),
+            query.key_expr()
+        )));
+    }
+    Ok(p.to_bytes().into_owned())
+}
+
+/// Error replies quote at most this much (of a bad input, mostly).
+const MAX_ERROR_MESSAGE: usize = 600;
+
+fn capped(mut e: ErrorReply) -> ErrorReply {
+    if e.message.len() > MAX_ERROR_MESSAGE {
+        let mut cut = MAX_ERROR_MESSAGE;
+        while !e.message.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        let total = e.message.len();
+        e.message.truncate(cut);
+        e.message.push_str(&format!("… ({total} bytes in all)"));
+    }
+    e
 }
 
 fn encoding(query: &Query) -> Result<Encoding, ErrorReply> {
@@ -169,7 +199,7 @@ fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>
         .keys
         .segments_after(&key, "experiments")
         .unwrap_or_default();
-    let body = payload(query);
+    let body = payload(query, MAX_REQUEST)?;
     let reply = match segments.as_slice() {
         [] if body.is_empty() => enc.encode(&shared.lock().list()),
         [] => {
@@ -218,7 +248,7 @@ fn parse_submission(body: &[u8]) -> Result<ExperimentSpec, ErrorReply> {
 
 fn handle_lease(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
     let req: LeaseRequest =
-        codec::from_postcard(&payload(query)).map_err(|e| ErrorReply::from(&e))?;
+        codec::from_postcard(&payload(query, MAX_REQUEST)?).map_err(|e| ErrorReply::from(&e))?;
     if req.max == 0 || req.max > 65_536 {
         return Err(ErrorReply::bad_request(format!(
             "lease max = {} is out of range (1..=65536)",
@@ -234,10 +264,12 @@ async fn serve_reports(
     shared: Arc<Shared>,
 ) {
     while let Ok(query) = q.recv_async().await {
-        let report: Report = match codec::from_postcard(&payload(&query)) {
+        let decoded = payload(&query, MAX_REPORT)
+            .and_then(|p| codec::from_postcard(&p).map_err(|e| ErrorReply::from(&e)));
+        let report: Report = match decoded {
             Ok(r) => r,
             Err(e) => {
-                reply(&query, Err(ErrorReply::from(&e))).await;
+                reply(&query, Err(e)).await;
                 continue;
             }
         };
@@ -463,7 +495,7 @@ fn served(exp: &dyn Experiment, endpoint: Endpoint) -> Vec<String> {
 /// store: no experiment state is needed, and a version never changes.
 fn handle_work_model(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
     let req: ModelRequest =
-        codec::from_postcard(&payload(query)).map_err(|e| ErrorReply::from(&e))?;
+        codec::from_postcard(&payload(query, MAX_REQUEST)?).map_err(|e| ErrorReply::from(&e))?;
     let bytes = shared
         .store
         .model(&req.exp, &req.model.name, req.model.version)
@@ -505,11 +537,27 @@ fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), 
                     names.join(", ")
                 )));
             }
-            let answer = exp.policy(policy, &payload(query))?;
+            let answer = exp.policy(policy, &payload(query, MAX_REQUEST)?)?;
             Ok((key, answer))
         }
         _ => Err(ErrorReply::not_found(format!(
             "no such key: {key}; use <prefix>/policies/<id>/<policy>"
         ))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_replies_quote_a_short_excerpt() {
+        let long = format!("bad name 'é{}'", "x".repeat(10 << 20));
+        let e = capped(ErrorReply::bad_request(long.clone()));
+        assert!(e.message.len() < MAX_ERROR_MESSAGE + 64, "{}", e.message.len());
+        assert!(e.message.starts_with("bad name 'é"));
+        assert!(e.message.ends_with(&format!("({} bytes in all)", long.len())));
+        let short = capped(ErrorReply::bad_request("no such key"));
+        assert_eq!(short.message, "no such key");
     }
 }
