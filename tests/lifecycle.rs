@@ -177,3 +177,33 @@ fn workers_and_clients_listen_nowhere_and_an_orphan_worker_waits_quietly() {
     );
     assert!(alive(w), "the worker keeps waiting");
 }
+
+/// A client with no coordinator, and a second `prehend up` on a busy port, say what is wrong in
+/// our words: no Zenoh source paths, no "listening on" before the failure.
+#[test]
+fn user_facing_errors_name_the_cause_in_our_words() {
+    let nowhere = free_endpoint();
+    let out = Command::new(bin())
+        .args(["status", "--connect", &nowhere])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("nothing answered at"), "{err}");
+    assert!(!err.contains(".rs:") && !err.contains(".cargo"), "{err}");
+
+    let mut c = Cluster::new();
+    c.start_coordinator(&[]);
+    let store = c.dir.path().join("second");
+    let out = Command::new(bin())
+        .args(["up", "--workers", "1", "--store", store.to_str().unwrap()])
+        .args(["--listen", &c.ep, "--experiment", "smoke"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("cannot listen on") && !err.contains("listening on"),
+        "{err}"
+    );
+}

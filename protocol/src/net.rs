@@ -28,6 +28,10 @@ pub enum NetError {
     )]
     Open(String),
     #[error(
+        "nothing answered at {0}: is a coordinator (`prehend up --serve`, `prehend coordinator`) or a router running there? Point --connect at it"
+    )]
+    Unreachable(String),
+    #[error(
         "no coordinator answered on {key} within {timeout:?}; is `prehend coordinator` (or `prehend up --serve`) running and reachable at the --connect endpoint?"
     )]
     NoReply { key: String, timeout: Duration },
@@ -74,10 +78,40 @@ impl NetOptions {
 
     pub async fn open(&self) -> Result<zenoh::Session, NetError> {
         let config = self.config()?;
-        zenoh::open(config)
-            .await
-            .map_err(|e| NetError::Open(e.to_string()))
+        zenoh::open(config).await.map_err(|e| {
+            let message = without_source_paths(&e.to_string());
+            if message.contains("Unable to connect") {
+                NetError::Unreachable(self.connect.join(", "))
+            } else {
+                NetError::Open(message)
+            }
+        })
     }
+}
+
+/// Zenoh's errors end in " at /…/src/file.rs:123." (its source location): not for users.
+fn without_source_paths(message: &str) -> String {
+    let mut out = String::new();
+    let mut rest = message;
+    while let Some(at) = rest.find(" at /") {
+        out.push_str(&rest[..at]);
+        let tail = &rest[at + 4..];
+        // Skip the path up to ".rs:<digits>" and an optional trailing '.'.
+        match tail.find(".rs:") {
+            Some(end) => {
+                let after = &tail[end + 4..];
+                let digits = after.chars().take_while(|c| c.is_ascii_digit()).count();
+                rest = &after[digits..];
+                rest = rest.strip_prefix('.').unwrap_or(rest);
+            }
+            None => {
+                rest = tail;
+                out.push_str(" at ");
+            }
+        }
+    }
+    out.push_str(rest);
+    out.trim_end().to_string()
 }
 
 fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), NetError> {
@@ -142,4 +176,20 @@ pub async fn query_with(
 /// Closes a session without waiting on the runtime (for drop paths).
 pub fn close_now(session: &zenoh::Session) {
     let _ = session.close().wait();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::without_source_paths;
+
+    #[test]
+    fn zenoh_source_paths_are_cut() {
+        let m = "Unable to connect to any of [Single(tcp/127.0.0.1:7447)]. Timeout! at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-1.10.2/src/net/runtime/orchestrator.rs:388.";
+        assert_eq!(
+            without_source_paths(m),
+            "Unable to connect to any of [Single(tcp/127.0.0.1:7447)]. Timeout!"
+        );
+        assert_eq!(without_source_paths("plain"), "plain");
+        assert_eq!(without_source_paths("look at /tmp/x"), "look at /tmp/x");
+    }
 }

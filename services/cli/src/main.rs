@@ -208,7 +208,12 @@ fn store_usage(dir: &std::path::Path) -> anyhow::Result<i32> {
 
 fn init_logging(default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_env("PREHEND_LOG").unwrap_or_else(|_| {
-        tracing_subscriber::EnvFilter::new(format!("{default},zenoh=warn,zenoh_transport=warn"))
+        // Zenoh's own warnings quote its source paths; what matters reaches the user as our
+        // error (a short-lived client's "cannot connect", say), so they are off for clients.
+        let zenoh = if default == "warn" { "error" } else { "warn" };
+        tracing_subscriber::EnvFilter::new(format!(
+            "{default},zenoh={zenoh},zenoh_transport={zenoh}"
+        ))
     });
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)

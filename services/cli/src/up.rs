@@ -67,7 +67,7 @@ impl LocalCluster {
         let session = options
             .open()
             .await
-            .with_context(|| format!("listening on {listen} (is another prehend or zenohd using it? pick another with --listen)"))?;
+            .with_context(|| format!("cannot listen on {listen}: another prehend or zenohd may be using it (pick another port with --listen)"))?;
         let mut config = prehend_coordinator::CoordinatorConfig::new(store.clone());
         config.prefix = prefix.to_string();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -209,10 +209,6 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
     let store = args.store.clone().unwrap_or_else(default_store);
     let workers = args.workers.unwrap_or_else(crate::num_cores).max(1);
     eprintln!("store: {}", store.display());
-    eprintln!(
-        "listening on {} (prefix '{}'); {workers} worker processes",
-        args.listen, args.prefix
-    );
 
     // A signal at any point stops the run cleanly: workers finish or release their batch,
     // nothing is left running, and the store keeps every committed trial.
@@ -223,6 +219,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
         c = start => c?,
         _ = &mut signal => return Ok(130),
     };
+    eprintln!(
+        "listening on {} (prefix '{}'); {workers} worker processes",
+        args.listen, args.prefix
+    );
     let started = Instant::now();
     let run = async {
         let mut ids = Vec::new();

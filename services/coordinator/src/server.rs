@@ -554,9 +554,16 @@ mod tests {
     fn error_replies_quote_a_short_excerpt() {
         let long = format!("bad name 'é{}'", "x".repeat(10 << 20));
         let e = capped(ErrorReply::bad_request(long.clone()));
-        assert!(e.message.len() < MAX_ERROR_MESSAGE + 64, "{}", e.message.len());
+        assert!(
+            e.message.len() < MAX_ERROR_MESSAGE + 64,
+            "{}",
+            e.message.len()
+        );
         assert!(e.message.starts_with("bad name 'é"));
-        assert!(e.message.ends_with(&format!("({} bytes in all)", long.len())));
+        assert!(
+            e.message
+                .ends_with(&format!("({} bytes in all)", long.len()))
+        );
         let short = capped(ErrorReply::bad_request("no such key"));
         assert_eq!(short.message, "no such key");
     }
