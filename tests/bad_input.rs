@@ -51,6 +51,20 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
             "takes at most",
         )
         .await;
+        // Every spec path checks the version: TOML, JSON and a built-in's submission.
+        for body in [
+            "version = 9\nname = \"v\"\nkind = \"null\"\ntrials = 1\n",
+            r#"{"version": 9, "name": "v", "kind": "null", "trials": 1}"#,
+            r#"{"version": 9, "builtin": "smoke"}"#,
+        ] {
+            expect_error(
+                &s,
+                "prehend/experiments",
+                Some(body.as_bytes().to_vec()),
+                "version 9",
+            )
+            .await;
+        }
         // A bad input is quoted in a short excerpt, not echoed whole.
         let long_name = format!(
             r#"{{"name": "{}", "kind": "null", "trials": 1}}"#,

@@ -83,6 +83,17 @@ pub fn to_json<T: Serialize>(value: &T) -> Vec<u8> {
     serde_json::to_vec(value).expect("JSON serialisation of an owned value")
 }
 
+/// A request's optional `version` (JSON, TOML, a built-in's submission) must be ours.
+pub fn check_version(found: Option<u64>) -> Result<(), ProtocolError> {
+    match found {
+        Some(v) if v != u64::from(WIRE_VERSION) => Err(ProtocolError::Version {
+            found: u16::try_from(v).unwrap_or(u16::MAX),
+            expected: WIRE_VERSION,
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// Decodes a public JSON request. A `"version"` field, when present, must match.
 pub fn from_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolError> {
     if bytes.is_empty() {
@@ -90,15 +101,7 @@ pub fn from_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolError> 
     }
     let value: serde_json::Value =
         serde_json::from_slice(bytes).map_err(|e| ProtocolError::Decode(format!("JSON: {e}")))?;
-    if let Some(v) = value.get("version") {
-        let found = v.as_u64().unwrap_or(u64::MAX);
-        if found != u64::from(WIRE_VERSION) {
-            return Err(ProtocolError::Version {
-                found: u16::try_from(found).unwrap_or(u16::MAX),
-                expected: WIRE_VERSION,
-            });
-        }
-    }
+    check_version(value.get("version").map(|v| v.as_u64().unwrap_or(u64::MAX)))?;
     let mut value = value;
     if let Some(obj) = value.as_object_mut() {
         obj.remove("version");

@@ -61,6 +61,11 @@ impl ExperimentSpec {
     pub fn from_toml(text: &str) -> Result<Self, ProtocolError> {
         let mut keys: toml::Table =
             toml::from_str(text).map_err(|e| ProtocolError::Spec(e.to_string()))?;
+        crate::codec::check_version(keys.remove("version").map(|v| {
+            v.as_integer()
+                .and_then(|i| u64::try_from(i).ok())
+                .unwrap_or(u64::MAX)
+        }))?;
         let parsed = take_head(
             |k| keys.remove(k),
             |v| match v {
@@ -268,6 +273,21 @@ mod tests {
         let msg = err.to_string();
         assert!(msg.contains("line 3"), "{msg}");
         assert!(msg.contains("trails"), "{msg}");
+    }
+
+    #[test]
+    fn a_toml_spec_may_name_our_version_and_no_other() {
+        let ours = format!(
+            "version = {}\nname = \"a\"\nkind = \"null\"\ntrials = 1\n",
+            crate::codec::WIRE_VERSION
+        );
+        assert!(ExperimentSpec::from_toml(&ours).is_ok());
+        let err =
+            ExperimentSpec::from_toml("version = 2\nname = \"a\"\nkind = \"null\"\n").unwrap_err();
+        assert!(
+            matches!(err, ProtocolError::Version { found: 2, .. }),
+            "{err}"
+        );
     }
 
     #[test]

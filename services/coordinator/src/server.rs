@@ -231,6 +231,8 @@ fn parse_submission(body: &[u8]) -> Result<ExperimentSpec, ErrorReply> {
         if let Ok(serde_json::Value::Object(obj)) = serde_json::from_str::<serde_json::Value>(text)
             && let Some(name) = obj.get("builtin")
         {
+            codec::check_version(obj.get("version").map(|v| v.as_u64().unwrap_or(u64::MAX)))
+                .map_err(|e| ErrorReply::from(&e))?;
             let name = name.as_str().unwrap_or_default();
             return experiment::builtin(name).ok_or_else(|| {
                 ErrorReply::not_found(format!(
