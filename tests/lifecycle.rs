@@ -207,3 +207,46 @@ fn user_facing_errors_name_the_cause_in_our_words() {
         "{err}"
     );
 }
+
+/// A panic in a handler (a bug; injected here) does not leave a coordinator that never answers
+/// again: it exits with status 70, and a restart on the same store serves at once.
+#[test]
+fn a_panicking_handler_ends_the_coordinator_and_a_restart_recovers() {
+    let mut c = Cluster::new();
+    let store = c.store();
+    let log = std::fs::File::create(c.dir.path().join("panicking.log")).unwrap();
+    let mut coordinator = Command::new(bin())
+        .args(["coordinator", "--store", store.to_str().unwrap()])
+        .args(["--listen", &c.ep])
+        .env("PREHEND_INJECT_PANIC", "boom-1")
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    c.wait_ready();
+    let id = c.submit("smoke");
+    let out = c.cli(&["status", "boom-1"]);
+    assert!(
+        !out.status.success(),
+        "the query that panicked gets no answer"
+    );
+    let end = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(s) = coordinator.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            Instant::now() < end,
+            "the coordinator lives on after a panic"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(status.code(), Some(70));
+    let text = std::fs::read_to_string(c.dir.path().join("panicking.log")).unwrap();
+    assert!(text.contains("the experiments task panicked"), "{text}");
+    c.start_coordinator(&[]);
+    assert!(
+        c.status(&id).is_some(),
+        "the restarted coordinator serves the experiment"
+    );
+}

@@ -101,15 +101,27 @@ pub async fn run(
     tracing::info!(store = %config.store.display(), prefix = keys.prefix(), "coordinator ready");
 
     let tasks = vec![
-        tokio::spawn(serve(experiments_q, shared.clone(), handle_experiments)),
-        tokio::spawn(serve(lease_q, shared.clone(), handle_lease)),
-        tokio::spawn(serve(models_q, shared.clone(), handle_models)),
-        tokio::spawn(serve(work_model_q, shared.clone(), handle_work_model)),
-        tokio::spawn(serve(policies_q, shared.clone(), handle_policies)),
-        tokio::spawn(serve_reports(report_q, shared.clone())),
-        tokio::spawn(commit_loop(rx, shared.clone())),
-        tokio::spawn(watch_workers(workers_sub, shared.clone())),
-        tokio::spawn(publish_loop(session.clone(), shared.clone())),
+        critical(
+            "experiments",
+            serve(experiments_q, shared.clone(), handle_experiments),
+        ),
+        critical("lease", serve(lease_q, shared.clone(), handle_lease)),
+        critical("models", serve(models_q, shared.clone(), handle_models)),
+        critical(
+            "work/model",
+            serve(work_model_q, shared.clone(), handle_work_model),
+        ),
+        critical(
+            "policies",
+            serve(policies_q, shared.clone(), handle_policies),
+        ),
+        critical("report", serve_reports(report_q, shared.clone())),
+        critical("commit loop", commit_loop(rx, shared.clone())),
+        critical("worker watch", watch_workers(workers_sub, shared.clone())),
+        critical(
+            "publish loop",
+            publish_loop(session.clone(), shared.clone()),
+        ),
     ];
     shutdown.await;
     for t in &tasks {
@@ -118,6 +130,38 @@ pub async fn run(
     store.flush().await.context("final flush")?;
     tracing::info!("coordinator stopped");
     Ok(())
+}
+
+/// Spawns one of the coordinator's tasks. A panic in it is a bug that may have left the state
+/// half-changed, and a task that died would leave its queryable unanswered for ever, so the
+/// process exits with status 70 instead: every acknowledged trial is on disk, and a restart (by
+/// a supervisor, or by hand) recovers from the store.
+fn critical(
+    name: &'static str,
+    task: impl std::future::Future<Output = ()> + Send + 'static,
+) -> tokio::task::JoinHandle<()> {
+    use futures::FutureExt;
+    tokio::spawn(async move {
+        if let Err(panic) = std::panic::AssertUnwindSafe(task).catch_unwind().await {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            fatal(&format!("the {name} task panicked ({what}), a bug"));
+        }
+    })
+}
+
+/// Fault injection for the tests: `PREHEND_INJECT_PANIC=<text>` makes the handlers panic on a
+/// query whose key contains `<text>`.
+fn injected_panic(key: &str) {
+    if let Ok(needle) = std::env::var("PREHEND_INJECT_PANIC")
+        && !needle.is_empty()
+        && key.contains(&needle)
+    {
+        panic!("injected panic on {key}");
+    }
 }
 
 fn zerr(e: zenoh::Error) -> anyhow::Error {
@@ -132,6 +176,7 @@ async fn serve(
     handler: Handler,
 ) {
     while let Ok(query) = q.recv_async().await {
+        injected_panic(query.key_expr().as_str());
         let result = handler(&shared, &query);
         reply(&query, result).await;
     }
