@@ -1,0 +1,154 @@
+//! Fuzzing every decoder a peer can reach, with proptest (cargo-fuzz needs a nightly toolchain
+//! that CI does not have): random bytes, and valid messages with bytes flipped, cut or
+//! inserted. Each decoder must return a value or an error, never panic. The seeds that proptest
+//! finds failing are kept in `proptest-regressions/` beside this file (the corpus).
+
+use proptest::prelude::*;
+
+use prehend_protocol::adaptation::{AdaptEpisodeOutcome, AdaptQuery, StoredMixture};
+use prehend_protocol::codec::{from_json, from_postcard, to_json, to_postcard};
+use prehend_protocol::experiment::{ExperimentSpec, builtin, builtin_names};
+use prehend_protocol::fit::Dataset;
+use prehend_protocol::haptic::PolicyQuery;
+use prehend_protocol::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
+use prehend_protocol::work::{
+    ItemResult, ItemStatus, LeaseReply, LeaseRequest, ModelBlob, ModelRequest, ModelRef, Report,
+    ReportAck, WorkItem,
+};
+
+/// Every postcard decoder of the worker path and of stored records.
+fn decode_postcard(bytes: &[u8]) {
+    let _ = from_postcard::<LeaseRequest>(bytes);
+    let _ = from_postcard::<LeaseReply>(bytes);
+    let _ = from_postcard::<Report>(bytes);
+    let _ = from_postcard::<ReportAck>(bytes);
+    let _ = from_postcard::<ModelRequest>(bytes);
+    let _ = from_postcard::<ModelBlob>(bytes);
+    let _ = from_postcard::<WorkItem>(bytes);
+    let _ = from_postcard::<TrialSpec>(bytes);
+    let _ = from_postcard::<TrialOutcome>(bytes);
+    let _ = from_postcard::<ExperimentSpec>(bytes);
+    let _ = from_postcard::<Dataset>(bytes);
+    let _ = from_postcard::<StoredMixture>(bytes);
+    let _ = from_postcard::<AdaptEpisodeOutcome>(bytes);
+}
+
+/// Every public JSON decoder, and the spec parsers (JSON and TOML).
+fn decode_text(bytes: &[u8]) {
+    let _ = from_json::<LeaseRequest>(bytes);
+    let _ = from_json::<AdaptQuery>(bytes);
+    let _ = from_json::<PolicyQuery>(bytes);
+    let _ = ExperimentSpec::from_json(bytes);
+    if let Ok(text) = std::str::from_utf8(bytes) {
+        let _ = ExperimentSpec::from_toml(text);
+    }
+}
+
+/// Valid messages to mutate.
+fn seeds() -> Vec<Vec<u8>> {
+    let smoke = TrialOutcome::Smoke(SmokeOutcome {
+        shape: "box".into(),
+        rest_position: [0.0, 0.1, 0.02],
+        rest_rotation: [0.0, 0.0, 0.0, 1.0],
+        settle_time_s: 1.5,
+        contacts: 4,
+        settled: true,
+    });
+    let mut out = vec![
+        to_postcard(&LeaseRequest {
+            worker: "w".into(),
+            max: 8,
+        }),
+        to_postcard(&Report {
+            worker: "w".into(),
+            lease: 7,
+            results: vec![ItemResult {
+                exp: "smoke-1".into(),
+                item: 3,
+                attempt: 1,
+                result: ItemStatus::Done(smoke.clone()),
+            }],
+        }),
+        to_postcard(&ModelRequest {
+            exp: "fit-demo-1".into(),
+            model: ModelRef {
+                name: "dataset".into(),
+                version: 0,
+            },
+        }),
+        to_postcard(&Dataset {
+            dim: 2,
+            values: vec![0.5, 1.0, 2.0, -1.0],
+        }),
+        to_postcard(&smoke),
+        to_json(&LeaseRequest {
+            worker: "w".into(),
+            max: 8,
+        }),
+    ];
+    for name in builtin_names() {
+        let spec = builtin(name).unwrap();
+        out.push(to_postcard(&spec));
+        out.push(serde_json::to_vec(&spec.to_value()).unwrap());
+    }
+    out.push(b"name = \"a\"\nkind = \"adaptation\"\n[adaptation]\nrounds = 2\n".to_vec());
+    out
+}
+
+#[derive(Debug, Clone)]
+enum Edit {
+    Flip(usize, u8),
+    Cut(usize),
+    Insert(usize, u8),
+}
+
+fn mutate(mut bytes: Vec<u8>, edits: &[Edit]) -> Vec<u8> {
+    for e in edits {
+        let n = bytes.len().max(1);
+        match *e {
+            Edit::Flip(i, b) if !bytes.is_empty() => bytes[i % n] ^= b,
+            Edit::Cut(i) => bytes.truncate(i % (n + 1)),
+            Edit::Insert(i, b) => bytes.insert(i % (bytes.len() + 1), b),
+            _ => {}
+        }
+    }
+    bytes
+}
+
+fn edit() -> impl Strategy<Value = Edit> {
+    prop_oneof![
+        (any::<usize>(), 1..=255u8).prop_map(|(i, b)| Edit::Flip(i, b)),
+        any::<usize>().prop_map(Edit::Cut),
+        (any::<usize>(), any::<u8>()).prop_map(|(i, b)| Edit::Insert(i, b)),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+        decode_postcard(&bytes);
+        decode_text(&bytes);
+    }
+
+    #[test]
+    fn mutated_messages_never_panic(
+        seed in any::<proptest::sample::Index>(),
+        edits in proptest::collection::vec(edit(), 1..6),
+    ) {
+        let seeds = seeds();
+        let bytes = mutate(seeds[seed.index(seeds.len())].clone(), &edits);
+        decode_postcard(&bytes);
+        decode_text(&bytes);
+    }
+}
+
+/// The mutations reach deep: some mutated seeds still decode (the fuzzing is not all rejected at
+/// the first byte).
+#[test]
+fn the_seeds_decode() {
+    let seeds = seeds();
+    assert!(from_postcard::<Report>(&seeds[1]).is_ok());
+    assert!(from_postcard::<ExperimentSpec>(&seeds[6]).is_ok());
+}
