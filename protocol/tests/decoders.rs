@@ -12,7 +12,7 @@ use prehend_protocol::fit::Dataset;
 use prehend_protocol::haptic::PolicyQuery;
 use prehend_protocol::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
 use prehend_protocol::work::{
-    ItemResult, ItemStatus, LeaseReply, LeaseRequest, ModelBlob, ModelRequest, ModelRef, Report,
+    ItemResult, ItemStatus, LeaseReply, LeaseRequest, ModelBlob, ModelRef, ModelRequest, Report,
     ReportAck, WorkItem,
 };
 

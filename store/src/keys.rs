@@ -43,3 +43,12 @@ pub fn suffix_u64(key: &[u8]) -> u64 {
     }
     u64::from_be_bytes(b)
 }
+
+/// The model name in a [`model`] key of `exp`.
+pub fn model_name(exp: &str, key: &[u8]) -> Option<String> {
+    let rest = key.strip_prefix(exp_prefix(exp).as_slice())?;
+    let name = rest.get(..rest.len().checked_sub(9)?)?;
+    (rest.get(rest.len() - 9) == Some(&0))
+        .then(|| String::from_utf8(name.to_vec()).ok())
+        .flatten()
+}

@@ -5,6 +5,7 @@
 //! will not reopen after an abrupt stop). Durability comes only from [`Store::flush`]: callers
 //! group many commits per flush and acknowledge nothing before it returns.
 
+pub mod export;
 mod keys;
 pub mod migrate;
 mod records;
@@ -282,6 +283,24 @@ impl Store {
             .map(|kv| {
                 let (k, v) = kv?;
                 Ok((keys::suffix_u64(&k), records::decode("outcomes", &v)?))
+            })
+    }
+
+    /// The model snapshots of `exp` (name, version, bytes), in key order.
+    pub fn models_of(
+        &self,
+        exp: &str,
+    ) -> impl Iterator<Item = Result<(String, u64, Vec<u8>)>> + '_ {
+        let exp = exp.to_string();
+        self.models
+            .scan_prefix(keys::exp_prefix(&exp))
+            .map(move |kv| {
+                let (k, v) = kv?;
+                let name = keys::model_name(&exp, &k).ok_or_else(|| StoreError::Corrupt {
+                    tree: "models",
+                    message: "a model key without a name".into(),
+                })?;
+                Ok((name, keys::suffix_u64(&k), v.to_vec()))
             })
     }
 

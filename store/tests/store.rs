@@ -142,3 +142,32 @@ fn a_store_in_use_says_so() {
     assert!(message.contains("in use by another process"), "{message}");
     assert!(!message.contains("fresh"), "{message}");
 }
+
+/// `check` finds what a damaged store would show: an item that claims a log position the log
+/// lacks. A whole store passes.
+#[test]
+fn check_finds_a_log_that_does_not_match_its_items() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Store::open(&dir.path().join("s")).unwrap();
+    let rec = ExperimentRecord {
+        id: "e-1".into(),
+        spec: builtin("smoke").unwrap(),
+        state: ExperimentState::Running,
+        phase: 0,
+        created_unix: 0,
+        elapsed_before_s: 0.0,
+        error: None,
+    };
+    s.put_experiment(&rec).unwrap();
+    s.put_items("e-1", &[(0, item(0)), (1, item(0))]).unwrap();
+    s.commit(&[req("e-1", 0)]).unwrap();
+    let ok = export::check(&s).unwrap();
+    assert_eq!((ok[0].done, ok[0].pending, ok[0].outcomes), (1, 1, 1));
+    assert!(ok[0].problems.is_empty(), "{:?}", ok[0].problems);
+    let mut damaged = item(0);
+    damaged.state = ItemState::Done { seq: 7 };
+    s.put_items("e-1", &[(1, damaged)]).unwrap();
+    let bad = export::check(&s).unwrap();
+    assert_eq!(bad[0].problems.len(), 1, "{:?}", bad[0].problems);
+    assert!(bad[0].problems[0].contains("log position 7"), "{:?}", bad[0].problems);
+}

@@ -167,6 +167,17 @@ enum StoreCommand {
     /// Copy a store written by an earlier schema (3) into a new directory. The old store is
     /// only read.
     Migrate { old: PathBuf, new: PathBuf },
+    /// Read every record and check the trial logs (exit 1 if anything is wrong).
+    Check { dir: PathBuf },
+    /// Write the whole store as JSON lines (experiments, items, trial logs, model snapshots).
+    Export {
+        dir: PathBuf,
+        /// Output file (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Build a new store from an export (NEW must not exist or be empty).
+    Import { file: PathBuf, new: PathBuf },
 }
 
 #[derive(Subcommand)]
@@ -193,6 +204,74 @@ fn store_migrate(old: &std::path::Path, new: &std::path::Path) -> anyhow::Result
             "re-queued {id} from its spec: its learning log belongs to the old per-item policy snapshots"
         );
     }
+    println!("{}", new.display());
+    Ok(0)
+}
+
+fn store_check(dir: &std::path::Path) -> anyhow::Result<i32> {
+    let store = prehend_store::Store::open(dir)?;
+    let checked = prehend_store::export::check(&store)?;
+    let mut ok = true;
+    println!(
+        "{:<28} {:>9} {:>9} {:>8} {:>9} {:>9}",
+        "experiment", "items", "done", "failed", "pending", "logged"
+    );
+    for c in &checked {
+        println!(
+            "{:<28} {:>9} {:>9} {:>8} {:>9} {:>9}",
+            c.id, c.items, c.done, c.failed, c.pending, c.outcomes
+        );
+        for p in &c.problems {
+            ok = false;
+            println!("  problem: {p}");
+        }
+    }
+    eprintln!(
+        "{}: {} experiments, {}",
+        dir.display(),
+        checked.len(),
+        if ok {
+            "every record readable, every trial log whole"
+        } else {
+            "PROBLEMS above"
+        }
+    );
+    Ok(if ok { 0 } else { 1 })
+}
+
+fn store_export(dir: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Result<i32> {
+    let store = prehend_store::Store::open(dir)?;
+    let n = match out {
+        Some(path) => {
+            let file = std::fs::File::create(path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            let mut w = std::io::BufWriter::new(file);
+            let n = prehend_store::export::export(&store, &mut w)?;
+            std::io::Write::flush(&mut w)?;
+            n
+        }
+        None => {
+            let mut w = std::io::BufWriter::new(std::io::stdout().lock());
+            let n = prehend_store::export::export(&store, &mut w)?;
+            std::io::Write::flush(&mut w)?;
+            n
+        }
+    };
+    eprintln!(
+        "exported {} experiments, {} items, {} logged outcomes, {} model snapshots",
+        n.experiments, n.items, n.outcomes, n.models
+    );
+    Ok(0)
+}
+
+fn store_import(file: &std::path::Path, new: &std::path::Path) -> anyhow::Result<i32> {
+    let input = std::fs::File::open(file).with_context(|| format!("opening {}", file.display()))?;
+    let n = prehend_store::export::import(std::io::BufReader::new(input), new)
+        .with_context(|| format!("importing {} into {}", file.display(), new.display()))?;
+    eprintln!(
+        "imported {} experiments, {} items, {} logged outcomes, {} model snapshots",
+        n.experiments, n.items, n.outcomes, n.models
+    );
     println!("{}", new.display());
     Ok(0)
 }
@@ -312,6 +391,9 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
         Command::Bench(cmd) => bench::run(cmd).await,
         Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
         Command::Store(StoreCommand::Migrate { old, new }) => store_migrate(&old, &new),
+        Command::Store(StoreCommand::Check { dir }) => store_check(&dir),
+        Command::Store(StoreCommand::Export { dir, out }) => store_export(&dir, out.as_deref()),
+        Command::Store(StoreCommand::Import { file, new }) => store_import(&file, &new),
         Command::Report { id, out, net } => report::run(&net, &id, &out).await,
     }
 }
