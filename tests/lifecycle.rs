@@ -250,3 +250,33 @@ fn a_panicking_handler_ends_the_coordinator_and_a_restart_recovers() {
         "the restarted coordinator serves the experiment"
     );
 }
+
+/// A worker that comes back under the same name before its old process is known gone keeps its
+/// new leases: the old process's departure reclaims nothing while the name is alive.
+#[test]
+fn a_second_process_under_a_workers_name_keeps_its_leases() {
+    let mut c = Cluster::new();
+    // The dead process's own leases come back by their deadline: keep it short.
+    c.start_coordinator(&["--lease-timeout", "3"]);
+    c.start_worker("twin", &["--throttle-ms", "100"]);
+    c.wait_workers(1);
+    let file = c.write_experiment("twins", &smoke_file(60));
+    let id = c.submit(&file);
+    c.wait_for(&id, Duration::from_secs(30), |s| {
+        s["done"].as_u64() > Some(2)
+    });
+    c.start_worker("twin", &["--throttle-ms", "100"]);
+    std::thread::sleep(Duration::from_secs(2));
+    c.workers[0].kill9();
+    let status = c.wait_done(&id, Duration::from_secs(120));
+    assert_eq!(status["done"], 60);
+    assert_exactly_once(&c.results(&id), 60);
+    // Whether Zenoh reports the old token's end at all while the name lives on (1.10 does not:
+    // one token key, one liveliness) or the coordinator finds the name still alive, nothing of
+    // the name's leases is reclaimed: no "worker left".
+    let log = std::fs::read_to_string(c.dir.path().join("coordinator-0.log")).unwrap();
+    assert!(
+        !log.contains("worker left"),
+        "the live name lost its leases: {log}"
+    );
+}

@@ -169,5 +169,9 @@ fn check_finds_a_log_that_does_not_match_its_items() {
     s.put_items("e-1", &[(1, damaged)]).unwrap();
     let bad = export::check(&s).unwrap();
     assert_eq!(bad[0].problems.len(), 1, "{:?}", bad[0].problems);
-    assert!(bad[0].problems[0].contains("log position 7"), "{:?}", bad[0].problems);
+    assert!(
+        bad[0].problems[0].contains("log position 7"),
+        "{:?}",
+        bad[0].problems
+    );
 }

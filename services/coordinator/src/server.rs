@@ -117,7 +117,10 @@ pub async fn run(
         ),
         critical("report", serve_reports(report_q, shared.clone())),
         critical("commit loop", commit_loop(rx, shared.clone())),
-        critical("worker watch", watch_workers(workers_sub, shared.clone())),
+        critical(
+            "worker watch",
+            watch_workers(session.clone(), workers_sub, shared.clone()),
+        ),
         critical(
             "publish loop",
             publish_loop(session.clone(), shared.clone()),
@@ -425,6 +428,7 @@ fn fatal(message: &str) -> ! {
 }
 
 async fn watch_workers(
+    session: zenoh::Session,
     sub: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     shared: Arc<Shared>,
 ) {
@@ -433,18 +437,45 @@ async fn watch_workers(
         let Some(name) = shared.keys.worker_of(&key).map(str::to_string) else {
             continue;
         };
-        let mut state = shared.lock();
         match sample.kind() {
             SampleKind::Put => {
                 tracing::info!(worker = %name, "worker joined");
-                state.workers.insert(name);
+                shared.lock().workers.insert(name);
             }
             SampleKind::Delete => {
-                let n = state.worker_lost(&name);
+                // A worker that restarted under the same name may have joined before its old
+                // process's token expired: its new leases are not the old process's to lose.
+                // (The old process's leases then expire by their deadline.)
+                if token_alive(&session, &key).await {
+                    tracing::info!(
+                        worker = %name,
+                        "a worker process left, but another one under the same name is alive: its leases stay"
+                    );
+                    continue;
+                }
+                let n = shared.lock().worker_lost(&name);
                 tracing::info!(worker = %name, reclaimed = n, "worker left");
             }
         }
     }
+}
+
+/// Whether some process still holds a liveliness token on `key`.
+async fn token_alive(session: &zenoh::Session, key: &str) -> bool {
+    let Ok(replies) = session
+        .liveliness()
+        .get(key)
+        .timeout(Duration::from_secs(1))
+        .await
+    else {
+        return false;
+    };
+    while let Ok(reply) = replies.recv_async().await {
+        if reply.result().is_ok() {
+            return true;
+        }
+    }
+    false
 }
 
 /// Progress events (on change, at most every 100 ms), lease deadlines, and stats (every second).
