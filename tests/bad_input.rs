@@ -35,6 +35,29 @@ async fn expect_error(s: &zenoh::Session, key: &str, payload: Option<Vec<u8>>, n
     );
 }
 
+/// The experiment's first item is a failed trial whose error contains `needle`.
+async fn first_failed_with(s: &zenoh::Session, id: &str, needle: &str) {
+    let results = net::query(s, &format!("prehend/experiments/{id}/results"), None, T)
+        .await
+        .unwrap();
+    let results: serde_json::Value = serde_json::from_slice(&results).unwrap();
+    assert_eq!(results[0]["state"], "failed");
+    let error = results[0]["error"].as_str().unwrap();
+    assert!(error.contains(needle), "{results}");
+}
+
+/// Submits a smoke experiment of `trials` trials; returns its id.
+async fn submit_smoke(s: &zenoh::Session, name: &str, trials: u32) -> String {
+    let body = format!(r#"{{"name": "{name}", "kind": "smoke", "trials": {trials}}}"#);
+    let status = net::query(s, "prehend/experiments", Some(body.into_bytes()), T)
+        .await
+        .unwrap();
+    serde_json::from_slice::<serde_json::Value>(&status).unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
 #[test]
 fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
     let mut c = Cluster::new();
@@ -221,18 +244,7 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
         assert_eq!((ack.committed, ack.rejected), (0, 1));
 
         // A NaN outcome is logged as a failed trial with the field named, never as data.
-        let status = net::query(
-            &s,
-            "prehend/experiments",
-            Some(br#"{"name": "nan", "kind": "smoke", "trials": 1}"#.to_vec()),
-            T,
-        )
-        .await
-        .unwrap();
-        let id = serde_json::from_slice::<serde_json::Value>(&status).unwrap()["id"]
-            .as_str()
-            .unwrap()
-            .to_string();
+        let id = submit_smoke(&s, "nan", 1).await;
         let leased: prehend_protocol::work::LeaseReply = codec::from_postcard(
             &net::query(&s, "prehend/work/lease", Some(lease.clone()), T)
                 .await
@@ -270,35 +282,13 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
         )
         .unwrap();
         assert_eq!(ack.committed, 1);
-        let results = net::query(&s, &format!("prehend/experiments/{id}/results"), None, T)
-            .await
-            .unwrap();
-        let results: serde_json::Value = serde_json::from_slice(&results).unwrap();
-        assert_eq!(results[0]["state"], "failed");
-        assert!(
-            results[0]["error"]
-                .as_str()
-                .unwrap()
-                .contains("rest_position is NaN"),
-            "{results}"
-        );
+        first_failed_with(&s, &id, "rest_position is NaN").await;
 
         // Forgery, as in the issue: a client reports a queued experiment's items as failed
         // without leasing them, and reports another worker's leased items as its own. Both are
         // rejected and the trial log stays empty; a finite but absurd value from the holder is
         // logged as a failed trial with the bound named.
-        let status = net::query(
-            &s,
-            "prehend/experiments",
-            Some(br#"{"name": "forge", "kind": "smoke", "trials": 3}"#.to_vec()),
-            T,
-        )
-        .await
-        .unwrap();
-        let id = serde_json::from_slice::<serde_json::Value>(&status).unwrap()["id"]
-            .as_str()
-            .unwrap()
-            .to_string();
+        let id = submit_smoke(&s, "forge", 3).await;
         let ask = |results: Vec<ItemResult>, worker: &str, lease: u64| {
             let payload = codec::to_postcard(&Report {
                 worker: worker.into(),
@@ -364,18 +354,7 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
         )
         .await;
         assert_eq!(ack.committed, 1);
-        let results = net::query(&s, &format!("prehend/experiments/{id}/results"), None, T)
-            .await
-            .unwrap();
-        let results: serde_json::Value = serde_json::from_slice(&results).unwrap();
-        assert_eq!(results[0]["state"], "failed");
-        assert!(
-            results[0]["error"]
-                .as_str()
-                .unwrap()
-                .contains("beyond the bound"),
-            "{results}"
-        );
+        first_failed_with(&s, &id, "beyond the bound").await;
         let _ = s.close().await;
     });
 }
