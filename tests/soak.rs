@@ -1,0 +1,140 @@
+//! A bounded soak: null and grasp trials under random worker kills and repeated coordinator
+//! kill -9 / restart cycles. Passes when every experiment ends with each trial done exactly
+//! once, the store reopens every time, a long-lived worker's memory stays flat (growth under
+//! 10%) and the store stays bounded.
+//!
+//! In the suite it runs 60 s with 4 workers and 20 coordinator cycles; `scripts/soak` runs it
+//! for 10 minutes with 8 workers (`PREHEND_SOAK_SECS`, `PREHEND_SOAK_WORKERS`,
+//! `PREHEND_SOAK_CYCLES`).
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn env(name: &str, default: u64) -> u64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn rss_kb(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches(" kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+fn dir_bytes(path: &std::path::Path) -> u64 {
+    std::fs::read_dir(path)
+        .map(|d| {
+            d.flatten()
+                .map(|e| match e.metadata() {
+                    Ok(m) if m.is_dir() => dir_bytes(&e.path()),
+                    Ok(m) => m.len(),
+                    Err(_) => 0,
+                })
+                .sum()
+        })
+        .unwrap_or(0)
+}
+
+/// A tiny deterministic generator for which worker to kill (no test randomness to chase).
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self, n: usize) -> usize {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 33) % n as u64) as usize
+    }
+}
+
+#[test]
+fn soak_with_worker_kills_and_coordinator_restarts() {
+    let secs = env("PREHEND_SOAK_SECS", 60);
+    let workers = env("PREHEND_SOAK_WORKERS", 4) as usize;
+    let cycles = env("PREHEND_SOAK_CYCLES", 20);
+    let mut c = Cluster::new();
+    c.start_coordinator(&["--lease-timeout", "5"]);
+    // Worker 0 lives through the whole soak: its memory is the one measured.
+    for i in 0..workers {
+        c.start_worker(&format!("s{i}"), &[]);
+    }
+    c.wait_workers(workers);
+    let null = c.write_experiment(
+        "null",
+        "name = \"soak-null\"\nkind = \"null\"\ntrials = 20000\n",
+    );
+    let grasp = c.write_experiment(
+        "grasp",
+        "name = \"soak-grasp\"\nkind = \"grasp-demo\"\ntrials = 12\n",
+    );
+    let mut runs: Vec<(String, usize)> = vec![(c.submit(&null), 20_000), (c.submit(&grasp), 12)];
+    let steady = c.workers[0].child.id();
+    let start = Instant::now();
+    let mut rss_start = 0;
+    let mut rng = Lcg(7);
+    let (mut restarts, mut kills) = (0, 0);
+    let period = Duration::from_secs(secs) / cycles.max(1) as u32;
+    // Every cycle runs, however long restarts take on a loaded machine.
+    while restarts < cycles || start.elapsed() < Duration::from_secs(secs) {
+        let cycle = Instant::now();
+        // The first third warms the worker up (allocator arenas, the simulator's buffers).
+        if rss_start == 0 && start.elapsed() > Duration::from_secs(secs / 3) {
+            rss_start = rss_kb(steady);
+        }
+        eprintln!(
+            "t={:.0}s rss={}",
+            start.elapsed().as_secs_f64(),
+            rss_kb(steady)
+        );
+        // The coordinator: kill -9 and restart on the same store, which must reopen.
+        if restarts < cycles {
+            c.coordinator.as_mut().unwrap().kill9();
+            c.start_coordinator(&["--lease-timeout", "5"]);
+            restarts += 1;
+        }
+        // A worker other than the measured one, every other cycle.
+        if workers > 1 && restarts % 2 == 0 {
+            let i = 1 + rng.next(workers - 1);
+            c.workers[i].kill9();
+            let name = format!("s{i}-{kills}");
+            c.start_worker(&name, &[]);
+            let fresh = c.workers.pop().unwrap();
+            c.workers[i] = fresh;
+            kills += 1;
+        }
+        std::thread::sleep(period.saturating_sub(cycle.elapsed()));
+        // Keep both kinds of trial flowing: a finished run is checked and resubmitted.
+        for (id, n) in runs.iter_mut() {
+            if c.status(id).is_some_and(|s| s["state"] == "done") {
+                assert_exactly_once(&c.results(id), *n);
+                let file = if *n == 12 { &grasp } else { &null };
+                *id = c.submit(file);
+            }
+        }
+    }
+    for (id, n) in &runs {
+        c.wait_done(id, Duration::from_secs(300));
+        assert_exactly_once(&c.results(id), *n);
+    }
+    let rss_end = rss_kb(steady);
+    let store = dir_bytes(&c.store());
+    eprintln!(
+        "soak: {secs} s, {workers} workers, {restarts} coordinator restarts, {kills} worker kills; \
+         steady worker RSS {rss_start} → {rss_end} kB; store {:.1} MB",
+        store as f64 / 1e6
+    );
+    assert_eq!(restarts, cycles, "every coordinator cycle ran");
+    assert!(
+        rss_start > 0 && rss_end * 10 < rss_start * 11,
+        "worker RSS grew {rss_start} → {rss_end} kB"
+    );
+    assert!(store < 1 << 30, "the store grew to {store} bytes");
+}
