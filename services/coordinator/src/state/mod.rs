@@ -163,6 +163,16 @@ pub struct State {
     pub workers: BTreeSet<String>,
     pub lease_timeout: Duration,
     pub committed_total: u64,
+    /// The first store write that failed outside the commit loop (a full disk, say). sled
+    /// cannot write again after one, so the server stops the process (status 70) and a
+    /// restart, once there is space, recovers from what is on disk.
+    pub store_failure: Option<String>,
+}
+
+/// Keeps the first store failure.
+fn note(slot: &mut Option<String>, e: &StoreError) {
+    tracing::error!("store write failed: {e}");
+    slot.get_or_insert_with(|| e.to_string());
 }
 
 /// One result accepted for commit, with where its ack goes.
@@ -198,6 +208,7 @@ impl State {
             workers: BTreeSet::new(),
             lease_timeout,
             committed_total: 0,
+            store_failure: None,
         };
         let mut records = store.experiments()?;
         records.sort_by_key(|r| (r.created_unix, r.id.clone()));
@@ -239,7 +250,9 @@ impl State {
                 rt.failed += u64::from(logged.result.is_err());
                 rt.log_position = seq + 1;
                 let fx = rt.absorb_in_order(logged.item, logged.result);
-                put_snapshots(&store, &rt.rec.id, fx);
+                if let Err(e) = put_snapshots(&store, &rt.rec.id, fx) {
+                    note(&mut state.store_failure, &e);
+                }
             }
             if !rt.rec.state.is_final() {
                 rt.queue = rt
@@ -277,13 +290,25 @@ impl State {
             elapsed_before_s: 0.0,
             error: None,
         };
-        self.store.put_experiment(&rec).map_err(internal)?;
+        if let Err(e) = self.store.put_experiment(&rec) {
+            note(&mut self.store_failure, &e);
+            return Err(internal(e));
+        }
         let rt = ExpRuntime::new(rec, exp);
         self.order.push(id.clone());
         self.exps.insert(id.clone(), rt);
         self.advance_one(&id);
         // The experiment and its first items must be on disk before we say it exists.
-        self.store.flush_blocking().map_err(internal)?;
+        if let Some(f) = &self.store_failure {
+            return Err(ErrorReply::new(
+                "unavailable",
+                format!("the store cannot write ({f}); the coordinator restarts"),
+            ));
+        }
+        if let Err(e) = self.store.flush_blocking() {
+            note(&mut self.store_failure, &e);
+            return Err(internal(e));
+        }
         tracing::info!(%id, "experiment submitted");
         self.status(&id)
     }
@@ -310,7 +335,10 @@ impl State {
         rt.curves.extend(fx.points.iter().cloned());
         rt.points.extend(std::mem::take(&mut fx.points));
         // Snapshots first: the items about to be stored may refer to them.
-        put_snapshots(&self.store, id, fx);
+        if let Err(e) = put_snapshots(&self.store, id, fx) {
+            note(&mut self.store_failure, &e);
+            return;
+        }
         match plan {
             Ok(Plan::Items(items)) if !items.is_empty() => {
                 let records: Vec<(u64, ItemRecord)> = items
@@ -327,7 +355,8 @@ impl State {
                     })
                     .collect();
                 if let Err(e) = self.store.put_items(id, &records) {
-                    tracing::error!(%id, "cannot store planned items: {e}");
+                    tracing::error!(%id, "cannot store planned items");
+                    note(&mut self.store_failure, &e);
                     return;
                 }
                 for (item, rec) in records {
@@ -337,7 +366,9 @@ impl State {
                 let phase = rt.exp.phase();
                 if phase != rt.rec.phase {
                     rt.rec.phase = phase;
-                    let _ = self.store.put_experiment(&rt.rec);
+                    if let Err(e) = self.store.put_experiment(&rt.rec) {
+                        note(&mut self.store_failure, &e);
+                    }
                 }
                 rt.dirty = true;
             }
@@ -362,7 +393,8 @@ impl State {
             .put_experiment(&rt.rec)
             .and_then(|_| self.store.flush_blocking())
         {
-            tracing::error!(%id, "cannot store the experiment's final state: {e}");
+            tracing::error!(%id, "cannot store the experiment's final state");
+            note(&mut self.store_failure, &e);
         }
         tracing::info!(%id, state = state.as_str(), done = rt.done, failed = rt.failed, "experiment finished");
     }
@@ -422,7 +454,9 @@ impl State {
             if items.len() > before {
                 if rt.rec.state == ExperimentState::Queued {
                     rt.rec.state = ExperimentState::Running;
-                    let _ = self.store.put_experiment(&rt.rec);
+                    if let Err(e) = self.store.put_experiment(&rt.rec) {
+                        note(&mut self.store_failure, &e);
+                    }
                     rt.dirty = true;
                 }
                 if rt.started.is_none() {
@@ -569,7 +603,9 @@ impl State {
             self.committed_total += 1;
             let mut fx = rt.absorb_in_order(req.item, req.result.clone());
             rt.points.append(&mut fx.points);
-            put_snapshots(&self.store, &req.exp, fx);
+            if let Err(e) = put_snapshots(&self.store, &req.exp, fx) {
+                note(&mut self.store_failure, &e);
+            }
         }
         self.advance();
         fresh
@@ -802,19 +838,13 @@ impl State {
 
 /// Writes a kind's snapshots to the `models` tree (made durable by the next flush). A version
 /// already there is left alone: it is the same pure function of the log.
-fn put_snapshots(store: &Store, exp: &str, fx: Effects) {
+fn put_snapshots(store: &Store, exp: &str, fx: Effects) -> Result<(), StoreError> {
     for s in fx.snapshots {
-        let written = store.has_model(exp, &s.name, s.version).and_then(|there| {
-            if there {
-                Ok(())
-            } else {
-                store.put_model(exp, &s.name, s.version, &s.bytes)
-            }
-        });
-        if let Err(e) = written {
-            tracing::error!(%exp, model = %s.name, version = s.version, "cannot store a model snapshot: {e}");
+        if !store.has_model(exp, &s.name, s.version)? {
+            store.put_model(exp, &s.name, s.version, &s.bytes)?;
         }
     }
+    Ok(())
 }
 
 fn elapsed(rt: &ExpRuntime) -> f64 {
