@@ -9,25 +9,6 @@ use std::time::Duration;
 
 use common::*;
 
-fn zenohd() -> PathBuf {
-    let candidates = [
-        std::env::var("ZENOHD").ok().map(PathBuf::from),
-        std::env::var("HOME")
-            .ok()
-            .map(|h| PathBuf::from(h).join(".cargo/bin/zenohd")),
-        Some(PathBuf::from("/usr/local/bin/zenohd")),
-        Some(PathBuf::from("/usr/bin/zenohd")),
-    ];
-    for c in candidates.into_iter().flatten() {
-        if c.exists() {
-            return c;
-        }
-    }
-    panic!(
-        "zenohd is not installed: run `cargo install zenohd --version 1.10.2 --locked` (as .ci/run does)"
-    );
-}
-
 fn deploy(file: &str) -> String {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../deploy")

@@ -12,6 +12,27 @@ pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_prehend")
 }
 
+/// The zenohd binary `.ci/run` installs; the tests that need a router fail (never skip)
+/// without it.
+pub fn zenohd() -> PathBuf {
+    let candidates = [
+        std::env::var("ZENOHD").ok().map(PathBuf::from),
+        std::env::var("HOME")
+            .ok()
+            .map(|h| PathBuf::from(h).join(".cargo/bin/zenohd")),
+        Some(PathBuf::from("/usr/local/bin/zenohd")),
+        Some(PathBuf::from("/usr/bin/zenohd")),
+    ];
+    for c in candidates.into_iter().flatten() {
+        if c.exists() {
+            return c;
+        }
+    }
+    panic!(
+        "zenohd is not installed: run `cargo install zenohd --version 1.10.2 --locked` (as .ci/run does)"
+    );
+}
+
 pub fn free_endpoint() -> String {
     let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");
     format!("tcp/127.0.0.1:{}", l.local_addr().unwrap().port())
