@@ -7,7 +7,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 
@@ -83,17 +83,11 @@ fn a_full_disk_stops_the_coordinator_and_a_restart_recovers() {
     );
 
     let coordinator = &mut c.coordinator.as_mut().unwrap().child;
-    let end = Instant::now() + Duration::from_secs(20);
-    let status = loop {
-        if let Some(s) = coordinator.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            Instant::now() < end,
-            "the coordinator went on with a store that cannot write"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = wait_exit(
+        coordinator,
+        Duration::from_secs(20),
+        "the coordinator went on with a store that cannot write",
+    );
     assert_eq!(status.code(), Some(70));
 
     disk.resize("256m");

@@ -230,17 +230,11 @@ fn a_panicking_handler_ends_the_coordinator_and_a_restart_recovers() {
         !out.status.success(),
         "the query that panicked gets no answer"
     );
-    let end = Instant::now() + Duration::from_secs(20);
-    let status = loop {
-        if let Some(s) = coordinator.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            Instant::now() < end,
-            "the coordinator lives on after a panic"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = wait_exit(
+        &mut coordinator,
+        Duration::from_secs(20),
+        "the coordinator lives on after a panic",
+    );
     assert_eq!(status.code(), Some(70));
     let text = std::fs::read_to_string(c.dir.path().join("panicking.log")).unwrap();
     assert!(text.contains("the experiments task panicked"), "{text}");

@@ -33,6 +33,18 @@ pub fn zenohd() -> PathBuf {
     );
 }
 
+/// Waits for `child` to exit; panics with `what` after `timeout`.
+pub fn wait_exit(child: &mut Child, timeout: Duration, what: &str) -> std::process::ExitStatus {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        assert!(Instant::now() < end, "{what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 pub fn free_endpoint() -> String {
     let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");
     format!("tcp/127.0.0.1:{}", l.local_addr().unwrap().port())
