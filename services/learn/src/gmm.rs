@@ -246,12 +246,12 @@ pub struct EmFit {
 /// column count is not `g.dim()`. A zero-weight component contributes nothing; if every
 /// component has zero density at a sample the result is −∞.
 pub fn log_likelihood(g: &Gmm, data: &DMatrix<f64>) -> Result<f64, LearnError> {
-    let (_, d) = check_data(data)?;
+    let (n, d) = check_data(data)?;
     g.validate_shapes()?;
     check_model_dim(g, d)?;
     let prepared = prepare(g, not_spd_input())?;
-    let mut work = Work::new(data, g.k());
-    Ok(work.e_step(data, &g.means, &prepared))
+    let mut work = Work::new(n, d, g.k());
+    Ok(work.e_step(&Blocked::new(data.as_slice(), d), &g.means, &prepared))
 }
 
 /// k-means++ seeding: `k` rows of `data`, the first drawn uniformly, each next one with
@@ -351,7 +351,7 @@ pub fn init_from_means(
             }
         }
     }
-    let mut work = Work::new(data, k);
+    let mut work = Work::new(n, d, k);
     work.resp.fill(0.0);
     let mut counts = vec![0usize; k];
     for (i, &c) in label.iter().enumerate() {
@@ -371,7 +371,7 @@ pub fn init_from_means(
             means: vec![DVector::zeros(d)],
             covariances: vec![DMatrix::zeros(d, d)],
         };
-        let mut all = Work::new(data, 1);
+        let mut all = Work::new(n, d, 1);
         all.resp.fill(1.0);
         all.m_step(data, reg_covar, &mut whole);
         for (c, &count) in counts.iter().enumerate() {
@@ -402,14 +402,15 @@ pub fn em(data: &DMatrix<f64>, init: &Gmm, cfg: &EmConfig) -> Result<EmFit, Lear
     check_model_dim(init, d)?;
     check_k(init.k(), n)?;
     let mut g = init.clone();
-    let mut work = Work::new(data, g.k());
+    let mut work = Work::new(n, d, g.k());
+    let blocked = Blocked::new(data.as_slice(), d);
     let mut prepared = prepare(&g, not_spd_input())?;
     let mut lower_bound = f64::NEG_INFINITY;
     let mut iterations = 0;
     let mut converged = false;
     for it in 1..=cfg.max_iter {
         let previous = lower_bound;
-        let total = work.e_step(data, &g.means, &prepared);
+        let total = work.e_step(&blocked, &g.means, &prepared);
         if !total.is_finite() {
             return Err(zero_density());
         }
@@ -422,7 +423,7 @@ pub fn em(data: &DMatrix<f64>, init: &Gmm, cfg: &EmConfig) -> Result<EmFit, Lear
             break;
         }
     }
-    let log_likelihood = work.e_step(data, &g.means, &prepared);
+    let log_likelihood = work.e_step(&blocked, &g.means, &prepared);
     Ok(EmFit {
         gmm: g,
         log_likelihood,
@@ -473,33 +474,25 @@ struct Prepared {
 struct Work {
     /// `n × k`: weighted log densities, then responsibilities `r_ic` after an E-step.
     resp: DMatrix<f64>,
-    /// The data in the E-step's block layout.
-    blocked: Blocked,
     scratch: Scratch,
 }
 
 impl Work {
-    fn new(data: &DMatrix<f64>, k: usize) -> Self {
-        let (n, d) = data.shape();
+    fn new(n: usize, d: usize, k: usize) -> Self {
         Work {
             resp: DMatrix::zeros(n, k),
-            blocked: Blocked::new(data.as_slice(), d),
             scratch: Scratch::new(d),
         }
     }
 
-    /// E-step: leaves the responsibilities in `resp` and returns the total log-likelihood.
-    fn e_step(
-        &mut self,
-        data: &DMatrix<f64>,
-        means: &[DVector<f64>],
-        prepared: &[Prepared],
-    ) -> f64 {
-        let n = data.nrows();
+    /// E-step on the data in the kernels' block layout (made once per fit): leaves the
+    /// responsibilities in `resp` and returns the total log-likelihood.
+    fn e_step(&mut self, x: &Blocked, means: &[DVector<f64>], prepared: &[Prepared]) -> f64 {
+        let n = self.resp.nrows();
         let k = means.len();
         for c in 0..k {
             em_kernels::log_densities(
-                &self.blocked,
+                x,
                 means[c].as_slice(),
                 prepared[c].prec_chol.as_slice(),
                 prepared[c].offset,
@@ -533,9 +526,7 @@ impl Work {
                 cov.as_mut_slice(),
                 &mut self.scratch,
             );
-            for v in cov.iter_mut() {
-                *v /= nk;
-            }
+            *cov /= nk;
             for a in 0..d {
                 cov[(a, a)] += reg_covar;
             }
