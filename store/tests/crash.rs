@@ -21,7 +21,7 @@ fn crash_child_writer() {
     let store = loop {
         match Store::open(std::path::Path::new(&dir)) {
             Ok(s) => break s,
-            Err(e) if tries < 100 && e.to_string().contains("lock") => {
+            Err(StoreError::InUse { .. }) if tries < 100 => {
                 tries += 1;
                 std::thread::sleep(Duration::from_millis(50));
             }
