@@ -83,6 +83,9 @@ pub struct Store {
     models: sled::Tree,
     /// Next trial-log position per experiment, recovered from the log on first use.
     next_seq: Mutex<HashMap<String, u64>>,
+    /// The first write that failed with an I/O error (a full disk, say): see
+    /// [`Store::write_failure`].
+    write_failure: Mutex<Option<String>>,
 }
 
 impl Store {
@@ -117,6 +120,7 @@ impl Store {
             models: tree("models")?,
             db,
             next_seq: Mutex::new(HashMap::new()),
+            write_failure: Mutex::new(None),
         };
         store.check_schema()?;
         Ok(store)
@@ -166,10 +170,30 @@ impl Store {
         Ok(n)
     }
 
+    /// The first write that failed with an I/O error, if one did. sled accepts no write after
+    /// one, so the coordinator stops when it sees this, and a restart (once the disk has
+    /// space, say) recovers from what is on disk.
+    pub fn write_failure(&self) -> Option<String> {
+        self.write_failure
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// Passes a write's result through, keeping its I/O error as the first failure.
+    fn written<T>(&self, result: Result<T>) -> Result<T> {
+        if let Err(e @ StoreError::Io(_)) = &result {
+            let mut first = self.write_failure.lock().unwrap_or_else(|p| p.into_inner());
+            first.get_or_insert_with(|| e.to_string());
+        }
+        result
+    }
+
     pub fn put_experiment(&self, rec: &ExperimentRecord) -> Result<()> {
-        self.experiments
-            .insert(rec.id.as_bytes(), records::encode_json(rec))?;
-        Ok(())
+        let r = self
+            .experiments
+            .insert(rec.id.as_bytes(), records::encode_json(rec));
+        self.written(r.map(drop).map_err(StoreError::Io))
     }
 
     pub fn experiments(&self) -> Result<Vec<ExperimentRecord>> {
@@ -185,8 +209,7 @@ impl Store {
         for (item, rec) in items {
             batch.insert(keys::item(exp, *item), records::encode(rec));
         }
-        self.items.apply_batch(batch)?;
-        Ok(())
+        self.written(self.items.apply_batch(batch).map_err(StoreError::Io))
     }
 
     pub fn item(&self, exp: &str, item: u64) -> Result<Option<ItemRecord>> {
@@ -252,14 +275,14 @@ impl Store {
             }
             Ok((results, seqs))
         });
-        match result {
+        self.written(match result {
             Ok((results, seqs)) => {
                 *next_seq = seqs;
                 Ok(results)
             }
             Err(TransactionError::Abort(e)) => Err(e),
             Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
-        }
+        })
     }
 
     /// Number of outcomes in an experiment's trial log.
@@ -305,8 +328,8 @@ impl Store {
     }
 
     pub fn put_model(&self, exp: &str, model: &str, version: u64, body: &[u8]) -> Result<()> {
-        self.models.insert(keys::model(exp, model, version), body)?;
-        Ok(())
+        let r = self.models.insert(keys::model(exp, model, version), body);
+        self.written(r.map(drop).map_err(StoreError::Io))
     }
 
     /// One version of a model.
@@ -385,12 +408,11 @@ impl Store {
 
     /// Makes every write so far durable. Group many commits per call.
     pub async fn flush(&self) -> Result<()> {
-        self.db.flush_async().await?;
-        Ok(())
+        let r = self.db.flush_async().await;
+        self.written(r.map(drop).map_err(StoreError::Io))
     }
 
     pub fn flush_blocking(&self) -> Result<()> {
-        self.db.flush()?;
-        Ok(())
+        self.written(self.db.flush().map(drop).map_err(StoreError::Io))
     }
 }

@@ -485,16 +485,15 @@ async fn publish_loop(session: zenoh::Session, shared: Arc<Shared>) {
     let mut last_total = shared.lock().committed_total;
     loop {
         tick.tick().await;
+        if let Some(failure) = shared.store.write_failure() {
+            // Let the replies already on their way (the request that failed) go out.
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            fatal(&format!(
+                "the store cannot write ({failure}); restart the coordinator once the disk has space"
+            ));
+        }
         let (events, stats) = {
             let mut state = shared.lock();
-            if let Some(failure) = state.store_failure.take() {
-                drop(state);
-                // Let the replies already on their way (the request that failed) go out.
-                std::thread::sleep(Duration::from_millis(500));
-                fatal(&format!(
-                    "the store cannot write ({failure}); restart the coordinator once the disk has space"
-                ));
-            }
             state.reclaim_expired(Instant::now());
             let events = state.take_progress();
             let stats = (last_stats.elapsed() >= Duration::from_secs(1)).then(|| {

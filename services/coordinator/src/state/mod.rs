@@ -163,16 +163,6 @@ pub struct State {
     pub workers: BTreeSet<String>,
     pub lease_timeout: Duration,
     pub committed_total: u64,
-    /// The first store write that failed outside the commit loop (a full disk, say). sled
-    /// cannot write again after one, so the server stops the process (status 70) and a
-    /// restart, once there is space, recovers from what is on disk.
-    pub store_failure: Option<String>,
-}
-
-/// Keeps the first store failure.
-fn note(slot: &mut Option<String>, e: &StoreError) {
-    tracing::error!("store write failed: {e}");
-    slot.get_or_insert_with(|| e.to_string());
 }
 
 /// One result accepted for commit, with where its ack goes.
@@ -208,7 +198,6 @@ impl State {
             workers: BTreeSet::new(),
             lease_timeout,
             committed_total: 0,
-            store_failure: None,
         };
         let mut records = store.experiments()?;
         records.sort_by_key(|r| (r.created_unix, r.id.clone()));
@@ -250,9 +239,7 @@ impl State {
                 rt.failed += u64::from(logged.result.is_err());
                 rt.log_position = seq + 1;
                 let fx = rt.absorb_in_order(logged.item, logged.result);
-                if let Err(e) = put_snapshots(&store, &rt.rec.id, fx) {
-                    note(&mut state.store_failure, &e);
-                }
+                let _ = put_snapshots(&store, &rt.rec.id, fx);
             }
             if !rt.rec.state.is_final() {
                 rt.queue = rt
@@ -290,25 +277,19 @@ impl State {
             elapsed_before_s: 0.0,
             error: None,
         };
-        if let Err(e) = self.store.put_experiment(&rec) {
-            note(&mut self.store_failure, &e);
-            return Err(internal(e));
-        }
+        self.store.put_experiment(&rec).map_err(internal)?;
         let rt = ExpRuntime::new(rec, exp);
         self.order.push(id.clone());
         self.exps.insert(id.clone(), rt);
         self.advance_one(&id);
         // The experiment and its first items must be on disk before we say it exists.
-        if let Some(f) = &self.store_failure {
+        if let Some(f) = self.store.write_failure() {
             return Err(ErrorReply::new(
                 "unavailable",
                 format!("the store cannot write ({f}); the coordinator restarts"),
             ));
         }
-        if let Err(e) = self.store.flush_blocking() {
-            note(&mut self.store_failure, &e);
-            return Err(internal(e));
-        }
+        self.store.flush_blocking().map_err(internal)?;
         tracing::info!(%id, "experiment submitted");
         self.status(&id)
     }
@@ -335,8 +316,7 @@ impl State {
         rt.curves.extend(fx.points.iter().cloned());
         rt.points.extend(std::mem::take(&mut fx.points));
         // Snapshots first: the items about to be stored may refer to them.
-        if let Err(e) = put_snapshots(&self.store, id, fx) {
-            note(&mut self.store_failure, &e);
+        if put_snapshots(&self.store, id, fx).is_err() {
             return;
         }
         match plan {
@@ -355,8 +335,7 @@ impl State {
                     })
                     .collect();
                 if let Err(e) = self.store.put_items(id, &records) {
-                    tracing::error!(%id, "cannot store planned items");
-                    note(&mut self.store_failure, &e);
+                    tracing::error!(%id, "cannot store planned items: {e}");
                     return;
                 }
                 for (item, rec) in records {
@@ -366,9 +345,7 @@ impl State {
                 let phase = rt.exp.phase();
                 if phase != rt.rec.phase {
                     rt.rec.phase = phase;
-                    if let Err(e) = self.store.put_experiment(&rt.rec) {
-                        note(&mut self.store_failure, &e);
-                    }
+                    let _ = self.store.put_experiment(&rt.rec);
                 }
                 rt.dirty = true;
             }
@@ -393,8 +370,7 @@ impl State {
             .put_experiment(&rt.rec)
             .and_then(|_| self.store.flush_blocking())
         {
-            tracing::error!(%id, "cannot store the experiment's final state");
-            note(&mut self.store_failure, &e);
+            tracing::error!(%id, "cannot store the experiment's final state: {e}");
         }
         tracing::info!(%id, state = state.as_str(), done = rt.done, failed = rt.failed, "experiment finished");
     }
@@ -454,9 +430,7 @@ impl State {
             if items.len() > before {
                 if rt.rec.state == ExperimentState::Queued {
                     rt.rec.state = ExperimentState::Running;
-                    if let Err(e) = self.store.put_experiment(&rt.rec) {
-                        note(&mut self.store_failure, &e);
-                    }
+                    let _ = self.store.put_experiment(&rt.rec);
                     rt.dirty = true;
                 }
                 if rt.started.is_none() {
@@ -603,9 +577,7 @@ impl State {
             self.committed_total += 1;
             let mut fx = rt.absorb_in_order(req.item, req.result.clone());
             rt.points.append(&mut fx.points);
-            if let Err(e) = put_snapshots(&self.store, &req.exp, fx) {
-                note(&mut self.store_failure, &e);
-            }
+            let _ = put_snapshots(&self.store, &req.exp, fx);
         }
         self.advance();
         fresh
@@ -837,11 +809,20 @@ impl State {
 }
 
 /// Writes a kind's snapshots to the `models` tree (made durable by the next flush). A version
-/// already there is left alone: it is the same pure function of the log.
+/// already there is left alone: it is the same pure function of the log. A failed write is
+/// logged here and kept by the store ([`Store::write_failure`]), which stops the coordinator.
 fn put_snapshots(store: &Store, exp: &str, fx: Effects) -> Result<(), StoreError> {
     for s in fx.snapshots {
-        if !store.has_model(exp, &s.name, s.version)? {
-            store.put_model(exp, &s.name, s.version, &s.bytes)?;
+        let written = store.has_model(exp, &s.name, s.version).and_then(|there| {
+            if there {
+                Ok(())
+            } else {
+                store.put_model(exp, &s.name, s.version, &s.bytes)
+            }
+        });
+        if let Err(e) = written {
+            tracing::error!(%exp, model = %s.name, version = s.version, "cannot store a model snapshot: {e}");
+            return Err(e);
         }
     }
     Ok(())
