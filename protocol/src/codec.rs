@@ -94,6 +94,11 @@ pub fn check_version(found: Option<u64>) -> Result<(), ProtocolError> {
     }
 }
 
+/// [`check_version`] of a JSON object's optional `"version"` field.
+pub fn check_json_version(value: &serde_json::Value) -> Result<(), ProtocolError> {
+    check_version(value.get("version").map(|v| v.as_u64().unwrap_or(u64::MAX)))
+}
+
 /// Decodes a public JSON request. A `"version"` field, when present, must match.
 pub fn from_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolError> {
     if bytes.is_empty() {
@@ -101,7 +106,7 @@ pub fn from_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolError> 
     }
     let value: serde_json::Value =
         serde_json::from_slice(bytes).map_err(|e| ProtocolError::Decode(format!("JSON: {e}")))?;
-    check_version(value.get("version").map(|v| v.as_u64().unwrap_or(u64::MAX)))?;
+    check_json_version(&value)?;
     let mut value = value;
     if let Some(obj) = value.as_object_mut() {
         obj.remove("version");

@@ -157,11 +157,16 @@ fn critical(
 }
 
 /// Fault injection for the tests: `PREHEND_INJECT_PANIC=<text>` makes the handlers panic on a
-/// query whose key contains `<text>`.
+/// query whose key contains `<text>` (read once, not on every query).
 fn injected_panic(key: &str) {
-    if let Ok(needle) = std::env::var("PREHEND_INJECT_PANIC")
-        && !needle.is_empty()
-        && key.contains(&needle)
+    static NEEDLE: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
+    let needle = NEEDLE.get_or_init(|| {
+        std::env::var("PREHEND_INJECT_PANIC")
+            .ok()
+            .filter(|n| !n.is_empty())
+    });
+    if let Some(needle) = needle
+        && key.contains(needle.as_str())
     {
         panic!("injected panic on {key}");
     }
@@ -276,11 +281,10 @@ fn parse_submission(body: &[u8]) -> Result<ExperimentSpec, ErrorReply> {
         .map_err(|_| ErrorReply::bad_request("submission is not UTF-8 text"))?;
     let trimmed = text.trim_start();
     if trimmed.starts_with('{') {
-        if let Ok(serde_json::Value::Object(obj)) = serde_json::from_str::<serde_json::Value>(text)
-            && let Some(name) = obj.get("builtin")
+        if let Ok(value) = serde_json::from_str::<serde_json::Value>(text)
+            && let Some(name) = value.get("builtin")
         {
-            codec::check_version(obj.get("version").map(|v| v.as_u64().unwrap_or(u64::MAX)))
-                .map_err(|e| ErrorReply::from(&e))?;
+            codec::check_json_version(&value).map_err(|e| ErrorReply::from(&e))?;
             let name = name.as_str().unwrap_or_default();
             return experiment::builtin(name).ok_or_else(|| {
                 ErrorReply::not_found(format!(
