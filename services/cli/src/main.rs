@@ -241,22 +241,15 @@ fn store_check(dir: &std::path::Path) -> anyhow::Result<i32> {
 
 fn store_export(dir: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Result<i32> {
     let store = prehend_store::Store::open(dir)?;
-    let n = match out {
-        Some(path) => {
-            let file = std::fs::File::create(path)
-                .with_context(|| format!("creating {}", path.display()))?;
-            let mut w = std::io::BufWriter::new(file);
-            let n = prehend_store::export::export(&store, &mut w)?;
-            std::io::Write::flush(&mut w)?;
-            n
-        }
-        None => {
-            let mut w = std::io::BufWriter::new(std::io::stdout().lock());
-            let n = prehend_store::export::export(&store, &mut w)?;
-            std::io::Write::flush(&mut w)?;
-            n
-        }
+    let sink: Box<dyn std::io::Write> = match out {
+        Some(path) => Box::new(
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        ),
+        None => Box::new(std::io::stdout().lock()),
     };
+    let mut w = std::io::BufWriter::new(sink);
+    let n = prehend_store::export::export(&store, &mut w)?;
+    std::io::Write::flush(&mut w)?;
     eprintln!(
         "exported {} experiments, {} items, {} logged outcomes, {} model snapshots",
         n.experiments, n.items, n.outcomes, n.models
