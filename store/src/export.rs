@@ -66,8 +66,11 @@ pub fn export(store: &Store, out: &mut impl Write) -> Result<Counts> {
     let mut n = Counts::default();
     let mut put = |line: &Line| -> Result<()> {
         serde_json::to_writer(&mut *out, line)
-            .map_err(|e| bad(0, e))
-            .and_then(|()| out.write_all(b"\n").map_err(|e| bad(0, e)))
+            .map_err(|e| StoreError::Export(e.to_string()))
+            .and_then(|()| {
+                out.write_all(b"\n")
+                    .map_err(|e| StoreError::Export(e.to_string()))
+            })
     };
     put(&Line::Export {
         format: FORMAT.into(),
@@ -101,7 +104,7 @@ pub fn export(store: &Store, out: &mut impl Write) -> Result<Counts> {
                 exp: exp.clone(),
                 name,
                 version,
-                hex: bytes.iter().map(|b| format!("{b:02x}")).collect(),
+                hex: to_hex(&bytes),
             })?;
             n.models += 1;
         }
@@ -188,6 +191,15 @@ pub fn import(input: impl BufRead, dir: &Path) -> Result<Counts> {
     Ok(n)
 }
 
+fn to_hex(bytes: &[u8]) -> String {
+    use std::fmt::Write as _;
+    let mut hex = String::with_capacity(2 * bytes.len());
+    for b in bytes {
+        let _ = write!(hex, "{b:02x}");
+    }
+    hex
+}
+
 fn from_hex(hex: &str) -> Option<Vec<u8>> {
     if !hex.len().is_multiple_of(2) {
         return None;
@@ -213,10 +225,12 @@ pub struct Checked {
 
 /// Reads every record of every experiment and checks that each trial log is 0..n without gaps,
 /// that each logged outcome's item records it at that position, and that every item marked
-/// committed is in the log.
+/// committed is in the log. Each side is checked by looking the other up, so memory stays
+/// bounded whatever the experiment's size.
 pub fn check(store: &Store) -> Result<Vec<Checked>> {
     let mut out = Vec::new();
     for rec in store.experiments()? {
+        let id = rec.id.as_str();
         let mut c = Checked {
             id: rec.id.clone(),
             items: 0,
@@ -226,48 +240,59 @@ pub fn check(store: &Store) -> Result<Vec<Checked>> {
             outcomes: 0,
             problems: Vec::new(),
         };
-        let mut committed = std::collections::BTreeMap::new();
-        for item in store.items(&rec.id) {
-            match item {
-                Ok((n, r)) => {
-                    c.items += 1;
-                    match r.state {
-                        ItemState::Pending => c.pending += 1,
-                        ItemState::Done { seq } => {
-                            c.done += 1;
-                            committed.insert(seq, n);
-                        }
-                        ItemState::Failed { seq } => {
-                            c.failed += 1;
-                            committed.insert(seq, n);
-                        }
-                    }
+        for item in store.items(id) {
+            let (n, r) = match item {
+                Ok(i) => i,
+                Err(e) => {
+                    c.problems.push(format!("an unreadable item: {e}"));
+                    continue;
                 }
-                Err(e) => c.problems.push(format!("an unreadable item: {e}")),
+            };
+            c.items += 1;
+            let seq = match r.state {
+                ItemState::Pending => {
+                    c.pending += 1;
+                    continue;
+                }
+                ItemState::Done { seq } => {
+                    c.done += 1;
+                    seq
+                }
+                ItemState::Failed { seq } => {
+                    c.failed += 1;
+                    seq
+                }
+            };
+            if !matches!(store.log(id, seq).next(), Some(Ok((s, l))) if s == seq && l.item == n) {
+                c.problems.push(format!(
+                    "item {n} is committed at log position {seq}, which the log lacks"
+                ));
             }
         }
-        for (expected, logged) in store.log(&rec.id, 0).enumerate() {
-            match logged {
-                Ok((seq, l)) => {
-                    c.outcomes += 1;
-                    if seq != expected as u64 {
-                        c.problems
-                            .push(format!("log position {seq} where {expected} was due"));
-                    }
-                    if committed.remove(&seq) != Some(l.item) {
-                        c.problems.push(format!(
-                            "log position {seq} holds item {}, whose record does not say so",
-                            l.item
-                        ));
-                    }
+        for (expected, logged) in store.log(id, 0).enumerate() {
+            let (seq, l) = match logged {
+                Ok(entry) => entry,
+                Err(e) => {
+                    c.problems.push(format!("an unreadable outcome: {e}"));
+                    continue;
                 }
-                Err(e) => c.problems.push(format!("an unreadable outcome: {e}")),
+            };
+            c.outcomes += 1;
+            if seq != expected as u64 {
+                c.problems
+                    .push(format!("log position {seq} where {expected} was due"));
             }
-        }
-        for (seq, item) in committed {
-            c.problems.push(format!(
-                "item {item} is committed at log position {seq}, which the log lacks"
-            ));
+            let recorded = match store.item(id, l.item) {
+                Ok(Some(r)) => r.state,
+                _ => ItemState::Pending,
+            };
+            if !matches!(recorded, ItemState::Done { seq: s } | ItemState::Failed { seq: s } if s == seq)
+            {
+                c.problems.push(format!(
+                    "log position {seq} holds item {}, whose record does not say so",
+                    l.item
+                ));
+            }
         }
         out.push(c);
     }

@@ -48,6 +48,8 @@ pub enum StoreError {
     },
     #[error("store I/O error: {0}")]
     Io(#[from] sled::Error),
+    #[error("writing the export: {0}")]
+    Export(String),
     #[error("corrupt record in tree '{tree}': {message}")]
     Corrupt { tree: &'static str, message: String },
 }
