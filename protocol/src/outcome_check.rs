@@ -3,7 +3,6 @@
 //! anything, and a finite but absurd value (1e308) would otherwise reach a learner. An outcome
 //! that fails is logged as a failed trial with the reason (as a NaN is), never as data.
 
-use crate::adaptation::AdaptEpisodeSpec;
 use crate::finite;
 use crate::fit::{FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
 use crate::grasp::{GraspOutcome, GraspSpec, ShakeResult, TracePoint};
@@ -23,34 +22,12 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::Grasp(g), TrialOutcome::Grasp(o)) => grasp(g, o),
         (TrialSpec::Haptic(h), TrialOutcome::Haptic(o)) => haptic(h, o),
         (TrialSpec::Fit(FitSpec::Gmm(f)), TrialOutcome::Fit(FitOutcome::Gmm(o))) => fit(f, o),
-        (TrialSpec::Adapt(a), TrialOutcome::Adapt(o)) => adapt(a, o),
+        (TrialSpec::Adapt(a), TrialOutcome::Adapt(o)) => o.validate(a),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
-            outcome_kind(outcome),
-            spec_kind(spec)
+            outcome.kind(),
+            spec.kind()
         )),
-    }
-}
-
-fn spec_kind(s: &TrialSpec) -> &'static str {
-    match s {
-        TrialSpec::Null => "null",
-        TrialSpec::Smoke(_) => "smoke",
-        TrialSpec::Grasp(_) => "grasp",
-        TrialSpec::Haptic(_) => "haptic",
-        TrialSpec::Fit(_) => "fit",
-        TrialSpec::Adapt(_) => "adaptation",
-    }
-}
-
-fn outcome_kind(o: &TrialOutcome) -> &'static str {
-    match o {
-        TrialOutcome::Null => "null",
-        TrialOutcome::Smoke(_) => "smoke",
-        TrialOutcome::Grasp(_) => "grasp",
-        TrialOutcome::Haptic(_) => "haptic",
-        TrialOutcome::Fit(_) => "fit",
-        TrialOutcome::Adapt(_) => "adaptation",
     }
 }
 
@@ -194,10 +171,6 @@ fn fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
         in_range("weight", w, 0.0, 1.0)?;
     }
     Ok(())
-}
-
-fn adapt(a: &AdaptEpisodeSpec, o: &crate::adaptation::AdaptEpisodeOutcome) -> Result<(), String> {
-    o.validate(a)
 }
 
 #[cfg(test)]

@@ -76,6 +76,18 @@ pub enum TrialOutcome {
 }
 
 impl TrialOutcome {
+    /// The trial kind this outcome answers, named as [`TrialSpec::kind`] names it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Null => "null",
+            Self::Smoke(_) => "smoke",
+            Self::Grasp(_) => "grasp",
+            Self::Haptic(_) => "haptic",
+            Self::Fit(_) => "fit",
+            Self::Adapt(_) => "adapt",
+        }
+    }
+
     /// A short category for the distribution of outcomes a dashboard draws.
     pub fn category(&self) -> String {
         match self {
