@@ -214,15 +214,12 @@ fn user_facing_errors_name_the_cause_in_our_words() {
 fn a_panicking_handler_ends_the_coordinator_and_a_restart_recovers() {
     let mut c = Cluster::new();
     let store = c.store();
-    let log = std::fs::File::create(c.dir.path().join("panicking.log")).unwrap();
-    let mut coordinator = Command::new(bin())
+    let mut command = Command::new(bin());
+    command
         .args(["coordinator", "--store", store.to_str().unwrap()])
         .args(["--listen", &c.ep])
-        .env("PREHEND_INJECT_PANIC", "boom-1")
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
-        .unwrap();
+        .env("PREHEND_INJECT_PANIC", "boom-1");
+    let mut coordinator = Proc::spawn_command("panicking", command, c.dir.path());
     c.wait_ready();
     let id = c.submit("smoke");
     let out = c.cli(&["status", "boom-1"]);
@@ -231,7 +228,7 @@ fn a_panicking_handler_ends_the_coordinator_and_a_restart_recovers() {
         "the query that panicked gets no answer"
     );
     let status = wait_exit(
-        &mut coordinator,
+        &mut coordinator.child,
         Duration::from_secs(20),
         "the coordinator lives on after a panic",
     );

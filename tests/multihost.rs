@@ -7,7 +7,7 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -83,21 +83,12 @@ impl Net {
 
     /// A process on `host`, logging to `<dir>/<name>.log`.
     fn spawn(&self, host: &str, name: &str, program: &Path, args: &[&str], dir: &Path) -> Proc {
-        let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
-        let child = Command::new("ip")
+        let mut command = Command::new("ip");
+        command
             .args(["netns", "exec", &self.ns(host)])
             .arg(program)
-            .args(args)
-            .env("PREHEND_LOG", "info")
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().unwrap())
-            .stderr(log)
-            .spawn()
-            .unwrap();
-        Proc {
-            name: name.into(),
-            child,
-        }
+            .args(args);
+        Proc::spawn_command(name, command, dir)
     }
 
     fn run(&self, host: &str, program: &Path, args: &[&str]) -> Output {

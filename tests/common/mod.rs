@@ -57,10 +57,17 @@ pub struct Proc {
 }
 
 impl Proc {
+    /// `prehend ARGS`, logging to `<log_dir>/<name>.log`.
     pub fn spawn(name: &str, args: &[&str], log_dir: &Path) -> Proc {
+        let mut command = Command::new(bin());
+        command.args(args);
+        Proc::spawn_command(name, command, log_dir)
+    }
+
+    /// Any command, logging at info level to `<log_dir>/<name>.log`.
+    pub fn spawn_command(name: &str, mut command: Command, log_dir: &Path) -> Proc {
         let log = std::fs::File::create(log_dir.join(format!("{name}.log"))).unwrap();
-        let child = Command::new(bin())
-            .args(args)
+        let child = command
             .env("PREHEND_LOG", "info")
             .stdin(Stdio::null())
             .stdout(log.try_clone().unwrap())
