@@ -138,8 +138,10 @@ fn cpu_seconds(pid: u32) -> f64 {
 fn workers_and_clients_listen_nowhere_and_an_orphan_worker_waits_quietly() {
     let mut c = Cluster::new();
     c.start_coordinator(&[]);
-    c.start_worker("w1", &[]);
+    c.start_worker("w1", &["--throttle-ms", "50"]);
     c.wait_workers(1);
+    // A run that lasts (50 ms a trial) for a client to watch.
+    let id = c.submit(&c.write_experiment("slow", &smoke_file(1000)));
     let coordinator = c.coordinator.as_ref().unwrap().child.id();
     assert!(
         listening(coordinator) >= 1,
@@ -150,17 +152,16 @@ fn workers_and_clients_listen_nowhere_and_an_orphan_worker_waits_quietly() {
         0,
         "the worker opened a listener"
     );
-    // A client that stays connected a while (watch) opens none either.
+    // A client that stays connected while it watches the run opens none either.
     let mut watch = Command::new(bin())
-        .args(["watch", "nope-1", "--connect", &c.ep])
+        .args(["watch", &id, "--connect", &c.ep])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(1500));
-    if matches!(watch.try_wait(), Ok(None)) {
-        assert_eq!(listening(watch.id()), 0, "a client opened a listener");
-    }
+    assert!(matches!(watch.try_wait(), Ok(None)), "watch ended early");
+    assert_eq!(listening(watch.id()), 0, "a client opened a listener");
     let _ = watch.kill();
     let _ = watch.wait();
 
