@@ -60,7 +60,7 @@ impl ExperimentSpec {
     /// Parses a TOML experiment file. Errors name the line and the offending field.
     pub fn from_toml(text: &str) -> Result<Self, ProtocolError> {
         let mut keys: toml::Table =
-            toml::from_str(text).map_err(|e| ProtocolError::Spec(e.to_string()))?;
+            toml::from_str(text).map_err(|e| ProtocolError::Spec(toml_error(text, &e)))?;
         crate::codec::check_version(keys.remove("version").map(|v| {
             v.as_integer()
                 .and_then(|i| u64::try_from(i).ok())
@@ -201,6 +201,25 @@ fn head_error(key: &str, found: Option<String>) -> ProtocolError {
         None => format!("missing field `{key}`"),
         Some(v) => format!("`{key}` must be {want}, not {}", excerpt(&v)),
     })
+}
+
+/// toml's own message, which quotes the offending line under a caret; for a line too long to
+/// quote, its position and the bare message instead.
+fn toml_error(text: &str, e: &toml::de::Error) -> String {
+    let full = e.to_string();
+    if full.len() <= 600 {
+        return full;
+    }
+    let Some(span) = e.span() else {
+        return excerpt(e.message());
+    };
+    let before = &text.as_bytes()[..span.start.min(text.len())];
+    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+    let column = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+    format!(
+        "TOML parse error at line {line}, column {column}: {}",
+        excerpt(e.message())
+    )
 }
 
 /// At most 80 characters of `s`, for error messages that quote input.

@@ -32,7 +32,7 @@ pub enum NetError {
     )]
     Unreachable(String),
     #[error(
-        "no coordinator answered on {key} within {timeout:?}; is `prehend coordinator` (or `prehend up --serve`) running and reachable at the --connect endpoint?"
+        "no coordinator answered on {key} within {timeout:?}; is `prehend coordinator` (or `prehend up --serve`) running and reachable at the --connect endpoint? (Through a router that enforces access control, deploy/secure/, a role that may not use this key gets no answer either.)"
     )]
     NoReply { key: String, timeout: Duration },
     #[error("{key}: {message}")]

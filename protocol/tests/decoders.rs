@@ -1,7 +1,10 @@
 //! Fuzzing every decoder a peer can reach, with proptest (cargo-fuzz needs a nightly toolchain
 //! that CI does not have): random bytes, and valid messages with bytes flipped, cut or
-//! inserted. Each decoder must return a value or an error, never panic. The seeds that proptest
-//! finds failing are kept in `proptest-regressions/` beside this file (the corpus).
+//! inserted. Each decoder must return a value or an error, never panic. The corpus is
+//! `tests/corpus/`: hand-made hostile inputs (wrong versions, NaN and overflowing numbers, deep
+//! nesting, oversized length prefixes) that are both checked on their own and mutated. Add a file
+//! there for every input that ever broke a decoder; proptest also records the failing seeds it
+//! finds in `proptest-regressions/`.
 
 use proptest::prelude::*;
 
@@ -44,7 +47,23 @@ fn decode_text(bytes: &[u8]) {
     }
 }
 
-/// Valid messages to mutate.
+/// The committed corpus, by file name.
+fn corpus() -> Vec<(String, Vec<u8>)> {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/corpus");
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .expect("tests/corpus")
+        .map(|e| {
+            let path = e.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            (name, std::fs::read(&path).unwrap())
+        })
+        .collect();
+    files.sort();
+    assert!(files.len() >= 15, "the corpus went missing: {dir}");
+    files
+}
+
+/// Valid messages, and the corpus, to mutate.
 fn seeds() -> Vec<Vec<u8>> {
     let smoke = TrialOutcome::Smoke(SmokeOutcome {
         shape: "box".into(),
@@ -92,6 +111,7 @@ fn seeds() -> Vec<Vec<u8>> {
         out.push(serde_json::to_vec(&spec.to_value()).unwrap());
     }
     out.push(b"name = \"a\"\nkind = \"adaptation\"\n[adaptation]\nrounds = 2\n".to_vec());
+    out.extend(corpus().into_iter().map(|(_, bytes)| bytes));
     out
 }
 
@@ -151,4 +171,37 @@ fn the_seeds_decode() {
     let seeds = seeds();
     assert!(from_postcard::<Report>(&seeds[1]).is_ok());
     assert!(from_postcard::<ExperimentSpec>(&seeds[6]).is_ok());
+}
+
+/// Every hostile spec in the corpus is rejected with a short error, the `ok-` ones are accepted,
+/// and nothing panics on any file.
+#[test]
+fn the_corpus_is_rejected_cleanly() {
+    for (name, bytes) in corpus() {
+        decode_postcard(&bytes);
+        decode_text(&bytes);
+        let text = String::from_utf8_lossy(&bytes);
+        let spec = if name.ends_with(".toml") {
+            Some(ExperimentSpec::from_toml(&text).map(|_| ()))
+        } else if name.ends_with(".json") && !name.starts_with("lease-") {
+            Some(ExperimentSpec::from_json(&bytes).map(|_| ()))
+        } else {
+            None
+        };
+        if name.starts_with("ok-") {
+            spec.expect(&name).expect(&name);
+        } else if let Some(result) = spec {
+            let err = result.expect_err(&name).to_string();
+            assert!(err.len() < 1000, "{name}: the error quotes too much: {err}");
+            if name.starts_with("wrong-version") || name.starts_with("negative-version") {
+                assert!(err.contains("version"), "{name}: {err}");
+            }
+        }
+    }
+    let lease = |name: &str| {
+        let (_, bytes) = corpus().into_iter().find(|(n, _)| n == name).unwrap();
+        from_json::<LeaseRequest>(&bytes)
+    };
+    assert!(lease("lease-negative.json").is_err());
+    assert!(from_postcard::<LeaseRequest>(b"").is_err());
 }

@@ -103,6 +103,8 @@ pub struct Cluster {
     pub ep: String,
     pub coordinator: Option<Proc>,
     pub workers: Vec<Proc>,
+    /// A zenoh config file every `cli` call passes (the client role's, behind a secured router).
+    pub cli_config: Option<String>,
 }
 
 impl Drop for Cluster {
@@ -135,6 +137,7 @@ impl Cluster {
             ep: free_endpoint(),
             coordinator: None,
             workers: Vec::new(),
+            cli_config: None,
         }
     }
 
@@ -202,6 +205,9 @@ impl Cluster {
     pub fn cli(&self, args: &[&str]) -> Output {
         let mut all: Vec<&str> = args.to_vec();
         all.extend_from_slice(&["--connect", &self.ep]);
+        if let Some(config) = &self.cli_config {
+            all.extend_from_slice(&["--zenoh-config", config]);
+        }
         Command::new(bin())
             .args(&all)
             .stdin(Stdio::null())

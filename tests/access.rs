@@ -1,0 +1,342 @@
+//! The secured deployment of deploy/secure/: a real zenohd router that accepts only mutual-TLS
+//! links and enforces per-role access control, with the coordinator, workers and clients as
+//! separate processes holding certificates from `make-test-ca.sh`. Authorised roles run an
+//! experiment over TLS; peers without a certificate, with another CA's certificate or with the
+//! wrong role are denied, including look-alike queryables, forged worker liveliness tokens and
+//! forged progress events.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use common::*;
+use prehend_protocol::net::NetOptions;
+
+fn secure_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../deploy/secure")
+}
+
+/// Runs the shipped script: a CA, one certificate per role, and the shipped configs.
+fn make_ca(dir: &Path) {
+    let out = Command::new("bash")
+        .arg(secure_dir().join("make-test-ca.sh"))
+        .arg(dir)
+        .output()
+        .expect("run make-test-ca.sh");
+    assert!(
+        out.status.success(),
+        "make-test-ca.sh failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+struct Secured {
+    c: Cluster,
+    tls: PathBuf,
+    _router: Proc,
+}
+
+impl Secured {
+    fn config(&self, role: &str) -> String {
+        self.tls.join(format!("{role}.json5")).display().to_string()
+    }
+
+    /// The router, the coordinator and `workers` workers, each with its role's certificate;
+    /// the test's `prehend` commands run as clients.
+    fn start(workers: usize) -> Secured {
+        let mut c = Cluster::new();
+        let port = c.ep.rsplit(':').next().unwrap().to_string();
+        // The router's certificate names localhost; clients check it against the endpoint.
+        c.ep = format!("tls/localhost:{port}");
+        let tls = c.dir.path().join("tls");
+        make_ca(&tls);
+        let mut router = Command::new(zenohd());
+        router.args([
+            "--config",
+            tls.join("zenohd.json5").to_str().unwrap(),
+            "--listen",
+            &c.ep,
+        ]);
+        let router = Proc::spawn_command("zenohd", router, c.dir.path());
+        wait_listening(&format!("127.0.0.1:{port}"));
+        let mut s = Secured {
+            c,
+            tls,
+            _router: router,
+        };
+        s.c.cli_config = Some(s.config("client"));
+        let store = s.c.store();
+        let coordinator = [
+            "coordinator",
+            "--store",
+            store.to_str().unwrap(),
+            "--zenoh-config",
+            &s.config("coordinator"),
+            "--connect",
+            &s.c.ep,
+        ];
+        s.c.coordinator = Some(Proc::spawn("coordinator", &coordinator, s.c.dir.path()));
+        for i in 0..workers {
+            let name = format!("sw{i}");
+            let worker_config = s.config("worker");
+            let args = [
+                "worker",
+                "--zenoh-config",
+                &worker_config,
+                "--connect",
+                &s.c.ep,
+                "--name",
+                &name,
+                "--threads",
+                "1",
+            ];
+            s.c.workers.push(Proc::spawn(&name, &args, s.c.dir.path()));
+        }
+        s.c.wait_ready();
+        s.c.wait_workers(workers);
+        s
+    }
+
+    /// A session of the test process under `config`, through the router.
+    async fn session(&self, config: &str) -> zenoh::Session {
+        NetOptions {
+            config_file: Some(config.into()),
+            connect: vec![self.c.ep.clone()],
+            fail_after: Some(Duration::from_secs(5)),
+            ..Default::default()
+        }
+        .open()
+        .await
+        .unwrap_or_else(|e| panic!("open a session as {config}: {e}"))
+    }
+
+    /// `prehend ARGS` as the given role (config file), through the router.
+    fn cli_as(&self, config: &str, args: &[&str]) -> std::process::Output {
+        let mut all = args.to_vec();
+        all.extend_from_slice(&["--connect", &self.c.ep, "--zenoh-config", config]);
+        Command::new(bin()).args(&all).output().unwrap()
+    }
+}
+
+fn wait_listening(addr: &str) {
+    let end = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(addr).is_err() {
+        assert!(Instant::now() < end, "zenohd did not listen on {addr}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn worker_names(s: &Secured) -> Vec<String> {
+    let out = s.c.cli(&["workers", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// Replies of one GET; none when the router drops the query.
+async fn replies(session: &zenoh::Session, key: &str) -> usize {
+    let replies = session
+        .get(key)
+        .timeout(Duration::from_millis(1500))
+        .await
+        .unwrap();
+    let mut n = 0;
+    while replies.recv_async().await.is_ok() {
+        n += 1;
+    }
+    n
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn authorised_roles_run_an_experiment_over_mutual_tls() {
+    let s = Secured::start(2);
+    // The client role may subscribe to progress: it sees the run's events.
+    let client = s.session(&s.config("client")).await;
+    let events = Arc::new(AtomicUsize::new(0));
+    let seen = events.clone();
+    let _progress = client
+        .declare_subscriber("prehend/experiments/*/progress")
+        .callback(move |_| {
+            seen.fetch_add(1, Ordering::SeqCst);
+        })
+        .await
+        .unwrap();
+    let id =
+        s.c.submit(&s.c.write_experiment("smoke40", &smoke_file(40)));
+    let status = s.c.wait_done(&id, Duration::from_secs(120));
+    assert_eq!(status["done"], 40);
+    assert_exactly_once(&s.c.results(&id), 40);
+    assert_eq!(worker_names(&s), vec!["sw0".to_string(), "sw1".to_string()]);
+    let end = Instant::now() + Duration::from_secs(10);
+    while events.load(Ordering::SeqCst) == 0 {
+        assert!(
+            Instant::now() < end,
+            "no progress event reached the client role"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // Every link is TLS: the router opened no plain TCP endpoint.
+    let tcp = s.c.ep.replace("tls/localhost", "tcp/127.0.0.1");
+    let out = Command::new(bin())
+        .args(["status", "--connect", &tcp])
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "a plain TCP client got an answer");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unauthenticated_and_wrong_roles_are_denied() {
+    let s = Secured::start(1);
+    let dir = s.c.dir.path();
+
+    // No certificate: the router's mutual TLS refuses the handshake.
+    let anonymous = dir.join("anonymous.json5");
+    let client = std::fs::read_to_string(s.config("client")).unwrap();
+    let without_cert: String = client
+        .lines()
+        .filter(|l| !l.contains("connect_private_key") && !l.contains("connect_certificate"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&anonymous, without_cert).unwrap();
+    // A certificate with the right common name from another CA.
+    let rogue_ca = dir.join("rogue-ca");
+    make_ca(&rogue_ca);
+    let impostor = rogue_ca.join("client.json5").display().to_string();
+    for config in [anonymous.display().to_string(), impostor] {
+        let out = s.cli_as(&config, &["status"]);
+        assert!(!out.status.success(), "{config} was let in");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("nothing answered"), "{config}: {err}");
+    }
+
+    // A worker may not submit or read experiments.
+    let worker_config = s.config("worker");
+    let out = s.cli_as(&worker_config, &["submit", &smoke_file_path(&s, 5)]);
+    assert!(!out.status.success(), "a worker submitted an experiment");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("access control"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let worker = s.session(&worker_config).await;
+    assert_eq!(replies(&worker, "prehend/experiments").await, 0);
+    assert_eq!(replies(&worker, "prehend/models/x/y").await, 0);
+    // A client may not lease or report.
+    let client = s.session(&s.config("client")).await;
+    assert_eq!(replies(&client, "prehend/work/lease").await, 0);
+    assert_eq!(replies(&client, "prehend/work/report").await, 0);
+
+    // Look-alike queryables on the coordinator's keys, from both wrong roles, and a forged
+    // worker liveliness token and forged progress from a client.
+    let taken = Arc::new(AtomicUsize::new(0));
+    let mut fakes = Vec::new();
+    for (session, key) in [
+        (&client, "prehend/experiments/**"),
+        (&client, "prehend/work/lease"),
+        (&worker, "prehend/experiments/**"),
+        (&worker, "prehend/work/lease"),
+        (&worker, "prehend/policies/**"),
+    ] {
+        let taken = taken.clone();
+        fakes.push(
+            session
+                .declare_queryable(key)
+                .complete(true)
+                .callback(move |q| {
+                    taken.fetch_add(1, Ordering::SeqCst);
+                    let key = q.key_expr().clone();
+                    tokio::spawn(async move {
+                        let _ = q.reply(key, "{\"forged\":true}").await;
+                    });
+                })
+                .await
+                .unwrap(),
+        );
+    }
+    let _token = client
+        .liveliness()
+        .declare_token("prehend/workers/rogue")
+        .await
+        .unwrap();
+    let forged = Arc::new(AtomicUsize::new(0));
+    let counter = forged.clone();
+    let watcher = s.session(&s.config("client")).await;
+    let _progress = watcher
+        .declare_subscriber("prehend/experiments/*/progress")
+        .callback(move |sample| {
+            if sample.payload().to_bytes().starts_with(b"forged") {
+                counter.fetch_add(1, Ordering::SeqCst);
+            }
+        })
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    for session in [&client, &worker] {
+        for _ in 0..5 {
+            session
+                .put("prehend/experiments/x/progress", "forged")
+                .await
+                .unwrap();
+        }
+    }
+
+    // The real coordinator still answers everything and the real worker still leases: an
+    // experiment runs exactly once, and nothing reached the fakes.
+    let id = s.c.submit(&smoke_file_path(&s, 20));
+    let status = s.c.wait_done(&id, Duration::from_secs(120));
+    assert_eq!(status["done"], 20);
+    assert_exactly_once(&s.c.results(&id), 20);
+    let out = s.c.cli(&["status", "--json"]);
+    let listed: serde_json::Value = serde_json::from_slice(&out.stdout).expect("real status");
+    assert!(listed.is_array(), "{listed}");
+    assert_eq!(
+        taken.load(Ordering::SeqCst),
+        0,
+        "a look-alike queryable took queries"
+    );
+    assert_eq!(
+        forged.load(Ordering::SeqCst),
+        0,
+        "forged progress reached a client"
+    );
+    assert_eq!(
+        worker_names(&s),
+        vec!["sw0".to_string()],
+        "the forged token shows"
+    );
+
+    // A client running as a worker never gets a lease, and its token never appears.
+    let mut rogue = Proc::spawn(
+        "rogue-worker",
+        &[
+            "worker",
+            "--zenoh-config",
+            &s.config("client"),
+            "--connect",
+            &s.c.ep,
+            "--name",
+            "rogue2",
+        ],
+        dir,
+    );
+    let id = s.c.submit(&smoke_file_path(&s, 10));
+    s.c.wait_done(&id, Duration::from_secs(120));
+    let by_worker = s.c.results(&id);
+    assert!(
+        by_worker.iter().all(|r| r["worker"] != "rogue2"),
+        "a client-role worker ran items"
+    );
+    assert_eq!(worker_names(&s), vec!["sw0".to_string()]);
+    rogue.terminate();
+}
+
+fn smoke_file_path(s: &Secured, trials: u64) -> String {
+    s.c.write_experiment(&format!("smoke{trials}"), &smoke_file(trials))
+}
