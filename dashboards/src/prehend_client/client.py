@@ -36,8 +36,10 @@ class Client:
     ``endpoints``: Zenoh locators to connect to (a coordinator's ``--listen`` endpoint, or a
     zenohd router). ``mode``: the Zenoh session mode, ``client`` by default (it needs no
     scouting and works both against a peer coordinator and a router). ``timeout``: seconds to
-    wait for a reply to each GET. ``config``: a ``zenoh.Config`` to use instead (endpoints and
-    mode are then taken from it).
+    wait for a reply to each GET. ``config``: a ``zenoh.Config``, or the path of a zenoh json5
+    file (such as the client role's ``client.json5`` of a secured deployment, deploy/secure/),
+    to use instead; mode, TLS and scouting are then taken from it, and ``endpoints``, when
+    given, replace its connect endpoints.
     """
 
     def __init__(
@@ -47,8 +49,9 @@ class Client:
         prefix: str = "prehend",
         timeout: float = 5.0,
         mode: str = "client",
-        config: Optional["zenoh.Config"] = None,
+        config: Union[None, str, Path, "zenoh.Config"] = None,
     ):
+        explicit = endpoints is not None
         self.endpoints = _endpoints(endpoints)
         self.prefix = prefix.rstrip("/")
         self.timeout = float(timeout)
@@ -57,6 +60,14 @@ class Client:
             config.insert_json5("mode", json.dumps(mode))
             config.insert_json5("connect/endpoints", json.dumps(self.endpoints))
             config.insert_json5("scouting/multicast/enabled", "false")
+        else:
+            if isinstance(config, (str, Path)):
+                try:
+                    config = zenoh.Config.from_file(str(config))
+                except Exception as e:
+                    raise ConnectError(f"zenoh config {config}: {e}") from None
+            if explicit:
+                config.insert_json5("connect/endpoints", json.dumps(self.endpoints))
         try:
             self.session = zenoh.open(config)
         except Exception as e:  # zenoh raises ZError with the transport's explanation

@@ -23,6 +23,12 @@ def _parser() -> argparse.ArgumentParser:
             help=f"Zenoh endpoint of the coordinator or a router (repeatable; default {DEFAULT_ENDPOINT} "
             "or $PREHEND_CONNECT)",
         )
+        sp.add_argument(
+            "--zenoh-config",
+            metavar="FILE",
+            help="zenoh json5 config (mode, TLS certificates; e.g. a secured deployment's client.json5); "
+            "--connect replaces its endpoints",
+        )
         sp.add_argument("--prefix", default="prehend", help="key prefix of the deployment (default prehend)")
         sp.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for each reply")
 
@@ -50,7 +56,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     waiting = False
     while True:
         try:
-            client = connect(args.connect, prefix=args.prefix, timeout=args.timeout)
+            client = connect(args.connect, prefix=args.prefix, timeout=args.timeout, config=args.zenoh_config)
             break
         except PrehendError as e:
             if args.command != "live":
