@@ -15,9 +15,11 @@
 //! `docs/learning.md`.
 
 pub mod adapt_policy;
+pub mod axial;
 pub mod contact;
 pub mod control;
 pub mod dynamic_model;
+pub mod eigengrasp;
 mod em_kernels;
 pub mod error;
 pub mod fit_job;
