@@ -15,6 +15,7 @@
 
 use nalgebra::{Matrix4, SymmetricEigen, Vector4};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
@@ -204,7 +205,7 @@ fn sorted_eigen(a: &Matrix4<f64>) -> ([f64; 4], [Vector4<f64>; 4]) {
 }
 
 /// A Dimroth–Watson density on S³: one preferred orientation ±u.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Watson {
     pub u: Vector4<f64>,
     pub kappa: f64,
@@ -248,7 +249,7 @@ impl Watson {
 }
 
 /// A girdle density on S³: a circle of orientations in the plane of u₁ and u₂.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Girdle {
     pub u1: Vector4<f64>,
     pub u2: Vector4<f64>,

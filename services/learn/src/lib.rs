@@ -16,6 +16,7 @@
 
 pub mod adapt_policy;
 pub mod axial;
+pub mod canonical;
 pub mod contact;
 pub mod control;
 pub mod dynamic_model;

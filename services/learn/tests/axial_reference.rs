@@ -1,6 +1,7 @@
 //! Orientation densities and eigengrasps against references they did not write: Kummer's
 //! function from scipy.special.hyp1f1, the Watson and girdle normalisers and moments by
-//! scipy.integrate.quad, and eigengrasps against scikit-learn's PCA, run as
+//! scipy.integrate.quad, eigengrasps against scikit-learn's PCA and the adjusted Rand index
+//! against sklearn.metrics.adjusted_rand_score, run as
 //! `python3 tests/reference/axial_ref.py`. The test FAILS (never skips) without numpy, scipy
 //! and scikit-learn.
 
@@ -8,6 +9,7 @@ mod common;
 
 use nalgebra::DMatrix;
 use prehend_learn::axial::{Girdle, Watson, girdle_mean_s, ln_kummer, watson_mean_t};
+use prehend_learn::canonical::adjusted_rand_index;
 use prehend_learn::eigengrasp::Eigengrasps;
 use serde_json::{Value, json};
 
@@ -54,7 +56,33 @@ fn densities_and_eigengrasps_match_scipy_and_sklearn() {
     let data: Vec<Vec<f64>> = (0..300)
         .map(|i| rows[i * 12..i * 12 + 12].to_vec())
         .collect();
+    let mut lcg = 7u64;
+    let mut label = |k: u64| {
+        lcg = lcg
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((lcg >> 33) % k) as usize
+    };
+    let ari: Vec<(Vec<usize>, Vec<usize>)> = [(3, 3, 60), (5, 2, 200), (4, 6, 17)]
+        .into_iter()
+        .map(|(ka, kb, n)| {
+            let a: Vec<usize> = (0..n).map(|_| label(ka)).collect();
+            // Partly agreeing: b copies a where a fits, else draws.
+            let b: Vec<usize> = a
+                .iter()
+                .map(|&x| {
+                    if x < kb as usize && label(3) > 0 {
+                        x
+                    } else {
+                        label(kb)
+                    }
+                })
+                .collect();
+            (a, b)
+        })
+        .collect();
     let request = json!({
+        "ari": ari,
         "kummer": kummer,
         "kappas": kappas,
         "pca": {"data": data, "min_explained": 0.98},
@@ -112,6 +140,15 @@ fn densities_and_eigengrasps_match_scipy_and_sklearn() {
             g["mean_s"].as_f64().unwrap(),
             1e-10,
             &format!("girdle E[s] at {k}"),
+        );
+    }
+
+    for ((a, b), want) in ari.iter().zip(reference["ari"].as_array().unwrap()) {
+        close(
+            adjusted_rand_index(a, b),
+            want.as_f64().unwrap(),
+            1e-12,
+            "adjusted Rand index",
         );
     }
 

@@ -4,12 +4,14 @@ scikit-learn, not our code).
 stdin, one JSON object:
     {"kummer": [[a, b, x], ...],          # ln 1F1(a; b; x) by scipy.special.hyp1f1
      "kappas": [k, ...],                  # Watson and girdle moments by numerical integration
-     "pca": {"data": [[...], ...], "min_explained": f}}
+     "pca": {"data": [[...], ...], "min_explained": f},
+     "ari": [[labels_a, labels_b], ...]}      # sklearn.metrics.adjusted_rand_score
 stdout, one JSON object:
     {"kummer": [ln 1F1, ...],
      "watson": [{"ln_m": f, "mean_t": f}, ...],   # per kappa
      "girdle": [{"ln_integral": f, "mean_s": f}, ...],
-     "pca": {"k": i, "components": [[...], ...], "ratio": [...], "mean": [...]}}
+     "pca": {"k": i, "components": [[...], ...], "ratio": [...], "mean": [...]},
+     "ari": [f, ...]}
 
 The Watson integrals use t = w^2, w = q.u in [0, 1] on S^3, whose uniform-sphere density is
 (4/pi) sqrt(1 - w^2): M(1/2; 2; k) = (4/pi) int_0^1 exp(k w^2) sqrt(1 - w^2) dw, computed as
@@ -22,6 +24,7 @@ import sys
 import numpy as np
 from scipy import integrate, special
 from sklearn.decomposition import PCA
+from sklearn.metrics import adjusted_rand_score
 
 
 def quad(f, k):
@@ -52,6 +55,7 @@ def main():
         "ratio": full.explained_variance_ratio_.tolist(),
         "mean": pca.mean_.tolist(),
     }
+    out["ari"] = [adjusted_rand_score(a, b) for a, b in req["ari"]]
     json.dump(out, sys.stdout)
 
 
