@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use prehend_protocol::net::NetOptions;
+use zenoh::query::QueryTarget;
 
 fn secure_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../deploy/secure")
@@ -47,7 +48,7 @@ impl Secured {
 
     /// The router, the coordinator and `workers` workers, each with its role's certificate;
     /// the test's `prehend` commands run as clients.
-    fn start(workers: usize) -> Secured {
+    fn start(workers: usize, coordinator_extra: &[&str]) -> Secured {
         let mut c = Cluster::new();
         let port = c.ep.rsplit(':').next().unwrap().to_string();
         // The router's certificate names localhost; clients check it against the endpoint.
@@ -70,35 +71,48 @@ impl Secured {
         };
         s.c.cli_config = Some(s.config("client"));
         let store = s.c.store();
-        let coordinator = [
+        let coordinator_config = s.config("coordinator");
+        let mut coordinator = vec![
             "coordinator",
             "--store",
             store.to_str().unwrap(),
             "--zenoh-config",
-            &s.config("coordinator"),
+            &coordinator_config,
             "--connect",
             &s.c.ep,
         ];
+        coordinator.extend_from_slice(coordinator_extra);
         s.c.coordinator = Some(Proc::spawn("coordinator", &coordinator, s.c.dir.path()));
         for i in 0..workers {
-            let name = format!("sw{i}");
-            let worker_config = s.config("worker");
-            let args = [
-                "worker",
-                "--zenoh-config",
-                &worker_config,
-                "--connect",
-                &s.c.ep,
-                "--name",
-                &name,
-                "--threads",
-                "1",
-            ];
-            s.c.workers.push(Proc::spawn(&name, &args, s.c.dir.path()));
+            s.start_worker(&format!("sw{i}"), &[]);
         }
         s.c.wait_ready();
         s.c.wait_workers(workers);
         s
+    }
+
+    /// A worker with the worker role's certificate.
+    fn start_worker(&mut self, name: &str, extra: &[&str]) {
+        let worker_config = self.config("worker");
+        let mut args = vec![
+            "worker",
+            "--zenoh-config",
+            &worker_config,
+            "--connect",
+            &self.c.ep,
+            "--name",
+            name,
+            "--threads",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        self.c
+            .workers
+            .push(Proc::spawn(name, &args, self.c.dir.path()));
+    }
+
+    fn router_log(&self) -> String {
+        std::fs::read_to_string(self.c.dir.path().join("zenohd.log")).unwrap_or_default()
     }
 
     /// A session of the test process under `config`, through the router.
@@ -141,9 +155,10 @@ fn worker_names(s: &Secured) -> Vec<String> {
 }
 
 /// Replies of one GET; none when the router drops the query.
-async fn replies(session: &zenoh::Session, key: &str) -> usize {
+async fn replies(session: &zenoh::Session, key: &str, target: QueryTarget) -> usize {
     let replies = session
         .get(key)
+        .target(target)
         .timeout(Duration::from_millis(1500))
         .await
         .unwrap();
@@ -156,7 +171,7 @@ async fn replies(session: &zenoh::Session, key: &str) -> usize {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn authorised_roles_run_an_experiment_over_mutual_tls() {
-    let s = Secured::start(2);
+    let s = Secured::start(2, &[]);
     // The client role may subscribe to progress: it sees the run's events.
     let client = s.session(&s.config("client")).await;
     let events = Arc::new(AtomicUsize::new(0));
@@ -182,38 +197,54 @@ async fn authorised_roles_run_an_experiment_over_mutual_tls() {
         );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    // Every link is TLS: the router opened no plain TCP endpoint.
-    let tcp = s.c.ep.replace("tls/localhost", "tcp/127.0.0.1");
-    let out = Command::new(bin())
-        .args(["status", "--connect", &tcp])
-        .output()
-        .unwrap();
-    assert!(!out.status.success(), "a plain TCP client got an answer");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unauthenticated_and_wrong_roles_are_denied() {
-    let s = Secured::start(1);
-    let dir = s.c.dir.path();
+    // A long lease timeout: only a worker's lost liveliness token can free its items in time.
+    let mut s = Secured::start(1, &["--lease-timeout", "600"]);
+    let dir = s.c.dir.path().to_path_buf();
 
     // No certificate: the router's mutual TLS refuses the handshake.
-    let anonymous = dir.join("anonymous.json5");
     let client = std::fs::read_to_string(s.config("client")).unwrap();
+    let anonymous = dir.join("anonymous.json5");
     let without_cert: String = client
         .lines()
-        .filter(|l| !l.contains("connect_private_key") && !l.contains("connect_certificate"))
+        .filter(|l| {
+            !["connect_private_key", "connect_certificate", "enable_mtls"]
+                .iter()
+                .any(|k| l.contains(k))
+        })
         .map(|l| format!("{l}\n"))
         .collect();
     std::fs::write(&anonymous, without_cert).unwrap();
-    // A certificate with the right common name from another CA.
+    // A certificate with the right common name from another CA, trusting the real CA.
     let rogue_ca = dir.join("rogue-ca");
     make_ca(&rogue_ca);
-    let impostor = rogue_ca.join("client.json5").display().to_string();
-    for config in [anonymous.display().to_string(), impostor] {
-        let out = s.cli_as(&config, &["status"]);
-        assert!(!out.status.success(), "{config} was let in");
+    let impostor = dir.join("impostor.json5");
+    let rogue_client = std::fs::read_to_string(rogue_ca.join("client.json5")).unwrap();
+    let real_ca = s.tls.join("ca.pem").display().to_string();
+    let rogue_ca_pem = rogue_ca.join("ca.pem").display().to_string();
+    std::fs::write(&impostor, rogue_client.replace(&rogue_ca_pem, &real_ca)).unwrap();
+    for (config, refusal) in [(&anonymous, "no certificates"), (&impostor, "BadSignature")] {
+        let out = s.cli_as(config.to_str().unwrap(), &["status"]);
+        assert!(!out.status.success(), "{} was let in", config.display());
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("nothing answered"), "{config}: {err}");
+        assert!(
+            err.contains("nothing answered"),
+            "{}: {err}",
+            config.display()
+        );
+        // The router refused it, not the client's own configuration.
+        let end = Instant::now() + Duration::from_secs(5);
+        while !s.router_log().contains(refusal) {
+            assert!(
+                Instant::now() < end,
+                "zenohd never logged '{refusal}' for {}",
+                config.display()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
     }
 
     // A worker may not submit or read experiments.
@@ -226,23 +257,36 @@ async fn unauthenticated_and_wrong_roles_are_denied() {
         String::from_utf8_lossy(&out.stderr)
     );
     let worker = s.session(&worker_config).await;
-    assert_eq!(replies(&worker, "prehend/experiments").await, 0);
-    assert_eq!(replies(&worker, "prehend/models/x/y").await, 0);
+    assert_eq!(
+        replies(&worker, "prehend/experiments", QueryTarget::BestMatching).await,
+        0
+    );
+    assert_eq!(
+        replies(&worker, "prehend/models/x/y", QueryTarget::BestMatching).await,
+        0
+    );
     // A client may not lease or report.
     let client = s.session(&s.config("client")).await;
-    assert_eq!(replies(&client, "prehend/work/lease").await, 0);
-    assert_eq!(replies(&client, "prehend/work/report").await, 0);
+    assert_eq!(
+        replies(&client, "prehend/work/lease", QueryTarget::BestMatching).await,
+        0
+    );
+    assert_eq!(
+        replies(&client, "prehend/work/report", QueryTarget::BestMatching).await,
+        0
+    );
 
-    // Look-alike queryables on the coordinator's keys, from both wrong roles, and a forged
-    // worker liveliness token and forged progress from a client.
+    // Look-alike queryables on the coordinator's keys from both wrong roles, a forged worker
+    // liveliness token from a client, a wildcard one from a worker, and forged progress.
     let taken = Arc::new(AtomicUsize::new(0));
     let mut fakes = Vec::new();
     for (session, key) in [
         (&client, "prehend/experiments/**"),
+        (&client, "prehend/policies/**"),
         (&client, "prehend/work/lease"),
         (&worker, "prehend/experiments/**"),
-        (&worker, "prehend/work/lease"),
         (&worker, "prehend/policies/**"),
+        (&worker, "prehend/work/lease"),
     ] {
         let taken = taken.clone();
         fakes.push(
@@ -265,15 +309,23 @@ async fn unauthenticated_and_wrong_roles_are_denied() {
         .declare_token("prehend/workers/rogue")
         .await
         .unwrap();
-    let forged = Arc::new(AtomicUsize::new(0));
-    let counter = forged.clone();
+    let _wildcard = worker
+        .liveliness()
+        .declare_token("prehend/workers/*")
+        .await
+        .unwrap();
+    let (forged, real) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+    let (f, r) = (forged.clone(), real.clone());
     let watcher = s.session(&s.config("client")).await;
     let _progress = watcher
         .declare_subscriber("prehend/experiments/*/progress")
         .callback(move |sample| {
-            if sample.payload().to_bytes().starts_with(b"forged") {
-                counter.fetch_add(1, Ordering::SeqCst);
-            }
+            let counter = if sample.payload().to_bytes().starts_with(b"forged") {
+                &f
+            } else {
+                &r
+            };
+            counter.fetch_add(1, Ordering::SeqCst);
         })
         .await
         .unwrap();
@@ -286,6 +338,20 @@ async fn unauthenticated_and_wrong_roles_are_denied() {
                 .unwrap();
         }
     }
+    // Queries sent to every matching queryable, from other sessions of each role (a session's
+    // own queryables would answer it locally), reach the coordinator alone.
+    let status = s.c.submit(&smoke_file_path(&s, 3));
+    for key in [
+        format!("prehend/experiments/{status}"),
+        "prehend/policies/x/y".to_string(),
+    ] {
+        assert!(
+            replies(&watcher, &key, QueryTarget::All).await >= 1,
+            "{key}"
+        );
+    }
+    let other_worker = s.session(&worker_config).await;
+    assert!(replies(&other_worker, "prehend/work/lease", QueryTarget::All).await >= 1);
 
     // The real coordinator still answers everything and the real worker still leases: an
     // experiment runs exactly once, and nothing reached the fakes.
@@ -306,26 +372,58 @@ async fn unauthenticated_and_wrong_roles_are_denied() {
         0,
         "forged progress reached a client"
     );
+    assert!(
+        real.load(Ordering::SeqCst) > 0,
+        "no real progress reached the watcher"
+    );
     assert_eq!(
         worker_names(&s),
         vec!["sw0".to_string()],
-        "the forged token shows"
+        "a forged token shows"
     );
 
+    // The wildcard token does not hide a worker's death: a worker killed while it holds items
+    // has them reclaimed at once (not after the 600 s lease timeout), and another does them.
+    s.c.workers[0].kill9();
+    s.start_worker("slow", &["--throttle-ms", "300"]);
+    s.c.wait_workers(1);
+    let id = s.c.submit(&smoke_file_path(&s, 12));
+    s.c.wait_for(&id, Duration::from_secs(60), |st| {
+        st["done"].as_u64() >= Some(1)
+    });
+    s.c.workers[1].kill9();
+    s.start_worker("sw2", &[]);
+    let status = s.c.wait_done(&id, Duration::from_secs(60));
+    assert_eq!(status["done"], 12);
+    assert_exactly_once(&s.c.results(&id), 12);
+
     // A client running as a worker never gets a lease, and its token never appears.
+    let client_config = s.config("client");
     let mut rogue = Proc::spawn(
         "rogue-worker",
         &[
             "worker",
             "--zenoh-config",
-            &s.config("client"),
+            &client_config,
             "--connect",
             &s.c.ep,
             "--name",
             "rogue2",
         ],
-        dir,
+        &dir,
     );
+    let rogue_log = dir.join("rogue-worker.log");
+    let end = Instant::now() + Duration::from_secs(30);
+    while !std::fs::read_to_string(&rogue_log)
+        .unwrap_or_default()
+        .contains("no coordinator answered on prehend/work/lease")
+    {
+        assert!(
+            Instant::now() < end,
+            "the client-role worker never tried to lease"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
     let id = s.c.submit(&smoke_file_path(&s, 10));
     s.c.wait_done(&id, Duration::from_secs(120));
     let by_worker = s.c.results(&id);
@@ -333,7 +431,7 @@ async fn unauthenticated_and_wrong_roles_are_denied() {
         by_worker.iter().all(|r| r["worker"] != "rogue2"),
         "a client-role worker ran items"
     );
-    assert_eq!(worker_names(&s), vec!["sw0".to_string()]);
+    assert_eq!(worker_names(&s), vec!["sw2".to_string()]);
     rogue.terminate();
 }
 

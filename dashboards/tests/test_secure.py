@@ -100,7 +100,10 @@ def test_no_certificate_is_refused(secured):
     text = (tls / "client.json5").read_text()
     anonymous = tls / "anonymous.json5"
     anonymous.write_text(
-        "\n".join(l for l in text.splitlines() if "connect_private_key" not in l and "connect_certificate" not in l)
+        "\n".join(
+            l for l in text.splitlines()
+            if not any(k in l for k in ("connect_private_key", "connect_certificate", "enable_mtls"))
+        )
     )
     with pytest.raises(prehend_client.ConnectError):
         c = prehend_client.connect(ep, config=anonymous, timeout=1.5)

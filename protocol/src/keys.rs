@@ -98,10 +98,12 @@ impl Keys {
         Some(rest.split('/').collect())
     }
 
-    /// The worker name of a liveliness token key.
+    /// The worker name of a liveliness token key. A token key with wildcards
+    /// (`prehend/workers/*`) names no worker: it overlaps every worker's token, so a peer that
+    /// declared one could otherwise pose as all of them.
     pub fn worker_of<'a>(&self, key: &'a str) -> Option<&'a str> {
         match self.segments_after(key, "workers")?.as_slice() {
-            [name] => Some(name),
+            [name] if valid_segment(name) => Some(name),
             _ => None,
         }
     }
@@ -130,6 +132,8 @@ mod tests {
         );
         assert_eq!(k.worker_of("lab/workers/w-3"), Some("w-3"));
         assert_eq!(k.worker_of("other/workers/w-3"), None);
+        assert_eq!(k.worker_of("lab/workers/*"), None);
+        assert_eq!(k.worker_of("lab/workers/**"), None);
         assert!(valid_segment("w-1.a_b"));
         assert!(!valid_segment("a/b") && !valid_segment("*") && !valid_segment(""));
     }

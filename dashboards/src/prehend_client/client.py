@@ -16,7 +16,8 @@ from .errors import ConnectError, NoReply, NotFound, PrehendError, from_error_re
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 FINAL_STATES = frozenset({"done", "failed", "cancelled"})
-_BUILTIN_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,128}$")
+# A key segment Prehend accepts as a name: built-in experiments, worker names.
+_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,128}$")
 
 Spec = Union[Dict[str, Any], str, Path]
 
@@ -68,6 +69,11 @@ class Client:
                     raise ConnectError(f"zenoh config {config}: {e}") from None
             if explicit:
                 config.insert_json5("connect/endpoints", json.dumps(self.endpoints))
+            else:
+                try:
+                    self.endpoints = list(json.loads(config.get_json("connect/endpoints")))
+                except Exception:
+                    self.endpoints = ["(the config's endpoints)"]
         try:
             self.session = zenoh.open(config)
         except Exception as e:  # zenoh raises ZError with the transport's explanation
@@ -139,7 +145,7 @@ class Client:
         elif isinstance(spec, dict):
             body = json.dumps(spec)
         elif isinstance(spec, str):
-            if _BUILTIN_NAME.match(spec.strip()) and "=" not in spec:
+            if _NAME.match(spec.strip()) and "=" not in spec:
                 body = json.dumps({"builtin": spec.strip()})
             else:
                 body = spec
@@ -213,7 +219,10 @@ class Client:
         names = []
         for reply in self.session.liveliness().get(self.key("workers", "*"), timeout=timeout):
             if reply.ok is not None:
-                names.append(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+                name = str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                # A token on a wildcard key names no worker (it overlaps all of them).
+                if _NAME.match(name):
+                    names.append(name)
         return sorted(set(names))
 
     def subscribe_workers(self, on_change: Callable[[str, bool], None]) -> Any:
@@ -222,7 +231,8 @@ class Client:
 
         def on_sample(sample: "zenoh.Sample") -> None:
             name = str(sample.key_expr).rsplit("/", 1)[-1]
-            on_change(name, sample.kind == zenoh.SampleKind.PUT)
+            if _NAME.match(name):
+                on_change(name, sample.kind == zenoh.SampleKind.PUT)
 
         return self.session.liveliness().declare_subscriber(
             self.key("workers", "*"), on_sample, history=True

@@ -464,7 +464,8 @@ async fn watch_workers(
     }
 }
 
-/// Whether some process still holds a liveliness token on `key`.
+/// Whether some process still holds a liveliness token on exactly `key`. A token on an
+/// overlapping wildcard key (`prehend/workers/*`) also answers the query; it does not count.
 async fn token_alive(session: &zenoh::Session, key: &str) -> bool {
     let Ok(replies) = session
         .liveliness()
@@ -475,7 +476,7 @@ async fn token_alive(session: &zenoh::Session, key: &str) -> bool {
         return false;
     };
     while let Ok(reply) = replies.recv_async().await {
-        if reply.result().is_ok() {
+        if reply.result().is_ok_and(|s| s.key_expr().as_str() == key) {
             return true;
         }
     }
