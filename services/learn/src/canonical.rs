@@ -9,9 +9,9 @@
 //!   the responsibilities. Lower is better. Both are computed on the data they score.
 //! - Free parameters per component: position 3 + 6, Watson 4 (the axis ±u on S³ and κ), girdle
 //!   5 (a plane in R⁴ and κ), fingers K + K(K+1)/2. There are M − 1 weights.
-//! - A restart seeds M centres by k-means++ under a mixed distance (position in units of the
-//!   data's spread, plus 1 − (qᵀq′)²), assigns every sample to its nearest centre, and estimates
-//!   from those hard clusters. The G clusters where a girdle gains most likelihood over a Watson
+//! - A restart seeds M centres by k-means++ under a distance drawn from its seed: position (in
+//!   units of the data's spread) plus 1 − (qᵀq′)², position alone, or orientation alone. It
+//!   assigns every sample to its nearest centre and estimates from those hard clusters. The G clusters where a girdle gains most likelihood over a Watson
 //!   density become the girdle components.
 
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn, Matrix3, Vector3, Vector4};
@@ -474,9 +474,18 @@ fn seed_labels(data: &GraspData, clusters: usize, rng: &mut impl Rng) -> Vec<usi
         / n as f64)
         .sqrt()
         .max(1e-9);
+    // Restarts differ in what the seeding looks at (chosen by the seed): position and
+    // orientation, position alone, or orientation alone. Families that share an orientation
+    // density and differ only in place (a hammer's handle stations) or the reverse (a rail's
+    // overhand and underhand grasps) each get starts that separate them.
+    let (wp, wo) = match rng.random_range(0..3) {
+        0 => (1.0, 1.0),
+        1 => (1.0, 0.0),
+        _ => (0.0, 1.0),
+    };
     let dist = |i: usize, c: usize| {
-        (data.positions[i] - data.positions[c]).norm_squared() / (spread * spread) + 1.0
-            - data.orientations[i].dot(&data.orientations[c]).powi(2)
+        wp * (data.positions[i] - data.positions[c]).norm_squared() / (spread * spread)
+            + wo * (1.0 - data.orientations[i].dot(&data.orientations[c]).powi(2))
     };
     let mut centres = vec![rng.random_range(0..n)];
     let mut nearest: Vec<f64> = (0..n).map(|i| dist(i, centres[0])).collect();
@@ -587,6 +596,77 @@ pub fn select(scores: &[RestartScore], filter: bool) -> Option<RestartScore> {
                 .total_cmp(&b.validation2)
                 .then(a.candidate.cmp(&b.candidate))
         })
+}
+
+/// One (candidate, restart) of the selection, as a worker runs it: the fit on the training
+/// set, scored on both validation sets by ICL and by BIC.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RestartOutcome {
+    pub candidate: Candidate,
+    pub restart: u32,
+    pub icl: [f64; 2],
+    pub bic: [f64; 2],
+    pub passes_filter: bool,
+    pub fit: CanonicalFit,
+}
+
+impl RestartOutcome {
+    /// Its score for [`select`] under ICL (`bic` false) or BIC.
+    pub fn score(&self, bic: bool) -> RestartScore {
+        let [v1, v2] = if bic { self.bic } else { self.icl };
+        RestartScore {
+            candidate: self.candidate,
+            restart: self.restart,
+            validation1: v1,
+            validation2: v2,
+            passes_filter: self.passes_filter,
+        }
+    }
+}
+
+/// The restart seed of (candidate, restart) in an experiment seeded `seed`: the same wherever
+/// the fit runs.
+pub fn restart_seed(seed: u64, candidate: Candidate, restart: u32) -> u64 {
+    let mut z = seed
+        ^ ((candidate.clusters as u64) << 48)
+        ^ ((candidate.girdles as u64) << 32)
+        ^ u64::from(restart);
+    // SplitMix64 finaliser.
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Fits one (candidate, restart) on `train` and scores it on `validation`. A fit that fails
+/// numerically (a sample of zero density on a validation set) scores +∞ and never wins.
+pub fn run_restart(
+    train: &GraspData,
+    validation: [&GraspData; 2],
+    candidate: Candidate,
+    restart: u32,
+    seed: u64,
+    lambda: f64,
+    settings: &EmSettings,
+) -> Result<RestartOutcome, LearnError> {
+    let fit = fit(
+        train,
+        candidate.clusters,
+        candidate.girdles,
+        restart_seed(seed, candidate, restart),
+        settings,
+    )?;
+    let scored = |d: &GraspData| fit.mixture.score(d).ok();
+    let (s1, s2) = (scored(validation[0]), scored(validation[1]));
+    let pick = |s: Option<Scores>, f: fn(&Scores) -> f64| s.map_or(f64::INFINITY, |s| f(&s));
+    Ok(RestartOutcome {
+        candidate,
+        restart,
+        icl: [pick(s1, |s| s.icl), pick(s2, |s| s.icl)],
+        bic: [pick(s1, |s| s.bic), pick(s2, |s| s.bic)],
+        passes_filter: fit.mixture.passes_weight_filter(lambda),
+        fit,
+    })
 }
 
 #[cfg(test)]

@@ -12,6 +12,7 @@ pub mod object;
 pub mod physical;
 pub mod scene;
 pub mod smoke;
+pub mod teleop;
 #[cfg(test)]
 mod tests;
 
