@@ -11,6 +11,18 @@ use crate::work::ModelRef;
 pub enum FitSpec {
     /// One EM restart of a full-covariance Gaussian mixture.
     Gmm(GmmFitSpec),
+    /// One (candidate, restart) of seed 004's canonical-grasp selection.
+    Canonical(crate::canonical::CanonicalFitSpec),
+}
+
+impl FitSpec {
+    /// The data set the fit runs on.
+    pub fn data(&self) -> &ModelRef {
+        match self {
+            FitSpec::Gmm(g) => &g.data,
+            FitSpec::Canonical(c) => &c.data,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,6 +44,7 @@ pub struct GmmFitSpec {
 #[serde(rename_all = "kebab-case")]
 pub enum FitOutcome {
     Gmm(GmmFitOutcome),
+    Canonical(crate::canonical::CanonicalFitOutcome),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -6,6 +6,7 @@
 //! clear error instead of a misdecoded message.
 
 pub mod adaptation;
+pub mod canonical;
 pub mod codec;
 pub mod error;
 pub mod experiment;

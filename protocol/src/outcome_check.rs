@@ -3,6 +3,7 @@
 //! anything, and a finite but absurd value (1e308) would otherwise reach a learner. An outcome
 //! that fails is logged as a failed trial with the reason (as a NaN is), never as data.
 
+use crate::canonical::{TeleopOutcome, TeleopSpec};
 use crate::finite;
 use crate::fit::{FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
 use crate::grasp::{GraspOutcome, GraspSpec, ShakeResult, TracePoint};
@@ -23,12 +24,50 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::Haptic(h), TrialOutcome::Haptic(o)) => haptic(h, o),
         (TrialSpec::Fit(FitSpec::Gmm(f)), TrialOutcome::Fit(FitOutcome::Gmm(o))) => fit(f, o),
         (TrialSpec::Adapt(a), TrialOutcome::Adapt(o)) => o.validate(a),
+        (TrialSpec::Fit(FitSpec::Canonical(f)), TrialOutcome::Fit(FitOutcome::Canonical(o))) => {
+            o.validate(f, None)
+        }
+        (TrialSpec::Teleop(t), TrialOutcome::Teleop(o)) => teleop(t, o),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
             outcome.kind(),
             spec.kind()
         )),
     }
+}
+
+fn teleop(t: &TeleopSpec, o: &TeleopOutcome) -> Result<(), String> {
+    let n = o.labels.len();
+    let most = (f64::from(t.samples_per_family) * 5.0 * (1.0 + t.transitions)).ceil() as usize + 1;
+    ensure(n <= most, || {
+        format!("{n} samples, more than the script records")
+    })?;
+    ensure(
+        o.positions.len() == n && o.orientations.len() == n && o.dofs <= 32,
+        || "sample arrays of different lengths".into(),
+    )?;
+    ensure(o.joints.len() == n * o.dofs as usize, || {
+        "joint rows of the wrong length".into()
+    })?;
+    ensure(
+        o.families.len() <= 16 && o.families.iter().all(|f| f.len() <= 80),
+        || "too many or too long family names".into(),
+    )?;
+    for p in o.positions.iter().flatten() {
+        in_range("position", *p, -10.0, 10.0)?;
+    }
+    for q in &o.orientations {
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        in_range("orientation's norm", norm, 1.0 - 1e-6, 1.0 + 1e-6)?;
+    }
+    for j in &o.joints {
+        in_range("joint angle", *j, -10.0, 10.0)?;
+    }
+    let families = o.families.len() as i32;
+    ensure(
+        o.labels.iter().all(|&l| (-1..families).contains(&l)),
+        || "a label outside the families".into(),
+    )
 }
 
 fn ensure(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {

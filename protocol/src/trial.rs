@@ -22,6 +22,8 @@ pub enum TrialSpec {
     Fit(crate::fit::FitSpec),
     /// An episode of the grasp-adaptation experiment (seed 003).
     Adapt(crate::adaptation::AdaptEpisodeSpec),
+    /// A scripted teleoperation session that records grasps (seed 004, part B).
+    Teleop(crate::canonical::TeleopSpec),
 }
 
 impl TrialSpec {
@@ -33,6 +35,7 @@ impl TrialSpec {
             Self::Haptic(_) => "haptic",
             Self::Fit(_) => "fit",
             Self::Adapt(_) => "adapt",
+            Self::Teleop(_) => "teleop",
         }
     }
 
@@ -43,9 +46,9 @@ impl TrialSpec {
                 .into_iter()
                 .chain(&h.policy.deltas)
                 .collect(),
-            Self::Fit(crate::fit::FitSpec::Gmm(g)) => vec![&g.data],
+            Self::Fit(f) => vec![f.data()],
             Self::Adapt(a) => a.models(),
-            Self::Null | Self::Smoke(_) | Self::Grasp(_) => Vec::new(),
+            Self::Null | Self::Smoke(_) | Self::Grasp(_) | Self::Teleop(_) => Vec::new(),
         }
     }
 
@@ -54,7 +57,7 @@ impl TrialSpec {
         match self {
             Self::Grasp(g) => Some(g),
             Self::Haptic(h) => Some(&h.grasp),
-            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) => None,
+            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) | Self::Teleop(_) => None,
         }
     }
 }
@@ -73,6 +76,7 @@ pub enum TrialOutcome {
     Haptic(crate::haptic::HapticEpisodeOutcome),
     Fit(crate::fit::FitOutcome),
     Adapt(crate::adaptation::AdaptEpisodeOutcome),
+    Teleop(crate::canonical::TeleopOutcome),
 }
 
 impl TrialOutcome {
@@ -85,6 +89,7 @@ impl TrialOutcome {
             Self::Haptic(_) => "haptic",
             Self::Fit(_) => "fit",
             Self::Adapt(_) => "adapt",
+            Self::Teleop(_) => "teleop",
         }
     }
 
@@ -105,6 +110,10 @@ impl TrialOutcome {
             Self::Haptic(o) if o.score >= 0.7 => "score ≥ 0.7".into(),
             Self::Haptic(_) => "score < 0.7".into(),
             Self::Fit(crate::fit::FitOutcome::Gmm(o)) => format!("K = {}", o.k),
+            Self::Fit(crate::fit::FitOutcome::Canonical(o)) => {
+                format!("M = {}, {} girdles", o.clusters, o.girdles)
+            }
+            Self::Teleop(o) => format!("{} samples", o.labels.len()),
             Self::Adapt(o) if o.dropped => "dropped".into(),
             Self::Adapt(o) => match &o.metrics {
                 Some(m) if m.force_closure >= 0.9 => "force closure ≥ 90%".into(),
@@ -119,7 +128,7 @@ impl TrialOutcome {
         match self {
             Self::Grasp(o) => Some(&o.trace),
             Self::Haptic(o) => Some(&o.trace),
-            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) => None,
+            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) | Self::Teleop(_) => None,
         }
     }
 }

@@ -10,6 +10,7 @@
 //! `kinds!` invocation below; the coordinator's registry (`services/coordinator/src/experiments`)
 //! adds the planner and learner. See docs/architecture.md, "Adding a kind".
 
+pub mod canonical;
 pub mod fit_demo;
 pub mod trials;
 
@@ -145,6 +146,9 @@ kinds! {
     Adaptation(crate::adaptation::AdaptationParams) = "adaptation",
         doc: "seed 003: grasp adaptation, GMMs learned from a demonstration, tactile corrections and self-demonstration, served through GMR",
         builtins: crate::adaptation::BUILTINS;
+    Canonical(canonical::CanonicalParams) = "canonical",
+        doc: "seed 004 part B: canonical grasps (position × Watson/girdle orientation × eigengrasp mixtures) from a scripted teleoperator, ICL model selection spread over the workers",
+        builtins: canonical::BUILTINS;
 }
 
 impl KindParams {

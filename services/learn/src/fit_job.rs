@@ -29,6 +29,10 @@ pub fn matrix(data: &Dataset) -> Result<DMatrix<f64>, LearnError> {
 /// Runs one fit item on its data set.
 pub fn run(spec: &FitSpec, data: &Dataset) -> Result<FitOutcome, LearnError> {
     match spec {
+        FitSpec::Canonical(_) => Err(LearnError::InvalidParameter {
+            name: "fit spec",
+            reason: "a canonical fit runs on a grasp data set (canonical_job::run)",
+        }),
         FitSpec::Gmm(g) => {
             let x = matrix(data)?;
             let cfg = EmConfig {

@@ -17,6 +17,7 @@
 pub mod adapt_policy;
 pub mod axial;
 pub mod canonical;
+pub mod canonical_job;
 pub mod contact;
 pub mod control;
 pub mod dynamic_model;

@@ -70,6 +70,7 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
             episode::run(h, &policy).map(TrialOutcome::Haptic)
         }
         TrialSpec::Adapt(a) => adaptation::run(a, models).map(TrialOutcome::Adapt),
+        TrialSpec::Teleop(t) => teleop::run(t).map(TrialOutcome::Teleop),
         TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
         )),

@@ -24,22 +24,18 @@ use rand_chacha::rand_core::SeedableRng;
 
 use crate::hand::Hand;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DemoObject {
-    Rail,
-    Hammer,
+pub use prehend_protocol::canonical::DemoObject;
+use prehend_protocol::canonical::{TeleopOutcome, TeleopSpec};
+
+/// The geometry and the grasp families of a demonstration object.
+pub trait DemoGeometry {
+    fn signed_distance(self, p: &Vector3<f64>) -> f64;
+    fn families(self) -> Vec<Family>;
 }
 
-impl DemoObject {
-    pub fn name(self) -> &'static str {
-        match self {
-            DemoObject::Rail => "rail",
-            DemoObject::Hammer => "hammer",
-        }
-    }
-
+impl DemoGeometry for DemoObject {
     /// Signed distance from `p` (object frame) to the surface, m.
-    pub fn signed_distance(self, p: &Vector3<f64>) -> f64 {
+    fn signed_distance(self, p: &Vector3<f64>) -> f64 {
         match self {
             DemoObject::Rail => capsule_x(p, RAIL_RADIUS, -0.5, 0.5),
             DemoObject::Hammer => {
@@ -50,7 +46,7 @@ impl DemoObject {
         }
     }
 
-    pub fn families(self) -> Vec<Family> {
+    fn families(self) -> Vec<Family> {
         let yaw = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a);
         let roll = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), a);
         let pi = std::f64::consts::PI;
@@ -250,6 +246,34 @@ pub fn demonstrate(hand: &Hand, object: DemoObject, script: &Script, seed: u64) 
         labels,
         families: families.iter().map(|f| f.name.clone()).collect(),
     }
+}
+
+/// Runs a teleoperation trial with the jpl3 hand.
+pub fn run(spec: &TeleopSpec) -> Result<TeleopOutcome, crate::TrialError> {
+    let hand = Hand::builtin(prehend_protocol::grasp::HandKind::Jpl3)
+        .map_err(|e| crate::TrialError::InvalidSpec(e.to_string()))?;
+    let script = Script {
+        samples_per_family: spec.samples_per_family as usize,
+        transitions: spec.transitions,
+        ..Script::default()
+    };
+    let d = demonstrate(&hand, spec.object, &script, spec.seed);
+    Ok(TeleopOutcome {
+        positions: d.positions.iter().map(|p| [p.x, p.y, p.z]).collect(),
+        orientations: d
+            .orientations
+            .iter()
+            .map(|q| [q.x, q.y, q.z, q.w])
+            .collect(),
+        dofs: d.joints.ncols() as u32,
+        joints: d.joints.transpose().iter().copied().collect(),
+        labels: d
+            .labels
+            .iter()
+            .map(|l| l.map_or(-1, |f| f as i32))
+            .collect(),
+        families: d.families,
+    })
 }
 
 /// A palm pose of a family: a point on its stretch, turned about its girdle axis if it has one,

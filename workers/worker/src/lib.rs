@@ -10,8 +10,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use prehend_protocol::canonical::GraspDataset;
 use prehend_protocol::codec;
-use prehend_protocol::fit::{Dataset, FitSpec};
+use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec};
 use prehend_protocol::net::{self, NetError};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{
@@ -415,18 +416,26 @@ fn run_one(item: &WorkItem, models: &ModelMap) -> ItemStatus {
 pub fn run_item(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, String> {
     match spec {
         TrialSpec::Fit(fit) => {
-            let FitSpec::Gmm(g) = fit;
-            let bytes = models.get(&g.data).ok_or_else(|| {
+            let data = fit.data();
+            let bytes = models.get(data).ok_or_else(|| {
                 format!(
                     "fit: data set '{}' version {} is not available",
-                    g.data.name, g.data.version
+                    data.name, data.version
                 )
             })?;
-            let data: Dataset = codec::from_postcard(bytes)
-                .map_err(|e| format!("fit: undecodable data set: {e}"))?;
-            prehend_learn::fit_job::run(fit, &data)
-                .map(TrialOutcome::Fit)
-                .map_err(|e| format!("fit: {e}"))
+            let undecodable = |e| format!("fit: undecodable data set: {e}");
+            match fit {
+                FitSpec::Gmm(_) => {
+                    let data: Dataset = codec::from_postcard(bytes).map_err(undecodable)?;
+                    prehend_learn::fit_job::run(fit, &data).map(TrialOutcome::Fit)
+                }
+                FitSpec::Canonical(c) => {
+                    let data: GraspDataset = codec::from_postcard(bytes).map_err(undecodable)?;
+                    prehend_learn::canonical_job::run(c, &data)
+                        .map(|o| TrialOutcome::Fit(FitOutcome::Canonical(o)))
+                }
+            }
+            .map_err(|e| format!("fit: {e}"))
         }
         _ => prehend_sim::run_trial(spec, models).map_err(|e| e.to_string()),
     }

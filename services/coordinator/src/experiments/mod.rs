@@ -10,6 +10,7 @@
 //! [`Registered`] entry, and one line in [`REGISTRY`] (docs/architecture.md, "Adding a kind").
 
 pub mod adaptation;
+pub mod canonical;
 pub mod fit_demo;
 pub mod grasp_demo;
 pub mod haptic;
@@ -155,6 +156,7 @@ pub static REGISTRY: &[Registered] = &[
     grasp_demo::KIND,
     fit_demo::KIND,
     adaptation::KIND,
+    canonical::KIND,
 ];
 
 /// Planning for single-phase kinds: every item at once, then wait for them, then done.

@@ -97,8 +97,7 @@ fn drive_with(
                     Ok(TrialOutcome::Adapt(episode(a, d)))
                 }
                 TrialSpec::Fit(f) => {
-                    let FitSpec::Gmm(g) = f;
-                    let data: Dataset = codec::from_postcard(&store[&g.data.name]).unwrap();
+                    let data: Dataset = codec::from_postcard(&store[&f.data().name]).unwrap();
                     fit_job::run(f, &data)
                         .map(TrialOutcome::Fit)
                         .map_err(|e| e.to_string())

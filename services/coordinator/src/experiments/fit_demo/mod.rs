@@ -396,7 +396,9 @@ mod tests {
             let TrialSpec::Fit(f) = &item.spec else {
                 unreachable!()
             };
-            let FitOutcome::Gmm(mut o) = fit_job::run(f, &data).unwrap();
+            let Ok(FitOutcome::Gmm(mut o)) = fit_job::run(f, &data) else {
+                panic!("a GMM fit")
+            };
             // Every lie claims the best log-likelihood there is.
             if i % 3 == 0 {
                 lies[lied % lies.len()](&mut o);

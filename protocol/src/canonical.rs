@@ -1,0 +1,163 @@
+//! Canonical grasps (seed 004, part B): the teleoperator's demonstration trials, the grasp data
+//! set they become, and the (candidate, restart) fit items of the model selection.
+
+use serde::{Deserialize, Serialize};
+
+use crate::work::ModelRef;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DemoObject {
+    Rail,
+    Hammer,
+}
+
+impl DemoObject {
+    pub const ALL: [DemoObject; 2] = [DemoObject::Rail, DemoObject::Hammer];
+    pub fn name(self) -> &'static str {
+        match self {
+            DemoObject::Rail => "rail",
+            DemoObject::Hammer => "hammer",
+        }
+    }
+    pub fn parse(name: &str) -> Option<DemoObject> {
+        Self::ALL.into_iter().find(|o| o.name() == name)
+    }
+}
+
+/// One scripted teleoperation session on one object (run by a worker in `workers/sim`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeleopSpec {
+    pub object: DemoObject,
+    pub samples_per_family: u32,
+    /// Transition samples, as a fraction of the family samples.
+    pub transitions: f64,
+    pub seed: u64,
+}
+
+/// The recorded session: one row per sample, in the order recorded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeleopOutcome {
+    /// Palm positions in the object's frame (m).
+    pub positions: Vec<[f64; 3]>,
+    /// Palm orientations as unit quaternions (i, j, k, w), w ≥ 0.
+    pub orientations: Vec<[f64; 4]>,
+    /// Joints per sample; `joints` holds `dofs` angles per sample, row-major.
+    pub dofs: u32,
+    pub joints: Vec<f64>,
+    /// The scripted family of each sample; −1 for a transition sample.
+    pub labels: Vec<i32>,
+    pub families: Vec<String>,
+}
+
+/// What the fits run on: the demonstrations split into training (0) and validation sets 1 and
+/// 2, with eigengrasp coordinates from the training postures. Stored as a model of the
+/// experiment (`data/<object>`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GraspDataset {
+    pub positions: Vec<[f64; 3]>,
+    pub orientations: Vec<[f64; 4]>,
+    /// Eigengrasp coordinates per sample; `fingers` holds `finger_dim` values per sample.
+    pub finger_dim: u32,
+    pub fingers: Vec<f64>,
+    /// 0 training, 1 validation set 1, 2 validation set 2.
+    pub split: Vec<u8>,
+    /// The scripted family of each sample; −1 for a transition sample.
+    pub labels: Vec<i32>,
+}
+
+/// One (candidate, restart) of the model selection.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CanonicalFitSpec {
+    pub data: ModelRef,
+    pub clusters: u32,
+    pub girdles: u32,
+    pub restart: u32,
+    /// The experiment's seed; the restart's own seed derives from it, M, G and the restart.
+    pub seed: u64,
+    /// Fit the eigengrasp Gaussians (false: the no-finger-model baseline).
+    pub fingers: bool,
+    pub lambda: f64,
+    pub max_iter: u32,
+    pub tol: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CanonicalFitOutcome {
+    pub clusters: u32,
+    pub girdles: u32,
+    pub restart: u32,
+    pub fingers: bool,
+    /// ICL on validation sets 1 and 2; `None` where a sample had zero density.
+    pub icl: [Option<f64>; 2],
+    pub bic: [Option<f64>; 2],
+    pub passes_filter: bool,
+    /// Training log-likelihood.
+    pub log_likelihood: f64,
+    pub iterations: u32,
+    pub converged: bool,
+    pub components: Vec<WireComponent>,
+}
+
+/// One canonical grasp, in plain numbers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WireComponent {
+    pub weight: f64,
+    pub position_mean: [f64; 3],
+    /// Row-major 3 × 3.
+    pub position_cov: [f64; 9],
+    pub girdle: bool,
+    /// u (Watson), or u₁ and u₂ (girdle), as quaternions (i, j, k, w).
+    pub axes: Vec<[f64; 4]>,
+    pub kappa: f64,
+    pub finger_mean: Vec<f64>,
+    /// Row-major K × K.
+    pub finger_cov: Vec<f64>,
+}
+
+impl CanonicalFitOutcome {
+    /// Checks the shape against its spec: the candidate it answers, one component per
+    /// cluster with `girdles` girdles, weights that sum to 1, unit axes, κ ≥ 0.
+    pub fn validate(&self, spec: &CanonicalFitSpec, finger_dim: Option<u32>) -> Result<(), String> {
+        if (self.clusters, self.girdles, self.restart, self.fingers)
+            != (spec.clusters, spec.girdles, spec.restart, spec.fingers)
+        {
+            return Err("the outcome answers another candidate".into());
+        }
+        if self.components.len() != spec.clusters as usize
+            || self.components.iter().filter(|c| c.girdle).count() != spec.girdles as usize
+        {
+            return Err("components do not match the candidate".into());
+        }
+        let total: f64 = self.components.iter().map(|c| c.weight).sum();
+        if (total - 1.0).abs() > 1e-6
+            || self
+                .components
+                .iter()
+                .any(|c| !(0.0..=1.0).contains(&c.weight))
+        {
+            return Err(format!("weights sum to {total}"));
+        }
+        for c in &self.components {
+            if c.axes.len() != if c.girdle { 2 } else { 1 } {
+                return Err("wrong number of axes".into());
+            }
+            for a in &c.axes {
+                let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if (n - 1.0).abs() > 1e-6 {
+                    return Err(format!("an axis of norm {n}"));
+                }
+            }
+            if c.kappa.is_nan() || c.kappa < 0.0 {
+                return Err(format!("kappa {}", c.kappa));
+            }
+            let k = c.finger_mean.len();
+            if c.finger_cov.len() != k * k
+                || (spec.fingers && finger_dim.is_some_and(|d| d as usize != k))
+            {
+                return Err("finger model of the wrong size".into());
+            }
+        }
+        Ok(())
+    }
+}

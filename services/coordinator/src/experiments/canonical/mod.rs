@@ -1,0 +1,686 @@
+//! `canonical`: seed 004's canonical grasps, with the model selection spread over the workers.
+//!
+//! Phase `demonstrate`: one teleoperation trial per object (a worker runs the scripted
+//! teleoperator). When every record is in, the coordinator splits each into training and two
+//! validation sets and fits eigengrasps to the training postures. It stores the result as the
+//! model `data/<object>`.
+//!
+//! Phase `select`: one fit item per (object, finger model on/off, candidate, restart). Absorbing
+//! in item order keeps, per candidate and criterion (ICL, BIC), the restart with the best score
+//! on validation set 1, the earlier on a tie. The selections ([`SELECTIONS`]) then pick among
+//! the kept candidates on validation set 2. Both steps depend only on the scores, so the result
+//! is the same however the fits were spread.
+
+use std::collections::BTreeMap;
+
+use prehend_learn::canonical::{self, Candidate, RestartScore};
+use prehend_learn::canonical_job;
+use prehend_protocol::canonical::{
+    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec,
+};
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::fit::{FitOutcome, FitSpec};
+use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::canonical::CanonicalTable;
+use prehend_protocol::public::CurvePoint;
+use prehend_protocol::report::{Block, Document, Table};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::work::ModelRef;
+use serde::Serialize;
+
+use super::{
+    Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, Snapshot, mix,
+};
+
+pub const KIND: Registered = Registered {
+    kind: "canonical",
+    create: |spec| Ok(Box::new(Canonical::new(spec)?)),
+};
+
+/// One selection rule: the paper's and its baselines.
+pub struct Selection {
+    pub name: &'static str,
+    pub fingers: bool,
+    pub bic: bool,
+    pub filter: bool,
+    pub keep: fn(&Candidate) -> bool,
+}
+
+pub const SELECTIONS: [Selection; 6] = [
+    Selection {
+        name: "ICL + weight filter (the paper)",
+        fingers: true,
+        bic: false,
+        filter: true,
+        keep: |_| true,
+    },
+    Selection {
+        name: "BIC instead of ICL",
+        fingers: true,
+        bic: true,
+        filter: true,
+        keep: |_| true,
+    },
+    Selection {
+        name: "no weight filter",
+        fingers: true,
+        bic: false,
+        filter: false,
+        keep: |_| true,
+    },
+    Selection {
+        name: "Watson only",
+        fingers: true,
+        bic: false,
+        filter: true,
+        keep: |c| c.girdles == 0,
+    },
+    Selection {
+        name: "girdle only",
+        fingers: true,
+        bic: false,
+        filter: true,
+        keep: |c| c.girdles == c.clusters,
+    },
+    Selection {
+        name: "no finger model",
+        fingers: false,
+        bic: false,
+        filter: true,
+        keep: |_| true,
+    },
+];
+
+/// A candidate's best restart under one criterion, with its mixture.
+#[derive(Debug, Clone)]
+struct Kept {
+    score: RestartScore,
+    outcome: CanonicalFitOutcome,
+}
+
+/// The best restarts, per (object index, finger model, BIC?, candidate).
+type Best = BTreeMap<(usize, bool, bool, Candidate), Kept>;
+
+pub struct Canonical {
+    table: CanonicalTable,
+    seed: u64,
+    planned: u64,
+    failed: u64,
+    datasets: Vec<Option<GraspDataset>>,
+    teleops_absorbed: usize,
+    fits_planned: u64,
+    fits_absorbed: u64,
+    best: Best,
+}
+
+/// What a selection chose on one object.
+#[derive(Debug, Clone, Serialize)]
+pub struct Chosen {
+    pub selection: &'static str,
+    pub clusters: usize,
+    pub girdles: usize,
+    pub restart: u32,
+    /// Adjusted Rand index against the scripted families on validation set 2 (transition
+    /// samples left out).
+    pub ari: f64,
+    pub icl_or_bic: f64,
+    pub weights: Vec<f64>,
+}
+
+impl Canonical {
+    pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
+        let KindParams::Canonical(p) = &spec.params else {
+            return Err(format!("not a canonical experiment: {}", spec.kind()));
+        };
+        let n = p.canonical.objects.len();
+        Ok(Self {
+            table: p.canonical.clone(),
+            seed: spec.seed,
+            planned: 0,
+            failed: 0,
+            datasets: vec![None; n],
+            teleops_absorbed: 0,
+            fits_planned: 0,
+            fits_absorbed: 0,
+            best: Best::new(),
+        })
+    }
+
+    fn objects(&self) -> usize {
+        self.table.objects.len()
+    }
+
+    fn per_object(&self) -> u64 {
+        2 * canonical::candidates(self.table.max_clusters as usize).len() as u64
+            * u64::from(self.table.restarts)
+    }
+
+    fn data_ref(object: DemoObject) -> ModelRef {
+        ModelRef {
+            name: format!("data/{}", object.name()),
+            version: 0,
+        }
+    }
+
+    /// The fit of index `j` of the `select` phase: object, then finger model (on, off), then
+    /// candidate, then restart.
+    pub fn fit_spec(&self, j: u64) -> (usize, CanonicalFitSpec) {
+        let candidates = canonical::candidates(self.table.max_clusters as usize);
+        let q = u64::from(self.table.restarts);
+        let per_variant = candidates.len() as u64 * q;
+        let object = (j / (2 * per_variant)) as usize;
+        let rest = j % (2 * per_variant);
+        let fingers = rest < per_variant;
+        let c = candidates[((rest % per_variant) / q) as usize];
+        (
+            object,
+            CanonicalFitSpec {
+                data: Self::data_ref(self.table.objects[object]),
+                clusters: c.clusters as u32,
+                girdles: c.girdles as u32,
+                restart: (rest % q) as u32,
+                seed: self.seed,
+                fingers,
+                lambda: self.table.lambda,
+                max_iter: self.table.max_iter,
+                tol: self.table.tol,
+            },
+        )
+    }
+
+    fn absorb_fit(
+        &mut self,
+        object: usize,
+        spec: &CanonicalFitSpec,
+        o: &CanonicalFitOutcome,
+    ) -> bool {
+        let Some(data) = &self.datasets[object] else {
+            return false;
+        };
+        if o.validate(spec, Some(data.finger_dim)).is_err()
+            || canonical_job::from_wire(&o.components).is_err()
+        {
+            return false;
+        }
+        let candidate = Candidate {
+            clusters: o.clusters as usize,
+            girdles: o.girdles as usize,
+        };
+        for bic in [false, true] {
+            let [v1, v2] = if bic { o.bic } else { o.icl };
+            let score = RestartScore {
+                candidate,
+                restart: o.restart,
+                validation1: v1.unwrap_or(f64::INFINITY),
+                validation2: v2.unwrap_or(f64::INFINITY),
+                passes_filter: o.passes_filter,
+            };
+            let key = (object, o.fingers, bic, candidate);
+            let better = self
+                .best
+                .get(&key)
+                .is_none_or(|k| score.validation1 < k.score.validation1);
+            if better && score.validation1.is_finite() {
+                self.best.insert(
+                    key,
+                    Kept {
+                        score,
+                        outcome: o.clone(),
+                    },
+                );
+            }
+        }
+        true
+    }
+
+    /// What each selection chose on `object`, once every fit is absorbed.
+    pub fn chosen(&self, object: usize) -> Vec<Option<Chosen>> {
+        let Some(data) = &self.datasets[object] else {
+            return SELECTIONS.iter().map(|_| None).collect();
+        };
+        SELECTIONS
+            .iter()
+            .map(|s| {
+                let kept: Vec<&Kept> = self
+                    .best
+                    .iter()
+                    .filter(|((o, f, b, c), _)| {
+                        *o == object && *f == s.fingers && *b == s.bic && (s.keep)(c)
+                    })
+                    .map(|(_, k)| k)
+                    .collect();
+                let scores: Vec<RestartScore> = kept.iter().map(|k| k.score).collect();
+                let winner = canonical::select(&scores, s.filter)?;
+                let k = kept.iter().find(|k| k.score == winner)?;
+                let mixture = canonical_job::from_wire(&k.outcome.components).ok()?;
+                let test = canonical_job::grasp_data(data, 2, s.fingers);
+                let truth = canonical_job::labels(data, 2);
+                let labels = mixture.labels(&test).ok()?;
+                let keep: Vec<usize> = (0..labels.len()).filter(|&i| truth[i] >= 0).collect();
+                let ari = canonical::adjusted_rand_index(
+                    &keep.iter().map(|&i| labels[i]).collect::<Vec<_>>(),
+                    &keep.iter().map(|&i| truth[i] as usize).collect::<Vec<_>>(),
+                );
+                Some(Chosen {
+                    selection: s.name,
+                    clusters: winner.candidate.clusters,
+                    girdles: winner.candidate.girdles,
+                    restart: winner.restart,
+                    ari,
+                    icl_or_bic: winner.validation2,
+                    weights: k.outcome.components.iter().map(|c| c.weight).collect(),
+                })
+            })
+            .collect()
+    }
+
+    fn done(&self) -> bool {
+        self.teleops_absorbed == self.objects()
+            && self.fits_absorbed == self.fits_planned
+            && self.fits_planned > 0
+    }
+}
+
+impl Experiment for Canonical {
+    fn phases(&self) -> Vec<String> {
+        vec!["demonstrate".into(), "select".into()]
+    }
+    fn phase(&self) -> u32 {
+        u32::from(self.planned > self.objects() as u64)
+    }
+    fn total(&self) -> u64 {
+        self.objects() as u64 * (1 + self.per_object())
+    }
+    fn restore(&mut self, _item: u64, planned: &Planned) {
+        self.planned += 1;
+        if planned.phase == 1 {
+            self.fits_planned += 1;
+        }
+    }
+    fn plan(
+        &mut self,
+        next_item: u64,
+        outstanding: u64,
+        out: &mut Effects,
+    ) -> Result<Plan, String> {
+        let n = self.objects() as u64;
+        if self.planned == 0 {
+            let items = self
+                .table
+                .objects
+                .iter()
+                .enumerate()
+                .map(|(i, &object)| Planned {
+                    phase: 0,
+                    spec: TrialSpec::Teleop(TeleopSpec {
+                        object,
+                        samples_per_family: self.table.samples_per_family,
+                        transitions: self.table.transitions,
+                        seed: mix(self.seed, i as u64),
+                    }),
+                })
+                .collect();
+            self.planned = n;
+            return Ok(Plan::Items(items));
+        }
+        if self.planned == n {
+            if self.teleops_absorbed < self.objects() {
+                return Ok(Plan::Wait);
+            }
+            for (i, data) in self.datasets.iter().enumerate() {
+                if let Some(d) = data {
+                    out.snapshots.push(Snapshot {
+                        name: Self::data_ref(self.table.objects[i]).name,
+                        version: 0,
+                        bytes: prehend_protocol::codec::to_postcard(d),
+                    });
+                }
+            }
+            let items: Vec<Planned> = (0..n * self.per_object())
+                .map(|j| self.fit_spec(j))
+                .filter(|(object, _)| self.datasets[*object].is_some())
+                .map(|(_, spec)| Planned {
+                    phase: 1,
+                    spec: TrialSpec::Fit(FitSpec::Canonical(spec)),
+                })
+                .collect();
+            self.planned += items.len() as u64;
+            self.fits_planned = items.len() as u64;
+            let _ = next_item;
+            if items.is_empty() {
+                return Ok(Plan::Done);
+            }
+            return Ok(Plan::Items(items));
+        }
+        Ok(if outstanding > 0 {
+            Plan::Wait
+        } else {
+            Plan::Done
+        })
+    }
+    fn absorb(&mut self, c: &Committed, out: &mut Effects) {
+        match (c.spec, c.result) {
+            (TrialSpec::Teleop(spec), result) => {
+                self.teleops_absorbed += 1;
+                let object = self.table.objects.iter().position(|&o| o == spec.object);
+                let data = match (object, result) {
+                    (Some(i), Ok(TrialOutcome::Teleop(record))) => {
+                        canonical_job::dataset(record).ok().map(|d| (i, d))
+                    }
+                    _ => None,
+                };
+                match data {
+                    Some((i, d)) => self.datasets[i] = Some(d),
+                    None => self.failed += 1,
+                }
+            }
+            (TrialSpec::Fit(FitSpec::Canonical(spec)), result) => {
+                self.fits_absorbed += 1;
+                let object = self
+                    .table
+                    .objects
+                    .iter()
+                    .position(|&o| Self::data_ref(o) == spec.data);
+                let ok = match (object, result) {
+                    (Some(i), Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)))) => {
+                        self.absorb_fit(i, spec, o)
+                    }
+                    _ => false,
+                };
+                if !ok {
+                    self.failed += 1;
+                    return;
+                }
+                if let Ok(TrialOutcome::Fit(FitOutcome::Canonical(o))) = result
+                    && let Some(v) = o.icl[0]
+                {
+                    out.points.push(CurvePoint {
+                        series: format!(
+                            "{}/icl{}",
+                            self.table.objects[object.unwrap_or(0)].name(),
+                            if o.fingers { "" } else { "/no-fingers" }
+                        ),
+                        x: f64::from(o.clusters)
+                            + f64::from(o.girdles) / (f64::from(o.clusters) + 1.0),
+                        y: v,
+                    });
+                }
+            }
+            _ => self.failed += 1,
+        }
+    }
+    fn scores(&self) -> BTreeMap<String, f64> {
+        let mut out = BTreeMap::new();
+        out.insert("failed".into(), self.failed as f64);
+        if self.done() {
+            for (i, object) in self.table.objects.iter().enumerate() {
+                if let Some(Some(c)) = self.chosen(i).first() {
+                    out.insert(format!("{}/clusters", object.name()), c.clusters as f64);
+                    out.insert(format!("{}/girdles", object.name()), c.girdles as f64);
+                    out.insert(format!("{}/ari", object.name()), c.ari);
+                }
+            }
+        }
+        out
+    }
+    fn served(&self) -> Vec<Served> {
+        vec![Served {
+            name: "selection",
+            endpoint: Endpoint::Model,
+        }]
+    }
+    fn model(&self, name: &str) -> Option<(u64, String)> {
+        if name != "selection" {
+            return None;
+        }
+        let objects: Vec<serde_json::Value> = self
+            .table
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, object)| {
+                let winner = self.chosen(i).into_iter().next().flatten();
+                let components = winner.as_ref().and_then(|w| {
+                    self.best
+                        .get(&(
+                            i,
+                            true,
+                            false,
+                            Candidate {
+                                clusters: w.clusters,
+                                girdles: w.girdles,
+                            },
+                        ))
+                        .map(|k| k.outcome.components.clone())
+                });
+                serde_json::json!({
+                    "object": object.name(),
+                    "selections": if self.done() { self.chosen(i) } else { Vec::new() },
+                    "canonical_grasps": components,
+                })
+            })
+            .collect();
+        let body = serde_json::json!({
+            "fits_absorbed": self.fits_absorbed,
+            "fits": self.fits_planned,
+            "objects": objects,
+        });
+        Some((self.fits_absorbed, body.to_string()))
+    }
+    fn document(&self) -> Document {
+        let mut blocks = Vec::new();
+        let mut summary = None;
+        for (i, object) in self.table.objects.iter().enumerate() {
+            let rows: Vec<Vec<String>> = self
+                .chosen(i)
+                .into_iter()
+                .zip(SELECTIONS.iter())
+                .map(|(c, s)| match c {
+                    Some(c) if self.done() => vec![
+                        s.name.to_string(),
+                        c.clusters.to_string(),
+                        c.girdles.to_string(),
+                        format!("{:.3}", c.ari),
+                        format!(
+                            "{:.3}",
+                            c.weights.iter().copied().fold(f64::INFINITY, f64::min)
+                        ),
+                    ],
+                    _ => vec![
+                        s.name.to_string(),
+                        "–".into(),
+                        "–".into(),
+                        "–".into(),
+                        "–".into(),
+                    ],
+                })
+                .collect();
+            let table = Table {
+                caption: Some(format!(
+                    "{}: the selected mixture under each rule (M ≤ {}, Q = {}, λ = {}); ARI against the scripted families on validation set 2.",
+                    object.name(),
+                    self.table.max_clusters,
+                    self.table.restarts,
+                    self.table.lambda
+                )),
+                header: ["selection", "clusters", "girdles", "ARI", "smallest weight"]
+                    .map(String::from)
+                    .to_vec(),
+                rows,
+            };
+            summary.get_or_insert_with(|| table.clone());
+            blocks.push(Block::Table(table));
+        }
+        Document {
+            title:
+                "Canonical grasps: position × orientation × eigengrasp mixtures, selected by ICL"
+                    .into(),
+            summary,
+            blocks,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prehend_protocol::kinds::canonical::CanonicalParams;
+
+    fn spec() -> ExperimentSpec {
+        let mut spec = prehend_protocol::experiment::builtin("canonical-quick").unwrap();
+        spec.params = KindParams::Canonical(CanonicalParams {
+            canonical: CanonicalTable {
+                samples_per_family: 30,
+                max_clusters: 3,
+                restarts: 2,
+                ..CanonicalTable::default()
+            },
+        });
+        spec
+    }
+
+    /// Runs the experiment in this process: teleoperation by the simulator, then every fit
+    /// computed in the order `order` gives and absorbed in item order, as the coordinator does.
+    fn run(order: impl Fn(usize, usize) -> usize) -> Canonical {
+        let mut exp = Canonical::new(&spec()).unwrap();
+        let mut fx = Effects::default();
+        let Plan::Items(teleops) = exp.plan(0, 0, &mut fx).unwrap() else {
+            panic!("no demonstrations planned")
+        };
+        for (i, item) in teleops.iter().enumerate() {
+            let TrialSpec::Teleop(t) = &item.spec else {
+                unreachable!()
+            };
+            let result = prehend_sim::teleop::run(t)
+                .map(TrialOutcome::Teleop)
+                .map_err(|e| e.to_string());
+            exp.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: 0,
+                    spec: &item.spec,
+                    result: &result,
+                },
+                &mut fx,
+            );
+        }
+        let mut fx = Effects::default();
+        let Plan::Items(fits) = exp.plan(teleops.len() as u64, 0, &mut fx).unwrap() else {
+            panic!("no fits planned")
+        };
+        assert_eq!(fx.snapshots.len(), 2, "one data set per object");
+        let data: Vec<GraspDataset> = fx
+            .snapshots
+            .iter()
+            .map(|s| prehend_protocol::codec::from_postcard(&s.bytes).unwrap())
+            .collect();
+        let n = fits.len();
+        let mut results = vec![None; n];
+        for j in 0..n {
+            let i = order(j, n);
+            let TrialSpec::Fit(FitSpec::Canonical(f)) = &fits[i].spec else {
+                unreachable!()
+            };
+            let d = &data[usize::from(f.data.name.ends_with("hammer"))];
+            results[i] = Some(
+                canonical_job::run(f, d)
+                    .map(|o| TrialOutcome::Fit(FitOutcome::Canonical(o)))
+                    .map_err(|e| e.to_string()),
+            );
+        }
+        for (i, (item, result)) in fits.iter().zip(results).enumerate() {
+            let result = result.unwrap();
+            exp.absorb(
+                &Committed {
+                    item: (teleops.len() + i) as u64,
+                    phase: 1,
+                    spec: &item.spec,
+                    result: &result,
+                },
+                &mut Effects::default(),
+            );
+        }
+        assert!(matches!(
+            exp.plan((teleops.len() + n) as u64, 0, &mut Effects::default()),
+            Ok(Plan::Done)
+        ));
+        exp
+    }
+
+    /// The reduction does not depend on the order fits finish in, and equals the selection run
+    /// straight through `canonical::run_restart` in one process.
+    #[test]
+    fn distributed_selection_equals_one_process() {
+        let forward = run(|j, _| j);
+        let backward = run(|j, n| n - 1 - j);
+        assert_eq!(forward.model("selection"), backward.model("selection"));
+        assert_eq!(forward.failed, 0);
+        for (object, data) in forward.datasets.iter().enumerate() {
+            let data = data.as_ref().unwrap();
+            let (train, v1, v2) = (
+                canonical_job::grasp_data(data, 0, true),
+                canonical_job::grasp_data(data, 1, true),
+                canonical_job::grasp_data(data, 2, true),
+            );
+            let settings = canonical::EmSettings {
+                max_iter: 300,
+                tol: 1e-7,
+                ..Default::default()
+            };
+            let scores: Vec<RestartScore> = canonical::candidates(3)
+                .into_iter()
+                .flat_map(|c| (0..2).map(move |r| (c, r)))
+                .filter_map(|(c, r)| {
+                    canonical::run_restart(&train, [&v1, &v2], c, r, forward.seed, 5.0, &settings)
+                        .ok()
+                })
+                .map(|o| o.score(false))
+                .collect();
+            let direct = canonical::select(&scores, true).unwrap();
+            let chosen = forward.chosen(object)[0].clone().unwrap();
+            assert_eq!(
+                (chosen.clusters, chosen.girdles, chosen.restart),
+                (
+                    direct.candidate.clusters,
+                    direct.candidate.girdles,
+                    direct.restart
+                )
+            );
+            assert_eq!(chosen.icl_or_bic.to_bits(), direct.validation2.to_bits());
+        }
+        assert!(forward.scores().contains_key("rail/ari"));
+    }
+
+    /// A fit report that does not make a mixture, or answers another candidate, is failed.
+    #[test]
+    fn a_broken_fit_report_is_failed() {
+        let mut exp = run(|j, _| j);
+        let before = exp.failed;
+        let (object, spec) = exp.fit_spec(0);
+        let data = exp.datasets[object].clone().unwrap();
+        let good = canonical_job::run(&spec, &data).unwrap();
+        let lies: [fn(&mut CanonicalFitOutcome); 3] = [
+            |o| o.components[0].position_cov[0] = -1.0,
+            |o| o.clusters += 1,
+            |o| o.components[0].axes[0] = [2.0, 0.0, 0.0, 0.0],
+        ];
+        for lie in lies {
+            let mut o = good.clone();
+            lie(&mut o);
+            o.icl = [Some(-1e9), Some(-1e9)];
+            let spec_t = TrialSpec::Fit(FitSpec::Canonical(spec.clone()));
+            let result = Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)));
+            exp.absorb(
+                &Committed {
+                    item: 0,
+                    phase: 1,
+                    spec: &spec_t,
+                    result: &result,
+                },
+                &mut Effects::default(),
+            );
+        }
+        assert_eq!(exp.failed, before + 3);
+        assert!(exp.best.values().all(|k| k.score.validation1 > -1e9));
+    }
+}

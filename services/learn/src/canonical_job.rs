@@ -1,0 +1,204 @@
+//! Canonical-grasp work as the service runs it: a teleoperation record becomes a split grasp
+//! data set with eigengrasp coordinates (the coordinator), and one (candidate, restart) fit
+//! item runs on it (a worker). Conversions between the wire types and `canonical`'s.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector4};
+use prehend_protocol::canonical::{
+    CanonicalFitOutcome, CanonicalFitSpec, GraspDataset, TeleopOutcome, WireComponent,
+};
+
+use crate::LearnError;
+use crate::axial::{Girdle, Watson};
+use crate::canonical::{
+    self, Candidate, Component, EmSettings, GraspData, GraspMixture, Orientation,
+};
+use crate::eigengrasp::Eigengrasps;
+
+/// Share of the joint variance the eigengrasps keep (seed 004).
+pub const MIN_EXPLAINED: f64 = 0.98;
+
+/// The split of sample `i` of `n` (the teleoperator records in shuffled order): the first 60%
+/// train, the next 20% validation set 1, the last 20% validation set 2.
+pub fn split_of(i: usize, n: usize) -> u8 {
+    match i * 5 / n.max(1) {
+        0..=2 => 0,
+        3 => 1,
+        _ => 2,
+    }
+}
+
+/// The data set of a teleoperation record: its split, and eigengrasp coordinates of every
+/// posture from the principal components of the training postures.
+pub fn dataset(record: &TeleopOutcome) -> Result<GraspDataset, LearnError> {
+    let n = record.labels.len();
+    let d = record.dofs as usize;
+    let split: Vec<u8> = (0..n).map(|i| split_of(i, n)).collect();
+    let train: Vec<usize> = (0..n).filter(|&i| split[i] == 0).collect();
+    let postures = DMatrix::from_fn(train.len(), d, |r, c| record.joints[train[r] * d + c]);
+    let eigen = Eigengrasps::fit(&postures, MIN_EXPLAINED)?;
+    let mut fingers = Vec::with_capacity(n * eigen.k());
+    for i in 0..n {
+        let p = DVector::from_column_slice(&record.joints[i * d..(i + 1) * d]);
+        fingers.extend(eigen.project(&p).iter());
+    }
+    Ok(GraspDataset {
+        positions: record.positions.clone(),
+        orientations: record.orientations.clone(),
+        finger_dim: eigen.k() as u32,
+        fingers,
+        split,
+        labels: record.labels.clone(),
+    })
+}
+
+/// The samples of one split, with or without the eigengrasp coordinates.
+pub fn grasp_data(data: &GraspDataset, split: u8, fingers: bool) -> GraspData {
+    let idx: Vec<usize> = (0..data.split.len())
+        .filter(|&i| data.split[i] == split)
+        .collect();
+    let k = data.finger_dim as usize;
+    GraspData {
+        positions: idx
+            .iter()
+            .map(|&i| Vector3::from(data.positions[i]))
+            .collect(),
+        orientations: idx
+            .iter()
+            .map(|&i| Vector4::from(data.orientations[i]))
+            .collect(),
+        fingers: (fingers && k > 0)
+            .then(|| DMatrix::from_fn(idx.len(), k, |r, c| data.fingers[idx[r] * k + c])),
+    }
+}
+
+/// The scripted labels of one split (−1: a transition sample).
+pub fn labels(data: &GraspDataset, split: u8) -> Vec<i32> {
+    (0..data.split.len())
+        .filter(|&i| data.split[i] == split)
+        .map(|i| data.labels[i])
+        .collect()
+}
+
+/// Runs one fit item: the fit on the training split, scored on both validation splits.
+pub fn run(
+    spec: &CanonicalFitSpec,
+    data: &GraspDataset,
+) -> Result<CanonicalFitOutcome, LearnError> {
+    let train = grasp_data(data, 0, spec.fingers);
+    let (v1, v2) = (
+        grasp_data(data, 1, spec.fingers),
+        grasp_data(data, 2, spec.fingers),
+    );
+    let settings = EmSettings {
+        max_iter: spec.max_iter as usize,
+        tol: spec.tol,
+        ..EmSettings::default()
+    };
+    let candidate = Candidate {
+        clusters: spec.clusters as usize,
+        girdles: spec.girdles as usize,
+    };
+    let o = canonical::run_restart(
+        &train,
+        [&v1, &v2],
+        candidate,
+        spec.restart,
+        spec.seed,
+        spec.lambda,
+        &settings,
+    )?;
+    let finite = |v: f64| v.is_finite().then_some(v);
+    Ok(CanonicalFitOutcome {
+        clusters: spec.clusters,
+        girdles: spec.girdles,
+        restart: spec.restart,
+        fingers: spec.fingers,
+        icl: o.icl.map(finite),
+        bic: o.bic.map(finite),
+        passes_filter: o.passes_filter,
+        log_likelihood: o.fit.ln_likelihood,
+        iterations: o.fit.iterations as u32,
+        converged: o.fit.converged,
+        components: to_wire(&o.fit.mixture),
+    })
+}
+
+pub fn to_wire(m: &GraspMixture) -> Vec<WireComponent> {
+    m.components
+        .iter()
+        .map(|c| {
+            let (girdle, axes, kappa) = match &c.orientation {
+                Orientation::Watson(w) => (false, vec![w.u.into()], w.kappa),
+                Orientation::Girdle(g) => (true, vec![g.u1.into(), g.u2.into()], g.kappa),
+            };
+            WireComponent {
+                weight: c.weight,
+                position_mean: c.position_mean.into(),
+                position_cov: c
+                    .position_cov
+                    .transpose()
+                    .as_slice()
+                    .try_into()
+                    .unwrap_or([0.0; 9]),
+                girdle,
+                axes,
+                kappa,
+                finger_mean: c.finger_mean.iter().copied().collect(),
+                finger_cov: c.finger_cov.transpose().iter().copied().collect(),
+            }
+        })
+        .collect()
+}
+
+/// The mixture of wire components; `Err` if they do not make one (a lying or broken report).
+pub fn from_wire(components: &[WireComponent]) -> Result<GraspMixture, LearnError> {
+    let bad = |reason| LearnError::InvalidParameter {
+        name: "canonical mixture",
+        reason,
+    };
+    let components = components
+        .iter()
+        .map(|w| {
+            let k = w.finger_mean.len();
+            if w.finger_cov.len() != k * k {
+                return Err(bad("finger covariance of the wrong size"));
+            }
+            let orientation = match (w.girdle, w.axes.as_slice()) {
+                (false, [u]) => Orientation::Watson(Watson {
+                    u: Vector4::from(*u),
+                    kappa: w.kappa,
+                }),
+                (true, [u1, u2]) => Orientation::Girdle(Girdle {
+                    u1: Vector4::from(*u1),
+                    u2: Vector4::from(*u2),
+                    kappa: w.kappa,
+                }),
+                _ => return Err(bad("wrong number of axes")),
+            };
+            Ok(Component {
+                weight: w.weight,
+                position_mean: Vector3::from(w.position_mean),
+                position_cov: Matrix3::from_row_slice(&w.position_cov),
+                orientation,
+                finger_mean: DVector::from_vec(w.finger_mean.clone()),
+                finger_cov: DMatrix::from_row_slice(k, k, &w.finger_cov),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let m = GraspMixture { components };
+    // Every density must evaluate: positive-definite covariances, finite numbers.
+    let probe = GraspData {
+        positions: vec![
+            m.components
+                .first()
+                .map_or(Vector3::zeros(), |c| c.position_mean),
+        ],
+        orientations: vec![Vector4::new(0.0, 0.0, 0.0, 1.0)],
+        fingers: m.components.first().and_then(|c| {
+            (!c.finger_mean.is_empty())
+                .then(|| DMatrix::from_row_slice(1, c.finger_mean.len(), c.finger_mean.as_slice()))
+        }),
+    };
+    m.responsibilities(&probe)?;
+    Ok(m)
+}
