@@ -61,10 +61,12 @@ fn the_selection_is_the_same_on_one_and_three_workers() {
         assert_eq!(selections.len(), 6, "{o}");
         assert!(o["canonical_grasps"].is_array(), "{o}");
     }
-    // The rail's five families are Watson clusters: the paper's selection picks no girdle,
-    // and its clusters are the families (a sixth may take the transition samples).
-    assert_eq!(status["scores"]["rail/girdles"], 0.0, "{status}");
+    // The rail's clusters are its five families (a sixth may take the transition samples).
+    // Their types need more samples than the quick run has: workers/sim/tests/canonical_recovery.rs.
     let clusters = status["scores"]["rail/clusters"].as_f64().unwrap();
     assert!((5.0..=6.0).contains(&clusters), "{status}");
-    assert!(status["scores"]["rail/ari"].as_f64().unwrap() > 0.9, "{status}");
+    assert!(
+        status["scores"]["rail/ari"].as_f64().unwrap() > 0.9,
+        "{status}"
+    );
 }

@@ -10,8 +10,9 @@
 //! - Free parameters per component: position 3 + 6, Watson 4 (the axis ±u on S³ and κ), girdle
 //!   5 (a plane in R⁴ and κ), fingers K + K(K+1)/2. There are M − 1 weights.
 //! - A restart seeds M centres by k-means++ under a distance drawn from its seed: position (in
-//!   units of the data's spread) plus 1 − (qᵀq′)², position alone, or orientation alone. It
-//!   assigns every sample to its nearest centre and estimates from those hard clusters. The G clusters where a girdle gains most likelihood over a Watson
+//!   units of the data's spread) plus 1 − (qᵀq′)², position alone, or orientation alone. Up to
+//!   10 Lloyd rounds refine the hard clusters under that distance (centres: mean position,
+//!   principal orientation axis), and EM starts from them. The G clusters where a girdle gains most likelihood over a Watson
 //!   density become the girdle components.
 
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn, Matrix3, Vector3, Vector4};
@@ -333,6 +334,26 @@ pub fn fit(
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let labels = seed_labels(data, clusters, &mut rng);
+    fit_from_labels(data, &labels, clusters, girdles, settings)
+}
+
+/// EM from hard initial clusters `labels` (each below `clusters`); the `girdles` clusters where
+/// a girdle gains most over a Watson density become the girdles. [`fit`] draws the labels
+/// from its seed; a caller can start from known ones (the script's families, for a check).
+pub fn fit_from_labels(
+    data: &GraspData,
+    labels: &[usize],
+    clusters: usize,
+    girdles: usize,
+    settings: &EmSettings,
+) -> Result<CanonicalFit, LearnError> {
+    data.check()?;
+    if labels.len() != data.len() || labels.iter().any(|&l| l >= clusters) || girdles > clusters {
+        return Err(LearnError::InvalidParameter {
+            name: "labels",
+            reason: "one label below the cluster count per sample, and at most as many girdles as clusters",
+        });
+    }
     let mut r = DMatrix::zeros(data.len(), clusters);
     for (i, &l) in labels.iter().enumerate() {
         r[(i, l)] = 1.0;
@@ -510,14 +531,53 @@ fn seed_labels(data: &GraspData, clusters: usize, rng: &mut impl Rng) -> Vec<usi
             *d = d.min(dist(i, next));
         }
     }
-    (0..n)
-        .map(|i| {
-            (0..clusters)
-                .min_by(|&a, &b| dist(i, centres[a]).total_cmp(&dist(i, centres[b])))
-                .unwrap_or(0)
-        })
-        .collect()
+    // Lloyd iterations under the same distance: centres become the cluster's mean position and
+    // its principal orientation axis (the Watson axis of its scatter).
+    let mut centre_pos: Vec<Vector3<f64>> = centres.iter().map(|&c| data.positions[c]).collect();
+    let mut centre_ori: Vec<Vector4<f64>> = centres.iter().map(|&c| data.orientations[c]).collect();
+    let nearest_centre = |i: usize, pos: &[Vector3<f64>], ori: &[Vector4<f64>]| {
+        let d = |c: usize| {
+            wp * (data.positions[i] - pos[c]).norm_squared() / (spread * spread)
+                + wo * (1.0 - data.orientations[i].dot(&ori[c]).powi(2))
+        };
+        (0..clusters)
+            .min_by(|&a, &b| d(a).total_cmp(&d(b)))
+            .unwrap_or(0)
+    };
+    let mut labels: Vec<usize> = (0..n)
+        .map(|i| nearest_centre(i, &centre_pos, &centre_ori))
+        .collect();
+    for _ in 0..LLOYD_ITERATIONS {
+        for c in 0..clusters {
+            let members: Vec<usize> = (0..n).filter(|&i| labels[i] == c).collect();
+            if members.is_empty() {
+                continue;
+            }
+            centre_pos[c] = members
+                .iter()
+                .map(|&i| data.positions[i])
+                .sum::<Vector3<f64>>()
+                / members.len() as f64;
+            let w: Vec<f64> = (0..n)
+                .map(|i| f64::from(u8::from(labels[i] == c)))
+                .collect();
+            if let Ok(a) = scatter(&data.orientations, &w) {
+                centre_ori[c] = Watson::fit(&a).u;
+            }
+        }
+        let next: Vec<usize> = (0..n)
+            .map(|i| nearest_centre(i, &centre_pos, &centre_ori))
+            .collect();
+        if next == labels {
+            break;
+        }
+        labels = next;
+    }
+    labels
 }
+
+/// Hard-clustering rounds between the k-means++ seeding and EM.
+const LLOYD_ITERATIONS: usize = 10;
 
 /// The adjusted Rand index of two labellings (Hubert & Arabie): 1 for identical partitions, about
 /// 0 for independent ones.

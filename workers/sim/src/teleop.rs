@@ -70,7 +70,7 @@ impl DemoGeometry for DemoObject {
             }
             DemoObject::Hammer => {
                 let across = yaw(pi / 2.0);
-                let mut out: Vec<Family> = [-0.10, -0.05, 0.0, 0.05]
+                let mut out: Vec<Family> = [-0.17, -0.10, -0.03, 0.04]
                     .iter()
                     .map(|&x| Family {
                         name: format!("handle power grasp at x = {x:+.2} m"),
@@ -97,8 +97,8 @@ impl DemoGeometry for DemoObject {
 
 const RAIL_RADIUS: f64 = 0.02;
 const HANDLE_RADIUS: f64 = 0.014;
-const HANDLE_X: (f64, f64) = (-0.13, 0.11);
-const HEAD_CENTER: [f64; 3] = [0.13, 0.0, 0.0];
+const HANDLE_X: (f64, f64) = (-0.20, 0.10);
+const HEAD_CENTER: [f64; 3] = [0.12, 0.0, 0.0];
 const HEAD_HALF: [f64; 3] = [0.02, 0.05, 0.018];
 
 fn capsule_x(p: &Vector3<f64>, radius: f64, x0: f64, x1: f64) -> f64 {
@@ -432,7 +432,7 @@ mod tests {
         assert!(
             (DemoObject::Rail.signed_distance(&Vector3::new(0.0, 0.0, 0.05)) - 0.03).abs() < 1e-12
         );
-        let head_top = Vector3::new(0.13, 0.0, 0.018 + 0.01);
+        let head_top = Vector3::new(0.12, 0.0, 0.018 + 0.01);
         assert!((DemoObject::Hammer.signed_distance(&head_top) - 0.01).abs() < 1e-12);
         assert!(DemoObject::Hammer.signed_distance(&Vector3::zeros()) < 0.0);
     }

@@ -1,7 +1,8 @@
-//! Seed 004's canonical-grasp selection recovers the scripted teleoperator's grasp families on
-//! the handrail: all five as Watson clusters. Smaller than the paper's protocol (M ≤ 6, Q = 6)
-//! to stay quick; the clusters are checked against the script's labels by the adjusted Rand
-//! index, on validation set 2. The hammer is not recovered yet (docs/canonical.md, "Open").
+//! Seed 004's canonical-grasp selection recovers the scripted teleoperator's grasp families:
+//! the handrail's five as Watson clusters, the hammer's five as girdle clusters (without the
+//! finger model, which is not yet robust on the hammer: docs/canonical.md). Smaller than the
+//! paper's protocol (M ≤ 6, Q = 6) to stay quick; the clusters are checked against the script's
+//! labels by the adjusted Rand index, on validation set 2.
 
 use prehend_learn::canonical::{self, EmSettings, GraspData};
 use prehend_learn::eigengrasp::Eigengrasps;
@@ -86,5 +87,15 @@ fn rail_families_are_five_watson_clusters() {
     assert_eq!(winner.girdles, 0, "{winner:?}");
     // Five families, and at most one more cluster, which takes the transition samples.
     assert!((5..=6).contains(&winner.clusters), "{winner:?}");
+    assert!(ari > 0.95, "ARI {ari}");
+}
+
+#[test]
+fn hammer_families_are_five_girdle_clusters_without_the_finger_model() {
+    let (data, truth) = split(DemoObject::Hammer, false);
+    let (winner, ari) = select(&data, &truth);
+    // Five girdle families; a sixth cluster, of either type, may take the transitions.
+    assert!((5..=6).contains(&winner.clusters), "{winner:?}");
+    assert!(winner.girdles >= 5, "{winner:?}");
     assert!(ari > 0.95, "ARI {ari}");
 }
