@@ -469,7 +469,26 @@ impl Experiment for Canonical {
     }
     fn document(&self) -> Document {
         let mut blocks = Vec::new();
-        let mut summary = None;
+        let summary = Table {
+            caption: Some("The paper's selection (ICL + weight filter) on each object.".into()),
+            header: ["object", "clusters", "girdles", "ARI"]
+                .map(String::from)
+                .to_vec(),
+            rows: (0..self.objects())
+                .map(|i| {
+                    let name = self.table.objects[i].name().to_string();
+                    match self.chosen(i).into_iter().next().flatten() {
+                        Some(c) if self.done() => vec![
+                            name,
+                            c.clusters.to_string(),
+                            c.girdles.to_string(),
+                            format!("{:.3}", c.ari),
+                        ],
+                        _ => vec![name, "–".into(), "–".into(), "–".into()],
+                    }
+                })
+                .collect(),
+        };
         for (i, object) in self.table.objects.iter().enumerate() {
             let rows: Vec<Vec<String>> = self
                 .chosen(i)
@@ -508,14 +527,13 @@ impl Experiment for Canonical {
                     .to_vec(),
                 rows,
             };
-            summary.get_or_insert_with(|| table.clone());
             blocks.push(Block::Table(table));
         }
         Document {
             title:
                 "Canonical grasps: position × orientation × eigengrasp mixtures, selected by ICL"
                     .into(),
-            summary,
+            summary: Some(summary),
             blocks,
         }
     }
