@@ -9,7 +9,6 @@ use std::collections::BTreeSet;
 use std::time::Duration;
 
 use common::*;
-use prehend_protocol::net;
 use serde_json::Value;
 
 fn run(workers: usize) -> (Value, Value) {
@@ -30,20 +29,7 @@ fn run(workers: usize) -> (Value, Value) {
         .filter_map(|r| r["worker"].as_str())
         .collect();
     assert_eq!(ran.len(), workers, "every worker ran items: {ran:?}");
-    let rt = tokio::runtime::Runtime::new().unwrap();
-    let served: Value = rt.block_on(async {
-        let s = c.session().await;
-        let bytes = net::query(
-            &s,
-            &format!("prehend/models/{id}/selection"),
-            None,
-            Duration::from_secs(10),
-        )
-        .await
-        .unwrap();
-        let snap: Value = serde_json::from_slice(&bytes).unwrap();
-        serde_json::from_str(snap["body"].as_str().unwrap()).unwrap()
-    });
+    let served = served_body(&c, &id, "selection");
     (served, status)
 }
 

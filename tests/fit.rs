@@ -8,8 +8,6 @@ use std::time::Duration;
 
 use common::*;
 use prehend_coordinator::experiments::fit_demo::FitDemo;
-use prehend_protocol::net;
-use serde_json::Value;
 
 #[test]
 fn distributed_model_selection_equals_one_process() {
@@ -32,20 +30,7 @@ fn distributed_model_selection_equals_one_process() {
         .collect();
     assert_eq!(workers.len(), 2, "both workers ran fits: {workers:?}");
 
-    let rt = tokio::runtime::Runtime::new().unwrap();
-    let served: Value = rt.block_on(async {
-        let s = c.session().await;
-        let bytes = net::query(
-            &s,
-            &format!("prehend/models/{id}/selection"),
-            None,
-            Duration::from_secs(10),
-        )
-        .await
-        .unwrap();
-        let snap: Value = serde_json::from_slice(&bytes).unwrap();
-        serde_json::from_str(snap["body"].as_str().unwrap()).unwrap()
-    });
+    let served = served_body(&c, &id, "selection");
 
     // The same fits in this process, straight through the learn crate.
     let spec = prehend_protocol::experiment::builtin("fit-demo").unwrap();

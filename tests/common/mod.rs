@@ -343,6 +343,17 @@ pub async fn model(s: &zenoh::Session, id: &str, name: &str) -> Value {
     serde_json::from_slice(&bytes).unwrap()
 }
 
+/// A served model's JSON body: the `body` text of `prehend/models/<id>/<name>`, parsed. Opens
+/// its own session and runtime (for tests that are not async).
+pub fn served_body(c: &Cluster, id: &str, name: &str) -> Value {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = c.session().await;
+        let snap = model(&s, id, name).await;
+        serde_json::from_str(snap["body"].as_str().expect("a model body")).unwrap()
+    })
+}
+
 /// Asks `prehend/policies/<id>/<policy>`: the answer's bytes, or the error reply's message.
 pub async fn ask_policy(
     s: &zenoh::Session,
