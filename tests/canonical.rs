@@ -21,6 +21,8 @@ fn run(workers: usize) -> (Value, Value) {
     let id = c.submit("canonical-quick");
     let status = c.wait_done(&id, Duration::from_secs(600));
     assert_eq!(status["failed"], 0, "{status}");
+    // Fits the kind rejected on validation count in its own score.
+    assert_eq!(status["scores"]["failed"], 0.0, "{status}");
     let results = c.results(&id);
     let n = results.len();
     assert_exactly_once(&results, n);

@@ -5,6 +5,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::work::ModelRef;
 
+/// The largest concentration a fit reports (services/learn caps κ here).
+pub const KAPPA_MAX: f64 = 1.0e5;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DemoObject {
@@ -50,9 +53,10 @@ pub struct TeleopOutcome {
     pub families: Vec<String>,
 }
 
-/// What the fits run on: the demonstrations split into training (0) and validation sets 1 and
-/// 2, with eigengrasp coordinates from the training postures. Stored as a model of the
-/// experiment (`data/<object>`).
+/// The demonstrations split into training (0) and validation sets 1 and 2, with eigengrasp
+/// coordinates from the training postures. The coordinator keeps it whole; workers get the
+/// training split only (the model `data/<object>`), so that no fit can be tuned to the sets it
+/// is scored on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GraspDataset {
     pub positions: Vec<[f64; 3]>,
@@ -83,15 +87,12 @@ pub struct CanonicalFitSpec {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The fitted mixture. The coordinator scores it on the validation sets itself.
 pub struct CanonicalFitOutcome {
     pub clusters: u32,
     pub girdles: u32,
     pub restart: u32,
     pub fingers: bool,
-    /// ICL on validation sets 1 and 2; `None` where a sample had zero density.
-    pub icl: [Option<f64>; 2],
-    pub bic: [Option<f64>; 2],
-    pub passes_filter: bool,
     /// Training log-likelihood.
     pub log_likelihood: f64,
     pub iterations: u32,
@@ -117,7 +118,9 @@ pub struct WireComponent {
 
 impl CanonicalFitOutcome {
     /// Checks the shape against its spec: the candidate it answers, one component per
-    /// cluster with `girdles` girdles, weights that sum to 1, unit axes, κ ≥ 0.
+    /// cluster with `girdles` girdles, weights that sum to 1, unit and (for a girdle)
+    /// orthogonal axes, 0 ≤ κ ≤ [`KAPPA_MAX`], symmetric covariances, and a finger model of the
+    /// data set's dimension `finger_dim` (none without the finger model; at most 32).
     pub fn validate(&self, spec: &CanonicalFitSpec, finger_dim: Option<u32>) -> Result<(), String> {
         if (self.clusters, self.girdles, self.restart, self.fingers)
             != (spec.clusters, spec.girdles, spec.restart, spec.fingers)
@@ -148,14 +151,32 @@ impl CanonicalFitOutcome {
                     return Err(format!("an axis of norm {n}"));
                 }
             }
-            if c.kappa.is_nan() || c.kappa < 0.0 {
+            if let [u1, u2] = c.axes.as_slice() {
+                let dot: f64 = u1.iter().zip(u2).map(|(a, b)| a * b).sum();
+                if dot.abs() > 1e-6 {
+                    return Err(format!("girdle axes not orthogonal (dot {dot})"));
+                }
+            }
+            if c.kappa.is_nan() || !(0.0..=KAPPA_MAX).contains(&c.kappa) {
                 return Err(format!("kappa {}", c.kappa));
             }
             let k = c.finger_mean.len();
-            if c.finger_cov.len() != k * k
-                || (spec.fingers && finger_dim.is_some_and(|d| d as usize != k))
-            {
+            let want = match (spec.fingers, finger_dim) {
+                (false, _) => Some(0),
+                (true, d) => d.map(|d| d as usize),
+            };
+            if k > 32 || c.finger_cov.len() != k * k || want.is_some_and(|w| w != k) {
                 return Err("finger model of the wrong size".into());
+            }
+            let symmetric = |m: &[f64], n: usize| {
+                (0..n).all(|i| {
+                    (0..n).all(|j| {
+                        (m[i * n + j] - m[j * n + i]).abs() <= 1e-9 * (1.0 + m[i * n + j].abs())
+                    })
+                })
+            };
+            if !symmetric(&c.position_cov, 3) || !symmetric(&c.finger_cov, k) {
+                return Err("a covariance is not symmetric".into());
             }
         }
         Ok(())

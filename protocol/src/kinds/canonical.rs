@@ -61,9 +61,12 @@ pub fn candidate_count(max_clusters: u32) -> u64 {
 impl Params for CanonicalParams {
     fn validate(&self) -> Result<(), ProtocolError> {
         let t = &self.canonical;
-        if t.objects.is_empty() || t.objects.len() > DemoObject::ALL.len() {
+        let mut distinct = t.objects.clone();
+        distinct.sort();
+        distinct.dedup();
+        if t.objects.is_empty() || distinct.len() != t.objects.len() {
             return Err(ProtocolError::Spec(
-                "[canonical] objects must name rail, hammer or both".into(),
+                "[canonical] objects must name rail, hammer or both, each once".into(),
             ));
         }
         let range = |name: &str, v: u32, lo: u32, hi: u32| check_int("canonical", name, v, lo, hi);

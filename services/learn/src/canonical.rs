@@ -4,7 +4,7 @@
 //! held-out data. One call of [`fit`] is one (candidate, restart) of the model selection. The
 //! coordinator spreads these calls over workers and reduces them with [`select`].
 //!
-//! Conventions the paper leaves open (docs/learning.md, "Canonical grasps"):
+//! Conventions the paper leaves open (docs/canonical.md):
 //! - ICL = BIC + 2·EN, with BIC = −2 ln L + p ln N and EN = −Σᵢⱼ rᵢⱼ ln rᵢⱼ, the entropy of
 //!   the responsibilities. Lower is better. Both are computed on the data they score.
 //! - Free parameters per component: position 3 + 6, Watson 4 (the axis ±u on S³ and κ), girdle
@@ -399,7 +399,8 @@ pub fn fit_from_labels(
         let (resp, ll) = mixture.responsibilities(data)?;
         if (ll - last) < settings.tol * data.len() as f64 {
             converged = true;
-            last = last.max(ll);
+            // The returned mixture's own likelihood (it may have fallen a hair: regularisation).
+            last = ll;
             break;
         }
         last = ll;
@@ -410,6 +411,10 @@ pub fn fit_from_labels(
             .map(|c| c.orientation.clone())
             .collect();
         mixture = m_step(data, &r, &kinds, Some(&mixture), settings)?;
+    }
+    if !converged {
+        // Out of iterations: the last M-step came after the last likelihood.
+        last = mixture.responsibilities(data)?.1;
     }
     Ok(CanonicalFit {
         mixture,

@@ -10,7 +10,7 @@ use prehend_protocol::canonical::{
 use crate::LearnError;
 use crate::axial::{Girdle, Watson};
 use crate::canonical::{
-    self, Candidate, Component, EmSettings, GraspData, GraspMixture, Orientation,
+    self, Candidate, Component, EmSettings, GraspData, GraspMixture, Orientation, RestartOutcome,
 };
 use crate::eigengrasp::Eigengrasps;
 
@@ -79,16 +79,31 @@ pub fn labels(data: &GraspDataset, split: u8) -> Vec<i32> {
         .collect()
 }
 
-/// Runs one fit item: the fit on the training split, scored on both validation splits.
+/// The training split alone: what workers get (they never see the validation sets).
+pub fn training_only(data: &GraspDataset) -> GraspDataset {
+    let keep: Vec<usize> = (0..data.split.len())
+        .filter(|&i| data.split[i] == 0)
+        .collect();
+    let k = data.finger_dim as usize;
+    GraspDataset {
+        positions: keep.iter().map(|&i| data.positions[i]).collect(),
+        orientations: keep.iter().map(|&i| data.orientations[i]).collect(),
+        finger_dim: data.finger_dim,
+        fingers: keep
+            .iter()
+            .flat_map(|&i| data.fingers[i * k..(i + 1) * k].iter().copied())
+            .collect(),
+        split: vec![0; keep.len()],
+        labels: keep.iter().map(|&i| data.labels[i]).collect(),
+    }
+}
+
+/// Runs one fit item on the training split (a worker).
 pub fn run(
     spec: &CanonicalFitSpec,
     data: &GraspDataset,
 ) -> Result<CanonicalFitOutcome, LearnError> {
     let train = grasp_data(data, 0, spec.fingers);
-    let (v1, v2) = (
-        grasp_data(data, 1, spec.fingers),
-        grasp_data(data, 2, spec.fingers),
-    );
     let settings = EmSettings {
         max_iter: spec.max_iter as usize,
         tol: spec.tol,
@@ -98,28 +113,53 @@ pub fn run(
         clusters: spec.clusters as usize,
         girdles: spec.girdles as usize,
     };
-    let o = canonical::run_restart(
+    let seed = canonical::restart_seed(spec.seed, candidate, spec.restart);
+    let fit = canonical::fit(
         &train,
-        [&v1, &v2],
-        candidate,
-        spec.restart,
-        spec.seed,
-        spec.lambda,
+        candidate.clusters,
+        candidate.girdles,
+        seed,
         &settings,
     )?;
-    let finite = |v: f64| v.is_finite().then_some(v);
     Ok(CanonicalFitOutcome {
         clusters: spec.clusters,
         girdles: spec.girdles,
         restart: spec.restart,
         fingers: spec.fingers,
-        icl: o.icl.map(finite),
-        bic: o.bic.map(finite),
-        passes_filter: o.passes_filter,
-        log_likelihood: o.fit.ln_likelihood,
-        iterations: o.fit.iterations as u32,
-        converged: o.fit.converged,
-        components: to_wire(&o.fit.mixture),
+        log_likelihood: fit.ln_likelihood,
+        iterations: fit.iterations as u32,
+        converged: fit.converged,
+        components: to_wire(&fit.mixture),
+    })
+}
+
+/// A reported fit as the coordinator scores it on the validation splits of the whole data
+/// set: the same numbers `canonical::run_restart` gives in one process.
+pub fn score(
+    outcome: &CanonicalFitOutcome,
+    data: &GraspDataset,
+    lambda: f64,
+) -> Result<RestartOutcome, LearnError> {
+    let mixture = from_wire(&outcome.components)?;
+    let v = |s: u8| grasp_data(data, s, outcome.fingers);
+    let scores = [mixture.score(&v(1)).ok(), mixture.score(&v(2)).ok()];
+    let pick =
+        |f: fn(&canonical::Scores) -> f64| scores.map(|s| s.map_or(f64::INFINITY, |s| f(&s)));
+    Ok(RestartOutcome {
+        candidate: Candidate {
+            clusters: outcome.clusters as usize,
+            girdles: outcome.girdles as usize,
+        },
+        restart: outcome.restart,
+        icl: pick(|s| s.icl),
+        bic: pick(|s| s.bic),
+        passes_filter: mixture.passes_weight_filter(lambda),
+        fit: canonical::CanonicalFit {
+            mixture,
+            ln_likelihood: outcome.log_likelihood,
+            iterations: outcome.iterations as usize,
+            converged: outcome.converged,
+        },
     })
 }
 

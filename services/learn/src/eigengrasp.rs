@@ -61,10 +61,19 @@ impl Eigengrasps {
         } else {
             1
         };
+        // Eigenvectors have no sign of their own: make each one's largest entry positive, so
+        // that coordinates do not depend on the eigen-solver's choice.
         let basis = DMatrix::from_columns(
             &order[..keep]
                 .iter()
-                .map(|&i| eigen.eigenvectors.column(i).into_owned())
+                .map(|&i| {
+                    let v = eigen.eigenvectors.column(i).into_owned();
+                    let largest = v
+                        .iter()
+                        .copied()
+                        .fold(0.0f64, |a, b| if b.abs() > a.abs() { b } else { a });
+                    if largest < 0.0 { -v } else { v }
+                })
                 .collect::<Vec<_>>(),
         );
         Ok(Eigengrasps {

@@ -188,39 +188,33 @@ impl Canonical {
         )
     }
 
+    /// Validates a reported fit and scores it here, on validation sets the workers never see
+    /// (no worker-sent score is trusted). Returns the ICL on validation set 1 when it improved
+    /// its candidate's best, `Err` for a report that is not a fit of its candidate.
     fn absorb_fit(
         &mut self,
         object: usize,
         spec: &CanonicalFitSpec,
         o: &CanonicalFitOutcome,
-    ) -> bool {
+    ) -> Result<Option<f64>, ()> {
         let Some(data) = &self.datasets[object] else {
-            return false;
+            return Err(());
         };
-        if o.validate(spec, Some(data.finger_dim)).is_err()
-            || canonical_job::from_wire(&o.components).is_err()
-        {
-            return false;
-        }
-        let candidate = Candidate {
-            clusters: o.clusters as usize,
-            girdles: o.girdles as usize,
-        };
+        o.validate(spec, Some(data.finger_dim)).map_err(|_| ())?;
+        let scored = canonical_job::score(o, data, self.table.lambda).map_err(|_| ())?;
+        let mut improved = None;
         for bic in [false, true] {
-            let [v1, v2] = if bic { o.bic } else { o.icl };
-            let score = RestartScore {
-                candidate,
-                restart: o.restart,
-                validation1: v1.unwrap_or(f64::INFINITY),
-                validation2: v2.unwrap_or(f64::INFINITY),
-                passes_filter: o.passes_filter,
-            };
+            let score = scored.score(bic);
+            let candidate = score.candidate;
             let key = (object, o.fingers, bic, candidate);
             let better = self
                 .best
                 .get(&key)
                 .is_none_or(|k| score.validation1 < k.score.validation1);
             if better && score.validation1.is_finite() {
+                if !bic {
+                    improved = Some(score.validation1);
+                }
                 self.best.insert(
                     key,
                     Kept {
@@ -230,7 +224,7 @@ impl Canonical {
                 );
             }
         }
-        true
+        Ok(improved)
     }
 
     /// What each selection chose on `object`, once every fit is absorbed.
@@ -332,7 +326,9 @@ impl Experiment for Canonical {
                     out.snapshots.push(Snapshot {
                         name: Self::data_ref(self.table.objects[i]).name,
                         version: 0,
-                        bytes: prehend_protocol::codec::to_postcard(d),
+                        bytes: prehend_protocol::codec::to_postcard(&canonical_job::training_only(
+                            d,
+                        )),
                     });
                 }
             }
@@ -381,29 +377,25 @@ impl Experiment for Canonical {
                     .objects
                     .iter()
                     .position(|&o| Self::data_ref(o) == spec.data);
-                let ok = match (object, result) {
-                    (Some(i), Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)))) => {
-                        self.absorb_fit(i, spec, o)
-                    }
-                    _ => false,
-                };
-                if !ok {
+                let (Some(i), Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)))) = (object, result)
+                else {
                     self.failed += 1;
                     return;
-                }
-                if let Ok(TrialOutcome::Fit(FitOutcome::Canonical(o))) = result
-                    && let Some(v) = o.icl[0]
-                {
-                    out.points.push(CurvePoint {
+                };
+                match self.absorb_fit(i, spec, o) {
+                    Err(()) => self.failed += 1,
+                    // One curve point per improvement of a candidate's best, not per fit.
+                    Ok(Some(icl)) => out.points.push(CurvePoint {
                         series: format!(
                             "{}/icl{}",
-                            self.table.objects[object.unwrap_or(0)].name(),
+                            self.table.objects[i].name(),
                             if o.fingers { "" } else { "/no-fingers" }
                         ),
                         x: f64::from(o.clusters)
                             + f64::from(o.girdles) / (f64::from(o.clusters) + 1.0),
-                        y: v,
-                    });
+                        y: icl,
+                    }),
+                    Ok(None) => {}
                 }
             }
             _ => self.failed += 1,
@@ -439,7 +431,10 @@ impl Experiment for Canonical {
             .iter()
             .enumerate()
             .map(|(i, object)| {
-                let winner = self.chosen(i).into_iter().next().flatten();
+                let winner = self
+                    .done()
+                    .then(|| self.chosen(i).into_iter().next().flatten())
+                    .flatten();
                 let components = winner.as_ref().and_then(|w| {
                     self.best
                         .get(&(
@@ -669,23 +664,27 @@ mod tests {
         assert!(forward.scores().contains_key("rail/ari"));
     }
 
-    /// A fit report that does not make a mixture, or answers another candidate, is failed.
+    /// A fit report that does not make a mixture, or answers another candidate, is failed and
+    /// changes nothing; the scores are the coordinator's own, so none can be claimed.
     #[test]
     fn a_broken_fit_report_is_failed() {
         let mut exp = run(|j, _| j);
-        let before = exp.failed;
+        let chosen = |e: &Canonical| serde_json::to_string(&[e.chosen(0), e.chosen(1)]).unwrap();
+        let before = (exp.failed, chosen(&exp));
         let (object, spec) = exp.fit_spec(0);
-        let data = exp.datasets[object].clone().unwrap();
+        let data = canonical_job::training_only(exp.datasets[object].as_ref().unwrap());
         let good = canonical_job::run(&spec, &data).unwrap();
-        let lies: [fn(&mut CanonicalFitOutcome); 3] = [
+        let lies: [fn(&mut CanonicalFitOutcome); 5] = [
             |o| o.components[0].position_cov[0] = -1.0,
             |o| o.clusters += 1,
             |o| o.components[0].axes[0] = [2.0, 0.0, 0.0, 0.0],
+            |o| o.components[0].kappa = 1e9,
+            |o| o.components[0].position_cov[1] += 1.0,
         ];
         for lie in lies {
             let mut o = good.clone();
             lie(&mut o);
-            o.icl = [Some(-1e9), Some(-1e9)];
+            o.log_likelihood = 1e8;
             let spec_t = TrialSpec::Fit(FitSpec::Canonical(spec.clone()));
             let result = Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)));
             exp.absorb(
@@ -698,7 +697,7 @@ mod tests {
                 &mut Effects::default(),
             );
         }
-        assert_eq!(exp.failed, before + 3);
-        assert!(exp.best.values().all(|k| k.score.validation1 > -1e9));
+        assert_eq!(exp.failed, before.0 + 5);
+        assert_eq!(chosen(&exp), before.1);
     }
 }
