@@ -663,6 +663,60 @@ pub fn select(scores: &[RestartScore], filter: bool) -> Option<RestartScore> {
         })
 }
 
+/// One selection rule: the paper's and its baselines.
+pub struct Selection {
+    pub name: &'static str,
+    pub fingers: bool,
+    pub bic: bool,
+    pub filter: bool,
+    pub keep: fn(&Candidate) -> bool,
+}
+
+pub const SELECTIONS: [Selection; 6] = [
+    Selection {
+        name: "ICL + weight filter (the paper)",
+        fingers: true,
+        bic: false,
+        filter: true,
+        keep: |_| true,
+    },
+    Selection {
+        name: "BIC instead of ICL",
+        fingers: true,
+        bic: true,
+        filter: true,
+        keep: |_| true,
+    },
+    Selection {
+        name: "no weight filter",
+        fingers: true,
+        bic: false,
+        filter: false,
+        keep: |_| true,
+    },
+    Selection {
+        name: "Watson only",
+        fingers: true,
+        bic: false,
+        filter: true,
+        keep: |c| c.girdles == 0,
+    },
+    Selection {
+        name: "girdle only",
+        fingers: true,
+        bic: false,
+        filter: true,
+        keep: |c| c.girdles == c.clusters,
+    },
+    Selection {
+        name: "no finger model",
+        fingers: false,
+        bic: false,
+        filter: true,
+        keep: |_| true,
+    },
+];
+
 /// One (candidate, restart) of the selection, as a worker runs it: the fit on the training
 /// set, scored on both validation sets by ICL and by BIC.
 #[derive(Debug, Clone, PartialEq)]

@@ -79,6 +79,22 @@ pub fn labels(data: &GraspDataset, split: u8) -> Vec<i32> {
         .collect()
 }
 
+/// The adjusted Rand index of `mixture`'s clusters against the scripted families on validation
+/// set 2, transition samples left out.
+pub fn ari_against_script(
+    mixture: &GraspMixture,
+    data: &GraspDataset,
+    fingers: bool,
+) -> Result<f64, LearnError> {
+    let predicted = mixture.labels(&grasp_data(data, 2, fingers))?;
+    let truth = labels(data, 2);
+    let keep: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] >= 0).collect();
+    Ok(canonical::adjusted_rand_index(
+        &keep.iter().map(|&i| predicted[i]).collect::<Vec<_>>(),
+        &keep.iter().map(|&i| truth[i] as usize).collect::<Vec<_>>(),
+    ))
+}
+
 /// The training split alone: what workers get (they never see the validation sets).
 pub fn training_only(data: &GraspDataset) -> GraspDataset {
     let keep: Vec<usize> = (0..data.split.len())

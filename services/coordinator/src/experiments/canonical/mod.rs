@@ -13,7 +13,7 @@
 
 use std::collections::BTreeMap;
 
-use prehend_learn::canonical::{self, Candidate, RestartScore};
+use prehend_learn::canonical::{self, Candidate, RestartScore, SELECTIONS};
 use prehend_learn::canonical_job;
 use prehend_protocol::canonical::{
     CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec,
@@ -36,60 +36,6 @@ pub const KIND: Registered = Registered {
     kind: "canonical",
     create: |spec| Ok(Box::new(Canonical::new(spec)?)),
 };
-
-/// One selection rule: the paper's and its baselines.
-pub struct Selection {
-    pub name: &'static str,
-    pub fingers: bool,
-    pub bic: bool,
-    pub filter: bool,
-    pub keep: fn(&Candidate) -> bool,
-}
-
-pub const SELECTIONS: [Selection; 6] = [
-    Selection {
-        name: "ICL + weight filter (the paper)",
-        fingers: true,
-        bic: false,
-        filter: true,
-        keep: |_| true,
-    },
-    Selection {
-        name: "BIC instead of ICL",
-        fingers: true,
-        bic: true,
-        filter: true,
-        keep: |_| true,
-    },
-    Selection {
-        name: "no weight filter",
-        fingers: true,
-        bic: false,
-        filter: false,
-        keep: |_| true,
-    },
-    Selection {
-        name: "Watson only",
-        fingers: true,
-        bic: false,
-        filter: true,
-        keep: |c| c.girdles == 0,
-    },
-    Selection {
-        name: "girdle only",
-        fingers: true,
-        bic: false,
-        filter: true,
-        keep: |c| c.girdles == c.clusters,
-    },
-    Selection {
-        name: "no finger model",
-        fingers: false,
-        bic: false,
-        filter: true,
-        keep: |_| true,
-    },
-];
 
 /// A candidate's best restart under one criterion, with its mixture.
 #[derive(Debug, Clone)]
@@ -247,14 +193,7 @@ impl Canonical {
                 let winner = canonical::select(&scores, s.filter)?;
                 let k = kept.iter().find(|k| k.score == winner)?;
                 let mixture = canonical_job::from_wire(&k.outcome.components).ok()?;
-                let test = canonical_job::grasp_data(data, 2, s.fingers);
-                let truth = canonical_job::labels(data, 2);
-                let labels = mixture.labels(&test).ok()?;
-                let keep: Vec<usize> = (0..labels.len()).filter(|&i| truth[i] >= 0).collect();
-                let ari = canonical::adjusted_rand_index(
-                    &keep.iter().map(|&i| labels[i]).collect::<Vec<_>>(),
-                    &keep.iter().map(|&i| truth[i] as usize).collect::<Vec<_>>(),
-                );
+                let ari = canonical_job::ari_against_script(&mixture, data, s.fingers).ok()?;
                 Some(Chosen {
                     selection: s.name,
                     clusters: winner.candidate.clusters,
