@@ -97,7 +97,7 @@ impl Canonical {
     }
 
     fn per_object(&self) -> u64 {
-        2 * canonical::candidates(self.table.max_clusters as usize).len() as u64
+        2 * prehend_protocol::kinds::canonical::candidate_count(self.table.max_clusters)
             * u64::from(self.table.restarts)
     }
 
