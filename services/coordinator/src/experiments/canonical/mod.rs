@@ -601,6 +601,11 @@ mod tests {
             assert_eq!(chosen.icl_or_bic.to_bits(), direct.validation2.to_bits());
         }
         assert!(forward.scores().contains_key("rail/ari"));
+        // The protocol's item count (progress totals) agrees with the candidates planned.
+        for m in 1..=20u32 {
+            let count = prehend_protocol::kinds::canonical::candidate_count(m);
+            assert_eq!(count as usize, canonical::candidates(m as usize).len());
+        }
     }
 
     /// A fit report that does not make a mixture, or answers another candidate, is failed and
