@@ -23,16 +23,9 @@ fn secure_dir() -> PathBuf {
 
 /// Runs the shipped script: a CA, one certificate per role, and the shipped configs.
 fn make_ca(dir: &Path) {
-    let out = Command::new("bash")
-        .arg(secure_dir().join("make-test-ca.sh"))
-        .arg(dir)
-        .output()
-        .expect("run make-test-ca.sh");
-    assert!(
-        out.status.success(),
-        "make-test-ca.sh failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mut script = Command::new("bash");
+    script.arg(secure_dir().join("make-test-ca.sh")).arg(dir);
+    run_ok(script, "make-test-ca.sh failed");
 }
 
 struct Secured {

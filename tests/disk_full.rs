@@ -17,30 +17,20 @@ struct Tmpfs(PathBuf);
 impl Tmpfs {
     fn mount(at: &Path, size: &str) -> Tmpfs {
         std::fs::create_dir_all(at).unwrap();
-        let out = Command::new("mount")
+        let mut mount = Command::new("mount");
+        mount
             .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(at)
-            .output()
-            .expect("running mount");
-        assert!(
-            out.status.success(),
-            "this test mounts a tmpfs and needs root: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+            .arg(at);
+        run_ok(mount, "this test mounts a tmpfs and needs root");
         Tmpfs(at.to_path_buf())
     }
 
     fn resize(&self, size: &str) {
-        let out = Command::new("mount")
+        let mut remount = Command::new("mount");
+        remount
             .args(["-o", &format!("remount,size={size}")])
-            .arg(&self.0)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+            .arg(&self.0);
+        run_ok(remount, "remounting the tmpfs");
     }
 }
 

@@ -13,15 +13,14 @@ use std::time::{Duration, Instant};
 use common::*;
 
 fn ip(args: &[&str]) {
-    let out = Command::new("ip")
-        .args(args)
-        .output()
-        .expect("running ip (iproute2)");
-    assert!(
-        out.status.success(),
-        "ip {}: {} (this test creates network namespaces and needs root)",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stderr)
+    let mut ip = Command::new("ip");
+    ip.args(args);
+    run_ok(
+        ip,
+        &format!(
+            "ip {} (this test creates network namespaces and needs root)",
+            args.join(" ")
+        ),
     );
 }
 

@@ -33,6 +33,19 @@ pub fn zenohd() -> PathBuf {
     );
 }
 
+/// Runs `command` to completion; panics with `what` and its stderr unless it succeeds.
+pub fn run_ok(mut command: Command, what: &str) -> Output {
+    let out = command
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot run it: {e}"));
+    assert!(
+        out.status.success(),
+        "{what}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// Waits for `child` to exit; panics with `what` after `timeout`.
 pub fn wait_exit(child: &mut Child, timeout: Duration, what: &str) -> std::process::ExitStatus {
     let end = Instant::now() + timeout;
