@@ -308,14 +308,20 @@ impl Girdle {
     }
 }
 
+/// A standard normal draw (Box–Muller; u1 in (0, 1] keeps the log finite).
+pub fn standard_normal(rng: &mut impl Rng) -> f64 {
+    let u1 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
 fn gaussian4(rng: &mut impl Rng) -> Vector4<f64> {
-    let mut g = || {
-        // Box–Muller; u1 in (0, 1] keeps the log finite.
-        let u1 = 1.0 - rng.random::<f64>();
-        let u2: f64 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    };
-    Vector4::new(g(), g(), g(), g())
+    Vector4::new(
+        standard_normal(rng),
+        standard_normal(rng),
+        standard_normal(rng),
+        standard_normal(rng),
+    )
 }
 
 /// An orthonormal basis of the complement of the given orthonormal vectors in R⁴.

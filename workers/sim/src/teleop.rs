@@ -23,6 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
 
 use crate::hand::Hand;
+use prehend_learn::axial::standard_normal;
 
 pub use prehend_protocol::canonical::DemoObject;
 use prehend_protocol::canonical::{TeleopOutcome, TeleopSpec};
@@ -232,7 +233,7 @@ pub fn demonstrate(hand: &Hand, object: DemoObject, script: &Script, seed: u64) 
             None => hand.open_joints(),
         };
         for (j, v) in q.iter().enumerate() {
-            joints[(i, j)] = v + gaussian(&mut rng) * script.joint_noise;
+            joints[(i, j)] = v + standard_normal(&mut rng) * script.joint_noise;
         }
         positions.push(pose.translation.vector);
         let c = pose.rotation.coords;
@@ -288,14 +289,22 @@ fn family_pose(fam: &Family, script: &Script, rng: &mut ChaCha8Rng) -> Isometry3
         None => UnitQuaternion::identity(),
     };
     let jitter = {
-        let axis = Vector3::new(gaussian(rng), gaussian(rng), gaussian(rng));
+        let axis = Vector3::new(
+            standard_normal(rng),
+            standard_normal(rng),
+            standard_normal(rng),
+        );
         UnitQuaternion::from_scaled_axis(
-            axis.normalize() * gaussian(rng) * script.orientation_noise,
+            axis.normalize() * standard_normal(rng) * script.orientation_noise,
         )
     };
     let rotation = jitter * turn * fam.rotation;
     let offset = turn * fam.rotation * Vector3::z() * fam.standoff;
-    let noise = Vector3::new(gaussian(rng), gaussian(rng), gaussian(rng)) * script.position_noise;
+    let noise = Vector3::new(
+        standard_normal(rng),
+        standard_normal(rng),
+        standard_normal(rng),
+    ) * script.position_noise;
     Isometry3::from_parts(Translation3::from(point + offset + noise), rotation)
 }
 
@@ -375,12 +384,6 @@ fn close_on(
         offset += n;
     }
     (q, touching)
-}
-
-fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
-    let u1 = 1.0 - rng.random::<f64>();
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]
