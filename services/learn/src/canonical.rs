@@ -757,8 +757,8 @@ pub fn restart_seed(seed: u64, candidate: Candidate, restart: u32) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Fits one (candidate, restart) on `train` and scores it on `validation`. A fit that fails
-/// numerically (a sample of zero density on a validation set) scores +∞ and never wins.
+/// Fits one (candidate, restart) on `train` and scores it on `validation`: the whole item in
+/// one process.
 pub fn run_restart(
     train: &GraspData,
     validation: [&GraspData; 2],
@@ -768,24 +768,82 @@ pub fn run_restart(
     lambda: f64,
     settings: &EmSettings,
 ) -> Result<RestartOutcome, LearnError> {
-    let fit = fit(
+    let fit = fit_restart(train, candidate, restart, seed, settings)?;
+    Ok(RestartOutcome::scored(
+        candidate, restart, fit, validation, lambda,
+    ))
+}
+
+/// Every (candidate, restart) with at most `max_clusters` clusters, fitted and scored in this
+/// process (the distributed selection's items, run one after another). Fits that fail are left
+/// out, as the coordinator leaves out failed items.
+pub fn run_all(
+    train: &GraspData,
+    validation: [&GraspData; 2],
+    max_clusters: usize,
+    restarts: u32,
+    seed: u64,
+    lambda: f64,
+    settings: &EmSettings,
+) -> Vec<RestartOutcome> {
+    candidates(max_clusters)
+        .into_iter()
+        .flat_map(|c| (0..restarts).map(move |r| (c, r)))
+        .filter_map(|(c, r)| run_restart(train, validation, c, r, seed, lambda, settings).ok())
+        .collect()
+}
+
+/// The outcome `rule` selects among `outcomes` (its candidates, criterion and filter).
+pub fn pick<'a>(outcomes: &'a [RestartOutcome], rule: &Selection) -> Option<&'a RestartOutcome> {
+    let scores: Vec<RestartScore> = outcomes
+        .iter()
+        .filter(|o| (rule.keep)(&o.candidate))
+        .map(|o| o.score(rule.bic))
+        .collect();
+    let winner = select(&scores, rule.filter)?;
+    outcomes
+        .iter()
+        .find(|o| o.candidate == winner.candidate && o.restart == winner.restart)
+}
+
+/// The EM fit of (candidate, restart), from its seed ([`restart_seed`]): what a worker runs.
+pub fn fit_restart(
+    train: &GraspData,
+    candidate: Candidate,
+    restart: u32,
+    seed: u64,
+    settings: &EmSettings,
+) -> Result<CanonicalFit, LearnError> {
+    fit(
         train,
         candidate.clusters,
         candidate.girdles,
         restart_seed(seed, candidate, restart),
         settings,
-    )?;
-    let scored = |d: &GraspData| fit.mixture.score(d).ok();
-    let (s1, s2) = (scored(validation[0]), scored(validation[1]));
-    let pick = |s: Option<Scores>, f: fn(&Scores) -> f64| s.map_or(f64::INFINITY, |s| f(&s));
-    Ok(RestartOutcome {
-        candidate,
-        restart,
-        icl: [pick(s1, |s| s.icl), pick(s2, |s| s.icl)],
-        bic: [pick(s1, |s| s.bic), pick(s2, |s| s.bic)],
-        passes_filter: fit.mixture.passes_weight_filter(lambda),
-        fit,
-    })
+    )
+}
+
+impl RestartOutcome {
+    /// A fit scored on both validation sets. A mixture that fails numerically on one (a sample
+    /// of zero density) scores +∞ there and never wins.
+    pub fn scored(
+        candidate: Candidate,
+        restart: u32,
+        fit: CanonicalFit,
+        validation: [&GraspData; 2],
+        lambda: f64,
+    ) -> RestartOutcome {
+        let scores = validation.map(|d| fit.mixture.score(d).ok());
+        let pick = |f: fn(&Scores) -> f64| scores.map(|s| s.map_or(f64::INFINITY, |s| f(&s)));
+        RestartOutcome {
+            candidate,
+            restart,
+            icl: pick(|s| s.icl),
+            bic: pick(|s| s.bic),
+            passes_filter: fit.mixture.passes_weight_filter(lambda),
+            fit,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -829,15 +887,9 @@ mod tests {
         ];
         let (mut positions, mut orientations, mut fingers, mut labels) =
             (vec![], vec![], vec![], vec![]);
-        let mut gauss = || {
-            let u1 = 1.0 - rng.random::<f64>();
-            let u2: f64 = rng.random();
-            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-        };
-        let mut noise = vec![];
-        for _ in 0..450 * 5 {
-            noise.push(gauss());
-        }
+        let noise: Vec<f64> = (0..450 * 5)
+            .map(|_| crate::axial::standard_normal(&mut rng))
+            .collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
         for (f, (x, o, a)) in families.iter().enumerate() {
             for _ in 0..150 {

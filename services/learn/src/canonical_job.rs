@@ -129,14 +129,7 @@ pub fn run(
         clusters: spec.clusters as usize,
         girdles: spec.girdles as usize,
     };
-    let seed = canonical::restart_seed(spec.seed, candidate, spec.restart);
-    let fit = canonical::fit(
-        &train,
-        candidate.clusters,
-        candidate.girdles,
-        seed,
-        &settings,
-    )?;
+    let fit = canonical::fit_restart(&train, candidate, spec.restart, spec.seed, &settings)?;
     Ok(CanonicalFitOutcome {
         clusters: spec.clusters,
         girdles: spec.girdles,
@@ -156,27 +149,24 @@ pub fn score(
     data: &GraspDataset,
     lambda: f64,
 ) -> Result<RestartOutcome, LearnError> {
-    let mixture = from_wire(&outcome.components)?;
+    let fit = canonical::CanonicalFit {
+        mixture: from_wire(&outcome.components)?,
+        ln_likelihood: outcome.log_likelihood,
+        iterations: outcome.iterations as usize,
+        converged: outcome.converged,
+    };
+    let candidate = Candidate {
+        clusters: outcome.clusters as usize,
+        girdles: outcome.girdles as usize,
+    };
     let v = |s: u8| grasp_data(data, s, outcome.fingers);
-    let scores = [mixture.score(&v(1)).ok(), mixture.score(&v(2)).ok()];
-    let pick =
-        |f: fn(&canonical::Scores) -> f64| scores.map(|s| s.map_or(f64::INFINITY, |s| f(&s)));
-    Ok(RestartOutcome {
-        candidate: Candidate {
-            clusters: outcome.clusters as usize,
-            girdles: outcome.girdles as usize,
-        },
-        restart: outcome.restart,
-        icl: pick(|s| s.icl),
-        bic: pick(|s| s.bic),
-        passes_filter: mixture.passes_weight_filter(lambda),
-        fit: canonical::CanonicalFit {
-            mixture,
-            ln_likelihood: outcome.log_likelihood,
-            iterations: outcome.iterations as usize,
-            converged: outcome.converged,
-        },
-    })
+    Ok(RestartOutcome::scored(
+        candidate,
+        outcome.restart,
+        fit,
+        [&v(1), &v(2)],
+        lambda,
+    ))
 }
 
 pub fn to_wire(m: &GraspMixture) -> Vec<WireComponent> {

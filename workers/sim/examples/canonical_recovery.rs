@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use prehend_learn::canonical::{self, EmSettings, RestartOutcome, SELECTIONS};
+use prehend_learn::canonical::{self, EmSettings, SELECTIONS};
 use prehend_learn::canonical_job;
 use prehend_protocol::canonical::{DemoObject, TeleopSpec};
 
@@ -40,41 +40,25 @@ fn main() {
         for fingers in [true, false] {
             let split = |s| canonical_job::grasp_data(&data, s, fingers);
             let (train, v1, v2) = (split(0), split(1), split(2));
-            let outcomes: Vec<RestartOutcome> = canonical::candidates(max_clusters)
-                .into_iter()
-                .flat_map(|c| (0..restarts).map(move |r| (c, r)))
-                .filter_map(|(c, r)| {
-                    canonical::run_restart(
-                        &train,
-                        [&v1, &v2],
-                        c,
-                        r,
-                        seed,
-                        5.0,
-                        &EmSettings::default(),
-                    )
-                    .ok()
-                })
-                .collect();
+            let outcomes = canonical::run_all(
+                &train,
+                [&v1, &v2],
+                max_clusters,
+                restarts,
+                seed,
+                5.0,
+                &EmSettings::default(),
+            );
             for rule in SELECTIONS.iter().filter(|r| r.fingers == fingers) {
-                let scores: Vec<_> = outcomes
-                    .iter()
-                    .filter(|o| (rule.keep)(&o.candidate))
-                    .map(|o| o.score(rule.bic))
-                    .collect();
-                let Some(w) = canonical::select(&scores, rule.filter) else {
+                let Some(o) = canonical::pick(&outcomes, rule) else {
                     println!("  {:34} no candidate passed", rule.name);
                     continue;
                 };
-                let o = outcomes
-                    .iter()
-                    .find(|o| o.candidate == w.candidate && o.restart == w.restart)
-                    .unwrap();
                 let ari =
                     canonical_job::ari_against_script(&o.fit.mixture, &data, fingers).unwrap();
                 println!(
                     "  {:34} M = {:2}, girdles {:2}, ARI on validation set 2 = {ari:.3}",
-                    rule.name, w.candidate.clusters, w.candidate.girdles
+                    rule.name, o.candidate.clusters, o.candidate.girdles
                 );
             }
             println!(

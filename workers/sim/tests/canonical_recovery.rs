@@ -22,21 +22,11 @@ fn demonstrations(object: DemoObject) -> GraspDataset {
 fn select(data: &GraspDataset, fingers: bool) -> (canonical::Candidate, f64) {
     let split = |s| canonical_job::grasp_data(data, s, fingers);
     let (train, v1, v2) = (split(0), split(1), split(2));
-    let outcomes: Vec<_> = canonical::candidates(6)
-        .into_iter()
-        .flat_map(|c| (0..6).map(move |r| (c, r)))
-        .filter_map(|(c, r)| {
-            canonical::run_restart(&train, [&v1, &v2], c, r, 1, 5.0, &EmSettings::default()).ok()
-        })
-        .collect();
-    let scores: Vec<_> = outcomes.iter().map(|o| o.score(false)).collect();
-    let winner = canonical::select(&scores, true).expect("a candidate passes the weight filter");
-    let fit = &outcomes
-        .iter()
-        .find(|o| o.candidate == winner.candidate && o.restart == winner.restart)
-        .unwrap()
-        .fit;
-    let ari = canonical_job::ari_against_script(&fit.mixture, data, fingers).unwrap();
+    let outcomes = canonical::run_all(&train, [&v1, &v2], 6, 6, 1, 5.0, &EmSettings::default());
+    // The paper's rule: ICL with the weight filter.
+    let winner = canonical::pick(&outcomes, &canonical::SELECTIONS[0])
+        .expect("a candidate passes the weight filter");
+    let ari = canonical_job::ari_against_script(&winner.fit.mixture, data, fingers).unwrap();
     (winner.candidate, ari)
 }
 

@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 use prehend_learn::canonical::{self, Candidate, RestartScore, SELECTIONS};
 use prehend_learn::canonical_job;
 use prehend_protocol::canonical::{
-    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec,
+    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec, WireComponent,
 };
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{FitOutcome, FitSpec};
@@ -54,9 +54,11 @@ pub struct Canonical {
     failed: u64,
     datasets: Vec<Option<GraspDataset>>,
     teleops_absorbed: usize,
-    fits_planned: u64,
     fits_absorbed: u64,
     best: Best,
+    /// What each rule chose, per object: computed once, when the last fit is absorbed (empty
+    /// until then).
+    selections: Vec<Vec<Option<Chosen>>>,
 }
 
 /// What a selection chose on one object.
@@ -71,6 +73,9 @@ pub struct Chosen {
     pub ari: f64,
     pub icl_or_bic: f64,
     pub weights: Vec<f64>,
+    /// The chosen mixture (served as `canonical_grasps` for the paper's rule).
+    #[serde(skip)]
+    pub components: Vec<WireComponent>,
 }
 
 impl Canonical {
@@ -86,9 +91,9 @@ impl Canonical {
             failed: 0,
             datasets: vec![None; n],
             teleops_absorbed: 0,
-            fits_planned: 0,
             fits_absorbed: 0,
             best: Best::new(),
+            selections: Vec::new(),
         })
     }
 
@@ -173,7 +178,7 @@ impl Canonical {
         Ok(improved)
     }
 
-    /// What each selection chose on `object`, once every fit is absorbed.
+    /// What each selection chose on `object` from the fits absorbed so far.
     pub fn chosen(&self, object: usize) -> Vec<Option<Chosen>> {
         let Some(data) = &self.datasets[object] else {
             return SELECTIONS.iter().map(|_| None).collect();
@@ -202,15 +207,70 @@ impl Canonical {
                     ari,
                     icl_or_bic: winner.validation2,
                     weights: k.outcome.components.iter().map(|c| c.weight).collect(),
+                    components: k.outcome.components.clone(),
                 })
             })
             .collect()
     }
 
+    /// Absorbs one teleoperation record or fit.
+    fn absorb_one(&mut self, c: &Committed, out: &mut Effects) {
+        match (c.spec, c.result) {
+            (TrialSpec::Teleop(spec), result) => {
+                self.teleops_absorbed += 1;
+                let object = self.table.objects.iter().position(|&o| o == spec.object);
+                let data = match (object, result) {
+                    (Some(i), Ok(TrialOutcome::Teleop(record))) => {
+                        canonical_job::dataset(record).ok().map(|d| (i, d))
+                    }
+                    _ => None,
+                };
+                match data {
+                    Some((i, d)) => self.datasets[i] = Some(d),
+                    None => self.failed += 1,
+                }
+            }
+            (TrialSpec::Fit(FitSpec::Canonical(spec)), result) => {
+                self.fits_absorbed += 1;
+                let object = self
+                    .table
+                    .objects
+                    .iter()
+                    .position(|&o| Self::data_ref(o) == spec.data);
+                let (Some(i), Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)))) = (object, result)
+                else {
+                    self.failed += 1;
+                    return;
+                };
+                match self.absorb_fit(i, spec, o) {
+                    Err(()) => self.failed += 1,
+                    // One curve point per improvement of a candidate's best, not per fit.
+                    Ok(Some(icl)) => out.points.push(CurvePoint {
+                        series: format!(
+                            "{}/icl{}",
+                            self.table.objects[i].name(),
+                            if o.fingers { "" } else { "/no-fingers" }
+                        ),
+                        x: f64::from(o.clusters)
+                            + f64::from(o.girdles) / (f64::from(o.clusters) + 1.0),
+                        y: icl,
+                    }),
+                    Ok(None) => {}
+                }
+            }
+            _ => self.failed += 1,
+        }
+    }
+
+    /// Fit items planned: every item after the demonstrations.
+    fn fits_planned(&self) -> u64 {
+        self.planned.saturating_sub(self.objects() as u64)
+    }
+
     fn done(&self) -> bool {
         self.teleops_absorbed == self.objects()
-            && self.fits_absorbed == self.fits_planned
-            && self.fits_planned > 0
+            && self.fits_absorbed == self.fits_planned()
+            && self.fits_planned() > 0
     }
 }
 
@@ -224,15 +284,12 @@ impl Experiment for Canonical {
     fn total(&self) -> u64 {
         self.objects() as u64 * (1 + self.per_object())
     }
-    fn restore(&mut self, _item: u64, planned: &Planned) {
+    fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
-        if planned.phase == 1 {
-            self.fits_planned += 1;
-        }
     }
     fn plan(
         &mut self,
-        next_item: u64,
+        _next_item: u64,
         outstanding: u64,
         out: &mut Effects,
     ) -> Result<Plan, String> {
@@ -280,8 +337,6 @@ impl Experiment for Canonical {
                 })
                 .collect();
             self.planned += items.len() as u64;
-            self.fits_planned = items.len() as u64;
-            let _ = next_item;
             if items.is_empty() {
                 return Ok(Plan::Done);
             }
@@ -294,62 +349,19 @@ impl Experiment for Canonical {
         })
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
-        match (c.spec, c.result) {
-            (TrialSpec::Teleop(spec), result) => {
-                self.teleops_absorbed += 1;
-                let object = self.table.objects.iter().position(|&o| o == spec.object);
-                let data = match (object, result) {
-                    (Some(i), Ok(TrialOutcome::Teleop(record))) => {
-                        canonical_job::dataset(record).ok().map(|d| (i, d))
-                    }
-                    _ => None,
-                };
-                match data {
-                    Some((i, d)) => self.datasets[i] = Some(d),
-                    None => self.failed += 1,
-                }
-            }
-            (TrialSpec::Fit(FitSpec::Canonical(spec)), result) => {
-                self.fits_absorbed += 1;
-                let object = self
-                    .table
-                    .objects
-                    .iter()
-                    .position(|&o| Self::data_ref(o) == spec.data);
-                let (Some(i), Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)))) = (object, result)
-                else {
-                    self.failed += 1;
-                    return;
-                };
-                match self.absorb_fit(i, spec, o) {
-                    Err(()) => self.failed += 1,
-                    // One curve point per improvement of a candidate's best, not per fit.
-                    Ok(Some(icl)) => out.points.push(CurvePoint {
-                        series: format!(
-                            "{}/icl{}",
-                            self.table.objects[i].name(),
-                            if o.fingers { "" } else { "/no-fingers" }
-                        ),
-                        x: f64::from(o.clusters)
-                            + f64::from(o.girdles) / (f64::from(o.clusters) + 1.0),
-                        y: icl,
-                    }),
-                    Ok(None) => {}
-                }
-            }
-            _ => self.failed += 1,
+        self.absorb_one(c, out);
+        if self.selections.is_empty() && self.done() {
+            self.selections = (0..self.objects()).map(|i| self.chosen(i)).collect();
         }
     }
     fn scores(&self) -> BTreeMap<String, f64> {
         let mut out = BTreeMap::new();
         out.insert("failed".into(), self.failed as f64);
-        if self.done() {
-            for (i, object) in self.table.objects.iter().enumerate() {
-                if let Some(Some(c)) = self.chosen(i).first() {
-                    out.insert(format!("{}/clusters", object.name()), c.clusters as f64);
-                    out.insert(format!("{}/girdles", object.name()), c.girdles as f64);
-                    out.insert(format!("{}/ari", object.name()), c.ari);
-                }
+        for (object, chosen) in self.table.objects.iter().zip(&self.selections) {
+            if let Some(Some(c)) = chosen.first() {
+                out.insert(format!("{}/clusters", object.name()), c.clusters as f64);
+                out.insert(format!("{}/girdles", object.name()), c.girdles as f64);
+                out.insert(format!("{}/ari", object.name()), c.ari);
             }
         }
         out
@@ -370,33 +382,21 @@ impl Experiment for Canonical {
             .iter()
             .enumerate()
             .map(|(i, object)| {
-                let winner = self
-                    .done()
-                    .then(|| self.chosen(i).into_iter().next().flatten())
-                    .flatten();
-                let components = winner.as_ref().and_then(|w| {
-                    self.best
-                        .get(&(
-                            i,
-                            true,
-                            false,
-                            Candidate {
-                                clusters: w.clusters,
-                                girdles: w.girdles,
-                            },
-                        ))
-                        .map(|k| k.outcome.components.clone())
-                });
+                let chosen = self.selections.get(i).cloned().unwrap_or_default();
+                let components = chosen
+                    .first()
+                    .and_then(|c| c.as_ref())
+                    .map(|c| c.components.clone());
                 serde_json::json!({
                     "object": object.name(),
-                    "selections": if self.done() { self.chosen(i) } else { Vec::new() },
+                    "selections": chosen,
                     "canonical_grasps": components,
                 })
             })
             .collect();
         let body = serde_json::json!({
             "fits_absorbed": self.fits_absorbed,
-            "fits": self.fits_planned,
+            "fits": self.fits_planned(),
             "objects": objects,
         });
         Some((self.fits_absorbed, body.to_string()))
@@ -411,8 +411,13 @@ impl Experiment for Canonical {
             rows: (0..self.objects())
                 .map(|i| {
                     let name = self.table.objects[i].name().to_string();
-                    match self.chosen(i).into_iter().next().flatten() {
-                        Some(c) if self.done() => vec![
+                    match self
+                        .selections
+                        .get(i)
+                        .and_then(|c| c.first())
+                        .and_then(|c| c.as_ref())
+                    {
+                        Some(c) => vec![
                             name,
                             c.clusters.to_string(),
                             c.girdles.to_string(),
@@ -424,12 +429,12 @@ impl Experiment for Canonical {
                 .collect(),
         };
         for (i, object) in self.table.objects.iter().enumerate() {
-            let rows: Vec<Vec<String>> = self
-                .chosen(i)
-                .into_iter()
-                .zip(SELECTIONS.iter())
-                .map(|(c, s)| match c {
-                    Some(c) if self.done() => vec![
+            let chosen = self.selections.get(i);
+            let rows: Vec<Vec<String>> = SELECTIONS
+                .iter()
+                .enumerate()
+                .map(|(r, s)| match chosen.and_then(|c| c[r].as_ref()) {
+                    Some(c) => vec![
                         s.name.to_string(),
                         c.clusters.to_string(),
                         c.girdles.to_string(),
@@ -560,7 +565,7 @@ mod tests {
     }
 
     /// The reduction does not depend on the order fits finish in, and equals the selection run
-    /// straight through `canonical::run_restart` in one process.
+    /// straight through `canonical::run_all` in one process.
     #[test]
     fn distributed_selection_equals_one_process() {
         let forward = run(|j, _| j);
@@ -579,16 +584,11 @@ mod tests {
                 tol: 1e-7,
                 ..Default::default()
             };
-            let scores: Vec<RestartScore> = canonical::candidates(3)
-                .into_iter()
-                .flat_map(|c| (0..2).map(move |r| (c, r)))
-                .filter_map(|(c, r)| {
-                    canonical::run_restart(&train, [&v1, &v2], c, r, forward.seed, 5.0, &settings)
-                        .ok()
-                })
-                .map(|o| o.score(false))
-                .collect();
-            let direct = canonical::select(&scores, true).unwrap();
+            let outcomes =
+                canonical::run_all(&train, [&v1, &v2], 3, 2, forward.seed, 5.0, &settings);
+            let direct = canonical::pick(&outcomes, &SELECTIONS[0])
+                .unwrap()
+                .score(false);
             let chosen = forward.chosen(object)[0].clone().unwrap();
             assert_eq!(
                 (chosen.clusters, chosen.girdles, chosen.restart),
