@@ -66,8 +66,114 @@ pub struct GraspDataset {
     pub fingers: Vec<f64>,
     /// 0 training, 1 validation set 1, 2 validation set 2.
     pub split: Vec<u8>,
+    /// The eigengrasp basis: the mean posture p̄ (one angle per joint) and the kept components
+    /// V̂, row-major joints × `finger_dim`, so that a preshape is p̄ + V̂â.
+    pub posture_mean: Vec<f64>,
+    pub eigengrasps: Vec<f64>,
     /// The scripted family of each sample; −1 for a transition sample.
     pub labels: Vec<i32>,
+}
+
+/// One reach-and-grasp trial in rapier: the palm reaches a grasp's position and orientation
+/// in the object's frame, preshapes, closes, and lifts and shakes the object
+/// (`workers/sim/src/reach_grasp.rs`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReachGraspSpec {
+    pub object: DemoObject,
+    pub target: ReachTarget,
+    /// Draws the object's mounted yaw, the error of its believed pose, the start pose and a
+    /// random target.
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReachTarget {
+    /// A canonical grasp: a cluster's mean.
+    Cluster {
+        /// The palm's target position in the object frame (m).
+        position: [f64; 3],
+        /// The orientation target as quaternions (i, j, k, w): one axis (a Watson mean), or
+        /// the two axes spanning a girdle's circle, of which the hand reaches the point nearest
+        /// its own orientation.
+        axes: Vec<[f64; 4]>,
+        /// The preshape's joint angles (the cluster's mean eigengrasp posture). `None`: no
+        /// finger model; the hand reaches open and closes into a generic power grasp.
+        preshape: Option<Vec<f64>>,
+    },
+    /// A random grasp (the baseline): the palm faces a random point of the object from a
+    /// random direction, turned randomly about its normal, open, closing into a power grasp.
+    Random,
+}
+
+/// Joints of the hand the reach-and-grasp trials use (jpl3).
+pub const REACH_HAND_DOFS: usize = 9;
+
+impl ReachGraspSpec {
+    pub fn validate(&self) -> Result<(), String> {
+        let ReachTarget::Cluster {
+            position,
+            axes,
+            preshape,
+        } = &self.target
+        else {
+            return Ok(());
+        };
+        if position.iter().any(|v| !v.is_finite() || v.abs() > 1.0) {
+            return Err("position must be finite and within 1 m of the object".into());
+        }
+        if axes.is_empty() || axes.len() > 2 {
+            return Err("one axis (Watson) or two (girdle)".into());
+        }
+        for a in axes {
+            let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !n.is_finite() || (n - 1.0).abs() > 1e-6 {
+                return Err(format!("an orientation axis of norm {n}, not a unit quaternion"));
+            }
+        }
+        if let Some(p) = preshape
+            && (p.len() != REACH_HAND_DOFS || p.iter().any(|v| !v.is_finite() || v.abs() > 10.0))
+        {
+            return Err(format!("a preshape has {REACH_HAND_DOFS} finite joint angles"));
+        }
+        Ok(())
+    }
+}
+
+/// What a reach-and-grasp trial measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReachGraspOutcome {
+    /// The object stayed within 1 cm of its place in the hand through lift and shake.
+    pub success: bool,
+    pub max_slip_m: f64,
+    /// Fingertips touching the object when the hand had closed.
+    pub contacts: u32,
+    /// The palm's distance from the target when the reach ended (m, rad).
+    pub reach_error_m: f64,
+    pub reach_error_rad: f64,
+    /// The palm pose the hand reached for, object frame (for a girdle, its nearest point).
+    pub position: [f64; 3],
+    pub orientation: [f64; 4],
+}
+
+impl ReachGraspOutcome {
+    pub fn validate(&self) -> Result<(), String> {
+        let n = self.orientation.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (n - 1.0).abs() > 1e-6 {
+            return Err(format!("orientation of norm {n}"));
+        }
+        if self.position.iter().any(|v| v.abs() > 1.0) {
+            return Err("a target more than 1 m from the object".into());
+        }
+        if !(0.0..=10.0).contains(&self.max_slip_m)
+            || !(0.0..=10.0).contains(&self.reach_error_m)
+            || !(0.0..=std::f64::consts::PI + 1e-9).contains(&self.reach_error_rad)
+            || self.contacts as usize > REACH_HAND_DOFS
+        {
+            return Err("slip, reach error or contact count out of range".into());
+        }
+        Ok(())
+    }
 }
 
 /// One (candidate, restart) of the model selection.

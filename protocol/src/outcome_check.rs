@@ -28,6 +28,7 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
             o.validate(f, None)
         }
         (TrialSpec::Teleop(t), TrialOutcome::Teleop(o)) => teleop(t, o),
+        (TrialSpec::ReachGrasp(_), TrialOutcome::ReachGrasp(o)) => o.validate(),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
             outcome.kind(),

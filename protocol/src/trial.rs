@@ -24,6 +24,8 @@ pub enum TrialSpec {
     Adapt(crate::adaptation::AdaptEpisodeSpec),
     /// A scripted teleoperation session that records grasps (seed 004, part B).
     Teleop(crate::canonical::TeleopSpec),
+    /// A reach-and-grasp trial of a canonical (or random) grasp (seed 004, part B).
+    ReachGrasp(crate::canonical::ReachGraspSpec),
 }
 
 impl TrialSpec {
@@ -36,6 +38,7 @@ impl TrialSpec {
             Self::Fit(_) => "fit",
             Self::Adapt(_) => "adapt",
             Self::Teleop(_) => "teleop",
+            Self::ReachGrasp(_) => "reach-grasp",
         }
     }
 
@@ -48,7 +51,9 @@ impl TrialSpec {
                 .collect(),
             Self::Fit(f) => vec![f.data()],
             Self::Adapt(a) => a.models(),
-            Self::Null | Self::Smoke(_) | Self::Grasp(_) | Self::Teleop(_) => Vec::new(),
+            Self::Null | Self::Smoke(_) | Self::Grasp(_) | Self::Teleop(_) | Self::ReachGrasp(_) => {
+                Vec::new()
+            }
         }
     }
 
@@ -57,7 +62,12 @@ impl TrialSpec {
         match self {
             Self::Grasp(g) => Some(g),
             Self::Haptic(h) => Some(&h.grasp),
-            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) | Self::Teleop(_) => None,
+            Self::Null
+            | Self::Smoke(_)
+            | Self::Fit(_)
+            | Self::Adapt(_)
+            | Self::Teleop(_)
+            | Self::ReachGrasp(_) => None,
         }
     }
 }
@@ -77,6 +87,7 @@ pub enum TrialOutcome {
     Fit(crate::fit::FitOutcome),
     Adapt(crate::adaptation::AdaptEpisodeOutcome),
     Teleop(crate::canonical::TeleopOutcome),
+    ReachGrasp(crate::canonical::ReachGraspOutcome),
 }
 
 impl TrialOutcome {
@@ -90,6 +101,7 @@ impl TrialOutcome {
             Self::Fit(_) => "fit",
             Self::Adapt(_) => "adapt",
             Self::Teleop(_) => "teleop",
+            Self::ReachGrasp(_) => "reach-grasp",
         }
     }
 
@@ -114,6 +126,8 @@ impl TrialOutcome {
                 format!("M = {}, {} girdles", o.clusters, o.girdles)
             }
             Self::Teleop(o) => format!("{} samples", o.labels.len()),
+            Self::ReachGrasp(o) if o.success => "held".into(),
+            Self::ReachGrasp(_) => "dropped".into(),
             Self::Adapt(o) if o.dropped => "dropped".into(),
             Self::Adapt(o) => match &o.metrics {
                 Some(m) if m.force_closure >= 0.9 => "force closure ≥ 90%".into(),
@@ -128,7 +142,12 @@ impl TrialOutcome {
         match self {
             Self::Grasp(o) => Some(&o.trace),
             Self::Haptic(o) => Some(&o.trace),
-            Self::Null | Self::Smoke(_) | Self::Fit(_) | Self::Adapt(_) | Self::Teleop(_) => None,
+            Self::Null
+            | Self::Smoke(_)
+            | Self::Fit(_)
+            | Self::Adapt(_)
+            | Self::Teleop(_)
+            | Self::ReachGrasp(_) => None,
         }
     }
 }

@@ -48,7 +48,24 @@ pub fn dataset(record: &TeleopOutcome) -> Result<GraspDataset, LearnError> {
         fingers,
         split,
         labels: record.labels.clone(),
+        posture_mean: eigen.mean.iter().copied().collect(),
+        eigengrasps: eigen.basis.transpose().iter().copied().collect(),
     })
+}
+
+/// The joint angles p̄ + V̂â of eigengrasp coordinates `a` (a cluster's preshape); `None` when
+/// `a` does not have the data set's eigengrasp dimension.
+pub fn preshape(data: &GraspDataset, a: &[f64]) -> Option<Vec<f64>> {
+    let k = data.finger_dim as usize;
+    let d = data.posture_mean.len();
+    if a.len() != k || data.eigengrasps.len() != d * k {
+        return None;
+    }
+    Some(
+        (0..d)
+            .map(|j| data.posture_mean[j] + (0..k).map(|c| data.eigengrasps[j * k + c] * a[c]).sum::<f64>())
+            .collect(),
+    )
 }
 
 /// The samples of one split, with or without the eigengrasp coordinates.
@@ -111,6 +128,8 @@ pub fn training_only(data: &GraspDataset) -> GraspDataset {
             .collect(),
         split: vec![0; keep.len()],
         labels: keep.iter().map(|&i| data.labels[i]).collect(),
+        posture_mean: data.posture_mean.clone(),
+        eigengrasps: data.eigengrasps.clone(),
     }
 }
 

@@ -10,6 +10,7 @@ pub mod grasp;
 pub mod hand;
 pub mod object;
 pub mod physical;
+pub mod reach_grasp;
 pub mod scene;
 pub mod smoke;
 pub mod teleop;
@@ -71,6 +72,7 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
         }
         TrialSpec::Adapt(a) => adaptation::run(a, models).map(TrialOutcome::Adapt),
         TrialSpec::Teleop(t) => teleop::run(t).map(TrialOutcome::Teleop),
+        TrialSpec::ReachGrasp(r) => reach_grasp::run(r).map(TrialOutcome::ReachGrasp),
         TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
         )),

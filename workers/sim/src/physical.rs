@@ -127,7 +127,19 @@ pub fn lift_and_shake_traced(
     let targets = squeeze_targets(scene, contacts);
     scene.set_motor_targets(&targets)?;
     scene.rebuild_contacts();
+    lift_and_shake_as_held(scene, &Vector3::zeros(), observe)
+}
 
+/// Releases the object and runs the squeeze, lift and shake profile with the finger motors
+/// as they are set (a hand that has closed dynamically already presses with its motors). The
+/// slip is that of the object-frame point `anchor` in the palm frame: the object's origin for
+/// compact objects, the grasped point for long ones, whose origin would swing far for a tilt of
+/// a few degrees about the grasp.
+pub fn lift_and_shake_as_held(
+    scene: &mut Scene,
+    anchor: &Vector3<f64>,
+    observe: &mut dyn FnMut(&Scene, f64),
+) -> Result<ShakeResult, TrialError> {
     // One Coulomb cone per contact point (rapier's "simplified" model with its per-manifold
     // twist constraint held fewer two-finger cylinder grasps in a 20-seed comparison).
     scene.world.integration_parameters.friction_model = rapier3d::prelude::FrictionModel::Coulomb;
@@ -154,12 +166,11 @@ pub fn lift_and_shake_traced(
         );
         scene.world.bodies[scene.wrist].set_next_kinematic_position(pose_to_rapier(&pose));
         scene.world.step();
-        let obj = scene.object_pose();
-        let com = obj.translation.vector;
-        if !com.iter().all(|x| x.is_finite()) {
+        let point = scene.object_pose() * Point3::from(*anchor);
+        if !point.iter().all(|x| x.is_finite()) {
             return Err(TrialError::Diverged("object pose became non-finite".into()));
         }
-        let in_palm = (scene.palm_pose().inverse() * Point3::from(com)).coords;
+        let in_palm = (scene.palm_pose().inverse() * point).coords;
         if t < SQUEEZE_S {
             continue;
         }

@@ -65,6 +65,17 @@ impl Scene {
         object: &Object,
         palm_pose: &Isometry3<f64>,
     ) -> Result<Self, TrialError> {
+        Self::with_object_at(hand, object, &object.world_pose(), palm_pose)
+    }
+
+    /// A scene with the object's frame at `object_pose` (held there until the physical test
+    /// makes it dynamic) rather than resting on the support.
+    pub fn with_object_at(
+        hand: Hand,
+        object: &Object,
+        object_pose: &Isometry3<f64>,
+        palm_pose: &Isometry3<f64>,
+    ) -> Result<Self, TrialError> {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = DT;
@@ -87,7 +98,7 @@ impl Scene {
         // The object is held fixed while it is probed and made dynamic for the physical test.
         let object_body = world.insert_body(
             RigidBodyBuilder::fixed()
-                .pose(pose_to_rapier(&object.world_pose()))
+                .pose(pose_to_rapier(object_pose))
                 .can_sleep(false),
         );
         let object_collider = world.insert_collider(

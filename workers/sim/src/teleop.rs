@@ -10,8 +10,8 @@
 //! rapier trials, not here.
 //!
 //! Families (object frame: x along the rail or the handle, z up):
-//! - rail: overhand and underhand, each at two hand yaws (0 and π) over two stretches of the
-//!   rail, and a side grasp. The hand slides along the rail within each stretch. Five Watson
+//! - rail: overhand and underhand, each at two hand yaws (thumb towards −x or +x, across the
+//!   rail) over two stretches of the rail, and a side grasp. The hand slides along the rail within each stretch. Five Watson
 //!   clusters in the paper.
 //! - hammer: power grasps around the handle at four stations, with the hand turned anywhere in
 //!   ±90° about the handle's axis, and a precision grasp on top of the head, turned anywhere
@@ -38,7 +38,7 @@ impl DemoGeometry for DemoObject {
     /// Signed distance from `p` (object frame) to the surface, m.
     fn signed_distance(self, p: &Vector3<f64>) -> f64 {
         match self {
-            DemoObject::Rail => capsule_x(p, RAIL_RADIUS, -0.5, 0.5),
+            DemoObject::Rail => capsule_x(p, RAIL_RADIUS, -RAIL_HALF_LENGTH, RAIL_HALF_LENGTH),
             DemoObject::Hammer => {
                 let handle = capsule_x(p, HANDLE_RADIUS, HANDLE_X.0, HANDLE_X.1);
                 let head = box_distance(&(p - Vector3::from(HEAD_CENTER)), &HEAD_HALF);
@@ -56,17 +56,15 @@ impl DemoGeometry for DemoObject {
                 let power = RAIL_RADIUS + 0.02;
                 let along =
                     |x0: f64, x1: f64| (Vector3::new(x0, 0.0, 0.0), Vector3::new(x1, 0.0, 0.0));
+                // The thumb opposes the fingers across the rail (yaw ±π/2), so that they wrap
+                // around it.
+                let (a, b) = (yaw(pi / 2.0), yaw(-pi / 2.0));
                 vec![
-                    Family::watson("overhand, yaw 0", along(-0.35, -0.15), yaw(0.0), power),
-                    Family::watson("overhand, yaw π", along(0.15, 0.35), yaw(pi), power),
-                    Family::watson("underhand, yaw 0", along(-0.25, -0.05), roll(pi), power),
-                    Family::watson(
-                        "underhand, yaw π",
-                        along(0.05, 0.25),
-                        roll(pi) * yaw(pi),
-                        power,
-                    ),
-                    Family::watson("side", along(-0.1, 0.1), roll(-pi / 2.0), power),
+                    Family::watson("overhand, thumb −x", along(-0.35, -0.15), a, power),
+                    Family::watson("overhand, thumb +x", along(0.15, 0.35), b, power),
+                    Family::watson("underhand, thumb −x", along(-0.25, -0.05), roll(pi) * a, power),
+                    Family::watson("underhand, thumb +x", along(0.05, 0.25), roll(pi) * b, power),
+                    Family::watson("side", along(-0.1, 0.1), roll(-pi / 2.0) * a, power),
                 ]
             }
             DemoObject::Hammer => {
@@ -96,11 +94,13 @@ impl DemoGeometry for DemoObject {
     }
 }
 
-const RAIL_RADIUS: f64 = 0.02;
-const HANDLE_RADIUS: f64 = 0.014;
-const HANDLE_X: (f64, f64) = (-0.20, 0.10);
-const HEAD_CENTER: [f64; 3] = [0.12, 0.0, 0.0];
-const HEAD_HALF: [f64; 3] = [0.02, 0.05, 0.018];
+pub const RAIL_RADIUS: f64 = 0.02;
+/// The rail runs along x from −RAIL_HALF_LENGTH to +RAIL_HALF_LENGTH.
+pub const RAIL_HALF_LENGTH: f64 = 0.5;
+pub const HANDLE_RADIUS: f64 = 0.014;
+pub const HANDLE_X: (f64, f64) = (-0.20, 0.10);
+pub const HEAD_CENTER: [f64; 3] = [0.12, 0.0, 0.0];
+pub const HEAD_HALF: [f64; 3] = [0.02, 0.05, 0.018];
 
 fn capsule_x(p: &Vector3<f64>, radius: f64, x0: f64, x1: f64) -> f64 {
     let x = p.x.clamp(x0, x1);
@@ -308,6 +308,25 @@ fn family_pose(fam: &Family, script: &Script, rng: &mut ChaCha8Rng) -> Isometry3
     Isometry3::from_parts(Translation3::from(point + offset + noise), rotation)
 }
 
+/// The end of every finger's closing path. Abduction stays put; flexion closes, the distal
+/// joints less for a precision grasp, which keeps the fingertips pointing at the object.
+pub fn closed_posture(hand: &Hand, precision: bool) -> Vec<f64> {
+    hand.fingers
+        .iter()
+        .flat_map(|finger| {
+            finger.joints.iter().enumerate().map(move |(j, joint)| {
+                let share = match (j, precision) {
+                    (0, _) => 0.0,
+                    (_, false) => 0.85,
+                    (1, true) => 0.7,
+                    (_, true) => 0.35,
+                };
+                joint.open + share * (joint.hi - joint.open)
+            })
+        })
+        .collect()
+}
+
 /// Each finger closes from the open posture toward its closed one until its fingertip sphere
 /// touches the object (or the path ends). Returns the joints and how many fingers touch.
 fn close_on(
@@ -321,24 +340,10 @@ fn close_on(
     let mut touching = 0;
     let radius = hand.desc.fingertip_radius;
     let mut offset = 0;
+    let closed_all = closed_posture(hand, precision);
     for (f, finger) in hand.fingers.iter().enumerate() {
         let n = finger.joints.len();
-        let closed: Vec<f64> = finger
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(j, joint)| {
-                // Abduction stays put; flexion closes, the distal joints less for a precision
-                // grasp, which keeps the fingertips pointing at the object.
-                let share = match (j, precision) {
-                    (0, _) => 0.0,
-                    (_, false) => 0.85,
-                    (1, true) => 0.7,
-                    (_, true) => 0.35,
-                };
-                joint.open + share * (joint.hi - joint.open)
-            })
-            .collect();
+        let closed = &closed_all[offset..offset + n];
         let at = |c: f64| -> Vec<f64> {
             (0..n)
                 .map(|j| open[offset + j] + c * (closed[j] - open[offset + j]))
