@@ -128,13 +128,17 @@ impl ReachGraspSpec {
         for a in axes {
             let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
             if !n.is_finite() || (n - 1.0).abs() > 1e-6 {
-                return Err(format!("an orientation axis of norm {n}, not a unit quaternion"));
+                return Err(format!(
+                    "an orientation axis of norm {n}, not a unit quaternion"
+                ));
             }
         }
         if let Some(p) = preshape
             && (p.len() != REACH_HAND_DOFS || p.iter().any(|v| !v.is_finite() || v.abs() > 10.0))
         {
-            return Err(format!("a preshape has {REACH_HAND_DOFS} finite joint angles"));
+            return Err(format!(
+                "a preshape has {REACH_HAND_DOFS} finite joint angles"
+            ));
         }
         Ok(())
     }

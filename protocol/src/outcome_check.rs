@@ -258,6 +258,56 @@ mod tests {
     }
 
     #[test]
+    fn a_reach_grasp_outcome_is_range_checked() {
+        use crate::canonical::{DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget};
+        let spec = TrialSpec::ReachGrasp(ReachGraspSpec {
+            object: DemoObject::Rail,
+            target: ReachTarget::Random,
+            seed: 3,
+        });
+        let ok = ReachGraspOutcome {
+            success: true,
+            max_slip_m: 0.004,
+            contacts: 3,
+            reach_error_m: 0.001,
+            reach_error_rad: 0.01,
+            position: [0.1, 0.0, 0.04],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+        };
+        let run = |o: &ReachGraspOutcome| check(&spec, &TrialOutcome::ReachGrasp(o.clone()));
+        assert_eq!(run(&ok), Ok(()));
+        let lies = [
+            ReachGraspOutcome {
+                max_slip_m: f64::NAN,
+                ..ok.clone()
+            },
+            ReachGraspOutcome {
+                max_slip_m: -1.0,
+                ..ok.clone()
+            },
+            ReachGraspOutcome {
+                contacts: 40,
+                ..ok.clone()
+            },
+            ReachGraspOutcome {
+                reach_error_rad: 7.0,
+                ..ok.clone()
+            },
+            ReachGraspOutcome {
+                orientation: [0.0, 0.0, 0.0, 3.0],
+                ..ok.clone()
+            },
+            ReachGraspOutcome {
+                position: [5.0, 0.0, 0.0],
+                ..ok.clone()
+            },
+        ];
+        for lie in &lies {
+            assert!(run(lie).is_err(), "{lie:?}");
+        }
+    }
+
+    #[test]
     fn a_fit_outcome_must_answer_its_spec() {
         let spec = GmmFitSpec {
             data: ModelRef {

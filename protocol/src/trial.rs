@@ -51,9 +51,11 @@ impl TrialSpec {
                 .collect(),
             Self::Fit(f) => vec![f.data()],
             Self::Adapt(a) => a.models(),
-            Self::Null | Self::Smoke(_) | Self::Grasp(_) | Self::Teleop(_) | Self::ReachGrasp(_) => {
-                Vec::new()
-            }
+            Self::Null
+            | Self::Smoke(_)
+            | Self::Grasp(_)
+            | Self::Teleop(_)
+            | Self::ReachGrasp(_) => Vec::new(),
         }
     }
 

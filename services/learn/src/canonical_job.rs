@@ -2,7 +2,7 @@
 //! data set with eigengrasp coordinates (the coordinator), and one (candidate, restart) fit
 //! item runs on it (a worker). Conversions between the wire types and `canonical`'s.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix3, Quaternion, UnitQuaternion, Vector3, Vector4};
 use prehend_protocol::canonical::{
     CanonicalFitOutcome, CanonicalFitSpec, GraspDataset, TeleopOutcome, WireComponent,
 };
@@ -63,7 +63,12 @@ pub fn preshape(data: &GraspDataset, a: &[f64]) -> Option<Vec<f64>> {
     }
     Some(
         (0..d)
-            .map(|j| data.posture_mean[j] + (0..k).map(|c| data.eigengrasps[j * k + c] * a[c]).sum::<f64>())
+            .map(|j| {
+                data.posture_mean[j]
+                    + (0..k)
+                        .map(|c| data.eigengrasps[j * k + c] * a[c])
+                        .sum::<f64>()
+            })
             .collect(),
     )
 }
@@ -266,4 +271,26 @@ pub fn from_wire(components: &[WireComponent]) -> Result<GraspMixture, LearnErro
     };
     m.responsibilities(&probe)?;
     Ok(m)
+}
+
+/// The orientation (object frame) a hand reaches for in a component with orientation `axes`
+/// (quaternions i, j, k, w): the Watson axis, or the point of the girdle's circle nearest
+/// `current`, the hand's own orientation in the object frame (seed 004: "the nearest point on
+/// the circle").
+pub fn target_orientation(axes: &[[f64; 4]], current: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    let unit =
+        |q: Vector4<f64>| UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z));
+    match axes {
+        [u1, u2] => {
+            let girdle = Girdle {
+                u1: Vector4::from(*u1),
+                u2: Vector4::from(*u2),
+                kappa: 0.0,
+            };
+            let c = current.coords;
+            unit(girdle.nearest(&Vector4::new(c.x, c.y, c.z, c.w)))
+        }
+        [u, ..] => unit(Vector4::from(*u)),
+        [] => *current,
+    }
 }

@@ -27,6 +27,7 @@ pub mod error;
 pub mod fit_job;
 pub mod gmm;
 pub mod gmr;
+pub mod interval;
 pub mod membership;
 pub mod policy;
 pub mod qlearning;

@@ -15,8 +15,9 @@
 //!
 //! The props are light (plastic): the jpl3 hand presses each finger with 4 N.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector4};
-use prehend_learn::axial::{Girdle, standard_normal};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use prehend_learn::axial::standard_normal;
+use prehend_learn::canonical_job::target_orientation;
 use prehend_protocol::canonical::{DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget};
 use prehend_protocol::grasp::{HandKind, Material, ObjectFamily, ObjectPose};
 use rand::Rng;
@@ -75,7 +76,9 @@ pub fn physical_object(object: DemoObject, palm: &Vector3<f64>) -> Object {
     let (parts, mass) = match object {
         DemoObject::Rail => {
             let half = 0.5 * RAIL_PIECE_M;
-            let x = palm.x.clamp(-RAIL_HALF_LENGTH + half, RAIL_HALF_LENGTH - half);
+            let x = palm
+                .x
+                .clamp(-RAIL_HALF_LENGTH + half, RAIL_HALF_LENGTH - half);
             (
                 vec![Part::CylX {
                     center: [x, 0.0, 0.0],
@@ -122,29 +125,6 @@ pub fn physical_object(object: DemoObject, palm: &Vector3<f64>) -> Object {
     }
 }
 
-fn quaternion(q: &[f64; 4]) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]))
-}
-
-/// The orientation (object frame) the hand reaches for: the Watson axis, or the point of the
-/// girdle's circle nearest `current` (the hand's orientation in the object frame).
-pub fn target_orientation(axes: &[[f64; 4]], current: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
-    match axes {
-        [u1, u2] => {
-            let girdle = Girdle {
-                u1: Vector4::from(*u1),
-                u2: Vector4::from(*u2),
-                kappa: 0.0,
-            };
-            let c = current.coords;
-            let n = girdle.nearest(&Vector4::new(c.x, c.y, c.z, c.w));
-            quaternion(&[n.x, n.y, n.z, n.w])
-        }
-        [u, ..] => quaternion(u),
-        [] => *current,
-    }
-}
-
 /// One resolved-rate step of the wrist toward `goal`: a velocity proportional to the error,
 /// capped in speed and turn rate.
 fn rate_step(pose: &Isometry3<f64>, goal: &Isometry3<f64>, dt: f64) -> Isometry3<f64> {
@@ -185,21 +165,35 @@ fn reach_leg(
         scene.world.bodies[scene.wrist].set_next_kinematic_position(pose_to_rapier(wrist));
         scene.world.step();
     }
-    if !scene.palm_pose().translation.vector.iter().all(|v| v.is_finite()) {
-        return Err(TrialError::Diverged("the palm left the finite world".into()));
+    if !scene
+        .palm_pose()
+        .translation
+        .vector
+        .iter()
+        .all(|v| v.is_finite())
+    {
+        return Err(TrialError::Diverged(
+            "the palm left the finite world".into(),
+        ));
     }
     Ok(())
 }
 
 fn gaussian3(rng: &mut ChaCha8Rng, sd: f64) -> Vector3<f64> {
-    Vector3::new(standard_normal(rng), standard_normal(rng), standard_normal(rng)) * sd
+    Vector3::new(
+        standard_normal(rng),
+        standard_normal(rng),
+        standard_normal(rng),
+    ) * sd
 }
 
 pub fn run(spec: &ReachGraspSpec) -> Result<ReachGraspOutcome, TrialError> {
     spec.validate().map_err(TrialError::InvalidSpec)?;
     let hand = Hand::builtin(HandKind::Jpl3).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
     if hand.ndofs != prehend_protocol::canonical::REACH_HAND_DOFS {
-        return Err(TrialError::InvalidSpec("the jpl3 hand changed its joints".into()));
+        return Err(TrialError::InvalidSpec(
+            "the jpl3 hand changed its joints".into(),
+        ));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let yaw = rng.random_range(0.0..std::f64::consts::TAU);
@@ -261,7 +255,9 @@ pub fn run(spec: &ReachGraspSpec) -> Result<ReachGraspOutcome, TrialError> {
     }
     scene.q = scene.read_joints();
     if scene.q.iter().any(|v| !v.is_finite()) {
-        return Err(TrialError::Diverged("finger joints became non-finite".into()));
+        return Err(TrialError::Diverged(
+            "finger joints became non-finite".into(),
+        ));
     }
     let contacts: Vec<_> = (0..scene.hand.fingers.len())
         .filter_map(|f| scene.sense_tip(f))
@@ -316,8 +312,9 @@ pub fn random_grasp(object: DemoObject, rng: &mut ChaCha8Rng) -> Isometry3<f64> 
     while out < 0.3 && object.signed_distance(&(spine + normal * out)) < 0.0 {
         out += 0.001;
     }
-    let facing = UnitQuaternion::rotation_between(&Vector3::z(), &normal)
-        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let facing = UnitQuaternion::rotation_between(&Vector3::z(), &normal).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
     let roll = UnitQuaternion::from_axis_angle(
         &Vector3::z_axis(),
         rng.random_range(0.0..std::f64::consts::TAU),
@@ -337,6 +334,7 @@ fn blend(a: &[f64], b: &[f64], share: f64) -> Vec<f64> {
 mod tests {
     use super::*;
     use crate::teleop::{Script, demonstrate};
+    use nalgebra::Vector4;
 
     /// Noise-free demonstrated grasps of every family as reach targets.
     fn demonstrated(object: DemoObject, seed: u64) -> Vec<(usize, ReachGraspSpec)> {
@@ -359,7 +357,14 @@ mod tests {
                     preshape: Some(d.joints.row(i).iter().copied().collect()),
                 };
                 let seed = seed + i as u64;
-                (d.labels[i].unwrap(), ReachGraspSpec { object, target, seed })
+                (
+                    d.labels[i].unwrap(),
+                    ReachGraspSpec {
+                        object,
+                        target,
+                        seed,
+                    },
+                )
             })
             .collect()
     }
@@ -372,7 +377,10 @@ mod tests {
         for (o, object) in DemoObject::ALL.into_iter().enumerate() {
             for (family, spec) in demonstrated(object, 7) {
                 let out = run(&spec).unwrap();
-                assert!(out.reach_error_m < 0.005 && out.reach_error_rad < 0.05, "{out:?}");
+                assert!(
+                    out.reach_error_m < 0.005 && out.reach_error_rad < 0.05,
+                    "{out:?}"
+                );
                 if object == DemoObject::Rail || (1..=3).contains(&family) {
                     held[o] += usize::from(out.success);
                 }
@@ -430,7 +438,10 @@ mod tests {
             spec(vec![], [0.0; 3]),
             spec(vec![[0.0, 0.0, 0.0, 1.0]], [f64::INFINITY, 0.0, 0.0]),
         ] {
-            assert!(matches!(run(&bad), Err(TrialError::InvalidSpec(_))), "{bad:?}");
+            assert!(
+                matches!(run(&bad), Err(TrialError::InvalidSpec(_))),
+                "{bad:?}"
+            );
         }
     }
 }

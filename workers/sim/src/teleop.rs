@@ -62,8 +62,18 @@ impl DemoGeometry for DemoObject {
                 vec![
                     Family::watson("overhand, thumb −x", along(-0.35, -0.15), a, power),
                     Family::watson("overhand, thumb +x", along(0.15, 0.35), b, power),
-                    Family::watson("underhand, thumb −x", along(-0.25, -0.05), roll(pi) * a, power),
-                    Family::watson("underhand, thumb +x", along(0.05, 0.25), roll(pi) * b, power),
+                    Family::watson(
+                        "underhand, thumb −x",
+                        along(-0.25, -0.05),
+                        roll(pi) * a,
+                        power,
+                    ),
+                    Family::watson(
+                        "underhand, thumb +x",
+                        along(0.05, 0.25),
+                        roll(pi) * b,
+                        power,
+                    ),
                     Family::watson("side", along(-0.1, 0.1), roll(-pi / 2.0) * a, power),
                 ]
             }

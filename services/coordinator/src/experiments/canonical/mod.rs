@@ -10,11 +10,19 @@
 //! on validation set 1, the earlier on a tie. The selections ([`SELECTIONS`]) then pick among
 //! the kept candidates on validation set 2. Both steps depend only on the scores, so the result
 //! is the same however the fits were spread.
+//!
+//! Phase `grasp` ([`grasps`]): reach-and-grasp trials in rapier from every selected cluster,
+//! and random grasps; the served policy `canonical-grasps` ranks clusters by their measured
+//! success.
+
+mod document;
+mod grasps;
 
 use std::collections::BTreeMap;
 
 use prehend_learn::canonical::{self, Candidate, RestartScore, SELECTIONS};
 use prehend_learn::canonical_job;
+use prehend_protocol::ErrorReply;
 use prehend_protocol::canonical::{
     CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec, WireComponent,
 };
@@ -23,7 +31,7 @@ use prehend_protocol::fit::{FitOutcome, FitSpec};
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::canonical::CanonicalTable;
 use prehend_protocol::public::CurvePoint;
-use prehend_protocol::report::{Block, Document, Table};
+use prehend_protocol::report::Document;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 use serde::Serialize;
@@ -50,7 +58,9 @@ type Best = BTreeMap<(usize, bool, bool, Candidate), Kept>;
 pub struct Canonical {
     table: CanonicalTable,
     seed: u64,
-    planned: u64,
+    teleops_planned: u64,
+    fits_planned: u64,
+    grasps_planned: u64,
     failed: u64,
     datasets: Vec<Option<GraspDataset>>,
     teleops_absorbed: usize,
@@ -59,12 +69,14 @@ pub struct Canonical {
     /// What each rule chose, per object: computed once, when the last fit is absorbed (empty
     /// until then).
     selections: Vec<Vec<Option<Chosen>>>,
+    grasps: grasps::Grasps,
 }
 
 /// What a selection chose on one object.
 #[derive(Debug, Clone, Serialize)]
 pub struct Chosen {
     pub selection: &'static str,
+    pub fingers: bool,
     pub clusters: usize,
     pub girdles: usize,
     pub restart: u32,
@@ -87,13 +99,16 @@ impl Canonical {
         Ok(Self {
             table: p.canonical.clone(),
             seed: spec.seed,
-            planned: 0,
+            teleops_planned: 0,
+            fits_planned: 0,
+            grasps_planned: 0,
             failed: 0,
             datasets: vec![None; n],
             teleops_absorbed: 0,
             fits_absorbed: 0,
             best: Best::new(),
             selections: Vec::new(),
+            grasps: grasps::Grasps::default(),
         })
     }
 
@@ -201,6 +216,7 @@ impl Canonical {
                 let ari = canonical_job::ari_against_script(&mixture, data, s.fingers).ok()?;
                 Some(Chosen {
                     selection: s.name,
+                    fingers: s.fingers,
                     clusters: winner.candidate.clusters,
                     girdles: winner.candidate.girdles,
                     restart: winner.restart,
@@ -258,34 +274,50 @@ impl Canonical {
                     Ok(None) => {}
                 }
             }
+            (TrialSpec::ReachGrasp(_), result) => self.grasps.absorb(match result {
+                Ok(TrialOutcome::ReachGrasp(o)) => Some(o),
+                _ => None,
+            }),
             _ => self.failed += 1,
         }
     }
 
-    /// Fit items planned: every item after the demonstrations.
-    fn fits_planned(&self) -> u64 {
-        self.planned.saturating_sub(self.objects() as u64)
-    }
-
-    fn done(&self) -> bool {
+    /// Every fit is in: the selections can be made.
+    fn fits_done(&self) -> bool {
         self.teleops_absorbed == self.objects()
-            && self.fits_absorbed == self.fits_planned()
-            && self.fits_planned() > 0
+            && self.fits_absorbed == self.fits_planned
+            && self.fits_planned > 0
     }
 }
 
 impl Experiment for Canonical {
     fn phases(&self) -> Vec<String> {
-        vec!["demonstrate".into(), "select".into()]
+        vec!["demonstrate".into(), "select".into(), "grasp".into()]
     }
     fn phase(&self) -> u32 {
-        u32::from(self.planned > self.objects() as u64)
+        match (self.fits_planned, self.grasps_planned) {
+            (0, _) => 0,
+            (_, 0) => 1,
+            _ => 2,
+        }
     }
+    /// Until the selections are known, the grasp phase counts at its upper bound (every rule
+    /// choosing a different mixture of the most clusters), as the spec's total does.
     fn total(&self) -> u64 {
-        self.objects() as u64 * (1 + self.per_object())
+        let objects = self.objects() as u64;
+        let grasps = if self.grasps.built {
+            self.grasps.groups.len() as u64
+        } else {
+            objects * prehend_protocol::kinds::canonical::most_grasp_trials(&self.table)
+        };
+        objects * (1 + self.per_object()) + grasps
     }
-    fn restore(&mut self, _item: u64, _planned: &Planned) {
-        self.planned += 1;
+    fn restore(&mut self, _item: u64, planned: &Planned) {
+        match planned.spec {
+            TrialSpec::Teleop(_) => self.teleops_planned += 1,
+            TrialSpec::Fit(_) => self.fits_planned += 1,
+            _ => self.grasps_planned += 1,
+        }
     }
     fn plan(
         &mut self,
@@ -294,7 +326,7 @@ impl Experiment for Canonical {
         out: &mut Effects,
     ) -> Result<Plan, String> {
         let n = self.objects() as u64;
-        if self.planned == 0 {
+        if self.teleops_planned == 0 {
             let items = self
                 .table
                 .objects
@@ -310,10 +342,10 @@ impl Experiment for Canonical {
                     }),
                 })
                 .collect();
-            self.planned = n;
+            self.teleops_planned = n;
             return Ok(Plan::Items(items));
         }
-        if self.planned == n {
+        if self.fits_planned == 0 {
             if self.teleops_absorbed < self.objects() {
                 return Ok(Plan::Wait);
             }
@@ -336,11 +368,31 @@ impl Experiment for Canonical {
                     spec: TrialSpec::Fit(FitSpec::Canonical(spec)),
                 })
                 .collect();
-            self.planned += items.len() as u64;
+            self.fits_planned = items.len() as u64;
             if items.is_empty() {
                 return Ok(Plan::Done);
             }
             return Ok(Plan::Items(items));
+        }
+        if self.grasps_planned == 0 && !self.grasps.built {
+            if !self.fits_done() {
+                return Ok(Plan::Wait);
+            }
+            let specs = self
+                .grasps
+                .build(&self.table, self.seed, &self.selections, &self.datasets);
+            self.grasps_planned = specs.len() as u64;
+            if !specs.is_empty() {
+                return Ok(Plan::Items(
+                    specs
+                        .into_iter()
+                        .map(|spec| Planned {
+                            phase: 2,
+                            spec: TrialSpec::ReachGrasp(spec),
+                        })
+                        .collect(),
+                ));
+            }
         }
         Ok(if outstanding > 0 {
             Plan::Wait
@@ -350,13 +402,19 @@ impl Experiment for Canonical {
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         self.absorb_one(c, out);
-        if self.selections.is_empty() && self.done() {
+        if self.selections.is_empty() && self.fits_done() {
             self.selections = (0..self.objects()).map(|i| self.chosen(i)).collect();
+            // The grasp plan depends only on the selections: a replay rebuilds it before
+            // absorbing the grasp trials it planned.
+            if self.grasps_planned > 0 {
+                self.grasps
+                    .build(&self.table, self.seed, &self.selections, &self.datasets);
+            }
         }
     }
     fn scores(&self) -> BTreeMap<String, f64> {
         let mut out = BTreeMap::new();
-        out.insert("failed".into(), self.failed as f64);
+        out.insert("failed".into(), (self.failed + self.grasps.failed) as f64);
         for (object, chosen) in self.table.objects.iter().zip(&self.selections) {
             if let Some(Some(c)) = chosen.first() {
                 out.insert(format!("{}/clusters", object.name()), c.clusters as f64);
@@ -364,18 +422,74 @@ impl Experiment for Canonical {
                 out.insert(format!("{}/ari", object.name()), c.ari);
             }
         }
+        for (i, object) in self.table.objects.iter().enumerate() {
+            let paper = self
+                .selections
+                .get(i)
+                .and_then(|c| c.first().cloned().flatten());
+            if let Some(rate) = paper.and_then(|c| {
+                self.grasps
+                    .mixture_tally(i, grasps::MixtureKey::of(&c))
+                    .rate()
+            }) {
+                out.insert(format!("{}/success", object.name()), rate);
+            }
+            if let Some(rate) = self.grasps.random_tally(i).rate() {
+                out.insert(format!("{}/random_success", object.name()), rate);
+            }
+        }
         out
     }
     fn served(&self) -> Vec<Served> {
-        vec![Served {
-            name: "selection",
-            endpoint: Endpoint::Model,
-        }]
+        vec![
+            Served {
+                name: "selection",
+                endpoint: Endpoint::Model,
+            },
+            Served {
+                name: "candidates",
+                endpoint: Endpoint::Model,
+            },
+            Served {
+                name: "canonical-grasps",
+                endpoint: Endpoint::Policy,
+            },
+        ]
     }
     fn model(&self, name: &str) -> Option<(u64, String)> {
-        if name != "selection" {
-            return None;
+        let version = self.fits_absorbed + self.grasps.absorbed as u64;
+        let body = match name {
+            "selection" => self.selection_json(),
+            "candidates" => self.candidates_json(),
+            _ => return None,
+        };
+        Some((version, body.to_string()))
+    }
+    fn policy(&self, name: &str, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
+        if name != "canonical-grasps" {
+            return Err(ErrorReply::not_found(format!(
+                "this experiment serves the policy 'canonical-grasps', not '{}'",
+                prehend_protocol::experiment::excerpt(name)
+            )));
         }
+        let reply = grasps::answer(
+            &self.table.objects,
+            &self.selections,
+            &self.datasets,
+            &self.grasps,
+            query,
+        )?;
+        Ok(reply.to_string().into_bytes())
+    }
+    fn document(&self) -> Document {
+        document::document(self)
+    }
+}
+
+impl Canonical {
+    /// The served `selection`: what each rule chose, with the reach-and-grasp tallies of its
+    /// clusters, and the random baseline's.
+    fn selection_json(&self) -> serde_json::Value {
         let objects: Vec<serde_json::Value> = self
             .table
             .objects
@@ -383,98 +497,71 @@ impl Experiment for Canonical {
             .enumerate()
             .map(|(i, object)| {
                 let chosen = self.selections.get(i).cloned().unwrap_or_default();
+                let selections: Vec<serde_json::Value> = chosen
+                    .iter()
+                    .map(|c| {
+                        let Some(c) = c else {
+                            return serde_json::Value::Null;
+                        };
+                        let key = grasps::MixtureKey::of(c);
+                        let per_cluster: Vec<grasps::Tally> = (0..c.components.len())
+                            .map(|j| {
+                                self.grasps.tally(&grasps::Group::Cluster {
+                                    object: i,
+                                    mixture: key,
+                                    component: j,
+                                })
+                            })
+                            .collect();
+                        serde_json::json!({
+                            "chosen": c,
+                            "grasps": self.grasps.mixture_tally(i, key),
+                            "grasps_per_cluster": per_cluster,
+                        })
+                    })
+                    .collect();
                 let components = chosen
                     .first()
                     .and_then(|c| c.as_ref())
                     .map(|c| c.components.clone());
                 serde_json::json!({
                     "object": object.name(),
-                    "selections": chosen,
+                    "selections": selections,
                     "canonical_grasps": components,
+                    "random_grasps": self.grasps.random_tally(i),
                 })
             })
             .collect();
-        let body = serde_json::json!({
+        serde_json::json!({
             "fits_absorbed": self.fits_absorbed,
-            "fits": self.fits_planned(),
+            "fits": self.fits_planned,
+            "grasps_absorbed": self.grasps.absorbed,
+            "grasps": self.grasps_planned,
             "objects": objects,
-        });
-        Some((self.fits_absorbed, body.to_string()))
+        })
     }
-    fn document(&self) -> Document {
-        let mut blocks = Vec::new();
-        let summary = Table {
-            caption: Some("The paper's selection (ICL + weight filter) on each object.".into()),
-            header: ["object", "clusters", "girdles", "ARI"]
-                .map(String::from)
-                .to_vec(),
-            rows: (0..self.objects())
-                .map(|i| {
-                    let name = self.table.objects[i].name().to_string();
-                    match self
-                        .selections
-                        .get(i)
-                        .and_then(|c| c.first())
-                        .and_then(|c| c.as_ref())
-                    {
-                        Some(c) => vec![
-                            name,
-                            c.clusters.to_string(),
-                            c.girdles.to_string(),
-                            format!("{:.3}", c.ari),
-                        ],
-                        _ => vec![name, "–".into(), "–".into(), "–".into()],
-                    }
+
+    /// The served `candidates`: every candidate's best restart under ICL and BIC, per object
+    /// and finger model, with its scores on both validation sets.
+    fn candidates_json(&self) -> serde_json::Value {
+        let rows: Vec<serde_json::Value> = self
+            .best
+            .iter()
+            .map(|((object, fingers, bic, candidate), kept)| {
+                serde_json::json!({
+                    "object": self.table.objects[*object].name(),
+                    "fingers": fingers,
+                    "criterion": if *bic { "bic" } else { "icl" },
+                    "clusters": candidate.clusters,
+                    "girdles": candidate.girdles,
+                    "restart": kept.score.restart,
+                    "validation1": kept.score.validation1,
+                    "validation2": kept.score.validation2,
+                    "passes_filter": kept.score.passes_filter,
                 })
-                .collect(),
-        };
-        for (i, object) in self.table.objects.iter().enumerate() {
-            let chosen = self.selections.get(i);
-            let rows: Vec<Vec<String>> = SELECTIONS
-                .iter()
-                .enumerate()
-                .map(|(r, s)| match chosen.and_then(|c| c[r].as_ref()) {
-                    Some(c) => vec![
-                        s.name.to_string(),
-                        c.clusters.to_string(),
-                        c.girdles.to_string(),
-                        format!("{:.3}", c.ari),
-                        format!(
-                            "{:.3}",
-                            c.weights.iter().copied().fold(f64::INFINITY, f64::min)
-                        ),
-                    ],
-                    _ => vec![
-                        s.name.to_string(),
-                        "–".into(),
-                        "–".into(),
-                        "–".into(),
-                        "–".into(),
-                    ],
-                })
-                .collect();
-            let table = Table {
-                caption: Some(format!(
-                    "{}: the selected mixture under each rule (M ≤ {}, Q = {}, λ = {}); ARI against the scripted families on validation set 2.",
-                    object.name(),
-                    self.table.max_clusters,
-                    self.table.restarts,
-                    self.table.lambda
-                )),
-                header: ["selection", "clusters", "girdles", "ARI", "smallest weight"]
-                    .map(String::from)
-                    .to_vec(),
-                rows,
-            };
-            blocks.push(Block::Table(table));
-        }
-        Document {
-            title:
-                "Canonical grasps: position × orientation × eigengrasp mixtures, selected by ICL"
-                    .into(),
-            summary: Some(summary),
-            blocks,
-        }
+            })
+            .collect();
+        serde_json::json!({ "fits_absorbed": self.fits_absorbed, "candidates": rows })
     }
 }
 
@@ -490,15 +577,26 @@ mod tests {
                 samples_per_family: 30,
                 max_clusters: 3,
                 restarts: 2,
+                grasp_trials: 1,
+                random_trials: 2,
                 ..CanonicalTable::default()
             },
         });
         spec
     }
 
+    /// Every item of a run: its plan and its result, in item order.
+    type Log = Vec<(Planned, Result<TrialOutcome, String>)>;
+
     /// Runs the experiment in this process: teleoperation by the simulator, then every fit
-    /// computed in the order `order` gives and absorbed in item order, as the coordinator does.
+    /// computed in the order `order` gives and absorbed in item order, as the coordinator does,
+    /// then the grasp trials.
     fn run(order: impl Fn(usize, usize) -> usize) -> Canonical {
+        run_logged(order).0
+    }
+
+    fn run_logged(order: impl Fn(usize, usize) -> usize) -> (Canonical, Log) {
+        let mut log: Log = Vec::new();
         let mut exp = Canonical::new(&spec()).unwrap();
         let mut fx = Effects::default();
         let Plan::Items(teleops) = exp.plan(0, 0, &mut fx).unwrap() else {
@@ -520,6 +618,7 @@ mod tests {
                 },
                 &mut fx,
             );
+            log.push((item.clone(), result));
         }
         let mut fx = Effects::default();
         let Plan::Items(fits) = exp.plan(teleops.len() as u64, 0, &mut fx).unwrap() else {
@@ -556,12 +655,151 @@ mod tests {
                 },
                 &mut Effects::default(),
             );
+            log.push((item.clone(), result));
+        }
+        let Plan::Items(grasps) = exp
+            .plan(log.len() as u64, 0, &mut Effects::default())
+            .unwrap()
+        else {
+            panic!("no grasp trials planned")
+        };
+        assert_eq!(exp.total(), (log.len() + grasps.len()) as u64);
+        for item in grasps {
+            let TrialSpec::ReachGrasp(r) = &item.spec else {
+                panic!("not a grasp trial: {:?}", item.spec)
+            };
+            let result = prehend_sim::reach_grasp::run(r)
+                .map(TrialOutcome::ReachGrasp)
+                .map_err(|e| e.to_string());
+            exp.absorb(
+                &Committed {
+                    item: log.len() as u64,
+                    phase: 2,
+                    spec: &item.spec,
+                    result: &result,
+                },
+                &mut Effects::default(),
+            );
+            log.push((item, result));
         }
         assert!(matches!(
-            exp.plan((teleops.len() + n) as u64, 0, &mut Effects::default()),
+            exp.plan(log.len() as u64, 0, &mut Effects::default()),
             Ok(Plan::Done)
         ));
-        exp
+        (exp, log)
+    }
+
+    /// A restart restores every planned item and replays the log: the selections, the grasp
+    /// tallies and every served model come back identical.
+    #[test]
+    fn replay_rebuilds_the_selection_and_the_grasp_tallies() {
+        let (live, log) = run_logged(|j, _| j);
+        let mut replayed = Canonical::new(&spec()).unwrap();
+        for (i, (planned, _)) in log.iter().enumerate() {
+            replayed.restore(i as u64, planned);
+        }
+        for (i, (planned, result)) in log.iter().enumerate() {
+            replayed.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: planned.phase,
+                    spec: &planned.spec,
+                    result,
+                },
+                &mut Effects::default(),
+            );
+        }
+        for name in ["selection", "candidates"] {
+            assert_eq!(live.model(name), replayed.model(name), "{name}");
+        }
+        assert_eq!(live.scores(), replayed.scores());
+        assert_eq!(live.total(), replayed.total());
+        assert_eq!(replayed.phase(), 2);
+        assert!(matches!(
+            replayed.plan(log.len() as u64, 0, &mut Effects::default()),
+            Ok(Plan::Done)
+        ));
+        // Every cluster of every distinct selected mixture, and the random grasps, ran.
+        let grasp_items = log
+            .iter()
+            .filter(|(p, _)| matches!(p.spec, TrialSpec::ReachGrasp(_)))
+            .count();
+        assert!(grasp_items >= 2 * 2 + 2 * 2, "{grasp_items}");
+        assert!(live.scores().contains_key("rail/random_success"));
+    }
+
+    /// `canonical-grasps`: hand targets on the queried object pose, ranked by measured success;
+    /// every malformed query gets an error that names the problem.
+    #[test]
+    fn the_canonical_grasps_policy_answers_and_refuses_bad_queries() {
+        let exp = run(|j, _| j);
+        let ask = |q: &str| exp.policy("canonical-grasps", q.as_bytes());
+        let reply: serde_json::Value = serde_json::from_slice(
+            &ask(r#"{"object": "rail", "position": [1.0, 2.0, 0.5], "orientation": [0, 0, 0.7071067811865476, 0.7071067811865476]}"#)
+                .unwrap(),
+        )
+        .unwrap();
+        let targets = reply["targets"].as_array().unwrap();
+        assert_eq!(targets.len(), reply["clusters"].as_u64().unwrap() as usize);
+        let chosen = exp.chosen(0)[0].clone().unwrap();
+        // The object is turned 90° about z and moved: each target is its cluster's mean, so
+        // moved, in the world.
+        for t in targets {
+            let c = &chosen.components[t["cluster"].as_u64().unwrap() as usize];
+            let p: Vec<f64> = serde_json::from_value(t["position"].clone()).unwrap();
+            let m = c.position_mean;
+            let want = [1.0 - m[1], 2.0 + m[0], 0.5 + m[2]];
+            for k in 0..3 {
+                assert!((p[k] - want[k]).abs() < 1e-9, "{p:?} {want:?}");
+            }
+            assert_eq!(t["preshape"].as_array().map(Vec::len), Some(9));
+        }
+        let rates: Vec<f64> = targets
+            .iter()
+            .map(|t| t["success_rate"].as_f64().unwrap_or(-1.0))
+            .collect();
+        assert!(rates.windows(2).all(|w| w[0] >= w[1]), "{rates:?}");
+        for (query, needle) in [
+            (
+                r#"{"object": "rail", "position": [0, 0, 0], "orientation": [0, 0, 0, 2]}"#,
+                "unit quaternion",
+            ),
+            (
+                r#"{"object": "rail", "position": [0, 0, 0], "orientation": [0, 0, 0, NaN]}"#,
+                "expected JSON",
+            ),
+            (
+                r#"{"object": "rail", "position": [1e999, 0, 0], "orientation": [0, 0, 0, 1]}"#,
+                "expected JSON",
+            ),
+            (
+                r#"{"object": "teapot", "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}"#,
+                "unknown object 'teapot'",
+            ),
+            (
+                r#"{"object": "rail", "position": [0, 0], "orientation": [0, 0, 0, 1]}"#,
+                "expected JSON",
+            ),
+            (
+                r#"{"object": "rail", "position": [0, 0, 0], "orientation": [0, 0, 0, 1], "hand_orientation": [1, 1, 0, 0]}"#,
+                "hand_orientation",
+            ),
+            ("not json", "expected JSON"),
+        ] {
+            let e = ask(query).unwrap_err();
+            assert!(e.message.contains(needle), "{query}: {}", e.message);
+        }
+        let e = exp.policy("reach", b"{}").unwrap_err();
+        assert!(e.message.contains("canonical-grasps"), "{}", e.message);
+        // Before any selection, the policy says so.
+        let fresh = Canonical::new(&spec()).unwrap();
+        let e = fresh
+            .policy(
+                "canonical-grasps",
+                br#"{"object": "rail", "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}"#,
+            )
+            .unwrap_err();
+        assert!(e.message.contains("no mixture"), "{}", e.message);
     }
 
     /// The reduction does not depend on the order fits finish in, and equals the selection run
