@@ -1,7 +1,10 @@
 //! Seed 004's canonical-grasp selection over real processes: `canonical-quick` runs the
 //! teleoperation trials and then every (candidate, restart) fit as leased, committed items.
 //! One worker and three workers (throttled, so that each takes fits) give the same served
-//! selection, bit for bit: restarts are seeded by what they are, not by who runs them.
+//! selection, bit for bit: restarts are seeded by what they are, not by who runs them. Then
+//! the reach-and-grasp trials run in rapier, the `canonical-grasps` policy answers over Zenoh
+//! (and refuses bad queries), a coordinator killed with -9 replays the same selection, and the
+//! report has its figures.
 
 mod common;
 
@@ -11,7 +14,7 @@ use std::time::Duration;
 use common::*;
 use serde_json::Value;
 
-fn run(workers: usize) -> (Value, Value) {
+fn run(workers: usize) -> (Value, Value, Cluster, String) {
     let mut c = Cluster::new();
     c.start_coordinator(&[]);
     for i in 0..workers {
@@ -32,22 +35,27 @@ fn run(workers: usize) -> (Value, Value) {
         .collect();
     assert_eq!(ran.len(), workers, "every worker ran items: {ran:?}");
     let served = served_body(&c, &id, "selection");
-    (served, status)
+    (served, status, c, id)
 }
 
 #[test]
 fn the_selection_is_the_same_on_one_and_three_workers() {
-    let (one, status) = run(1);
-    let (three, _) = run(3);
+    let (one, status, mut c, id) = run(1);
+    let (three, _, _, _) = run(3);
     assert_eq!(one, three);
-    // 2 objects × (1 demonstration + 2 finger models × 27 candidates × 3 restarts).
-    assert_eq!(status["done"], 326, "{status}");
+    // Every item ran, the grasp trials included, and the total is exact once they are planned.
+    assert_eq!(status["done"], status["total"], "{status}");
     let objects = one["objects"].as_array().unwrap();
     assert_eq!(objects.len(), 2);
     for o in objects {
         let selections = o["selections"].as_array().unwrap();
         assert_eq!(selections.len(), 6, "{o}");
         assert!(o["canonical_grasps"].is_array(), "{o}");
+        // canonical-quick: 4 trials per cluster of the paper's mixture, 12 random grasps.
+        let paper = &selections[0];
+        let clusters = paper["chosen"]["clusters"].as_u64().unwrap();
+        assert_eq!(paper["grasps"]["trials"], 4 * clusters, "{paper}");
+        assert_eq!(o["random_grasps"]["trials"], 12, "{o}");
     }
     // The rail's clusters are its five families (a sixth may take the transition samples).
     // Their types need more samples than the quick run has: workers/sim/tests/canonical_recovery.rs.
@@ -57,4 +65,62 @@ fn the_selection_is_the_same_on_one_and_three_workers() {
         status["scores"]["rail/ari"].as_f64().unwrap() > 0.9,
         "{status}"
     );
+    // Grasps from the rail's clusters hold more often than random ones.
+    let success = status["scores"]["rail/success"].as_f64().unwrap();
+    let random = status["scores"]["rail/random_success"].as_f64().unwrap();
+    assert!(success > random, "{success} vs random {random}");
+
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = c.session().await;
+        let reply = ask_policy(
+            &s,
+            &id,
+            "canonical-grasps",
+            r#"{"object": "hammer", "position": [0.4, 0.1, 0.8], "orientation": [0, 0, 0, 1]}"#,
+        )
+        .await
+        .unwrap();
+        let reply: Value = serde_json::from_slice(&reply).unwrap();
+        let targets = reply["targets"].as_array().unwrap();
+        assert_eq!(targets.len() as u64, reply["clusters"].as_u64().unwrap());
+        assert!(targets.iter().all(|t| t["trials"] == 4), "{reply}");
+        for (q, needle) in [
+            (
+                r#"{"object": "hammer", "position": [0, 0, 0], "orientation": [0, 0, 0.5, 0.5]}"#,
+                "unit quaternion",
+            ),
+            (
+                r#"{"object": "anvil", "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}"#,
+                "unknown object",
+            ),
+            (
+                r#"{"object": "hammer", "position": [NaN, 0, 0], "orientation": [0, 0, 0, 1]}"#,
+                "expected JSON",
+            ),
+        ] {
+            let e = ask_policy(&s, &id, "canonical-grasps", q)
+                .await
+                .unwrap_err();
+            assert!(e.contains(needle), "{q}: {e}");
+        }
+    });
+
+    // A coordinator killed with -9 replays the log into the same selection and tallies.
+    c.coordinator.as_mut().unwrap().kill9();
+    c.start_coordinator(&[]);
+    assert_eq!(served_body(&c, &id, "selection"), one);
+
+    let out = c.dir.path().join("report");
+    let o = c.cli(&["report", &id, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("random grasps (baseline)") && md.contains("grasp success"),
+        "{md}"
+    );
+    for object in ["rail", "hammer"] {
+        let png = out.join(format!("canonical-{object}.png"));
+        assert!(std::fs::metadata(&png).unwrap().len() > 1000, "{png:?}");
+    }
 }
