@@ -106,8 +106,9 @@ pub enum ReachTarget {
     Random,
 }
 
-/// Joints of the hand the reach-and-grasp trials use (jpl3).
+/// Joints and fingers of the hand the reach-and-grasp trials use (jpl3).
 pub const REACH_HAND_DOFS: usize = 9;
+pub const REACH_HAND_FINGERS: u32 = 3;
 
 impl ReachGraspSpec {
     pub fn validate(&self) -> Result<(), String> {
@@ -163,16 +164,20 @@ pub struct ReachGraspOutcome {
 impl ReachGraspOutcome {
     pub fn validate(&self) -> Result<(), String> {
         let n = self.orientation.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if (n - 1.0).abs() > 1e-6 {
+        if !n.is_finite() || (n - 1.0).abs() > 1e-6 {
             return Err(format!("orientation of norm {n}"));
         }
-        if self.position.iter().any(|v| v.abs() > 1.0) {
-            return Err("a target more than 1 m from the object".into());
+        if self
+            .position
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > 1.0)
+        {
+            return Err("a target not finite or more than 1 m from the object".into());
         }
         if !(0.0..=10.0).contains(&self.max_slip_m)
             || !(0.0..=10.0).contains(&self.reach_error_m)
             || !(0.0..=std::f64::consts::PI + 1e-9).contains(&self.reach_error_rad)
-            || self.contacts as usize > REACH_HAND_DOFS
+            || self.contacts > REACH_HAND_FINGERS
         {
             return Err("slip, reach error or contact count out of range".into());
         }

@@ -286,7 +286,15 @@ mod tests {
                 ..ok.clone()
             },
             ReachGraspOutcome {
-                contacts: 40,
+                contacts: 4,
+                ..ok.clone()
+            },
+            ReachGraspOutcome {
+                orientation: [f64::NAN, 0.0, 0.0, 1.0],
+                ..ok.clone()
+            },
+            ReachGraspOutcome {
+                position: [f64::NAN, 0.0, 0.0],
                 ..ok.clone()
             },
             ReachGraspOutcome {

@@ -6,7 +6,7 @@
 //! the target along the palm's normal, and then:
 //! 1. **reach**: a resolved-rate controller drives the wrist, first to the pre-grasp pose and
 //!    then straight in to the target (position and orientation in the believed object frame;
-//!    for a girdle, the point of its circle nearest the hand's home orientation, palm up), the
+//!    for a girdle, the point of its circle nearest the hand's home orientation, palm down), the
 //!    fingers held in a half-open preshape;
 //! 2. **close**: the finger motors drive past the preshape, so the fingers stop on the object;
 //! 3. **lift and shake** ([`crate::physical`]): the fixture lets go, the grip presses, the
@@ -43,8 +43,8 @@ pub const POSE_ERROR_M: f64 = 0.005;
 pub const POSE_ERROR_RAD: f64 = 0.052;
 /// The pre-grasp pose is this far back from the target along the palm's normal, m.
 pub const APPROACH_M: f64 = 0.08;
-/// The hand starts within this distance (m, per axis, Gaussian SD) and angle (rad, SD) of the
-/// pre-grasp pose.
+/// The hand starts off the pre-grasp pose by a Gaussian error of this SD per axis, in position
+/// (m) and in rotation vector (rad; 0.09 per axis is about 9° of total turn on average).
 pub const START_ERROR_M: f64 = 0.01;
 pub const START_ERROR_RAD: f64 = 0.09;
 /// Resolved-rate gains (1/s) and speed limits (m/s, rad/s).
@@ -203,9 +203,13 @@ pub fn run(spec: &ReachGraspSpec) -> Result<ReachGraspOutcome, TrialError> {
         Vector3::z() * rng.random_range(-POSE_ERROR_RAD..POSE_ERROR_RAD),
     );
     let believed = truth * error;
+    // The start error is drawn before any target, so that trial t of every condition starts
+    // with the same error.
+    let start_offset = gaussian3(&mut rng, START_ERROR_M);
+    let start_turn = UnitQuaternion::from_scaled_axis(gaussian3(&mut rng, START_ERROR_RAD));
 
-    // The hand's home orientation is palm up (its z axis along the world's); a girdle's target
-    // is the point of the circle nearest it.
+    // The hand's home orientation is the identity, palm down (its z axis, which points away
+    // from the object, up); a girdle's target is the point of the circle nearest it.
     let home_in_object = believed.rotation.inverse();
     let (in_object, preshape) = match &spec.target {
         ReachTarget::Cluster {
@@ -227,8 +231,8 @@ pub fn run(spec: &ReachGraspSpec) -> Result<ReachGraspOutcome, TrialError> {
         target.rotation,
     );
     let start = Isometry3::from_parts(
-        Translation3::from(pregrasp.translation.vector + gaussian3(&mut rng, START_ERROR_M)),
-        UnitQuaternion::from_scaled_axis(gaussian3(&mut rng, START_ERROR_RAD)) * pregrasp.rotation,
+        Translation3::from(pregrasp.translation.vector + start_offset),
+        start_turn * pregrasp.rotation,
     );
 
     let open = hand.open_joints();

@@ -10,8 +10,8 @@
 //! rapier trials, not here.
 //!
 //! Families (object frame: x along the rail or the handle, z up):
-//! - rail: overhand and underhand, each at two hand yaws (thumb towards −x or +x, across the
-//!   rail) over two stretches of the rail, and a side grasp. The hand slides along the rail within each stretch. Five Watson
+//! - rail: overhand and underhand, each at two hand yaws (±90°, the hand across the rail, its
+//!   thumb on one side or the other) over two stretches of the rail, and a side grasp. The hand slides along the rail within each stretch. Five Watson
 //!   clusters in the paper.
 //! - hammer: power grasps around the handle at four stations, with the hand turned anywhere in
 //!   ±90° about the handle's axis, and a precision grasp on top of the head, turned anywhere
@@ -56,20 +56,20 @@ impl DemoGeometry for DemoObject {
                 let power = RAIL_RADIUS + 0.02;
                 let along =
                     |x0: f64, x1: f64| (Vector3::new(x0, 0.0, 0.0), Vector3::new(x1, 0.0, 0.0));
-                // The thumb opposes the fingers across the rail (yaw ±π/2), so that they wrap
-                // around it.
+                // The hand turned across the rail (yaw ±π/2: the thumb, at the palm's −x, on the
+                // ∓y side), so that thumb and fingers wrap around it.
                 let (a, b) = (yaw(pi / 2.0), yaw(-pi / 2.0));
                 vec![
-                    Family::watson("overhand, thumb −x", along(-0.35, -0.15), a, power),
-                    Family::watson("overhand, thumb +x", along(0.15, 0.35), b, power),
+                    Family::watson("overhand, thumb −y", along(-0.35, -0.15), a, power),
+                    Family::watson("overhand, thumb +y", along(0.15, 0.35), b, power),
                     Family::watson(
-                        "underhand, thumb −x",
+                        "underhand, thumb +y",
                         along(-0.25, -0.05),
                         roll(pi) * a,
                         power,
                     ),
                     Family::watson(
-                        "underhand, thumb +x",
+                        "underhand, thumb −y",
                         along(0.05, 0.25),
                         roll(pi) * b,
                         power,

@@ -208,7 +208,8 @@ impl Grasps {
 }
 
 /// A `canonical-grasps` query: the object's pose in the world, and optionally the hand's
-/// current orientation (default: palm up), which picks each girdle's nearest orientation.
+/// current orientation (default: the identity, palm down), which picks each girdle's nearest
+/// orientation.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspQuery {
@@ -288,10 +289,19 @@ pub fn answer(
         selections.get(i).map(|s| s.first().cloned().flatten()),
         datasets.get(i).and_then(|d| d.as_ref()),
     ) else {
-        return Err(ErrorReply::new(
-            "unavailable",
-            format!("no mixture of the {} is selected yet", q.object),
-        ));
+        // Once every fit is in, a missing mixture is final (a failed demonstration, or no
+        // candidate passed the filter): not a reason to retry.
+        return Err(if selections.is_empty() {
+            ErrorReply::new(
+                "unavailable",
+                format!("no mixture of the {} is selected yet", q.object),
+            )
+        } else {
+            ErrorReply::not_found(format!(
+                "no mixture was selected for the {}: see the experiment's report",
+                q.object
+            ))
+        });
     };
     let pose = Isometry3::from_parts(Translation3::from(Vector3::from(q.position)), rotation);
     let hand_in_object = rotation.inverse() * hand;

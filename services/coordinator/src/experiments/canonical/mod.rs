@@ -295,9 +295,9 @@ impl Experiment for Canonical {
         vec!["demonstrate".into(), "select".into(), "grasp".into()]
     }
     fn phase(&self) -> u32 {
-        match (self.fits_planned, self.grasps_planned) {
+        match (self.fits_planned, self.grasps.built) {
             (0, _) => 0,
-            (_, 0) => 1,
+            (_, false) => 1,
             _ => 2,
         }
     }
@@ -310,7 +310,12 @@ impl Experiment for Canonical {
         } else {
             objects * prehend_protocol::kinds::canonical::most_grasp_trials(&self.table)
         };
-        objects * (1 + self.per_object()) + grasps
+        // Once planned, the fits are counted as planned (none for a failed demonstration).
+        let fits = match self.fits_planned {
+            0 => objects * self.per_object(),
+            n => n,
+        };
+        objects + fits + grasps
     }
     fn restore(&mut self, _item: u64, planned: &Planned) {
         match planned.spec {
@@ -839,6 +844,10 @@ mod tests {
             assert_eq!(chosen.icl_or_bic.to_bits(), direct.validation2.to_bits());
         }
         assert!(forward.scores().contains_key("rail/ari"));
+        assert_eq!(
+            SELECTIONS.len() as u64,
+            prehend_protocol::kinds::canonical::SELECTION_RULES
+        );
         // The protocol's item count (progress totals) agrees with the candidates planned.
         for m in 1..=20u32 {
             let count = prehend_protocol::kinds::canonical::candidate_count(m);
