@@ -415,6 +415,18 @@ impl Experiment for Canonical {
                 self.grasps
                     .build(&self.table, self.seed, &self.selections, &self.datasets);
             }
+            // The store keeps what was selected, and every candidate's scores (version 0), and
+            // the selection with its grasp tallies once they are all in (version 1).
+            out.snapshots
+                .push(self.json_snapshot("candidates", 0, self.candidates_json()));
+            out.snapshots
+                .push(self.json_snapshot("selection", 0, self.selection_json()));
+        }
+        if matches!(c.spec, TrialSpec::ReachGrasp(_))
+            && self.grasps.absorbed == self.grasps.groups.len()
+        {
+            out.snapshots
+                .push(self.json_snapshot("selection", 1, self.selection_json()));
         }
     }
     fn scores(&self) -> BTreeMap<String, f64> {
@@ -544,6 +556,14 @@ impl Canonical {
             "grasps": self.grasps_planned,
             "objects": objects,
         })
+    }
+
+    fn json_snapshot(&self, name: &str, version: u64, body: serde_json::Value) -> Snapshot {
+        Snapshot {
+            name: name.into(),
+            version,
+            bytes: body.to_string().into_bytes(),
+        }
     }
 
     /// The served `candidates`: every candidate's best restart under ICL and BIC, per object
@@ -703,6 +723,7 @@ mod tests {
         for (i, (planned, _)) in log.iter().enumerate() {
             replayed.restore(i as u64, planned);
         }
+        let mut fx = Effects::default();
         for (i, (planned, result)) in log.iter().enumerate() {
             replayed.absorb(
                 &Committed {
@@ -711,12 +732,29 @@ mod tests {
                     spec: &planned.spec,
                     result,
                 },
-                &mut Effects::default(),
+                &mut fx,
             );
         }
         for name in ["selection", "candidates"] {
             assert_eq!(live.model(name), replayed.model(name), "{name}");
         }
+        // The stored snapshots: candidates and selection at selection time, and the selection
+        // with its tallies once every grasp trial is in (the served body).
+        let stored: Vec<(&str, u64)> = fx
+            .snapshots
+            .iter()
+            .filter(|s| !s.name.starts_with("data/"))
+            .map(|s| (s.name.as_str(), s.version))
+            .collect();
+        assert_eq!(
+            stored,
+            [("candidates", 0), ("selection", 0), ("selection", 1)]
+        );
+        let last = fx.snapshots.last().unwrap();
+        assert_eq!(
+            String::from_utf8(last.bytes.clone()).unwrap(),
+            live.model("selection").unwrap().1
+        );
         assert_eq!(live.scores(), replayed.scores());
         assert_eq!(live.total(), replayed.total());
         assert_eq!(replayed.phase(), 2);
