@@ -139,6 +139,29 @@ pub fn mu0_socp(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, Lear
     bisect(&problem, MU_MAX)
 }
 
+/// μ₀ under the paper's unit-force reading (a diagnostic): every contact carries the same normal
+/// force, 1/k of the total, instead of any split with some contacts idle. Seed 000's controller
+/// presses every finger with a unit inward force, and then three unit normals on a box's faces
+/// leave a net force that only friction can absorb (three contacts on two opposite faces and a
+/// third: 0.5), where free forces let the opposite pair do it alone (0). Two contacts keep
+/// [`mu0_two_contacts`]: their equilibrium forces are equal and opposite along the line between
+/// them already, and equal *normal* loads would need equal angles to that line.
+/// `f64::INFINITY` above [`MU_MAX`] or with fewer than two contacts.
+pub fn mu0_loaded(contacts: &[Contact], center: &Vector3<f64>) -> Result<f64, LearnError> {
+    let contacts = check_contacts(contacts, center)?;
+    match contacts.len() {
+        0 | 1 => return Ok(f64::INFINITY),
+        2 => return Ok(mu0_two_contacts(&contacts[0], &contacts[1])),
+        _ => {}
+    }
+    let mut problem = Mu0Problem::new(&contacts, center);
+    problem.loaded = true;
+    if !problem.feasible(MU_MAX)? {
+        return Ok(f64::INFINITY);
+    }
+    bisect(&problem, MU_MAX)
+}
+
 /// Smallest feasible μ in `[0, hi]`, `hi` known feasible: 0 if frictionless works, else
 /// bisection to [`MU_TOL`].
 fn bisect(problem: &Mu0Problem, hi: f64) -> Result<f64, LearnError> {
@@ -199,6 +222,8 @@ pub fn min_residual(
 struct Mu0Problem {
     /// Per contact: normal, t1, t2 and their wrench columns `[d; r̃ × d]`.
     columns: Vec<[Vector6<f64>; 3]>,
+    /// Every normal force fixed at 1/k ([`mu0_loaded`]) instead of Σ aᵢ = 1, aᵢ ≥ 0.
+    loaded: bool,
 }
 
 fn wrench_of(d: &Vector3<f64>, r: &Vector3<f64>) -> Vector6<f64> {
@@ -229,7 +254,10 @@ impl Mu0Problem {
                 ]
             })
             .collect();
-        Self { columns }
+        Self {
+            columns,
+            loaded: false,
+        }
     }
 
     fn feasible(&self, mu: f64) -> Result<bool, LearnError> {
@@ -248,24 +276,36 @@ impl Mu0Problem {
         let mut b = Vec::new();
         let mut cones = Vec::new();
         let mut row = 0usize;
-        // Σ a_i = 1 (zero cone: b − A x = 0).
-        for i in 0..k {
-            ri.push(row);
-            ci.push(per * i);
-            vi.push(1.0);
-        }
-        b.push(1.0);
-        row += 1;
-        cones.push(SupportedConeT::ZeroConeT(1));
-        // a_i ≥ 0.
-        for i in 0..k {
-            ri.push(row);
-            ci.push(per * i);
-            vi.push(-1.0);
-            b.push(0.0);
+        if self.loaded {
+            // a_i = 1/k (zero cone: b − A x = 0).
+            for i in 0..k {
+                ri.push(row);
+                ci.push(per * i);
+                vi.push(1.0);
+                b.push(1.0 / k as f64);
+                row += 1;
+            }
+            cones.push(SupportedConeT::ZeroConeT(k));
+        } else {
+            // Σ a_i = 1 (zero cone: b − A x = 0).
+            for i in 0..k {
+                ri.push(row);
+                ci.push(per * i);
+                vi.push(1.0);
+            }
+            b.push(1.0);
             row += 1;
+            cones.push(SupportedConeT::ZeroConeT(1));
+            // a_i ≥ 0.
+            for i in 0..k {
+                ri.push(row);
+                ci.push(per * i);
+                vi.push(-1.0);
+                b.push(0.0);
+                row += 1;
+            }
+            cones.push(SupportedConeT::NonnegativeConeT(k));
         }
-        cones.push(SupportedConeT::NonnegativeConeT(k));
         // Friction cones (μ a_i, b_i, c_i) ∈ SOC(3).
         if per == 3 {
             for i in 0..k {

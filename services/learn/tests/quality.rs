@@ -3,8 +3,8 @@
 use nalgebra::{Vector2, Vector3};
 use prehend_learn::Contact;
 use prehend_learn::quality::{
-    MU_MAX, ferrari_canny, min_residual, mu0, mu0_socp, mu0_two_contacts, try_ferrari_canny,
-    try_mu0,
+    MU_MAX, ferrari_canny, min_residual, mu0, mu0_loaded, mu0_socp, mu0_two_contacts,
+    try_ferrari_canny, try_mu0,
 };
 
 fn c(p: [f64; 3], n: [f64; 3]) -> Contact {
@@ -293,4 +293,34 @@ fn bad_input_gives_errors_not_panics() {
     assert_eq!(mu0(&good[..1], &origin()), f64::INFINITY);
     assert_eq!(mu0(&[], &origin()), f64::INFINITY);
     assert!(Contact::new(Vector3::zeros(), Vector3::zeros()).is_err());
+}
+
+/// Unit-force μ₀, worked by hand. Two contacts on opposite faces of a box and one on a third
+/// face, each pressing with a third of the load: the third's push (1/3 along +y) must be taken
+/// by friction at the opposite pair, 1/6 each on a normal load of 1/3, so μ = 0.5 exactly;
+/// with free forces the pair alone is in equilibrium (μ₀ = 0).
+#[test]
+fn loaded_mu0_of_a_box_grasp_is_one_half() {
+    let box3 = [
+        c([0.03, 0.0, 0.0], [-1.0, 0.0, 0.0]),
+        c([-0.03, 0.0, 0.0], [1.0, 0.0, 0.0]),
+        c([0.0, -0.02, 0.0], [0.0, 1.0, 0.0]),
+    ];
+    assert_eq!(mu0(&box3, &origin()), 0.0);
+    let loaded = mu0_loaded(&box3, &origin()).unwrap();
+    assert!((loaded - 0.5).abs() < 1e-5, "{loaded}");
+    // Three unit normals 120° apart cancel: no friction needed either way.
+    let cyl = cylinder_three(0.03, [0.0; 3]);
+    assert!(mu0_loaded(&cyl, &origin()).unwrap() < 1e-5);
+    // Two contacts keep the pair's closed form.
+    let pair = tilted_pair(0.3);
+    let (free, loaded) = (mu0(&pair, &origin()), mu0_loaded(&pair, &origin()).unwrap());
+    assert!((free - loaded).abs() < 1e-5, "{free} {loaded}");
+    // All on one face: no equilibrium at all.
+    let face = [
+        c([0.0, 0.0, 0.0], [0.0, 0.0, -1.0]),
+        c([0.01, 0.0, 0.0], [0.0, 0.0, -1.0]),
+        c([0.0, 0.01, 0.0], [0.0, 0.0, -1.0]),
+    ];
+    assert_eq!(mu0_loaded(&face, &origin()).unwrap(), f64::INFINITY);
 }
