@@ -65,10 +65,30 @@ fn the_selection_is_the_same_on_one_and_three_workers() {
         status["scores"]["rail/ari"].as_f64().unwrap() > 0.9,
         "{status}"
     );
-    // Grasps from the rail's clusters hold more often than random ones.
-    let success = status["scores"]["rail/success"].as_f64().unwrap();
+    // The rail's concentrated Watson clusters (its scripted families; at this size some
+    // families come out as girdles, whose nearest orientation grasps worse) hold their grasps,
+    // and more often than random grasps do.
+    let rail = objects.iter().find(|o| o["object"] == "rail").unwrap();
+    let components = rail["canonical_grasps"].as_array().unwrap();
+    let tallies = rail["selections"][0]["grasps_per_cluster"]
+        .as_array()
+        .unwrap();
+    let (mut held, mut trials) = (0, 0);
+    for (c, t) in components.iter().zip(tallies) {
+        if c["girdle"] == false && c["kappa"].as_f64().unwrap() >= 100.0 {
+            held += t["successes"].as_u64().unwrap();
+            trials += t["trials"].as_u64().unwrap();
+        }
+    }
     let random = status["scores"]["rail/random_success"].as_f64().unwrap();
-    assert!(success > random, "{success} vs random {random}");
+    assert!(
+        trials >= 8 && held * 5 >= trials * 4,
+        "{held}/{trials}: {rail}"
+    );
+    assert!(
+        held as f64 / trials as f64 > random,
+        "{held}/{trials} vs random {random}"
+    );
 
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {

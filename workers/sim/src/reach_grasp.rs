@@ -7,13 +7,13 @@
 //! 1. **reach**: a resolved-rate controller drives the wrist, first to the pre-grasp pose and
 //!    then straight in to the target (position and orientation in the believed object frame;
 //!    for a girdle, the point of its circle nearest the hand's home orientation, palm down), the
-//!    fingers held in a half-open preshape;
+//!    fingers held 30% of the way from open to the preshape;
 //! 2. **close**: the finger motors drive past the preshape, so the fingers stop on the object;
 //! 3. **lift and shake** ([`crate::physical`]): the fixture lets go, the grip presses, the
 //!    wrist lifts 10 cm and shakes. Success: the object stays within 1 cm of its place in the
 //!    hand.
 //!
-//! The props are light (plastic): the jpl3 hand presses each finger with 4 N.
+//! The props are light (plastic). The grip is the finger springs driven past the preshape.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use prehend_learn::axial::standard_normal;

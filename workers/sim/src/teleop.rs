@@ -419,7 +419,7 @@ mod tests {
             assert_eq!(d.positions.len(), 110);
             assert_eq!(d.labels.iter().filter(|l| l.is_none()).count(), 10);
             // Grasps close on the object: over half the fingers end touching it (a finger
-            // whose curling plane misses a thin rail closes fully).
+            // whose curling plane misses a thin rail stops where it passes closest).
             let (mut touching, mut fingers) = (0, 0);
             for i in (0..d.positions.len()).filter(|&i| d.labels[i].is_some()) {
                 let palm = Isometry3::from_parts(
