@@ -44,6 +44,55 @@ fn three_workers_complete_300_smoke_trials() {
     );
 }
 
+/// `results` in pages (`?from=<item>;limit=<n>`): the pages cover every item once, in order, as
+/// the whole listing does; a page past the end is empty; bad page parameters get an error that
+/// names them.
+#[test]
+fn results_come_in_pages() {
+    let mut c = Cluster::new();
+    c.start_coordinator(&[]);
+    c.start_worker("w0", &[]);
+    c.wait_workers(1);
+    let file = c.write_experiment("smoke25", &smoke_file(25));
+    let id = c.submit(&file);
+    c.wait_done(&id, Duration::from_secs(120));
+    let whole = c.results(&id);
+    assert_exactly_once(&whole, 25);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = c.session().await;
+        let key = format!("prehend/experiments/{id}/results");
+        let page = |params: String| {
+            let (s, key) = (&s, &key);
+            async move {
+                prehend_protocol::net::query_with(s, key, &params, None, Duration::from_secs(10))
+                    .await
+            }
+        };
+        let mut paged = Vec::new();
+        let mut sizes = Vec::new();
+        let mut from = 0;
+        loop {
+            let bytes = page(format!("from={from};limit=7")).await.unwrap();
+            let items: Vec<serde_json::Value> = serde_json::from_slice(&bytes).unwrap();
+            let Some(last) = items.last() else { break };
+            from = last["item"].as_u64().unwrap() + 1;
+            sizes.push(items.len());
+            paged.extend(items);
+        }
+        assert_eq!(sizes, [7, 7, 7, 4]);
+        assert_eq!(paged, whole);
+        for (params, needle) in [("limit=0", "limit=0"), ("from=x", "from=x")] {
+            match page(params.to_string()).await {
+                Err(prehend_protocol::net::NetError::Remote { message, .. }) => {
+                    assert!(message.contains(needle), "{params}: {message}")
+                }
+                other => panic!("{params}: {other:?}"),
+            }
+        }
+    });
+}
+
 #[test]
 fn kill_9_a_worker_mid_run_loses_and_duplicates_nothing() {
     let mut c = Cluster::new();

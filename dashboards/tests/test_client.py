@@ -37,6 +37,10 @@ def test_submit_follow_progress_to_the_end_then_status_and_results(system, worke
 
     results = c.results(id)
     assert len(results) == 40
+    # Read in pages, the same items in the same order.
+    pages = list(c.results_pages(id, page_size=7))
+    assert [len(p) for p in pages] == [7, 7, 7, 7, 7, 5]
+    assert [r for p in pages for r in p] == results
     assert all(r["state"] == "done" for r in results)
     assert sorted(r["seq"] for r in results) == sorted({r["seq"] for r in results})
     assert {r["worker"] for r in results} <= {"w-a", "w-b"}

@@ -82,6 +82,51 @@ pub struct CurvePoint {
     pub y: f64,
 }
 
+/// A page of `prehend/experiments/<id>/results`: the selector parameters `from=<item>` and
+/// `limit=<items>` (e.g. `…/results?from=2000;limit=500`). A page holds the items from `from`
+/// on, at most `limit` of them and at most about [`ResultsPage::MAX_BYTES`] of outcomes (at
+/// least one item); a client reads on from the last item + 1 until a page comes back empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ResultsPage {
+    pub from: u64,
+    pub limit: u64,
+}
+
+impl ResultsPage {
+    pub const DEFAULT_LIMIT: u64 = 1000;
+    pub const MAX_LIMIT: u64 = 100_000;
+    pub const MAX_BYTES: usize = 4 << 20;
+
+    pub fn from_parameters(params: &str) -> Result<Self, crate::ProtocolError> {
+        let mut page = ResultsPage {
+            from: 0,
+            limit: Self::DEFAULT_LIMIT,
+        };
+        for pair in params.split(['&', ';']) {
+            let (key, value) = pair.split_once('=').unwrap_or((pair, ""));
+            let slot = match key {
+                "from" => &mut page.from,
+                "limit" => &mut page.limit,
+                _ => continue,
+            };
+            *slot = value.parse().map_err(|_| {
+                crate::ProtocolError::Invalid(format!(
+                    "{key}={} is not a whole number",
+                    crate::experiment::excerpt(value)
+                ))
+            })?;
+        }
+        if !(1..=Self::MAX_LIMIT).contains(&page.limit) {
+            return Err(crate::ProtocolError::Invalid(format!(
+                "limit={} is out of range (1..={})",
+                page.limit,
+                Self::MAX_LIMIT
+            )));
+        }
+        Ok(page)
+    }
+}
+
 /// One element of `prehend/experiments/<id>/results`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ItemView {
@@ -127,4 +172,27 @@ pub struct ModelSnapshot {
     pub log_position: u64,
     /// The model itself, as JSON text (its shape is documented per model in docs/protocol.md).
     pub body: String,
+}
+
+#[cfg(test)]
+mod page_tests {
+    use super::ResultsPage;
+
+    #[test]
+    fn page_parameters_parse_and_bad_ones_are_named() {
+        let p = ResultsPage::from_parameters("").unwrap();
+        assert_eq!((p.from, p.limit), (0, ResultsPage::DEFAULT_LIMIT));
+        let p = ResultsPage::from_parameters("enc=json;from=20;limit=5").unwrap();
+        assert_eq!((p.from, p.limit), (20, 5));
+        for (bad, needle) in [
+            ("from=-1", "from=-1"),
+            ("limit=abc", "limit=abc"),
+            ("limit=0", "out of range"),
+            ("limit=1000000", "out of range"),
+            ("from=", "from="),
+        ] {
+            let e = ResultsPage::from_parameters(bad).unwrap_err().to_string();
+            assert!(e.contains(needle), "{bad}: {e}");
+        }
+    }
 }

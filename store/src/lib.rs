@@ -297,6 +297,14 @@ impl Store {
         )
     }
 
+    /// The trial log's entry at position `seq`.
+    pub fn outcome(&self, exp: &str, seq: u64) -> Result<Option<LoggedOutcome>> {
+        self.outcomes
+            .get(keys::item(exp, seq))?
+            .map(|v| records::decode("outcomes", &v))
+            .transpose()
+    }
+
     /// The trial log of one experiment, in commit order, starting at position `from`.
     pub fn log(
         &self,

@@ -8,7 +8,7 @@ import queue
 import re
 import time
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterable, List, Optional, Tuple, Union
+from typing import Any, Callable, Dict, Iterable, Iterator, List, Optional, Tuple, Union
 
 import zenoh
 
@@ -156,9 +156,21 @@ class Client:
     def cancel(self, id: str) -> Dict[str, Any]:
         return self.get(self.key("experiments", id, "cancel"))
 
-    def results(self, id: str) -> List[Dict[str, Any]]:
-        """Every item of the experiment: {item, phase, attempts, state, seq, worker, outcome, error}."""
-        return self.get(self.key("experiments", id, "results"))
+    def results(self, id: str, page_size: int = 1000) -> List[Dict[str, Any]]:
+        """Every item of the experiment: {item, phase, attempts, state, seq, worker, outcome, error},
+        read page by page (see :meth:`results_pages`)."""
+        return [item for page in self.results_pages(id, page_size) for item in page]
+
+    def results_pages(self, id: str, page_size: int = 1000) -> Iterator[List[Dict[str, Any]]]:
+        """The experiment's items a page at a time (``…/results?from=<item>;limit=<n>``), so that
+        a client of a long experiment never asks for all of it in one reply."""
+        start = 0
+        while True:
+            page = self.get(f"{self.key('experiments', id, 'results')}?from={start};limit={page_size}")
+            if not page:
+                return
+            yield page
+            start = page[-1]["item"] + 1
 
     def wait(self, id: str, timeout: Optional[float] = None) -> Dict[str, Any]:
         """Follows progress until the experiment ends; returns its final Status."""

@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use prehend_protocol::Keys;
 use prehend_protocol::codec;
 use prehend_protocol::net::{self, NetOptions};
-use prehend_protocol::public::{ItemView, ProgressEvent, Status};
+use prehend_protocol::public::{ItemView, ProgressEvent, ResultsPage, Status};
 
 use crate::NetArgs;
 
@@ -222,17 +222,43 @@ pub async fn watch(net: &NetArgs, id: &str) -> anyhow::Result<i32> {
     )
 }
 
+/// Prints every item, read page by page (`?from=<item>;limit=<n>`) and printed as it comes, so
+/// neither side holds the whole experiment at once. `--json` prints one JSON array.
 pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32> {
     let (session, keys) = open(net).await?;
-    let bytes = net::query(&session, &keys.results(id), None, Duration::from_secs(60)).await?;
-    let items: Vec<ItemView> = serde_json::from_slice(&bytes).context("undecodable results")?;
     if json {
-        println!("{}", serde_json::to_string(&items)?);
+        print!("[");
     } else {
         println!(
             "{:>8} {:<10} {:<8} {:>8} {:>8} {:<20} OUTCOME",
             "ITEM", "PHASE", "STATE", "ATTEMPTS", "SEQ", "WORKER"
         );
+    }
+    let (mut from, mut first) = (0u64, true);
+    loop {
+        let page = format!("from={from};limit={}", ResultsPage::DEFAULT_LIMIT);
+        let bytes = net::query_with(
+            &session,
+            &keys.results(id),
+            &page,
+            None,
+            Duration::from_secs(60),
+        )
+        .await?;
+        let items: Vec<ItemView> = serde_json::from_slice(&bytes).context("undecodable results")?;
+        let Some(last) = items.last() else { break };
+        from = last.item + 1;
+        if json {
+            for v in &items {
+                print!(
+                    "{}{}",
+                    if first { "" } else { "," },
+                    serde_json::to_string(v)?
+                );
+                first = false;
+            }
+            continue;
+        }
         for v in &items {
             let outcome = match (&v.outcome, &v.error) {
                 // A category and the outcome's first characters: episodes carry whole sample
@@ -252,6 +278,9 @@ pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32>
                 outcome
             );
         }
+    }
+    if json {
+        println!("]");
     }
     Ok(0)
 }

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use prehend_protocol::codec::{self, Encoding};
 use prehend_protocol::experiment::{self, ExperimentSpec};
-use prehend_protocol::public::{ModelSnapshot, Stats};
+use prehend_protocol::public::{ModelSnapshot, ResultsPage, Stats};
 use prehend_protocol::work::{LeaseRequest, ModelBlob, ModelRequest, Report, ReportAck};
 use prehend_protocol::{ErrorReply, Keys};
 use prehend_store::Store;
@@ -261,7 +261,11 @@ fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>
         }
         [id] if id.contains('*') => enc.encode(&shared.lock().list()),
         [id] => enc.encode(&shared.lock().status(id)?),
-        [id, "results"] => enc.encode(&shared.lock().results(id)?),
+        [id, "results"] => {
+            let page = ResultsPage::from_parameters(query.parameters().as_str())
+                .map_err(|e| ErrorReply::from(&e))?;
+            enc.encode(&shared.lock().results(id, page)?)
+        }
         [id, "curves"] => enc.encode(&shared.lock().curves(id)?),
         [id, "report"] => enc.encode(&shared.lock().experiment(id)?.document()),
         [id, "items", item] => enc.encode(&shared.lock().item(id, item)?),

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::public::{
-    CurvePoint, ExperimentState, ItemDetail, ItemView, ProgressEvent, Status,
+    CurvePoint, ExperimentState, ItemDetail, ItemView, ProgressEvent, ResultsPage, Status,
 };
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{ItemResult, ItemStatus, LeaseReply, WorkItem};
@@ -54,8 +54,9 @@ pub struct ExpRuntime {
     started: Option<Instant>,
     /// Points not yet published.
     points: Vec<CurvePoint>,
-    /// Every curve point since the start (rebuilt by replay), for late-joining dashboards.
-    curves: Vec<CurvePoint>,
+    /// The curve history since the start (rebuilt by replay), bounded per series, for
+    /// late-joining dashboards.
+    curves: crate::curves::Curves,
     /// Something a dashboard would plot changed since the last progress event.
     pub dirty: bool,
 }
@@ -111,7 +112,7 @@ impl ExpRuntime {
             );
             self.absorbed += 1;
         }
-        self.curves.extend(fx.points.iter().cloned());
+        self.curves.extend(&fx.points);
         fx
     }
 
@@ -130,7 +131,7 @@ impl ExpRuntime {
             held: BTreeMap::new(),
             started: None,
             points: Vec::new(),
-            curves: Vec::new(),
+            curves: crate::curves::Curves::default(),
             dirty: true,
         }
     }
@@ -313,7 +314,7 @@ impl State {
         let outstanding = next_item - rt.absorbed;
         let mut fx = Effects::default();
         let plan = rt.exp.plan(next_item, outstanding, &mut fx);
-        rt.curves.extend(fx.points.iter().cloned());
+        rt.curves.extend(&fx.points);
         rt.points.extend(std::mem::take(&mut fx.points));
         // Snapshots first: the items about to be stored may refer to them.
         if put_snapshots(&self.store, id, fx).is_err() {
@@ -728,22 +729,28 @@ impl State {
         let spec = slot.spec.clone();
         // The log position is in the store's item record; the outcome is in the log.
         let view = self
-            .results(id)?
+            .results(id, ResultsPage { from: n, limit: 1 })?
             .into_iter()
-            .nth(n as usize)
+            .next()
             .ok_or_else(|| unknown(id))?;
         Ok(ItemDetail { view, spec })
     }
 
-    pub fn results(&self, id: &str) -> Result<Vec<ItemView>, ErrorReply> {
+    /// One page of the experiment's items with their outcomes (see [`ResultsPage`]): each
+    /// finished item's log entry is read by its position, so a page costs what it returns.
+    pub fn results(&self, id: &str, page: ResultsPage) -> Result<Vec<ItemView>, ErrorReply> {
         let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
         let phases = rt.exp.phases();
-        let mut views: Vec<ItemView> = rt
-            .slots
-            .iter()
-            .enumerate()
-            .map(|(i, s)| ItemView {
-                item: i as u64,
+        let end = page
+            .from
+            .saturating_add(page.limit)
+            .min(rt.slots.len() as u64);
+        let mut views = Vec::new();
+        let mut bytes = 0usize;
+        for i in page.from..end {
+            let s = &rt.slots[i as usize];
+            let mut v = ItemView {
+                item: i,
                 phase: phases.get(s.phase as usize).cloned().unwrap_or_default(),
                 attempts: s.attempts,
                 state: match s.state {
@@ -757,12 +764,18 @@ impl State {
                 outcome: None,
                 error: None,
                 category: None,
-            })
-            .collect();
-        for entry in self.store.log(id, 0) {
-            let (seq, logged) = entry.map_err(internal)?;
-            if let Some(v) = views.get_mut(logged.item as usize) {
-                v.seq = Some(seq);
+            };
+            let seq = match self.store.item(id, i).map_err(internal)?.map(|r| r.state) {
+                Some(ItemState::Done { seq } | ItemState::Failed { seq }) => Some(seq),
+                _ => None,
+            };
+            if let Some(logged) = seq
+                .map(|seq| self.store.outcome(id, seq))
+                .transpose()
+                .map_err(internal)?
+                .flatten()
+            {
+                v.seq = seq;
                 v.worker = Some(logged.worker);
                 match logged.result {
                     Ok(o) => {
@@ -772,15 +785,24 @@ impl State {
                     Err(e) => v.error = Some(e),
                 }
             }
+            bytes += v
+                .outcome
+                .as_ref()
+                .map_or(64, |o| prehend_protocol::codec::to_postcard(o).len() + 64);
+            views.push(v);
+            if bytes > ResultsPage::MAX_BYTES {
+                break;
+            }
         }
         Ok(views)
     }
 
-    /// Every curve point the experiment has produced, in commit order.
-    pub fn curves(&self, id: &str) -> Result<&[CurvePoint], ErrorReply> {
+    /// The experiment's curve history: per series in name order, every point while a series
+    /// has at most `curves::BUCKETS`, means of consecutive runs past that.
+    pub fn curves(&self, id: &str) -> Result<Vec<CurvePoint>, ErrorReply> {
         self.exps
             .get(id)
-            .map(|rt| rt.curves.as_slice())
+            .map(|rt| rt.curves.points())
             .ok_or_else(|| unknown(id))
     }
 
