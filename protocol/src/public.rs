@@ -94,7 +94,8 @@ pub struct ResultsPage {
 
 impl ResultsPage {
     pub const DEFAULT_LIMIT: u64 = 1000;
-    pub const MAX_LIMIT: u64 = 100_000;
+    /// A page is read under the coordinator's state lock: kept small enough not to stall leases.
+    pub const MAX_LIMIT: u64 = 10_000;
     pub const MAX_BYTES: usize = 4 << 20;
 
     pub fn from_parameters(params: &str) -> Result<Self, crate::ProtocolError> {
@@ -188,7 +189,7 @@ mod page_tests {
             ("from=-1", "from=-1"),
             ("limit=abc", "limit=abc"),
             ("limit=0", "out of range"),
-            ("limit=1000000", "out of range"),
+            ("limit=100000", "out of range"),
             ("from=", "from="),
         ] {
             let e = ResultsPage::from_parameters(bad).unwrap_err().to_string();

@@ -169,6 +169,13 @@ class Client:
             page = self.get(f"{self.key('experiments', id, 'results')}?from={start};limit={page_size}")
             if not page:
                 return
+            if page[0]["item"] != start:
+                raise PrehendError(
+                    f"asked for items from {start}, got items from {page[0]['item']}: "
+                    "this coordinator does not page results (an older version?)",
+                    key=self.key("experiments", id, "results"),
+                    code="bad_reply",
+                )
             yield page
             start = page[-1]["item"] + 1
 

@@ -226,15 +226,7 @@ pub async fn watch(net: &NetArgs, id: &str) -> anyhow::Result<i32> {
 /// neither side holds the whole experiment at once. `--json` prints one JSON array.
 pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32> {
     let (session, keys) = open(net).await?;
-    if json {
-        print!("[");
-    } else {
-        println!(
-            "{:>8} {:<10} {:<8} {:>8} {:>8} {:<20} OUTCOME",
-            "ITEM", "PHASE", "STATE", "ATTEMPTS", "SEQ", "WORKER"
-        );
-    }
-    let (mut from, mut first) = (0u64, true);
+    let mut from = 0u64;
     loop {
         let page = format!("from={from};limit={}", ResultsPage::DEFAULT_LIMIT);
         let bytes = net::query_with(
@@ -246,20 +238,33 @@ pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32>
         )
         .await?;
         let items: Vec<ItemView> = serde_json::from_slice(&bytes).context("undecodable results")?;
-        let Some(last) = items.last() else { break };
-        from = last.item + 1;
-        if json {
-            for v in &items {
-                print!(
-                    "{}{}",
-                    if first { "" } else { "," },
-                    serde_json::to_string(v)?
+        // The header (or the opening bracket) only once the first page is in, so that an error
+        // leaves nothing half-printed.
+        if from == 0 {
+            if json {
+                print!("[");
+            } else {
+                println!(
+                    "{:>8} {:<10} {:<8} {:>8} {:>8} {:<20} OUTCOME",
+                    "ITEM", "PHASE", "STATE", "ATTEMPTS", "SEQ", "WORKER"
                 );
-                first = false;
             }
-            continue;
+        }
+        let (Some(head), Some(last)) = (items.first(), items.last()) else {
+            break;
+        };
+        if head.item != from {
+            anyhow::bail!(
+                "asked for items from {from}, the coordinator answered from {}: it does not page results (an older version?)",
+                head.item
+            );
         }
         for v in &items {
+            if json {
+                let comma = if v.item == 0 { "" } else { "," };
+                print!("{comma}{}", serde_json::to_string(v)?);
+                continue;
+            }
             let outcome = match (&v.outcome, &v.error) {
                 // A category and the outcome's first characters: episodes carry whole sample
                 // series (`--json` prints everything).
@@ -278,6 +283,7 @@ pub async fn results(net: &NetArgs, id: &str, json: bool) -> anyhow::Result<i32>
                 outcome
             );
         }
+        from = last.item + 1;
     }
     if json {
         println!("]");

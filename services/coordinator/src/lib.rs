@@ -2,7 +2,6 @@
 //! deadlines, idempotent group commit with flush-before-ack, learners, status, progress, models
 //! and policies — all over Zenoh.
 
-mod curves;
 pub mod experiments;
 mod server;
 mod state;

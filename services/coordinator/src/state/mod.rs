@@ -54,9 +54,8 @@ pub struct ExpRuntime {
     started: Option<Instant>,
     /// Points not yet published.
     points: Vec<CurvePoint>,
-    /// The curve history since the start (rebuilt by replay), bounded per series, for
-    /// late-joining dashboards.
-    curves: crate::curves::Curves,
+    /// Every curve point since the start (rebuilt by replay), for late-joining dashboards.
+    curves: Vec<CurvePoint>,
     /// Something a dashboard would plot changed since the last progress event.
     pub dirty: bool,
 }
@@ -112,7 +111,7 @@ impl ExpRuntime {
             );
             self.absorbed += 1;
         }
-        self.curves.extend(&fx.points);
+        self.curves.extend(fx.points.iter().cloned());
         fx
     }
 
@@ -131,7 +130,7 @@ impl ExpRuntime {
             held: BTreeMap::new(),
             started: None,
             points: Vec::new(),
-            curves: crate::curves::Curves::default(),
+            curves: Vec::new(),
             dirty: true,
         }
     }
@@ -314,7 +313,7 @@ impl State {
         let outstanding = next_item - rt.absorbed;
         let mut fx = Effects::default();
         let plan = rt.exp.plan(next_item, outstanding, &mut fx);
-        rt.curves.extend(&fx.points);
+        rt.curves.extend(fx.points.iter().cloned());
         rt.points.extend(std::mem::take(&mut fx.points));
         // Snapshots first: the items about to be stored may refer to them.
         if put_snapshots(&self.store, id, fx).is_err() {
@@ -785,10 +784,8 @@ impl State {
                     Err(e) => v.error = Some(e),
                 }
             }
-            bytes += v
-                .outcome
-                .as_ref()
-                .map_or(64, |o| prehend_protocol::codec::to_postcard(o).len() + 64);
+            // The reply is JSON: count what this item adds to it.
+            bytes += serde_json::to_vec(&v).map_or(0, |b| b.len());
             views.push(v);
             if bytes > ResultsPage::MAX_BYTES {
                 break;
@@ -797,12 +794,11 @@ impl State {
         Ok(views)
     }
 
-    /// The experiment's curve history: per series in name order, every point while a series
-    /// has at most `curves::BUCKETS`, means of consecutive runs past that.
-    pub fn curves(&self, id: &str) -> Result<Vec<CurvePoint>, ErrorReply> {
+    /// Every curve point the experiment has produced, in commit order.
+    pub fn curves(&self, id: &str) -> Result<&[CurvePoint], ErrorReply> {
         self.exps
             .get(id)
-            .map(|rt| rt.curves.points())
+            .map(|rt| rt.curves.as_slice())
             .ok_or_else(|| unknown(id))
     }
 
