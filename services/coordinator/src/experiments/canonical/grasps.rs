@@ -95,17 +95,22 @@ pub struct Grasps {
     pub failed: u64,
 }
 
-/// The reach target of a component: its mean position and orientation axes, and the preshape
-/// p̄ + V̂ μₐ of its mean eigengrasp coordinates (with the finger model).
+/// The preshape p̄ + V̂ μₐ of a component's mean eigengrasp coordinates; `None` without the
+/// finger model.
+fn cluster_preshape(c: &WireComponent, data: &GraspDataset) -> Option<Vec<f64>> {
+    if c.finger_mean.is_empty() {
+        None
+    } else {
+        canonical_job::preshape(data, &c.finger_mean)
+    }
+}
+
+/// The reach target of a component: its mean position and orientation axes, and its preshape.
 pub fn cluster_target(c: &WireComponent, data: &GraspDataset) -> ReachTarget {
     ReachTarget::Cluster {
         position: c.position_mean,
         axes: c.axes.clone(),
-        preshape: if c.finger_mean.is_empty() {
-            None
-        } else {
-            canonical_job::preshape(data, &c.finger_mean)
-        },
+        preshape: cluster_preshape(c, data),
     }
 }
 
@@ -323,9 +328,6 @@ pub fn answer(
             });
             let p = world.translation.vector;
             let r = world.rotation.coords;
-            let ReachTarget::Cluster { preshape, .. } = cluster_target(c, data) else {
-                unreachable!("a cluster's target")
-            };
             HandTarget {
                 cluster: j,
                 girdle: c.girdle,
@@ -335,7 +337,7 @@ pub fn answer(
                 success_rate: t.rate(),
                 position: [p.x, p.y, p.z],
                 orientation: [r.x, r.y, r.z, r.w],
-                preshape,
+                preshape: cluster_preshape(c, data),
             }
         })
         .collect();
