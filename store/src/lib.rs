@@ -229,6 +229,20 @@ impl Store {
         })
     }
 
+    /// The items of an experiment numbered `from` and up, in item order.
+    pub fn items_from(
+        &self,
+        exp: &str,
+        from: u64,
+    ) -> impl Iterator<Item = Result<(u64, ItemRecord)>> + '_ {
+        self.items
+            .range(keys::item(exp, from)..keys::exp_end(exp))
+            .map(|kv| {
+                let (k, v) = kv?;
+                Ok((keys::suffix_u64(&k), records::decode("items", &v)?))
+            })
+    }
+
     /// Commits a group of outcomes in one transaction over `items` and `outcomes`.
     ///
     /// Idempotent on (experiment, item): an item already committed yields
@@ -369,6 +383,35 @@ impl Store {
                 None => None,
             },
         )
+    }
+
+    /// The newest `n` snapshots of a model, newest first: (version, body).
+    pub fn latest_models(&self, exp: &str, model: &str, n: usize) -> Result<Vec<(u64, Vec<u8>)>> {
+        self.models
+            .scan_prefix(keys::model_prefix(exp, model))
+            .rev()
+            .take(n)
+            .map(|kv| {
+                let (k, v) = kv?;
+                Ok((keys::suffix_u64(&k), v.to_vec()))
+            })
+            .collect()
+    }
+
+    /// Deletes every snapshot of a model but the newest `keep`.
+    pub fn keep_latest_models(&self, exp: &str, model: &str, keep: usize) -> Result<()> {
+        let old: Vec<sled::IVec> = self
+            .models
+            .scan_prefix(keys::model_prefix(exp, model))
+            .keys()
+            .rev()
+            .skip(keep)
+            .collect::<std::result::Result<_, _>>()?;
+        for k in old {
+            let r = self.models.remove(k);
+            self.written(r.map(drop).map_err(StoreError::Io))?;
+        }
+        Ok(())
     }
 
     /// Entries and bytes (keys and values) per tree; the `models` tree also per model name.

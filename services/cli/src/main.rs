@@ -78,6 +78,13 @@ enum Command {
         /// Seconds a worker may hold a lease before its items are reclaimed.
         #[arg(long, default_value_t = 30.0)]
         lease_timeout: f64,
+        /// Items of a large single-phase experiment (null, smoke) planned and stored ahead of
+        /// the workers; memory grows with this, not with the experiment's size.
+        #[arg(long, default_value_t = prehend_coordinator::Limits::default().plan_window)]
+        plan_window: u64,
+        /// Write a checkpoint after this many outcomes, so a restart replays at most this many.
+        #[arg(long, default_value_t = prehend_coordinator::Limits::default().checkpoint_every)]
+        checkpoint_every: u64,
         #[command(flatten)]
         net: NetArgs,
     },
@@ -328,6 +335,8 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             store,
             listen,
             lease_timeout,
+            plan_window,
+            checkpoint_every,
             net,
         } => {
             let listen = if listen.is_empty() && net.zenoh_config.is_none() {
@@ -338,7 +347,10 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             let session = net.options(listen, false).open().await?;
             let mut config = prehend_coordinator::CoordinatorConfig::new(store);
             config.prefix = net.prefix.clone();
-            config.lease_timeout = std::time::Duration::from_secs_f64(lease_timeout.max(0.1));
+            config.limits.lease_timeout =
+                std::time::Duration::from_secs_f64(lease_timeout.max(0.1));
+            config.limits.plan_window = plan_window.max(1);
+            config.limits.checkpoint_every = checkpoint_every.max(1);
             prehend_coordinator::run(config, session, shutdown_signal()).await?;
             Ok(0)
         }

@@ -7,16 +7,16 @@ mod server;
 mod state;
 
 use std::path::PathBuf;
-use std::time::Duration;
 
 pub use server::run;
+pub use state::Limits;
 
 #[derive(Debug, Clone)]
 pub struct CoordinatorConfig {
     pub store: PathBuf,
     pub prefix: String,
-    /// How long a worker may hold a lease before its items are reclaimed.
-    pub lease_timeout: Duration,
+    /// Lease timeout, planning window, checkpoint interval.
+    pub limits: Limits,
 }
 
 impl CoordinatorConfig {
@@ -24,7 +24,7 @@ impl CoordinatorConfig {
         Self {
             store,
             prefix: prehend_protocol::keys::DEFAULT_PREFIX.into(),
-            lease_timeout: Duration::from_secs(30),
+            limits: Limits::default(),
         }
     }
 }

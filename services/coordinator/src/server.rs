@@ -56,8 +56,8 @@ pub async fn run(
     let store = Arc::new(store);
     let state = {
         let store = store.clone();
-        let timeout = config.lease_timeout;
-        tokio::task::spawn_blocking(move || State::recover(store, timeout)).await??
+        let limits = config.limits;
+        tokio::task::spawn_blocking(move || State::recover(store, limits)).await??
     };
     let keys = Keys::new(&config.prefix);
     let (tx, rx) = mpsc::unbounded_channel();

@@ -40,6 +40,29 @@ pub struct Planned {
     pub spec: TrialSpec,
 }
 
+/// Where planning stands when [`Experiment::plan`] is called.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlanCtx {
+    /// The number the first new item gets.
+    pub next_item: u64,
+    /// Items planned but not absorbed yet.
+    pub outstanding: u64,
+    /// How many new items fit in the coordinator's planning window now. `u64::MAX` unless the
+    /// kind is [`Experiment::windowed`].
+    pub budget: u64,
+}
+
+impl PlanCtx {
+    /// No planning window: what kinds that plan whole phases see.
+    pub fn unbounded(next_item: u64, outstanding: u64) -> Self {
+        Self {
+            next_item,
+            outstanding,
+            budget: u64::MAX,
+        }
+    }
+}
+
 /// A committed outcome, handed to [`Experiment::absorb`] in item order.
 pub struct Committed<'a> {
     pub item: u64,
@@ -89,10 +112,27 @@ pub trait Experiment: Send {
     fn total(&self) -> u64;
     /// Called at recovery for every item already planned, in item order, before the replay.
     fn restore(&mut self, item: u64, planned: &Planned);
-    /// Called whenever the experiment has no queued items. `outstanding` counts items planned
-    /// but not absorbed yet. What it plans must depend only on what it has absorbed.
-    fn plan(&mut self, next_item: u64, outstanding: u64, out: &mut Effects)
-    -> Result<Plan, String>;
+    /// Called whenever the experiment has no queued items (and, for a windowed kind, whenever
+    /// its queue runs low). What it plans must depend only on what it has absorbed, not on
+    /// when it is asked.
+    fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String>;
+    /// A windowed kind plans at most `ctx.budget` items per call and is asked again as its
+    /// queue drains, so that a submit of millions of trials stores only the first window and
+    /// the coordinator holds only what is in flight. Kinds that plan phase by phase from
+    /// bounded tables plan whole phases (the default).
+    fn windowed(&self) -> bool {
+        false
+    }
+    /// The kind's learned state (everything `restore` and `absorb` built) as bytes, for a
+    /// checkpoint that lets a restart replay only the log's tail. `None`, the default, means
+    /// a restart replays the whole log.
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        None
+    }
+    /// Takes back what [`Experiment::checkpoint`] wrote, on a freshly created experiment.
+    fn resume(&mut self, _bytes: &[u8]) -> Result<(), String> {
+        Err("this kind does not resume from checkpoints".into())
+    }
     /// Absorbs one committed outcome, in item order within its stream.
     fn absorb(&mut self, c: &Committed, out: &mut Effects);
     /// The absorption stream of a planned item. Outcomes of one stream are absorbed in item
@@ -159,25 +199,30 @@ pub static REGISTRY: &[Registered] = &[
     canonical::KIND,
 ];
 
-/// Planning for single-phase kinds: every item at once, then wait for them, then done.
+/// Planning for single-phase kinds: up to `ctx.budget` items at a time until every item is
+/// planned, then wait for them, then done. Item `i`'s spec depends only on `i`, never on how
+/// planning was chunked.
 pub fn plan_single_phase(
     planned: &mut u64,
     total: u64,
-    next_item: u64,
-    outstanding: u64,
+    ctx: PlanCtx,
     spec_for: impl Fn(u64) -> TrialSpec,
 ) -> Plan {
     if *planned < total {
-        let items = (next_item..next_item + (total - *planned))
+        let n = (total - *planned).min(ctx.budget);
+        if n == 0 {
+            return Plan::Wait;
+        }
+        let items = (ctx.next_item..ctx.next_item + n)
             .map(|i| Planned {
                 phase: 0,
                 spec: spec_for(i),
             })
             .collect();
-        *planned = total;
+        *planned += n;
         return Plan::Items(items);
     }
-    if outstanding > 0 {
+    if ctx.outstanding > 0 {
         Plan::Wait
     } else {
         Plan::Done

@@ -17,7 +17,10 @@ use prehend_store::{
     CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, Store, StoreError,
 };
 
-use crate::experiments::{self, Committed, Effects, Experiment, Plan, Planned};
+use crate::experiments::{self, Committed, Effects, Experiment, Plan, PlanCtx};
+
+mod checkpoint;
+mod recover;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum SlotState {
@@ -39,7 +42,11 @@ struct Slot {
 pub struct ExpRuntime {
     pub rec: ExperimentRecord,
     exp: Box<dyn Experiment>,
-    slots: Vec<Slot>,
+    /// Planned items not absorbed yet. An item leaves when it is absorbed: its outcome is in
+    /// the trial log and its spec in the store, so memory holds only the work in flight.
+    slots: BTreeMap<u64, Slot>,
+    /// The number the next planned item gets (= items planned so far).
+    next_item: u64,
     queue: VecDeque<u64>,
     pub done: u64,
     pub failed: u64,
@@ -49,8 +56,9 @@ pub struct ExpRuntime {
     absorbed: u64,
     /// Per absorption stream, its planned items not absorbed yet, in item order.
     unabsorbed: BTreeMap<u32, VecDeque<u64>>,
-    /// Committed outcomes waiting for an earlier item of their stream to be absorbed first.
-    held: BTreeMap<u64, Result<TrialOutcome, String>>,
+    /// Committed outcomes waiting for an earlier item of their stream to be absorbed first,
+    /// with their log positions (a checkpoint replays from the lowest).
+    held: BTreeMap<u64, (u64, Result<TrialOutcome, String>)>,
     started: Option<Instant>,
     /// Points not yet published.
     points: Vec<CurvePoint>,
@@ -58,6 +66,8 @@ pub struct ExpRuntime {
     curves: Vec<CurvePoint>,
     /// Something a dashboard would plot changed since the last progress event.
     pub dirty: bool,
+    /// Outcomes absorbed since the last checkpoint was written.
+    since_checkpoint: u64,
 }
 
 impl ExpRuntime {
@@ -68,38 +78,61 @@ impl ExpRuntime {
     }
 
     /// A planned item: its slot, and its place in its absorption stream.
-    fn add_slot(&mut self, phase: u32, spec: TrialSpec, state: SlotState, attempts: u32) {
-        let item = self.slots.len() as u64;
+    /// Items are added in item order.
+    fn add_slot(
+        &mut self,
+        item: u64,
+        phase: u32,
+        spec: TrialSpec,
+        state: SlotState,
+        attempts: u32,
+    ) {
         let stream = self.exp.stream(phase, &spec);
         // Every item waits here until absorbed, committed ones too: at recovery the replay
         // of the log absorbs them.
         self.unabsorbed.entry(stream).or_default().push_back(item);
-        self.slots.push(Slot {
-            phase,
-            spec,
-            state,
-            attempts,
-            stream,
-        });
+        self.slots.insert(
+            item,
+            Slot {
+                phase,
+                spec,
+                state,
+                attempts,
+                stream,
+            },
+        );
+        self.next_item = self.next_item.max(item + 1);
+    }
+
+    /// Whether `item` was planned and has been absorbed (so it is committed).
+    fn absorbed_item(&self, item: u64) -> bool {
+        item < self.next_item && !self.slots.contains_key(&item)
     }
 
     /// Absorbs a committed outcome in item order within its stream: it waits until every
     /// earlier item of the stream has been absorbed, so the experiment's state never depends
     /// on commit timing. Returns what the kind produced (curve points, snapshots to store).
-    fn absorb_in_order(&mut self, item: u64, result: Result<TrialOutcome, String>) -> Effects {
+    fn absorb_in_order(
+        &mut self,
+        item: u64,
+        seq: u64,
+        result: Result<TrialOutcome, String>,
+    ) -> Effects {
         let mut fx = Effects::default();
-        let Some(stream) = self.slots.get(item as usize).map(|s| s.stream) else {
+        let Some(stream) = self.slots.get(&item).map(|s| s.stream) else {
             return fx;
         };
-        self.held.insert(item, result);
+        self.held.insert(item, (seq, result));
         while let Some(i) = self.next_ready(stream) {
-            let (Some(result), Some(queue)) =
+            let (Some((_, result)), Some(queue)) =
                 (self.held.remove(&i), self.unabsorbed.get_mut(&stream))
             else {
                 break;
             };
             queue.pop_front();
-            let slot = &self.slots[i as usize];
+            let Some(slot) = self.slots.remove(&i) else {
+                break;
+            };
             self.exp.absorb(
                 &Committed {
                     item: i,
@@ -110,6 +143,7 @@ impl ExpRuntime {
                 &mut fx,
             );
             self.absorbed += 1;
+            self.since_checkpoint += 1;
         }
         self.curves.extend(fx.points.iter().cloned());
         fx
@@ -120,7 +154,8 @@ impl ExpRuntime {
         Self {
             rec,
             exp,
-            slots: Vec::new(),
+            slots: BTreeMap::new(),
+            next_item: 0,
             queue: VecDeque::new(),
             done: 0,
             failed: 0,
@@ -132,6 +167,7 @@ impl ExpRuntime {
             points: Vec::new(),
             curves: Vec::new(),
             dirty: true,
+            since_checkpoint: 0,
         }
     }
 }
@@ -161,8 +197,31 @@ pub struct State {
     /// Draws lease ids: random, so that ids differ across restarts and cannot be guessed.
     lease_ids: rand_chacha::ChaCha20Rng,
     pub workers: BTreeSet<String>,
-    pub lease_timeout: Duration,
+    pub limits: Limits,
     pub committed_total: u64,
+}
+
+/// The coordinator's bounds on memory and restart work.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// How long a worker may hold a lease before its items are reclaimed.
+    pub lease_timeout: Duration,
+    /// At most this many items of a windowed kind are planned and not absorbed yet.
+    pub plan_window: u64,
+    /// A checkpoint is written after this many absorbed outcomes (and when an experiment ends).
+    pub checkpoint_every: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            lease_timeout: Duration::from_secs(30),
+            // Three full 4096-item batches for each of 8 workers, with room to spare: `lease`
+            // gives a worker at most its share of what is queued.
+            plan_window: 131_072,
+            checkpoint_every: 100_000,
+        }
+    }
 }
 
 /// One result accepted for commit, with where its ack goes.
@@ -186,82 +245,6 @@ fn now_unix() -> u64 {
 }
 
 impl State {
-    /// Loads every experiment from the store and replays its trial log.
-    pub fn recover(store: Arc<Store>, lease_timeout: Duration) -> Result<Self, StoreError> {
-        let mut state = Self {
-            store: store.clone(),
-            exps: BTreeMap::new(),
-            order: Vec::new(),
-            cursor: 0,
-            leases: HashMap::new(),
-            lease_ids: rand::SeedableRng::from_os_rng(),
-            workers: BTreeSet::new(),
-            lease_timeout,
-            committed_total: 0,
-        };
-        let mut records = store.experiments()?;
-        records.sort_by_key(|r| (r.created_unix, r.id.clone()));
-        for rec in records {
-            let exp = match experiments::create(&rec.spec) {
-                Ok(e) => e,
-                Err(e) => {
-                    tracing::error!(id = %rec.id, "cannot rebuild experiment: {e}");
-                    continue;
-                }
-            };
-            let mut rt = ExpRuntime::new(rec, exp);
-            for entry in store.items(&rt.rec.id) {
-                let (item, ir) = entry?;
-                debug_assert_eq!(item, rt.slots.len() as u64);
-                rt.exp.restore(
-                    item,
-                    &Planned {
-                        phase: ir.phase,
-                        spec: ir.spec.clone(),
-                    },
-                );
-                let state = match ir.state {
-                    ItemState::Pending => SlotState::Queued,
-                    ItemState::Done { .. } => SlotState::Done,
-                    ItemState::Failed { .. } => SlotState::Failed,
-                };
-                rt.add_slot(ir.phase, ir.spec, state, ir.attempts);
-            }
-            for entry in store.log(&rt.rec.id, 0) {
-                let (seq, logged) = entry?;
-                if rt.slots.get(logged.item as usize).is_none() {
-                    return Err(StoreError::Corrupt {
-                        tree: "outcomes",
-                        message: format!("unknown item {}", logged.item),
-                    });
-                }
-                rt.done += 1;
-                rt.failed += u64::from(logged.result.is_err());
-                rt.log_position = seq + 1;
-                let fx = rt.absorb_in_order(logged.item, logged.result);
-                let _ = put_snapshots(&store, &rt.rec.id, fx);
-            }
-            if !rt.rec.state.is_final() {
-                rt.queue = rt
-                    .slots
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, s)| s.state == SlotState::Queued)
-                    .map(|(i, _)| i as u64)
-                    .collect();
-                if rt.rec.state == ExperimentState::Running {
-                    rt.started = Some(Instant::now());
-                }
-            }
-            state.committed_total += rt.done;
-            tracing::info!(id = %rt.rec.id, done = rt.done, queued = rt.queue.len(), "recovered experiment");
-            state.order.push(rt.rec.id.clone());
-            state.exps.insert(rt.rec.id.clone(), rt);
-        }
-        state.advance();
-        Ok(state)
-    }
-
     pub fn submit(&mut self, spec: ExperimentSpec) -> Result<Status, ErrorReply> {
         spec.validate()
             .map_err(|e| ErrorReply::bad_request(e.to_string()))?;
@@ -294,7 +277,8 @@ impl State {
         self.status(&id)
     }
 
-    /// Plans new items for every experiment that has none queued, and finishes those that are done.
+    /// Plans new items for every experiment whose queue is empty (or, for a windowed kind,
+    /// running low), and finishes those that are done.
     pub fn advance(&mut self) {
         let ids: Vec<String> = self.order.clone();
         for id in ids {
@@ -306,13 +290,29 @@ impl State {
         let Some(rt) = self.exps.get_mut(id) else {
             return;
         };
-        if rt.rec.state.is_final() || !rt.queue.is_empty() {
+        if rt.rec.state.is_final() {
             return;
         }
-        let next_item = rt.slots.len() as u64;
-        let outstanding = next_item - rt.absorbed;
+        let window = self.limits.plan_window.max(1);
+        let outstanding = rt.slots.len() as u64;
+        let budget = if rt.exp.windowed() {
+            window.saturating_sub(outstanding)
+        } else {
+            u64::MAX
+        };
+        // Refill a windowed queue in large steps, before the workers run dry.
+        let refill =
+            rt.exp.windowed() && rt.queue.len() as u64 * 4 < window && budget * 4 >= window;
+        if !rt.queue.is_empty() && !refill {
+            return;
+        }
+        let ctx = PlanCtx {
+            next_item: rt.next_item,
+            outstanding,
+            budget,
+        };
         let mut fx = Effects::default();
-        let plan = rt.exp.plan(next_item, outstanding, &mut fx);
+        let plan = rt.exp.plan(ctx, &mut fx);
         rt.curves.extend(fx.points.iter().cloned());
         rt.points.extend(std::mem::take(&mut fx.points));
         // Snapshots first: the items about to be stored may refer to them.
@@ -331,7 +331,7 @@ impl State {
                             state: ItemState::Pending,
                             attempts: 0,
                         };
-                        (next_item + k as u64, rec)
+                        (ctx.next_item + k as u64, rec)
                     })
                     .collect();
                 if let Err(e) = self.store.put_items(id, &records) {
@@ -340,7 +340,7 @@ impl State {
                 }
                 for (item, rec) in records {
                     rt.queue.push_back(item);
-                    rt.add_slot(rec.phase, rec.spec, SlotState::Queued, 0);
+                    rt.add_slot(item, rec.phase, rec.spec, SlotState::Queued, 0);
                 }
                 let phase = rt.exp.phase();
                 if phase != rt.rec.phase {
@@ -365,6 +365,8 @@ impl State {
         rt.rec.error = error;
         rt.queue.clear();
         rt.dirty = true;
+        // Ended: a restart resumes from here and replays nothing.
+        checkpoint::write(&self.store, rt);
         if let Err(e) = self
             .store
             .put_experiment(&rt.rec)
@@ -413,10 +415,14 @@ impl State {
                 let Some(item) = rt.queue.pop_front() else {
                     break;
                 };
-                let slot = &mut rt.slots[item as usize];
-                if slot.state != SlotState::Queued {
-                    continue; // committed by a late report while it waited in the queue
-                }
+                // Committed by a late report while it waited in the queue (and maybe absorbed).
+                let Some(slot) = rt
+                    .slots
+                    .get_mut(&item)
+                    .filter(|s| s.state == SlotState::Queued)
+                else {
+                    continue;
+                };
                 slot.state = SlotState::Leased(lease);
                 slot.attempts += 1;
                 items.push(WorkItem {
@@ -454,14 +460,14 @@ impl State {
             lease,
             Lease {
                 worker: worker.to_string(),
-                deadline: now + self.lease_timeout,
+                deadline: now + self.limits.lease_timeout,
                 items: keys,
                 reclaimed: None,
             },
         );
         LeaseReply {
             lease,
-            deadline_ms: self.lease_timeout.as_millis() as u64,
+            deadline_ms: self.limits.lease_timeout.as_millis() as u64,
             items,
         }
     }
@@ -485,11 +491,19 @@ impl State {
                 t.rejected += 1;
                 continue;
             };
-            let Some(slot) = rt.slots.get_mut(r.item as usize) else {
+            let key = (r.exp, r.item);
+            // An absorbed item has left memory: it is committed, so this is a duplicate.
+            if rt.absorbed_item(key.1) {
+                if let Some(l) = held.as_mut() {
+                    l.items.remove(&key);
+                }
+                t.duplicates += 1;
+                continue;
+            }
+            let Some(slot) = rt.slots.get_mut(&key.1) else {
                 t.rejected += 1;
                 continue;
             };
-            let key = (r.exp, r.item);
             let attempt = held.as_ref().and_then(|l| l.items.get(&key)).copied();
             match (&r.result, slot.state, attempt) {
                 (_, SlotState::Done | SlotState::Failed, _) => {
@@ -563,21 +577,26 @@ impl State {
             let Some(rt) = self.exps.get_mut(&req.exp) else {
                 continue;
             };
-            let slot = &mut rt.slots[req.item as usize];
-            slot.state = if req.result.is_ok() {
-                SlotState::Done
-            } else {
-                SlotState::Failed
-            };
-            slot.attempts = slot.attempts.max(req.attempt);
+            // The store committed it, so it was pending: its slot is here.
+            if let Some(slot) = rt.slots.get_mut(&req.item) {
+                slot.state = if req.result.is_ok() {
+                    SlotState::Done
+                } else {
+                    SlotState::Failed
+                };
+                slot.attempts = slot.attempts.max(req.attempt);
+            }
             rt.done += 1;
             rt.failed += u64::from(req.result.is_err());
             rt.log_position = seq + 1;
             rt.dirty = true;
             self.committed_total += 1;
-            let mut fx = rt.absorb_in_order(req.item, req.result.clone());
+            let mut fx = rt.absorb_in_order(req.item, seq, req.result.clone());
             rt.points.append(&mut fx.points);
             let _ = put_snapshots(&self.store, &req.exp, fx);
+            if rt.since_checkpoint >= self.limits.checkpoint_every {
+                checkpoint::write(&self.store, rt);
+            }
         }
         self.advance();
         fresh
@@ -603,7 +622,7 @@ impl State {
             };
             l.items.retain(|(exp, item), _| {
                 exps.get(exp)
-                    .and_then(|rt| rt.slots.get(*item as usize))
+                    .and_then(|rt| rt.slots.get(item))
                     .is_some_and(|s| !matches!(s.state, SlotState::Done | SlotState::Failed))
             });
             !l.items.is_empty() && now.saturating_duration_since(at) < LATE_REPORTS
@@ -636,7 +655,9 @@ impl State {
             let Some(rt) = self.exps.get_mut(exp) else {
                 continue;
             };
-            let slot = &mut rt.slots[*item as usize];
+            let Some(slot) = rt.slots.get_mut(item) else {
+                continue; // absorbed
+            };
             if slot.state == SlotState::Leased(lease) {
                 slot.state = SlotState::Queued;
                 if !rt.rec.state.is_final() {
@@ -665,7 +686,7 @@ impl State {
                 .unwrap_or_default(),
             phases,
             done: rt.done,
-            total: rt.exp.total().max(rt.slots.len() as u64),
+            total: rt.exp.total().max(rt.next_item),
             failed: rt.failed,
             workers: self.workers.len() as u32,
             elapsed_s: elapsed(rt),
@@ -702,7 +723,7 @@ impl State {
                     .cloned()
                     .unwrap_or_default(),
                 done: rt.done,
-                total: rt.exp.total().max(rt.slots.len() as u64),
+                total: rt.exp.total().max(rt.next_item),
                 failed: rt.failed,
                 elapsed_s: elapsed(rt),
                 log_position: rt.log_position,
@@ -719,71 +740,31 @@ impl State {
         let n: u64 = item
             .parse()
             .map_err(|_| ErrorReply::bad_request(format!("item '{item}' is not a number")))?;
-        let slot = rt.slots.get(n as usize).ok_or_else(|| {
+        let not_found = || {
             ErrorReply::not_found(format!(
                 "experiment '{id}' has items 0..{}, not {n}",
-                rt.slots.len()
+                rt.next_item
             ))
-        })?;
-        let spec = slot.spec.clone();
-        // The log position is in the store's item record; the outcome is in the log.
-        let view = self
-            .results(id, ResultsPage { from: n, limit: 1 })?
-            .into_iter()
-            .next()
-            .ok_or_else(|| unknown(id))?;
+        };
+        if n >= rt.next_item {
+            return Err(not_found());
+        }
+        let (view, spec) = self.item_view(rt, n)?.ok_or_else(not_found)?;
         Ok(ItemDetail { view, spec })
     }
 
     /// One page of the experiment's items with their outcomes (see [`ResultsPage`]): each
-    /// finished item's log entry is read by its position, so a page costs what it returns.
+    /// item is read from the store by its number and its log entry by its position, so a page
+    /// costs what it returns.
     pub fn results(&self, id: &str, page: ResultsPage) -> Result<Vec<ItemView>, ErrorReply> {
         let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
-        let phases = rt.exp.phases();
-        let end = page
-            .from
-            .saturating_add(page.limit)
-            .min(rt.slots.len() as u64);
+        let end = page.from.saturating_add(page.limit).min(rt.next_item);
         let mut views = Vec::new();
         let mut bytes = 0usize;
         for i in page.from..end {
-            let s = &rt.slots[i as usize];
-            let mut v = ItemView {
-                item: i,
-                phase: phases.get(s.phase as usize).cloned().unwrap_or_default(),
-                attempts: s.attempts,
-                state: match s.state {
-                    SlotState::Done => "done",
-                    SlotState::Failed => "failed",
-                    _ => "pending",
-                }
-                .into(),
-                seq: None,
-                worker: None,
-                outcome: None,
-                error: None,
-                category: None,
+            let Some((v, _)) = self.item_view(rt, i)? else {
+                continue;
             };
-            let seq = match self.store.item(id, i).map_err(internal)?.map(|r| r.state) {
-                Some(ItemState::Done { seq } | ItemState::Failed { seq }) => Some(seq),
-                _ => None,
-            };
-            if let Some(logged) = seq
-                .map(|seq| self.store.outcome(id, seq))
-                .transpose()
-                .map_err(internal)?
-                .flatten()
-            {
-                v.seq = seq;
-                v.worker = Some(logged.worker);
-                match logged.result {
-                    Ok(o) => {
-                        v.category = Some(o.category());
-                        v.outcome = Some(o);
-                    }
-                    Err(e) => v.error = Some(e),
-                }
-            }
             // The reply is JSON: count what this item adds to it.
             bytes += serde_json::to_vec(&v).map_or(0, |b| b.len());
             views.push(v);
@@ -792,6 +773,75 @@ impl State {
             }
         }
         Ok(views)
+    }
+
+    /// An item as the store has it, with its spec. In flight, the state is memory's: an
+    /// outcome committed but not yet flushed and applied is not shown.
+    fn item_view(
+        &self,
+        rt: &ExpRuntime,
+        i: u64,
+    ) -> Result<Option<(ItemView, TrialSpec)>, ErrorReply> {
+        let id = &rt.rec.id;
+        let Some(rec) = self.store.item(id, i).map_err(internal)? else {
+            return Ok(None);
+        };
+        let (phase, attempts, state) = match rt.slots.get(&i) {
+            Some(s) => (s.phase, s.attempts, s.state),
+            None => (
+                rec.phase,
+                rec.attempts,
+                match rec.state {
+                    ItemState::Pending => SlotState::Queued,
+                    ItemState::Done { .. } => SlotState::Done,
+                    ItemState::Failed { .. } => SlotState::Failed,
+                },
+            ),
+        };
+        let mut v = ItemView {
+            item: i,
+            phase: rt
+                .exp
+                .phases()
+                .get(phase as usize)
+                .cloned()
+                .unwrap_or_default(),
+            attempts,
+            state: match state {
+                SlotState::Done => "done",
+                SlotState::Failed => "failed",
+                _ => "pending",
+            }
+            .into(),
+            seq: None,
+            worker: None,
+            outcome: None,
+            error: None,
+            category: None,
+        };
+        let seq = match rec.state {
+            ItemState::Done { seq } | ItemState::Failed { seq } if v.state != "pending" => {
+                Some(seq)
+            }
+            _ => None,
+        };
+        if let Some(logged) = seq
+            .map(|seq| self.store.outcome(id, seq))
+            .transpose()
+            .map_err(internal)?
+            .flatten()
+        {
+            v.seq = seq;
+            v.worker = Some(logged.worker);
+            match logged.result {
+                Ok(o) => {
+                    v.category = Some(o.category());
+                    v.outcome = Some(o);
+                }
+                Err(e) => v.error = Some(e),
+            }
+        }
+        Ok(Some((v, rec.spec)))
     }
 
     /// Every curve point the experiment has produced, in commit order.
@@ -858,5 +908,7 @@ fn internal(e: StoreError) -> ErrorReply {
     ErrorReply::new("internal", e.to_string())
 }
 
+#[cfg(test)]
+mod scale_tests;
 #[cfg(test)]
 mod tests;

@@ -16,24 +16,24 @@ use super::State;
 
 const LEASE: Duration = Duration::from_secs(30);
 
-fn null(n: u64) -> ExperimentSpec {
+pub(super) fn null(n: u64) -> ExperimentSpec {
     ExperimentSpec::new("n", 1, KindParams::Null(NullParams { trials: n }))
 }
 
-fn fresh() -> (tempfile::TempDir, State) {
+pub(super) fn fresh() -> (tempfile::TempDir, State) {
     let dir = tempfile::tempdir().unwrap();
     let store = Arc::new(Store::open(&dir.path().join("s")).unwrap());
-    let state = State::recover(store, LEASE).unwrap();
+    let state = State::recover(store, super::Limits::default()).unwrap();
     (dir, state)
 }
 
-fn reopen(dir: &tempfile::TempDir, old: State) -> State {
+pub(super) fn reopen(dir: &tempfile::TempDir, old: State) -> State {
     drop(old);
     let store = Arc::new(Store::open(&dir.path().join("s")).unwrap());
-    State::recover(store, LEASE).unwrap()
+    State::recover(store, super::Limits::default()).unwrap()
 }
 
-fn done(items: &[WorkItem]) -> Vec<ItemResult> {
+pub(super) fn done(items: &[WorkItem]) -> Vec<ItemResult> {
     items
         .iter()
         .map(|w| ItemResult {
@@ -47,7 +47,12 @@ fn done(items: &[WorkItem]) -> Vec<ItemResult> {
 
 /// Triage, commit to the store, flush and apply: what the commit loop does. Returns
 /// (committed, duplicates, released, rejected).
-fn report(state: &mut State, worker: &str, lease: u64, results: Vec<ItemResult>) -> [u32; 4] {
+pub(super) fn report(
+    state: &mut State,
+    worker: &str,
+    lease: u64,
+    results: Vec<ItemResult>,
+) -> [u32; 4] {
     let (accepted, t) = state.triage(worker, lease, results);
     let requests: Vec<_> = accepted.iter().map(|a| a.request.clone()).collect();
     let outcomes = state.store.commit(&requests).unwrap();

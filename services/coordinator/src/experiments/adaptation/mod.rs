@@ -25,7 +25,7 @@ use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
-use super::{Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served};
+use super::{Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served};
 use lane::Lane;
 
 pub const KIND: Registered = Registered {
@@ -134,7 +134,8 @@ impl Experiment for Adaptation {
             self.lanes[l].restore();
         }
     }
-    fn plan(&mut self, _next: u64, outstanding: u64, _out: &mut Effects) -> Result<Plan, String> {
+    fn plan(&mut self, ctx: PlanCtx, _out: &mut Effects) -> Result<Plan, String> {
+        let outstanding = ctx.outstanding;
         let mut items = Vec::new();
         for l in &mut self.lanes {
             l.begin();

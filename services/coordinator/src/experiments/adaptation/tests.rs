@@ -82,7 +82,10 @@ fn drive_with(
     let mut corrections = 0;
     loop {
         let mut fx = Effects::default();
-        let items = match exp.plan(log.len() as u64, 0, &mut fx).unwrap() {
+        let items = match exp
+            .plan(PlanCtx::unbounded(log.len() as u64, 0), &mut fx)
+            .unwrap()
+        {
             Plan::Items(items) => items,
             Plan::Wait => panic!("waits with nothing outstanding"),
             Plan::Done => break,
@@ -209,7 +212,10 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
     };
     replay(&mut again, 0..half, &mut fx);
     match again
-        .plan(log.len() as u64, (log.len() - half) as u64, &mut fx)
+        .plan(
+            PlanCtx::unbounded(log.len() as u64, (log.len() - half) as u64),
+            &mut fx,
+        )
         .unwrap()
     {
         Plan::Wait => {}
@@ -218,7 +224,9 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
     }
     replay(&mut again, half..log.len(), &mut fx);
     assert!(matches!(
-        again.plan(log.len() as u64, 0, &mut fx).unwrap(),
+        again
+            .plan(PlanCtx::unbounded(log.len() as u64, 0), &mut fx)
+            .unwrap(),
         Plan::Done
     ));
     for (a, b) in exp.lanes.iter().zip(&again.lanes) {

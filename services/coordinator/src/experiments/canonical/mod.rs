@@ -37,7 +37,8 @@ use prehend_protocol::work::ModelRef;
 use serde::Serialize;
 
 use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, Snapshot, mix,
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
+    mix,
 };
 
 pub const KIND: Registered = Registered {
@@ -324,12 +325,8 @@ impl Experiment for Canonical {
             _ => self.grasps_planned += 1,
         }
     }
-    fn plan(
-        &mut self,
-        _next_item: u64,
-        outstanding: u64,
-        out: &mut Effects,
-    ) -> Result<Plan, String> {
+    fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
+        let outstanding = ctx.outstanding;
         let n = self.objects() as u64;
         if self.teleops_planned == 0 {
             let items = self
@@ -624,7 +621,7 @@ mod tests {
         let mut log: Log = Vec::new();
         let mut exp = Canonical::new(&spec()).unwrap();
         let mut fx = Effects::default();
-        let Plan::Items(teleops) = exp.plan(0, 0, &mut fx).unwrap() else {
+        let Plan::Items(teleops) = exp.plan(PlanCtx::unbounded(0, 0), &mut fx).unwrap() else {
             panic!("no demonstrations planned")
         };
         for (i, item) in teleops.iter().enumerate() {
@@ -646,7 +643,10 @@ mod tests {
             log.push((item.clone(), result));
         }
         let mut fx = Effects::default();
-        let Plan::Items(fits) = exp.plan(teleops.len() as u64, 0, &mut fx).unwrap() else {
+        let Plan::Items(fits) = exp
+            .plan(PlanCtx::unbounded(teleops.len() as u64, 0), &mut fx)
+            .unwrap()
+        else {
             panic!("no fits planned")
         };
         assert_eq!(fx.snapshots.len(), 2, "one data set per object");
@@ -683,7 +683,10 @@ mod tests {
             log.push((item.clone(), result));
         }
         let Plan::Items(grasps) = exp
-            .plan(log.len() as u64, 0, &mut Effects::default())
+            .plan(
+                PlanCtx::unbounded(log.len() as u64, 0),
+                &mut Effects::default(),
+            )
             .unwrap()
         else {
             panic!("no grasp trials planned")
@@ -708,7 +711,10 @@ mod tests {
             log.push((item, result));
         }
         assert!(matches!(
-            exp.plan(log.len() as u64, 0, &mut Effects::default()),
+            exp.plan(
+                PlanCtx::unbounded(log.len() as u64, 0),
+                &mut Effects::default()
+            ),
             Ok(Plan::Done)
         ));
         (exp, log)
@@ -759,7 +765,10 @@ mod tests {
         assert_eq!(live.total(), replayed.total());
         assert_eq!(replayed.phase(), 2);
         assert!(matches!(
-            replayed.plan(log.len() as u64, 0, &mut Effects::default()),
+            replayed.plan(
+                PlanCtx::unbounded(log.len() as u64, 0),
+                &mut Effects::default()
+            ),
             Ok(Plan::Done)
         ));
         // Every cluster of every distinct selected mixture, and the random grasps, ran.

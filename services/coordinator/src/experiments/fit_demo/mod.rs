@@ -21,7 +21,8 @@ use prehend_protocol::work::ModelRef;
 use serde::Serialize;
 
 use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, Snapshot, mix,
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
+    mix,
 };
 
 pub const KIND: Registered = Registered {
@@ -151,12 +152,7 @@ impl Experiment for FitDemo {
     fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
     }
-    fn plan(
-        &mut self,
-        next_item: u64,
-        outstanding: u64,
-        out: &mut Effects,
-    ) -> Result<Plan, String> {
+    fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
         if self.planned == 0 {
             out.snapshots.push(Snapshot {
                 name: DATASET.into(),
@@ -166,7 +162,7 @@ impl Experiment for FitDemo {
         }
         let total = self.total();
         let mut planned = self.planned;
-        let plan = super::plan_single_phase(&mut planned, total, next_item, outstanding, |i| {
+        let plan = super::plan_single_phase(&mut planned, total, ctx, |i| {
             TrialSpec::Fit(FitSpec::Gmm(self.fit_spec(i)))
         });
         self.planned = planned;
@@ -320,7 +316,7 @@ mod tests {
     fn select(order: impl Fn(usize) -> usize) -> (String, FitDemo) {
         let mut exp = FitDemo::new(&spec()).unwrap();
         let mut fx = Effects::default();
-        let Plan::Items(items) = exp.plan(0, 0, &mut fx).unwrap() else {
+        let Plan::Items(items) = exp.plan(PlanCtx::unbounded(0, 0), &mut fx).unwrap() else {
             panic!("no items")
         };
         let data: Dataset = prehend_protocol::codec::from_postcard(&fx.snapshots[0].bytes).unwrap();
@@ -381,7 +377,7 @@ mod tests {
         let (_, honest) = select(|i| i);
         let mut fx = Effects::default();
         let mut exp = FitDemo::new(&spec()).unwrap();
-        let Plan::Items(items) = exp.plan(0, 0, &mut fx).unwrap() else {
+        let Plan::Items(items) = exp.plan(PlanCtx::unbounded(0, 0), &mut fx).unwrap() else {
             panic!("no items")
         };
         let data: Dataset = prehend_protocol::codec::from_postcard(&fx.snapshots[0].bytes).unwrap();

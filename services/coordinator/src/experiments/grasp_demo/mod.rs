@@ -16,7 +16,7 @@ use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
-use super::{Committed, Effects, Experiment, Plan, Planned, Registered, mix};
+use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, Registered, mix};
 
 pub const KIND: Registered = Registered {
     kind: "grasp-demo",
@@ -77,12 +77,11 @@ impl Experiment for GraspDemo {
     fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
     }
-    fn plan(&mut self, next_item: u64, outstanding: u64, _: &mut Effects) -> Result<Plan, String> {
+    fn plan(&mut self, ctx: PlanCtx, _: &mut Effects) -> Result<Plan, String> {
         Ok(super::plan_single_phase(
             &mut self.planned,
             self.total,
-            next_item,
-            outstanding,
+            ctx,
             |i| TrialSpec::Grasp(spec_for(self.seed, i)),
         ))
     }

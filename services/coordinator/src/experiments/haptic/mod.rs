@@ -56,7 +56,9 @@ use prehend_protocol::report::Document;
 use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
 
-use super::{Committed, Effects, Endpoint, Experiment, Plan, Planned, Registered, Served, mix};
+use super::{
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, mix,
+};
 
 pub const KIND: Registered = Registered {
     kind: "haptic",
@@ -302,13 +304,8 @@ impl Experiment for Haptic {
         }
     }
 
-    fn plan(
-        &mut self,
-        _next_item: u64,
-        outstanding: u64,
-        out: &mut Effects,
-    ) -> Result<Plan, String> {
-        self.plan_next(outstanding, out)
+    fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
+        self.plan_next(ctx.outstanding, out)
     }
 
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {

@@ -59,7 +59,9 @@ fn run_chunked_with(
         let next = planned.len() as u64;
         let outstanding = next - log.len() as u64;
         let mut fx = Effects::default();
-        let plan = exp.plan(next, outstanding, &mut fx).unwrap();
+        let plan = exp
+            .plan(PlanCtx::unbounded(next, outstanding), &mut fx)
+            .unwrap();
         store(&mut models, fx);
         match plan {
             Plan::Done => break,
@@ -229,7 +231,10 @@ fn replay_rebuilds_the_served_q_tables_bit_for_bit() {
     // After the replay, the planner agrees that nothing is left.
     assert!(matches!(
         replay
-            .plan(planned.len() as u64, 0, &mut Effects::default())
+            .plan(
+                PlanCtx::unbounded(planned.len() as u64, 0),
+                &mut Effects::default()
+            )
             .unwrap(),
         Plan::Done
     ));

@@ -7,7 +7,9 @@ use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{SmokeSpec, TrialOutcome, TrialSpec};
 
-use super::{Committed, Effects, Experiment, Plan, Planned, Registered, mix};
+use serde::{Deserialize, Serialize};
+
+use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, Registered, mix};
 
 pub const SMOKE: Registered = Registered {
     kind: "smoke",
@@ -27,7 +29,7 @@ pub struct Trials {
     summary: Summary,
 }
 
-#[derive(Default)]
+#[derive(Default, Serialize, Deserialize)]
 struct Summary {
     committed: u64,
     failed: u64,
@@ -67,13 +69,12 @@ impl Experiment for Trials {
     fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
     }
-    fn plan(&mut self, next_item: u64, outstanding: u64, _: &mut Effects) -> Result<Plan, String> {
+    fn plan(&mut self, ctx: PlanCtx, _: &mut Effects) -> Result<Plan, String> {
         let (smoke, seed) = (self.smoke, self.seed);
         Ok(super::plan_single_phase(
             &mut self.planned,
             self.total,
-            next_item,
-            outstanding,
+            ctx,
             |i| {
                 if smoke {
                     // A per-trial seed that differs between experiments with different master
@@ -84,6 +85,20 @@ impl Experiment for Trials {
                 }
             },
         ))
+    }
+    fn windowed(&self) -> bool {
+        true
+    }
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        Some(prehend_protocol::codec::to_postcard(&(
+            self.planned,
+            &self.summary,
+        )))
+    }
+    fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
+        (self.planned, self.summary) =
+            prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        Ok(())
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         let s = &mut self.summary;

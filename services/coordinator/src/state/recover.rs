@@ -1,0 +1,179 @@
+//! Recovery: every experiment is rebuilt from the store before the coordinator answers.
+//! From its newest usable checkpoint when there is one (the planned items after it are
+//! restored, the unabsorbed ones read back, and only the log's tail replayed), otherwise by
+//! replaying its whole log.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::sync::Arc;
+use std::time::Instant;
+
+use prehend_protocol::public::ExperimentState;
+use prehend_store::{ExperimentRecord, ItemState, Store, StoreError};
+
+use super::{ExpRuntime, Limits, SlotState, State, checkpoint, put_snapshots};
+use crate::experiments::{self, Planned};
+
+impl State {
+    /// Loads every experiment from the store and brings it to where its log ends.
+    pub fn recover(store: Arc<Store>, limits: Limits) -> Result<Self, StoreError> {
+        let mut state = Self {
+            store: store.clone(),
+            exps: BTreeMap::new(),
+            order: Vec::new(),
+            cursor: 0,
+            leases: HashMap::new(),
+            lease_ids: rand::SeedableRng::from_os_rng(),
+            workers: BTreeSet::new(),
+            limits,
+            committed_total: 0,
+        };
+        let mut records = store.experiments()?;
+        records.sort_by_key(|r| (r.created_unix, r.id.clone()));
+        for rec in records {
+            let Some(rt) = recover_one(&store, rec, &limits)? else {
+                continue;
+            };
+            state.committed_total += rt.done;
+            state.order.push(rt.rec.id.clone());
+            state.exps.insert(rt.rec.id.clone(), rt);
+        }
+        state.advance();
+        Ok(state)
+    }
+}
+
+/// Where a replay starts: what the checkpoint (if any) already covers.
+#[derive(Default)]
+struct Start {
+    /// Items below this were planned before the checkpoint (`restore` already saw them).
+    next_item: u64,
+    /// Of those, the ones not absorbed yet.
+    unabsorbed: BTreeSet<u64>,
+    /// Log entries below this are counted in the checkpoint.
+    log_position: u64,
+    replay_from: u64,
+    resumed: bool,
+}
+
+fn recover_one(
+    store: &Store,
+    rec: ExperimentRecord,
+    limits: &Limits,
+) -> Result<Option<ExpRuntime>, StoreError> {
+    let exp = match experiments::create(&rec.spec) {
+        Ok(e) => e,
+        Err(e) => {
+            tracing::error!(id = %rec.id, "cannot rebuild experiment: {e}");
+            return Ok(None);
+        }
+    };
+    let id = rec.id.clone();
+    let mut rt = ExpRuntime::new(rec, exp);
+    let start = match checkpoint::load(store, &rt)? {
+        Some((cp, exp)) => {
+            rt.exp = exp;
+            rt.next_item = cp.next_item;
+            rt.done = cp.done;
+            rt.failed = cp.failed;
+            rt.absorbed = cp.absorbed;
+            rt.log_position = cp.log_position;
+            rt.curves = cp.curves;
+            Start {
+                next_item: cp.next_item,
+                unabsorbed: cp.unabsorbed.into_iter().collect(),
+                log_position: cp.log_position,
+                replay_from: cp.replay_from,
+                resumed: true,
+            }
+        }
+        None => Start::default(),
+    };
+    let first = start
+        .unabsorbed
+        .first()
+        .copied()
+        .unwrap_or(start.next_item)
+        .min(start.next_item);
+    for (expected, entry) in (first..).zip(store.items_from(&id, first)) {
+        let (item, ir) = entry?;
+        if item != expected {
+            return Err(StoreError::Corrupt {
+                tree: "items",
+                message: format!("item {expected} is missing (found {item})"),
+            });
+        }
+        if item < start.next_item {
+            if !start.unabsorbed.contains(&item) {
+                continue; // absorbed before the checkpoint
+            }
+        } else {
+            rt.exp.restore(
+                item,
+                &Planned {
+                    phase: ir.phase,
+                    spec: ir.spec.clone(),
+                },
+            );
+        }
+        let state = match ir.state {
+            ItemState::Pending => SlotState::Queued,
+            ItemState::Done { .. } => SlotState::Done,
+            ItemState::Failed { .. } => SlotState::Failed,
+        };
+        rt.add_slot(item, ir.phase, ir.spec, state, ir.attempts);
+    }
+    if let Some(&item) = start.unabsorbed.iter().find(|i| !rt.slots.contains_key(i)) {
+        return Err(checkpoint::missing_item(item));
+    }
+    replay(store, &mut rt, &start)?;
+    let tail = rt.since_checkpoint;
+    // Make the next restart short, and a finished experiment's free.
+    if tail >= limits.checkpoint_every || (rt.rec.state.is_final() && tail > 0) {
+        checkpoint::write(store, &mut rt);
+    }
+    if !rt.rec.state.is_final() {
+        rt.queue = rt
+            .slots
+            .iter()
+            .filter(|(_, s)| s.state == SlotState::Queued)
+            .map(|(i, _)| *i)
+            .collect();
+        if rt.rec.state == ExperimentState::Running {
+            rt.started = Some(Instant::now());
+        }
+    }
+    tracing::info!(
+        %id,
+        done = rt.done,
+        queued = rt.queue.len(),
+        replayed = tail,
+        from_checkpoint = start.resumed,
+        "recovered experiment"
+    );
+    Ok(Some(rt))
+}
+
+/// Replays the log from `start.replay_from`. Entries before the checkpoint's log position are
+/// counted in it already: those of items it holds unabsorbed were held, and are held again.
+fn replay(store: &Store, rt: &mut ExpRuntime, start: &Start) -> Result<(), StoreError> {
+    for entry in store.log(&rt.rec.id, start.replay_from) {
+        let (seq, logged) = entry?;
+        if logged.item >= rt.next_item {
+            return Err(StoreError::Corrupt {
+                tree: "outcomes",
+                message: format!("unknown item {}", logged.item),
+            });
+        }
+        if seq >= start.log_position {
+            rt.done += 1;
+            rt.failed += u64::from(logged.result.is_err());
+            rt.log_position = seq + 1;
+        }
+        if rt.absorbed_item(logged.item) {
+            continue;
+        }
+        let fx = rt.absorb_in_order(logged.item, seq, logged.result);
+        let _ = put_snapshots(store, &rt.rec.id, fx);
+    }
+    Ok(())
+}
