@@ -125,7 +125,10 @@ fn kill_9_a_worker_mid_run_loses_and_duplicates_nothing() {
 #[test]
 fn kill_9_the_coordinator_repeatedly_keeps_every_acked_outcome() {
     let mut c = Cluster::new();
-    c.start_coordinator(&[]);
+    // A small planning window and frequent checkpoints: each restart resumes from a
+    // checkpoint, replays a tail and plans the rest as the run goes.
+    let bounded = ["--plan-window", "64", "--checkpoint-every", "25"];
+    c.start_coordinator(&bounded);
     for i in 0..2 {
         c.start_worker(&format!("w{i}"), &["--throttle-ms", "10"]);
     }
@@ -143,7 +146,7 @@ fn kill_9_the_coordinator_repeatedly_keeps_every_acked_outcome() {
             .collect();
         c.coordinator.as_mut().unwrap().kill9();
         std::thread::sleep(Duration::from_millis(300));
-        c.start_coordinator(&[]);
+        c.start_coordinator(&bounded);
         let after = c.results(&id);
         for before in &seen {
             let item = before["item"].as_u64().unwrap() as usize;

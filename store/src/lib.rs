@@ -20,6 +20,9 @@ pub use records::{
     CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome,
 };
 
+/// sled's page cache, counted as on-disk bytes; what it holds in memory is several times more.
+const CACHE_BYTES: u64 = 16 << 20;
+
 /// Bumped whenever a record layout changes; a store written by another schema is refused.
 pub const SCHEMA_VERSION: u32 = 4;
 
@@ -95,6 +98,9 @@ impl Store {
         let db = sled::Config::new()
             .path(path)
             .mode(sled::Mode::HighThroughput)
+            // sled's default page cache is 1 GiB; the coordinator reads the store by key
+            // (items in flight, one results page, the log's tail), so a small one serves.
+            .cache_capacity(CACHE_BYTES)
             .open()
             .map_err(|source| match &source {
                 // sled holds an exclusive file lock while a Db is open (0.34 wraps the
@@ -205,13 +211,25 @@ impl Store {
             .collect()
     }
 
-    /// Plans new work items (not yet leased) in one atomic batch.
+    /// Plans new work items (not yet leased), atomically. A transaction, not a `sled::Batch`:
+    /// sled 0.34 keeps kilobytes per key in memory after large batches (measured: 2.8 GB
+    /// after 2^20 items in batches of 4096, 0.15 GB in transactions of the same size).
     pub fn put_items(&self, exp: &str, items: &[(u64, ItemRecord)]) -> Result<()> {
-        let mut batch = sled::Batch::default();
-        for (item, rec) in items {
-            batch.insert(keys::item(exp, *item), records::encode(rec));
-        }
-        self.written(self.items.apply_batch(batch).map_err(StoreError::Io))
+        let encoded: Vec<(Vec<u8>, Vec<u8>)> = items
+            .iter()
+            .map(|(item, rec)| (keys::item(exp, *item), records::encode(rec)))
+            .collect();
+        let result = self.items.transaction(|tx| {
+            for (k, v) in &encoded {
+                tx.insert(k.as_slice(), v.as_slice())?;
+            }
+            Ok::<_, ConflictableTransactionError<StoreError>>(())
+        });
+        self.written(match result {
+            Ok(()) => Ok(()),
+            Err(TransactionError::Abort(e)) => Err(e),
+            Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
+        })
     }
 
     pub fn item(&self, exp: &str, item: u64) -> Result<Option<ItemRecord>> {

@@ -44,6 +44,15 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+    /// The coordinator's submit time, peak memory, restart time and query latency against an
+    /// experiment's size (null trials; a SIGKILL and restart at half done).
+    Scale {
+        /// Experiment sizes, comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = [100_000u64, 1_000_000, 10_000_000])]
+        trials: Vec<u64>,
+        #[arg(long, default_value_t = 4)]
+        workers: usize,
+    },
     /// A bare queryable that echoes its payload (the baseline's server side).
     #[command(hide = true)]
     EchoServer {
@@ -77,11 +86,14 @@ pub async fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
             })
             .await?
         }
+        BenchCommand::Scale { trials, workers } => {
+            crate::bench_scale::run(&trials, workers.max(1)).await
+        }
         BenchCommand::EchoServer { listen } => echo_server(&listen).await,
     }
 }
 
-fn free_endpoint() -> anyhow::Result<String> {
+pub fn free_endpoint() -> anyhow::Result<String> {
     let l = std::net::TcpListener::bind("127.0.0.1:0")?;
     Ok(format!("tcp/127.0.0.1:{}", l.local_addr()?.port()))
 }
@@ -143,7 +155,11 @@ async fn dispatch(workers: usize, trials: u64, repeats: usize) -> anyhow::Result
 }
 
 /// Gets against an echo queryable in another process, `in_flight` at a time.
-async fn raw_zenoh_rate(in_flight: usize, period: Duration, repeats: usize) -> anyhow::Result<f64> {
+pub async fn raw_zenoh_rate(
+    in_flight: usize,
+    period: Duration,
+    repeats: usize,
+) -> anyhow::Result<f64> {
     let ep = free_endpoint()?;
     let exe = std::env::current_exe()?;
     let mut server = Command::new(exe)

@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_em;
+mod bench_scale;
 mod client;
 mod render;
 mod report;

@@ -102,34 +102,9 @@ impl LocalCluster {
             }
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        let exe = std::env::current_exe().context("locating the prehend binary")?;
         let log =
             std::fs::File::create(store.join("workers.log")).context("creating workers.log")?;
-        let mut children = Vec::new();
-        for i in 0..workers {
-            let child = Command::new(&exe)
-                .args([
-                    "worker",
-                    "--connect",
-                    listen,
-                    "--prefix",
-                    prefix,
-                    "--threads",
-                    &threads.to_string(),
-                    "--exit-with-parent",
-                ])
-                .args(["--name", &format!("local-{}-{i}", std::process::id())])
-                .env(
-                    "PREHEND_LOG",
-                    std::env::var("PREHEND_LOG").unwrap_or_else(|_| "warn".into()),
-                )
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(log.try_clone()?)
-                .spawn()
-                .with_context(|| format!("starting worker {i}"))?;
-            children.push(child);
-        }
+        let children = spawn_workers(listen, prefix, workers, threads, &log)?;
         Ok(Self {
             session,
             keys,
@@ -171,6 +146,44 @@ impl LocalCluster {
             .filter(|r| matches!(r, Ok(Some(_))))
             .count()
     }
+}
+
+/// Starts `n` worker processes connected to `listen`, their stderr into `log`. They exit with
+/// this process.
+pub fn spawn_workers(
+    listen: &str,
+    prefix: &str,
+    n: usize,
+    threads: usize,
+    log: &std::fs::File,
+) -> anyhow::Result<Vec<Child>> {
+    let exe = std::env::current_exe().context("locating the prehend binary")?;
+    let mut children = Vec::new();
+    for i in 0..n {
+        let child = Command::new(&exe)
+            .args([
+                "worker",
+                "--connect",
+                listen,
+                "--prefix",
+                prefix,
+                "--threads",
+                &threads.to_string(),
+                "--exit-with-parent",
+            ])
+            .args(["--name", &format!("local-{}-{i}", std::process::id())])
+            .env(
+                "PREHEND_LOG",
+                std::env::var("PREHEND_LOG").unwrap_or_else(|_| "warn".into()),
+            )
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log.try_clone()?)
+            .spawn()
+            .with_context(|| format!("starting worker {i}"))?;
+        children.push(child);
+    }
+    Ok(children)
 }
 
 /// On any early exit (an error before `stop`), no worker process is left behind.

@@ -264,7 +264,8 @@ fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>
         [id, "results"] => {
             let page = ResultsPage::from_parameters(query.parameters().as_str())
                 .map_err(|e| ErrorReply::from(&e))?;
-            enc.encode(&shared.lock().results(id, page)?)
+            let read = shared.lock().results_read(id, page)?;
+            enc.encode(&read.read(&shared.store)?)
         }
         [id, "curves"] => enc.encode(&shared.lock().curves(id)?),
         [id, "report"] => enc.encode(&shared.lock().experiment(id)?.document()),

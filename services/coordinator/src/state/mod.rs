@@ -183,6 +183,10 @@ struct Lease {
     reclaimed: Option<Instant>,
 }
 
+/// Items a windowed kind plans per call: small steps keep each store write (and what sled
+/// keeps in memory for it) small, and a submit fast.
+const PLAN_STEP: u64 = 8192;
+
 /// How long a reclaimed lease still accepts late reports (then its items are forgotten; they
 /// were queued again at the reclaim, so nothing is lost).
 const LATE_REPORTS: Duration = Duration::from_secs(600);
@@ -216,9 +220,10 @@ impl Default for Limits {
     fn default() -> Self {
         Self {
             lease_timeout: Duration::from_secs(30),
-            // Three full 4096-item batches for each of 8 workers, with room to spare: `lease`
-            // gives a worker at most its share of what is queued.
-            plan_window: 131_072,
+            // Room for every worker's batch in flight and a queue behind them: `lease` gives
+            // a worker at most its share of what is queued, and the queue is refilled below a
+            // quarter of this.
+            plan_window: 65_536,
             checkpoint_every: 100_000,
         }
     }
@@ -295,14 +300,16 @@ impl State {
         }
         let window = self.limits.plan_window.max(1);
         let outstanding = rt.slots.len() as u64;
+        let room = window.saturating_sub(outstanding);
         let budget = if rt.exp.windowed() {
-            window.saturating_sub(outstanding)
+            room.min(PLAN_STEP)
         } else {
             u64::MAX
         };
-        // Refill a windowed queue in large steps, before the workers run dry.
-        let refill =
-            rt.exp.windowed() && rt.queue.len() as u64 * 4 < window && budget * 4 >= window;
+        // Refill a windowed queue before the workers run dry, once there is room for a step.
+        let refill = rt.exp.windowed()
+            && rt.queue.len() as u64 * 4 < window
+            && room >= PLAN_STEP.min(window / 4);
         if !rt.queue.is_empty() && !refill {
             return;
         }
@@ -749,99 +756,30 @@ impl State {
         if n >= rt.next_item {
             return Err(not_found());
         }
-        let (view, spec) = self.item_view(rt, n)?.ok_or_else(not_found)?;
+        let in_flight = rt.slots.get(&n).map(|s| (s.phase, s.attempts, s.state));
+        let (view, spec) =
+            item_view(&self.store, id, &rt.exp.phases(), n, in_flight)?.ok_or_else(not_found)?;
         Ok(ItemDetail { view, spec })
     }
 
-    /// One page of the experiment's items with their outcomes (see [`ResultsPage`]): each
-    /// item is read from the store by its number and its log entry by its position, so a page
-    /// costs what it returns.
-    pub fn results(&self, id: &str, page: ResultsPage) -> Result<Vec<ItemView>, ErrorReply> {
+    /// One page of the experiment's items (see [`ResultsPage`]): what memory knows about them,
+    /// for [`ResultsRead::read`] to read the rest from the store outside the state lock (so a
+    /// page never stalls commits). Each item is read by its number and its log entry by its
+    /// position, so a page costs what it returns.
+    pub fn results_read(&self, id: &str, page: ResultsPage) -> Result<ResultsRead, ErrorReply> {
         let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
         let end = page.from.saturating_add(page.limit).min(rt.next_item);
-        let mut views = Vec::new();
-        let mut bytes = 0usize;
-        for i in page.from..end {
-            let Some((v, _)) = self.item_view(rt, i)? else {
-                continue;
-            };
-            // The reply is JSON: count what this item adds to it.
-            bytes += serde_json::to_vec(&v).map_or(0, |b| b.len());
-            views.push(v);
-            if bytes > ResultsPage::MAX_BYTES {
-                break;
-            }
-        }
-        Ok(views)
-    }
-
-    /// An item as the store has it, with its spec. In flight, the state is memory's: an
-    /// outcome committed but not yet flushed and applied is not shown.
-    fn item_view(
-        &self,
-        rt: &ExpRuntime,
-        i: u64,
-    ) -> Result<Option<(ItemView, TrialSpec)>, ErrorReply> {
-        let id = &rt.rec.id;
-        let Some(rec) = self.store.item(id, i).map_err(internal)? else {
-            return Ok(None);
-        };
-        let (phase, attempts, state) = match rt.slots.get(&i) {
-            Some(s) => (s.phase, s.attempts, s.state),
-            None => (
-                rec.phase,
-                rec.attempts,
-                match rec.state {
-                    ItemState::Pending => SlotState::Queued,
-                    ItemState::Done { .. } => SlotState::Done,
-                    ItemState::Failed { .. } => SlotState::Failed,
-                },
-            ),
-        };
-        let mut v = ItemView {
-            item: i,
-            phase: rt
-                .exp
-                .phases()
-                .get(phase as usize)
-                .cloned()
-                .unwrap_or_default(),
-            attempts,
-            state: match state {
-                SlotState::Done => "done",
-                SlotState::Failed => "failed",
-                _ => "pending",
-            }
-            .into(),
-            seq: None,
-            worker: None,
-            outcome: None,
-            error: None,
-            category: None,
-        };
-        let seq = match rec.state {
-            ItemState::Done { seq } | ItemState::Failed { seq } if v.state != "pending" => {
-                Some(seq)
-            }
-            _ => None,
-        };
-        if let Some(logged) = seq
-            .map(|seq| self.store.outcome(id, seq))
-            .transpose()
-            .map_err(internal)?
-            .flatten()
-        {
-            v.seq = seq;
-            v.worker = Some(logged.worker);
-            match logged.result {
-                Ok(o) => {
-                    v.category = Some(o.category());
-                    v.outcome = Some(o);
-                }
-                Err(e) => v.error = Some(e),
-            }
-        }
-        Ok(Some((v, rec.spec)))
+        let items = page.from.min(end)..end;
+        Ok(ResultsRead {
+            id: id.to_string(),
+            phases: rt.exp.phases(),
+            in_flight: rt
+                .slots
+                .range(items.clone())
+                .map(|(i, s)| (*i, (s.phase, s.attempts, s.state)))
+                .collect(),
+            items,
+        })
     }
 
     /// Every curve point the experiment has produced, in commit order.
@@ -874,6 +812,94 @@ impl State {
             .map(|l| l.items.len() as u64)
             .sum()
     }
+}
+
+/// A results page's items in flight: (phase, attempts, state) as memory has them.
+pub struct ResultsRead {
+    id: String,
+    phases: Vec<String>,
+    items: std::ops::Range<u64>,
+    in_flight: BTreeMap<u64, (u32, u32, SlotState)>,
+}
+
+impl ResultsRead {
+    pub fn read(&self, store: &Store) -> Result<Vec<ItemView>, ErrorReply> {
+        let mut views = Vec::new();
+        let mut bytes = 0usize;
+        for i in self.items.clone() {
+            let in_flight = self.in_flight.get(&i).copied();
+            let Some((v, _)) = item_view(store, &self.id, &self.phases, i, in_flight)? else {
+                continue;
+            };
+            // The reply is JSON: count what this item adds to it.
+            bytes += serde_json::to_vec(&v).map_or(0, |b| b.len());
+            views.push(v);
+            if bytes > ResultsPage::MAX_BYTES {
+                break;
+            }
+        }
+        Ok(views)
+    }
+}
+
+/// An item as the store has it, with its spec. In flight, the state is memory's: an outcome
+/// committed but not yet flushed and applied is not shown.
+fn item_view(
+    store: &Store,
+    id: &str,
+    phases: &[String],
+    i: u64,
+    in_flight: Option<(u32, u32, SlotState)>,
+) -> Result<Option<(ItemView, TrialSpec)>, ErrorReply> {
+    let Some(rec) = store.item(id, i).map_err(internal)? else {
+        return Ok(None);
+    };
+    let (phase, attempts, state) = in_flight.unwrap_or((
+        rec.phase,
+        rec.attempts,
+        match rec.state {
+            ItemState::Pending => SlotState::Queued,
+            ItemState::Done { .. } => SlotState::Done,
+            ItemState::Failed { .. } => SlotState::Failed,
+        },
+    ));
+    let mut v = ItemView {
+        item: i,
+        phase: phases.get(phase as usize).cloned().unwrap_or_default(),
+        attempts,
+        state: match state {
+            SlotState::Done => "done",
+            SlotState::Failed => "failed",
+            _ => "pending",
+        }
+        .into(),
+        seq: None,
+        worker: None,
+        outcome: None,
+        error: None,
+        category: None,
+    };
+    let seq = match rec.state {
+        ItemState::Done { seq } | ItemState::Failed { seq } if v.state != "pending" => Some(seq),
+        _ => None,
+    };
+    if let Some(logged) = seq
+        .map(|seq| store.outcome(id, seq))
+        .transpose()
+        .map_err(internal)?
+        .flatten()
+    {
+        v.seq = seq;
+        v.worker = Some(logged.worker);
+        match logged.result {
+            Ok(o) => {
+                v.category = Some(o.category());
+                v.outcome = Some(o);
+            }
+            Err(e) => v.error = Some(e),
+        }
+    }
+    Ok(Some((v, rec.spec)))
 }
 
 /// Writes a kind's snapshots to the `models` tree (made durable by the next flush). A version
