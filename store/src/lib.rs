@@ -416,6 +416,12 @@ impl Store {
             .collect()
     }
 
+    /// Deletes one version of a model.
+    pub fn remove_model(&self, exp: &str, model: &str, version: u64) -> Result<()> {
+        let r = self.models.remove(keys::model(exp, model, version));
+        self.written(r.map(drop).map_err(StoreError::Io))
+    }
+
     /// Deletes every snapshot of a model but the newest `keep`.
     pub fn keep_latest_models(&self, exp: &str, model: &str, keep: usize) -> Result<()> {
         let old: Vec<sled::IVec> = self

@@ -82,7 +82,12 @@ pub(super) fn load(
     for (version, bytes) in store.latest_models(id, NAME, KEEP)? {
         match usable(store, rt, version, &bytes)? {
             Ok(found) => return Ok(Some(found)),
-            Err(why) => tracing::warn!(%id, version, "passing over a checkpoint: {why}"),
+            Err(why) => {
+                // Dropped, so that it can never be taken later (once the log has grown past
+                // it, say) nor push a good one out of the newest two.
+                tracing::warn!(%id, version, "dropping an unusable checkpoint: {why}");
+                store.remove_model(id, NAME, version)?;
+            }
         }
     }
     Ok(None)

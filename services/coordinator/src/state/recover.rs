@@ -11,7 +11,7 @@ use prehend_protocol::public::ExperimentState;
 use prehend_store::{ExperimentRecord, ItemState, Store, StoreError};
 
 use super::{ExpRuntime, Limits, SlotState, State, checkpoint, put_snapshots};
-use crate::experiments::{self, Planned};
+use crate::experiments::{self, Experiment, Planned};
 
 impl State {
     /// Loads every experiment from the store and brings it to where its log ends.
@@ -68,26 +68,72 @@ fn recover_one(
         }
     };
     let id = rec.id.clone();
-    let mut rt = ExpRuntime::new(rec, exp);
+    let mut rt = ExpRuntime::new(rec.clone(), exp);
     let start = match checkpoint::load(store, &rt)? {
-        Some((cp, exp)) => {
-            rt.exp = exp;
-            rt.next_item = cp.next_item;
-            rt.done = cp.done;
-            rt.failed = cp.failed;
-            rt.absorbed = cp.absorbed;
-            rt.log_position = cp.log_position;
-            rt.curves = cp.curves;
-            Start {
-                next_item: cp.next_item,
-                unabsorbed: cp.unabsorbed.into_iter().collect(),
-                log_position: cp.log_position,
-                replay_from: cp.replay_from,
-                resumed: true,
-            }
-        }
+        Some((cp, exp)) => resume(&mut rt, cp, exp),
         None => Start::default(),
     };
+    if let Err(e) = rebuild(store, &mut rt, &start) {
+        // A checkpoint that names what the store does not hold is dropped for the whole log.
+        if !(start.resumed && matches!(e, StoreError::Corrupt { .. })) {
+            return Err(e);
+        }
+        tracing::warn!(%id, "the checkpoint does not match the store ({e}); replaying the whole log");
+        store.keep_latest_models(&id, checkpoint::NAME, 0)?;
+        let Ok(exp) = experiments::create(&rec.spec) else {
+            return Ok(None);
+        };
+        rt = ExpRuntime::new(rec, exp);
+        rebuild(store, &mut rt, &Start::default())?;
+    }
+    let tail = rt.since_checkpoint;
+    // Make the next restart short, and a finished experiment's free.
+    if tail >= limits.checkpoint_every || (rt.rec.state.is_final() && tail > 0) {
+        checkpoint::write(store, &mut rt);
+    }
+    if !rt.rec.state.is_final() {
+        rt.queue = rt
+            .slots
+            .iter()
+            .filter(|(_, s)| s.state == SlotState::Queued)
+            .map(|(i, _)| *i)
+            .collect();
+        if rt.rec.state == ExperimentState::Running {
+            rt.started = Some(Instant::now());
+        }
+    }
+    tracing::info!(
+        %id,
+        done = rt.done,
+        queued = rt.queue.len(),
+        replayed = tail,
+        from_checkpoint = start.resumed,
+        "recovered experiment"
+    );
+    Ok(Some(rt))
+}
+
+/// Takes the checkpoint's counters and curves into `rt`, with the experiment resumed from it.
+fn resume(rt: &mut ExpRuntime, cp: checkpoint::Checkpoint, exp: Box<dyn Experiment>) -> Start {
+    rt.exp = exp;
+    rt.next_item = cp.next_item;
+    rt.done = cp.done;
+    rt.failed = cp.failed;
+    rt.absorbed = cp.absorbed;
+    rt.log_position = cp.log_position;
+    rt.curves = cp.curves;
+    Start {
+        next_item: cp.next_item,
+        unabsorbed: cp.unabsorbed.into_iter().collect(),
+        log_position: cp.log_position,
+        replay_from: cp.replay_from,
+        resumed: true,
+    }
+}
+
+/// Reads back the items `start` does not cover and replays the log after it.
+fn rebuild(store: &Store, rt: &mut ExpRuntime, start: &Start) -> Result<(), StoreError> {
+    let id = rt.rec.id.clone();
     let first = start
         .unabsorbed
         .first()
@@ -125,32 +171,7 @@ fn recover_one(
     if let Some(&item) = start.unabsorbed.iter().find(|i| !rt.slots.contains_key(i)) {
         return Err(checkpoint::missing_item(item));
     }
-    replay(store, &mut rt, &start)?;
-    let tail = rt.since_checkpoint;
-    // Make the next restart short, and a finished experiment's free.
-    if tail >= limits.checkpoint_every || (rt.rec.state.is_final() && tail > 0) {
-        checkpoint::write(store, &mut rt);
-    }
-    if !rt.rec.state.is_final() {
-        rt.queue = rt
-            .slots
-            .iter()
-            .filter(|(_, s)| s.state == SlotState::Queued)
-            .map(|(i, _)| *i)
-            .collect();
-        if rt.rec.state == ExperimentState::Running {
-            rt.started = Some(Instant::now());
-        }
-    }
-    tracing::info!(
-        %id,
-        done = rt.done,
-        queued = rt.queue.len(),
-        replayed = tail,
-        from_checkpoint = start.resumed,
-        "recovered experiment"
-    );
-    Ok(Some(rt))
+    replay(store, rt, start)
 }
 
 /// Replays the log from `start.replay_from`. Entries before the checkpoint's log position are

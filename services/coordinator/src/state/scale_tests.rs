@@ -226,9 +226,32 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
             .unwrap();
         store.flush_blocking().unwrap();
     }
-    let mut again = fingerprint(&open(&path, limits), &id);
+    let s = open(&path, limits);
+    let mut again = fingerprint(&s, &id);
     again.queue = live.queue.clone();
     assert_eq!(again, live, "fallback checkpoint");
+    let versions: Vec<u64> = (s.store.latest_models(&id, checkpoint::NAME, 5).unwrap())
+        .into_iter()
+        .map(|(v, _)| v)
+        .collect();
+    assert!(!versions.contains(&u64::MAX), "the unusable one is dropped");
+
+    // A checkpoint that names an item the store does not hold: the whole log is replayed.
+    let (version, bytes) = s.store.latest_models(&id, checkpoint::NAME, 1).unwrap()[0].clone();
+    let mut cp: checkpoint::Checkpoint = prehend_protocol::codec::from_postcard(&bytes).unwrap();
+    cp.unabsorbed.push(10_000); // never planned
+    let forged = prehend_protocol::codec::to_postcard(&cp);
+    s.store
+        .put_model(&id, checkpoint::NAME, version, &forged)
+        .unwrap();
+    s.store.flush_blocking().unwrap();
+    drop(s);
+    let mut whole = fingerprint(&open(&path, limits), &id);
+    whole.queue = live.queue.clone();
+    assert_eq!(
+        whole, live,
+        "a checkpoint that does not match the store is dropped"
+    );
 }
 
 #[test]
