@@ -371,6 +371,13 @@ impl State {
         rt.rec.state = state;
         rt.rec.error = error;
         rt.queue.clear();
+        // Queued items will never run: forget them (a cancelled windowed experiment would
+        // otherwise keep its whole window). Leased ones may still commit.
+        rt.slots.retain(|_, s| s.state != SlotState::Queued);
+        let slots = &rt.slots;
+        for stream in rt.unabsorbed.values_mut() {
+            stream.retain(|i| slots.contains_key(i));
+        }
         rt.dirty = true;
         // Ended: a restart resumes from here and replays nothing.
         checkpoint::write(&self.store, rt);

@@ -259,6 +259,12 @@ fn cancelled_experiments_reject_reports_and_never_lease() {
     let id = s.submit(null(6)).unwrap().id;
     let l = s.lease("w", 3, Instant::now());
     s.cancel(&id).unwrap();
+    let kept: Vec<u64> = s.exps[&id].slots.keys().copied().collect();
+    assert_eq!(
+        kept,
+        [0, 1, 2],
+        "queued items are forgotten, leased ones kept"
+    );
     assert_eq!(s.lease("w", 6, Instant::now()).items.len(), 0);
     assert_eq!(report(&mut s, "w", l.lease, done(&l.items)), [0, 0, 0, 3]);
     assert_eq!(s.reclaim_expired(Instant::now() + LEASE), 3);
