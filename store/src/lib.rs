@@ -241,10 +241,7 @@ impl Store {
 
     /// Every item of an experiment, in item order.
     pub fn items(&self, exp: &str) -> impl Iterator<Item = Result<(u64, ItemRecord)>> + '_ {
-        self.items.scan_prefix(keys::exp_prefix(exp)).map(|kv| {
-            let (k, v) = kv?;
-            Ok((keys::suffix_u64(&k), records::decode("items", &v)?))
-        })
+        self.items_from(exp, 0)
     }
 
     /// The items of an experiment numbered `from` and up, in item order.
@@ -253,12 +250,7 @@ impl Store {
         exp: &str,
         from: u64,
     ) -> impl Iterator<Item = Result<(u64, ItemRecord)>> + '_ {
-        self.items
-            .range(keys::item(exp, from)..keys::exp_end(exp))
-            .map(|kv| {
-                let (k, v) = kv?;
-                Ok((keys::suffix_u64(&k), records::decode("items", &v)?))
-            })
+        numbered(&self.items, "items", exp, from)
     }
 
     /// Commits a group of outcomes in one transaction over `items` and `outcomes`.
@@ -343,12 +335,7 @@ impl Store {
         exp: &str,
         from: u64,
     ) -> impl Iterator<Item = Result<(u64, LoggedOutcome)>> + '_ {
-        self.outcomes
-            .range(keys::item(exp, from)..keys::exp_end(exp))
-            .map(|kv| {
-                let (k, v) = kv?;
-                Ok((keys::suffix_u64(&k), records::decode("outcomes", &v)?))
-            })
+        numbered(&self.outcomes, "outcomes", exp, from)
     }
 
     /// The model snapshots of `exp` (name, version, bytes), in key order.
@@ -492,4 +479,18 @@ impl Store {
     pub fn flush_blocking(&self) -> Result<()> {
         self.written(self.db.flush().map(drop).map_err(StoreError::Io))
     }
+}
+
+/// The records of `exp` in `tree` from number `from` on, in order, decoded.
+fn numbered<'a, T: serde::de::DeserializeOwned>(
+    tree: &'a sled::Tree,
+    name: &'static str,
+    exp: &str,
+    from: u64,
+) -> impl Iterator<Item = Result<(u64, T)>> + 'a {
+    tree.range(keys::item(exp, from)..keys::exp_end(exp))
+        .map(move |kv| {
+            let (k, v) = kv?;
+            Ok((keys::suffix_u64(&k), records::decode(name, &v)?))
+        })
 }
