@@ -5,11 +5,10 @@
 //! A checkpoint is written after a group's flush, so the log it covers is already durable; it
 //! becomes durable itself with the next flush, and until then the previous one stands.
 
-use prehend_protocol::public::CurvePoint;
 use prehend_store::{Result, Store, StoreError};
 use serde::{Deserialize, Serialize};
 
-use super::ExpRuntime;
+use super::{Curves, ExpRuntime};
 use crate::experiments::{self, Experiment};
 
 /// The reserved model name. It is never served: served names come from
@@ -17,7 +16,7 @@ use crate::experiments::{self, Experiment};
 pub const NAME: &str = "_checkpoint";
 /// Bumped when [`Checkpoint`]'s layout changes: a checkpoint of another format is passed over,
 /// and the log replayed whole.
-const FORMAT: u32 = 1;
+const FORMAT: u32 = 2;
 /// Checkpoints kept per experiment: the newest, and one to fall back on.
 const KEEP: usize = 2;
 
@@ -35,7 +34,7 @@ pub(super) struct Checkpoint {
     pub absorbed: u64,
     /// Planned items not absorbed yet, in item order.
     pub unabsorbed: Vec<u64>,
-    pub curves: Vec<CurvePoint>,
+    pub curves: Curves,
     kind: Vec<u8>,
 }
 

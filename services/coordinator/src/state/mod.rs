@@ -20,7 +20,10 @@ use prehend_store::{
 use crate::experiments::{self, Committed, Effects, Experiment, Plan, PlanCtx};
 
 mod checkpoint;
+mod curves;
 mod recover;
+
+use curves::Curves;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum SlotState {
@@ -62,8 +65,8 @@ pub struct ExpRuntime {
     started: Option<Instant>,
     /// Points not yet published.
     points: Vec<CurvePoint>,
-    /// Every curve point since the start (rebuilt by replay), for late-joining dashboards.
-    curves: Vec<CurvePoint>,
+    /// The curve history (rebuilt by replay, bounded per series), for late-joining dashboards.
+    curves: Curves,
     /// Something a dashboard would plot changed since the last progress event.
     pub dirty: bool,
     /// Outcomes absorbed since the last checkpoint was written.
@@ -145,7 +148,7 @@ impl ExpRuntime {
             self.absorbed += 1;
             self.since_checkpoint += 1;
         }
-        self.curves.extend(fx.points.iter().cloned());
+        self.curves.extend(&fx.points);
         fx
     }
 
@@ -165,7 +168,7 @@ impl ExpRuntime {
             held: BTreeMap::new(),
             started: None,
             points: Vec::new(),
-            curves: Vec::new(),
+            curves: Curves::default(),
             dirty: true,
             since_checkpoint: 0,
         }
@@ -320,7 +323,7 @@ impl State {
         };
         let mut fx = Effects::default();
         let plan = rt.exp.plan(ctx, &mut fx);
-        rt.curves.extend(fx.points.iter().cloned());
+        rt.curves.extend(&fx.points);
         rt.points.extend(std::mem::take(&mut fx.points));
         // Snapshots first: the items about to be stored may refer to them.
         if put_snapshots(&self.store, id, fx).is_err() {
@@ -789,11 +792,12 @@ impl State {
         })
     }
 
-    /// Every curve point the experiment has produced, in commit order.
-    pub fn curves(&self, id: &str) -> Result<&[CurvePoint], ErrorReply> {
+    /// The experiment's curve history: every point, or for a long series an evenly thinned
+    /// set of them ([`Curves`]).
+    pub fn curves(&self, id: &str) -> Result<Vec<CurvePoint>, ErrorReply> {
         self.exps
             .get(id)
-            .map(|rt| rt.curves.as_slice())
+            .map(|rt| rt.curves.points())
             .ok_or_else(|| unknown(id))
     }
 
