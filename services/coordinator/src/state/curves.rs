@@ -121,14 +121,14 @@ mod tests {
             .map(|k| 1u64 << k)
             .find(|s| {
                 all.iter()
-                    .filter(|p| p.series == "score" && (p.x as u64) % s == 0)
+                    .filter(|p| p.series == "score" && (p.x as u64).is_multiple_of(*s))
                     .count()
                     <= CAP
             })
             .unwrap();
         let brute: Vec<_> = all
             .iter()
-            .filter(|p| p.series != "score" || (p.x as u64) % stride == 0)
+            .filter(|p| p.series != "score" || (p.x as u64).is_multiple_of(stride))
             .cloned()
             .collect();
         expected.series.insert("score".into(), Series::default());
