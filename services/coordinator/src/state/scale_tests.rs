@@ -70,6 +70,29 @@ fn round(s: &mut State, batch: u32) -> usize {
     n
 }
 
+/// A smoke experiment of `trials` on a fresh store with these limits, run in rounds of
+/// `batch` until at least `done` trials are done.
+fn run_until(
+    plan_window: u64,
+    checkpoint_every: u64,
+    trials: u64,
+    done: u64,
+    batch: u32,
+) -> (tempfile::TempDir, Limits, State, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let limits = Limits {
+        plan_window,
+        checkpoint_every,
+        ..Limits::default()
+    };
+    let mut s = open(&dir.path().join("s"), limits);
+    let id = s.submit(smoke(trials)).unwrap().id;
+    while s.exps[&id].done < done {
+        round(&mut s, batch);
+    }
+    (dir, limits, s, id)
+}
+
 /// Everything a restart must rebuild, in a comparable form.
 #[derive(Debug, PartialEq)]
 struct Fingerprint {
@@ -164,18 +187,8 @@ fn the_window_bounds_what_is_planned_and_not_what_is_learned() {
 
 #[test]
 fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, limits, mut s, id) = run_until(60, 5, 400, 150, 7);
     let path = dir.path().join("s");
-    let limits = Limits {
-        plan_window: 60,
-        checkpoint_every: 5,
-        ..Limits::default()
-    };
-    let mut s = open(&path, limits);
-    let id = s.submit(smoke(400)).unwrap().id;
-    while s.exps[&id].done < 150 {
-        round(&mut s, 7);
-    }
     // Leave work in flight: b's outcomes wait for a's last, which never reports, and the
     // newest checkpoint is written while they wait.
     let now = Instant::now();
@@ -256,18 +269,8 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
 
 #[test]
 fn a_finished_experiment_restarts_without_replaying() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, limits, s, id) = run_until(50, 1000, 90, 90, 8);
     let path = dir.path().join("s");
-    let limits = Limits {
-        plan_window: 50,
-        checkpoint_every: 1000,
-        ..Limits::default()
-    };
-    let mut s = open(&path, limits);
-    let id = s.submit(smoke(90)).unwrap().id;
-    while s.exps[&id].done < 90 {
-        round(&mut s, 8);
-    }
     let before = fingerprint(&s, &id);
     assert!(s.status(&id).unwrap().state.is_final());
     drop(s);
