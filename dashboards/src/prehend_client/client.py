@@ -293,7 +293,9 @@ class Client:
     # -- curves ---------------------------------------------------------------------------
 
     def curves(self, id: str) -> Dict[str, List[Tuple[float, float]]]:
-        """Every curve point of the experiment so far, as {series: [(x, y), ...]} sorted by x.
+        """The experiment's curve points so far, as {series: [(x, y), ...]} sorted by x: every
+        distinct point, or for a series of more than 2,048 an even subsample of them (real
+        points; the full series is in :meth:`results`).
 
         Progress events carry only the points added since the previous event, so a client
         that joins late asks for the history: ``<prefix>/experiments/<id>/curves`` when the

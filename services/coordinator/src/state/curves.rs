@@ -1,19 +1,22 @@
-//! An experiment's curve history, bounded per series: every point until a series holds more
-//! than [`CAP`], then only the points whose x is a multiple of a stride that doubles as needed.
-//! Which points are kept depends only on the points, not on the order they came in (so not on
-//! commit timing when several absorption streams feed one series), and they are real points:
-//! a dashboard that merges this history with live points by equal (x, y) draws none twice.
-//! The full series stays in the trial log (`results`).
+//! An experiment's curve history, bounded per series: every distinct point until a series
+//! holds more than [`CAP`], then an even subsample of them: the points whose hash (of x and y)
+//! is a multiple of a power-of-two stride that doubles as needed. Which points are kept
+//! depends only on the points, not on the order they came in (so not on commit timing when
+//! several absorption streams feed one series), and they are real points: a dashboard that
+//! merges this history with live points by equal (x, y) draws none twice. The full series
+//! stays in the trial log (`results`).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use prehend_protocol::public::CurvePoint;
 use serde::{Deserialize, Serialize};
 
+use crate::experiments::mix;
+
 /// Points kept per series at most.
 pub const CAP: usize = 2048;
 
-/// Beyond this stride every kept point has one x (it cannot be thinned by x): keep the first.
+/// A stride no set of distinct points needs (their hashes would have to agree in 40 bits).
 const MAX_STRIDE: u64 = 1 << 40;
 
 #[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
@@ -23,13 +26,15 @@ pub struct Curves {
 
 #[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
 struct Series {
-    /// 0: every point is kept.
+    /// 1: every point is kept.
     stride: u64,
     points: Vec<(f64, f64)>,
+    /// The kept points' bits: a point that is there already is not added again.
+    kept: BTreeSet<(u64, u64)>,
 }
 
-fn kept(stride: u64, x: f64) -> bool {
-    stride == 0 || (x.fract() == 0.0 && (x.abs() as u64).is_multiple_of(stride))
+fn hash(x: f64, y: f64) -> u64 {
+    mix(x.to_bits(), y.to_bits())
 }
 
 impl Curves {
@@ -41,18 +46,22 @@ impl Curves {
 
     pub fn push(&mut self, p: &CurvePoint) {
         let s = self.series.entry(p.series.clone()).or_default();
-        if !kept(s.stride, p.x) {
+        s.stride = s.stride.max(1);
+        if !hash(p.x, p.y).is_multiple_of(s.stride)
+            || !s.kept.insert((p.x.to_bits(), p.y.to_bits()))
+        {
             return;
         }
         s.points.push((p.x, p.y));
-        while s.points.len() > CAP {
-            if s.stride >= MAX_STRIDE {
-                s.points.truncate(CAP);
-                break;
-            }
-            s.stride = (s.stride * 2).max(1);
+        while s.points.len() > CAP && s.stride < MAX_STRIDE {
+            s.stride *= 2;
             let stride = s.stride;
-            s.points.retain(|&(x, _)| kept(stride, x));
+            s.points.retain(|&(x, y)| hash(x, y).is_multiple_of(stride));
+            s.kept = s
+                .points
+                .iter()
+                .map(|(x, y)| (x.to_bits(), y.to_bits()))
+                .collect();
         }
     }
 
@@ -104,64 +113,71 @@ mod tests {
         assert_eq!(c.points().len(), 3);
     }
 
-    /// Against a brute-force rule written here: the smallest power-of-two stride s whose
-    /// multiples number at most CAP, applied to all points at once.
+    /// Against a brute-force rule written here: the smallest power-of-two stride s for which
+    /// at most CAP distinct points have a hash that is a multiple of s, applied to all points
+    /// at once.
     #[test]
-    fn a_long_series_keeps_the_multiples_of_the_smallest_stride_that_fits_whatever_the_order() {
-        // 3 runs publishing episodes 0..5000 on one series, and a short series beside it.
+    fn a_long_series_keeps_the_same_subsample_whatever_the_order() {
+        // 3 runs publishing episodes 0..5000 on one series (some values repeat across runs),
+        // fractional and negative x, and a short series beside it.
         let mut all = Vec::new();
         for run in 0..3u64 {
             for e in 0..5000u64 {
-                all.push(point("score", e as f64, (e * 7 + run) as f64));
+                all.push(point(
+                    "score",
+                    e as f64 * 0.5 - 100.0,
+                    ((e * 7) % 50 + run % 2) as f64,
+                ));
             }
         }
         all.push(point("other", 2.5, 1.0));
-        let mut expected = Curves::default();
+        let distinct: BTreeSet<(u64, u64)> = all
+            .iter()
+            .filter(|p| p.series == "score")
+            .map(|p| (p.x.to_bits(), p.y.to_bits()))
+            .collect();
         let stride = (0..)
             .map(|k| 1u64 << k)
             .find(|s| {
-                all.iter()
-                    .filter(|p| p.series == "score" && (p.x as u64).is_multiple_of(*s))
-                    .count()
-                    <= CAP
+                let n = distinct
+                    .iter()
+                    .filter(|(x, y)| {
+                        hash(f64::from_bits(*x), f64::from_bits(*y)).is_multiple_of(*s)
+                    })
+                    .count();
+                n <= CAP
             })
             .unwrap();
-        let brute: Vec<_> = all
+        let mut expected: Vec<(String, u64, u64)> = distinct
             .iter()
-            .filter(|p| p.series != "score" || (p.x as u64).is_multiple_of(stride))
-            .cloned()
+            .filter(|(x, y)| hash(f64::from_bits(*x), f64::from_bits(*y)).is_multiple_of(stride))
+            .map(|&(x, y)| ("score".to_string(), x, y))
             .collect();
-        expected.series.insert("score".into(), Series::default());
-        for p in &brute {
-            expected
-                .series
-                .entry(p.series.clone())
-                .or_default()
-                .points
-                .push((p.x, p.y));
-        }
+        expected.push(("other".into(), 2.5f64.to_bits(), 1.0f64.to_bits()));
+        expected.sort();
         let mut in_order = Curves::default();
         in_order.extend(&all);
         let mut shuffled = Curves::default();
         let mut order: Vec<usize> = (0..all.len()).collect();
-        // A fixed permutation: interleave from both ends.
-        order.sort_by_key(|&i| (i % 97, i));
+        order.sort_by_key(|&i| (i % 97, std::cmp::Reverse(i)));
         shuffled.extend(order.iter().map(|&i| &all[i]));
-        assert_eq!(sorted(&in_order), sorted(&expected));
-        assert_eq!(sorted(&shuffled), sorted(&expected));
-        assert!(in_order.points().len() <= CAP + 1);
-        assert_eq!(
-            stride, 8,
-            "15,000 points on 5,000 x values thin to every 8th episode"
+        assert_eq!(sorted(&in_order), expected);
+        assert_eq!(sorted(&shuffled), expected);
+        let kept = in_order.points().len() - 1;
+        assert!(
+            kept <= CAP && kept > CAP / 4,
+            "{kept} of {} distinct points kept at stride {stride}",
+            distinct.len()
         );
     }
 
     #[test]
-    fn one_x_repeated_is_still_bounded() {
+    fn repeated_points_are_kept_once_and_never_emptied() {
         let mut c = Curves::default();
         for i in 0..(3 * CAP) {
-            c.push(&point("flat", 0.0, i as f64));
+            c.push(&point("flat", 1.0, 0.5));
+            c.push(&point("steps", 1.0, (i % 3) as f64));
         }
-        assert_eq!(c.points().len(), CAP);
+        assert_eq!(c.points().len(), 1 + 3);
     }
 }

@@ -73,18 +73,21 @@ fn recover_one(
         Some((cp, exp)) => resume(&mut rt, cp, exp),
         None => Start::default(),
     };
+    let mut resumed = start.resumed;
     if let Err(e) = rebuild(store, &mut rt, &start) {
-        // A checkpoint that names what the store does not hold is dropped for the whole log.
-        if !(start.resumed && matches!(e, StoreError::Corrupt { .. })) {
+        // A checkpoint that names what the store does not hold gives way to the whole log,
+        // and is dropped once the whole log has rebuilt the experiment.
+        if !(resumed && matches!(e, StoreError::Corrupt { .. })) {
             return Err(e);
         }
         tracing::warn!(%id, "the checkpoint does not match the store ({e}); replaying the whole log");
-        store.keep_latest_models(&id, checkpoint::NAME, 0)?;
         let Ok(exp) = experiments::create(&rec.spec) else {
             return Ok(None);
         };
         rt = ExpRuntime::new(rec, exp);
         rebuild(store, &mut rt, &Start::default())?;
+        store.keep_latest_models(&id, checkpoint::NAME, 0)?;
+        resumed = false;
     }
     let tail = rt.since_checkpoint;
     // Make the next restart short, and a finished experiment's free.
@@ -107,7 +110,7 @@ fn recover_one(
         done = rt.done,
         queued = rt.queue.len(),
         replayed = tail,
-        from_checkpoint = start.resumed,
+        from_checkpoint = resumed,
         "recovered experiment"
     );
     Ok(Some(rt))
