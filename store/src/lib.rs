@@ -212,8 +212,8 @@ impl Store {
     }
 
     /// Plans new work items (not yet leased), atomically. A transaction, not a `sled::Batch`:
-    /// sled 0.34 keeps kilobytes per key in memory after large batches (measured: 2.8 GB
-    /// after 2^20 items in batches of 4096, 0.15 GB in transactions of the same size).
+    /// sled 0.34 keeps kilobytes per key in memory after large batches (1.4 GB after 2^19
+    /// items in batches of 4096, 0.1 GB in transactions of the same size: `examples/sled_memory.rs`).
     pub fn put_items(&self, exp: &str, items: &[(u64, ItemRecord)]) -> Result<()> {
         let encoded: Vec<(Vec<u8>, Vec<u8>)> = items
             .iter()
