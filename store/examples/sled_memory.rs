@@ -38,11 +38,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n: u64 = args.get(1).map_or(Ok(1 << 20), |v| v.parse())?;
     let cache_mib: u64 = args.get(2).map_or(Ok(16), |v| v.parse())?;
     let dir = std::env::temp_dir().join("prehend-sled-memory");
-    let config = sled::Config::new().path(&dir).cache_capacity(cache_mib << 20);
+    let config = sled::Config::new()
+        .path(&dir)
+        .cache_capacity(cache_mib << 20);
     if mode == "reopen" {
         let t = Instant::now();
         let db = config.open()?;
-        println!("open: {:.2} s, {} MB resident", t.elapsed().as_secs_f64(), rss_mb());
+        println!(
+            "open: {:.2} s, {} MB resident",
+            t.elapsed().as_secs_f64(),
+            rss_mb()
+        );
         drop(db);
         return Ok(());
     }
@@ -95,6 +101,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     db.flush()?;
-    println!("{mode}: {n} keys, {} MB resident; aborting without closing", rss_mb());
+    println!(
+        "{mode}: {n} keys, {} MB resident; aborting without closing",
+        rss_mb()
+    );
     std::process::abort();
 }
