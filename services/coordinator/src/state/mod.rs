@@ -33,6 +33,17 @@ enum SlotState {
     Failed,
 }
 
+impl From<ItemState> for SlotState {
+    /// An item's state as the store has it (a leased item is pending there).
+    fn from(state: ItemState) -> Self {
+        match state {
+            ItemState::Pending => SlotState::Queued,
+            ItemState::Done { .. } => SlotState::Done,
+            ItemState::Failed { .. } => SlotState::Failed,
+        }
+    }
+}
+
 struct Slot {
     phase: u32,
     spec: TrialSpec,
@@ -865,15 +876,7 @@ fn item_view(
     let Some(rec) = store.item(id, i).map_err(internal)? else {
         return Ok(None);
     };
-    let (phase, attempts, state) = in_flight.unwrap_or((
-        rec.phase,
-        rec.attempts,
-        match rec.state {
-            ItemState::Pending => SlotState::Queued,
-            ItemState::Done { .. } => SlotState::Done,
-            ItemState::Failed { .. } => SlotState::Failed,
-        },
-    ));
+    let (phase, attempts, state) = in_flight.unwrap_or((rec.phase, rec.attempts, rec.state.into()));
     let mut v = ItemView {
         item: i,
         phase: phases.get(phase as usize).cloned().unwrap_or_default(),

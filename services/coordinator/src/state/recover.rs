@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use prehend_protocol::public::ExperimentState;
-use prehend_store::{ExperimentRecord, ItemState, Store, StoreError};
+use prehend_store::{ExperimentRecord, Store, StoreError};
 
 use super::{ExpRuntime, Limits, SlotState, State, checkpoint, put_snapshots};
 use crate::experiments::{self, Experiment, Planned};
@@ -164,12 +164,7 @@ fn rebuild(store: &Store, rt: &mut ExpRuntime, start: &Start) -> Result<(), Stor
                 },
             );
         }
-        let state = match ir.state {
-            ItemState::Pending => SlotState::Queued,
-            ItemState::Done { .. } => SlotState::Done,
-            ItemState::Failed { .. } => SlotState::Failed,
-        };
-        rt.add_slot(item, ir.phase, ir.spec, state, ir.attempts);
+        rt.add_slot(item, ir.phase, ir.spec, ir.state.into(), ir.attempts);
     }
     if let Some(&item) = start.unabsorbed.iter().find(|i| !rt.slots.contains_key(i)) {
         return Err(checkpoint::missing_item(item));
