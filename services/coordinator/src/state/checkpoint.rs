@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 use super::{Curves, ExpRuntime};
 use crate::experiments::{self, Experiment};
 
-/// The reserved model name. It is never served: served names come from
-/// [`Experiment::served`].
+/// The reserved model name. It is not listed or served on `prehend/models` (served names come
+/// from [`Experiment::served`]); `prehend/work/model` returns it like any stored snapshot.
 pub const NAME: &str = "_checkpoint";
 /// Bumped when [`Checkpoint`]'s layout changes: a checkpoint of another format is passed over,
 /// and the log replayed whole.
