@@ -6,6 +6,8 @@
 //! - `batch`: items written in `sled::Batch`es of 4,096 (what `put_items` did);
 //! - `tx`: the same in transactions of 4,096 (what `put_items` does);
 //! - `commit`: the commit's pattern, two-tree transactions of 64 (item + log entry);
+//! - `churn`: the commit's pattern, but keys more than 2^17 behind the newest are deleted
+//!   again (what an archive of absorbed items would leave in sled);
 //! - `reopen`: open the store the previous run left (it aborts after its last flush).
 //!
 //! Prints the resident set after every 2^17 keys, then aborts without closing the store.
@@ -56,7 +58,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let db = config.open()?;
     let items = db.open_tree("items")?;
     let log = db.open_tree("outcomes")?;
-    let step = if mode == "commit" { 64 } else { 4096 };
+    let step = if matches!(mode, "commit" | "churn") {
+        64
+    } else {
+        4096
+    };
     let value = [0u8; 6];
     let mut i = 0;
     while i < n {
@@ -74,6 +80,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .transaction(|t| {
                         for j in range.clone() {
                             t.insert(key(j), &value[..])?;
+                        }
+                        TxResult::Ok(())
+                    })
+                    .map_err(|e| format!("{e:?}"))?;
+            }
+            "churn" => {
+                let old = range.start.checked_sub(1 << 17);
+                (&items, &log)
+                    .transaction(|(t, l)| {
+                        for j in range.clone() {
+                            t.insert(key(j), &value[..])?;
+                            l.insert(key(j), &[0u8; 20][..])?;
+                            if let Some(o) = old {
+                                t.remove(key(o + j - range.start))?;
+                                l.remove(key(o + j - range.start))?;
+                            }
                         }
                         TxResult::Ok(())
                     })

@@ -15,7 +15,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::records::{CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome};
-use crate::{CommitOutcome, Result, SCHEMA_VERSION, Store, StoreError};
+use crate::{CommitOutcome, Result, SAME_RECORDS_SINCE, SCHEMA_VERSION, Store, StoreError};
 
 #[derive(Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -133,11 +133,12 @@ pub fn import(input: impl BufRead, dir: &Path) -> Result<Counts> {
         let parsed: Line = serde_json::from_str(&line).map_err(|e| bad(at, e))?;
         match parsed {
             Line::Export { format, schema } => {
-                if format != FORMAT || schema != SCHEMA_VERSION {
+                if format != FORMAT || !(SAME_RECORDS_SINCE..=SCHEMA_VERSION).contains(&schema) {
                     return Err(bad(
                         at,
                         format!(
-                            "a {format} export of schema {schema}; this build reads {FORMAT} schema {SCHEMA_VERSION}"
+                            "a {format} export of schema {schema}; this build reads {FORMAT} \
+                             schemas {SAME_RECORDS_SINCE} to {SCHEMA_VERSION}"
                         ),
                     ));
                 }

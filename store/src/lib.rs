@@ -5,6 +5,7 @@
 //! will not reopen after an abrupt stop). Durability comes only from [`Store::flush`]: callers
 //! group many commits per flush and acknowledge nothing before it returns.
 
+mod archive;
 pub mod export;
 mod keys;
 pub mod migrate;
@@ -24,7 +25,12 @@ pub use records::{
 const CACHE_BYTES: u64 = 16 << 20;
 
 /// Bumped whenever a record layout changes; a store written by another schema is refused.
-pub const SCHEMA_VERSION: u32 = 4;
+/// Schema 5 added the archive (`archive.rs`) and kept every record of schema 4, so a schema-4
+/// store is taken as it is and marked 5 (an older build would miss archived records).
+pub const SCHEMA_VERSION: u32 = 5;
+/// The oldest schema whose records are this schema's: stores and exports of it are read as
+/// they are.
+pub const SAME_RECORDS_SINCE: u32 = 4;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -53,6 +59,8 @@ pub enum StoreError {
     Io(#[from] sled::Error),
     #[error("writing the export: {0}")]
     Export(String),
+    #[error("archive: {0}")]
+    Archive(String),
     #[error("corrupt record in tree '{tree}': {message}")]
     Corrupt { tree: &'static str, message: String },
 }
@@ -86,6 +94,8 @@ pub struct Store {
     items: sled::Tree,
     outcomes: sled::Tree,
     models: sled::Tree,
+    /// Absorbed items and old log entries, out of sled.
+    archive: archive::Archive,
     /// Next trial-log position per experiment, recovered from the log on first use.
     next_seq: Mutex<HashMap<String, u64>>,
     /// The first write that failed with an I/O error (a full disk, say): see
@@ -126,6 +136,7 @@ impl Store {
             items: tree("items")?,
             outcomes: tree("outcomes")?,
             models: tree("models")?,
+            archive: archive::Archive::new(path),
             db,
             next_seq: Mutex::new(HashMap::new()),
             write_failure: Mutex::new(None),
@@ -147,7 +158,12 @@ impl Store {
                         message: "schema version".into(),
                     }
                 })?;
-                if found != SCHEMA_VERSION {
+                if (SAME_RECORDS_SINCE..SCHEMA_VERSION).contains(&found) {
+                    tracing::info!(found, "marking the store schema {SCHEMA_VERSION}");
+                    self.meta
+                        .insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes())?;
+                    self.db.flush()?;
+                } else if found != SCHEMA_VERSION {
                     return Err(StoreError::Schema {
                         path: self.path.clone(),
                         found,
@@ -233,10 +249,17 @@ impl Store {
     }
 
     pub fn item(&self, exp: &str, item: u64) -> Result<Option<ItemRecord>> {
-        self.items
-            .get(keys::item(exp, item))?
-            .map(|v| records::decode("items", &v))
-            .transpose()
+        // sled first: a record being archived is in the archive before it leaves sled.
+        match self.items.get(keys::item(exp, item))? {
+            Some(v) => records::decode("items", &v).map(Some),
+            None => self
+                .archive
+                .of(exp)?
+                .items
+                .get(item)?
+                .map(|v| records::decode("items", &v))
+                .transpose(),
+        }
     }
 
     /// Every item of an experiment, in item order.
@@ -250,7 +273,7 @@ impl Store {
         exp: &str,
         from: u64,
     ) -> impl Iterator<Item = Result<(u64, ItemRecord)>> + '_ {
-        numbered(&self.items, "items", exp, from)
+        Numbered::new(self, Tree::Items, exp, from)
     }
 
     /// Commits a group of outcomes in one transaction over `items` and `outcomes`.
@@ -265,13 +288,24 @@ impl Store {
                 next_seq.insert(req.exp.clone(), n);
             }
         }
+        let archives = group
+            .iter()
+            .map(|req| Ok((req.exp.as_str(), self.archive.of(&req.exp)?)))
+            .collect::<Result<HashMap<_, _>>>()?;
+        let archived_items = |exp: &str| archives.get(exp).map_or(0, |a| a.items.len());
         let result = (&self.items, &self.outcomes).transaction(|(items, outcomes)| {
             let mut seqs = next_seq.clone();
             let mut results = Vec::with_capacity(group.len());
             for req in group {
                 let key = keys::item(&req.exp, req.item);
                 let Some(raw) = items.get(&key)? else {
-                    results.push(CommitOutcome::UnknownItem);
+                    // Only committed items are archived.
+                    let archived = req.item < archived_items(&req.exp);
+                    results.push(if archived {
+                        CommitOutcome::Duplicate
+                    } else {
+                        CommitOutcome::UnknownItem
+                    });
                     continue;
                 };
                 let mut rec: ItemRecord =
@@ -313,20 +347,84 @@ impl Store {
 
     /// Number of outcomes in an experiment's trial log.
     pub fn log_len(&self, exp: &str) -> Result<u64> {
-        Ok(
-            match self.outcomes.scan_prefix(keys::exp_prefix(exp)).next_back() {
-                Some(kv) => keys::suffix_u64(&kv?.0) + 1,
-                None => 0,
-            },
-        )
+        let in_sled = match self.outcomes.scan_prefix(keys::exp_prefix(exp)).next_back() {
+            Some(kv) => keys::suffix_u64(&kv?.0) + 1,
+            None => 0,
+        };
+        Ok(in_sled.max(self.archive.of(exp)?.log.len()))
     }
 
     /// The trial log's entry at position `seq`.
     pub fn outcome(&self, exp: &str, seq: u64) -> Result<Option<LoggedOutcome>> {
-        self.outcomes
-            .get(keys::item(exp, seq))?
-            .map(|v| records::decode("outcomes", &v))
-            .transpose()
+        match self.outcomes.get(keys::item(exp, seq))? {
+            Some(v) => records::decode("outcomes", &v).map(Some),
+            None => self
+                .archive
+                .of(exp)?
+                .log
+                .get(seq)?
+                .map(|v| records::decode("outcomes", &v))
+                .transpose(),
+        }
+    }
+
+    /// Moves records that will never change again out of sled into the archive: the items
+    /// numbered below `items_below`, up to the first one not committed yet, and the log
+    /// entries before `log_below`. Reads find them in either place throughout; the caller
+    /// passes bounds below which nothing is needed at recovery (a durable checkpoint's).
+    pub fn archive(&self, exp: &str, items_below: u64, log_below: u64) -> Result<Archived> {
+        let a = self.archive.of(exp)?;
+        let committed = |v: &[u8]| {
+            records::decode::<ItemRecord>("items", v).map(|r| r.state != ItemState::Pending)
+        };
+        Ok(Archived {
+            items: self.move_prefix(&self.items, &a.items, exp, items_below, committed)?,
+            log: self.move_prefix(&self.outcomes, &a.log, exp, log_below, |_| Ok(true))?,
+        })
+    }
+
+    /// Moves `tree`'s records of `exp` numbered below `below` into `seg`, in order, while
+    /// `movable` says so; first deleting any left behind by an interrupted move.
+    fn move_prefix(
+        &self,
+        tree: &sled::Tree,
+        seg: &archive::Segment,
+        exp: &str,
+        below: u64,
+        movable: impl Fn(&[u8]) -> Result<bool>,
+    ) -> Result<u64> {
+        const CHUNK: usize = 4096;
+        let mut moved = 0;
+        loop {
+            let chunk: Vec<(u64, sled::IVec)> = tree
+                .range(keys::item(exp, 0)..keys::item(exp, below))
+                .take(CHUNK)
+                .map(|kv| kv.map(|(k, v)| (keys::suffix_u64(&k), v)))
+                .collect::<std::result::Result<_, _>>()?;
+            let full = chunk.len() == CHUNK;
+            let start = seg.len();
+            let mut values = Vec::new();
+            let mut stopped = false;
+            for (n, v) in &chunk {
+                if *n < start {
+                    continue;
+                }
+                if *n != start + values.len() as u64 || !movable(v)? {
+                    stopped = true;
+                    break;
+                }
+                values.push(v.to_vec());
+            }
+            let end = seg.append(start, &values)?;
+            moved += values.len() as u64;
+            for (n, _) in chunk.iter().take_while(|(n, _)| *n < end) {
+                let r = tree.remove(keys::item(exp, *n));
+                self.written(r.map(drop).map_err(StoreError::Io))?;
+            }
+            if stopped || !full {
+                return Ok(moved);
+            }
+        }
     }
 
     /// The trial log of one experiment, in commit order, starting at position `from`.
@@ -335,7 +433,7 @@ impl Store {
         exp: &str,
         from: u64,
     ) -> impl Iterator<Item = Result<(u64, LoggedOutcome)>> + '_ {
-        numbered(&self.outcomes, "outcomes", exp, from)
+        Numbered::new(self, Tree::Log, exp, from)
     }
 
     /// The model snapshots of `exp` (name, version, bytes), in key order.
@@ -467,6 +565,12 @@ impl Store {
             out.push(u);
             out.extend(per_model.into_values());
         }
+        let (entries, bytes) = self.archive.usage();
+        out.push(Usage {
+            what: "archive".into(),
+            entries,
+            bytes,
+        });
         Ok(out)
     }
 
@@ -481,16 +585,119 @@ impl Store {
     }
 }
 
-/// The records of `exp` in `tree` from number `from` on, in order, decoded.
-fn numbered<'a, T: serde::de::DeserializeOwned>(
-    tree: &'a sled::Tree,
-    name: &'static str,
-    exp: &str,
-    from: u64,
-) -> impl Iterator<Item = Result<(u64, T)>> + 'a {
-    tree.range(keys::item(exp, from)..keys::exp_end(exp))
-        .map(move |kv| {
-            let (k, v) = kv?;
-            Ok((keys::suffix_u64(&k), records::decode(name, &v)?))
+/// What [`Store::archive`] moved.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Archived {
+    pub items: u64,
+    pub log: u64,
+}
+
+#[derive(Clone, Copy)]
+enum Tree {
+    Items,
+    Log,
+}
+
+/// The records of one experiment in `items` or the log from number `from` on, in order,
+/// decoded: the archived ones, then sled's. Records archived meanwhile leave a gap in sled's
+/// keys, which sends the cursor back to the archive (they reach it before they leave sled).
+struct Numbered<'a, T> {
+    store: &'a Store,
+    tree: Tree,
+    exp: String,
+    archive: Option<std::sync::Arc<archive::ExpArchive>>,
+    next: u64,
+    sled: Option<sled::Iter>,
+    error: Option<StoreError>,
+    _record: std::marker::PhantomData<T>,
+}
+
+impl<'a, T: serde::de::DeserializeOwned> Numbered<'a, T> {
+    fn new(store: &'a Store, tree: Tree, exp: &str, from: u64) -> Self {
+        let (archive, error) = match store.archive.of(exp) {
+            Ok(a) => (Some(a), None),
+            Err(e) => (None, Some(e)),
+        };
+        Self {
+            store,
+            tree,
+            exp: exp.to_string(),
+            archive,
+            next: from,
+            sled: None,
+            error,
+            _record: std::marker::PhantomData,
+        }
+    }
+
+    fn names(&self) -> (&'a sled::Tree, &'static str) {
+        match self.tree {
+            Tree::Items => (&self.store.items, "items"),
+            Tree::Log => (&self.store.outcomes, "outcomes"),
+        }
+    }
+
+    fn segment(&self) -> Option<&archive::Segment> {
+        let a = self.archive.as_deref()?;
+        Some(match self.tree {
+            Tree::Items => &a.items,
+            Tree::Log => &a.log,
         })
+    }
+
+    fn archived(&self, n: u64) -> bool {
+        self.segment().is_some_and(|s| n < s.len())
+    }
+
+    fn step(&mut self) -> Result<Option<(u64, T)>> {
+        let (tree, name) = self.names();
+        loop {
+            if self.archived(self.next) {
+                self.sled = None;
+                let n = self.next;
+                let v = self
+                    .segment()
+                    .and_then(|s| s.get(n).transpose())
+                    .transpose()?;
+                let v = v.ok_or_else(|| StoreError::Archive(format!("record {n} vanished")))?;
+                self.next += 1;
+                return Ok(Some((n, records::decode(name, &v)?)));
+            }
+            let (exp, next) = (&self.exp, self.next);
+            let it = self
+                .sled
+                .get_or_insert_with(|| tree.range(keys::item(exp, next)..keys::exp_end(exp)));
+            match it.next().transpose()? {
+                Some((k, v)) => {
+                    let n = keys::suffix_u64(&k);
+                    if n > self.next && self.archived(self.next) {
+                        continue;
+                    }
+                    self.next = n + 1;
+                    return Ok(Some((n, records::decode(name, &v)?)));
+                }
+                None if self.archived(self.next) => continue,
+                None => return Ok(None),
+            }
+        }
+    }
+}
+
+impl<T: serde::de::DeserializeOwned> Iterator for Numbered<'_, T> {
+    type Item = Result<(u64, T)>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if let Some(e) = self.error.take() {
+            self.next = u64::MAX;
+            return Some(Err(e));
+        }
+        if self.next == u64::MAX {
+            return None;
+        }
+        let r = self.step().transpose();
+        if matches!(r, Some(Err(_)) | None) {
+            self.next = u64::MAX;
+        }
+        r
+    }
 }

@@ -1,5 +1,6 @@
 //! kill -9 a process that is committing and flushing, many times over, and check after each
-//! reopen that every outcome it acknowledged (printed after flush) is in the log exactly once.
+//! reopen that every outcome it acknowledged (printed after flush) is in the log exactly once,
+//! also when the kill lands while records move to the archive.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -67,6 +68,12 @@ fn crash_child_writer() {
         store.flush_blocking().unwrap();
         next += 50;
         println!("acked {next}");
+        // Every few groups, move old records to the archive, so that kills land mid-move too.
+        if next % 200 == 0 {
+            store
+                .archive("e", next.saturating_sub(120), next.saturating_sub(170))
+                .unwrap();
+        }
     }
 }
 
@@ -75,6 +82,7 @@ fn acknowledged_commits_survive_repeated_kill_9() {
     let dir = tempfile::tempdir().unwrap();
     let exe = std::env::current_exe().unwrap();
     let mut acked = 0u64;
+    let mut archived = 0;
     for round in 0..25 {
         let mut child = Command::new(&exe)
             .args([
@@ -127,7 +135,19 @@ fn acknowledged_commits_survive_repeated_kill_9() {
         for (pos, (seq, _)) in log.iter().enumerate() {
             assert_eq!(*seq, pos as u64, "round {round}: gap in the log");
         }
+        // Every item is there once, in order, committed exactly when the log has it.
+        let mut n = 0;
+        for entry in store.items("e") {
+            let (i, rec) = entry.unwrap();
+            assert_eq!(i, n, "round {round}: items out of place");
+            let logged = items.binary_search(&i).is_ok();
+            assert_eq!(rec.state != ItemState::Pending, logged, "round {round}: item {i}");
+            n += 1;
+        }
+        assert_eq!(n, ITEMS, "round {round}: items lost");
+        archived = store.usage().unwrap().last().unwrap().entries;
     }
+    assert!(archived > 1000, "only {archived} records reached the archive");
 }
 
 unsafe extern "C" {

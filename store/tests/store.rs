@@ -175,3 +175,147 @@ fn check_finds_a_log_that_does_not_match_its_items() {
         bad[0].problems
     );
 }
+
+/// Every read of an experiment: items (state and attempts), the log, their lengths.
+fn snapshot(store: &Store, exp: &str) -> (Vec<(u64, ItemRecord)>, Vec<(u64, LoggedOutcome)>, u64) {
+    let items = store.items(exp).map(|r| r.unwrap()).collect();
+    let log = store.log(exp, 0).map(|r| r.unwrap()).collect();
+    (items, log, store.log_len(exp).unwrap())
+}
+
+#[test]
+fn archiving_moves_committed_records_and_every_read_still_finds_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    store
+        .put_items("e", &(0..10_000).map(|i| (i, item(0))).collect::<Vec<_>>())
+        .unwrap();
+    // Items 0..6000 committed out of order, except 4321; then 7000.
+    let mut order: Vec<u64> = (0..6000).filter(|&i| i != 4321).collect();
+    order.reverse();
+    for group in order.chunks(97) {
+        let reqs: Vec<_> = group.iter().map(|&i| req("e", i)).collect();
+        store.commit(&reqs).unwrap();
+    }
+    store.commit(&[req("e", 7000)]).unwrap();
+    let before = snapshot(&store, "e");
+
+    let moved = store.archive("e", 8000, 5000).unwrap();
+    // Items stop at the first pending one; the log at the bound.
+    assert_eq!(moved, Archived { items: 4321, log: 5000 });
+    assert_eq!(snapshot(&store, "e"), before);
+    assert_eq!(store.item("e", 17).unwrap(), before.0[17].1.clone().into());
+    assert_eq!(store.outcome("e", 42).unwrap(), Some(before.1[42].1.clone()));
+    assert_eq!(store.items_from("e", 4000).next().unwrap().unwrap().0, 4000);
+    assert_eq!(store.log("e", 4990).count() as u64, before.2 - 4990);
+    let usage = store.usage().unwrap();
+    let archive = usage.iter().find(|u| u.what == "archive").unwrap();
+    assert_eq!(archive.entries, 4321 + 5000);
+
+    // An archived item is a duplicate; the log goes on where it was.
+    let r = store.commit(&[req("e", 10), req("e", 4321), req("e", 10_001)]).unwrap();
+    assert_eq!(
+        r,
+        vec![
+            CommitOutcome::Duplicate,
+            CommitOutcome::Committed { seq: before.2 },
+            CommitOutcome::UnknownItem
+        ]
+    );
+    // Again, now past 4321: moving is idempotent and goes on from where it stopped.
+    let again = store.archive("e", 8000, 5000).unwrap();
+    assert_eq!(again, Archived { items: 6000 - 4321, log: 0 });
+    let again = store.archive("e", 8000, before.2 + 1).unwrap();
+    assert_eq!(again, Archived { items: 0, log: before.2 + 1 - 5000 });
+    let after = snapshot(&store, "e");
+    store.flush_blocking().unwrap();
+    drop(store);
+    let store = Store::open(dir.path()).unwrap();
+    assert_eq!(snapshot(&store, "e"), after);
+    assert_eq!(store.commit(&[req("e", 5)]).unwrap(), vec![CommitOutcome::Duplicate]);
+    assert_eq!(
+        store.commit(&[req("e", 9000)]).unwrap(),
+        vec![CommitOutcome::Committed { seq: before.2 + 1 }]
+    );
+}
+
+#[test]
+fn an_interrupted_archive_append_is_dropped_on_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    store
+        .put_items("e", &(0..100).map(|i| (i, item(0))).collect::<Vec<_>>())
+        .unwrap();
+    store
+        .commit(&(0..100).map(|i| req("e", i)).collect::<Vec<_>>())
+        .unwrap();
+    store.archive("e", 60, 60).unwrap();
+    let before = snapshot(&store, "e");
+    store.flush_blocking().unwrap();
+    drop(store);
+    // A crash mid-append: half a record in the segment, an index entry pointing past it, and
+    // a torn index entry.
+    let seg = dir.path().join("archive/e/items.seg");
+    let idx = dir.path().join("archive/e/items.idx");
+    let seg_len = std::fs::metadata(&seg).unwrap().len();
+    let mut f = std::fs::OpenOptions::new().append(true).open(&seg).unwrap();
+    std::io::Write::write_all(&mut f, &[200, 0, 0, 0, 1, 2]).unwrap();
+    let mut f = std::fs::OpenOptions::new().append(true).open(&idx).unwrap();
+    std::io::Write::write_all(&mut f, &seg_len.to_le_bytes()).unwrap();
+    std::io::Write::write_all(&mut f, &[1, 2, 3]).unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    assert_eq!(snapshot(&store, "e"), before);
+    assert_eq!(std::fs::metadata(&seg).unwrap().len(), seg_len);
+    assert_eq!(std::fs::metadata(&idx).unwrap().len(), 60 * 8);
+    // A flipped byte inside an archived record is reported, not returned.
+    drop(store);
+    let mut bytes = std::fs::read(&seg).unwrap();
+    bytes[12] ^= 0xff;
+    std::fs::write(&seg, bytes).unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let err = store.item("e", 0).unwrap_err().to_string();
+    assert!(err.contains("checksum"), "{err}");
+}
+
+#[test]
+fn readers_see_every_record_once_while_records_move() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = std::sync::Arc::new(Store::open(dir.path()).unwrap());
+    let n = 20_000;
+    store
+        .put_items("e", &(0..n).map(|i| (i, item(0))).collect::<Vec<_>>())
+        .unwrap();
+    store
+        .commit(&(0..n).map(|i| req("e", i)).collect::<Vec<_>>())
+        .unwrap();
+    let mover = {
+        let store = store.clone();
+        std::thread::spawn(move || {
+            for below in (0..=n).step_by(700) {
+                store.archive("e", below, below).unwrap();
+            }
+            store.archive("e", n, n).unwrap();
+        })
+    };
+    let mut passes = 0;
+    while !mover.is_finished() || passes < 3 {
+        let items: Vec<u64> = store.items("e").map(|r| r.unwrap().0).collect();
+        assert!(items.iter().copied().eq(0..n), "pass {passes}: items out of place");
+        let log: Vec<u64> = store.log("e", 0).map(|r| r.unwrap().1.item).collect();
+        assert_eq!(log.len() as u64, n, "pass {passes}: log entries lost or repeated");
+        passes += 1;
+    }
+    mover.join().unwrap();
+    assert_eq!(store.usage().unwrap().last().unwrap().entries, 2 * n);
+}
+
+#[test]
+fn a_schema_4_store_is_read_as_it_is() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    store.put_items("e", &[(0, item(0))]).unwrap();
+    store.force_schema_version(4).unwrap();
+    drop(store);
+    let store = Store::open(dir.path()).unwrap();
+    assert!(store.item("e", 0).unwrap().is_some());
+}

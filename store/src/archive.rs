@@ -1,0 +1,323 @@
+//! The archive: absorbed items and old trial-log entries moved out of sled into append-only
+//! files, so that sled holds only the work in flight, the log's tail and the models.
+//!
+//! sled 0.34 keeps state in memory for every page it has ever written and reads its page table
+//! back on open; both grow with what it holds (about 600 MB and 3 s to open after 5·10⁶ null
+//! trials), and stay flat when old keys are deleted as new ones come (`churn` in
+//! `examples/sled_memory.rs`: 54 MB and 0.08 s after 4·10⁶). So records that will never change
+//! again leave sled for these files.
+//!
+//! Per experiment, `<store>/archive/<experiment id>/` holds two segments, `items` and `log`,
+//! each a prefix of its sled tree from number 0: `<name>.seg` is the records back to back
+//! (`[u32 length][u32 crc32][value]`, little-endian, the value exactly as sled held it) and
+//! `<name>.idx` the byte offset of record n at 8·n. A record is indexed only after the segment
+//! holding it is synced, and deleted from sled only after the index is synced; so every
+//! indexed record is whole, and a crash at any point leaves each record in sled, in the
+//! archive, or in both (then identical: archived records never change). Readers look in sled
+//! first and in the archive second, so a record moving between them is always found.
+
+use std::collections::HashMap;
+use std::fs::{File, OpenOptions};
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use crate::{Result, StoreError};
+
+const HEADER: u64 = 8;
+
+/// The archives of every experiment of one store, opened on first use.
+pub(crate) struct Archive {
+    dir: PathBuf,
+    exps: Mutex<HashMap<String, Arc<ExpArchive>>>,
+}
+
+pub(crate) struct ExpArchive {
+    pub items: Segment,
+    pub log: Segment,
+}
+
+/// One append-only segment: records numbered 0..len.
+pub(crate) struct Segment {
+    tree: &'static str,
+    dir: PathBuf,
+    name: &'static str,
+    files: OnceLock<Files>,
+    /// Records indexed and synced; readers see only these.
+    len: AtomicU64,
+    /// Held by the one appender; holds the segment file's end.
+    append: Mutex<u64>,
+}
+
+struct Files {
+    seg: File,
+    idx: File,
+}
+
+impl Archive {
+    pub fn new(store_dir: &Path) -> Self {
+        Self {
+            dir: store_dir.join("archive"),
+            exps: Mutex::new(HashMap::new()),
+        }
+    }
+
+    pub fn of(&self, exp: &str) -> Result<Arc<ExpArchive>> {
+        let mut exps = self.exps.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(a) = exps.get(exp) {
+            return Ok(a.clone());
+        }
+        let dir = self.dir.join(dir_name(exp));
+        let a = Arc::new(ExpArchive {
+            items: Segment::open(&dir, "items")?,
+            log: Segment::open(&dir, "log")?,
+        });
+        exps.insert(exp.to_string(), a.clone());
+        Ok(a)
+    }
+
+    /// Records and bytes over every experiment's archive (for `prehend store usage`).
+    pub fn usage(&self) -> (u64, u64) {
+        let mut entries = 0;
+        let mut bytes = 0;
+        for dir in std::fs::read_dir(&self.dir).into_iter().flatten().flatten() {
+            for name in ["items", "log"] {
+                let len = |ext: &str| {
+                    std::fs::metadata(dir.path().join(format!("{name}.{ext}")))
+                        .map_or(0, |m| m.len())
+                };
+                entries += len("idx") / 8;
+                bytes += len("seg") + len("idx");
+            }
+        }
+        (entries, bytes)
+    }
+}
+
+/// Experiment ids are letters, digits, '-', '_' and '.' (`ExperimentSpec::validate`); anything
+/// else is hex-encoded behind a '~', which no id contains.
+fn dir_name(exp: &str) -> String {
+    let plain = !exp.is_empty()
+        && !exp.starts_with('.')
+        && exp
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b));
+    if plain {
+        exp.to_string()
+    } else {
+        let hex: String = exp.bytes().map(|b| format!("{b:02x}")).collect();
+        format!("~{hex}")
+    }
+}
+
+fn io(what: &str, path: &Path, e: std::io::Error) -> StoreError {
+    StoreError::Archive(format!("{what} {}: {e}", path.display()))
+}
+
+fn sync_dir(dir: &Path) -> Result<()> {
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| io("syncing", dir, e))
+}
+
+impl Segment {
+    /// Opens a segment if its files exist, dropping any record not wholly written and
+    /// indexed (an append a crash interrupted).
+    fn open(dir: &Path, name: &'static str) -> Result<Self> {
+        let tree = if name == "items" { "items" } else { "outcomes" };
+        let seg = Self {
+            tree,
+            dir: dir.to_path_buf(),
+            name,
+            files: OnceLock::new(),
+            len: AtomicU64::new(0),
+            append: Mutex::new(0),
+        };
+        if !seg.path("idx").exists() {
+            return Ok(seg);
+        }
+        let files = seg.open_files()?;
+        let idx_len = files
+            .idx
+            .metadata()
+            .map_err(|e| seg.io_err("reading", e))?
+            .len();
+        let seg_len = files
+            .seg
+            .metadata()
+            .map_err(|e| seg.io_err("reading", e))?
+            .len();
+        let mut count = idx_len / 8;
+        let mut end = 0;
+        while count > 0 {
+            let offset = seg.offset(&files, count - 1)?;
+            if let Some(next) = seg.whole_record_end(&files, offset, seg_len) {
+                end = next;
+                break;
+            }
+            count -= 1;
+        }
+        if count * 8 != idx_len || end != seg_len {
+            tracing::warn!(
+                path = %seg.path("seg").display(),
+                count,
+                "archive segment ends in an interrupted append; dropping it (those records are \
+                 still in sled)"
+            );
+            files
+                .idx
+                .set_len(count * 8)
+                .map_err(|e| seg.io_err("truncating", e))?;
+            files
+                .seg
+                .set_len(end)
+                .map_err(|e| seg.io_err("truncating", e))?;
+        }
+        seg.len.store(count, Ordering::Release);
+        *seg.append.lock().unwrap_or_else(|p| p.into_inner()) = end;
+        let _ = seg.files.set(files);
+        Ok(seg)
+    }
+
+    fn path(&self, ext: &str) -> PathBuf {
+        self.dir.join(format!("{}.{ext}", self.name))
+    }
+
+    fn io_err(&self, what: &str, e: std::io::Error) -> StoreError {
+        io(what, &self.path("seg"), e)
+    }
+
+    fn open_files(&self) -> Result<Files> {
+        if !self.dir.exists() {
+            std::fs::create_dir_all(&self.dir).map_err(|e| io("creating", &self.dir, e))?;
+            // The new directory's entry must outlive a crash like the records in it.
+            if let Some(parent) = self.dir.parent() {
+                sync_dir(parent)?;
+            }
+        }
+        let created = !self.path("idx").exists();
+        let open = |ext: &str| {
+            let path = self.path(ext);
+            OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(|e| io("opening", &path, e))
+        };
+        let files = Files {
+            seg: open("seg")?,
+            idx: open("idx")?,
+        };
+        if created {
+            sync_dir(&self.dir)?;
+        }
+        Ok(files)
+    }
+
+    /// Records archived: numbers below this are here.
+    pub fn len(&self) -> u64 {
+        self.len.load(Ordering::Acquire)
+    }
+
+    fn offset(&self, files: &Files, n: u64) -> Result<u64> {
+        let mut b = [0u8; 8];
+        files
+            .idx
+            .read_exact_at(&mut b, n * 8)
+            .map_err(|e| self.io_err("reading the index of", e))?;
+        Ok(u64::from_le_bytes(b))
+    }
+
+    /// Where the record at `offset` ends, if it is whole and its checksum matches.
+    fn whole_record_end(&self, files: &Files, offset: u64, seg_len: u64) -> Option<u64> {
+        let mut h = [0u8; HEADER as usize];
+        files.seg.read_exact_at(&mut h, offset).ok()?;
+        let len = u32::from_le_bytes(h[..4].try_into().ok()?) as u64;
+        let end = offset + HEADER + len;
+        if end > seg_len {
+            return None;
+        }
+        let mut v = vec![0u8; len as usize];
+        files.seg.read_exact_at(&mut v, offset + HEADER).ok()?;
+        (crc32fast::hash(&v).to_le_bytes() == h[4..]).then_some(end)
+    }
+
+    /// Record `n`, if archived.
+    pub fn get(&self, n: u64) -> Result<Option<Vec<u8>>> {
+        if n >= self.len() {
+            return Ok(None);
+        }
+        let files = self
+            .files
+            .get()
+            .expect("a non-empty segment has its files open");
+        let offset = self.offset(files, n)?;
+        let mut h = [0u8; HEADER as usize];
+        files
+            .seg
+            .read_exact_at(&mut h, offset)
+            .map_err(|e| self.io_err("reading", e))?;
+        let len = u32::from_le_bytes(h[..4].try_into().expect("4 bytes"));
+        let mut v = vec![0u8; len as usize];
+        files
+            .seg
+            .read_exact_at(&mut v, offset + HEADER)
+            .map_err(|e| self.io_err("reading", e))?;
+        if crc32fast::hash(&v).to_le_bytes() != h[4..] {
+            return Err(StoreError::Corrupt {
+                tree: self.tree,
+                message: format!(
+                    "archived record {n} in {} fails its checksum",
+                    self.path("seg").display()
+                ),
+            });
+        }
+        Ok(Some(v))
+    }
+
+    /// Appends records `first..first + values.len()`, durably, and returns the new length.
+    /// Records already archived are skipped; a gap is an error.
+    pub fn append(&self, first: u64, values: &[Vec<u8>]) -> Result<u64> {
+        let mut end = self.append.lock().unwrap_or_else(|p| p.into_inner());
+        let len = self.len();
+        if first > len {
+            return Err(StoreError::Archive(format!(
+                "appending record {first} to {}, which ends at {len}",
+                self.path("seg").display()
+            )));
+        }
+        let skip = ((len - first) as usize).min(values.len());
+        let values = &values[skip..];
+        if values.is_empty() {
+            return Ok(len);
+        }
+        if self.files.get().is_none() {
+            let files = self.open_files()?;
+            let _ = self.files.set(files);
+        }
+        let files = self.files.get().expect("set above");
+        let mut body = Vec::with_capacity(values.iter().map(|v| v.len() + 8).sum());
+        let mut index = Vec::with_capacity(values.len() * 8);
+        for v in values {
+            index.extend_from_slice(&(*end + body.len() as u64).to_le_bytes());
+            let len = u32::try_from(v.len())
+                .map_err(|_| StoreError::Archive("a record over 4 GiB".into()))?;
+            body.extend_from_slice(&len.to_le_bytes());
+            body.extend_from_slice(&crc32fast::hash(v).to_le_bytes());
+            body.extend_from_slice(v);
+        }
+        let write = |file: &File, bytes: &[u8], at: u64| -> std::io::Result<()> {
+            file.write_all_at(bytes, at)?;
+            file.sync_data()
+        };
+        write(&files.seg, &body, *end).map_err(|e| self.io_err("writing", e))?;
+        write(&files.idx, &index, len * 8).map_err(|e| self.io_err("writing the index of", e))?;
+        *end += body.len() as u64;
+        let new_len = len + values.len() as u64;
+        self.len.store(new_len, Ordering::Release);
+        Ok(new_len)
+    }
+}
