@@ -141,13 +141,20 @@ fn acknowledged_commits_survive_repeated_kill_9() {
             let (i, rec) = entry.unwrap();
             assert_eq!(i, n, "round {round}: items out of place");
             let logged = items.binary_search(&i).is_ok();
-            assert_eq!(rec.state != ItemState::Pending, logged, "round {round}: item {i}");
+            assert_eq!(
+                rec.state != ItemState::Pending,
+                logged,
+                "round {round}: item {i}"
+            );
             n += 1;
         }
         assert_eq!(n, ITEMS, "round {round}: items lost");
         archived = store.usage().unwrap().last().unwrap().entries;
     }
-    assert!(archived > 1000, "only {archived} records reached the archive");
+    assert!(
+        archived > 1000,
+        "only {archived} records reached the archive"
+    );
 }
 
 unsafe extern "C" {

@@ -202,10 +202,19 @@ fn archiving_moves_committed_records_and_every_read_still_finds_them() {
 
     let moved = store.archive("e", 8000, 5000).unwrap();
     // Items stop at the first pending one; the log at the bound.
-    assert_eq!(moved, Archived { items: 4321, log: 5000 });
+    assert_eq!(
+        moved,
+        Archived {
+            items: 4321,
+            log: 5000
+        }
+    );
     assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(store.item("e", 17).unwrap(), before.0[17].1.clone().into());
-    assert_eq!(store.outcome("e", 42).unwrap(), Some(before.1[42].1.clone()));
+    assert_eq!(
+        store.outcome("e", 42).unwrap(),
+        Some(before.1[42].1.clone())
+    );
     assert_eq!(store.items_from("e", 4000).next().unwrap().unwrap().0, 4000);
     assert_eq!(store.log("e", 4990).count() as u64, before.2 - 4990);
     let usage = store.usage().unwrap();
@@ -213,7 +222,9 @@ fn archiving_moves_committed_records_and_every_read_still_finds_them() {
     assert_eq!(archive.entries, 4321 + 5000);
 
     // An archived item is a duplicate; the log goes on where it was.
-    let r = store.commit(&[req("e", 10), req("e", 4321), req("e", 10_001)]).unwrap();
+    let r = store
+        .commit(&[req("e", 10), req("e", 4321), req("e", 10_001)])
+        .unwrap();
     assert_eq!(
         r,
         vec![
@@ -224,15 +235,30 @@ fn archiving_moves_committed_records_and_every_read_still_finds_them() {
     );
     // Again, now past 4321: moving is idempotent and goes on from where it stopped.
     let again = store.archive("e", 8000, 5000).unwrap();
-    assert_eq!(again, Archived { items: 6000 - 4321, log: 0 });
+    assert_eq!(
+        again,
+        Archived {
+            items: 6000 - 4321,
+            log: 0
+        }
+    );
     let again = store.archive("e", 8000, before.2 + 1).unwrap();
-    assert_eq!(again, Archived { items: 0, log: before.2 + 1 - 5000 });
+    assert_eq!(
+        again,
+        Archived {
+            items: 0,
+            log: before.2 + 1 - 5000
+        }
+    );
     let after = snapshot(&store, "e");
     store.flush_blocking().unwrap();
     drop(store);
     let store = Store::open(dir.path()).unwrap();
     assert_eq!(snapshot(&store, "e"), after);
-    assert_eq!(store.commit(&[req("e", 5)]).unwrap(), vec![CommitOutcome::Duplicate]);
+    assert_eq!(
+        store.commit(&[req("e", 5)]).unwrap(),
+        vec![CommitOutcome::Duplicate]
+    );
     assert_eq!(
         store.commit(&[req("e", 9000)]).unwrap(),
         vec![CommitOutcome::Committed { seq: before.2 + 1 }]
@@ -300,9 +326,16 @@ fn readers_see_every_record_once_while_records_move() {
     let mut passes = 0;
     while !mover.is_finished() || passes < 3 {
         let items: Vec<u64> = store.items("e").map(|r| r.unwrap().0).collect();
-        assert!(items.iter().copied().eq(0..n), "pass {passes}: items out of place");
+        assert!(
+            items.iter().copied().eq(0..n),
+            "pass {passes}: items out of place"
+        );
         let log: Vec<u64> = store.log("e", 0).map(|r| r.unwrap().1.item).collect();
-        assert_eq!(log.len() as u64, n, "pass {passes}: log entries lost or repeated");
+        assert_eq!(
+            log.len() as u64,
+            n,
+            "pass {passes}: log entries lost or repeated"
+        );
         passes += 1;
     }
     mover.join().unwrap();

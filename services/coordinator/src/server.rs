@@ -16,7 +16,7 @@ use zenoh::sample::SampleKind;
 
 use crate::CoordinatorConfig;
 use crate::experiments::{Endpoint, Experiment};
-use crate::state::{Accepted, State, Triage};
+use crate::state::{Accepted, ArchiveJob, State, Triage};
 
 /// Upper bound on the results folded into one store transaction and one flush.
 const MAX_GROUP: usize = 32_768;
@@ -373,6 +373,10 @@ async fn serve_reports(
 /// flush; acks go out only after the flush.
 async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc<Shared>) {
     let store = shared.lock().store.clone();
+    let (archive_tx, archive_rx) = mpsc::unbounded_channel();
+    // Aborted with this loop's task when the coordinator stops; a move cut short is finished
+    // by the next one (`Store::archive` is idempotent).
+    let _archiver = AbortOnDrop(tokio::spawn(archive_loop(archive_rx, store.clone())));
     while let Some(first) = rx.recv().await {
         let mut pending = vec![first];
         let mut size = pending[0].accepted.len();
@@ -402,7 +406,14 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
         if let Err(e) = store.flush().await {
             fatal(&format!("flush failed: {e}"));
         }
-        let fresh = shared.lock().apply(&group, &outcomes);
+        let (fresh, archive_due) = {
+            let mut state = shared.lock();
+            let fresh = state.apply(&group, &outcomes);
+            (fresh, state.take_archive_due())
+        };
+        for job in archive_due {
+            let _ = archive_tx.send(job);
+        }
         // Hand each report its own counts, in the order its results were grouped.
         let mut offset = 0;
         for p in pending {
@@ -423,6 +434,44 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             offset += n;
             let _ = p.ack.send(Ok(ack));
         }
+    }
+}
+
+/// Moves what checkpoints made unnecessary at recovery out of sled, one job at a time, beside
+/// the commits.
+async fn archive_loop(mut rx: mpsc::UnboundedReceiver<ArchiveJob>, store: Arc<Store>) {
+    while let Some(job) = rx.recv().await {
+        let started = std::time::Instant::now();
+        let moved = {
+            let (store, job) = (store.clone(), job.clone());
+            tokio::task::spawn_blocking(move || job.run(&store)).await
+        };
+        match moved {
+            Ok(Ok(moved)) => {
+                // sled's deletes, made durable now rather than with the next commit.
+                if let Err(e) = store.flush().await {
+                    fatal(&format!("flush failed: {e}"));
+                }
+                tracing::debug!(
+                exp = %job.exp,
+                items = moved.items,
+                log = moved.log,
+                    ms = started.elapsed().as_millis() as u64,
+                    "archived"
+                )
+            }
+            // The records stay in sled, where every read finds them; the next job retries.
+            Ok(Err(e)) => tracing::error!(exp = %job.exp, "cannot archive: {e}"),
+            Err(e) => tracing::error!(exp = %job.exp, "archive task failed: {e}"),
+        }
+    }
+}
+
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
     }
 }
 

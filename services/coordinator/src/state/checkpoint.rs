@@ -69,6 +69,28 @@ pub(super) fn write(store: &Store, rt: &mut ExpRuntime) {
         .and_then(|_| store.keep_latest_models(id, NAME, KEEP))
     {
         tracing::error!(%id, "cannot store a checkpoint: {e}");
+        return;
+    }
+    // A restart from here reads no item below the lowest unabsorbed one and no log entry
+    // before `replay_from`: those can leave sled.
+    rt.archive_due = Some(ArchiveJob {
+        exp: id.clone(),
+        items_below: cp.unabsorbed.first().copied().unwrap_or(cp.next_item),
+        log_below: cp.replay_from,
+    });
+}
+
+/// Records a checkpoint made unnecessary at recovery: see [`Store::archive`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ArchiveJob {
+    pub exp: String,
+    pub items_below: u64,
+    pub log_below: u64,
+}
+
+impl ArchiveJob {
+    pub fn run(&self, store: &Store) -> Result<prehend_store::Archived> {
+        store.archive(&self.exp, self.items_below, self.log_below)
     }
 }
 

@@ -20,6 +20,7 @@ use prehend_store::{
 use crate::experiments::{self, Committed, Effects, Experiment, Plan, PlanCtx};
 
 mod checkpoint;
+pub use checkpoint::ArchiveJob;
 mod curves;
 mod recover;
 
@@ -82,6 +83,8 @@ pub struct ExpRuntime {
     pub dirty: bool,
     /// Outcomes absorbed since the last checkpoint was written.
     since_checkpoint: u64,
+    /// What the last checkpoint lets leave sled, until the server takes it.
+    archive_due: Option<ArchiveJob>,
 }
 
 impl ExpRuntime {
@@ -182,6 +185,7 @@ impl ExpRuntime {
             curves: Curves::default(),
             dirty: true,
             since_checkpoint: 0,
+            archive_due: None,
         }
     }
 }
@@ -628,6 +632,15 @@ impl State {
         }
         self.advance();
         fresh
+    }
+
+    /// Archive moves made possible by checkpoints written since the last call; the caller
+    /// runs them off the state lock.
+    pub fn take_archive_due(&mut self) -> Vec<ArchiveJob> {
+        self.exps
+            .values_mut()
+            .filter_map(|rt| rt.archive_due.take())
+            .collect()
     }
 
     /// Returns the items of expired leases to the front of their queues, and forgets reclaimed

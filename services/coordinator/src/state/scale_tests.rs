@@ -67,7 +67,17 @@ fn round(s: &mut State, batch: u32) -> usize {
     report(s, "a", a.lease, outcomes(&a.items[..split]));
     report(s, "b", b.lease, outcomes(&b.items));
     report(s, "a", a.lease, outcomes(&a.items[split..]));
+    // What the server's archiver does beside the commits.
+    for job in s.take_archive_due() {
+        job.run(&s.store).unwrap();
+    }
     n
+}
+
+/// Entries in sled's tree `what`, and in the archive.
+fn entries(s: &State, what: &str) -> u64 {
+    let usage = s.store.usage().unwrap();
+    usage.iter().find(|u| u.what == what).unwrap().entries
 }
 
 /// A smoke experiment of `trials` on a fresh store with these limits, run in rounds of
@@ -209,6 +219,16 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
         "it was written with outcomes held"
     );
     assert!(newest.log_position < live.done, "a tail to replay");
+    // sled keeps what the newest checkpoint does not cover; the rest is archived.
+    for job in s.take_archive_due() {
+        job.run(&s.store).unwrap();
+    }
+    assert!(entries(&s, "archive") > 0);
+    assert_eq!(
+        entries(&s, "outcomes"),
+        live.log_position - newest.replay_from
+    );
+    assert!(entries(&s, "items") <= live.next_item - newest.unabsorbed[0]);
     drop(s);
 
     // The same store twice: once with its checkpoints, once without (a full replay).
@@ -273,6 +293,11 @@ fn a_finished_experiment_restarts_without_replaying() {
     let path = dir.path().join("s");
     let before = fingerprint(&s, &id);
     assert!(s.status(&id).unwrap().state.is_final());
+    assert_eq!(
+        (entries(&s, "items"), entries(&s, "outcomes"), entries(&s, "archive")),
+        (0, 0, 180),
+        "a finished experiment leaves sled whole"
+    );
     drop(s);
     let cps = Store::open(&path)
         .unwrap()
