@@ -8,6 +8,8 @@
 //! - `commit`: the commit's pattern, two-tree transactions of 64 (item + log entry);
 //! - `churn`: the commit's pattern, but keys more than 2^17 behind the newest are deleted
 //!   again (what an archive of absorbed items would leave in sled);
+//! - `burst`: the commit's pattern, and every 2^17 keys the 2^17 before the newest 2^17 are
+//!   deleted one by one (what `Store::archive` does after a checkpoint);
 //! - `reopen`: open the store the previous run left (it aborts after its last flush).
 //!
 //! Prints the resident set after every 2^17 keys, then aborts without closing the store.
@@ -67,6 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut i = 0;
     while i < n {
         let range = i..(i + step).min(n);
+        let end = range.end;
         match mode {
             "batch" => {
                 let mut b = sled::Batch::default();
@@ -101,7 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     })
                     .map_err(|e| format!("{e:?}"))?;
             }
-            "commit" => {
+            "burst" | "commit" => {
                 (&items, &log)
                     .transaction(|(t, l)| {
                         for j in range.clone() {
@@ -113,6 +116,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .map_err(|e| format!("{e:?}"))?;
             }
             other => return Err(format!("unknown mode '{other}'").into()),
+        }
+        // The archive's pattern: every 2^17 keys, delete the keys older than 2^17, one by one.
+        if mode == "burst" && end % (1 << 17) == 0 && end >= 1 << 18 {
+            for j in end - (1 << 18)..end - (1 << 17) {
+                items.remove(key(j))?;
+                log.remove(key(j))?;
+            }
         }
         if (i / step) % (4096 / step).max(1) == 0 {
             db.flush()?;

@@ -1,20 +1,21 @@
-//! The archive: absorbed items and old trial-log entries moved out of sled into append-only
-//! files, so that sled holds only the work in flight, the log's tail and the models.
+//! Append-only files beside sled: every experiment's trial log, and the archive of absorbed
+//! items moved out of sled, so that sled holds only the work in flight and the models.
 //!
 //! sled 0.34 keeps state in memory for every page it has ever written and reads its page table
 //! back on open; both grow with what it holds (about 600 MB and 3 s to open after 5·10⁶ null
 //! trials), and stay flat when old keys are deleted as new ones come (`churn` in
-//! `examples/sled_memory.rs`: 54 MB and 0.08 s after 4·10⁶). So records that will never change
-//! again leave sled for these files.
+//! `examples/sled_memory.rs`: 54 MB and 0.08 s after 4·10⁶). Deleting costs sled as much as
+//! writing (`examples/archive_speed.rs`), so the log, which never changes, is never put in sled,
+//! and an item leaves sled once absorbed.
 //!
-//! Per experiment, `<store>/archive/<experiment id>/` holds two segments, `items` and `log`,
-//! each a prefix of its sled tree from number 0: `<name>.seg` is the records back to back
-//! (`[u32 length][u32 crc32][value]`, little-endian, the value exactly as sled held it) and
-//! `<name>.idx` the byte offset of record n at 8·n. A record is indexed only after the segment
-//! holding it is synced, and deleted from sled only after the index is synced; so every
-//! indexed record is whole, and a crash at any point leaves each record in sled, in the
-//! archive, or in both (then identical: archived records never change). Readers look in sled
-//! first and in the archive second, so a record moving between them is always found.
+//! Per experiment, `<store>/archive/<experiment id>/` holds two segments, `log` (the trial log
+//! itself, entry n at position n) and `items` (a prefix of the items, from item 0, moved out of
+//! sled): `<name>.seg` is the records back to back (`[u32 length][u32 crc32][value]`,
+//! little-endian, the value postcard) and `<name>.idx` the byte offset of record n at 8·n. A
+//! record is indexed only after the segment holding it is synced, so every indexed record is
+//! whole. An item is deleted from sled only after the index is synced, so a crash leaves it in
+//! sled, in the archive, or in both (then identical: archived items never change); readers look
+//! in sled first and in the archive second, so an item moving between them is always found.
 
 use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
@@ -77,22 +78,50 @@ impl Archive {
         Ok(a)
     }
 
-    /// Records and bytes over every experiment's archive (for `prehend store usage`).
-    pub fn usage(&self) -> (u64, u64) {
+    /// Records and bytes of segment `name` over every experiment (for `prehend store usage`).
+    pub fn usage(&self, name: &str) -> (u64, u64) {
         let mut entries = 0;
         let mut bytes = 0;
         for dir in std::fs::read_dir(&self.dir).into_iter().flatten().flatten() {
-            for name in ["items", "log"] {
-                let len = |ext: &str| {
-                    std::fs::metadata(dir.path().join(format!("{name}.{ext}")))
-                        .map_or(0, |m| m.len())
-                };
-                entries += len("idx") / 8;
-                bytes += len("seg") + len("idx");
-            }
+            let len = |ext: &str| {
+                std::fs::metadata(dir.path().join(format!("{name}.{ext}"))).map_or(0, |m| m.len())
+            };
+            entries += len("idx") / 8;
+            bytes += len("seg") + len("idx");
         }
         (entries, bytes)
     }
+
+    /// The experiments with files here.
+    pub fn experiments(&self) -> Result<Vec<String>> {
+        let entries = match std::fs::read_dir(&self.dir) {
+            Ok(d) => d,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(io("reading", &self.dir, e)),
+        };
+        let mut out = Vec::new();
+        for e in entries {
+            let e = e.map_err(|e| io("reading", &self.dir, e))?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            match exp_of_dir(&name) {
+                Some(exp) => out.push(exp),
+                None => tracing::warn!(name, "ignoring a directory in the archive"),
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The inverse of [`dir_name`].
+fn exp_of_dir(name: &str) -> Option<String> {
+    let Some(hex) = name.strip_prefix('~') else {
+        return Some(name.to_string());
+    };
+    let bytes: Option<Vec<u8>> = (0..hex.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(hex.get(i..i + 2)?, 16).ok())
+        .collect();
+    String::from_utf8(bytes?).ok()
 }
 
 /// Experiment ids are letters, digits, '-', '_' and '.' (`ExperimentSpec::validate`); anything
@@ -125,7 +154,7 @@ impl Segment {
     /// Opens a segment if its files exist, dropping any record not wholly written and
     /// indexed (an append a crash interrupted).
     fn open(dir: &Path, name: &'static str) -> Result<Self> {
-        let tree = if name == "items" { "items" } else { "outcomes" };
+        let tree = if name == "items" { "items" } else { "log" };
         let seg = Self {
             tree,
             dir: dir.to_path_buf(),
@@ -276,6 +305,42 @@ impl Segment {
             });
         }
         Ok(Some(v))
+    }
+
+    /// Drops the records numbered `len` and up.
+    pub fn truncate(&self, len: u64) -> Result<()> {
+        let mut end = self.append.lock().unwrap_or_else(|p| p.into_inner());
+        if len >= self.len() {
+            return Ok(());
+        }
+        let files = self
+            .files
+            .get()
+            .expect("a non-empty segment has its files open");
+        let new_end = if len == 0 {
+            0
+        } else {
+            self.offset(files, len)?
+        };
+        self.len.store(len, Ordering::Release);
+        files
+            .idx
+            .set_len(len * 8)
+            .map_err(|e| self.io_err("truncating", e))?;
+        files
+            .seg
+            .set_len(new_end)
+            .map_err(|e| self.io_err("truncating", e))?;
+        files
+            .idx
+            .sync_data()
+            .map_err(|e| self.io_err("syncing", e))?;
+        files
+            .seg
+            .sync_data()
+            .map_err(|e| self.io_err("syncing", e))?;
+        *end = new_end;
+        Ok(())
     }
 
     /// Appends records `first..first + values.len()`, durably, and returns the new length.

@@ -13,9 +13,9 @@ mod records;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
-use sled::transaction::{ConflictableTransactionError, TransactionError, Transactional};
+use sled::transaction::{ConflictableTransactionError, TransactionError};
 
 pub use records::{
     CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome,
@@ -25,8 +25,9 @@ pub use records::{
 const CACHE_BYTES: u64 = 16 << 20;
 
 /// Bumped whenever a record layout changes; a store written by another schema is refused.
-/// Schema 5 added the archive (`archive.rs`) and kept every record of schema 4, so a schema-4
-/// store is taken as it is and marked 5 (an older build would miss archived records).
+/// Schema 5 moved the trial log out of sled into files and added the archive (`archive.rs`),
+/// keeping every record of schema 4: a schema-4 store's log is moved on open, and the store
+/// marked 5 (an older build would find no log).
 pub const SCHEMA_VERSION: u32 = 5;
 /// The oldest schema whose records are this schema's: stores and exports of it are read as
 /// they are.
@@ -92,12 +93,13 @@ pub struct Store {
     meta: sled::Tree,
     experiments: sled::Tree,
     items: sled::Tree,
+    /// Where schema 4 kept the trial log; emptied into the log files on open.
     outcomes: sled::Tree,
     models: sled::Tree,
-    /// Absorbed items and old log entries, out of sled.
+    /// The trial logs, and absorbed items moved out of sled.
     archive: archive::Archive,
-    /// Next trial-log position per experiment, recovered from the log on first use.
-    next_seq: Mutex<HashMap<String, u64>>,
+    /// Held by `commit`, the one writer of trial logs and item states.
+    writer: Mutex<()>,
     /// The first write that failed with an I/O error (a full disk, say): see
     /// [`Store::write_failure`].
     write_failure: Mutex<Option<String>>,
@@ -138,10 +140,13 @@ impl Store {
             models: tree("models")?,
             archive: archive::Archive::new(path),
             db,
-            next_seq: Mutex::new(HashMap::new()),
+            writer: Mutex::new(()),
             write_failure: Mutex::new(None),
         };
         store.check_schema()?;
+        for exp in store.archive.experiments()? {
+            store.repair_log(&exp)?;
+        }
         Ok(store)
     }
 
@@ -159,7 +164,11 @@ impl Store {
                     }
                 })?;
                 if (SAME_RECORDS_SINCE..SCHEMA_VERSION).contains(&found) {
-                    tracing::info!(found, "marking the store schema {SCHEMA_VERSION}");
+                    tracing::info!(
+                        found,
+                        "moving the trial log out of sled (schema {SCHEMA_VERSION})"
+                    );
+                    self.move_log_out_of_sled()?;
                     self.meta
                         .insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes())?;
                     self.db.flush()?;
@@ -273,158 +282,102 @@ impl Store {
         exp: &str,
         from: u64,
     ) -> impl Iterator<Item = Result<(u64, ItemRecord)>> + '_ {
-        Numbered::new(self, Tree::Items, exp, from)
+        Numbered::new(self, exp, from)
     }
 
-    /// Commits a group of outcomes in one transaction over `items` and `outcomes`.
+    /// Commits a group of outcomes: their entries go to the end of each experiment's trial
+    /// log, durably, and then their items are marked committed in one transaction.
     ///
     /// Idempotent on (experiment, item): an item already committed yields
-    /// [`CommitOutcome::Duplicate`] and writes nothing. Nothing is durable until [`Store::flush`].
+    /// [`CommitOutcome::Duplicate`] and writes nothing. The items' new states are durable only
+    /// after [`Store::flush`]; a log entry whose item is still pending after a crash is dropped
+    /// when the store is opened again (`repair_log`). After an error, reopen the store.
     pub fn commit(&self, group: &[CommitRequest]) -> Result<Vec<CommitOutcome>> {
-        let mut next_seq = self.next_seq.lock().unwrap_or_else(|p| p.into_inner());
+        // Only this turns items from pending to committed, so their states read here stay true.
+        let _writer = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let mut results = Vec::with_capacity(group.len());
+        let mut updated: HashMap<Vec<u8>, Vec<u8>> = HashMap::new();
+        let mut logs: HashMap<&str, (Arc<archive::ExpArchive>, Vec<Vec<u8>>)> = HashMap::new();
+        type Pending<'a> = &'a (Arc<archive::ExpArchive>, Vec<Vec<u8>>);
         for req in group {
-            if !next_seq.contains_key(&req.exp) {
-                let n = self.log_len(&req.exp)?;
-                next_seq.insert(req.exp.clone(), n);
+            if !logs.contains_key(req.exp.as_str()) {
+                logs.insert(&req.exp, (self.archive.of(&req.exp)?, Vec::new()));
+            }
+            let (a, entries) = logs.get_mut(req.exp.as_str()).expect("inserted above");
+            let key = keys::item(&req.exp, req.item);
+            if updated.contains_key(&key) {
+                results.push(CommitOutcome::Duplicate);
+                continue;
+            }
+            let Some(raw) = self.items.get(&key)? else {
+                // Only committed items are archived.
+                results.push(if req.item < a.items.len() {
+                    CommitOutcome::Duplicate
+                } else {
+                    CommitOutcome::UnknownItem
+                });
+                continue;
+            };
+            let mut rec: ItemRecord = records::decode("items", &raw)?;
+            if rec.state != ItemState::Pending {
+                results.push(CommitOutcome::Duplicate);
+                continue;
+            }
+            let seq = a.log.len() + entries.len() as u64;
+            rec.state = if req.result.is_ok() {
+                ItemState::Done { seq }
+            } else {
+                ItemState::Failed { seq }
+            };
+            rec.attempts = rec.attempts.max(req.attempt);
+            entries.push(records::encode(&LoggedOutcome {
+                item: req.item,
+                attempt: req.attempt,
+                worker: req.worker.clone(),
+                result: req.result.clone(),
+            }));
+            updated.insert(key, records::encode(&rec));
+            results.push(CommitOutcome::Committed { seq });
+        }
+        let logged: Vec<(u64, Pending)> = logs.values().map(|l| (l.0.log.len(), l)).collect();
+        let written = (|| {
+            for (first, (a, entries)) in &logged {
+                a.log.append(*first, entries)?;
+            }
+            let r = self.items.transaction(|tx| {
+                for (k, v) in &updated {
+                    tx.insert(k.as_slice(), v.as_slice())?;
+                }
+                Ok::<_, ConflictableTransactionError<StoreError>>(())
+            });
+            match r {
+                Ok(()) => Ok(()),
+                Err(TransactionError::Abort(e)) => Err(e),
+                Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
+            }
+        })();
+        if written.is_err() {
+            // Entries whose items were not marked: take them back (else the next open does).
+            for (first, (a, _)) in &logged {
+                let _ = a.log.truncate(*first);
             }
         }
-        let archives = group
-            .iter()
-            .map(|req| Ok((req.exp.as_str(), self.archive.of(&req.exp)?)))
-            .collect::<Result<HashMap<_, _>>>()?;
-        let archived_items = |exp: &str| archives.get(exp).map_or(0, |a| a.items.len());
-        let result = (&self.items, &self.outcomes).transaction(|(items, outcomes)| {
-            let mut seqs = next_seq.clone();
-            let mut results = Vec::with_capacity(group.len());
-            for req in group {
-                let key = keys::item(&req.exp, req.item);
-                let Some(raw) = items.get(&key)? else {
-                    // Only committed items are archived.
-                    let archived = req.item < archived_items(&req.exp);
-                    results.push(if archived {
-                        CommitOutcome::Duplicate
-                    } else {
-                        CommitOutcome::UnknownItem
-                    });
-                    continue;
-                };
-                let mut rec: ItemRecord =
-                    records::decode("items", &raw).map_err(ConflictableTransactionError::Abort)?;
-                if rec.state != ItemState::Pending {
-                    results.push(CommitOutcome::Duplicate);
-                    continue;
-                }
-                let seq = seqs.get_mut(&req.exp).expect("seeded above");
-                let this = *seq;
-                *seq += 1;
-                rec.state = if req.result.is_ok() {
-                    ItemState::Done { seq: this }
-                } else {
-                    ItemState::Failed { seq: this }
-                };
-                rec.attempts = rec.attempts.max(req.attempt);
-                let logged = LoggedOutcome {
-                    item: req.item,
-                    attempt: req.attempt,
-                    worker: req.worker.clone(),
-                    result: req.result.clone(),
-                };
-                outcomes.insert(keys::item(&req.exp, this), records::encode(&logged))?;
-                items.insert(key, records::encode(&rec))?;
-                results.push(CommitOutcome::Committed { seq: this });
-            }
-            Ok((results, seqs))
-        });
-        self.written(match result {
-            Ok((results, seqs)) => {
-                *next_seq = seqs;
-                Ok(results)
-            }
-            Err(TransactionError::Abort(e)) => Err(e),
-            Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
-        })
+        self.written(written).map(|()| results)
     }
 
     /// Number of outcomes in an experiment's trial log.
     pub fn log_len(&self, exp: &str) -> Result<u64> {
-        let in_sled = match self.outcomes.scan_prefix(keys::exp_prefix(exp)).next_back() {
-            Some(kv) => keys::suffix_u64(&kv?.0) + 1,
-            None => 0,
-        };
-        Ok(in_sled.max(self.archive.of(exp)?.log.len()))
+        Ok(self.archive.of(exp)?.log.len())
     }
 
     /// The trial log's entry at position `seq`.
     pub fn outcome(&self, exp: &str, seq: u64) -> Result<Option<LoggedOutcome>> {
-        match self.outcomes.get(keys::item(exp, seq))? {
-            Some(v) => records::decode("outcomes", &v).map(Some),
-            None => self
-                .archive
-                .of(exp)?
-                .log
-                .get(seq)?
-                .map(|v| records::decode("outcomes", &v))
-                .transpose(),
-        }
-    }
-
-    /// Moves records that will never change again out of sled into the archive: the items
-    /// numbered below `items_below`, up to the first one not committed yet, and the log
-    /// entries before `log_below`. Reads find them in either place throughout; the caller
-    /// passes bounds below which nothing is needed at recovery (a durable checkpoint's).
-    pub fn archive(&self, exp: &str, items_below: u64, log_below: u64) -> Result<Archived> {
-        let a = self.archive.of(exp)?;
-        let committed = |v: &[u8]| {
-            records::decode::<ItemRecord>("items", v).map(|r| r.state != ItemState::Pending)
-        };
-        Ok(Archived {
-            items: self.move_prefix(&self.items, &a.items, exp, items_below, committed)?,
-            log: self.move_prefix(&self.outcomes, &a.log, exp, log_below, |_| Ok(true))?,
-        })
-    }
-
-    /// Moves `tree`'s records of `exp` numbered below `below` into `seg`, in order, while
-    /// `movable` says so; first deleting any left behind by an interrupted move.
-    fn move_prefix(
-        &self,
-        tree: &sled::Tree,
-        seg: &archive::Segment,
-        exp: &str,
-        below: u64,
-        movable: impl Fn(&[u8]) -> Result<bool>,
-    ) -> Result<u64> {
-        const CHUNK: usize = 4096;
-        let mut moved = 0;
-        loop {
-            let chunk: Vec<(u64, sled::IVec)> = tree
-                .range(keys::item(exp, 0)..keys::item(exp, below))
-                .take(CHUNK)
-                .map(|kv| kv.map(|(k, v)| (keys::suffix_u64(&k), v)))
-                .collect::<std::result::Result<_, _>>()?;
-            let full = chunk.len() == CHUNK;
-            let start = seg.len();
-            let mut values = Vec::new();
-            let mut stopped = false;
-            for (n, v) in &chunk {
-                if *n < start {
-                    continue;
-                }
-                if *n != start + values.len() as u64 || !movable(v)? {
-                    stopped = true;
-                    break;
-                }
-                values.push(v.to_vec());
-            }
-            let end = seg.append(start, &values)?;
-            moved += values.len() as u64;
-            for (n, _) in chunk.iter().take_while(|(n, _)| *n < end) {
-                let r = tree.remove(keys::item(exp, *n));
-                self.written(r.map(drop).map_err(StoreError::Io))?;
-            }
-            if stopped || !full {
-                return Ok(moved);
-            }
-        }
+        self.archive
+            .of(exp)?
+            .log
+            .get(seq)?
+            .map(|v| records::decode("log", &v))
+            .transpose()
     }
 
     /// The trial log of one experiment, in commit order, starting at position `from`.
@@ -433,7 +386,156 @@ impl Store {
         exp: &str,
         from: u64,
     ) -> impl Iterator<Item = Result<(u64, LoggedOutcome)>> + '_ {
-        Numbered::new(self, Tree::Log, exp, from)
+        let log = self.archive.of(exp);
+        let mut next = from;
+        std::iter::from_fn(move || {
+            let entry = match &log {
+                Ok(a) => a.log.get(next).transpose()?,
+                Err(e) => Err(StoreError::Archive(e.to_string())),
+            };
+            let n = next;
+            next = if entry.is_ok() { n + 1 } else { u64::MAX };
+            Some(entry.and_then(|v| Ok((n, records::decode("log", &v)?))))
+        })
+    }
+
+    /// Moves the records of items that will never change again out of sled into the
+    /// archive: those numbered below `items_below`, up to the first one not committed yet.
+    /// Reads find them in either place throughout; the caller passes a bound below which
+    /// nothing is needed at recovery (a durable checkpoint's). Returns how many moved.
+    pub fn archive(&self, exp: &str, items_below: u64) -> Result<u64> {
+        let a = self.archive.of(exp)?;
+        let committed = |v: &[u8]| {
+            records::decode::<ItemRecord>("items", v).map(|r| r.state != ItemState::Pending)
+        };
+        self.move_prefix(&self.items, &a.items, exp, items_below, committed)
+    }
+
+    /// Drops trial-log entries at the log's end whose items are not marked committed: a
+    /// crash came between writing the entries and marking the items (`commit`).
+    fn repair_log(&self, exp: &str) -> Result<()> {
+        let log = &self.archive.of(exp)?.log;
+        let mut n = log.len();
+        while n > 0 {
+            let entry = log.get(n - 1).and_then(|v| {
+                v.map(|v| records::decode::<LoggedOutcome>("log", &v))
+                    .transpose()
+            });
+            let marked = match entry {
+                Ok(Some(e)) => self.item(exp, e.item)?.is_some_and(|r| {
+                    matches!(r.state, ItemState::Done { seq } | ItemState::Failed { seq } if seq == n - 1)
+                }),
+                Ok(None) | Err(StoreError::Corrupt { .. }) => false,
+                Err(e) => return Err(e),
+            };
+            if marked {
+                break;
+            }
+            n -= 1;
+        }
+        if n < log.len() {
+            tracing::warn!(
+                exp,
+                dropped = log.len() - n,
+                "dropping trial-log entries of a commit cut short (never acknowledged)"
+            );
+            log.truncate(n)?;
+        }
+        Ok(())
+    }
+
+    /// Moves a schema-4 store's trial log from sled's `outcomes` tree into the log files.
+    /// Idempotent, so a crash in the middle is finished by the next open.
+    fn move_log_out_of_sled(&self) -> Result<()> {
+        let exp_of = |k: &[u8]| -> Option<String> {
+            let at = k.iter().position(|b| *b == 0)?;
+            String::from_utf8(k[..at].to_vec()).ok()
+        };
+        loop {
+            let chunk: Vec<(sled::IVec, sled::IVec)> = self
+                .outcomes
+                .iter()
+                .take(4096)
+                .collect::<std::result::Result<_, _>>()?;
+            let Some((first, _)) = chunk.first() else {
+                return Ok(());
+            };
+            let exp = exp_of(first).ok_or_else(|| StoreError::Corrupt {
+                tree: "outcomes",
+                message: "a key without an experiment".into(),
+            })?;
+            let log = &self.archive.of(&exp)?.log;
+            let mine: Vec<&(sled::IVec, sled::IVec)> = chunk
+                .iter()
+                .filter(|(k, _)| exp_of(k).as_deref() == Some(exp.as_str()))
+                .collect();
+            let from = keys::suffix_u64(&mine[0].0);
+            let values: Vec<Vec<u8>> = mine.iter().map(|(_, v)| v.to_vec()).collect();
+            log.append(from, &values)?;
+            for (k, _) in mine {
+                self.outcomes.remove(k)?;
+            }
+        }
+    }
+
+    /// Moves `tree`'s records of `exp` numbered below `below` into `seg`, in order, while
+    /// `movable` says so.
+    ///
+    /// A chunk at a time: append it to the archive (durably), delete it from sled, flush sled.
+    /// So a crash can leave records in both places only in the last chunk archived, which is
+    /// where leftovers are looked for. Scans start at the archive's end, never at 0: sled
+    /// walks the empty nodes deleted keys leave, so a scan from 0 costs what was ever archived.
+    fn move_prefix(
+        &self,
+        tree: &sled::Tree,
+        seg: &archive::Segment,
+        exp: &str,
+        below: u64,
+        movable: impl Fn(&[u8]) -> Result<bool>,
+    ) -> Result<u64> {
+        const CHUNK: u64 = 4096;
+        let remove = |from: u64, to: u64| -> Result<()> {
+            let keys: Vec<sled::IVec> = tree
+                .range(keys::item(exp, from)..keys::item(exp, to))
+                .keys()
+                .collect::<std::result::Result<_, _>>()?;
+            for k in keys {
+                let r = tree.remove(k);
+                self.written(r.map(drop).map_err(StoreError::Io))?;
+            }
+            Ok(())
+        };
+        let len = seg.len();
+        remove(len.saturating_sub(CHUNK), len.min(below))?;
+        let mut moved = 0;
+        loop {
+            let start = seg.len();
+            let chunk: Vec<(u64, sled::IVec)> = tree
+                .range(keys::item(exp, start)..keys::item(exp, below))
+                .take(CHUNK as usize)
+                .map(|kv| kv.map(|(k, v)| (keys::suffix_u64(&k), v)))
+                .collect::<std::result::Result<_, _>>()?;
+            let full = chunk.len() as u64 == CHUNK;
+            let mut values = Vec::new();
+            let mut stopped = false;
+            for (n, v) in &chunk {
+                if *n != start + values.len() as u64 || !movable(v)? {
+                    stopped = true;
+                    break;
+                }
+                values.push(v.to_vec());
+            }
+            if values.is_empty() {
+                return Ok(moved);
+            }
+            let end = seg.append(start, &values)?;
+            moved += values.len() as u64;
+            remove(start, end)?;
+            self.flush_blocking()?;
+            if stopped || !full {
+                return Ok(moved);
+            }
+        }
     }
 
     /// The model snapshots of `exp` (name, version, bytes), in key order.
@@ -529,7 +631,6 @@ impl Store {
         for (name, tree) in [
             ("experiments", &self.experiments),
             ("items", &self.items),
-            ("outcomes", &self.outcomes),
             ("models", &self.models),
         ] {
             let mut u = Usage {
@@ -565,12 +666,14 @@ impl Store {
             out.push(u);
             out.extend(per_model.into_values());
         }
-        let (entries, bytes) = self.archive.usage();
-        out.push(Usage {
-            what: "archive".into(),
-            entries,
-            bytes,
-        });
+        for (what, name) in [("log", "log"), ("archive", "items")] {
+            let (entries, bytes) = self.archive.usage(name);
+            out.push(Usage {
+                what: what.into(),
+                entries,
+                bytes,
+            });
+        }
         Ok(out)
     }
 
@@ -585,83 +688,49 @@ impl Store {
     }
 }
 
-/// What [`Store::archive`] moved.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Archived {
-    pub items: u64,
-    pub log: u64,
-}
-
-#[derive(Clone, Copy)]
-enum Tree {
-    Items,
-    Log,
-}
-
-/// The records of one experiment in `items` or the log from number `from` on, in order,
-/// decoded: the archived ones, then sled's. Records archived meanwhile leave a gap in sled's
-/// keys, which sends the cursor back to the archive (they reach it before they leave sled).
-struct Numbered<'a, T> {
+/// The items of one experiment from number `from` on, in order, decoded: the archived ones,
+/// then sled's. Items archived meanwhile leave a gap in sled's keys, which sends the cursor
+/// back to the archive (they reach it before they leave sled).
+struct Numbered<'a> {
     store: &'a Store,
-    tree: Tree,
     exp: String,
-    archive: Option<std::sync::Arc<archive::ExpArchive>>,
+    archive: Option<Arc<archive::ExpArchive>>,
     next: u64,
     sled: Option<sled::Iter>,
     error: Option<StoreError>,
-    _record: std::marker::PhantomData<T>,
 }
 
-impl<'a, T: serde::de::DeserializeOwned> Numbered<'a, T> {
-    fn new(store: &'a Store, tree: Tree, exp: &str, from: u64) -> Self {
+impl<'a> Numbered<'a> {
+    fn new(store: &'a Store, exp: &str, from: u64) -> Self {
         let (archive, error) = match store.archive.of(exp) {
             Ok(a) => (Some(a), None),
             Err(e) => (None, Some(e)),
         };
         Self {
             store,
-            tree,
             exp: exp.to_string(),
             archive,
             next: from,
             sled: None,
             error,
-            _record: std::marker::PhantomData,
         }
-    }
-
-    fn names(&self) -> (&'a sled::Tree, &'static str) {
-        match self.tree {
-            Tree::Items => (&self.store.items, "items"),
-            Tree::Log => (&self.store.outcomes, "outcomes"),
-        }
-    }
-
-    fn segment(&self) -> Option<&archive::Segment> {
-        let a = self.archive.as_deref()?;
-        Some(match self.tree {
-            Tree::Items => &a.items,
-            Tree::Log => &a.log,
-        })
     }
 
     fn archived(&self, n: u64) -> bool {
-        self.segment().is_some_and(|s| n < s.len())
+        self.archive.as_ref().is_some_and(|a| n < a.items.len())
     }
 
-    fn step(&mut self) -> Result<Option<(u64, T)>> {
-        let (tree, name) = self.names();
+    fn step(&mut self) -> Result<Option<(u64, ItemRecord)>> {
+        let tree = &self.store.items;
         loop {
             if self.archived(self.next) {
                 self.sled = None;
                 let n = self.next;
-                let v = self
-                    .segment()
-                    .and_then(|s| s.get(n).transpose())
-                    .transpose()?;
-                let v = v.ok_or_else(|| StoreError::Archive(format!("record {n} vanished")))?;
+                let a = self.archive.as_ref().expect("archived");
+                let v = a.items.get(n)?;
+                let v = v.ok_or_else(|| StoreError::Archive(format!("item {n} vanished")))?;
                 self.next += 1;
-                return Ok(Some((n, records::decode(name, &v)?)));
+                return Ok(Some((n, records::decode("items", &v)?)));
             }
             let (exp, next) = (&self.exp, self.next);
             let it = self
@@ -674,7 +743,7 @@ impl<'a, T: serde::de::DeserializeOwned> Numbered<'a, T> {
                         continue;
                     }
                     self.next = n + 1;
-                    return Ok(Some((n, records::decode(name, &v)?)));
+                    return Ok(Some((n, records::decode("items", &v)?)));
                 }
                 None if self.archived(self.next) => continue,
                 None => return Ok(None),
@@ -683,8 +752,8 @@ impl<'a, T: serde::de::DeserializeOwned> Numbered<'a, T> {
     }
 }
 
-impl<T: serde::de::DeserializeOwned> Iterator for Numbered<'_, T> {
-    type Item = Result<(u64, T)>;
+impl Iterator for Numbered<'_> {
+    type Item = Result<(u64, ItemRecord)>;
 
     fn next(&mut self) -> Option<Self::Item> {
         if let Some(e) = self.error.take() {

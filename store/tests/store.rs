@@ -177,14 +177,16 @@ fn check_finds_a_log_that_does_not_match_its_items() {
 }
 
 /// Every read of an experiment: items (state and attempts), the log, their lengths.
-fn snapshot(store: &Store, exp: &str) -> (Vec<(u64, ItemRecord)>, Vec<(u64, LoggedOutcome)>, u64) {
+type Snapshot = (Vec<(u64, ItemRecord)>, Vec<(u64, LoggedOutcome)>, u64);
+
+fn snapshot(store: &Store, exp: &str) -> Snapshot {
     let items = store.items(exp).map(|r| r.unwrap()).collect();
     let log = store.log(exp, 0).map(|r| r.unwrap()).collect();
     (items, log, store.log_len(exp).unwrap())
 }
 
 #[test]
-fn archiving_moves_committed_records_and_every_read_still_finds_them() {
+fn archiving_moves_committed_items_and_every_read_still_finds_them() {
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();
     store
@@ -200,15 +202,9 @@ fn archiving_moves_committed_records_and_every_read_still_finds_them() {
     store.commit(&[req("e", 7000)]).unwrap();
     let before = snapshot(&store, "e");
 
-    let moved = store.archive("e", 8000, 5000).unwrap();
-    // Items stop at the first pending one; the log at the bound.
-    assert_eq!(
-        moved,
-        Archived {
-            items: 4321,
-            log: 5000
-        }
-    );
+    let moved = store.archive("e", 8000).unwrap();
+    // Items stop at the first pending one.
+    assert_eq!(moved, 4321);
     assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(store.item("e", 17).unwrap(), before.0[17].1.clone().into());
     assert_eq!(
@@ -219,7 +215,9 @@ fn archiving_moves_committed_records_and_every_read_still_finds_them() {
     assert_eq!(store.log("e", 4990).count() as u64, before.2 - 4990);
     let usage = store.usage().unwrap();
     let archive = usage.iter().find(|u| u.what == "archive").unwrap();
-    assert_eq!(archive.entries, 4321 + 5000);
+    assert_eq!(archive.entries, 4321);
+    let items = usage.iter().find(|u| u.what == "items").unwrap();
+    assert_eq!(items.entries, 10_000 - 4321, "archived items leave sled");
 
     // An archived item is a duplicate; the log goes on where it was.
     let r = store
@@ -234,22 +232,8 @@ fn archiving_moves_committed_records_and_every_read_still_finds_them() {
         ]
     );
     // Again, now past 4321: moving is idempotent and goes on from where it stopped.
-    let again = store.archive("e", 8000, 5000).unwrap();
-    assert_eq!(
-        again,
-        Archived {
-            items: 6000 - 4321,
-            log: 0
-        }
-    );
-    let again = store.archive("e", 8000, before.2 + 1).unwrap();
-    assert_eq!(
-        again,
-        Archived {
-            items: 0,
-            log: before.2 + 1 - 5000
-        }
-    );
+    assert_eq!(store.archive("e", 8000).unwrap(), 6000 - 4321);
+    assert_eq!(store.archive("e", 8000).unwrap(), 0);
     let after = snapshot(&store, "e");
     store.flush_blocking().unwrap();
     drop(store);
@@ -275,7 +259,7 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     store
         .commit(&(0..100).map(|i| req("e", i)).collect::<Vec<_>>())
         .unwrap();
-    store.archive("e", 60, 60).unwrap();
+    store.archive("e", 60).unwrap();
     let before = snapshot(&store, "e");
     store.flush_blocking().unwrap();
     drop(store);
@@ -318,9 +302,9 @@ fn readers_see_every_record_once_while_records_move() {
         let store = store.clone();
         std::thread::spawn(move || {
             for below in (0..=n).step_by(700) {
-                store.archive("e", below, below).unwrap();
+                store.archive("e", below).unwrap();
             }
-            store.archive("e", n, n).unwrap();
+            store.archive("e", n).unwrap();
         })
     };
     let mut passes = 0;
@@ -339,7 +323,7 @@ fn readers_see_every_record_once_while_records_move() {
         passes += 1;
     }
     mover.join().unwrap();
-    assert_eq!(store.usage().unwrap().last().unwrap().entries, 2 * n);
+    assert_eq!(store.usage().unwrap().last().unwrap().entries, n);
 }
 
 #[test]
@@ -351,4 +335,116 @@ fn a_schema_4_store_is_read_as_it_is() {
     drop(store);
     let store = Store::open(dir.path()).unwrap();
     assert!(store.item("e", 0).unwrap().is_some());
+}
+
+fn raw_key(exp: &str, n: u64) -> Vec<u8> {
+    let mut k = exp.as_bytes().to_vec();
+    k.push(0);
+    k.extend_from_slice(&n.to_be_bytes());
+    k
+}
+
+#[test]
+fn a_schema_4_stores_log_moves_out_of_sled_on_open() {
+    let dir = tempfile::tempdir().unwrap();
+    {
+        // What schema 4 wrote: the log in sled's `outcomes` tree.
+        let db = sled::open(dir.path()).unwrap();
+        db.open_tree("meta")
+            .unwrap()
+            .insert("schema", &4u32.to_be_bytes())
+            .unwrap();
+        let (items, log) = (
+            db.open_tree("items").unwrap(),
+            db.open_tree("outcomes").unwrap(),
+        );
+        for (exp, n) in [("a", 3u64), ("b", 5000)] {
+            for i in 0..n + 1 {
+                let mut rec = item(0);
+                if i < n {
+                    rec.state = ItemState::Done { seq: n - 1 - i };
+                    let logged = LoggedOutcome {
+                        item: i,
+                        attempt: 1,
+                        worker: "w".into(),
+                        result: Ok(TrialOutcome::Null),
+                    };
+                    log.insert(
+                        raw_key(exp, n - 1 - i),
+                        postcard::to_stdvec(&logged).unwrap(),
+                    )
+                    .unwrap();
+                }
+                items
+                    .insert(raw_key(exp, i), postcard::to_stdvec(&rec).unwrap())
+                    .unwrap();
+            }
+        }
+        db.flush().unwrap();
+    }
+    let store = Store::open(dir.path()).unwrap();
+    for (exp, n) in [("a", 3u64), ("b", 5000)] {
+        assert_eq!(store.log_len(exp).unwrap(), n);
+        let logged: Vec<(u64, u64)> = store
+            .log(exp, 0)
+            .map(|r| r.map(|(s, o)| (s, o.item)).unwrap())
+            .collect();
+        assert_eq!(logged, (0..n).map(|s| (s, n - 1 - s)).collect::<Vec<_>>());
+        assert_eq!(
+            store.commit(&[req(exp, n), req(exp, 0)]).unwrap(),
+            vec![
+                CommitOutcome::Committed { seq: n },
+                CommitOutcome::Duplicate
+            ]
+        );
+    }
+    drop(store);
+    let db = sled::open(dir.path()).unwrap();
+    assert!(
+        db.open_tree("outcomes").unwrap().is_empty(),
+        "sled keeps no log"
+    );
+    let schema = db
+        .open_tree("meta")
+        .unwrap()
+        .get("schema")
+        .unwrap()
+        .unwrap();
+    assert_eq!(schema.as_ref(), &SCHEMA_VERSION.to_be_bytes());
+}
+
+#[test]
+fn log_entries_of_items_a_crash_left_pending_are_dropped_on_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    store
+        .put_items("e", &(0..10).map(|i| (i, item(0))).collect::<Vec<_>>())
+        .unwrap();
+    store
+        .commit(&[req("e", 4), req("e", 2), req("e", 7)])
+        .unwrap();
+    store.flush_blocking().unwrap();
+    drop(store);
+    {
+        // The log's entries were written, the marks of the last two items were not.
+        let db = sled::open(dir.path()).unwrap();
+        let items = db.open_tree("items").unwrap();
+        for i in [2, 7] {
+            items
+                .insert(raw_key("e", i), postcard::to_stdvec(&item(0)).unwrap())
+                .unwrap();
+        }
+        db.flush().unwrap();
+    }
+    let store = Store::open(dir.path()).unwrap();
+    assert_eq!(store.log_len("e").unwrap(), 1);
+    assert_eq!(
+        store.commit(&[req("e", 7), req("e", 4)]).unwrap(),
+        vec![
+            CommitOutcome::Committed { seq: 1 },
+            CommitOutcome::Duplicate
+        ]
+    );
+    let logged: Vec<u64> = store.log("e", 0).map(|r| r.unwrap().1.item).collect();
+    assert_eq!(logged, [4, 7]);
 }

@@ -81,10 +81,10 @@ enum Command {
         lease_timeout: f64,
         /// Items of a large single-phase experiment (null, smoke) planned and stored ahead of
         /// the workers; memory grows with this, not with the experiment's size.
-        #[arg(long, default_value_t = prehend_coordinator::Limits::default().plan_window)]
+        #[arg(long, env = "PREHEND_PLAN_WINDOW", default_value_t = prehend_coordinator::Limits::default().plan_window)]
         plan_window: u64,
         /// Write a checkpoint after this many outcomes, so a restart replays at most this many.
-        #[arg(long, default_value_t = prehend_coordinator::Limits::default().checkpoint_every)]
+        #[arg(long, env = "PREHEND_CHECKPOINT_EVERY", default_value_t = prehend_coordinator::Limits::default().checkpoint_every)]
         checkpoint_every: u64,
         #[command(flatten)]
         net: NetArgs,

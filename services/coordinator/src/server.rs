@@ -454,8 +454,7 @@ async fn archive_loop(mut rx: mpsc::UnboundedReceiver<ArchiveJob>, store: Arc<St
                 }
                 tracing::debug!(
                 exp = %job.exp,
-                items = moved.items,
-                log = moved.log,
+                items = moved,
                     ms = started.elapsed().as_millis() as u64,
                     "archived"
                 )

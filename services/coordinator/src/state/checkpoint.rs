@@ -71,26 +71,24 @@ pub(super) fn write(store: &Store, rt: &mut ExpRuntime) {
         tracing::error!(%id, "cannot store a checkpoint: {e}");
         return;
     }
-    // A restart from here reads no item below the lowest unabsorbed one and no log entry
-    // before `replay_from`: those can leave sled.
+    // A restart from here reads no item below the lowest unabsorbed one: those can leave sled.
     rt.archive_due = Some(ArchiveJob {
         exp: id.clone(),
         items_below: cp.unabsorbed.first().copied().unwrap_or(cp.next_item),
-        log_below: cp.replay_from,
     });
 }
 
-/// Records a checkpoint made unnecessary at recovery: see [`Store::archive`].
+/// Items a checkpoint made unnecessary at recovery: see [`Store::archive`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ArchiveJob {
     pub exp: String,
     pub items_below: u64,
-    pub log_below: u64,
 }
 
 impl ArchiveJob {
-    pub fn run(&self, store: &Store) -> Result<prehend_store::Archived> {
-        store.archive(&self.exp, self.items_below, self.log_below)
+    /// Moves the items; returns how many moved.
+    pub fn run(&self, store: &Store) -> Result<u64> {
+        store.archive(&self.exp, self.items_below)
     }
 }
 

@@ -74,7 +74,7 @@ fn round(s: &mut State, batch: u32) -> usize {
     n
 }
 
-/// Entries in sled's tree `what`, and in the archive.
+/// Entries in sled's tree `what`, in the log or in the archive.
 fn entries(s: &State, what: &str) -> u64 {
     let usage = s.store.usage().unwrap();
     usage.iter().find(|u| u.what == what).unwrap().entries
@@ -219,16 +219,14 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
         "it was written with outcomes held"
     );
     assert!(newest.log_position < live.done, "a tail to replay");
-    // sled keeps what the newest checkpoint does not cover; the rest is archived.
+    // sled keeps the items from the newest checkpoint's lowest unabsorbed one; the rest are
+    // archived.
     for job in s.take_archive_due() {
         job.run(&s.store).unwrap();
     }
-    assert!(entries(&s, "archive") > 0);
-    assert_eq!(
-        entries(&s, "outcomes"),
-        live.log_position - newest.replay_from
-    );
-    assert!(entries(&s, "items") <= live.next_item - newest.unabsorbed[0]);
+    assert_eq!(entries(&s, "archive"), newest.unabsorbed[0]);
+    assert_eq!(entries(&s, "items"), live.next_item - newest.unabsorbed[0]);
+    assert_eq!(entries(&s, "log"), live.log_position);
     drop(s);
 
     // The same store twice: once with its checkpoints, once without (a full replay).
@@ -294,8 +292,8 @@ fn a_finished_experiment_restarts_without_replaying() {
     let before = fingerprint(&s, &id);
     assert!(s.status(&id).unwrap().state.is_final());
     assert_eq!(
-        (entries(&s, "items"), entries(&s, "outcomes"), entries(&s, "archive")),
-        (0, 0, 180),
+        (entries(&s, "items"), entries(&s, "archive")),
+        (0, 90),
         "a finished experiment leaves sled whole"
     );
     drop(s);
