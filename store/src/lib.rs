@@ -215,7 +215,7 @@ impl Store {
 
     /// Passes a write's result through, keeping its I/O error as the first failure.
     fn written<T>(&self, result: Result<T>) -> Result<T> {
-        if let Err(e @ StoreError::Io(_)) = &result {
+        if let Err(e @ (StoreError::Io(_) | StoreError::Archive(_))) = &result {
             let mut first = self.write_failure.lock().unwrap_or_else(|p| p.into_inner());
             first.get_or_insert_with(|| e.to_string());
         }
@@ -495,15 +495,15 @@ impl Store {
     ) -> Result<u64> {
         const CHUNK: u64 = 4096;
         let remove = |from: u64, to: u64| -> Result<()> {
-            let keys: Vec<sled::IVec> = tree
+            let mut batch = sled::Batch::default();
+            for k in tree
                 .range(keys::item(exp, from)..keys::item(exp, to))
                 .keys()
-                .collect::<std::result::Result<_, _>>()?;
-            for k in keys {
-                let r = tree.remove(k);
-                self.written(r.map(drop).map_err(StoreError::Io))?;
+            {
+                batch.remove(k?);
             }
-            Ok(())
+            let r = tree.apply_batch(batch);
+            self.written(r.map_err(StoreError::Io))
         };
         let len = seg.len();
         remove(len.saturating_sub(CHUNK), len.min(below))?;

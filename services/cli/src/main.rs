@@ -302,7 +302,18 @@ fn init_logging(default: &str) {
         .try_init();
 }
 
+/// glibc gives each thread that allocates its own arena (up to 8 per core), and memory freed
+/// in one is not reused by the others: the coordinator's tokio, blocking-pool and sled threads
+/// kept its resident set at twice its heap. Two arenas serve a process of this many threads.
+fn limit_malloc_arenas() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 2);
+    }
+}
+
 fn main() {
+    limit_malloc_arenas();
     let cli = Cli::parse();
     let quiet = !matches!(
         cli.command,

@@ -373,7 +373,9 @@ async fn serve_reports(
 /// flush; acks go out only after the flush.
 async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc<Shared>) {
     let store = shared.lock().store.clone();
-    let (archive_tx, archive_rx) = mpsc::unbounded_channel();
+    // One job waits while one runs; a third holds the commits back, so that under full load
+    // sled never holds more than a few checkpoints' worth of absorbed items.
+    let (archive_tx, archive_rx) = mpsc::channel(1);
     // Aborted with this loop's task when the coordinator stops; a move cut short is finished
     // by the next one (`Store::archive` is idempotent).
     let _archiver = AbortOnDrop(tokio::spawn(archive_loop(archive_rx, store.clone())));
@@ -411,9 +413,6 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             let fresh = state.apply(&group, &outcomes);
             (fresh, state.take_archive_due())
         };
-        for job in archive_due {
-            let _ = archive_tx.send(job);
-        }
         // Hand each report its own counts, in the order its results were grouped.
         let mut offset = 0;
         for p in pending {
@@ -434,12 +433,15 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             offset += n;
             let _ = p.ack.send(Ok(ack));
         }
+        for job in archive_due {
+            let _ = archive_tx.send(job).await;
+        }
     }
 }
 
 /// Moves what checkpoints made unnecessary at recovery out of sled, one job at a time, beside
 /// the commits.
-async fn archive_loop(mut rx: mpsc::UnboundedReceiver<ArchiveJob>, store: Arc<Store>) {
+async fn archive_loop(mut rx: mpsc::Receiver<ArchiveJob>, store: Arc<Store>) {
     while let Some(job) = rx.recv().await {
         let started = std::time::Instant::now();
         let moved = {
