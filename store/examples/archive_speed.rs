@@ -48,7 +48,7 @@ fn main() -> Result<()> {
     for k in 1..=steps {
         let below = n * k / steps;
         let t = Instant::now();
-        let moved = store.archive("e", below)?;
+        let moved = store.archive("e", below, u64::MAX)?;
         store.flush_blocking()?;
         let archive_s = t.elapsed().as_secs_f64();
         println!(

@@ -78,6 +78,14 @@ impl Archive {
         Ok(a)
     }
 
+    /// Closes an experiment's files until it is used again.
+    pub fn release(&self, exp: &str) {
+        self.exps
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(exp);
+    }
+
     /// Records and bytes of segment `name` over every experiment (for `prehend store usage`).
     pub fn usage(&self, name: &str) -> (u64, u64) {
         let mut entries = 0;
@@ -177,31 +185,50 @@ impl Segment {
             .metadata()
             .map_err(|e| seg.io_err("reading", e))?
             .len();
+        // The index's entries are trusted back to the last one that points at a whole record
+        // right after the record before it (a torn index write can leave zeros, and offset 0
+        // is record 0, which checks out by itself).
         let mut count = idx_len / 8;
-        let mut end = 0;
+        let whole = |offset: u64| seg.whole_record_end(&files, offset, seg_len);
         while count > 0 {
-            let offset = seg.offset(&files, count - 1)?;
-            if let Some(next) = seg.whole_record_end(&files, offset, seg_len) {
-                end = next;
+            let at = seg.offset(&files, count - 1)?;
+            let chained = match count - 1 {
+                0 => at == 0,
+                n => whole(seg.offset(&files, n - 1)?) == Some(at),
+            };
+            if chained && whole(at).is_some() {
                 break;
             }
             count -= 1;
         }
-        if count * 8 != idx_len || end != seg_len {
+        let mut end = match count {
+            0 => 0,
+            n => whole(seg.offset(&files, n - 1)?).expect("checked above"),
+        };
+        // Whole records past the index (the index is written after the records) are indexed
+        // again, so nothing whole is ever cut off.
+        let indexed = count;
+        let mut rebuilt = Vec::new();
+        while let Some(next) = whole(end) {
+            rebuilt.extend_from_slice(&end.to_le_bytes());
+            count += 1;
+            end = next;
+        }
+        if indexed * 8 != idx_len || count != indexed || end != seg_len {
             tracing::warn!(
                 path = %seg.path("seg").display(),
                 count,
-                "archive segment ends in an interrupted append; dropping it (those records are \
-                 still in sled)"
+                reindexed = count - indexed,
+                "a segment ends in an interrupted append; keeping its whole records"
             );
-            files
-                .idx
-                .set_len(count * 8)
-                .map_err(|e| seg.io_err("truncating", e))?;
-            files
-                .seg
-                .set_len(end)
-                .map_err(|e| seg.io_err("truncating", e))?;
+            let fix = || -> std::io::Result<()> {
+                files.idx.set_len(indexed * 8)?;
+                files.idx.write_all_at(&rebuilt, indexed * 8)?;
+                files.seg.set_len(end)?;
+                files.idx.sync_data()?;
+                files.seg.sync_data()
+            };
+            fix().map_err(|e| seg.io_err("repairing", e))?;
         }
         seg.len.store(count, Ordering::Release);
         *seg.append.lock().unwrap_or_else(|p| p.into_inner()) = end;
@@ -220,9 +247,10 @@ impl Segment {
     fn open_files(&self) -> Result<Files> {
         if !self.dir.exists() {
             std::fs::create_dir_all(&self.dir).map_err(|e| io("creating", &self.dir, e))?;
-            // The new directory's entry must outlive a crash like the records in it.
-            if let Some(parent) = self.dir.parent() {
-                sync_dir(parent)?;
+            // The new directories' entries must outlive a crash like the records in them:
+            // `<store>/archive/<exp>` in `archive/`, and `archive` in the store's directory.
+            for dir in self.dir.ancestors().skip(1).take(2) {
+                sync_dir(dir)?;
             }
         }
         let created = !self.path("idx").exists();

@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex};
 use sled::transaction::{ConflictableTransactionError, TransactionError};
 
 pub use records::{
-    CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome,
+    CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome, Summary,
 };
 
 /// sled's page cache, counted as on-disk bytes; what it holds in memory is several times more.
@@ -93,8 +93,6 @@ pub struct Store {
     meta: sled::Tree,
     experiments: sled::Tree,
     items: sled::Tree,
-    /// Where schema 4 kept the trial log; emptied into the log files on open.
-    outcomes: sled::Tree,
     models: sled::Tree,
     /// The trial logs, and absorbed items moved out of sled.
     archive: archive::Archive,
@@ -136,7 +134,6 @@ impl Store {
             meta: tree("meta")?,
             experiments: tree("experiments")?,
             items: tree("items")?,
-            outcomes: tree("outcomes")?,
             models: tree("models")?,
             archive: archive::Archive::new(path),
             db,
@@ -172,7 +169,19 @@ impl Store {
                     self.meta
                         .insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes())?;
                     self.db.flush()?;
-                } else if found != SCHEMA_VERSION {
+                }
+                if (SAME_RECORDS_SINCE..=SCHEMA_VERSION).contains(&found) {
+                    // Also after a crash between marking and dropping.
+                    if self
+                        .db
+                        .tree_names()
+                        .iter()
+                        .any(|n| n.as_ref() == b"outcomes")
+                    {
+                        self.db.drop_tree("outcomes")?;
+                        self.db.flush()?;
+                    }
+                } else {
                     return Err(StoreError::Schema {
                         path: self.path.clone(),
                         found,
@@ -340,10 +349,18 @@ impl Store {
             results.push(CommitOutcome::Committed { seq });
         }
         let logged: Vec<(u64, Pending)> = logs.values().map(|l| (l.0.log.len(), l)).collect();
-        let written = (|| {
-            for (first, (a, entries)) in &logged {
-                a.log.append(*first, entries)?;
+        let appended = logged
+            .iter()
+            .try_for_each(|(first, (a, entries))| a.log.append(*first, entries).map(drop));
+        if appended.is_err() {
+            // Entries whose items will not be marked: take them back (else the next open does).
+            for (first, (a, _)) in &logged {
+                let _ = a.log.truncate(*first);
             }
+        }
+        // After a failed transaction some marks may be in sled's memory: the entries stay, and
+        // the caller stops (a reopen keeps exactly the entries whose marks reached disk).
+        let written = appended.and_then(|()| {
             let r = self.items.transaction(|tx| {
                 for (k, v) in &updated {
                     tx.insert(k.as_slice(), v.as_slice())?;
@@ -355,14 +372,14 @@ impl Store {
                 Err(TransactionError::Abort(e)) => Err(e),
                 Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
             }
-        })();
-        if written.is_err() {
-            // Entries whose items were not marked: take them back (else the next open does).
-            for (first, (a, _)) in &logged {
-                let _ = a.log.truncate(*first);
-            }
-        }
+        });
         self.written(written).map(|()| results)
+    }
+
+    /// Closes the files of an experiment nothing writes to any more (a finished one): each open
+    /// experiment holds four file descriptors. They open again on the next read.
+    pub fn release(&self, exp: &str) {
+        self.archive.release(exp);
     }
 
     /// Number of outcomes in an experiment's trial log.
@@ -402,13 +419,15 @@ impl Store {
     /// Moves the records of items that will never change again out of sled into the
     /// archive: those numbered below `items_below`, up to the first one not committed yet.
     /// Reads find them in either place throughout; the caller passes a bound below which
-    /// nothing is needed at recovery (a durable checkpoint's). Returns how many moved.
-    pub fn archive(&self, exp: &str, items_below: u64) -> Result<u64> {
+    /// nothing is needed at recovery (a durable checkpoint's). Moves at most `max` (so that
+    /// one call takes bounded time); returns how many moved.
+    pub fn archive(&self, exp: &str, items_below: u64, max: u64) -> Result<u64> {
         let a = self.archive.of(exp)?;
         let committed = |v: &[u8]| {
             records::decode::<ItemRecord>("items", v).map(|r| r.state != ItemState::Pending)
         };
-        self.move_prefix(&self.items, &a.items, exp, items_below, committed)
+        let below = items_below.min(a.items.len().saturating_add(max));
+        self.move_prefix(&self.items, &a.items, exp, below, committed)
     }
 
     /// Drops trial-log entries at the log's end whose items are not marked committed: a
@@ -444,38 +463,45 @@ impl Store {
         Ok(())
     }
 
-    /// Moves a schema-4 store's trial log from sled's `outcomes` tree into the log files.
-    /// Idempotent, so a crash in the middle is finished by the next open.
+    /// Moves a schema-4 store's trial log from sled's `outcomes` tree into the log files, in
+    /// one pass in key order (experiment, then position). Idempotent (appends skip what the
+    /// files hold), so a crash in the middle is finished by the next open; the tree is
+    /// dropped once the store is marked schema 5.
     fn move_log_out_of_sled(&self) -> Result<()> {
-        let exp_of = |k: &[u8]| -> Option<String> {
-            let at = k.iter().position(|b| *b == 0)?;
-            String::from_utf8(k[..at].to_vec()).ok()
+        let outcomes = self.db.open_tree("outcomes")?;
+        let mut pending: Option<(String, u64, Vec<Vec<u8>>)> = None;
+        let write = |p: &(String, u64, Vec<Vec<u8>>)| -> Result<()> {
+            self.archive.of(&p.0)?.log.append(p.1, &p.2).map(drop)
         };
-        loop {
-            let chunk: Vec<(sled::IVec, sled::IVec)> = self
-                .outcomes
+        for kv in outcomes.iter() {
+            let (k, v) = kv?;
+            let exp = k
                 .iter()
-                .take(4096)
-                .collect::<std::result::Result<_, _>>()?;
-            let Some((first, _)) = chunk.first() else {
-                return Ok(());
-            };
-            let exp = exp_of(first).ok_or_else(|| StoreError::Corrupt {
-                tree: "outcomes",
-                message: "a key without an experiment".into(),
-            })?;
-            let log = &self.archive.of(&exp)?.log;
-            let mine: Vec<&(sled::IVec, sled::IVec)> = chunk
-                .iter()
-                .filter(|(k, _)| exp_of(k).as_deref() == Some(exp.as_str()))
-                .collect();
-            let from = keys::suffix_u64(&mine[0].0);
-            let values: Vec<Vec<u8>> = mine.iter().map(|(_, v)| v.to_vec()).collect();
-            log.append(from, &values)?;
-            for (k, _) in mine {
-                self.outcomes.remove(k)?;
+                .position(|b| *b == 0)
+                .and_then(|at| String::from_utf8(k[..at].to_vec()).ok())
+                .ok_or_else(|| StoreError::Corrupt {
+                    tree: "outcomes",
+                    message: "a key without an experiment".into(),
+                })?;
+            let seq = keys::suffix_u64(&k);
+            match &mut pending {
+                Some((e, first, values))
+                    if *e == exp && *first + values.len() as u64 == seq && values.len() < 4096 =>
+                {
+                    values.push(v.to_vec())
+                }
+                _ => {
+                    if let Some(p) = pending.take() {
+                        write(&p)?;
+                    }
+                    pending = Some((exp, seq, vec![v.to_vec()]));
+                }
             }
         }
+        if let Some(p) = pending.take() {
+            write(&p)?;
+        }
+        Ok(())
     }
 
     /// Moves `tree`'s records of `exp` numbered below `below` into `seg`, in order, while
@@ -528,6 +554,8 @@ impl Store {
             if values.is_empty() {
                 return Ok(moved);
             }
+            // The marks read above must be durable before their copies are.
+            self.flush_blocking()?;
             let end = seg.append(start, &values)?;
             moved += values.len() as u64;
             remove(start, end)?;

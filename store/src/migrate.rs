@@ -153,6 +153,7 @@ fn migrate_into(old: &Path, new: &Path) -> Result<Migrated> {
             created_unix: value["created_unix"].as_u64().unwrap_or(0),
             elapsed_before_s: value["elapsed_before_s"].as_f64().unwrap_or(0.0),
             error: value["error"].as_str().map(str::to_string),
+            summary: None,
         };
         if rec.spec.kind() == "haptic" {
             rec.state = ExperimentState::Queued;

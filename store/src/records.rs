@@ -18,6 +18,22 @@ pub struct ExperimentRecord {
     /// Wall seconds spent running before the last coordinator restart.
     pub elapsed_before_s: f64,
     pub error: Option<String>,
+    /// What a finished experiment's status shows, written when it ends: a restart answers
+    /// from it, and replays the log only when the experiment's learned state is asked for.
+    #[serde(default)]
+    pub summary: Option<Summary>,
+}
+
+/// A finished experiment's counts and scores.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub done: u64,
+    pub failed: u64,
+    /// Items planned (the next item's number).
+    pub planned: u64,
+    pub total: u64,
+    pub log_position: u64,
+    pub scores: std::collections::BTreeMap<String, f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -70,7 +70,9 @@ fn crash_child_writer() {
         println!("acked {next}");
         // Every few groups, move old records to the archive, so that kills land mid-move too.
         if next % 200 == 0 {
-            store.archive("e", next.saturating_sub(120)).unwrap();
+            store
+                .archive("e", next.saturating_sub(120), u64::MAX)
+                .unwrap();
         }
     }
 }

@@ -94,6 +94,7 @@ fn survives_reopen_and_keeps_log_positions() {
                 created_unix: 1,
                 elapsed_before_s: 0.0,
                 error: None,
+                summary: None,
             })
             .unwrap();
         store
@@ -157,6 +158,7 @@ fn check_finds_a_log_that_does_not_match_its_items() {
         created_unix: 0,
         elapsed_before_s: 0.0,
         error: None,
+        summary: None,
     };
     s.put_experiment(&rec).unwrap();
     s.put_items("e-1", &[(0, item(0)), (1, item(0))]).unwrap();
@@ -202,9 +204,9 @@ fn archiving_moves_committed_items_and_every_read_still_finds_them() {
     store.commit(&[req("e", 7000)]).unwrap();
     let before = snapshot(&store, "e");
 
-    let moved = store.archive("e", 8000).unwrap();
-    // Items stop at the first pending one.
-    assert_eq!(moved, 4321);
+    // At most `max` per call; items stop at the first pending one.
+    assert_eq!(store.archive("e", 8000, 1000).unwrap(), 1000);
+    assert_eq!(store.archive("e", 8000, u64::MAX).unwrap(), 3321);
     assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(store.item("e", 17).unwrap(), before.0[17].1.clone().into());
     assert_eq!(
@@ -232,8 +234,8 @@ fn archiving_moves_committed_items_and_every_read_still_finds_them() {
         ]
     );
     // Again, now past 4321: moving is idempotent and goes on from where it stopped.
-    assert_eq!(store.archive("e", 8000).unwrap(), 6000 - 4321);
-    assert_eq!(store.archive("e", 8000).unwrap(), 0);
+    assert_eq!(store.archive("e", 8000, u64::MAX).unwrap(), 6000 - 4321);
+    assert_eq!(store.archive("e", 8000, u64::MAX).unwrap(), 0);
     let after = snapshot(&store, "e");
     store.flush_blocking().unwrap();
     drop(store);
@@ -259,7 +261,7 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     store
         .commit(&(0..100).map(|i| req("e", i)).collect::<Vec<_>>())
         .unwrap();
-    store.archive("e", 60).unwrap();
+    store.archive("e", 60, u64::MAX).unwrap();
     let before = snapshot(&store, "e");
     store.flush_blocking().unwrap();
     drop(store);
@@ -276,6 +278,19 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     let store = Store::open(dir.path()).unwrap();
     assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(std::fs::metadata(&seg).unwrap().len(), seg_len);
+    assert_eq!(std::fs::metadata(&idx).unwrap().len(), 60 * 8);
+    // A torn index: its last entries zeroed (offset 0 is record 0, whole by itself), then
+    // an index behind its records. Every whole record is indexed again.
+    drop(store);
+    let mut index = std::fs::read(&idx).unwrap();
+    index[57 * 8..].fill(0);
+    std::fs::write(&idx, &index).unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    assert_eq!(snapshot(&store, "e"), before);
+    drop(store);
+    std::fs::write(&idx, &std::fs::read(&idx).unwrap()[..10 * 8]).unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(std::fs::metadata(&idx).unwrap().len(), 60 * 8);
     // A flipped byte inside an archived record is reported, not returned.
     drop(store);
@@ -302,9 +317,9 @@ fn readers_see_every_record_once_while_records_move() {
         let store = store.clone();
         std::thread::spawn(move || {
             for below in (0..=n).step_by(700) {
-                store.archive("e", below).unwrap();
+                store.archive("e", below, u64::MAX).unwrap();
             }
-            store.archive("e", n).unwrap();
+            store.archive("e", n, u64::MAX).unwrap();
         })
     };
     let mut passes = 0;
@@ -337,6 +352,18 @@ fn a_schema_4_store_is_read_as_it_is() {
     assert!(store.item("e", 0).unwrap().is_some());
 }
 
+/// sled itself on a store's directory; a dropped `Store`'s flusher thread may still hold
+/// sled's file lock for a moment.
+fn raw_sled(path: &std::path::Path) -> sled::Db {
+    for _ in 0..100 {
+        if let Ok(db) = sled::open(path) {
+            return db;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    panic!("sled would not open {}", path.display())
+}
+
 fn raw_key(exp: &str, n: u64) -> Vec<u8> {
     let mut k = exp.as_bytes().to_vec();
     k.push(0);
@@ -349,7 +376,7 @@ fn a_schema_4_stores_log_moves_out_of_sled_on_open() {
     let dir = tempfile::tempdir().unwrap();
     {
         // What schema 4 wrote: the log in sled's `outcomes` tree.
-        let db = sled::open(dir.path()).unwrap();
+        let db = raw_sled(dir.path());
         db.open_tree("meta")
             .unwrap()
             .insert("schema", &4u32.to_be_bytes())
@@ -399,9 +426,9 @@ fn a_schema_4_stores_log_moves_out_of_sled_on_open() {
         );
     }
     drop(store);
-    let db = sled::open(dir.path()).unwrap();
+    let db = raw_sled(dir.path());
     assert!(
-        db.open_tree("outcomes").unwrap().is_empty(),
+        !db.tree_names().iter().any(|n| n.as_ref() == b"outcomes"),
         "sled keeps no log"
     );
     let schema = db
@@ -427,7 +454,7 @@ fn log_entries_of_items_a_crash_left_pending_are_dropped_on_open() {
     drop(store);
     {
         // The log's entries were written, the marks of the last two items were not.
-        let db = sled::open(dir.path()).unwrap();
+        let db = raw_sled(dir.path());
         let items = db.open_tree("items").unwrap();
         for i in [2, 7] {
             items

@@ -312,8 +312,24 @@ fn limit_malloc_arenas() {
     }
 }
 
+/// The store keeps four files open per experiment in use, beside sled's and the sockets:
+/// take the hard limit on open files rather than the usual soft 1,024.
+fn raise_open_files_limit() {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) == 0 && lim.rlim_cur < lim.rlim_max {
+            lim.rlim_cur = lim.rlim_max;
+            libc::setrlimit(libc::RLIMIT_NOFILE, &lim);
+        }
+    }
+}
+
 fn main() {
     limit_malloc_arenas();
+    raise_open_files_limit();
     let cli = Cli::parse();
     let quiet = !matches!(
         cli.command,

@@ -1,5 +1,6 @@
 //! Zenoh wiring: queryables, the liveliness watch, the group-commit task and the publishers.
 
+use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -439,14 +440,35 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
     }
 }
 
-/// Moves what checkpoints made unnecessary at recovery out of sled, one job at a time, beside
-/// the commits.
+/// Moves what checkpoints made unnecessary at recovery out of sled, beside the commits, a
+/// slice at a time: between slices it takes every job waiting (merged per experiment), so the
+/// commit loop, which waits while a job is queued, waits at most one slice (a catch-up of
+/// millions of items, after an upgrade say, never stalls commits for long).
 async fn archive_loop(mut rx: mpsc::Receiver<ArchiveJob>, store: Arc<Store>) {
-    while let Some(job) = rx.recv().await {
+    const SLICE: u64 = 131_072;
+    let mut due: BTreeMap<String, u64> = BTreeMap::new();
+    let take = |job: ArchiveJob, due: &mut BTreeMap<String, u64>| {
+        let below = due.entry(job.exp).or_default();
+        *below = (*below).max(job.items_below);
+    };
+    loop {
+        if due.is_empty() {
+            match rx.recv().await {
+                Some(job) => take(job, &mut due),
+                None => return,
+            }
+        }
+        while let Ok(job) = rx.try_recv() {
+            take(job, &mut due);
+        }
+        let Some((exp, items_below)) = due.pop_first() else {
+            continue;
+        };
+        let job = ArchiveJob { exp, items_below };
         let started = std::time::Instant::now();
         let moved = {
             let (store, job) = (store.clone(), job.clone());
-            tokio::task::spawn_blocking(move || job.run(&store)).await
+            tokio::task::spawn_blocking(move || job.run(&store, SLICE)).await
         };
         match moved {
             Ok(Ok(moved)) => {
@@ -455,13 +477,16 @@ async fn archive_loop(mut rx: mpsc::Receiver<ArchiveJob>, store: Arc<Store>) {
                     fatal(&format!("flush failed: {e}"));
                 }
                 tracing::debug!(
-                exp = %job.exp,
-                items = moved,
+                    exp = %job.exp,
+                    items = moved,
                     ms = started.elapsed().as_millis() as u64,
                     "archived"
-                )
+                );
+                if moved == SLICE {
+                    take(job, &mut due); // more to move
+                }
             }
-            // The records stay in sled, where every read finds them; the next job retries.
+            // The items stay in sled, where every read finds them; the next job retries.
             Ok(Err(e)) => tracing::error!(exp = %job.exp, "cannot archive: {e}"),
             Err(e) => tracing::error!(exp = %job.exp, "archive task failed: {e}"),
         }
@@ -585,7 +610,7 @@ async fn publish_loop(session: zenoh::Session, shared: Arc<Shared>) {
 fn handle_models(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
     let key = query.key_expr().as_str().to_string();
     let enc = encoding(query)?;
-    let state = shared.lock();
+    let mut state = shared.lock();
     match shared
         .keys
         .segments_after(&key, "models")
@@ -661,7 +686,7 @@ fn handle_work_model(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>)
 
 fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
     let key = query.key_expr().as_str().to_string();
-    let state = shared.lock();
+    let mut state = shared.lock();
     match shared
         .keys
         .segments_after(&key, "policies")

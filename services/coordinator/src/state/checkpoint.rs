@@ -86,9 +86,9 @@ pub struct ArchiveJob {
 }
 
 impl ArchiveJob {
-    /// Moves the items; returns how many moved.
-    pub fn run(&self, store: &Store) -> Result<u64> {
-        store.archive(&self.exp, self.items_below)
+    /// Moves at most `max` of the items; returns how many moved.
+    pub fn run(&self, store: &Store, max: u64) -> Result<u64> {
+        store.archive(&self.exp, self.items_below, max)
     }
 }
 

@@ -15,6 +15,7 @@ use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{ItemResult, ItemStatus, LeaseReply, WorkItem};
 use prehend_store::{
     CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, Store, StoreError,
+    Summary,
 };
 
 use crate::experiments::{self, Committed, Effects, Experiment, Plan, PlanCtx};
@@ -85,6 +86,9 @@ pub struct ExpRuntime {
     since_checkpoint: u64,
     /// What the last checkpoint lets leave sled, until the server takes it.
     archive_due: Option<ArchiveJob>,
+    /// A finished experiment recovered without its log replayed: its status comes from the
+    /// record's summary, and [`State::wake`] replays it when its learned state is asked for.
+    asleep: bool,
 }
 
 impl ExpRuntime {
@@ -186,6 +190,52 @@ impl ExpRuntime {
             dirty: true,
             since_checkpoint: 0,
             archive_due: None,
+            asleep: false,
+        }
+    }
+
+    /// A finished experiment as its summary has it, with nothing replayed.
+    fn asleep(rec: ExperimentRecord, exp: Box<dyn Experiment>, summary: &Summary) -> Self {
+        let mut rt = Self::new(rec, exp);
+        rt.done = summary.done;
+        rt.failed = summary.failed;
+        rt.next_item = summary.planned;
+        rt.log_position = summary.log_position;
+        rt.absorbed = summary.log_position;
+        rt.asleep = true;
+        rt
+    }
+
+    fn summary(&self) -> Summary {
+        Summary {
+            done: self.done,
+            failed: self.failed,
+            planned: self.next_item,
+            total: self.total(),
+            log_position: self.log_position,
+            scores: self.scores(),
+        }
+    }
+
+    fn phase(&self) -> u32 {
+        if self.asleep {
+            self.rec.phase
+        } else {
+            self.exp.phase()
+        }
+    }
+
+    fn total(&self) -> u64 {
+        match (&self.rec.summary, self.asleep) {
+            (Some(s), true) => s.total,
+            _ => self.exp.total().max(self.next_item),
+        }
+    }
+
+    fn scores(&self) -> BTreeMap<String, f64> {
+        match (&self.rec.summary, self.asleep) {
+            (Some(s), true) => s.scores.clone(),
+            _ => self.exp.scores(),
         }
     }
 }
@@ -282,6 +332,7 @@ impl State {
             created_unix: now_unix(),
             elapsed_before_s: 0.0,
             error: None,
+            summary: None,
         };
         self.store.put_experiment(&rec).map_err(internal)?;
         let rt = ExpRuntime::new(rec, exp);
@@ -397,6 +448,7 @@ impl State {
             stream.retain(|i| slots.contains_key(i));
         }
         rt.dirty = true;
+        rt.rec.summary = Some(rt.summary());
         // Ended: a restart resumes from here and replays nothing.
         checkpoint::write(&self.store, rt);
         if let Err(e) = self
@@ -721,17 +773,14 @@ impl State {
             name: rt.rec.spec.name.clone(),
             kind: rt.rec.spec.kind().to_string(),
             state: rt.rec.state,
-            phase: phases
-                .get(rt.exp.phase() as usize)
-                .cloned()
-                .unwrap_or_default(),
+            phase: phases.get(rt.phase() as usize).cloned().unwrap_or_default(),
             phases,
             done: rt.done,
-            total: rt.exp.total().max(rt.next_item),
+            total: rt.total(),
             failed: rt.failed,
             workers: self.workers.len() as u32,
             elapsed_s: elapsed(rt),
-            scores: rt.exp.scores(),
+            scores: rt.scores(),
             error: rt.rec.error.clone(),
             spec: rt.rec.spec.clone(),
         })
@@ -759,16 +808,13 @@ impl State {
             events.push(ProgressEvent {
                 id: id.clone(),
                 state: rt.rec.state,
-                phase: phases
-                    .get(rt.exp.phase() as usize)
-                    .cloned()
-                    .unwrap_or_default(),
+                phase: phases.get(rt.phase() as usize).cloned().unwrap_or_default(),
                 done: rt.done,
-                total: rt.exp.total().max(rt.next_item),
+                total: rt.total(),
                 failed: rt.failed,
                 elapsed_s: elapsed(rt),
                 log_position: rt.log_position,
-                scores: rt.exp.scores(),
+                scores: rt.scores(),
                 points: std::mem::take(&mut rt.points),
             });
         }
@@ -818,18 +864,30 @@ impl State {
 
     /// The experiment's curve history: every point, or for a long series an evenly thinned
     /// set of them ([`Curves`]).
-    pub fn curves(&self, id: &str) -> Result<Vec<CurvePoint>, ErrorReply> {
-        self.exps
-            .get(id)
-            .map(|rt| rt.curves.points())
-            .ok_or_else(|| unknown(id))
+    pub fn curves(&mut self, id: &str) -> Result<Vec<CurvePoint>, ErrorReply> {
+        Ok(self.wake(id)?.curves.points())
     }
 
-    pub fn experiment(&self, id: &str) -> Result<&dyn Experiment, ErrorReply> {
-        self.exps
-            .get(id)
-            .map(|rt| rt.exp.as_ref())
-            .ok_or_else(|| unknown(id))
+    /// The experiment's learned state (its models, policies and report).
+    pub fn experiment(&mut self, id: &str) -> Result<&dyn Experiment, ErrorReply> {
+        Ok(self.wake(id)?.exp.as_ref())
+    }
+
+    /// The experiment, with its log replayed if recovery left it asleep. Under the state
+    /// lock, once per finished experiment and process.
+    fn wake(&mut self, id: &str) -> Result<&ExpRuntime, ErrorReply> {
+        let rt = self.exps.get(id).ok_or_else(|| unknown(id))?;
+        if rt.asleep {
+            let started = Instant::now();
+            let awake = recover::replayed(&self.store, rt.rec.clone(), &self.limits)
+                .map_err(internal)?
+                .ok_or_else(|| {
+                    ErrorReply::new("internal", format!("experiment '{id}' cannot be rebuilt"))
+                })?;
+            tracing::info!(%id, ms = started.elapsed().as_millis() as u64, "replayed on first use");
+            self.exps.insert(id.to_string(), awake);
+        }
+        Ok(&self.exps[id])
     }
 
     pub fn log_position(&self, id: &str) -> u64 {

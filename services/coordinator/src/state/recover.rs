@@ -1,7 +1,8 @@
 //! Recovery: every experiment is rebuilt from the store before the coordinator answers.
 //! From its newest usable checkpoint when there is one (the planned items after it are
 //! restored, the unabsorbed ones read back, and only the log's tail replayed), otherwise by
-//! replaying its whole log.
+//! replaying its whole log. A finished experiment with a summary is not replayed at all until
+//! its learned state is asked for (`State::wake`).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::sync::Arc;
@@ -30,8 +31,21 @@ impl State {
         let mut records = store.experiments()?;
         records.sort_by_key(|r| (r.created_unix, r.id.clone()));
         for rec in records {
-            let Some(rt) = recover_one(&store, rec, &limits)? else {
-                continue;
+            let rt = match (&rec.summary, rec.state.is_final()) {
+                (Some(summary), true) => match experiments::create(&rec.spec) {
+                    Ok(exp) => {
+                        store.release(&rec.id);
+                        ExpRuntime::asleep(rec.clone(), exp, summary)
+                    }
+                    Err(e) => {
+                        tracing::error!(id = %rec.id, "cannot rebuild experiment: {e}");
+                        continue;
+                    }
+                },
+                _ => match replayed(&store, rec, &limits)? {
+                    Some(rt) => rt,
+                    None => continue,
+                },
             };
             state.committed_total += rt.done;
             state.order.push(rt.rec.id.clone());
@@ -55,7 +69,9 @@ struct Start {
     resumed: bool,
 }
 
-fn recover_one(
+/// An experiment rebuilt from its newest usable checkpoint and the log after it (or the whole
+/// log); `None` when its kind cannot create it.
+pub(super) fn replayed(
     store: &Store,
     rec: ExperimentRecord,
     limits: &Limits,
@@ -93,6 +109,11 @@ fn recover_one(
     // Make the next restart short, and a finished experiment's free.
     if tail >= limits.checkpoint_every || (rt.rec.state.is_final() && tail > 0) {
         checkpoint::write(store, &mut rt);
+    }
+    if rt.rec.state.is_final() && rt.rec.summary.is_none() {
+        // Ended before summaries were written: the next restart need not replay it.
+        rt.rec.summary = Some(rt.summary());
+        store.put_experiment(&rt.rec)?;
     }
     if !rt.rec.state.is_final() {
         rt.queue = rt

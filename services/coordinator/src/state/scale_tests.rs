@@ -69,7 +69,7 @@ fn round(s: &mut State, batch: u32) -> usize {
     report(s, "a", a.lease, outcomes(&a.items[split..]));
     // What the server's archiver does beside the commits.
     for job in s.take_archive_due() {
-        job.run(&s.store).unwrap();
+        job.run(&s.store, u64::MAX).unwrap();
     }
     n
 }
@@ -222,7 +222,7 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
     // sled keeps the items from the newest checkpoint's lowest unabsorbed one; the rest are
     // archived.
     for job in s.take_archive_due() {
-        job.run(&s.store).unwrap();
+        job.run(&s.store, u64::MAX).unwrap();
     }
     assert_eq!(entries(&s, "archive"), newest.unabsorbed[0]);
     assert_eq!(entries(&s, "items"), live.next_item - newest.unabsorbed[0]);
@@ -308,9 +308,14 @@ fn a_finished_experiment_restarts_without_replaying() {
         "written at the end"
     );
     assert!(cp.unabsorbed.is_empty());
-    let s = open(&path, limits);
+    let mut s = open(&path, limits);
+    assert!(s.exps[&id].asleep, "recovered from its summary");
+    s.wake(&id).unwrap();
     assert_eq!(fingerprint(&s, &id), before);
-    assert_eq!(s.exps[&id].since_checkpoint, 0, "nothing replayed");
+    assert_eq!(
+        s.exps[&id].since_checkpoint, 0,
+        "woken from its checkpoint, nothing replayed"
+    );
 }
 
 fn copy_dir(from: &std::path::Path, to: &std::path::Path) {

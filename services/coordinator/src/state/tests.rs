@@ -295,6 +295,72 @@ fn outcomes_are_absorbed_in_item_order() {
     assert_eq!((rt.absorbed, rt.held.len()), (30, 0));
 }
 
+/// Runs every item the experiment hands out for real, until it ends.
+fn run_to_the_end(s: &mut State, id: &str) {
+    for _ in 0..20 {
+        if s.status(id).unwrap().state.is_final() {
+            return;
+        }
+        let l = s.lease("w", 100, Instant::now());
+        let mut models = std::collections::BTreeMap::new();
+        for w in &l.items {
+            for r in w.spec.model_refs() {
+                let body = s.store.model(id, &r.name, r.version).unwrap().unwrap();
+                models.insert(r.clone(), body);
+            }
+        }
+        let results: Vec<ItemResult> = l
+            .items
+            .iter()
+            .map(|w| ItemResult {
+                exp: w.exp.clone(),
+                item: w.item,
+                attempt: w.attempt,
+                result: match prehend_worker::run_item(&w.spec, &models) {
+                    Ok(o) => ItemStatus::Done(o),
+                    Err(e) => ItemStatus::Failed(e),
+                },
+            })
+            .collect();
+        report(s, "w", l.lease, results);
+    }
+    panic!("the experiment did not end");
+}
+
+#[test]
+fn a_finished_experiment_sleeps_through_a_restart_until_its_models_are_asked_for() {
+    let (dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    let id = s.submit(builtin("fit-demo").unwrap()).unwrap().id;
+    run_to_the_end(&mut s, &id);
+    let mut before = s.status(&id).unwrap();
+    let model = s.experiment(&id).unwrap().model("selection");
+    assert!(model.is_some());
+    let curves = s.curves(&id).unwrap();
+
+    let mut s = reopen(&dir, s);
+    let rt = &s.exps[&id];
+    assert!(rt.asleep, "recovered without replaying its log");
+    assert!(rt.slots.is_empty() && rt.curves.points().is_empty());
+    let mut after = s.status(&id).unwrap();
+    (before.elapsed_s, after.elapsed_s) = (0.0, 0.0);
+    (before.workers, after.workers) = (0, 0);
+    assert_eq!(after, before, "its status comes from the summary");
+    assert_eq!(s.list().len(), 1);
+    assert_eq!(s.list()[0].scores, after.scores);
+    assert_eq!(s.experiment(&id).unwrap().model("selection"), model);
+    assert!(
+        !s.exps[&id].asleep,
+        "woken by the first question for its models"
+    );
+    assert_eq!(s.curves(&id).unwrap(), curves);
+    let s = reopen(&dir, s);
+    assert!(
+        s.exps[&id].asleep,
+        "and asleep again after the next restart"
+    );
+}
+
 #[test]
 fn recovery_restores_counts_queue_and_learned_state() {
     let (dir, mut s) = fresh();
@@ -331,7 +397,7 @@ fn recovery_restores_counts_queue_and_learned_state() {
         s.experiment(&id).unwrap().model("selection"),
         s.queued(),
     );
-    let s = reopen(&dir, s);
+    let mut s = reopen(&dir, s);
     let after = (
         s.status(&id).unwrap(),
         s.experiment(&id).unwrap().model("selection"),
