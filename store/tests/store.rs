@@ -3,6 +3,20 @@ use prehend_protocol::public::ExperimentState;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_store::*;
 
+/// Opens a store, waiting while a `Store` just dropped still holds sled's file lock (sled's
+/// flusher thread lets it go a moment after the drop).
+fn open_store(path: &std::path::Path) -> Store {
+    for _ in 0..100 {
+        match Store::open(path) {
+            Err(StoreError::InUse { .. }) => {
+                std::thread::sleep(std::time::Duration::from_millis(50))
+            }
+            other => return other.unwrap(),
+        }
+    }
+    panic!("{} stayed in use", path.display())
+}
+
 fn item(phase: u32) -> ItemRecord {
     ItemRecord {
         phase,
@@ -25,7 +39,7 @@ fn req(exp: &str, item: u64) -> CommitRequest {
 #[test]
 fn commit_is_idempotent_and_ordered() {
     let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     store
         .put_items("e1", &(0..5).map(|i| (i, item(0))).collect::<Vec<_>>())
         .unwrap();
@@ -67,7 +81,7 @@ fn commit_is_idempotent_and_ordered() {
 #[test]
 fn experiments_are_separate() {
     let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     // "e1" is a prefix of "e10": their records must not mix.
     store.put_items("e1", &[(0, item(0))]).unwrap();
     store
@@ -83,7 +97,7 @@ fn experiments_are_separate() {
 fn survives_reopen_and_keeps_log_positions() {
     let dir = tempfile::tempdir().unwrap();
     {
-        let store = Store::open(dir.path()).unwrap();
+        let store = open_store(dir.path());
         let spec = builtin("smoke").unwrap();
         store
             .put_experiment(&ExperimentRecord {
@@ -105,7 +119,7 @@ fn survives_reopen_and_keeps_log_positions() {
         store.put_model("e1", "q", 2, b"two").unwrap();
         store.flush_blocking().unwrap();
     }
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     assert_eq!(store.experiments().unwrap().len(), 1);
     assert_eq!(
         store.commit(&[req("e1", 1)]).unwrap(),
@@ -125,7 +139,14 @@ fn unknown_schema_version_is_refused_with_a_clear_error() {
         .unwrap()
         .force_schema_version(99)
         .unwrap();
-    let err = Store::open(dir.path()).err().expect("refused").to_string();
+    let err = loop {
+        match Store::open(dir.path()) {
+            Err(StoreError::InUse { .. }) => {
+                std::thread::sleep(std::time::Duration::from_millis(50))
+            }
+            other => break other.err().expect("refused").to_string(),
+        }
+    };
     assert!(err.contains("schema version 99"), "{err}");
     assert!(err.contains(&dir.path().display().to_string()), "{err}");
 }
@@ -190,7 +211,7 @@ fn snapshot(store: &Store, exp: &str) -> Snapshot {
 #[test]
 fn archiving_moves_committed_items_and_every_read_still_finds_them() {
     let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     store
         .put_items("e", &(0..10_000).map(|i| (i, item(0))).collect::<Vec<_>>())
         .unwrap();
@@ -239,7 +260,7 @@ fn archiving_moves_committed_items_and_every_read_still_finds_them() {
     let after = snapshot(&store, "e");
     store.flush_blocking().unwrap();
     drop(store);
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), after);
     assert_eq!(
         store.commit(&[req("e", 5)]).unwrap(),
@@ -254,7 +275,7 @@ fn archiving_moves_committed_items_and_every_read_still_finds_them() {
 #[test]
 fn an_interrupted_archive_append_is_dropped_on_open() {
     let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     store
         .put_items("e", &(0..100).map(|i| (i, item(0))).collect::<Vec<_>>())
         .unwrap();
@@ -275,7 +296,7 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     let mut f = std::fs::OpenOptions::new().append(true).open(&idx).unwrap();
     std::io::Write::write_all(&mut f, &seg_len.to_le_bytes()).unwrap();
     std::io::Write::write_all(&mut f, &[1, 2, 3]).unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(std::fs::metadata(&seg).unwrap().len(), seg_len);
     assert_eq!(std::fs::metadata(&idx).unwrap().len(), 60 * 8);
@@ -285,11 +306,11 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     let mut index = std::fs::read(&idx).unwrap();
     index[57 * 8..].fill(0);
     std::fs::write(&idx, &index).unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), before);
     drop(store);
     std::fs::write(&idx, &std::fs::read(&idx).unwrap()[..10 * 8]).unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(std::fs::metadata(&idx).unwrap().len(), 60 * 8);
     // A flipped byte inside an archived record is reported, not returned.
@@ -297,7 +318,7 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     let mut bytes = std::fs::read(&seg).unwrap();
     bytes[12] ^= 0xff;
     std::fs::write(&seg, bytes).unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     let err = store.item("e", 0).unwrap_err().to_string();
     assert!(err.contains("checksum"), "{err}");
 }
@@ -305,7 +326,7 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
 #[test]
 fn readers_see_every_record_once_while_records_move() {
     let dir = tempfile::tempdir().unwrap();
-    let store = std::sync::Arc::new(Store::open(dir.path()).unwrap());
+    let store = std::sync::Arc::new(open_store(dir.path()));
     let n = 20_000;
     store
         .put_items("e", &(0..n).map(|i| (i, item(0))).collect::<Vec<_>>())
@@ -344,11 +365,11 @@ fn readers_see_every_record_once_while_records_move() {
 #[test]
 fn a_schema_4_store_is_read_as_it_is() {
     let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     store.put_items("e", &[(0, item(0))]).unwrap();
     store.force_schema_version(4).unwrap();
     drop(store);
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     assert!(store.item("e", 0).unwrap().is_some());
 }
 
@@ -409,7 +430,7 @@ fn a_schema_4_stores_log_moves_out_of_sled_on_open() {
         }
         db.flush().unwrap();
     }
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     for (exp, n) in [("a", 3u64), ("b", 5000)] {
         assert_eq!(store.log_len(exp).unwrap(), n);
         let logged: Vec<(u64, u64)> = store
@@ -443,7 +464,7 @@ fn a_schema_4_stores_log_moves_out_of_sled_on_open() {
 #[test]
 fn log_entries_of_items_a_crash_left_pending_are_dropped_on_open() {
     let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     store
         .put_items("e", &(0..10).map(|i| (i, item(0))).collect::<Vec<_>>())
         .unwrap();
@@ -463,7 +484,7 @@ fn log_entries_of_items_a_crash_left_pending_are_dropped_on_open() {
         }
         db.flush().unwrap();
     }
-    let store = Store::open(dir.path()).unwrap();
+    let store = open_store(dir.path());
     assert_eq!(store.log_len("e").unwrap(), 1);
     assert_eq!(
         store.commit(&[req("e", 7), req("e", 4)]).unwrap(),

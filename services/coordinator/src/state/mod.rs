@@ -451,6 +451,12 @@ impl State {
         rt.rec.summary = Some(rt.summary());
         // Ended: a restart resumes from here and replays nothing.
         checkpoint::write(&self.store, rt);
+        // Whatever the kind, nothing below the lowest item in flight changes again (a kind
+        // without checkpoints replays its log from the archive when woken).
+        rt.archive_due.get_or_insert_with(|| ArchiveJob {
+            exp: id.to_string(),
+            items_below: rt.slots.keys().next().copied().unwrap_or(rt.next_item),
+        });
         if let Err(e) = self
             .store
             .put_experiment(&rt.rec)

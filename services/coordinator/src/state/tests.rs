@@ -333,6 +333,13 @@ fn a_finished_experiment_sleeps_through_a_restart_until_its_models_are_asked_for
     s.workers.insert("w".into());
     let id = s.submit(builtin("fit-demo").unwrap()).unwrap().id;
     run_to_the_end(&mut s, &id);
+    // Ended, its items leave sled whatever its kind (fit-demo writes no checkpoints).
+    for job in s.take_archive_due() {
+        assert_eq!(job.run(&s.store, u64::MAX).unwrap(), 30);
+    }
+    let usage = s.store.usage().unwrap();
+    let entries = |what: &str| usage.iter().find(|u| u.what == what).unwrap().entries;
+    assert_eq!((entries("items"), entries("archive")), (0, 30));
     let mut before = s.status(&id).unwrap();
     let model = s.experiment(&id).unwrap().model("selection");
     assert!(model.is_some());
