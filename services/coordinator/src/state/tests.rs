@@ -295,6 +295,29 @@ fn outcomes_are_absorbed_in_item_order() {
     assert_eq!((rt.absorbed, rt.held.len()), (30, 0));
 }
 
+/// Runs leased items for real, with the models they name from the store.
+fn run_for_real(s: &State, id: &str, items: &[WorkItem]) -> Vec<ItemResult> {
+    let mut models = std::collections::BTreeMap::new();
+    for w in items {
+        for r in w.spec.model_refs() {
+            let body = s.store.model(id, &r.name, r.version).unwrap().unwrap();
+            models.insert(r.clone(), body);
+        }
+    }
+    items
+        .iter()
+        .map(|w| ItemResult {
+            exp: w.exp.clone(),
+            item: w.item,
+            attempt: w.attempt,
+            result: match prehend_worker::run_item(&w.spec, &models) {
+                Ok(o) => ItemStatus::Done(o),
+                Err(e) => ItemStatus::Failed(e),
+            },
+        })
+        .collect()
+}
+
 /// Runs every item the experiment hands out for real, until it ends.
 fn run_to_the_end(s: &mut State, id: &str) {
     for _ in 0..20 {
@@ -302,26 +325,7 @@ fn run_to_the_end(s: &mut State, id: &str) {
             return;
         }
         let l = s.lease("w", 100, Instant::now());
-        let mut models = std::collections::BTreeMap::new();
-        for w in &l.items {
-            for r in w.spec.model_refs() {
-                let body = s.store.model(id, &r.name, r.version).unwrap().unwrap();
-                models.insert(r.clone(), body);
-            }
-        }
-        let results: Vec<ItemResult> = l
-            .items
-            .iter()
-            .map(|w| ItemResult {
-                exp: w.exp.clone(),
-                item: w.item,
-                attempt: w.attempt,
-                result: match prehend_worker::run_item(&w.spec, &models) {
-                    Ok(o) => ItemStatus::Done(o),
-                    Err(e) => ItemStatus::Failed(e),
-                },
-            })
-            .collect();
+        let results = run_for_real(s, id, &l.items);
         report(s, "w", l.lease, results);
     }
     panic!("the experiment did not end");
@@ -375,29 +379,7 @@ fn recovery_restores_counts_queue_and_learned_state() {
     let id = s.submit(builtin("fit-demo").unwrap()).unwrap().id;
     let l = s.lease("w", 10, Instant::now());
     // Run the leased fits for real, so that the model served depends on them.
-    let data = s.store.model(&id, "dataset", 0).unwrap().unwrap();
-    let models: std::collections::BTreeMap<_, _> = [(
-        prehend_protocol::work::ModelRef {
-            name: "dataset".into(),
-            version: 0,
-        },
-        data,
-    )]
-    .into_iter()
-    .collect();
-    let results: Vec<ItemResult> = l
-        .items
-        .iter()
-        .map(|w| ItemResult {
-            exp: w.exp.clone(),
-            item: w.item,
-            attempt: w.attempt,
-            result: match prehend_worker::run_item(&w.spec, &models) {
-                Ok(o) => ItemStatus::Done(o),
-                Err(e) => ItemStatus::Failed(e),
-            },
-        })
-        .collect();
+    let results = run_for_real(&s, &id, &l.items);
     assert_eq!(report(&mut s, "w", l.lease, results)[0], 10);
     let before = (
         s.status(&id).unwrap(),
