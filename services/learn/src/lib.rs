@@ -10,6 +10,10 @@
 //! * [`gmm`], [`gmr`]: the GMM/GMR grasp adaptation of seed 003 — full-covariance mixtures fitted
 //!   by EM, and Gaussian mixture regression with the reliability augmentation, the membership
 //!   function and its projection by gradient ascent (Eq. 3–7).
+//! * [`dmp`], [`task_frame`], [`fields`]: the reactive reaching of seed 002 — dynamic movement
+//!   primitives learned from one demonstration by locally weighted regression, the task frame
+//!   and amplitude that generalise it, and the potential fields on ECV descriptors (finger and
+//!   reaching pushes, their strength schedule, and the finger's contact line).
 //!
 //! Every parameter the papers leave open is documented at its definition and in
 //! `docs/learning.md`.
@@ -20,10 +24,12 @@ pub mod canonical;
 pub mod canonical_job;
 pub mod contact;
 pub mod control;
+pub mod dmp;
 pub mod dynamic_model;
 pub mod eigengrasp;
 mod em_kernels;
 pub mod error;
+pub mod fields;
 pub mod fit_job;
 pub mod gmm;
 pub mod gmr;
@@ -33,6 +39,7 @@ pub mod policy;
 pub mod qlearning;
 pub mod quality;
 pub mod supervisor;
+pub mod task_frame;
 pub mod wrench;
 
 pub use contact::Contact;
