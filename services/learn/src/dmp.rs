@@ -248,7 +248,10 @@ pub fn targets(params: &DmpParams, t: &[f64], y: &[Vec<f64>]) -> Result<Targets,
         ));
     }
     let (az, bz) = (params.alpha_z, params.beta_z);
-    let x: Vec<f64> = t.iter().map(|ti| phase(params.alpha_x, ti - t[0], tau)).collect();
+    let x: Vec<f64> = t
+        .iter()
+        .map(|ti| phase(params.alpha_x, ti - t[0], tau))
+        .collect();
     let f = (0..dims)
         .map(|d| {
             let yd_: Vec<f64> = y.iter().map(|r| r[d]).collect();
@@ -258,8 +261,7 @@ pub fn targets(params: &DmpParams, t: &[f64], y: &[Vec<f64>]) -> Result<Targets,
             *acc.last_mut().expect("3 samples") = 0.0;
             (0..t.len())
                 .map(|k| {
-                    (tau * tau * acc[k] - az * (bz * (goal[d] - yd_[k]) - tau * vel[k]))
-                        / amplitude
+                    (tau * tau * acc[k] - az * (bz * (goal[d] - yd_[k]) - tau * vel[k])) / amplitude
                 })
                 .collect()
         })
@@ -295,7 +297,11 @@ impl Dmp {
     pub fn fit(params: DmpParams, t: &[f64], y: &[Vec<f64>]) -> Result<Self, LearnError> {
         let targets = targets(&params, t, y)?;
         let basis = Basis::spaced_in_time(params.n_basis, params.alpha_x, params.overlap);
-        let weights = targets.f.iter().map(|f| lwr(&basis, &targets.x, f)).collect();
+        let weights = targets
+            .f
+            .iter()
+            .map(|f| lwr(&basis, &targets.x, f))
+            .collect();
         Ok(Self {
             params,
             basis,
@@ -342,8 +348,7 @@ impl Dmp {
                 reason: "must be in [0, 1]",
             });
         }
-        if !(run.dt.is_finite() && run.dt > 0.0 && run.duration.is_finite() && run.duration > 0.0)
-        {
+        if !(run.dt.is_finite() && run.dt > 0.0 && run.duration.is_finite() && run.duration > 0.0) {
             return Err(LearnError::InvalidParameter {
                 name: "dt, duration",
                 reason: "must be finite and > 0",
@@ -439,7 +444,11 @@ mod tests {
             .iter()
             .map(|&s| {
                 let mj = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
-                vec![0.4 * mj, 0.1 * (std::f64::consts::PI * s).sin().powi(2), -0.2 * mj]
+                vec![
+                    0.4 * mj,
+                    0.1 * (std::f64::consts::PI * s).sin().powi(2),
+                    -0.2 * mj,
+                ]
             })
             .collect();
         (t, y)
@@ -543,7 +552,10 @@ mod tests {
         let end = out.y.last().unwrap();
         assert!(norm((0..3).map(|d| end[d] - goal[d])) < 1e-3);
         let free = dmp.rollout_free(&run(&start, &goal, 1.0, 2.0)).unwrap();
-        assert!((free.y[300][1] - out.y[300][1]).abs() > 1e-3, "the push did nothing");
+        assert!(
+            (free.y[300][1] - out.y[300][1]).abs() > 1e-3,
+            "the push did nothing"
+        );
     }
 
     #[test]

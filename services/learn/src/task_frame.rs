@@ -97,7 +97,8 @@ mod tests {
     #[test]
     fn a_goal_straight_ahead_still_gives_a_frame_and_bad_input_is_an_error() {
         let s = Vector3::zeros();
-        let f = TaskFrame::new(s, Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, 2.0)).unwrap();
+        let f =
+            TaskFrame::new(s, Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, 2.0)).unwrap();
         assert!((f.axes.transpose() * f.axes - Matrix3::identity()).norm() < 1e-12);
         assert!(TaskFrame::new(s, Vector3::x(), Vector3::zeros()).is_err());
         assert!(TaskFrame::new(s, Vector3::x(), Vector3::new(f64::NAN, 0.0, 1.0)).is_err());

@@ -5,6 +5,7 @@ pub mod adaptation;
 pub mod bench;
 pub mod camera;
 pub mod convert;
+pub mod ecvd;
 pub mod episode;
 pub mod grasp;
 pub mod hand;
