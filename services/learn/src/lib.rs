@@ -38,6 +38,7 @@ pub mod membership;
 pub mod policy;
 pub mod qlearning;
 pub mod quality;
+pub mod reach;
 pub mod supervisor;
 pub mod task_frame;
 pub mod wrench;

@@ -1,0 +1,447 @@
+//! Seed 002's reactive reach: the hand's transport and the fingers' preshape, two DMPs on one
+//! phase, run in the task frame of a new start, goal and approach, with the ECVD fields pushing
+//! the hand away from edges (reaching field, on the task frame's Y) and the fingers open past
+//! them (finger field, on each finger's aperture).
+//!
+//! The fields depend on where the fingertips are, which is the hand's business: a
+//! [`HandKinematics`] maps the hand's position and the fingers' apertures to finger frames. The
+//! hand keeps one orientation throughout, the palm facing along the approach (the task frame's
+//! axes), which is what a floating wrist under a Cartesian controller does in `workers/sim`.
+
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::dmp::{Dmp, RunSpec};
+use crate::error::LearnError;
+use crate::fields::{Ecvd, FingerField, ReachField, Schedule};
+use crate::task_frame::TaskFrame;
+
+/// Where a hand's fingers are, given the palm's pose and each finger's aperture (the finger
+/// DMP's coordinate: larger is more open).
+pub trait HandKinematics {
+    fn fingers(&self) -> usize;
+    /// Finger `f`'s frame in the world: origin at its base, y along the extended finger, z
+    /// normal to the palm.
+    fn finger_frame(&self, f: usize, palm: &Isometry3<f64>, aperture: f64) -> Isometry3<f64>;
+    /// Finger `f`'s tip in the world.
+    fn tip(&self, f: usize, palm: &Isometry3<f64>, aperture: f64) -> Vector3<f64>;
+}
+
+/// The motor primitives of one demonstrated grasp, and the fields that adapt them: the model
+/// the `reactive` kind stores and serves.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReachModel {
+    /// The hand's position in the demonstration's task frame (3 degrees of freedom).
+    pub transport: Dmp,
+    /// The fingers' apertures (one degree of freedom each), on the same phase.
+    pub preshape: Dmp,
+    pub reach_field: ReachField,
+    pub finger_field: FingerField,
+    pub reach_schedule: Schedule,
+    pub finger_schedule: Schedule,
+}
+
+/// Which fields act (the ablations switch them one by one).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FieldSwitches {
+    pub reach: bool,
+    pub fingers: bool,
+}
+
+/// One reach to plan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReachRequest<'a> {
+    pub start: Vector3<f64>,
+    pub goal: Vector3<f64>,
+    /// The direction the hand moves in as it closes on the object.
+    pub approach: Vector3<f64>,
+    /// The fingers' apertures at the start and at the goal (e.g. from contact lines).
+    pub fingers_start: &'a [f64],
+    pub fingers_goal: &'a [f64],
+    /// ECV descriptors in world coordinates; none means no fields.
+    pub ecvds: &'a [Ecvd],
+    pub eta: f64,
+    pub switches: FieldSwitches,
+    pub dt: f64,
+    /// Run time as a multiple of the demonstration's τ (settling takes a little over 1).
+    pub duration_taus: f64,
+}
+
+/// A planned reach: set-points over time.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReachPlan {
+    pub t: Vec<f64>,
+    pub phase: Vec<f64>,
+    /// Palm poses (world).
+    pub palm: Vec<Isometry3<f64>>,
+    /// Finger apertures, one row per step.
+    pub apertures: Vec<Vec<f64>>,
+    /// Whether any field acted (false with no descriptors or both switched off).
+    pub fields_active: bool,
+}
+
+impl ReachModel {
+    pub fn check(&self) -> Result<(), LearnError> {
+        if self.transport.dims() != 3 {
+            return Err(LearnError::Dimension {
+                what: "transport degrees of freedom",
+                expected: 3,
+                got: self.transport.dims(),
+            });
+        }
+        if (self.transport.tau - self.preshape.tau).abs() > 1e-12
+            || self.transport.params != self.preshape.params
+        {
+            return Err(LearnError::InvalidParameter {
+                name: "preshape",
+                reason: "the transport and preshape DMPs must share one phase (same τ and α_x)",
+            });
+        }
+        Ok(())
+    }
+
+    /// Plans a reach; the hand's palm faces along the approach throughout.
+    pub fn plan(
+        &self,
+        hand: &dyn HandKinematics,
+        req: &ReachRequest,
+    ) -> Result<ReachPlan, LearnError> {
+        self.check()?;
+        let n = self.preshape.dims();
+        if hand.fingers() != n {
+            return Err(LearnError::Dimension {
+                what: "fingers",
+                expected: n,
+                got: hand.fingers(),
+            });
+        }
+        let frame = TaskFrame::new(req.start, req.goal, req.approach)?;
+        let orientation =
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(frame.axes));
+        let palm_at = |q: &Vector3<f64>| {
+            Isometry3::from_parts(Translation3::from(frame.to_world(*q)), orientation)
+        };
+        if !(req.duration_taus.is_finite() && req.duration_taus > 0.0 && req.duration_taus < 100.0)
+        {
+            return Err(LearnError::InvalidParameter {
+                name: "duration_taus",
+                reason: "must be in (0, 100)",
+            });
+        }
+        for e in req.ecvds {
+            if !(e
+                .position
+                .iter()
+                .chain(e.direction.iter())
+                .all(|v| v.is_finite()))
+            {
+                return Err(LearnError::NonFinite("ECV descriptor"));
+            }
+        }
+        let active = !req.ecvds.is_empty() && (req.switches.reach || req.switches.fingers);
+        let task_ecvds: Vec<Ecvd> = req
+            .ecvds
+            .iter()
+            .map(|e| Ecvd {
+                position: frame.to_task(e.position),
+                direction: frame.direction_to_task(e.direction).normalize(),
+            })
+            .collect();
+        let start_q = frame.to_task(req.start);
+        let goal_q = frame.to_task(req.goal);
+        let duration = req.duration_taus * self.transport.tau;
+        let run = |start, goal| RunSpec {
+            start,
+            goal,
+            eta: req.eta,
+            dt: req.dt,
+            duration,
+        };
+        let (s, g) = (start_q.as_slice().to_vec(), goal_q.as_slice().to_vec());
+        // The transport first: its fields depend on the hand's position only.
+        let basis = &self.transport.basis;
+        let transport = self
+            .transport
+            .rollout(&run(&s[..], &g[..]), &mut |_, x, y, _| {
+                if !(active && req.switches.reach) {
+                    return vec![0.0; 3];
+                }
+                let push = self
+                    .reach_field
+                    .push(&Vector3::new(y[0], y[1], y[2]), &task_ecvds);
+                let k = self.reach_schedule.strength(basis, x);
+                // The term −τ⁻² u is added, and a push is −u / s(x).
+                vec![-k * push.x, -k * push.y, -k * push.z]
+            })?;
+        // Then the fingers, each pushed open by the edges near its tip, on the same clock.
+        let step_of = |t: f64| ((t / req.dt).round() as usize).min(transport.y.len() - 1);
+        let preshape = self.preshape.rollout(
+            &run(req.fingers_start, req.fingers_goal),
+            &mut |t, x, y, _| {
+                if !(active && req.switches.fingers) {
+                    return vec![0.0; n];
+                }
+                let q = &transport.y[step_of(t)];
+                let palm = palm_at(&Vector3::new(q[0], q[1], q[2]));
+                let k = self.finger_schedule.strength(basis, x);
+                (0..n)
+                    .map(|f| {
+                        let to_finger = hand.finger_frame(f, &palm, y[f]).inverse();
+                        let local: Vec<Ecvd> = req
+                            .ecvds
+                            .iter()
+                            .map(|e| e.transformed(&to_finger))
+                            .collect();
+                        let tip = to_finger.transform_point(&hand.tip(f, &palm, y[f]).into());
+                        -k * self.finger_field.push(&tip.coords, &local)
+                    })
+                    .collect()
+            },
+        )?;
+        Ok(ReachPlan {
+            t: transport.t,
+            phase: transport.x,
+            palm: transport
+                .y
+                .iter()
+                .map(|q| palm_at(&Vector3::new(q[0], q[1], q[2])))
+                .collect(),
+            apertures: preshape.y,
+            fields_active: active,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dmp::DmpParams;
+
+    /// Two straight fingers of 10 cm, based 4 cm either side of the palm's centre, opening
+    /// sideways from the palm's normal (aperture 0: straight ahead).
+    struct ToyHand;
+
+    impl ToyHand {
+        fn direction(f: usize, a: f64) -> Vector3<f64> {
+            let side = if f == 0 { 1.0 } else { -1.0 };
+            Vector3::new(a.cos(), side * a.sin(), 0.0)
+        }
+    }
+
+    impl HandKinematics for ToyHand {
+        fn fingers(&self) -> usize {
+            2
+        }
+        fn finger_frame(&self, f: usize, palm: &Isometry3<f64>, a: f64) -> Isometry3<f64> {
+            let base = Vector3::new(0.0, if f == 0 { 0.04 } else { -0.04 }, 0.0);
+            let y = Self::direction(f, a);
+            let z = Vector3::z();
+            let x = y.cross(&z);
+            let r = Rotation3::from_basis_unchecked(&[x, y, z]);
+            palm * Isometry3::from_parts(Translation3::from(base), UnitQuaternion::from(r))
+        }
+        fn tip(&self, f: usize, palm: &Isometry3<f64>, a: f64) -> Vector3<f64> {
+            let frame = self.finger_frame(f, palm, a);
+            frame
+                .transform_point(&Vector3::new(0.0, 0.1, 0.0).into())
+                .coords
+        }
+    }
+
+    fn model() -> ReachModel {
+        let t: Vec<f64> = (0..=200).map(|k| k as f64 / 200.0).collect();
+        let mj = |s: f64| 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+        let hand: Vec<Vec<f64>> = t
+            .iter()
+            .map(|&s| vec![0.3 * mj(s), 0.1 * mj(s), 0.0])
+            .collect();
+        let fingers: Vec<Vec<f64>> = t
+            .iter()
+            .map(|&s| {
+                // Opens wide on the way and narrows to the preshape; at rest at both ends
+                // (a demonstration that ends still accelerating leaves a forcing term that
+                // lingers: the last basis function's weight is about f / x(τ)).
+                let a = 0.3 + 0.4 * mj(s) + 32.0 * (s * (1.0 - s)).powi(3);
+                vec![a, a]
+            })
+            .collect();
+        let p = DmpParams::default();
+        let transport = Dmp::fit(p, &t, &hand).unwrap();
+        let preshape = Dmp::fit(p, &t, &fingers).unwrap();
+        let basis = transport.basis.clone();
+        ReachModel {
+            transport,
+            preshape,
+            reach_field: ReachField {
+                rho: 2.0,
+                sigma_d: 0.05,
+                widths: Vector3::new(0.1, 0.1, 0.1),
+            },
+            finger_field: FingerField {
+                rho: 100.0,
+                sigma_c: 0.15,
+                widths: Vector3::new(0.02, 0.1, 0.1),
+            },
+            reach_schedule: Schedule::window(&basis, 0.0, 0.7),
+            finger_schedule: Schedule::window(&basis, 0.7, 0.95),
+        }
+    }
+
+    const FINGERS_START: [f64; 2] = [0.3, 0.3];
+    const FINGERS_GOAL: [f64; 2] = [0.8, 0.8];
+
+    fn request(ecvds: &[Ecvd]) -> ReachRequest<'_> {
+        ReachRequest {
+            start: Vector3::new(0.0, 0.0, 0.2),
+            goal: Vector3::new(0.4, 0.1, 0.2),
+            approach: Vector3::new(1.0, 0.0, 0.0),
+            fingers_start: &FINGERS_START,
+            fingers_goal: &FINGERS_GOAL,
+            ecvds,
+            eta: 1.0,
+            switches: FieldSwitches {
+                reach: true,
+                fingers: true,
+            },
+            dt: 0.002,
+            duration_taus: 2.0,
+        }
+    }
+
+    fn ends_at_goal(plan: &ReachPlan, req: &ReachRequest) {
+        let end = plan.palm.last().unwrap().translation.vector;
+        assert!((end - req.goal).norm() < 1e-3, "ends {end:?}");
+        for (a, g) in plan.apertures.last().unwrap().iter().zip(req.fingers_goal) {
+            assert!((a - g).abs() < 1e-3, "aperture ends at {a}, goal {g}");
+        }
+    }
+
+    /// A vertical edge at (x, y), 10 to 30 cm high.
+    fn post(x: f64, y: f64) -> Vec<Ecvd> {
+        (0..10)
+            .map(|k| Ecvd {
+                position: Vector3::new(x, y, 0.1 + 0.02 * k as f64),
+                direction: Vector3::z(),
+            })
+            .collect()
+    }
+
+    /// Clutter 2 cm beside the path's middle, on the far side from the start (task Y).
+    const POST: (f64, f64) = (0.2, 0.07);
+
+    fn distance_to_post(plan: &ReachPlan) -> f64 {
+        plan.palm
+            .iter()
+            .map(|p| (p.translation.vector.xy() - nalgebra::Vector2::new(POST.0, POST.1)).norm())
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn without_descriptors_there_are_no_fields_and_the_goal_is_reached() {
+        let m = model();
+        let req = request(&[]);
+        let plan = m.plan(&ToyHand, &req).unwrap();
+        assert!(!plan.fields_active);
+        ends_at_goal(&plan, &req);
+        // The palm faces along the approach throughout.
+        let x = req.approach.normalize();
+        for p in &plan.palm {
+            assert!((p.rotation * Vector3::x() - x).norm() < 1e-9);
+        }
+        // Both switches off is the same plan.
+        let ecvds = post(POST.0, POST.1);
+        let off = ReachRequest {
+            switches: FieldSwitches {
+                reach: false,
+                fingers: false,
+            },
+            ..request(&ecvds)
+        };
+        let plan_off = m.plan(&ToyHand, &off).unwrap();
+        assert!(!plan_off.fields_active);
+        assert_eq!(plan_off.palm, plan.palm);
+    }
+
+    #[test]
+    fn the_reaching_field_steers_the_hand_away_from_an_edge_and_still_reaches_the_goal() {
+        let m = model();
+        let ecvds = post(POST.0, POST.1);
+        let free = m.plan(&ToyHand, &request(&[])).unwrap();
+        let req = ReachRequest {
+            switches: FieldSwitches {
+                reach: true,
+                fingers: false,
+            },
+            ..request(&ecvds)
+        };
+        let pushed = m.plan(&ToyHand, &req).unwrap();
+        assert!(pushed.fields_active);
+        ends_at_goal(&pushed, &req);
+        let (d0, d1) = (distance_to_post(&free), distance_to_post(&pushed));
+        // Measured: 3.4 cm without the field, 7.4 cm with it.
+        assert!(d1 > d0 + 0.02, "free {d0} m, with the field {d1} m");
+    }
+
+    #[test]
+    fn the_finger_field_only_ever_opens_the_fingers() {
+        let m = model();
+        // Edges where the open fingertips end up (the palm at the goal, tips 7 cm ahead and
+        // 11 cm to either side): the object's sides, say.
+        let mut rim = post(0.47, 0.21);
+        rim.extend(post(0.47, -0.01));
+        let free = m.plan(&ToyHand, &request(&[])).unwrap();
+        let req = ReachRequest {
+            switches: FieldSwitches {
+                reach: false,
+                fingers: true,
+            },
+            ..request(&rim)
+        };
+        let opened = m.plan(&ToyHand, &req).unwrap();
+        ends_at_goal(&opened, &req);
+        let mut most: f64 = 0.0;
+        for (a, b) in opened.apertures.iter().zip(&free.apertures) {
+            for f in 0..2 {
+                // A non-negative push into a critically damped system never closes it.
+                assert!(a[f] >= b[f] - 1e-12, "{} < {}", a[f], b[f]);
+                most = most.max(a[f] - b[f]);
+            }
+        }
+        // Measured: up to 0.09 rad wider.
+        assert!(
+            most > 0.03,
+            "the field opened the fingers by at most {most} rad"
+        );
+        // The transport is untouched by the finger field.
+        assert_eq!(opened.palm, free.palm);
+    }
+
+    #[test]
+    fn bad_requests_are_errors() {
+        let m = model();
+        let zero = ReachRequest {
+            approach: Vector3::zeros(),
+            ..request(&[])
+        };
+        assert!(m.plan(&ToyHand, &zero).is_err());
+        let nan = [Ecvd {
+            position: Vector3::new(f64::NAN, 0.0, 0.0),
+            direction: Vector3::z(),
+        }];
+        assert!(matches!(
+            m.plan(&ToyHand, &request(&nan)),
+            Err(LearnError::NonFinite(_))
+        ));
+        let one = [0.3];
+        let short = ReachRequest {
+            fingers_start: &one,
+            ..request(&[])
+        };
+        assert!(m.plan(&ToyHand, &short).is_err());
+        let goal_nan = ReachRequest {
+            goal: Vector3::new(0.0, f64::NAN, 0.0),
+            ..request(&[])
+        };
+        assert!(m.plan(&ToyHand, &goal_nan).is_err());
+    }
+}
