@@ -12,6 +12,7 @@ pub mod hand;
 pub mod object;
 pub mod physical;
 pub mod reach_grasp;
+pub mod reach_kinematics;
 pub mod scene;
 pub mod smoke;
 pub mod teleop;
