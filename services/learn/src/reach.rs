@@ -58,8 +58,12 @@ pub struct ReachRequest<'a> {
     /// The fingers' apertures at the start and at the goal (e.g. from contact lines).
     pub fingers_start: &'a [f64],
     pub fingers_goal: &'a [f64],
-    /// ECV descriptors in world coordinates; none means no fields.
-    pub ecvds: &'a [Ecvd],
+    /// ECV descriptors of obstacles (world coordinates): the reaching field pushes the hand
+    /// away from them.
+    pub obstacles: &'a [Ecvd],
+    /// ECV descriptors of the object to grasp (world coordinates): the finger field opens the
+    /// fingers past them. None of either means no fields.
+    pub object: &'a [Ecvd],
     pub eta: f64,
     pub switches: FieldSwitches,
     pub dt: f64,
@@ -76,7 +80,7 @@ pub struct ReachPlan {
     pub palm: Vec<Isometry3<f64>>,
     /// Finger apertures, one row per step.
     pub apertures: Vec<Vec<f64>>,
-    /// Whether any field acted (false with no descriptors or both switched off).
+    /// Whether any field acted (false with no descriptors for the fields switched on).
     pub fields_active: bool,
 }
 
@@ -128,7 +132,7 @@ impl ReachModel {
                 reason: "must be in (0, 100)",
             });
         }
-        for e in req.ecvds {
+        for e in req.obstacles.iter().chain(req.object) {
             if !(e
                 .position
                 .iter()
@@ -138,9 +142,10 @@ impl ReachModel {
                 return Err(LearnError::NonFinite("ECV descriptor"));
             }
         }
-        let active = !req.ecvds.is_empty() && (req.switches.reach || req.switches.fingers);
-        let task_ecvds: Vec<Ecvd> = req
-            .ecvds
+        let reach_on = req.switches.reach && !req.obstacles.is_empty();
+        let fingers_on = req.switches.fingers && !req.object.is_empty();
+        let task_obstacles: Vec<Ecvd> = req
+            .obstacles
             .iter()
             .map(|e| Ecvd {
                 position: frame.to_task(e.position),
@@ -163,12 +168,12 @@ impl ReachModel {
         let transport = self
             .transport
             .rollout(&run(&s[..], &g[..]), &mut |_, x, y, _| {
-                if !(active && req.switches.reach) {
+                if !reach_on {
                     return vec![0.0; 3];
                 }
                 let push = self
                     .reach_field
-                    .push(&Vector3::new(y[0], y[1], y[2]), &task_ecvds);
+                    .push(&Vector3::new(y[0], y[1], y[2]), &task_obstacles);
                 let k = self.reach_schedule.strength(basis, x);
                 // The term −τ⁻² u is added, and a push is −u / s(x).
                 vec![-k * push.x, -k * push.y, -k * push.z]
@@ -178,7 +183,7 @@ impl ReachModel {
         let preshape = self.preshape.rollout(
             &run(req.fingers_start, req.fingers_goal),
             &mut |t, x, y, _| {
-                if !(active && req.switches.fingers) {
+                if !fingers_on {
                     return vec![0.0; n];
                 }
                 let q = &transport.y[step_of(t)];
@@ -188,7 +193,7 @@ impl ReachModel {
                     .map(|f| {
                         let to_finger = hand.finger_frame(f, &palm, y[f]).inverse();
                         let local: Vec<Ecvd> = req
-                            .ecvds
+                            .object
                             .iter()
                             .map(|e| e.transformed(&to_finger))
                             .collect();
@@ -207,7 +212,7 @@ impl ReachModel {
                 .map(|q| palm_at(&Vector3::new(q[0], q[1], q[2])))
                 .collect(),
             apertures: preshape.y,
-            fields_active: active,
+            fields_active: reach_on || fingers_on,
         })
     }
 }
@@ -297,7 +302,9 @@ mod tests {
             approach: Vector3::new(1.0, 0.0, 0.0),
             fingers_start: &FINGERS_START,
             fingers_goal: &FINGERS_GOAL,
-            ecvds,
+            // The same edges as obstacles and as the object: the switches pick the field.
+            obstacles: ecvds,
+            object: ecvds,
             eta: 1.0,
             switches: FieldSwitches {
                 reach: true,

@@ -15,9 +15,12 @@ use prehend_learn::reach::HandKinematics;
 
 use crate::hand::Hand;
 
-/// The sim palm's axes in the planner's palm frame: x ↦ z, y ↦ y, z ↦ −x (fingers forward).
+/// The sim palm's axes in the planner's palm frame: x ↦ y, y ↦ −z, z ↦ −x. The fingers point
+/// forward (along the approach), and the thumb (at the sim palm's −x) opposes the other two
+/// along the task frame's Y, across the approach: an upright object approached from the side
+/// is wrapped, not pinched from above and below.
 pub fn planner_to_palm() -> UnitQuaternion<f64> {
-    let m = Matrix3::from_columns(&[Vector3::z(), Vector3::y(), -Vector3::x()]);
+    let m = Matrix3::from_columns(&[Vector3::y(), -Vector3::z(), -Vector3::x()]);
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
 }
 
