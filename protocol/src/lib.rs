@@ -20,6 +20,7 @@ pub mod kinds;
 pub mod net;
 pub mod outcome_check;
 pub mod public;
+pub mod reactive;
 pub mod report;
 pub mod trial;
 pub mod work;

@@ -171,6 +171,9 @@ pub struct RunSpec<'a> {
     pub duration: f64,
 }
 
+/// The fields' term of a rollout: `(t, x, y, ẏ) ↦ u`, one entry per degree of freedom.
+pub type Coupling<'a> = dyn FnMut(f64, f64, &[f64], &[f64]) -> Vec<f64> + 'a;
+
 /// Derivative like `numpy.gradient(v) / numpy.gradient(t)`: central differences inside,
 /// one-sided at the ends.
 fn gradient(v: &[f64], t: &[f64]) -> Vec<f64> {
@@ -369,7 +372,7 @@ impl Dmp {
     pub fn rollout(
         &self,
         run: &RunSpec,
-        coupling: &mut dyn FnMut(f64, f64, &[f64], &[f64]) -> Vec<f64>,
+        coupling: &mut Coupling,
     ) -> Result<Rollout, LearnError> {
         self.check_run(run)?;
         let a = self.amplitude(run.start, run.goal, run.eta);
@@ -486,8 +489,8 @@ mod tests {
         // Compare at the demonstration's samples (every 5 ms = 5 steps).
         let mut worst: f64 = 0.0;
         for (k, row) in y.iter().enumerate() {
-            for d in 0..3 {
-                worst = worst.max((out.y[5 * k][d] - row[d]).abs());
+            for (ours, demo) in out.y[5 * k].iter().zip(row) {
+                worst = worst.max((ours - demo).abs());
             }
         }
         // 0.45 m of motion: within 2 mm everywhere.

@@ -217,6 +217,63 @@ impl ReachModel {
     }
 }
 
+/// A synthetic, human-like demonstration (seed 002's VICON recording, rebuilt): 1 s at 200 Hz
+/// in its own task frame. The hand travels 30 cm along the approach with a minimum-jerk
+/// profile, drifting 4 cm sideways (the task frame's Y) on the way; each of `fingers` apertures
+/// opens from 0.2 rad to a peak of about 0.98 at two thirds of the reach (humans open widest at
+/// 60–70% of a reach) and narrows to the preshape, 0.75, at contact. Hand and fingers come to
+/// rest at the end, as a recorded reach does (a demonstration still accelerating at its end
+/// leaves a forcing term that lingers).
+pub fn human_like_demonstration(fingers: usize) -> (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let t: Vec<f64> = (0..=200).map(|k| k as f64 / 200.0).collect();
+    let mj = |s: f64| 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+    // s⁶(1 − s)³ peaks at s = 2/3 with value (2/3)⁶ (1/3)³.
+    let bump = |s: f64| s.powi(6) * (1.0 - s).powi(3) / ((2.0f64 / 3.0).powi(6) / 27.0);
+    let hand = t
+        .iter()
+        .map(|&s| vec![0.30 * mj(s), 0.04 * mj(s), 0.0])
+        .collect();
+    let apertures = t
+        .iter()
+        .map(|&s| vec![0.2 + 0.55 * mj(s) + 0.35 * bump(s); fingers])
+        .collect();
+    (t, hand, apertures)
+}
+
+/// The preshape the demonstration ends at, and the widest it opens (the static baseline's).
+pub const DEMO_PRESHAPE: f64 = 0.75;
+pub const DEMO_WIDEST: f64 = 0.98;
+pub const DEMO_REST: f64 = 0.2;
+
+impl ReachModel {
+    /// Fits the motor primitives to a demonstration (samples `hand[k]`, `apertures[k]` at
+    /// `t[k]`), with the fields given and the paper's schedules: reaching strongest in the
+    /// first 70% of the motion, fingers in the last 30% (up to 95%, so that the push has faded
+    /// when the motion ends).
+    pub fn from_demonstration(
+        params: crate::dmp::DmpParams,
+        t: &[f64],
+        hand: &[Vec<f64>],
+        apertures: &[Vec<f64>],
+        reach_field: ReachField,
+        finger_field: FingerField,
+    ) -> Result<Self, LearnError> {
+        let transport = Dmp::fit(params, t, hand)?;
+        let preshape = Dmp::fit(params, t, apertures)?;
+        let basis = transport.basis.clone();
+        let model = Self {
+            transport,
+            preshape,
+            reach_field,
+            finger_field,
+            reach_schedule: Schedule::window(&basis, 0.0, 0.7),
+            finger_schedule: Schedule::window(&basis, 0.7, 0.95),
+        };
+        model.check()?;
+        Ok(model)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

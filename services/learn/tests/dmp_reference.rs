@@ -101,12 +101,8 @@ fn targets_and_lwr_weights_match_numpy() {
     }
     // And the fit itself uses exactly these weights.
     let dmp = Dmp::fit(params, &t, &y).unwrap();
-    for d in 0..3 {
-        close(
-            &dmp.weights[d],
-            &w[d],
-            &format!("fitted weights of dof {d}"),
-        );
+    for (d, (ours, theirs)) in dmp.weights.iter().zip(&w).enumerate() {
+        close(ours, theirs, &format!("fitted weights of dof {d}"));
     }
 }
 

@@ -387,7 +387,7 @@ mod tests {
         let before = object_ecvds(&scene, &[front_view()]).len();
         scene.insert_clutter_item(0.2, 0.0, 0.0, 0.15, 0.3, false);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        scene.add_clutter(&mut rng, 0, 0.2, 0.3); // registers the new body with the queries
+        scene.add_clutter(&mut rng, 0, 0.2, 0.3, 0.03..0.08); // registers the new body with the queries
         assert!(before > 0);
         assert_eq!(object_ecvds(&scene, &[front_view()]).len(), 0);
         // The occluder's own edges are seen instead.

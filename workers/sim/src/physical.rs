@@ -148,8 +148,11 @@ pub fn lift_and_shake_as_held(
     scene.world.integration_parameters.friction_in_bias_pass = true;
     let base: Isometry3<f64> = scene.palm_pose();
     {
+        // (Setting it again on a body that is dynamic already breaks rapier's islands.)
         let rb = &mut scene.world.bodies[scene.object_body];
-        rb.set_body_type(rapier3d::prelude::RigidBodyType::Dynamic, true);
+        if !rb.is_dynamic() {
+            rb.set_body_type(rapier3d::prelude::RigidBodyType::Dynamic, true);
+        }
     }
 
     let steps = (total_duration() / DT as f64).ceil() as usize;

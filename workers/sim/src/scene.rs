@@ -403,16 +403,18 @@ impl Scene {
         self.support = remap(self.support);
     }
 
-    /// Adds seeded clutter (seed 002): `n` small boxes and cylinders (2–4 cm) standing on the
-    /// support in the annulus from `inner` to `outer` metres around the object's centre, not
-    /// overlapping each other (footprint circles), dynamic. Returns how many were placed (fewer
-    /// than `n` when the annulus is full after 50 tries per item).
+    /// Adds seeded clutter (seed 002): `n` small boxes and cylinders (2–4 cm across, of heights
+    /// drawn from `heights`) standing on the support in the annulus from `inner` to `outer`
+    /// metres around the object's centre, not overlapping each other (footprint circles),
+    /// dynamic. Returns how many were placed (fewer than `n` when the annulus is full after 50
+    /// tries per item).
     pub fn add_clutter(
         &mut self,
         rng: &mut rand_chacha::ChaCha8Rng,
         n: usize,
         inner: f64,
         outer: f64,
+        heights: std::ops::Range<f64>,
     ) -> usize {
         use rand::Rng;
         let centre = self.object_pose().translation.vector;
@@ -422,7 +424,7 @@ impl Scene {
                 let a = rng.random_range(0.0..std::f64::consts::TAU);
                 let r = rng.random_range(inner..outer.max(inner + 1e-3));
                 let size = rng.random_range(0.02..0.04);
-                let height = rng.random_range(0.03..0.08);
+                let height = rng.random_range(heights.clone());
                 let (x, y) = (centre.x + r * a.cos(), centre.y + r * a.sin());
                 let rad = 0.75 * size;
                 if placed
@@ -438,8 +440,14 @@ impl Scene {
                 break;
             }
         }
-        // Register the new bodies with the island manager (a collision-only update would not;
-        // see `Scene::new`), then put the fingers back exactly where they were.
+        self.register_clutter();
+        placed.len()
+    }
+
+    /// Registers clutter inserted with [`Scene::insert_clutter_item`] with the island manager (a
+    /// collision-only update would not; see `Scene::new`), then puts the fingers back exactly
+    /// where they were.
+    pub fn register_clutter(&mut self) {
         let g = self.world.gravity;
         self.world.gravity = Vector::ZERO;
         self.world.step();
@@ -448,12 +456,12 @@ impl Scene {
         if self.set_joints(&q).is_err() {
             tracing::warn!("hand multibody vanished while adding clutter");
         }
-        placed.len()
     }
 
     /// One clutter item standing on the support at `(x, y)`: a box (`size` × `size` ×
     /// `height`) or a cylinder (diameter `size`). Call [`Scene::add_clutter`] (or step the
-    /// world) before collision-only updates so the body joins the island manager.
+    /// world, or call [`Scene::register_clutter`]) before collision-only updates so the body joins
+    /// the island manager.
     pub fn insert_clutter_item(
         &mut self,
         x: f64,
@@ -493,27 +501,37 @@ impl Scene {
         h
     }
 
+    /// The contact pairs between the hand and clutter.
+    fn hand_clutter_pairs(&self) -> impl Iterator<Item = &ContactPair> + '_ {
+        self.clutter.iter().flat_map(move |c| {
+            self.world
+                .narrow_phase
+                .contact_pairs_with(*c)
+                .filter(move |p| {
+                    let other = if p.collider1 == *c {
+                        p.collider2
+                    } else {
+                        p.collider1
+                    };
+                    self.world
+                        .colliders
+                        .get(other)
+                        .is_some_and(|co| co.collision_groups().memberships.contains(HAND_GROUP))
+                })
+        })
+    }
+
     /// Hand colliders touching clutter now (seed 002's clutter-contact metric).
     pub fn clutter_contacts(&self) -> usize {
-        self.clutter
-            .iter()
-            .map(|c| {
-                self.world
-                    .narrow_phase
-                    .contact_pairs_with(*c)
-                    .filter(|p| {
-                        let other = if p.collider1 == *c {
-                            p.collider2
-                        } else {
-                            p.collider1
-                        };
-                        let is_hand = self.world.colliders.get(other).is_some_and(|co| {
-                            co.collision_groups().memberships.contains(HAND_GROUP)
-                        });
-                        is_hand && p.has_any_active_contact()
-                    })
-                    .count()
-            })
+        self.hand_clutter_pairs()
+            .filter(|p| p.has_any_active_contact())
+            .count()
+    }
+
+    /// The impulse the hand gave clutter in the last step (N·s, summed over contacts).
+    pub fn clutter_impulse(&self) -> f64 {
+        self.hand_clutter_pairs()
+            .map(|p| p.total_impulse_magnitude() as f64)
             .sum()
     }
 

@@ -352,7 +352,7 @@ fn clutter_stands_around_the_object_and_hand_contacts_with_it_are_counted() {
     .unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     // Far clutter (beyond the open fingers' 16 cm): placed, untouched by the hand.
-    let n = r.scene.add_clutter(&mut rng, 6, 0.2, 0.28);
+    let n = r.scene.add_clutter(&mut rng, 6, 0.2, 0.28, 0.03..0.08);
     assert_eq!(n, 6);
     assert_eq!(r.scene.clutter_contacts(), 0);
     let centre = r.scene.object_pose().translation.vector;
@@ -366,7 +366,7 @@ fn clutter_stands_around_the_object_and_hand_contacts_with_it_are_counted() {
     let r_tip = r.scene.hand.desc.fingertip_radius;
     r.scene
         .insert_clutter_item(tip.x, tip.y, 0.0, 0.03, tip.z - r_tip + 0.003, false);
-    assert_eq!(r.scene.add_clutter(&mut rng, 0, 0.2, 0.28), 0);
+    assert_eq!(r.scene.add_clutter(&mut rng, 0, 0.2, 0.28, 0.03..0.08), 0);
     assert!(r.scene.clutter_contacts() > 0);
     // It all stands on the support under gravity.
     let body = r.scene.object_body;

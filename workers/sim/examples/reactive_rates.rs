@@ -1,0 +1,101 @@
+//! Clutter-contact, knock-over and lift rates of the reactive reach against the static
+//! preshape on the same seeds: `cargo run --release -p prehend-sim --example reactive_rates
+//! [FIRST_SEED] [N] [CLUTTER] [VIEWS]`. Prints one line per condition.
+
+use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveSpec};
+use prehend_sim::reactive::{demonstrated_model, run};
+
+fn main() {
+    let mut args = std::env::args()
+        .skip(1)
+        .map(|a| a.parse::<u64>().expect("a number"));
+    let first = args.next().unwrap_or(1000);
+    let n = args.next().unwrap_or(50);
+    let clutter = args.next().unwrap_or(8) as u32;
+    let views = args.next().unwrap_or(1) as u32;
+    let model = demonstrated_model();
+    let conditions = [
+        (
+            "fields",
+            ReachCondition::Fields {
+                reach: true,
+                fingers: true,
+            },
+        ),
+        (
+            "reach field only",
+            ReachCondition::Fields {
+                reach: true,
+                fingers: false,
+            },
+        ),
+        (
+            "finger field only",
+            ReachCondition::Fields {
+                reach: false,
+                fingers: true,
+            },
+        ),
+        (
+            "no fields",
+            ReachCondition::Fields {
+                reach: false,
+                fingers: false,
+            },
+        ),
+        ("static preshape", ReachCondition::StaticPreshape),
+    ];
+    println!(
+        "seeds {first}..{}, {clutter} clutter items, {views} view(s)",
+        first + n
+    );
+    for (name, condition) in conditions {
+        let (mut glancing, mut hard, mut knocked, mut lifted, mut gap) = (0, 0, 0, 0, 0.0);
+        let mut impulses = Vec::new();
+        for seed in first..first + n {
+            let spec = ReactiveSpec {
+                seed,
+                condition,
+                eta: 1.0,
+                views,
+                clutter,
+            };
+            let o = run(&spec, &model).expect("trial");
+            if std::env::var_os("VERBOSE").is_some() {
+                println!("  {name} seed {seed}: {o:?}");
+            }
+            match o.clutter_contact {
+                ClutterContact::None => {}
+                ClutterContact::Glancing => glancing += 1,
+                ClutterContact::Hard => hard += 1,
+            }
+            if o.clutter_impulse > 0.0 {
+                impulses.push(o.clutter_impulse);
+            }
+            knocked += usize::from(o.knocked_over);
+            lifted += usize::from(o.lifted);
+            gap += o.fingertip_gap_m;
+        }
+        let pct = |k: usize| 100.0 * k as f64 / n as f64;
+        impulses.sort_by(f64::total_cmp);
+        let quartiles: Vec<String> = [0.25, 0.5, 0.75]
+            .iter()
+            .filter(|_| !impulses.is_empty())
+            .map(|q| {
+                format!(
+                    "{:.4}",
+                    impulses[((impulses.len() - 1) as f64 * q) as usize]
+                )
+            })
+            .collect();
+        println!(
+            "{name:>18}: clutter contact {:5.1}% (glancing {:4.1}%, hard {:4.1}%), knocked over {:4.1}%, lifted {:5.1}%, mean fingertip gap {:.1} mm, contact impulse quartiles {quartiles:?} N·s",
+            pct(glancing + hard),
+            pct(glancing),
+            pct(hard),
+            pct(knocked),
+            pct(lifted),
+            1000.0 * gap / n as f64
+        );
+    }
+}

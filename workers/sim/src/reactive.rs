@@ -1,0 +1,472 @@
+//! Reactive reach-and-grasp trials through clutter (seed 002), in rapier.
+//!
+//! The scene: an upright cylinder (r = 3.5 cm, 25 cm tall, 200 g, free to tip: a bottle) on
+//! the table, with seeded box and cylinder clutter 10–22 cm tall standing on both sides of the
+//! hand's way in ([`place_clutter`]). The paper's object stood on a
+//! stand; a tall object grasped high does the same here: it keeps the 12 cm palm and the lower
+//! finger off the table. The Barrett-like hand rides a floating wrist (a kinematic
+//! body that follows the planned palm poses exactly), so only the hand can touch the clutter:
+//! there is no arm to collide with it, which the paper's PA10 could.
+//!
+//! A trial:
+//! 1. **approach**: from a seeded azimuth, descending 5–25°, at a seeded height of 12–18 cm on
+//!    the object's axis (near its top, the closing fingers slip over it and flick it away); the
+//!    palm stops [`PALM_CLEARANCE_M`] off the surface;
+//! 2. **sense**: one or more stereo views ([`crate::ecvd`]) give the object's and the
+//!    clutter's descriptors (the source collider labels them, as matching the object's model
+//!    does in the paper);
+//! 3. **reach**: the planned palm poses and finger apertures ([`prehend_learn::reach`]) drive the
+//!    wrist and the finger motors; every step's hand–clutter impulse is summed; the static
+//!    baseline holds the fingers at the demonstration's widest opening;
+//! 4. **close**: every flexion at the same rate, for [`CLOSE_S`]; the fingers' first contact
+//!    times are noted;
+//! 5. **lift and shake** ([`crate::physical`]), the touching fingers pressing with the hand's
+//!    grip force.
+
+use ::nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
+use prehend_learn::reach::{DEMO_REST, DEMO_WIDEST, FieldSwitches, ReachModel, ReachRequest};
+use prehend_learn::task_frame::TaskFrame;
+use prehend_protocol::grasp::{HandKind, Material, ObjectFamily, ObjectPose};
+use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveOutcome, ReactiveSpec};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::SeedableRng;
+use rapier3d::prelude::RigidBodyType;
+
+use crate::TrialError;
+use crate::convert::pose_to_rapier;
+use crate::ecvd::{EcvdConfig, StereoView, sense};
+use crate::hand::Hand;
+use crate::object::{Geometry, Object};
+use crate::physical;
+use crate::reach_kinematics::SimHand;
+use crate::scene::{DT, Scene};
+
+pub const OBJECT_RADIUS_M: f64 = 0.035;
+pub const OBJECT_HEIGHT_M: f64 = 0.25;
+/// Clutter stands beside the hand's way in (seen from above): its near sides between
+/// [`CORRIDOR_CLEAR_M`] and that plus [`FLANK_M`] off the line from the start to the goal,
+/// from [`FLANK_FROM`] to [`FLANK_TO`] of the way. The corridor is wider than the narrow hand
+/// (palm and fingers at the demonstration's early apertures span ±6–9 cm) and narrower than the
+/// hand opened wide (±14 cm): the paper's "dense enough that a static preshape collides in most
+/// trials". The last part of the way, where any grasp opens the hand, is left free.
+pub const CORRIDOR_CLEAR_M: f64 = 0.09;
+pub const FLANK_M: f64 = 0.06;
+pub const FLANK_FROM: f64 = 0.15;
+pub const FLANK_TO: f64 = 0.7;
+/// Clutter heights: tall enough that most items reach the hand at the grasp height.
+pub const CLUTTER_HEIGHT_M: (f64, f64) = (0.10, 0.22);
+/// The grasp heights on the object's axis.
+pub const GRASP_HEIGHT_M: (f64, f64) = (0.12, 0.18);
+/// The palm's face stops this far from the object's surface.
+pub const PALM_CLEARANCE_M: f64 = 0.015;
+/// The reach starts this far back along the approach, and this far to the side.
+pub const START_BACK_M: f64 = 0.30;
+pub const START_SIDE_M: f64 = 0.04;
+/// The reach runs this many τ (the demonstration's duration) and settles.
+pub const REACH_TAUS: f64 = 1.3;
+pub const CLOSE_S: f64 = 0.8;
+/// The closing motors' targets move from the reach's posture to [`CLOSE_SHARE`] of each
+/// flexion's way to its limit over this long.
+pub const CLOSE_RAMP_S: f64 = 0.6;
+pub const CLOSE_SHARE: f64 = 0.85;
+/// The hand's total impulse on clutter at or above which a contact is hard, not glancing
+/// (N·s): enough to set a 20 g item moving at 0.25 m/s.
+pub const HARD_IMPULSE: f64 = 0.005;
+/// The object is knocked over when it tilts more than this (rad) or slides more than
+/// [`KNOCKED_SLIDE_M`] before the fingers close.
+pub const KNOCKED_TILT_RAD: f64 = 0.35;
+pub const KNOCKED_SLIDE_M: f64 = 0.03;
+
+/// The stereo head: 70 cm out and 45 cm up from the grasp point, 70° round from where the hand
+/// comes in (so that the waiting hand does not hide the scene); further views turn about the
+/// object by 45° each, alternating sides.
+fn views(centre: &Vector3<f64>, azimuth: f64, n: u32) -> Vec<StereoView> {
+    (0..n)
+        .map(|k| {
+            let turn =
+                45f64.to_radians() * (k as f64 / 2.0).ceil() * if k % 2 == 1 { 1.0 } else { -1.0 };
+            let a = azimuth + std::f64::consts::PI + 70f64.to_radians() + turn;
+            let eye = centre + Vector3::new(0.7 * a.cos(), 0.7 * a.sin(), 0.45);
+            StereoView::new(eye, *centre, 0.09, 60f64.to_radians())
+        })
+        .collect()
+}
+
+fn object() -> Object {
+    Object {
+        family: ObjectFamily::Cylinder,
+        geometry: Geometry::Cylinder {
+            radius: OBJECT_RADIUS_M,
+            height: OBJECT_HEIGHT_M,
+        },
+        params: vec![OBJECT_RADIUS_M, OBJECT_HEIGHT_M],
+        pose: ObjectPose {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        },
+        material: Material {
+            mass: 0.2,
+            friction: 0.8,
+            restitution: 0.1,
+        },
+    }
+}
+
+pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, TrialError> {
+    spec.validate().map_err(TrialError::InvalidSpec)?;
+    model
+        .check()
+        .map_err(|e| TrialError::InvalidSpec(format!("reach model: {e}")))?;
+    let hand =
+        Hand::builtin(HandKind::Barrett).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+
+    // Where and how to reach.
+    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
+    let descent = rng.random_range(5f64.to_radians()..25f64.to_radians());
+    let height = rng.random_range(GRASP_HEIGHT_M.0..GRASP_HEIGHT_M.1);
+    let approach = Vector3::new(
+        descent.cos() * azimuth.cos(),
+        descent.cos() * azimuth.sin(),
+        -descent.sin(),
+    );
+    let centre = Vector3::new(0.0, 0.0, height);
+    // Back along the approach until the tilted palm's near edge clears the object too.
+    let [_, palm_width, palm_half] = hand.desc.palm_half_extents;
+    let flat = Vector3::new(approach.x, approach.y, 0.0).normalize();
+    let stand_off = (OBJECT_RADIUS_M + palm_half + PALM_CLEARANCE_M) / descent.cos()
+        + palm_width * descent.tan();
+    let goal = centre - approach * stand_off;
+    let side = Vector3::new(-flat.y, flat.x, 0.0);
+    let start = goal - approach * START_BACK_M + side * START_SIDE_M;
+
+    let sim_hand = SimHand {
+        hand: &hand,
+        posture: power_posture(&hand),
+    };
+    let static_preshape = matches!(spec.condition, ReachCondition::StaticPreshape);
+    let first = if static_preshape {
+        DEMO_WIDEST
+    } else {
+        DEMO_REST
+    };
+    let fingers = hand.fingers.len();
+    let fingers_start = vec![first; fingers];
+    let fingers_goal = vec![model_preshape(model); fingers];
+
+    // The scene, the object free to tip, the clutter around it.
+    // The hand waits at the start, facing as the plan will have it (the task frame's axes).
+    let frame = TaskFrame::new(start, goal, approach)
+        .map_err(|e| TrialError::InvalidSpec(format!("approach: {e}")))?;
+    let start_palm = Isometry3::from_parts(
+        start.into(),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(frame.axes)),
+    );
+    let object = object();
+    let mut scene = Scene::new(hand.clone(), &object, &SimHand::palm(&start_palm))?;
+    place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
+
+    // Sense.
+    let head = views(&centre, azimuth, spec.views);
+    let config = EcvdConfig::default();
+    let object_ecvds: Vec<_> = sense(
+        &scene,
+        &[scene.object_collider],
+        &head,
+        &config,
+        Some(&mut rng),
+    )
+    .into_iter()
+    .map(|s| s.ecvd)
+    .collect();
+    let clutter = scene.clutter.clone();
+    let obstacle_ecvds: Vec<_> = sense(&scene, &clutter, &head, &config, Some(&mut rng))
+        .into_iter()
+        .map(|s| s.ecvd)
+        .collect();
+
+    // Plan.
+    let switches = match spec.condition {
+        ReachCondition::Fields { reach, fingers } => FieldSwitches { reach, fingers },
+        ReachCondition::StaticPreshape => FieldSwitches {
+            reach: false,
+            fingers: false,
+        },
+    };
+    let dt = f64::from(DT);
+    let request = ReachRequest {
+        start,
+        goal,
+        approach,
+        fingers_start: &fingers_start,
+        fingers_goal: &fingers_goal,
+        obstacles: &obstacle_ecvds,
+        object: &object_ecvds,
+        eta: spec.eta,
+        switches,
+        dt,
+        duration_taus: REACH_TAUS,
+    };
+    let plan = model
+        .plan(&sim_hand, &request)
+        .map_err(|e| TrialError::InvalidSpec(format!("cannot plan the reach: {e}")))?;
+
+    // Reach.
+    let at_start = |k: usize| {
+        if static_preshape {
+            fingers_start.clone()
+        } else {
+            plan.apertures[k].clone()
+        }
+    };
+    scene.world.bodies[scene.wrist]
+        .set_next_kinematic_position(pose_to_rapier(&SimHand::palm(&plan.palm[0])));
+    scene.set_joints(&sim_hand.joints(&at_start(0)))?;
+    scene.rebuild_contacts();
+    // Free to tip from now on. Only now: a collision-only update (`set_joints`) with a body
+    // turned dynamic but not yet stepped trips rapier's island bookkeeping.
+    scene.world.bodies[scene.object_body].set_body_type(RigidBodyType::Dynamic, true);
+    let object_home = scene.object_pose();
+    let mut clutter_impulse = 0.0;
+    let mut touched = false;
+    for k in 1..plan.palm.len() {
+        let palm = SimHand::palm(&plan.palm[k]);
+        scene.world.bodies[scene.wrist].set_next_kinematic_position(pose_to_rapier(&palm));
+        scene.set_motor_targets(&sim_hand.joints(&at_start(k)))?;
+        scene.world.step();
+        clutter_impulse += scene.clutter_impulse();
+        let touching = scene.clutter_contacts() > 0;
+        touched |= touching;
+    }
+    scene.q = scene.read_joints();
+    if scene.q.iter().any(|v| !v.is_finite()) {
+        return Err(TrialError::Diverged(
+            "finger joints became non-finite".into(),
+        ));
+    }
+    let now = scene.object_pose();
+    let tilt = (now.rotation * Vector3::z()).angle(&(object_home.rotation * Vector3::z()));
+    let slide = (now.translation.vector - object_home.translation.vector)
+        .xy()
+        .norm();
+    let knocked_over = tilt > KNOCKED_TILT_RAD || slide > KNOCKED_SLIDE_M;
+    let fingertip_gap_m = (0..fingers)
+        .map(|f| {
+            let tip = scene.tip_world(f);
+            let local = now.inverse() * Point3::from(tip);
+            (local.coords.xy().norm() - OBJECT_RADIUS_M - hand.desc.fingertip_radius).max(0.0)
+        })
+        .sum::<f64>()
+        / fingers as f64;
+
+    // Close, every finger's flexions at the same rate (the spread stays), noting when each
+    // finger first touches. A ramp, not a step: motors stepped to the closed posture fling a
+    // light, free object across the table.
+    let opened = scene.q.clone();
+    let mut closed = opened.clone();
+    for finger in &hand.fingers {
+        for (j, joint) in finger.joints.iter().enumerate() {
+            if joint.axis.z.abs() < 0.1 {
+                closed[finger.offset + j] = joint.open + CLOSE_SHARE * (joint.hi - joint.open);
+            }
+        }
+    }
+    let mut first_contact: Vec<Option<f64>> = vec![None; fingers];
+    let steps = (CLOSE_S / dt).ceil() as usize;
+    for k in 1..=steps {
+        let u = (k as f64 * dt / CLOSE_RAMP_S).min(1.0);
+        let target: Vec<f64> = opened
+            .iter()
+            .zip(&closed)
+            .map(|(a, b)| a + u * (b - a))
+            .collect();
+        scene.set_motor_targets(&target)?;
+        scene.world.step();
+        for (f, c) in first_contact.iter_mut().enumerate() {
+            if c.is_none() && scene.sense_tip(f).is_some() {
+                *c = Some(k as f64 * dt);
+            }
+        }
+    }
+    scene.q = scene.read_joints();
+    let times: Vec<f64> = first_contact.iter().flatten().copied().collect();
+    let first_contact_spread_s = (times.len() >= 2).then(|| {
+        times.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            - times.iter().copied().fold(f64::INFINITY, f64::min)
+    });
+
+    // Lift and shake, the touching fingers pressing with the hand's grip force.
+    let contacts: Vec<_> = (0..fingers).filter_map(|f| scene.sense_tip(f)).collect();
+    let shake = if knocked_over || contacts.is_empty() {
+        None
+    } else {
+        // Held where the hand has it while the physical test sets the squeeze up (it rebuilds
+        // the colliders, as for every other kind's grasps); the test releases it again.
+        scene.world.bodies[scene.object_body].set_body_type(RigidBodyType::Fixed, true);
+        Some(physical::lift_and_shake(&mut scene, &contacts, &object)?)
+    };
+
+    let clutter_contact = if !touched {
+        ClutterContact::None
+    } else if clutter_impulse < HARD_IMPULSE {
+        ClutterContact::Glancing
+    } else {
+        ClutterContact::Hard
+    };
+    Ok(ReactiveOutcome {
+        clutter_contact,
+        clutter_impulse: clutter_impulse.min(1e3),
+        knocked_over,
+        lifted: shake.is_some_and(|s| s.success),
+        lift_slip_m: shake.map_or(0.0, |s| s.max_slip_m.min(10.0)),
+        fingertip_gap_m: fingertip_gap_m.min(10.0),
+        first_contact_spread_s,
+        object_ecvds: object_ecvds.len() as u32,
+        obstacle_ecvds: obstacle_ecvds.len() as u32,
+    })
+}
+
+/// Places `n` clutter items (3–5 cm across, [`CLUTTER_HEIGHT_M`] tall, boxes or cylinders)
+/// flanking the reach from `start` to `goal`, not overlapping each other or the object; returns
+/// how many found room (50 tries each).
+pub fn place_clutter(
+    scene: &mut Scene,
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    start: &Vector3<f64>,
+    goal: &Vector3<f64>,
+) -> usize {
+    let (s, g) = (start.xy(), goal.xy());
+    let across = {
+        let d = (g - s).normalize();
+        ::nalgebra::Vector2::new(-d.y, d.x)
+    };
+    let mut placed: Vec<(::nalgebra::Vector2<f64>, f64)> = Vec::new();
+    for _ in 0..n {
+        for _ in 0..50 {
+            let size = rng.random_range(0.03..0.05);
+            let rad = 0.75 * size;
+            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let off = rng.random_range(CORRIDOR_CLEAR_M..CORRIDOR_CLEAR_M + FLANK_M) + rad;
+            let p = s + (g - s) * rng.random_range(FLANK_FROM..FLANK_TO) + across * (side * off);
+            let clear_of_object = p.norm() > OBJECT_RADIUS_M + rad + 0.01;
+            let clear_of_others = placed.iter().all(|(q, r)| (p - q).norm() > r + rad + 0.005);
+            if !(clear_of_object && clear_of_others) {
+                continue;
+            }
+            let height = rng.random_range(CLUTTER_HEIGHT_M.0..CLUTTER_HEIGHT_M.1);
+            let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+            let cylinder = rng.random_bool(0.5);
+            scene.insert_clutter_item(p.x, p.y, yaw, size, height, cylinder);
+            placed.push((p, rad));
+            break;
+        }
+    }
+    scene.register_clutter();
+    placed.len()
+}
+
+/// The open hand with fingers 1 and 2 spread side by side, opposite the thumb (the BH8's
+/// cylinder grasp): all three close in parallel planes across the approach and wrap an
+/// upright object at two heights, the thumb between.
+pub fn power_posture(hand: &Hand) -> Vec<f64> {
+    let mut q = hand.open_joints();
+    for finger in &hand.fingers {
+        if let Some(j) = finger.joints.iter().position(|j| j.axis.z.abs() > 0.9) {
+            // Turn each finger towards the side opposite the thumb (azimuth 0).
+            let azimuth = finger.joints[j].origin.y.atan2(finger.joints[j].origin.x);
+            q[finger.offset + j] = finger.joints[j].clamp(-azimuth);
+        }
+    }
+    q
+}
+
+/// The preshape the model's demonstration ends at.
+fn model_preshape(model: &ReachModel) -> f64 {
+    model.preshape.demo_goal[0]
+}
+
+/// The model the `reactive` kind learns from its demonstration, with the fields' parameters
+/// chosen on tuning seeds (see `docs/reactive.md`).
+pub fn demonstrated_model() -> ReachModel {
+    use prehend_learn::fields::{FingerField, ReachField};
+    let (t, hand, apertures) = prehend_learn::reach::human_like_demonstration(3);
+    ReachModel::from_demonstration(
+        prehend_learn::dmp::DmpParams::default(),
+        &t,
+        &hand,
+        &apertures,
+        ReachField {
+            rho: 2.0,
+            sigma_d: 0.05,
+            widths: Vector3::new(0.1, 0.1, 0.1),
+        },
+        FingerField {
+            rho: 100.0,
+            sigma_c: 0.15,
+            widths: Vector3::new(0.025, 0.13, 0.13),
+        },
+    )
+    .expect("the built-in demonstration fits")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(seed: u64, condition: ReachCondition) -> ReactiveSpec {
+        ReactiveSpec {
+            seed,
+            condition,
+            eta: 1.0,
+            views: 1,
+            clutter: 8,
+        }
+    }
+
+    #[test]
+    fn a_trial_runs_the_same_twice_and_reports_sane_numbers() {
+        let model = demonstrated_model();
+        let fields = ReachCondition::Fields {
+            reach: true,
+            fingers: true,
+        };
+        let a = run(&spec(3, fields), &model).unwrap();
+        let b = run(&spec(3, fields), &model).unwrap();
+        assert_eq!(a, b);
+        assert!(a.object_ecvds > 10 && a.obstacle_ecvds > 10, "{a:?}");
+        assert!(a.clutter_impulse >= 0.0 && a.fingertip_gap_m < 0.2, "{a:?}");
+        let bad = ReactiveSpec {
+            views: 0,
+            ..spec(3, fields)
+        };
+        assert!(matches!(run(&bad, &model), Err(TrialError::InvalidSpec(_))));
+    }
+
+    /// Flanking clutter is hit by a hand held wide open all the way in far more often than by
+    /// the demonstrated preshape, which opens late (tuning seeds 1000–1019 measured 80% against
+    /// 5%; docs/reactive.md reports held-out seeds).
+    #[test]
+    fn the_static_preshape_hits_flanking_clutter_more_often_than_the_demonstrated_one() {
+        let model = demonstrated_model();
+        let hits = |condition| {
+            (1000..1010)
+                .filter(|seed| {
+                    let o = run(&spec(*seed, condition), &model).unwrap();
+                    o.clutter_contact != ClutterContact::None
+                })
+                .count()
+        };
+        let fields = ReachCondition::Fields {
+            reach: true,
+            fingers: true,
+        };
+        let (wide, demonstrated) = (hits(ReachCondition::StaticPreshape), hits(fields));
+        assert!(
+            wide >= 6 && demonstrated <= 2,
+            "{wide} against {demonstrated} of 10"
+        );
+    }
+}
