@@ -369,11 +369,7 @@ impl Dmp {
     /// Runs the DMP from rest at `run.start` with classical fourth-order Runge–Kutta steps.
     /// `coupling(t, x, y, ẏ)` returns the fields' u per degree of freedom (the term
     /// −τ⁻² u is added to the acceleration); it is called at every stage of every step.
-    pub fn rollout(
-        &self,
-        run: &RunSpec,
-        coupling: &mut Coupling,
-    ) -> Result<Rollout, LearnError> {
+    pub fn rollout(&self, run: &RunSpec, coupling: &mut Coupling) -> Result<Rollout, LearnError> {
         self.check_run(run)?;
         let a = self.amplitude(run.start, run.goal, run.eta);
         let (az, bz, tau) = (self.params.alpha_z, self.params.beta_z, self.tau);

@@ -20,6 +20,8 @@
 
 mod common;
 
+use common::{floats, rows};
+
 use prehend_learn::dmp::{Basis, Dmp, DmpParams, RunSpec, lwr, targets};
 use serde_json::{Value, json};
 
@@ -48,18 +50,6 @@ fn reference(request: &Value) -> Value {
         "numpy movement-primitives",
     );
     serde_json::from_slice(&out).unwrap()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
-
-fn rows(v: &Value) -> Vec<Vec<f64>> {
-    v.as_array().unwrap().iter().map(floats).collect()
 }
 
 fn close(ours: &[f64], theirs: &[f64], what: &str) {

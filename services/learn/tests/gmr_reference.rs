@@ -18,6 +18,8 @@
 
 mod common;
 
+use common::{floats, rows};
+
 use nalgebra::{DMatrix, DVector};
 use prehend_learn::gmm::{EmConfig, fit_restart};
 use prehend_learn::gmr::{Conditional, Gmr};
@@ -55,18 +57,6 @@ fn data(seed: u64) -> DMatrix<f64> {
 fn reference(request: &Value) -> Value {
     let out = common::run_reference("gmr_ref.py", request.to_string().as_bytes(), "gmr");
     serde_json::from_slice(&out).unwrap()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
-
-fn rows(v: &Value) -> Vec<Vec<f64>> {
-    v.as_array().unwrap().iter().map(floats).collect()
 }
 
 /// Worst `|a − b| / max(|b|, scale)` with `scale` the largest `|b|` (or `floor` if given).

@@ -293,25 +293,11 @@ mod tests {
     use super::*;
     use crate::hand::Hand;
     use crate::object::{Geometry, Object};
-    use prehend_protocol::grasp::{HandKind, Material, ObjectFamily, ObjectPose};
+    use prehend_protocol::grasp::{HandKind, ObjectFamily};
     use rand::SeedableRng;
 
     fn scene_with(geometry: Geometry, family: ObjectFamily) -> Scene {
-        let object = Object {
-            family,
-            geometry,
-            params: Vec::new(),
-            pose: ObjectPose {
-                x: 0.0,
-                y: 0.0,
-                yaw: 0.0,
-            },
-            material: Material {
-                mass: 0.1,
-                friction: 0.8,
-                restitution: 0.1,
-            },
-        };
+        let object = Object::standing(family, geometry, 0.1);
         // The hand well out of the way (behind and above the object, out of every view here).
         let palm = Isometry3::translation(-1.5, 0.0, 1.5);
         Scene::new(Hand::builtin(HandKind::Barrett).unwrap(), &object, &palm).unwrap()

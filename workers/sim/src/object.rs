@@ -140,6 +140,26 @@ const RESTITUTION: f64 = 0.1;
 const POSE_OFFSET: f64 = 0.005;
 
 impl Object {
+    /// An object of `geometry` standing upright at the support's origin, of `mass` kg, with the
+    /// default friction and restitution.
+    pub fn standing(family: ObjectFamily, geometry: Geometry, mass: f64) -> Self {
+        Self {
+            family,
+            geometry,
+            params: Vec::new(),
+            pose: ObjectPose {
+                x: 0.0,
+                y: 0.0,
+                yaw: 0.0,
+            },
+            material: Material {
+                mass,
+                friction: FRICTION,
+                restitution: RESTITUTION,
+            },
+        }
+    }
+
     pub fn from_spec(spec: &ObjectSpec, rng: &mut ChaCha8Rng) -> Result<Self, TrialError> {
         let params = match &spec.params {
             Some(p) => p.clone(),

@@ -99,7 +99,7 @@ mod tests {
     use super::*;
     use crate::object::{Geometry, Object};
     use crate::scene::Scene;
-    use prehend_protocol::grasp::{HandKind, Material, ObjectFamily, ObjectPose};
+    use prehend_protocol::grasp::{HandKind, ObjectFamily};
 
     #[test]
     fn planner_tips_are_where_rapier_puts_the_fingertips() {
@@ -123,23 +123,16 @@ mod tests {
         let palm = SimHand::palm(&planner_palm);
         let forward = palm.rotation * -Vector3::z();
         assert!((forward - Vector3::new(1.0, 0.0, -1.0).normalize()).norm() < 1e-12);
-        let object = Object {
-            family: ObjectFamily::RectPrism,
-            geometry: Geometry::Box {
+        // Out of the hand's way.
+        let mut object = Object::standing(
+            ObjectFamily::RectPrism,
+            Geometry::Box {
                 half: [0.02, 0.02, 0.02],
             },
-            params: Vec::new(),
-            pose: ObjectPose {
-                x: -0.5,
-                y: -0.5,
-                yaw: 0.0,
-            },
-            material: Material {
-                mass: 0.1,
-                friction: 0.8,
-                restitution: 0.1,
-            },
-        };
+            0.1,
+        );
+        object.pose.x = -0.5;
+        object.pose.y = -0.5;
         let mut scene = Scene::new(hand.clone(), &object, &palm).unwrap();
         let apertures = [0.9, 0.4, 0.1];
         scene.set_joints(&sim.joints(&apertures)).unwrap();

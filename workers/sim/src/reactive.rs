@@ -26,7 +26,7 @@
 use ::nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
 use prehend_learn::reach::{DEMO_REST, DEMO_WIDEST, FieldSwitches, ReachModel, ReachRequest};
 use prehend_learn::task_frame::TaskFrame;
-use prehend_protocol::grasp::{HandKind, Material, ObjectFamily, ObjectPose};
+use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveOutcome, ReactiveSpec};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -94,24 +94,13 @@ fn views(centre: &Vector3<f64>, azimuth: f64, n: u32) -> Vec<StereoView> {
 }
 
 fn object() -> Object {
-    Object {
-        family: ObjectFamily::Cylinder,
-        geometry: Geometry::Cylinder {
-            radius: OBJECT_RADIUS_M,
-            height: OBJECT_HEIGHT_M,
-        },
-        params: vec![OBJECT_RADIUS_M, OBJECT_HEIGHT_M],
-        pose: ObjectPose {
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-        },
-        material: Material {
-            mass: 0.2,
-            friction: 0.8,
-            restitution: 0.1,
-        },
-    }
+    let geometry = Geometry::Cylinder {
+        radius: OBJECT_RADIUS_M,
+        height: OBJECT_HEIGHT_M,
+    };
+    let mut object = Object::standing(ObjectFamily::Cylinder, geometry, 0.2);
+    object.params = vec![OBJECT_RADIUS_M, OBJECT_HEIGHT_M];
+    object
 }
 
 pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, TrialError> {

@@ -21,6 +21,20 @@ pub fn rows_json(m: &DMatrix<f64>) -> Value {
     )
 }
 
+/// A JSON array of numbers.
+pub fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// A JSON array of arrays of numbers.
+pub fn rows(v: &Value) -> Vec<Vec<f64>> {
+    v.as_array().unwrap().iter().map(floats).collect()
+}
+
 /// A mixture as `{weights, means, covariances}`, the reference scripts' form.
 pub fn gmm_json(g: &Gmm) -> Value {
     json!({
