@@ -1,6 +1,6 @@
 //! Clutter-contact, knock-over and lift rates of the reactive reach against the static
 //! preshape on the same seeds: `cargo run --release -p prehend-sim --example reactive_rates
-//! [FIRST_SEED] [N] [CLUTTER] [VIEWS]`. Prints one line per condition.
+//! [FIRST_SEED] [N] [CLUTTER] [VIEWS] [ETA_PERCENT]`. Prints one line per condition.
 
 use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveSpec};
 use prehend_sim::reactive::{demonstrated_model, run};
@@ -13,6 +13,7 @@ fn main() {
     let n = args.next().unwrap_or(50);
     let clutter = args.next().unwrap_or(8) as u32;
     let views = args.next().unwrap_or(1) as u32;
+    let eta = args.next().unwrap_or(100) as f64 / 100.0;
     let model = demonstrated_model();
     let conditions = [
         (
@@ -46,7 +47,7 @@ fn main() {
         ("static preshape", ReachCondition::StaticPreshape),
     ];
     println!(
-        "seeds {first}..{}, {clutter} clutter items, {views} view(s)",
+        "seeds {first}..{}, {clutter} clutter items, {views} view(s), eta {eta}",
         first + n
     );
     for (name, condition) in conditions {
@@ -56,7 +57,7 @@ fn main() {
             let spec = ReactiveSpec {
                 seed,
                 condition,
-                eta: 1.0,
+                eta,
                 views,
                 clutter,
             };

@@ -19,7 +19,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use prehend_learn::axial::standard_normal;
 use prehend_learn::canonical_job::target_orientation;
 use prehend_protocol::canonical::{DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget};
-use prehend_protocol::grasp::{HandKind, Material, ObjectFamily, ObjectPose};
+use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
@@ -104,25 +104,12 @@ pub fn physical_object(object: DemoObject, palm: &Vector3<f64>) -> Object {
             HAMMER_MASS,
         ),
     };
-    Object {
-        // The family only names how an object is sampled; these props are not sampled.
-        family: ObjectFamily::Box,
-        geometry: Geometry::Compound {
-            parts,
-            height: 2.0 * HEAD_HALF[2],
-        },
-        params: Vec::new(),
-        pose: ObjectPose {
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-        },
-        material: Material {
-            mass,
-            friction: 0.8,
-            restitution: 0.1,
-        },
-    }
+    // The family only names how an object is sampled; these props are not sampled.
+    let geometry = Geometry::Compound {
+        parts,
+        height: 2.0 * HEAD_HALF[2],
+    };
+    Object::standing(ObjectFamily::Box, geometry, mass)
 }
 
 /// One resolved-rate step of the wrist toward `goal`: a velocity proportional to the error,

@@ -60,8 +60,10 @@ pub const CLUTTER_HEIGHT_M: (f64, f64) = (0.10, 0.22);
 pub const GRASP_HEIGHT_M: (f64, f64) = (0.12, 0.18);
 /// The palm's face stops this far from the object's surface.
 pub const PALM_CLEARANCE_M: f64 = 0.015;
-/// The reach starts this far back along the approach, and this far to the side.
-pub const START_BACK_M: f64 = 0.30;
+/// The reach starts a seeded distance in this range back along the approach (the
+/// demonstration's is 30 cm: η decides how the forcing term scales to the others), and this far
+/// to the side.
+pub const START_BACK_M: (f64, f64) = (0.20, 0.40);
 pub const START_SIDE_M: f64 = 0.04;
 /// The reach runs this many τ (the demonstration's duration) and settles.
 pub const REACH_TAUS: f64 = 1.3;
@@ -129,7 +131,8 @@ pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, T
         + palm_width * descent.tan();
     let goal = centre - approach * stand_off;
     let side = Vector3::new(-flat.y, flat.x, 0.0);
-    let start = goal - approach * START_BACK_M + side * START_SIDE_M;
+    let back = rng.random_range(START_BACK_M.0..START_BACK_M.1);
+    let start = goal - approach * back + side * START_SIDE_M;
 
     let sim_hand = SimHand {
         hand: &hand,
@@ -435,7 +438,7 @@ mod tests {
     }
 
     /// Flanking clutter is hit by a hand held wide open all the way in far more often than by
-    /// the demonstrated preshape, which opens late (tuning seeds 1000–1019 measured 80% against
+    /// the demonstrated preshape, which opens late (tuning seeds 1000–1019 measured 65% against
     /// 5%; docs/reactive.md reports held-out seeds).
     #[test]
     fn the_static_preshape_hits_flanking_clutter_more_often_than_the_demonstrated_one() {
