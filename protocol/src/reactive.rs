@@ -14,8 +14,8 @@ pub enum ReachCondition {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReactiveSpec {
-    /// Draws the object's yaw, the clutter, the approach direction, the grasp height and the
-    /// descriptors' noise. Every condition runs on the same seeds.
+    /// Draws the approach direction, the grasp height, the reach's length, the clutter and the
+    /// descriptors' noise (the object, a cylinder, has no yaw to draw). Every condition runs on the same seeds.
     pub seed: u64,
     pub condition: ReachCondition,
     /// η of the amplitude: 0 keeps the demonstration's, 1 takes the new reach's.

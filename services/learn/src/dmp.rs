@@ -319,7 +319,8 @@ impl Dmp {
         self.weights.len()
     }
 
-    /// a = |η (g − y₀) + (1 − η)(gᵀ − y₀ᵀ)|, relative to the demonstration's |gᵀ − y₀ᵀ|.
+    /// a = |η (g − y₀) + (1 − η)(gᵀ − y₀ᵀ)| (the weights were fitted for unit amplitude, by
+    /// dividing the targets by the demonstration's |gᵀ − y₀ᵀ|).
     pub fn amplitude(&self, start: &[f64], goal: &[f64], eta: f64) -> f64 {
         let demo = |d: usize| self.demo_goal[d] - self.demo_start[d];
         norm((0..self.dims()).map(|d| eta * (goal[d] - start[d]) + (1.0 - eta) * demo(d)))

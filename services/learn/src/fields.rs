@@ -162,19 +162,36 @@ pub struct ContactLine {
 }
 
 /// Fits the contact line to the descriptors near the finger (finger-frame coordinates), with
-/// w_i = exp(−Σ_k v_ik² / σ_k²). `None` without descriptors. Angles are averaged as numbers,
-/// as the paper does: edges near ±90° (along the finger) average badly.
+/// w_i = exp(−Σ_k v_ik² / σ_k²). The paper averages arctan(e_y / e_x) as numbers; that is 0/0
+/// for an edge along the finger frame's z and wraps at ±90°, so the angle here is the weighted
+/// mean *axis* of the edges' in-plane directions (½ atan2 of the doubled angles' weighted sums,
+/// each edge weighted also by its in-plane length), which equals the paper's mean when the
+/// edges agree. `None` without descriptors with an in-plane direction, or when the line runs
+/// along the finger (no intercept).
 pub fn contact_line(ecvds: &[Ecvd], sigma: &Vector3<f64>) -> Option<ContactLine> {
     if ecvds.is_empty() {
         return None;
     }
     // exp(−Σ v²/σ²) = the blend's weights with widths σ/√2.
     let w = blend_weights(ecvds, &Vector3::zeros(), &(sigma / 2f64.sqrt()));
-    let angle: f64 = ecvds
-        .iter()
-        .zip(&w)
-        .map(|(e, w)| w * (e.direction.y / e.direction.x).atan())
-        .sum();
+    let (mut sin2, mut cos2, mut total) = (0.0, 0.0, 0.0);
+    for (e, w) in ecvds.iter().zip(&w) {
+        let in_plane = e.direction.xy().norm();
+        if in_plane.is_nan() || in_plane <= 1e-9 {
+            continue;
+        }
+        let theta = e.direction.y.atan2(e.direction.x);
+        sin2 += w * in_plane * (2.0 * theta).sin();
+        cos2 += w * in_plane * (2.0 * theta).cos();
+        total += w * in_plane;
+    }
+    if total.is_nan() || total <= 1e-300 {
+        return None;
+    }
+    let angle = 0.5 * sin2.atan2(cos2);
+    if angle.cos().abs() < 1e-6 {
+        return None;
+    }
     let offset = ecvds
         .iter()
         .zip(&w)
@@ -295,5 +312,13 @@ mod tests {
             assert!((line.offset - offset).abs() < 1e-12, "{line:?}");
         }
         assert!(contact_line(&[], &sigma).is_none());
+        // Edges along the finger frame's z have no in-plane direction: ignored, not NaN.
+        let mut mixed = vec![edge([0.0, 0.05, 0.0], [0.0, 0.0, 1.0])];
+        assert!(contact_line(&mixed, &sigma).is_none());
+        mixed.push(edge([0.01, 0.05, 0.0], [1.0, 0.0, 0.0]));
+        let line = contact_line(&mixed, &sigma).unwrap();
+        assert!(line.angle.abs() < 1e-12 && line.offset.is_finite());
+        // An edge along the finger (90°): no intercept.
+        assert!(contact_line(&[edge([0.0, 0.05, 0.0], [0.0, 1.0, 0.0])], &sigma).is_none());
     }
 }

@@ -93,6 +93,47 @@ impl ReachModel {
                 got: self.transport.dims(),
             });
         }
+        let n_basis = self.transport.basis.centers.len();
+        if self.preshape.dims() == 0
+            || self.reach_schedule.weights.len() != n_basis
+            || self.finger_schedule.weights.len() != n_basis
+        {
+            return Err(LearnError::InvalidParameter {
+                name: "reach model",
+                reason: "no fingers, or schedules not on the DMPs' basis",
+            });
+        }
+        for dmp in [&self.transport, &self.preshape] {
+            let d = dmp.dims();
+            if dmp.demo_start.len() != d
+                || dmp.demo_goal.len() != d
+                || dmp
+                    .weights
+                    .iter()
+                    .any(|w| w.len() != dmp.basis.centers.len())
+                || dmp.basis.widths.len() != dmp.basis.centers.len()
+            {
+                return Err(LearnError::InvalidParameter {
+                    name: "reach model",
+                    reason: "a DMP's demonstration, weights and basis disagree in length",
+                });
+            }
+        }
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let (r, f) = (&self.reach_field, &self.finger_field);
+        if !(positive(r.sigma_d)
+            && positive(f.sigma_c)
+            && r.rho.is_finite()
+            && r.rho >= 0.0
+            && f.rho.is_finite()
+            && f.rho >= 0.0
+            && r.widths.iter().chain(f.widths.iter()).all(|w| positive(*w)))
+        {
+            return Err(LearnError::InvalidParameter {
+                name: "fields",
+                reason: "scales must be finite and ≥ 0, lengths finite and > 0",
+            });
+        }
         if (self.transport.tau - self.preshape.tau).abs() > 1e-12
             || self.transport.params != self.preshape.params
         {
@@ -141,7 +182,19 @@ impl ReachModel {
             {
                 return Err(LearnError::NonFinite("ECV descriptor"));
             }
+            if e.direction.norm() < 1e-9 {
+                return Err(LearnError::InvalidParameter {
+                    name: "ECV descriptor",
+                    reason: "an edge direction of zero length",
+                });
+            }
         }
+        // Unit directions, whatever the caller sent: the fields' offsets assume them.
+        let unit = |e: &Ecvd| Ecvd {
+            position: e.position,
+            direction: e.direction.normalize(),
+        };
+        let object: Vec<Ecvd> = req.object.iter().map(unit).collect();
         let reach_on = req.switches.reach && !req.obstacles.is_empty();
         let fingers_on = req.switches.fingers && !req.object.is_empty();
         let task_obstacles: Vec<Ecvd> = req
@@ -192,11 +245,8 @@ impl ReachModel {
                 (0..n)
                     .map(|f| {
                         let to_finger = hand.finger_frame(f, &palm, y[f]).inverse();
-                        let local: Vec<Ecvd> = req
-                            .object
-                            .iter()
-                            .map(|e| e.transformed(&to_finger))
-                            .collect();
+                        let local: Vec<Ecvd> =
+                            object.iter().map(|e| e.transformed(&to_finger)).collect();
                         let tip = to_finger.transform_point(&hand.tip(f, &palm, y[f]).into());
                         -k * self.finger_field.push(&tip.coords, &local)
                     })
@@ -220,8 +270,8 @@ impl ReachModel {
 /// A synthetic, human-like demonstration (seed 002's VICON recording, rebuilt): 1 s at 200 Hz
 /// in its own task frame. The hand travels 30 cm along the approach with a minimum-jerk
 /// profile, drifting 4 cm sideways (the task frame's Y) on the way; each of `fingers` apertures
-/// opens from 0.2 rad to a peak of about 0.98 at two thirds of the reach (humans open widest at
-/// 60–70% of a reach) and narrows to the preshape, 0.75, at contact. Hand and fingers come to
+/// opens from 0.2 rad to a peak of about 1.0 at 71% of the reach (humans open widest at 60–70%
+/// of a reach) and narrows to the preshape, 0.75, at contact. Hand and fingers come to
 /// rest at the end, as a recorded reach does (a demonstration still accelerating at its end
 /// leaves a forcing term that lingers).
 pub fn human_like_demonstration(fingers: usize) -> (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
@@ -240,7 +290,8 @@ pub fn human_like_demonstration(fingers: usize) -> (Vec<f64>, Vec<Vec<f64>>, Vec
     (t, hand, apertures)
 }
 
-/// The preshape the demonstration ends at, and the widest it opens (the static baseline's).
+/// The preshape the demonstration ends at, the static baseline's aperture (about the widest
+/// the demonstration opens), and where it starts.
 pub const DEMO_PRESHAPE: f64 = 0.75;
 pub const DEMO_WIDEST: f64 = 0.98;
 pub const DEMO_REST: f64 = 0.2;

@@ -266,15 +266,18 @@ pub fn sense(
                     }) {
                         continue;
                     }
+                    // Missed in this view, it may still be seen from the next.
+                    if let Some(r) = rng.as_deref_mut()
+                        && r.random::<f64>() < config.dropout
+                    {
+                        continue;
+                    }
                     seen.insert(key);
                     let mut ecvd = Ecvd {
                         position: mid,
                         direction: dir,
                     };
                     if let Some(r) = rng.as_deref_mut() {
-                        if r.random::<f64>() < config.dropout {
-                            continue;
-                        }
                         ecvd.position +=
                             Vector3::from_fn(|_, _| config.position_sigma * standard_normal(r));
                         let tilt = Vector3::from_fn(|_, _| config.angle_sigma * standard_normal(r));

@@ -18,8 +18,10 @@
 //! 3. **reach**: the planned palm poses and finger apertures ([`prehend_learn::reach`]) drive the
 //!    wrist and the finger motors; every step's hand–clutter impulse is summed; the static
 //!    baseline holds the fingers at the demonstration's widest opening;
-//! 4. **close**: every flexion at the same rate, for [`CLOSE_S`]; the fingers' first contact
-//!    times are noted;
+//! 4. **close**: every flexion's motor target ramps from the reach's posture to the closed one
+//!    over [`CLOSE_RAMP_S`] (the same time for all, so a finger opened wider closes faster: the
+//!    paper closes all at the same *rate*, not built yet), for [`CLOSE_S`]; the fingers' first
+//!    contact times are noted;
 //! 5. **lift and shake** ([`crate::physical`]), the touching fingers pressing with the hand's
 //!    grip force.
 
@@ -253,8 +255,8 @@ pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, T
         .sum::<f64>()
         / fingers as f64;
 
-    // Close, every finger's flexions at the same rate (the spread stays), noting when each
-    // finger first touches. A ramp, not a step: motors stepped to the closed posture fling a
+    // Close, every finger's flexion targets ramping over the same time (the spread stays),
+    // noting when each finger first touches. A ramp, not a step: motors stepped to the closed posture fling a
     // light, free object across the table.
     let opened = scene.q.clone();
     let mut closed = opened.clone();
