@@ -122,17 +122,22 @@ impl Basis {
     /// Σ ψ_i w_i x / Σ ψ_j: the forcing term's shape, and the fields' strength schedule.
     pub fn weighted(&self, weights: &[f64], x: f64) -> f64 {
         let psi = self.activations(x);
-        let total: f64 = psi.iter().sum();
-        if total <= f64::MIN_POSITIVE {
-            return 0.0;
-        }
-        psi.iter().zip(weights).map(|(p, w)| p * w).sum::<f64>() * x / total
+        blend(&psi, weights, x)
     }
 
     /// The fraction of the motion (0 at the start, 1 at τ) at which centre `i` peaks.
     pub fn center_time(&self, i: usize) -> f64 {
         i as f64 / (self.centers.len() - 1) as f64
     }
+}
+
+/// Σ ψ_i w_i x / Σ ψ_j for activations `psi` already computed at `x`.
+fn blend(psi: &[f64], weights: &[f64], x: f64) -> f64 {
+    let total: f64 = psi.iter().sum();
+    if total <= f64::MIN_POSITIVE {
+        return 0.0;
+    }
+    psi.iter().zip(weights).map(|(p, w)| p * w).sum::<f64>() * x / total
 }
 
 /// A DMP for several degrees of freedom sharing one phase, learned from one demonstration.
@@ -329,10 +334,9 @@ impl Dmp {
     /// The forcing term's acceleration a τ⁻² f(x) for each degree of freedom.
     pub fn forcing(&self, x: f64, amplitude: f64) -> Vec<f64> {
         let k = amplitude / (self.tau * self.tau);
-        self.weights
-            .iter()
-            .map(|w| k * self.basis.weighted(w, x))
-            .collect()
+        // One phase for every degree of freedom: the activations once.
+        let psi = self.basis.activations(x);
+        self.weights.iter().map(|w| k * blend(&psi, w, x)).collect()
     }
 
     fn check_run(&self, run: &RunSpec) -> Result<(), LearnError> {

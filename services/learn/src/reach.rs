@@ -290,11 +290,8 @@ pub fn human_like_demonstration(fingers: usize) -> (Vec<f64>, Vec<Vec<f64>>, Vec
     (t, hand, apertures)
 }
 
-/// The preshape the demonstration ends at, the static baseline's aperture (about the widest
-/// the demonstration opens), and where it starts.
-pub const DEMO_PRESHAPE: f64 = 0.75;
+/// The static baseline's aperture: about the widest [`human_like_demonstration`] opens.
 pub const DEMO_WIDEST: f64 = 0.98;
-pub const DEMO_REST: f64 = 0.2;
 
 impl ReachModel {
     /// Fits the motor primitives to a demonstration (samples `hand[k]`, `apertures[k]` at

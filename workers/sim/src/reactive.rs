@@ -26,7 +26,7 @@
 //!    grip force.
 
 use ::nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
-use prehend_learn::reach::{DEMO_REST, DEMO_WIDEST, FieldSwitches, ReachModel, ReachRequest};
+use prehend_learn::reach::{DEMO_WIDEST, FieldSwitches, ReachModel, ReachRequest};
 use prehend_learn::task_frame::TaskFrame;
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveOutcome, ReactiveSpec};
@@ -141,14 +141,15 @@ pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, T
         posture: power_posture(&hand),
     };
     let static_preshape = matches!(spec.condition, ReachCondition::StaticPreshape);
+    // The apertures the model's demonstration starts and ends at.
     let first = if static_preshape {
         DEMO_WIDEST
     } else {
-        DEMO_REST
+        model.preshape.demo_start[0]
     };
     let fingers = hand.fingers.len();
     let fingers_start = vec![first; fingers];
-    let fingers_goal = vec![model_preshape(model); fingers];
+    let fingers_goal = vec![model.preshape.demo_goal[0]; fingers];
 
     // The scene, the object free to tip, the clutter around it.
     // The hand waits at the start, facing as the plan will have it (the task frame's axes).
@@ -375,11 +376,6 @@ pub fn power_posture(hand: &Hand) -> Vec<f64> {
         }
     }
     q
-}
-
-/// The preshape the model's demonstration ends at.
-fn model_preshape(model: &ReachModel) -> f64 {
-    model.preshape.demo_goal[0]
 }
 
 /// The model the `reactive` kind learns from its demonstration, with the fields' parameters
