@@ -18,7 +18,8 @@
 //! centres. That package makes them 0.8, which suits its global least-squares fit; locally
 //! weighted regression needs local basis functions: on the test demonstration (0.45 m) the
 //! worst deviation of the reproduction is 23 mm with 20 at 0.8, 2.9 mm with 20 at 0.1 and
-//! 1.4 mm with 30 at 0.1 (`cargo test -p prehend-learn --lib dmp`, measured 2026-12-18).
+//! 1.4 mm with 30 at 0.1 (2026-12-18, by a throw-away scan of `Dmp::fit` and `rollout_free`
+//! over those settings, not kept; `dmp::tests` asserts < 2 mm for the defaults).
 //!
 //! The demonstration's velocity and acceleration are taken by central differences (one-sided
 //! at the ends, like `numpy.gradient`); its final velocity and acceleration are set to zero,
