@@ -1,6 +1,6 @@
 //! A bounded soak: null and grasp trials under random worker kills and repeated coordinator
 //! kill -9 / restart cycles. Passes when every experiment ends with each trial done exactly
-//! once, the store reopens every time, a long-lived worker's memory stays flat (growth after
+//! once, the store reopens every time, a long-lived worker's anonymous memory stays flat (growth after
 //! its warm-up under 10% in the 10-minute soak, 25% in the suite's 60 s) and the store stays
 //! bounded.
 //!
@@ -21,11 +21,14 @@ fn env(name: &str, default: u64) -> u64 {
         .unwrap_or(default)
 }
 
+/// Anonymous resident memory (heap, stacks): what a leak grows. VmRSS also counts the binary's
+/// code pages as they are first run (a debug worker's grew 20 → 24 MB that way while its heap
+/// stayed flat), which made VmRSS growth a flaky leak signal.
 fn rss_kb(pid: u32) -> u64 {
     std::fs::read_to_string(format!("/proc/{pid}/status"))
         .unwrap_or_default()
         .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .find_map(|l| l.strip_prefix("RssAnon:"))
         .and_then(|v| v.trim().trim_end_matches(" kB").trim().parse().ok())
         .unwrap_or(0)
 }
@@ -61,9 +64,8 @@ fn soak_with_worker_kills_and_coordinator_restarts() {
     let secs = env("PREHEND_SOAK_SECS", 60);
     let workers = env("PREHEND_SOAK_WORKERS", 4) as usize;
     let cycles = env("PREHEND_SOAK_CYCLES", 20);
-    // The issue's bound, 10%, holds for the 10-minute soak (scripts/soak sets it). In 60 s the
-    // debug-build worker is still settling (steps of about 2 MB as the coordinator restarts
-    // every 3 s; measured +5% and +12% on two runs), so the suite allows 25%.
+    // The issue's bound, 10%, is the 10-minute soak's (scripts/soak sets it). The suite's 60 s
+    // leave less warm-up, so it allows 25%.
     let rss_pct = env("PREHEND_SOAK_RSS_PCT", 25);
     let mut c = Cluster::new();
     c.start_coordinator(&["--lease-timeout", "5"]);
@@ -83,21 +85,19 @@ fn soak_with_worker_kills_and_coordinator_restarts() {
     let mut runs: Vec<(String, usize)> = vec![(c.submit(&null), 20_000), (c.submit(&grasp), 12)];
     let steady = c.workers[0].child.id();
     let start = Instant::now();
-    let mut rss_start = 0;
+    // (seconds since start, anonymous RSS) of the steady worker, once per cycle.
+    let mut rss: Vec<(u64, u64)> = Vec::new();
     let mut rng = Lcg(7);
     let (mut restarts, mut kills) = (0, 0);
     let period = Duration::from_secs(secs) / cycles.max(1) as u32;
     // Every cycle runs, however long restarts take on a loaded machine.
     while restarts < cycles || start.elapsed() < Duration::from_secs(secs) {
         let cycle = Instant::now();
-        // The first third warms the worker up (allocator arenas, the simulator's buffers).
-        if rss_start == 0 && start.elapsed() > Duration::from_secs(secs / 3) {
-            rss_start = rss_kb(steady);
-        }
+        rss.push((start.elapsed().as_secs(), rss_kb(steady)));
         eprintln!(
-            "t={:.0}s rss={}",
-            start.elapsed().as_secs_f64(),
-            rss_kb(steady)
+            "t={}s anon rss={} kB",
+            rss.last().unwrap().0,
+            rss.last().unwrap().1
         );
         // The coordinator: kill -9 and restart on the same store, which must reopen.
         if restarts < cycles {
@@ -129,17 +129,30 @@ fn soak_with_worker_kills_and_coordinator_restarts() {
         c.wait_done(id, Duration::from_secs(300));
         assert_exactly_once(&c.results(id), *n);
     }
-    let rss_end = rss_kb(steady);
+    rss.push((start.elapsed().as_secs(), rss_kb(steady)));
+    // The first third warms the worker up (allocator arenas, the simulator's buffers). A leak
+    // grows steadily, so the last third's median must not exceed the middle third's by more than
+    // the bound (the cycles may overrun `secs`: those samples count in the last third); medians, because the heap swings with the work in flight.
+    let third = |k: u64| {
+        let mut v: Vec<u64> = rss
+            .iter()
+            .filter(|&&(t, _)| t >= k * secs / 3 && (k == 2 || t < (k + 1) * secs / 3))
+            .map(|&(_, kb)| kb)
+            .collect();
+        v.sort_unstable();
+        v.get(v.len() / 2).copied().unwrap_or(0)
+    };
+    let (rss_start, rss_end) = (third(1), third(2));
     let store = dir_bytes(&c.store());
     eprintln!(
         "soak: {secs} s, {workers} workers, {restarts} coordinator restarts, {kills} worker kills; \
-         steady worker RSS {rss_start} → {rss_end} kB; store {:.1} MB",
+         steady worker's median anonymous RSS {rss_start} → {rss_end} kB (middle → last third); store {:.1} MB",
         store as f64 / 1e6
     );
     assert_eq!(restarts, cycles, "every coordinator cycle ran");
     assert!(
         rss_start > 0 && rss_end * 100 < rss_start * (100 + rss_pct),
-        "worker RSS grew {rss_start} → {rss_end} kB (bound {rss_pct}%)"
+        "worker anonymous RSS grew {rss_start} → {rss_end} kB (bound {rss_pct}%)"
     );
     assert!(store < 1 << 30, "the store grew to {store} bytes");
 }
