@@ -29,6 +29,8 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         }
         (TrialSpec::Teleop(t), TrialOutcome::Teleop(o)) => teleop(t, o),
         (TrialSpec::ReachGrasp(_), TrialOutcome::ReachGrasp(o)) => o.validate(),
+        (TrialSpec::ReachDemo(d), TrialOutcome::ReachDemo(o)) => o.validate(d),
+        (TrialSpec::Reactive(r), TrialOutcome::Reactive(o)) => o.validate(r),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
             outcome.kind(),

@@ -2,14 +2,173 @@
 
 use serde::{Deserialize, Serialize};
 
-/// How the hand reaches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+use crate::work::ModelRef;
+
+/// How the hand reaches: the motor primitives with the ECVD fields switched on or off one by
+/// one (the ablations), or the paper's baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReachCondition {
-    /// The motor primitives with the ECVD fields switched as given.
-    Fields { reach: bool, fingers: bool },
+    /// Both fields: the paper's method.
+    Fields,
+    /// The reaching field only.
+    ReachField,
+    /// The finger field only.
+    FingerField,
+    /// The motor primitives alone.
+    NoFields,
     /// The paper's baseline: the same transport, the fingers held at a static wide preshape.
     StaticPreshape,
+}
+
+impl ReachCondition {
+    pub const ALL: [ReachCondition; 5] = [
+        Self::Fields,
+        Self::ReachField,
+        Self::FingerField,
+        Self::NoFields,
+        Self::StaticPreshape,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fields => "fields",
+            Self::ReachField => "reach-field",
+            Self::FingerField => "finger-field",
+            Self::NoFields => "no-fields",
+            Self::StaticPreshape => "static-preshape",
+        }
+    }
+    /// Whether the reaching and the finger field act.
+    pub fn switches(self) -> (bool, bool) {
+        match self {
+            Self::Fields => (true, true),
+            Self::ReachField => (true, false),
+            Self::FingerField => (false, true),
+            Self::NoFields | Self::StaticPreshape => (false, false),
+        }
+    }
+}
+
+/// Strictly increasing (NaN fails).
+fn increasing(v: &[f64]) -> bool {
+    v.windows(2).all(|w| w[1] > w[0])
+}
+
+/// The demonstration trial: a worker records the synthetic, human-like reach (seed 002's VICON
+/// recording, rebuilt) and tabulates the hand's finger kinematics for the planner; the
+/// coordinator fits the motor primitives to it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoSpec {
+    /// Samples per second of the recording.
+    pub rate_hz: u32,
+    /// Aperture samples per finger in the kinematic table.
+    pub table_samples: u32,
+}
+
+/// One finger's kinematics, sampled at [`HandTable::apertures`]: its tip and its frame (origin
+/// at the proximal joint, y towards the tip) in the planner's palm frame (x along the approach).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FingerTable {
+    pub tips: Vec<[f64; 3]>,
+    /// Frame origins.
+    pub origins: Vec<[f64; 3]>,
+    /// Frame orientations as unit quaternions (i, j, k, w).
+    pub rotations: Vec<[f64; 4]>,
+}
+
+/// The hand as the planner sees it, tabulated by the simulator (which knows the hand) for the
+/// coordinator and clients (which do not).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HandTable {
+    /// Increasing aperture samples (rad); the planner interpolates linearly and holds the end
+    /// values beyond them.
+    pub apertures: Vec<f64>,
+    pub fingers: Vec<FingerTable>,
+}
+
+pub const MAX_TABLE_SAMPLES: u32 = 1000;
+pub const MAX_DEMO_RATE_HZ: u32 = 2000;
+pub const MAX_FINGERS: usize = 8;
+
+impl DemoSpec {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(10..=MAX_DEMO_RATE_HZ).contains(&self.rate_hz) {
+            return Err(format!(
+                "rate_hz = {} is outside 10..={MAX_DEMO_RATE_HZ}",
+                self.rate_hz
+            ));
+        }
+        if !(2..=MAX_TABLE_SAMPLES).contains(&self.table_samples) {
+            return Err(format!(
+                "table_samples = {} is outside 2..={MAX_TABLE_SAMPLES}",
+                self.table_samples
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The recorded demonstration: the hand's position (its own task frame: x along the approach)
+/// and each finger's aperture, at times `t`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoOutcome {
+    pub t: Vec<f64>,
+    pub hand: Vec<[f64; 3]>,
+    /// One row of apertures per sample.
+    pub apertures: Vec<Vec<f64>>,
+    pub table: HandTable,
+}
+
+impl DemoOutcome {
+    /// Shapes and ranges, against the spec it answers.
+    pub fn validate(&self, spec: &DemoSpec) -> Result<(), String> {
+        let n = self.t.len();
+        // The recording is 1 s long: at most rate + 1 samples (and a little slack).
+        if n < 10 || n > spec.rate_hz as usize + 2 {
+            return Err(format!("{n} demonstration samples for {} Hz", spec.rate_hz));
+        }
+        if self.hand.len() != n || self.apertures.len() != n {
+            return Err("hand, apertures and times differ in length".into());
+        }
+        if !increasing(&self.t) || self.t[0] != 0.0 || self.t[n - 1] > 60.0 {
+            return Err("demonstration times must start at 0 and increase".into());
+        }
+        let fingers = self.table.fingers.len();
+        if fingers == 0
+            || fingers > MAX_FINGERS
+            || self.apertures.iter().any(|r| r.len() != fingers)
+        {
+            return Err(format!(
+                "{fingers} fingers in the table, or apertures disagree"
+            ));
+        }
+        let bounded = |v: &[f64], m: f64| v.iter().all(|x| x.is_finite() && x.abs() <= m);
+        if self.hand.iter().any(|p| !bounded(p, 2.0))
+            || self.apertures.iter().any(|r| !bounded(r, 4.0))
+        {
+            return Err("a hand position beyond 2 m or an aperture beyond 4 rad".into());
+        }
+        let a = &self.table.apertures;
+        if a.len() != spec.table_samples as usize || !increasing(a) || !bounded(a, 4.0) {
+            return Err("the table's apertures must increase, one per sample".into());
+        }
+        for f in &self.table.fingers {
+            if f.tips.len() != a.len() || f.origins.len() != a.len() || f.rotations.len() != a.len()
+            {
+                return Err("a finger's table has the wrong length".into());
+            }
+            if f.tips.iter().chain(&f.origins).any(|p| !bounded(p, 0.5)) {
+                return Err("a fingertip or finger origin more than 0.5 m from the palm".into());
+            }
+            if f.rotations.iter().any(|q| {
+                let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+                !n.is_finite() || (n - 1.0).abs() > 1e-6
+            }) {
+                return Err("a finger frame's quaternion is not of unit norm".into());
+            }
+        }
+        Ok(())
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -24,7 +183,12 @@ pub struct ReactiveSpec {
     pub views: u32,
     /// Clutter items placed around the object.
     pub clutter: u32,
+    /// The reach model (motor primitives, fields and the hand's table) to run.
+    pub model: ModelRef,
 }
+
+/// The radius of the upright cylinder the trials grasp (m; `workers/sim/src/reactive.rs`).
+pub const OBJECT_RADIUS_M: f64 = 0.035;
 
 pub const MAX_VIEWS: u32 = 8;
 pub const MAX_CLUTTER: u32 = 40;
@@ -76,4 +240,114 @@ pub struct ReactiveOutcome {
     /// Descriptors sensed (object, obstacles).
     pub object_ecvds: u32,
     pub obstacle_ecvds: u32,
+    /// The palm's path (world, m; the object stands at the origin), at most [`PATH_POINTS`]
+    /// points evenly spaced in time, for reports.
+    pub palm_path: Vec<[f64; 3]>,
+    /// The fingers' mean aperture (rad) at the same instants as `palm_path`.
+    pub aperture_path: Vec<f64>,
+    /// The clutter's footprints: (x, y, radius of the circle around it), m.
+    pub clutter: Vec<[f64; 3]>,
 }
+
+pub const PATH_POINTS: usize = 64;
+
+impl ReactiveOutcome {
+    pub fn validate(&self, spec: &ReactiveSpec) -> Result<(), String> {
+        let metres = |v: f64| v.is_finite() && (0.0..=10.0).contains(&v);
+        let spread_ok = self
+            .first_contact_spread_s
+            .is_none_or(|s| s.is_finite() && (0.0..=60.0).contains(&s));
+        let ok = (0.0..=1e3).contains(&self.clutter_impulse)
+            && metres(self.lift_slip_m)
+            && metres(self.fingertip_gap_m)
+            && spread_ok;
+        if !ok {
+            return Err("impulse, slip, gap or contact spread out of range".into());
+        }
+        if self.lifted && self.knocked_over {
+            return Err("lifted an object that was knocked over".into());
+        }
+        if self.object_ecvds > 100_000 || self.obstacle_ecvds > 100_000 {
+            return Err("more descriptors than any view gives".into());
+        }
+        if self.aperture_path.len() != self.palm_path.len()
+            || self
+                .aperture_path
+                .iter()
+                .any(|a| !(a.is_finite() && a.abs() <= 4.0))
+        {
+            return Err("aperture path out of range, or not one per palm point".into());
+        }
+        if self.palm_path.len() > PATH_POINTS
+            || self.clutter.len() > spec.clutter as usize
+            || self
+                .palm_path
+                .iter()
+                .chain(&self.clutter)
+                .flatten()
+                .any(|v| !(v.is_finite() && v.abs() <= 5.0))
+            || self.clutter.iter().any(|c| c[2] < 0.0)
+        {
+            return Err("palm path or clutter footprints out of range".into());
+        }
+        Ok(())
+    }
+}
+
+/// An edge descriptor as clients send it: a short segment at `position` along `direction`
+/// (any length but zero; its sign carries no meaning), world coordinates in metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EcvdJson {
+    pub position: [f64; 3],
+    pub direction: [f64; 3],
+}
+
+/// A query of the `reach` policy (`prehend/policies/<id>/reach`, JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReachQuery {
+    /// The palm's start and goal (m, world).
+    pub start: [f64; 3],
+    pub goal: [f64; 3],
+    /// The direction the hand moves in as it closes on the object (any non-zero length).
+    pub approach: [f64; 3],
+    /// Descriptors of obstacles (the reaching field pushes the hand away from them) and of the
+    /// object (the finger field opens the fingers past them). Empty or absent: no fields.
+    #[serde(default)]
+    pub obstacles: Vec<EcvdJson>,
+    #[serde(default)]
+    pub object: Vec<EcvdJson>,
+    /// η of the amplitude, in [0, 1]; default 1.
+    #[serde(default)]
+    pub eta: Option<f64>,
+    /// Set-point spacing (s), in [0.001, 0.05]; default 0.01.
+    #[serde(default)]
+    pub dt: Option<f64>,
+}
+
+/// The `reach` policy's answer: set-points over time for the floating wrist (palm poses) and
+/// the fingers (apertures, rad: larger is more open).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReachReply {
+    pub model: ModelRef,
+    /// `active` when descriptors were given for a field; `none` otherwise (then `note` says
+    /// why and the reach is the motor primitives alone).
+    pub fields: String,
+    pub note: Option<String>,
+    pub t: Vec<f64>,
+    /// The canonical phase x at each set-point (1 at the start, → 0).
+    pub phase: Vec<f64>,
+    pub palm_position: Vec<[f64; 3]>,
+    /// Palm orientations as unit quaternions (i, j, k, w): x along the approach.
+    pub palm_rotation: Vec<[f64; 4]>,
+    pub apertures: Vec<Vec<f64>>,
+}
+
+/// Limits on a `reach` query.
+pub const MAX_QUERY_ECVDS: usize = 20_000;
+/// The farthest goal from the start (m): twice the longest reach the trials run (40 cm) and
+/// about what a 7-DoF arm like the paper's PA10 spans; beyond it the amplitude is extrapolated
+/// far past the demonstration.
+pub const MAX_REACH_M: f64 = 0.8;
+pub const MIN_REACH_M: f64 = 0.01;

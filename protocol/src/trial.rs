@@ -26,6 +26,10 @@ pub enum TrialSpec {
     Teleop(crate::canonical::TeleopSpec),
     /// A reach-and-grasp trial of a canonical (or random) grasp (seed 004, part B).
     ReachGrasp(crate::canonical::ReachGraspSpec),
+    /// The recorded demonstration of a reach (seed 002).
+    ReachDemo(crate::reactive::DemoSpec),
+    /// A reactive reach-and-grasp through clutter (seed 002).
+    Reactive(crate::reactive::ReactiveSpec),
 }
 
 impl TrialSpec {
@@ -39,6 +43,8 @@ impl TrialSpec {
             Self::Adapt(_) => "adapt",
             Self::Teleop(_) => "teleop",
             Self::ReachGrasp(_) => "reach-grasp",
+            Self::ReachDemo(_) => "reach-demo",
+            Self::Reactive(_) => "reactive",
         }
     }
 
@@ -51,7 +57,9 @@ impl TrialSpec {
                 .collect(),
             Self::Fit(f) => vec![f.data()],
             Self::Adapt(a) => a.models(),
+            Self::Reactive(r) => vec![&r.model],
             Self::Null
+            | Self::ReachDemo(_)
             | Self::Smoke(_)
             | Self::Grasp(_)
             | Self::Teleop(_)
@@ -69,7 +77,9 @@ impl TrialSpec {
             | Self::Fit(_)
             | Self::Adapt(_)
             | Self::Teleop(_)
-            | Self::ReachGrasp(_) => None,
+            | Self::ReachGrasp(_)
+            | Self::ReachDemo(_)
+            | Self::Reactive(_) => None,
         }
     }
 }
@@ -90,6 +100,8 @@ pub enum TrialOutcome {
     Adapt(crate::adaptation::AdaptEpisodeOutcome),
     Teleop(crate::canonical::TeleopOutcome),
     ReachGrasp(crate::canonical::ReachGraspOutcome),
+    ReachDemo(crate::reactive::DemoOutcome),
+    Reactive(crate::reactive::ReactiveOutcome),
 }
 
 impl TrialOutcome {
@@ -104,6 +116,8 @@ impl TrialOutcome {
             Self::Adapt(_) => "adapt",
             Self::Teleop(_) => "teleop",
             Self::ReachGrasp(_) => "reach-grasp",
+            Self::ReachDemo(_) => "reach-demo",
+            Self::Reactive(_) => "reactive",
         }
     }
 
@@ -130,6 +144,16 @@ impl TrialOutcome {
             Self::Teleop(o) => format!("{} samples", o.labels.len()),
             Self::ReachGrasp(o) if o.success => "held".into(),
             Self::ReachGrasp(_) => "dropped".into(),
+            Self::ReachDemo(_) => "demonstration".into(),
+            Self::Reactive(o) => {
+                use crate::reactive::ClutterContact;
+                match o.clutter_contact {
+                    ClutterContact::None => "no clutter contact",
+                    ClutterContact::Glancing => "glancing contact",
+                    ClutterContact::Hard => "hard contact",
+                }
+                .into()
+            }
             Self::Adapt(o) if o.dropped => "dropped".into(),
             Self::Adapt(o) => match &o.metrics {
                 Some(m) if m.force_closure >= 0.9 => "force closure ≥ 90%".into(),
@@ -149,7 +173,9 @@ impl TrialOutcome {
             | Self::Fit(_)
             | Self::Adapt(_)
             | Self::Teleop(_)
-            | Self::ReachGrasp(_) => None,
+            | Self::ReachGrasp(_)
+            | Self::ReachDemo(_)
+            | Self::Reactive(_) => None,
         }
     }
 }

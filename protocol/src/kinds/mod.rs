@@ -12,6 +12,7 @@
 
 pub mod canonical;
 pub mod fit_demo;
+pub mod reactive;
 pub mod trials;
 
 use serde::{Deserialize, Serialize};
@@ -149,6 +150,9 @@ kinds! {
     Canonical(canonical::CanonicalParams) = "canonical",
         doc: "seed 004 part B: canonical grasps (position × Watson/girdle orientation × eigengrasp mixtures) from a scripted teleoperator, ICL model selection spread over the workers",
         builtins: canonical::BUILTINS;
+    Reactive(reactive::ReactiveParams) = "reactive",
+        doc: "seed 002: reactive reaching through clutter, motor primitives from one demonstration adapted by ECVD potential fields, against a static preshape",
+        builtins: reactive::BUILTINS;
 }
 
 impl KindParams {

@@ -39,6 +39,7 @@ pub mod policy;
 pub mod qlearning;
 pub mod quality;
 pub mod reach;
+pub mod reach_model;
 pub mod supervisor;
 pub mod task_frame;
 pub mod wrench;

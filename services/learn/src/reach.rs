@@ -267,15 +267,20 @@ impl ReachModel {
     }
 }
 
-/// A synthetic, human-like demonstration (seed 002's VICON recording, rebuilt): 1 s at 200 Hz
-/// in its own task frame. The hand travels 30 cm along the approach with a minimum-jerk
+/// A synthetic, human-like demonstration (seed 002's VICON recording, rebuilt): 1 s at
+/// `rate_hz` in its own task frame. The hand travels 30 cm along the approach with a minimum-jerk
 /// profile, drifting 4 cm sideways (the task frame's Y) on the way; each of `fingers` apertures
 /// opens from 0.2 rad to a peak of about 1.0 at 71% of the reach (humans open widest at 60–70%
 /// of a reach) and narrows to the preshape, 0.75, at contact. Hand and fingers come to
 /// rest at the end, as a recorded reach does (a demonstration still accelerating at its end
 /// leaves a forcing term that lingers).
-pub fn human_like_demonstration(fingers: usize) -> (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
-    let t: Vec<f64> = (0..=200).map(|k| k as f64 / 200.0).collect();
+pub fn human_like_demonstration(
+    fingers: usize,
+    rate_hz: u32,
+) -> (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let t: Vec<f64> = (0..=rate_hz)
+        .map(|k| k as f64 / f64::from(rate_hz))
+        .collect();
     let mj = |s: f64| 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
     // s⁶(1 − s)³ peaks at s = 2/3 with value (2/3)⁶ (1/3)³.
     let bump = |s: f64| s.powi(6) * (1.0 - s).powi(3) / ((2.0f64 / 3.0).powi(6) / 27.0);

@@ -15,37 +15,7 @@ fn main() {
     let views = args.next().unwrap_or(1) as u32;
     let eta = args.next().unwrap_or(100) as f64 / 100.0;
     let model = demonstrated_model();
-    let conditions = [
-        (
-            "fields",
-            ReachCondition::Fields {
-                reach: true,
-                fingers: true,
-            },
-        ),
-        (
-            "reach field only",
-            ReachCondition::Fields {
-                reach: true,
-                fingers: false,
-            },
-        ),
-        (
-            "finger field only",
-            ReachCondition::Fields {
-                reach: false,
-                fingers: true,
-            },
-        ),
-        (
-            "no fields",
-            ReachCondition::Fields {
-                reach: false,
-                fingers: false,
-            },
-        ),
-        ("static preshape", ReachCondition::StaticPreshape),
-    ];
+    let conditions = ReachCondition::ALL.map(|c| (c.name(), c));
     println!(
         "seeds {first}..{}, {clutter} clutter items, {views} view(s), eta {eta}",
         first + n
@@ -60,6 +30,10 @@ fn main() {
                 eta,
                 views,
                 clutter,
+                model: prehend_protocol::work::ModelRef {
+                    name: "reach".into(),
+                    version: 0,
+                },
             };
             let o = run(&spec, &model).expect("trial");
             if std::env::var_os("VERBOSE").is_some() {

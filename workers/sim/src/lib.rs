@@ -76,6 +76,11 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
         TrialSpec::Adapt(a) => adaptation::run(a, models).map(TrialOutcome::Adapt),
         TrialSpec::Teleop(t) => teleop::run(t).map(TrialOutcome::Teleop),
         TrialSpec::ReachGrasp(r) => reach_grasp::run(r).map(TrialOutcome::ReachGrasp),
+        TrialSpec::ReachDemo(d) => reactive::demonstrate(d).map(TrialOutcome::ReachDemo),
+        TrialSpec::Reactive(r) => {
+            let stored = reactive::resolve(&r.model, models)?;
+            reactive::run(r, &stored).map(TrialOutcome::Reactive)
+        }
         TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
         )),

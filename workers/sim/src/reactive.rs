@@ -26,10 +26,15 @@
 //!    grip force.
 
 use ::nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
-use prehend_learn::reach::{DEMO_WIDEST, FieldSwitches, ReachModel, ReachRequest};
+use prehend_learn::reach::{DEMO_WIDEST, FieldSwitches, HandKinematics, ReachRequest};
+use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_learn::task_frame::TaskFrame;
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
-use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveOutcome, ReactiveSpec};
+use prehend_protocol::reactive::{
+    ClutterContact, DemoOutcome, DemoSpec, FingerTable, HandTable, PATH_POINTS, ReachCondition,
+    ReactiveOutcome, ReactiveSpec,
+};
+use prehend_protocol::work::ModelRef;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
@@ -44,7 +49,7 @@ use crate::physical;
 use crate::reach_kinematics::SimHand;
 use crate::scene::{DT, Scene};
 
-pub const OBJECT_RADIUS_M: f64 = 0.035;
+pub use prehend_protocol::reactive::OBJECT_RADIUS_M;
 pub const OBJECT_HEIGHT_M: f64 = 0.25;
 /// Clutter stands beside the hand's way in (seen from above): its near sides between
 /// [`CORRIDOR_CLEAR_M`] and that plus [`FLANK_M`] off the line from the start to the goal,
@@ -107,11 +112,13 @@ fn object() -> Object {
     object
 }
 
-pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, TrialError> {
+/// Runs one reach with a stored model (its fields, and its hand table for the planner).
+pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome, TrialError> {
     spec.validate().map_err(TrialError::InvalidSpec)?;
-    model
+    stored
         .check()
         .map_err(|e| TrialError::InvalidSpec(format!("reach model: {e}")))?;
+    let model = &stored.model;
     let hand =
         Hand::builtin(HandKind::Barrett).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
@@ -161,7 +168,8 @@ pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, T
     );
     let object = object();
     let mut scene = Scene::new(hand.clone(), &object, &SimHand::palm(&start_palm))?;
-    place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
+    let clutter_footprints =
+        place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
 
     // Sense.
     let head = views(&centre, azimuth, spec.views);
@@ -183,12 +191,10 @@ pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, T
         .collect();
 
     // Plan.
-    let switches = match spec.condition {
-        ReachCondition::Fields { reach, fingers } => FieldSwitches { reach, fingers },
-        ReachCondition::StaticPreshape => FieldSwitches {
-            reach: false,
-            fingers: false,
-        },
+    let (reach, fingers_on) = spec.condition.switches();
+    let switches = FieldSwitches {
+        reach,
+        fingers: fingers_on,
     };
     let dt = f64::from(DT);
     let request = ReachRequest {
@@ -204,8 +210,15 @@ pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, T
         dt,
         duration_taus: REACH_TAUS,
     };
+    let table = TabulatedHand(&stored.hand);
+    if table.fingers() != fingers {
+        return Err(TrialError::InvalidSpec(format!(
+            "the model's hand has {} fingers, this hand {fingers}",
+            table.fingers()
+        )));
+    }
     let plan = model
-        .plan(&sim_hand, &request)
+        .plan(&table, &request)
         .map_err(|e| TrialError::InvalidSpec(format!("cannot plan the reach: {e}")))?;
 
     // Reach.
@@ -320,19 +333,31 @@ pub fn run(spec: &ReactiveSpec, model: &ReachModel) -> Result<ReactiveOutcome, T
         first_contact_spread_s,
         object_ecvds: object_ecvds.len() as u32,
         obstacle_ecvds: obstacle_ecvds.len() as u32,
+        palm_path: path_steps(plan.palm.len())
+            .map(|k| plan.palm[k].translation.vector.into())
+            .collect(),
+        aperture_path: path_steps(plan.palm.len())
+            .map(|k| at_start(k).iter().sum::<f64>() / fingers as f64)
+            .collect(),
+        clutter: clutter_footprints,
     })
+}
+
+/// [`PATH_POINTS`] steps of a plan of `n`, evenly spaced from the first to the last.
+fn path_steps(n: usize) -> impl Iterator<Item = usize> {
+    (0..PATH_POINTS).map(move |i| i * (n - 1) / (PATH_POINTS - 1))
 }
 
 /// Places `n` clutter items (3–5 cm across, [`CLUTTER_HEIGHT_M`] tall, boxes or cylinders)
 /// flanking the reach from `start` to `goal`, not overlapping each other or the object; returns
-/// how many found room (50 tries each).
+/// the footprints of those that found room (50 tries each): (x, y, radius of a circle round it).
 pub fn place_clutter(
     scene: &mut Scene,
     rng: &mut ChaCha8Rng,
     n: usize,
     start: &Vector3<f64>,
     goal: &Vector3<f64>,
-) -> usize {
+) -> Vec<[f64; 3]> {
     let (s, g) = (start.xy(), goal.xy());
     let across = {
         let d = (g - s).normalize();
@@ -360,7 +385,7 @@ pub fn place_clutter(
         }
     }
     scene.register_clutter();
-    placed.len()
+    placed.iter().map(|(p, r)| [p.x, p.y, *r]).collect()
 }
 
 /// The open hand with fingers 1 and 2 spread side by side, opposite the thumb (the BH8's
@@ -378,28 +403,90 @@ pub fn power_posture(hand: &Hand) -> Vec<f64> {
     q
 }
 
-/// The model the `reactive` kind learns from its demonstration, with the fields' parameters
-/// chosen on tuning seeds (see `docs/reactive.md`).
-pub fn demonstrated_model() -> ReachModel {
-    use prehend_learn::fields::{FingerField, ReachField};
-    let (t, hand, apertures) = prehend_learn::reach::human_like_demonstration(3);
-    ReachModel::from_demonstration(
-        prehend_learn::dmp::DmpParams::default(),
-        &t,
-        &hand,
-        &apertures,
-        ReachField {
-            rho: 2.0,
-            sigma_d: 0.05,
-            widths: Vector3::new(0.1, 0.1, 0.1),
-        },
-        FingerField {
-            rho: 100.0,
-            sigma_c: 0.15,
-            widths: Vector3::new(0.025, 0.13, 0.13),
-        },
-    )
-    .expect("the built-in demonstration fits")
+/// The demonstration trial: the synthetic human-like reach, recorded at `rate_hz`, and the
+/// Barrett-like hand's finger kinematics tabulated over its apertures' range for the planner.
+pub fn demonstrate(spec: &DemoSpec) -> Result<DemoOutcome, TrialError> {
+    spec.validate().map_err(TrialError::InvalidSpec)?;
+    let hand =
+        Hand::builtin(HandKind::Barrett).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
+    let fingers = hand.fingers.len();
+    let (t, path, apertures) =
+        prehend_learn::reach::human_like_demonstration(fingers, spec.rate_hz);
+    Ok(DemoOutcome {
+        t,
+        hand: path.iter().map(|p| [p[0], p[1], p[2]]).collect(),
+        apertures,
+        table: hand_table(&hand, spec.table_samples as usize),
+    })
+}
+
+/// The planner's view of `hand` (see [`SimHand`]) sampled at `n` apertures spanning the
+/// proximal joints' range.
+pub fn hand_table(hand: &Hand, n: usize) -> HandTable {
+    let sim_hand = SimHand {
+        hand,
+        posture: power_posture(hand),
+    };
+    // Aperture = −proximal angle: the range of every finger's proximal joint, turned round.
+    let (lo, hi) = hand
+        .fingers
+        .iter()
+        .filter_map(|f| f.joints.iter().find(|j| j.axis.z.abs() < 0.1))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), j| {
+            (lo.min(-j.hi), hi.max(-j.lo))
+        });
+    let apertures: Vec<f64> = (0..n)
+        .map(|k| lo + (hi - lo) * k as f64 / (n - 1) as f64)
+        .collect();
+    let palm = Isometry3::identity();
+    let fingers = (0..hand.fingers.len())
+        .map(|f| {
+            let frames: Vec<_> = apertures
+                .iter()
+                .map(|a| sim_hand.finger_frame(f, &palm, *a))
+                .collect();
+            FingerTable {
+                tips: apertures
+                    .iter()
+                    .map(|a| sim_hand.tip(f, &palm, *a).into())
+                    .collect(),
+                origins: frames.iter().map(|p| p.translation.vector.into()).collect(),
+                rotations: frames
+                    .iter()
+                    .map(|p| {
+                        let q = p.rotation;
+                        [q.i, q.j, q.k, q.w]
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    HandTable { apertures, fingers }
+}
+
+/// The demonstration the `reactive` kind records, as its built-ins set it.
+pub const DEMO: DemoSpec = DemoSpec {
+    rate_hz: 200,
+    table_samples: 121,
+};
+
+/// The model the `reactive` kind fits to [`DEMO`], for tests and examples outside the service.
+pub fn demonstrated_model() -> StoredReach {
+    let demo = demonstrate(&DEMO).expect("the built-in demonstration runs");
+    StoredReach::from_demonstration(&demo).expect("the built-in demonstration fits")
+}
+
+/// Resolves a trial's model from the fetched snapshots.
+pub fn resolve(r: &ModelRef, models: &dyn crate::Models) -> Result<StoredReach, TrialError> {
+    let bytes = models.get(r).ok_or_else(|| {
+        TrialError::InvalidSpec(format!("model {} v{} is missing", r.name, r.version))
+    })?;
+    let stored: StoredReach = prehend_protocol::codec::from_postcard(bytes)
+        .map_err(|e| TrialError::InvalidSpec(format!("model {}: {e}", r.name)))?;
+    stored
+        .check()
+        .map_err(|e| TrialError::InvalidSpec(format!("model {}: {e}", r.name)))?;
+    Ok(stored)
 }
 
 #[cfg(test)]
@@ -413,16 +500,53 @@ mod tests {
             eta: 1.0,
             views: 1,
             clutter: 8,
+            model: ModelRef {
+                name: "reach".into(),
+                version: 0,
+            },
         }
+    }
+
+    /// The tabulated hand the planner uses is the simulated hand's kinematics to within 1 mm
+    /// between the table's samples (checked midway between them, where interpolation is worst).
+    #[test]
+    fn the_hand_table_matches_the_simulated_hand() {
+        let hand = Hand::builtin(HandKind::Barrett).unwrap();
+        let table = hand_table(&hand, DEMO.table_samples as usize);
+        let sim = SimHand {
+            hand: &hand,
+            posture: power_posture(&hand),
+        };
+        let tab = TabulatedHand(&table);
+        let palm = Isometry3::translation(0.3, -0.2, 0.1)
+            * UnitQuaternion::from_euler_angles(0.3, -0.5, 1.1);
+        let a = &table.apertures;
+        let mut worst: f64 = 0.0;
+        for f in 0..hand.fingers.len() {
+            for w in a.windows(2) {
+                let mid = (w[0] + w[1]) / 2.0;
+                worst = worst.max((tab.tip(f, &palm, mid) - sim.tip(f, &palm, mid)).norm());
+                let (ft, fs) = (
+                    tab.finger_frame(f, &palm, mid),
+                    sim.finger_frame(f, &palm, mid),
+                );
+                worst = worst.max((ft.translation.vector - fs.translation.vector).norm());
+                assert!(
+                    ft.rotation.angle_to(&fs.rotation) < 0.01,
+                    "finger {f} at {mid}"
+                );
+            }
+        }
+        assert!(worst < 1e-3, "{worst} m");
+        let demo = demonstrate(&DEMO).unwrap();
+        assert_eq!(demo.t.len(), 201);
+        demo.validate(&DEMO).unwrap();
     }
 
     #[test]
     fn a_trial_runs_the_same_twice_and_reports_sane_numbers() {
         let model = demonstrated_model();
-        let fields = ReachCondition::Fields {
-            reach: true,
-            fingers: true,
-        };
+        let fields = ReachCondition::Fields;
         let a = run(&spec(3, fields), &model).unwrap();
         let b = run(&spec(3, fields), &model).unwrap();
         assert_eq!(a, b);
@@ -449,10 +573,7 @@ mod tests {
                 })
                 .count()
         };
-        let fields = ReachCondition::Fields {
-            reach: true,
-            fingers: true,
-        };
+        let fields = ReachCondition::Fields;
         let (wide, demonstrated) = (hits(ReachCondition::StaticPreshape), hits(fields));
         assert!(
             wide >= 6 && demonstrated <= 2,

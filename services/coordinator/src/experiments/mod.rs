@@ -14,6 +14,7 @@ pub mod canonical;
 pub mod fit_demo;
 pub mod grasp_demo;
 pub mod haptic;
+pub mod reactive;
 pub mod trials;
 
 use std::collections::BTreeMap;
@@ -197,6 +198,7 @@ pub static REGISTRY: &[Registered] = &[
     fit_demo::KIND,
     adaptation::KIND,
     canonical::KIND,
+    reactive::KIND,
 ];
 
 /// Planning for single-phase kinds: up to `ctx.budget` items at a time until every item is

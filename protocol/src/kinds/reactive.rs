@@ -1,0 +1,188 @@
+//! `reactive`: seed 002's reactive reach-and-grasp through clutter. One demonstration trial
+//! (recorded by a worker) becomes the motor primitives; then every arm (a reach condition with
+//! its η and number of views) runs on the same seeds.
+
+use serde::{Deserialize, Serialize};
+
+use super::{Builtin, KindParams, Params, check_int, check_real};
+use crate::ProtocolError;
+use crate::reactive::{MAX_CLUTTER, MAX_VIEWS, ReachCondition};
+
+/// One condition of the comparison.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Arm {
+    pub condition: ReachCondition,
+    /// η of the amplitude: 0 keeps the demonstration's, 1 takes the new reach's.
+    #[serde(default = "one")]
+    pub eta: f64,
+    /// Stereo views whose descriptors accumulate (1: the paper's single view).
+    #[serde(default = "one_view")]
+    pub views: u32,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn one_view() -> u32 {
+    1
+}
+
+impl Arm {
+    pub fn new(condition: ReachCondition) -> Self {
+        Self {
+            condition,
+            eta: 1.0,
+            views: 1,
+        }
+    }
+    /// A name for scores and reports: the condition, then η and views where not the default.
+    pub fn name(&self) -> String {
+        let mut name = self.condition.name().to_string();
+        if self.eta != 1.0 {
+            name += &format!("-eta{}", self.eta);
+        }
+        if self.views != 1 {
+            name += &format!("-views{}", self.views);
+        }
+        name
+    }
+}
+
+/// The `[reactive]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReactiveTable {
+    /// Trials per arm; trial `s` of every arm runs seed `first_seed + s`.
+    pub seeds: u32,
+    /// The first trial seed. 2000 onwards are the held-out seeds of docs/reactive.md; the
+    /// parameters were chosen on 1000–1019.
+    pub first_seed: u64,
+    /// Clutter items around the object.
+    pub clutter: u32,
+    pub arms: Vec<Arm>,
+}
+
+impl Default for ReactiveTable {
+    fn default() -> Self {
+        Self {
+            seeds: 50,
+            first_seed: 2000,
+            clutter: 8,
+            arms: full_arms(),
+        }
+    }
+}
+
+/// The paper's comparison and every ablation the issue names: each field on and off, an η
+/// sweep, and three views against one.
+pub fn full_arms() -> Vec<Arm> {
+    let mut arms: Vec<Arm> = ReachCondition::ALL.into_iter().map(Arm::new).collect();
+    for eta in [0.0, 0.5] {
+        arms.push(Arm {
+            eta,
+            ..Arm::new(ReachCondition::Fields)
+        });
+    }
+    arms.push(Arm {
+        views: 3,
+        ..Arm::new(ReachCondition::Fields)
+    });
+    arms
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReactiveParams {
+    #[serde(default)]
+    pub reactive: ReactiveTable,
+}
+
+pub const MAX_ARMS: usize = 32;
+
+impl Params for ReactiveParams {
+    fn validate(&self) -> Result<(), ProtocolError> {
+        let t = &self.reactive;
+        check_int("reactive", "seeds", t.seeds, 1, 1_000_000)?;
+        check_int("reactive", "clutter", t.clutter, 0, MAX_CLUTTER)?;
+        if t.first_seed > u64::MAX / 2 {
+            return Err(ProtocolError::Spec(format!(
+                "[reactive] first_seed = {} is too large",
+                t.first_seed
+            )));
+        }
+        if t.arms.is_empty() || t.arms.len() > MAX_ARMS {
+            return Err(ProtocolError::Spec(format!(
+                "[reactive] arms: {} given, 1..={MAX_ARMS} allowed",
+                t.arms.len()
+            )));
+        }
+        let mut names: Vec<String> = Vec::new();
+        for a in &t.arms {
+            check_real("reactive.arms", "eta", a.eta, 0.0, 1.0, false)?;
+            check_int("reactive.arms", "views", a.views, 1, MAX_VIEWS)?;
+            let name = a.name();
+            if names.contains(&name) {
+                return Err(ProtocolError::Spec(format!(
+                    "[reactive] arm {name} is listed twice"
+                )));
+            }
+            names.push(name);
+        }
+        Ok(())
+    }
+    fn total(&self) -> u64 {
+        // The demonstration, then every arm on every seed.
+        1 + u64::from(self.reactive.seeds) * self.reactive.arms.len() as u64
+    }
+}
+
+pub static BUILTINS: &[Builtin] = &[
+    Builtin {
+        name: "reactive-quick",
+        doc: "reactive reaching through 8 clutter items: fields against the static preshape and the bare motor primitives, 10 seeds each",
+        params: || {
+            KindParams::Reactive(ReactiveParams {
+                reactive: ReactiveTable {
+                    seeds: 10,
+                    arms: vec![
+                        Arm::new(ReachCondition::Fields),
+                        Arm::new(ReachCondition::StaticPreshape),
+                        Arm::new(ReachCondition::NoFields),
+                    ],
+                    ..ReactiveTable::default()
+                },
+            })
+        },
+    },
+    Builtin {
+        name: "reactive-full",
+        doc: "seed 002's protocol: 50 held-out seeds per arm; fields, each field alone, none, the static preshape, eta 0 and 0.5, three views",
+        params: || KindParams::Reactive(ReactiveParams::default()),
+    },
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arms_are_named_and_checked() {
+        let p = ReactiveParams::default();
+        p.validate().unwrap();
+        assert_eq!(p.total(), 1 + 50 * 8);
+        let names: Vec<String> = p.reactive.arms.iter().map(Arm::name).collect();
+        assert_eq!(names[0], "fields");
+        assert!(names.contains(&"fields-eta0.5".to_string()));
+        assert!(names.contains(&"fields-views3".to_string()));
+        let mut bad = p.clone();
+        bad.reactive.arms[1] = bad.reactive.arms[0].clone();
+        assert!(bad.validate().unwrap_err().to_string().contains("twice"));
+        let mut bad = p.clone();
+        bad.reactive.arms[0].eta = f64::NAN;
+        assert!(bad.validate().is_err());
+        let mut bad = p;
+        bad.reactive.arms.clear();
+        assert!(bad.validate().is_err());
+    }
+}

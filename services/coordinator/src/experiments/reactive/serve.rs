@@ -1,0 +1,154 @@
+//! The `reach` policy: plans a reach with the stored motor primitives and fields for a client's
+//! start, goal, approach and descriptors (`prehend/policies/<id>/reach`, JSON).
+
+use nalgebra::Vector3;
+use prehend_learn::fields::Ecvd;
+use prehend_learn::reach::{FieldSwitches, ReachRequest};
+use prehend_learn::reach_model::{StoredReach, TabulatedHand};
+use prehend_protocol::ErrorReply;
+use prehend_protocol::experiment::excerpt;
+use prehend_protocol::reactive::{
+    EcvdJson, MAX_QUERY_ECVDS, MAX_REACH_M, MIN_REACH_M, ReachQuery, ReachReply,
+};
+
+use super::{MODEL, model_ref};
+
+const EXAMPLE: &str = r#"{"start": [-0.35, 0, 0.2], "goal": [-0.08, 0, 0.15], "approach": [1, 0, -0.2], "obstacles": [{"position": [-0.2, 0.1, 0.1], "direction": [0, 0, 1]}], "object": []}"#;
+
+/// The reach runs a little past the demonstration's τ, as the trials do, so that it settles.
+const DURATION_TAUS: f64 = 1.3;
+
+fn bad(message: String) -> ErrorReply {
+    ErrorReply::bad_request(format!(
+        "reach query: {message}; expected JSON like {EXAMPLE}"
+    ))
+}
+
+fn vector(name: &str, v: [f64; 3]) -> Result<Vector3<f64>, ErrorReply> {
+    if v.iter().all(|c| c.is_finite() && c.abs() <= 100.0) {
+        Ok(Vector3::from(v))
+    } else {
+        Err(bad(format!(
+            "{name} must be finite, within 100 m of the origin"
+        )))
+    }
+}
+
+fn ecvds(name: &str, given: &[EcvdJson]) -> Result<Vec<Ecvd>, ErrorReply> {
+    if given.len() > MAX_QUERY_ECVDS {
+        return Err(bad(format!(
+            "{} {name} descriptors, at most {MAX_QUERY_ECVDS}",
+            given.len()
+        )));
+    }
+    given
+        .iter()
+        .enumerate()
+        .map(|(i, e)| {
+            let position = vector(&format!("{name}[{i}].position"), e.position)?;
+            let direction = vector(&format!("{name}[{i}].direction"), e.direction)?;
+            let length = direction.norm();
+            if length < 1e-9 {
+                return Err(bad(format!("{name}[{i}].direction has zero length")));
+            }
+            Ok(Ecvd {
+                position,
+                direction: direction / length,
+            })
+        })
+        .collect()
+}
+
+pub(super) fn policy(
+    stored: Option<&StoredReach>,
+    name: &str,
+    query: &[u8],
+) -> Result<Vec<u8>, ErrorReply> {
+    if name != MODEL {
+        return Err(ErrorReply::not_found(format!(
+            "this experiment serves the policy '{MODEL}', not '{}'",
+            excerpt(name)
+        )));
+    }
+    let stored = stored.ok_or_else(|| {
+        ErrorReply::new(
+            "unavailable",
+            "no reach model yet: the demonstration trial has not been absorbed",
+        )
+    })?;
+    let q: ReachQuery = serde_json::from_slice(query).map_err(|e| bad(e.to_string()))?;
+    let start = vector("start", q.start)?;
+    let goal = vector("goal", q.goal)?;
+    let approach = vector("approach", q.approach)?;
+    if approach.norm() < 1e-9 {
+        return Err(bad("approach has zero length".into()));
+    }
+    let reach = (goal - start).norm();
+    if reach > MAX_REACH_M {
+        return Err(ErrorReply::bad_request(format!(
+            "the goal is out of reach: {reach:.3} m from the start, at most {MAX_REACH_M} m"
+        )));
+    }
+    if reach < MIN_REACH_M {
+        return Err(bad(format!(
+            "the goal is {reach:.4} m from the start; a reach needs at least {MIN_REACH_M} m"
+        )));
+    }
+    let eta = q.eta.unwrap_or(1.0);
+    if !(0.0..=1.0).contains(&eta) {
+        return Err(bad(format!("eta = {eta} must be in [0, 1]")));
+    }
+    let dt = q.dt.unwrap_or(0.01);
+    if !(0.001..=0.05).contains(&dt) {
+        return Err(bad(format!("dt = {dt} must be in [0.001, 0.05] s")));
+    }
+    let obstacles = ecvds("obstacles", &q.obstacles)?;
+    let object = ecvds("object", &q.object)?;
+    let model = &stored.model;
+    let fingers = model.preshape.dims();
+    let request = ReachRequest {
+        start,
+        goal,
+        approach,
+        fingers_start: &model.preshape.demo_start,
+        fingers_goal: &model.preshape.demo_goal,
+        obstacles: &obstacles,
+        object: &object,
+        eta,
+        switches: FieldSwitches {
+            reach: true,
+            fingers: true,
+        },
+        dt,
+        duration_taus: DURATION_TAUS,
+    };
+    debug_assert_eq!(request.fingers_start.len(), fingers);
+    let plan = model
+        .plan(&TabulatedHand(&stored.hand), &request)
+        .map_err(|e| bad(e.to_string()))?;
+    let note = (!plan.fields_active).then(|| {
+        "no descriptors were given for either field, so no field acts: the reach is the motor \
+         primitives alone"
+            .to_string()
+    });
+    let reply = ReachReply {
+        model: model_ref(),
+        fields: if plan.fields_active { "active" } else { "none" }.into(),
+        note,
+        t: plan.t,
+        phase: plan.phase,
+        palm_position: plan
+            .palm
+            .iter()
+            .map(|p| p.translation.vector.into())
+            .collect(),
+        palm_rotation: plan
+            .palm
+            .iter()
+            .map(|p| [p.rotation.i, p.rotation.j, p.rotation.k, p.rotation.w])
+            .collect(),
+        apertures: plan.apertures,
+    };
+    serde_json::to_vec(&reply)
+        .map_err(|e| ErrorReply::new("internal", format!("cannot encode the answer: {e}")))
+}

@@ -1,0 +1,250 @@
+use nalgebra::Vector3;
+use prehend_protocol::experiment::builtin;
+use prehend_protocol::reactive::{EcvdJson, ReachQuery, ReachReply};
+
+use super::*;
+
+fn quick() -> Reactive {
+    Reactive::new(&builtin("reactive-quick").unwrap()).unwrap()
+}
+
+fn ctx(next_item: u64, outstanding: u64) -> PlanCtx {
+    PlanCtx {
+        next_item,
+        outstanding,
+        budget: 1000,
+    }
+}
+
+fn items(plan: Plan) -> Vec<Planned> {
+    match plan {
+        Plan::Items(v) => v,
+        Plan::Wait => panic!("waits"),
+        Plan::Done => panic!("done"),
+    }
+}
+
+/// The demonstration as a worker records it (the simulator's own).
+fn demo_outcome() -> Result<TrialOutcome, String> {
+    prehend_sim::reactive::demonstrate(&DEMO)
+        .map(TrialOutcome::ReachDemo)
+        .map_err(|e| e.to_string())
+}
+
+/// Plans and absorbs the demonstration; returns the snapshot it stored.
+fn absorb_demo(exp: &mut Reactive) -> Snapshot {
+    let mut fx = Effects::default();
+    let demo = items(exp.plan(ctx(0, 0), &mut fx).unwrap());
+    assert_eq!(demo.len(), 1);
+    assert!(matches!(exp.plan(ctx(1, 1), &mut fx).unwrap(), Plan::Wait));
+    let result = demo_outcome();
+    exp.absorb(
+        &Committed {
+            item: 0,
+            phase: 0,
+            spec: &demo[0].spec,
+            result: &result,
+        },
+        &mut fx,
+    );
+    assert_eq!(fx.snapshots.len(), 1);
+    fx.snapshots.pop().unwrap()
+}
+
+#[test]
+fn the_demonstration_comes_first_then_every_arm_on_the_same_seeds() {
+    let mut exp = quick();
+    let snapshot = absorb_demo(&mut exp);
+    assert_eq!((snapshot.name.as_str(), snapshot.version), (MODEL, 0));
+    assert_eq!(exp.phase(), 1);
+    let reaches = items(exp.plan(ctx(1, 0), &mut Effects::default()).unwrap());
+    assert_eq!(reaches.len() as u64, exp.reaches());
+    assert_eq!(exp.total(), 1 + 10 * 3);
+    let specs: Vec<&ReactiveSpec> = reaches
+        .iter()
+        .map(|p| match &p.spec {
+            TrialSpec::Reactive(r) => r,
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    // Seed-major: each seed runs every arm before the next seed starts.
+    assert_eq!(specs[0].seed, 2000);
+    assert_eq!(specs[1].seed, 2000);
+    assert_eq!(specs[3].seed, 2001);
+    assert_ne!(specs[0].condition, specs[1].condition);
+    assert!(specs.iter().all(|s| s.model == model_ref()));
+    assert!(matches!(
+        exp.plan(ctx(31, 30), &mut Effects::default()).unwrap(),
+        Plan::Wait
+    ));
+    assert!(matches!(
+        exp.plan(ctx(31, 0), &mut Effects::default()).unwrap(),
+        Plan::Done
+    ));
+}
+
+#[test]
+fn a_failed_demonstration_fails_the_experiment_with_its_reason() {
+    let mut exp = quick();
+    let mut fx = Effects::default();
+    let demo = items(exp.plan(ctx(0, 0), &mut fx).unwrap());
+    let result = Err("the worker's simulator panicked".to_string());
+    exp.absorb(
+        &Committed {
+            item: 0,
+            phase: 0,
+            spec: &demo[0].spec,
+            result: &result,
+        },
+        &mut fx,
+    );
+    let err = exp.plan(ctx(1, 0), &mut fx).err().unwrap();
+    assert!(
+        err.contains("demonstration") && err.contains("panicked"),
+        "{err}"
+    );
+}
+
+/// Replaying the log (a fresh experiment absorbing the same demonstration) stores the same
+/// model bit for bit, and a checkpoint resumes to the same scores and answers.
+#[test]
+fn replay_and_checkpoints_rebuild_the_model() {
+    let mut first = quick();
+    let a = absorb_demo(&mut first);
+    let mut replayed = quick();
+    let b = absorb_demo(&mut replayed);
+    assert_eq!(a, b);
+    let stored: StoredReach = from_postcard(&a.bytes).unwrap();
+    assert_eq!(Some(&stored), first.learned.stored.as_ref());
+    let mut resumed = quick();
+    resumed.resume(&first.checkpoint().unwrap()).unwrap();
+    let q = serde_json::to_vec(&query()).unwrap();
+    assert_eq!(
+        resumed.policy(MODEL, &q).unwrap(),
+        first.policy(MODEL, &q).unwrap()
+    );
+    assert_eq!(resumed.scores(), first.scores());
+    assert_eq!(resumed.phase(), 1);
+}
+
+fn query() -> ReachQuery {
+    serde_json::from_str(
+        r#"{"start": [-0.35, 0.04, 0.22], "goal": [-0.09, 0.0, 0.15], "approach": [1, 0, -0.25]}"#,
+    )
+    .unwrap()
+}
+
+fn ask(exp: &Reactive, q: &ReachQuery) -> Result<ReachReply, ErrorReply> {
+    exp.policy(MODEL, &serde_json::to_vec(q).unwrap())
+        .map(|bytes| serde_json::from_slice(&bytes).unwrap())
+}
+
+#[test]
+fn the_policy_plans_a_reach_to_the_goal_and_says_when_no_field_acts() {
+    let mut exp = quick();
+    let unavailable = exp.policy(MODEL, b"{}").unwrap_err();
+    assert_eq!(unavailable.error, "unavailable");
+    absorb_demo(&mut exp);
+    let q = query();
+    let bare = ask(&exp, &q).unwrap();
+    assert_eq!(bare.fields, "none");
+    assert!(bare.note.as_deref().unwrap().contains("no field acts"));
+    let end = Vector3::from(*bare.palm_position.last().unwrap());
+    assert!((end - Vector3::from(q.goal)).norm() < 0.01, "{end}");
+    assert!((Vector3::from(bare.palm_position[0]) - Vector3::from(q.start)).norm() < 1e-9);
+    assert_eq!(bare.t.len(), bare.apertures.len());
+    assert_eq!(bare.apertures[0].len(), 3);
+    // An edge beside the way in pushes the hand off the bare path.
+    let with_edge = ReachQuery {
+        obstacles: vec![EcvdJson {
+            position: [-0.22, -0.05, 0.18],
+            direction: [0.0, 0.0, 2.0],
+        }],
+        ..q.clone()
+    };
+    let pushed = ask(&exp, &with_edge).unwrap();
+    assert_eq!(pushed.fields, "active");
+    assert!(pushed.note.is_none());
+    let apart = bare
+        .palm_position
+        .iter()
+        .zip(&pushed.palm_position)
+        .map(|(a, b)| (Vector3::from(*a) - Vector3::from(*b)).norm())
+        .fold(0.0, f64::max);
+    assert!(apart > 0.002, "the field moved the path by {apart} m");
+}
+
+#[test]
+fn bad_queries_get_clear_errors() {
+    let mut exp = quick();
+    absorb_demo(&mut exp);
+    let raw = |bytes: &[u8]| exp.policy(MODEL, bytes).unwrap_err();
+    let e = raw(b"not json");
+    assert_eq!(e.error, "bad_request");
+    assert!(e.message.contains("expected JSON like"), "{}", e.message);
+    // Python's json.dumps writes NaN and Infinity as bare tokens, which JSON has not.
+    let e = raw(br#"{"start": [NaN, 0, 0], "goal": [0, 0, 0], "approach": [1, 0, 0]}"#);
+    assert_eq!(e.error, "bad_request");
+    assert!(e.message.contains("expected value"), "{}", e.message);
+    let e = raw(br#"{"start": [1e999, 0, 0], "goal": [0, 0, 0], "approach": [1, 0, 0]}"#);
+    assert!(e.message.contains("number out of range"), "{}", e.message);
+    let e = raw(br#"{"start": [1e5, 0, 0], "goal": [0, 0, 0], "approach": [1, 0, 0]}"#);
+    assert!(e.message.contains("start must be finite"), "{}", e.message);
+    let e = raw(br#"{"start": [0, 0, 0], "goal": [0.3, 0, 0], "approach": [0, 0, 0]}"#);
+    assert!(
+        e.message.contains("approach has zero length"),
+        "{}",
+        e.message
+    );
+    let e = raw(br#"{"start": [0, 0, 0], "goal": [3, 0, 0], "approach": [1, 0, 0]}"#);
+    assert!(e.message.contains("out of reach"), "{}", e.message);
+    let e = raw(br#"{"start": [0, 0, 0], "goal": [0.3, 0, 0], "approach": [1, 0, 0], "object": [{"position": [0.3, 0, 0], "direction": [0, 0, 0]}]}"#);
+    assert!(
+        e.message.contains("object[0].direction has zero length"),
+        "{}",
+        e.message
+    );
+    let e = raw(br#"{"start": [0, 0, 0], "goal": [0.3, 0, 0], "approach": [1, 0, 0], "eta": 2}"#);
+    assert!(e.message.contains("eta"), "{}", e.message);
+    let e = raw(br#"{"start": [0, 0, 0], "goal": [0.3, 0, 0], "approach": [1, 0, 0], "speed": 2}"#);
+    assert!(e.message.contains("unknown field"), "{}", e.message);
+    let e = exp.policy("grasp", b"{}").unwrap_err();
+    assert_eq!(e.error, "not_found");
+}
+
+#[test]
+fn the_report_validates_with_and_without_data() {
+    let mut exp = quick();
+    exp.document().validate().unwrap();
+    absorb_demo(&mut exp);
+    let reaches = items(exp.plan(ctx(1, 0), &mut Effects::default()).unwrap());
+    let mut fx = Effects::default();
+    // Two real reaches (seed 2000, the first two arms) from the simulator.
+    let stored = exp.learned.stored.clone().unwrap();
+    for (i, p) in reaches.iter().take(2).enumerate() {
+        let TrialSpec::Reactive(spec) = &p.spec else {
+            unreachable!()
+        };
+        let result = prehend_sim::reactive::run(spec, &stored)
+            .map(TrialOutcome::Reactive)
+            .map_err(|e| e.to_string());
+        prehend_protocol::outcome_check::check(&p.spec, result.as_ref().unwrap()).unwrap();
+        exp.absorb(
+            &Committed {
+                item: 1 + i as u64,
+                phase: 1,
+                spec: &p.spec,
+                result: &result,
+            },
+            &mut fx,
+        );
+    }
+    assert_eq!(fx.points.len(), 2);
+    let scores = exp.scores();
+    assert_eq!(scores["n/fields"], 1.0);
+    assert_eq!(scores["n/static-preshape"], 1.0);
+    assert_eq!(scores["n/no-fields"], 0.0);
+    let doc = exp.document();
+    doc.validate().unwrap();
+    assert_eq!(doc.figures().count(), 1);
+}
