@@ -19,7 +19,7 @@ fi
 # package itself only when its sources are newer than the last install.
 stamp="$here/.install-stamp"
 if [ ! -f "$stamp" ] || [ -n "$(find "$here/pyproject.toml" "$here/src" -newer "$stamp" -print -quit)" ] \
-    || ! "$PYTHON" -c "import prehend_client, prehend_dash, selenium, PIL, pytest, zenoh" 2>/dev/null; then
+    || ! "$PYTHON" -c "import prehend_client, prehend_dash, selenium, PIL, pytest, zenoh, rerun" 2>/dev/null; then
     echo "install-test-deps: pip install $here[test]"
     "$PYTHON" -m pip install --quiet --disable-pip-version-check --root-user-action=ignore "$here[test]"
     touch "$stamp"

@@ -116,4 +116,58 @@ fn reactive_quick_survives_a_restart_and_serves_reaches() {
     );
     let png = out.join("reactive-paths.png");
     assert!(std::fs::metadata(&png).unwrap().len() > 1000, "{png:?}");
+
+    // Item 1 is seed 2000's reach with both fields: drawn, and recorded for rerun, whose own
+    // reader must accept the file and find the scene, the descriptors and the fields in it.
+    let show = c.dir.path().join("show");
+    let rrd = show.join("reach.rrd");
+    let o = c.cli(&[
+        "trial",
+        "show",
+        &id,
+        "1",
+        "--out",
+        show.to_str().unwrap(),
+        "--rrd",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::metadata(show.join("reach.png")).unwrap().len() > 1000);
+    let rerun = |args: &[&str]| {
+        let out = std::process::Command::new("rerun")
+            .args(args)
+            .output()
+            .expect("the rerun CLI (pip install rerun-sdk)");
+        assert!(
+            out.status.success(),
+            "rerun {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    rerun(&["rrd", "verify", rrd.to_str().unwrap()]);
+    let printed = rerun(&["rrd", "print", rrd.to_str().unwrap()]);
+    for entity in [
+        "/world/object/shape",
+        "/world/clutter/0",
+        "/world/hand/tips",
+        "/world/ecvd/obstacles",
+        "/world/fields/reach_push",
+        "/world/dmp/planned_path",
+    ] {
+        assert!(printed.contains(entity), "{entity} is not in the recording");
+    }
+    // A grasp-kind item has no recording to make: a clear refusal.
+    let o = c.cli(&[
+        "trial",
+        "show",
+        &id,
+        "0",
+        "--out",
+        show.to_str().unwrap(),
+        "--rrd",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--rrd records reactive reaches"));
 }

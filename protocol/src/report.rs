@@ -240,7 +240,7 @@ impl Figure {
         (self.panels.len() as u32).div_ceil(self.columns.max(1))
     }
 
-    fn validate(&self) -> Result<(), ProtocolError> {
+    pub fn validate(&self) -> Result<(), ProtocolError> {
         let bad = |m: String| {
             Err(ProtocolError::Invalid(format!(
                 "figure {:?}: {m}",

@@ -9,6 +9,7 @@ use prehend_protocol::Keys;
 use prehend_protocol::codec;
 use prehend_protocol::net::{self, NetOptions};
 use prehend_protocol::public::{ItemView, ProgressEvent, ResultsPage, Status};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
 use crate::NetArgs;
 
@@ -340,6 +341,7 @@ pub async fn trial_show(
     id: &str,
     item: u64,
     out: &std::path::Path,
+    rrd: Option<&std::path::Path>,
 ) -> anyhow::Result<i32> {
     let (session, keys) = open(net).await?;
     let key = format!("{}/items/{item}", keys.experiment(id));
@@ -354,12 +356,46 @@ pub async fn trial_show(
     };
     let spec = detail.spec;
     let out_dir = out.to_path_buf();
-    let paths = tokio::task::spawn_blocking(move || {
-        crate::trial_show::write_trial_pngs(&spec, &outcome, &out_dir)
-    })
-    .await??;
+    let paths = match (&spec, outcome) {
+        (TrialSpec::Reactive(r), TrialOutcome::Reactive(o)) => {
+            let stored = reach_model(&session, &keys, id, &r.model.name).await?;
+            let (r, rrd) = (r.clone(), rrd.map(|p| p.to_path_buf()));
+            tokio::task::spawn_blocking(move || {
+                crate::reach_show::write_reach(&r, &o, &stored, &out_dir, rrd.as_deref())
+            })
+            .await??
+        }
+        (_, outcome) => {
+            if rrd.is_some() {
+                anyhow::bail!(
+                    "--rrd records reactive reaches; item {item} is a {} trial",
+                    spec.kind()
+                );
+            }
+            tokio::task::spawn_blocking(move || {
+                crate::trial_show::write_trial_pngs(&spec, &outcome, &out_dir)
+            })
+            .await??
+        }
+    };
     for p in paths {
         println!("{}", p.display());
     }
     Ok(0)
+}
+
+/// The reach model an experiment serves, decoded.
+async fn reach_model(
+    session: &zenoh::Session,
+    keys: &Keys,
+    id: &str,
+    name: &str,
+) -> anyhow::Result<prehend_learn::reach_model::StoredReach> {
+    let key = keys.model(id, name);
+    let bytes = net::query(session, &key, None, Duration::from_secs(60))
+        .await
+        .with_context(|| format!("fetching the reach model on {key}"))?;
+    let snapshot: prehend_protocol::public::ModelSnapshot =
+        serde_json::from_slice(&bytes).context("undecodable model snapshot")?;
+    serde_json::from_str(&snapshot.body).context("undecodable reach model")
 }

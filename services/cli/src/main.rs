@@ -4,6 +4,7 @@ mod bench;
 mod bench_em;
 mod bench_scale;
 mod client;
+mod reach_show;
 mod render;
 mod report;
 mod spec;
@@ -190,12 +191,16 @@ enum StoreCommand {
 
 #[derive(Subcommand)]
 enum TrialCommand {
-    /// PNG renders of a grasp trial's start, first contact and final grasp, and its (ε, ε̇) trace.
+    /// PNG renders of a grasp trial's start, first contact and final grasp, and its (ε, ε̇)
+    /// trace; for a reactive reach, its paths and set-points (reach.png) and its timeline.
     Show {
         id: String,
         item: u64,
         #[arg(long)]
         out: PathBuf,
+        /// Reactive reaches: also write a rerun recording here (needs `pip install rerun-sdk`).
+        #[arg(long)]
+        rrd: Option<PathBuf>,
         #[command(flatten)]
         net: NetArgs,
     },
@@ -418,9 +423,13 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
         Command::Results { id, json, net } => client::results(&net, &id, json).await,
         Command::Workers { json, net } => client::workers(&net, json).await,
         Command::Cancel { id, net } => client::cancel(&net, &id).await,
-        Command::Trial(TrialCommand::Show { id, item, out, net }) => {
-            client::trial_show(&net, &id, item, &out).await
-        }
+        Command::Trial(TrialCommand::Show {
+            id,
+            item,
+            out,
+            rrd,
+            net,
+        }) => client::trial_show(&net, &id, item, &out, rrd.as_deref()).await,
         Command::Bench(cmd) => bench::run(cmd).await,
         Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
         Command::Store(StoreCommand::Migrate { old, new }) => store_migrate(&old, &new),

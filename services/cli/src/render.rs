@@ -35,6 +35,14 @@ pub fn write(doc: &Document, header: &str, out: &Path) -> anyhow::Result<PathBuf
     Ok(path)
 }
 
+/// Draws one figure into `path` (a PNG), outside a report.
+pub fn figure_png(fig: &Figure, path: &Path) -> anyhow::Result<()> {
+    fig.validate().context("the figure is invalid")?;
+    draw_figure(fig, path)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("drawing {}", path.display()))
+}
+
 /// The Markdown text of `report.md`.
 pub fn markdown(doc: &Document, header: &str) -> String {
     let mut s = format!("# {}\n\n", one_line(&doc.title));

@@ -80,6 +80,11 @@ pub struct ReachPlan {
     pub palm: Vec<Isometry3<f64>>,
     /// Finger apertures, one row per step.
     pub apertures: Vec<Vec<f64>>,
+    /// The reaching field's coupling term u at each step, in world coordinates (0 when the
+    /// field is off); the hand is pushed along −u.
+    pub reach_push: Vec<[f64; 3]>,
+    /// Each finger's coupling term at each step (≤ 0: it opens the finger).
+    pub finger_push: Vec<Vec<f64>>,
     /// Whether any field acted (false with no descriptors for the fields switched on).
     pub fields_active: bool,
 }
@@ -217,53 +222,87 @@ impl ReachModel {
         };
         let (s, g) = (start_q.as_slice().to_vec(), goal_q.as_slice().to_vec());
         // The transport first: its fields depend on the hand's position only.
-        let basis = &self.transport.basis;
         let transport = self
             .transport
             .rollout(&run(&s[..], &g[..]), &mut |_, x, y, _| {
                 if !reach_on {
                     return vec![0.0; 3];
                 }
-                let push = self
-                    .reach_field
-                    .push(&Vector3::new(y[0], y[1], y[2]), &task_obstacles);
-                let k = self.reach_schedule.strength(basis, x);
-                // The term −τ⁻² u is added, and a push is −u / s(x).
-                vec![-k * push.x, -k * push.y, -k * push.z]
+                let u = self.reach_push(&Vector3::new(y[0], y[1], y[2]), x, &task_obstacles);
+                vec![u.x, u.y, u.z]
             })?;
         // Then the fingers, each pushed open by the edges near its tip, on the same clock.
         let step_of = |t: f64| ((t / req.dt).round() as usize).min(transport.y.len() - 1);
+        let palm_of = |k: usize| {
+            let q = &transport.y[k];
+            palm_at(&Vector3::new(q[0], q[1], q[2]))
+        };
         let preshape = self.preshape.rollout(
             &run(req.fingers_start, req.fingers_goal),
             &mut |t, x, y, _| {
                 if !fingers_on {
                     return vec![0.0; n];
                 }
-                let q = &transport.y[step_of(t)];
-                let palm = palm_at(&Vector3::new(q[0], q[1], q[2]));
-                let k = self.finger_schedule.strength(basis, x);
+                let palm = palm_of(step_of(t));
                 (0..n)
-                    .map(|f| {
-                        let to_finger = hand.finger_frame(f, &palm, y[f]).inverse();
-                        let local: Vec<Ecvd> =
-                            object.iter().map(|e| e.transformed(&to_finger)).collect();
-                        let tip = to_finger.transform_point(&hand.tip(f, &palm, y[f]).into());
-                        -k * self.finger_field.push(&tip.coords, &local)
-                    })
+                    .map(|f| self.finger_push(hand, &palm, f, y[f], x, &object))
                     .collect()
             },
         )?;
+        // The pushes at the set-points, for recordings and clients.
+        let (mut reach_push, mut finger_push) = (Vec::new(), Vec::new());
+        for (k, q) in transport.y.iter().enumerate() {
+            let x = transport.x[k];
+            let u = if reach_on {
+                self.reach_push(&Vector3::new(q[0], q[1], q[2]), x, &task_obstacles)
+            } else {
+                Vector3::zeros()
+            };
+            reach_push.push(frame.direction_to_world(u).into());
+            let palm = palm_of(k);
+            finger_push.push(
+                (0..n)
+                    .map(|f| match fingers_on {
+                        true => self.finger_push(hand, &palm, f, preshape.y[k][f], x, &object),
+                        false => 0.0,
+                    })
+                    .collect(),
+            );
+        }
         Ok(ReachPlan {
             t: transport.t,
             phase: transport.x,
-            palm: transport
-                .y
-                .iter()
-                .map(|q| palm_at(&Vector3::new(q[0], q[1], q[2])))
-                .collect(),
+            palm: (0..transport.y.len()).map(palm_of).collect(),
             apertures: preshape.y,
+            reach_push,
+            finger_push,
             fields_active: reach_on || fingers_on,
         })
+    }
+
+    /// The reaching field's coupling term at task-frame position `q` and phase `x`: the term
+    /// −τ⁻² u is added to the transformation system, and a push is −u / s(x).
+    fn reach_push(&self, q: &Vector3<f64>, x: f64, task_obstacles: &[Ecvd]) -> Vector3<f64> {
+        let k = self.reach_schedule.strength(&self.transport.basis, x);
+        -k * self.reach_field.push(q, task_obstacles)
+    }
+
+    /// The finger field's coupling term of finger `f` at `aperture` (the object's descriptors
+    /// in world coordinates, seen from the finger's frame).
+    fn finger_push(
+        &self,
+        hand: &dyn HandKinematics,
+        palm: &Isometry3<f64>,
+        f: usize,
+        aperture: f64,
+        x: f64,
+        object: &[Ecvd],
+    ) -> f64 {
+        let k = self.finger_schedule.strength(&self.transport.basis, x);
+        let to_finger = hand.finger_frame(f, palm, aperture).inverse();
+        let local: Vec<Ecvd> = object.iter().map(|e| e.transformed(&to_finger)).collect();
+        let tip = to_finger.transform_point(&hand.tip(f, palm, aperture).into());
+        -k * self.finger_field.push(&tip.coords, &local)
     }
 }
 

@@ -69,6 +69,11 @@ impl TaskFrame {
     pub fn direction_to_task(&self, d: Vector3<f64>) -> Vector3<f64> {
         self.axes.transpose() * d
     }
+
+    /// A task-frame direction in world coordinates.
+    pub fn direction_to_world(&self, d: Vector3<f64>) -> Vector3<f64> {
+        self.axes * d
+    }
 }
 
 #[cfg(test)]

@@ -13,6 +13,7 @@ pub mod object;
 pub mod physical;
 pub mod reach_grasp;
 pub mod reach_kinematics;
+pub mod reach_timeline;
 pub mod reactive;
 pub mod scene;
 pub mod smoke;

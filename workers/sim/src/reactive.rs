@@ -47,6 +47,7 @@ use crate::hand::Hand;
 use crate::object::{Geometry, Object};
 use crate::physical;
 use crate::reach_kinematics::SimHand;
+use crate::reach_timeline::{self, SetPoint, Timeline};
 use crate::scene::{DT, Scene};
 
 pub use prehend_protocol::reactive::OBJECT_RADIUS_M;
@@ -114,6 +115,23 @@ fn object() -> Object {
 
 /// Runs one reach with a stored model (its fields, and its hand table for the planner).
 pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome, TrialError> {
+    simulate(spec, stored, false).map(|(o, _)| o)
+}
+
+/// Runs one reach as [`run`] does, recording it over time for 3D viewers.
+pub fn record(
+    spec: &ReactiveSpec,
+    stored: &StoredReach,
+) -> Result<(ReactiveOutcome, Timeline), TrialError> {
+    let (outcome, timeline) = simulate(spec, stored, true)?;
+    Ok((outcome, timeline.expect("recorded")))
+}
+
+fn simulate(
+    spec: &ReactiveSpec,
+    stored: &StoredReach,
+    recording: bool,
+) -> Result<(ReactiveOutcome, Option<Timeline>), TrialError> {
     spec.validate().map_err(TrialError::InvalidSpec)?;
     stored
         .check()
@@ -221,6 +239,20 @@ pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome,
         .plan(&table, &request)
         .map_err(|e| TrialError::InvalidSpec(format!("cannot plan the reach: {e}")))?;
 
+    let mut timeline = recording.then(|| {
+        let mut t = Timeline::new(
+            reach_timeline::shape(&scene, scene.object_collider),
+            &object_ecvds,
+            &obstacle_ecvds,
+        );
+        t.clutter_shapes = scene
+            .clutter
+            .iter()
+            .map(|c| reach_timeline::shape(&scene, *c))
+            .collect();
+        t
+    });
+
     // Reach.
     let at_start = |k: usize| {
         if static_preshape {
@@ -228,6 +260,13 @@ pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome,
         } else {
             plan.apertures[k].clone()
         }
+    };
+    let setpoint = |k: usize| SetPoint {
+        phase: plan.phase[k],
+        palm: (&plan.palm[k]).into(),
+        apertures: at_start(k),
+        reach_push: plan.reach_push[k].map(|u| -u),
+        finger_push: plan.finger_push[k].iter().map(|u| -u).collect(),
     };
     scene.world.bodies[scene.wrist]
         .set_next_kinematic_position(pose_to_rapier(&SimHand::palm(&plan.palm[0])));
@@ -247,6 +286,9 @@ pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome,
         clutter_impulse += scene.clutter_impulse();
         let touching = scene.clutter_contacts() > 0;
         touched |= touching;
+        if let Some(t) = timeline.as_mut().filter(|_| k % reach_timeline::EVERY == 0) {
+            t.record(&scene, k as f64 * dt, "reach", Some(setpoint(k)));
+        }
     }
     scene.q = scene.read_joints();
     if scene.q.iter().any(|v| !v.is_finite()) {
@@ -297,6 +339,10 @@ pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome,
                 *c = Some(k as f64 * dt);
             }
         }
+        if let Some(t) = timeline.as_mut().filter(|_| k % reach_timeline::EVERY == 0) {
+            let reach_end = (plan.palm.len() - 1) as f64 * dt;
+            t.record(&scene, reach_end + k as f64 * dt, "close", None);
+        }
     }
     scene.q = scene.read_joints();
     let times: Vec<f64> = first_contact.iter().flatten().copied().collect();
@@ -323,7 +369,11 @@ pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome,
     } else {
         ClutterContact::Hard
     };
-    Ok(ReactiveOutcome {
+    if let Some(t) = timeline.as_mut() {
+        let end = (plan.palm.len() - 1 + steps) as f64 * dt;
+        t.record(&scene, end, "lift", None);
+    }
+    let outcome = ReactiveOutcome {
         clutter_contact,
         clutter_impulse: clutter_impulse.min(1e3),
         knocked_over,
@@ -340,7 +390,8 @@ pub fn run(spec: &ReactiveSpec, stored: &StoredReach) -> Result<ReactiveOutcome,
             .map(|k| at_start(k).iter().sum::<f64>() / fingers as f64)
             .collect(),
         clutter: clutter_footprints,
-    })
+    };
+    Ok((outcome, timeline))
 }
 
 /// [`PATH_POINTS`] steps of a plan of `n`, evenly spaced from the first to the last.

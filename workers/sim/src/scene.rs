@@ -528,6 +528,22 @@ impl Scene {
             .count()
     }
 
+    /// The hand–clutter contact points of the last step (world) with their normal impulses
+    /// (N·s), for recordings.
+    pub fn clutter_contact_points(&self) -> Vec<(Vector3<f64>, f64)> {
+        let mut out = Vec::new();
+        for pair in self.hand_clutter_pairs() {
+            let pose = pose_from_rapier(self.world.colliders[pair.collider1].position());
+            for m in pair.manifolds() {
+                for p in m.points.iter().filter(|p| p.dist as f64 <= TOUCH_GAP) {
+                    let point = (pose * Point3::from(from_rapier(p.local_p1))).coords;
+                    out.push((point, p.data.impulse as f64));
+                }
+            }
+        }
+        out
+    }
+
     /// The impulse the hand gave clutter in the last step (N·s, summed over contacts).
     pub fn clutter_impulse(&self) -> f64 {
         self.hand_clutter_pairs()
