@@ -166,6 +166,45 @@ pub static BUILTINS: &[Builtin] = &[
 mod tests {
     use super::*;
 
+    /// docs/protocol.md's example file parses to what it says, and mistakes are named.
+    #[test]
+    fn the_documented_file_parses() {
+        let text = r#"
+name = "my-reactive"
+kind = "reactive"
+
+[reactive]
+seeds = 50
+first_seed = 2000
+clutter = 8
+
+[[reactive.arms]]
+condition = "fields"
+eta = 1.0
+views = 1
+
+[[reactive.arms]]
+condition = "static-preshape"
+"#;
+        let spec = crate::experiment::ExperimentSpec::from_toml(text).unwrap();
+        let KindParams::Reactive(p) = &spec.params else {
+            panic!("{spec:?}")
+        };
+        assert_eq!(p.reactive.arms.len(), 2);
+        assert_eq!(p.reactive.arms[1], Arm::new(ReachCondition::StaticPreshape));
+        assert_eq!(spec.total(), 1 + 100);
+        let typo = text.replace("condition = \"fields\"", "condition = \"feilds\"");
+        let e = crate::experiment::ExperimentSpec::from_toml(&typo)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("feilds"), "{e}");
+        let bad = text.replace("clutter = 8", "clutter = 99");
+        let e = crate::experiment::ExperimentSpec::from_toml(&bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("clutter = 99"), "{e}");
+    }
+
     #[test]
     fn arms_are_named_and_checked() {
         let p = ReactiveParams::default();

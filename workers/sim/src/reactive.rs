@@ -18,9 +18,9 @@
 //! 3. **reach**: the planned palm poses and finger apertures ([`prehend_learn::reach`]) drive the
 //!    wrist and the finger motors; every step's hand–clutter impulse is summed; the static
 //!    baseline holds the fingers at the demonstration's widest opening;
-//! 4. **close**: every flexion's motor target ramps from the reach's posture to the closed one
-//!    over [`CLOSE_RAMP_S`] (the same time for all, so a finger opened wider closes faster: the
-//!    paper closes all at the same *rate*, not built yet), for [`CLOSE_S`]; the fingers' first
+//! 4. **close**: every flexion's motor target moves from the reach's posture towards the closed
+//!    one at one rate for all (the paper's "close at the same rate"), set so that the joint with
+//!    the farthest to go takes [`CLOSE_RAMP_S`]; for [`CLOSE_S`] in all; the fingers' first
 //!    contact times are noted;
 //! 5. **lift and shake** ([`crate::physical`]), the touching fingers pressing with the hand's
 //!    grip force.
@@ -76,8 +76,8 @@ pub const START_SIDE_M: f64 = 0.04;
 /// The reach runs this many τ (the demonstration's duration) and settles.
 pub const REACH_TAUS: f64 = 1.3;
 pub const CLOSE_S: f64 = 0.8;
-/// The closing motors' targets move from the reach's posture to [`CLOSE_SHARE`] of each
-/// flexion's way to its limit over this long.
+/// The closing motors' targets move from the reach's posture towards [`CLOSE_SHARE`] of each
+/// flexion's way to its limit, all at one rate: the one that takes the farthest this long.
 pub const CLOSE_RAMP_S: f64 = 0.6;
 pub const CLOSE_SHARE: f64 = 0.85;
 /// The hand's total impulse on clutter at or above which a contact is hard, not glancing
@@ -311,9 +311,9 @@ fn simulate(
         .sum::<f64>()
         / fingers as f64;
 
-    // Close, every finger's flexion targets ramping over the same time (the spread stays),
-    // noting when each finger first touches. A ramp, not a step: motors stepped to the closed posture fling a
-    // light, free object across the table.
+    // Close, every flexion target moving at one rate (a finger opened wider arrives later),
+    // noting when each finger first touches. A ramp, not a step: motors stepped to the closed
+    // posture fling a light, free object across the table.
     let opened = scene.q.clone();
     let mut closed = opened.clone();
     for finger in &hand.fingers {
@@ -325,12 +325,20 @@ fn simulate(
     }
     let mut first_contact: Vec<Option<f64>> = vec![None; fingers];
     let steps = (CLOSE_S / dt).ceil() as usize;
+    // One rate for every joint (seed 002: the fingers close at the same rate), set so that the
+    // widest way to go takes CLOSE_RAMP_S.
+    let widest = opened
+        .iter()
+        .zip(&closed)
+        .map(|(a, b)| (b - a).abs())
+        .fold(0.0, f64::max);
+    let rate = widest / CLOSE_RAMP_S;
     for k in 1..=steps {
-        let u = (k as f64 * dt / CLOSE_RAMP_S).min(1.0);
+        let moved = rate * k as f64 * dt;
         let target: Vec<f64> = opened
             .iter()
             .zip(&closed)
-            .map(|(a, b)| a + u * (b - a))
+            .map(|(a, b)| a + (b - a).clamp(-moved, moved))
             .collect();
         scene.set_motor_targets(&target)?;
         scene.world.step();
