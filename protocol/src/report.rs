@@ -161,6 +161,16 @@ pub mod palette {
     }
 }
 
+/// A circle of radius `r` round (x, y) as a closed polyline, for footprints in figures.
+pub fn circle(x: f64, y: f64, r: f64) -> Vec<[f64; 2]> {
+    (0..=32)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 32.0;
+            [x + r * a.cos(), y + r * a.sin()]
+        })
+        .collect()
+}
+
 /// Limits [`Document::validate`] enforces on figures.
 pub const MAX_COLUMNS: u32 = 16;
 pub const MAX_PANELS: usize = 64;

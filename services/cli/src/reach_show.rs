@@ -8,19 +8,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use prehend_learn::reach_model::StoredReach;
 use prehend_protocol::reactive::{OBJECT_RADIUS_M, ReactiveOutcome, ReactiveSpec};
-use prehend_protocol::report::{Figure, Panel, Series, Style, palette};
+use prehend_protocol::report::{Figure, Panel, Series, Style, circle, palette};
 use prehend_sim::reach_timeline::Timeline;
 
 const REACH_RRD_PY: &str = include_str!("../../../dashboards/src/prehend_dash/reach_rrd.py");
-
-fn circle(x: f64, y: f64, r: f64) -> Vec<[f64; 2]> {
-    (0..=32)
-        .map(|k| {
-            let a = std::f64::consts::TAU * k as f64 / 32.0;
-            [x + r * a.cos(), y + r * a.sin()]
-        })
-        .collect()
-}
 
 fn line(label: &str, colour: u8, style: Style, points: Vec<[f64; 2]>) -> Series {
     Series {

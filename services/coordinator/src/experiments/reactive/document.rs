@@ -4,7 +4,9 @@
 use prehend_learn::interval::wilson95;
 use prehend_protocol::kinds::reactive::ReactiveTable;
 use prehend_protocol::reactive::{OBJECT_RADIUS_M, ReachCondition};
-use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table, palette};
+use prehend_protocol::report::{
+    Block, Document, Figure, Panel, Series, Style, Table, circle, palette,
+};
 
 use super::{ArmStats, EXAMPLES, Moments};
 
@@ -26,16 +28,6 @@ fn mean(m: &Moments, scale: f64) -> String {
         (Some(v), None) => format!("{:.1}", v * scale),
         _ => "–".into(),
     }
-}
-
-/// A circle as a closed polyline (x, y).
-fn circle(x: f64, y: f64, r: f64) -> Vec<[f64; 2]> {
-    (0..=32)
-        .map(|k| {
-            let a = std::f64::consts::TAU * k as f64 / 32.0;
-            [x + r * a.cos(), y + r * a.sin()]
-        })
-        .collect()
 }
 
 fn colour(condition: ReachCondition) -> u8 {

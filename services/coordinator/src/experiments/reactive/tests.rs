@@ -31,22 +31,29 @@ fn demo_outcome() -> Result<TrialOutcome, String> {
         .map_err(|e| e.to_string())
 }
 
+fn absorb_one(
+    exp: &mut Reactive,
+    item: u64,
+    planned: &Planned,
+    result: Result<TrialOutcome, String>,
+    fx: &mut Effects,
+) {
+    let c = Committed {
+        item,
+        phase: planned.phase,
+        spec: &planned.spec,
+        result: &result,
+    };
+    exp.absorb(&c, fx);
+}
+
 /// Plans and absorbs the demonstration; returns the snapshot it stored.
 fn absorb_demo(exp: &mut Reactive) -> Snapshot {
     let mut fx = Effects::default();
     let demo = items(exp.plan(ctx(0, 0), &mut fx).unwrap());
     assert_eq!(demo.len(), 1);
     assert!(matches!(exp.plan(ctx(1, 1), &mut fx).unwrap(), Plan::Wait));
-    let result = demo_outcome();
-    exp.absorb(
-        &Committed {
-            item: 0,
-            phase: 0,
-            spec: &demo[0].spec,
-            result: &result,
-        },
-        &mut fx,
-    );
+    absorb_one(exp, 0, &demo[0], demo_outcome(), &mut fx);
     assert_eq!(fx.snapshots.len(), 1);
     fx.snapshots.pop().unwrap()
 }
@@ -88,16 +95,8 @@ fn a_failed_demonstration_fails_the_experiment_with_its_reason() {
     let mut exp = quick();
     let mut fx = Effects::default();
     let demo = items(exp.plan(ctx(0, 0), &mut fx).unwrap());
-    let result = Err("the worker's simulator panicked".to_string());
-    exp.absorb(
-        &Committed {
-            item: 0,
-            phase: 0,
-            spec: &demo[0].spec,
-            result: &result,
-        },
-        &mut fx,
-    );
+    let failed = Err("the worker's simulator panicked".to_string());
+    absorb_one(&mut exp, 0, &demo[0], failed, &mut fx);
     let err = exp.plan(ctx(1, 0), &mut fx).err().unwrap();
     assert!(
         err.contains("demonstration") && err.contains("panicked"),
@@ -229,15 +228,7 @@ fn the_report_validates_with_and_without_data() {
             .map(TrialOutcome::Reactive)
             .map_err(|e| e.to_string());
         prehend_protocol::outcome_check::check(&p.spec, result.as_ref().unwrap()).unwrap();
-        exp.absorb(
-            &Committed {
-                item: 1 + i as u64,
-                phase: 1,
-                spec: &p.spec,
-                result: &result,
-            },
-            &mut fx,
-        );
+        absorb_one(&mut exp, 1 + i as u64, p, result, &mut fx);
     }
     assert_eq!(fx.points.len(), 2);
     let scores = exp.scores();
