@@ -86,6 +86,18 @@ pub struct HandTable {
     pub fingers: Vec<FingerTable>,
 }
 
+/// The demonstration the `reactive` kind records: 1 s at 200 Hz (seed 002's VICON rate is not
+/// given; 200 Hz resolves a 1-s reach's profile many times over), and the hand's table at 121
+/// apertures (its kinematics within 1 mm between samples; `workers/sim` tests it).
+pub const DEMO: DemoSpec = DemoSpec {
+    rate_hz: 200,
+    table_samples: 121,
+};
+
+/// A reach (trial or policy reply) runs this many τ, a little past the demonstration's
+/// duration, so that it settles.
+pub const REACH_TAUS: f64 = 1.3;
+
 pub const MAX_TABLE_SAMPLES: u32 = 1000;
 pub const MAX_DEMO_RATE_HZ: u32 = 2000;
 pub const MAX_FINGERS: usize = 8;
@@ -119,40 +131,21 @@ pub struct DemoOutcome {
     pub table: HandTable,
 }
 
-impl DemoOutcome {
-    /// Shapes and ranges, against the spec it answers.
-    pub fn validate(&self, spec: &DemoSpec) -> Result<(), String> {
-        let n = self.t.len();
-        // The recording is 1 s long: at most rate + 1 samples (and a little slack).
-        if n < 10 || n > spec.rate_hz as usize + 2 {
-            return Err(format!("{n} demonstration samples for {} Hz", spec.rate_hz));
-        }
-        if self.hand.len() != n || self.apertures.len() != n {
-            return Err("hand, apertures and times differ in length".into());
-        }
-        if !increasing(&self.t) || self.t[0] != 0.0 || self.t[n - 1] > 60.0 {
-            return Err("demonstration times must start at 0 and increase".into());
-        }
-        let fingers = self.table.fingers.len();
-        if fingers == 0
-            || fingers > MAX_FINGERS
-            || self.apertures.iter().any(|r| r.len() != fingers)
-        {
-            return Err(format!(
-                "{fingers} fingers in the table, or apertures disagree"
-            ));
-        }
+impl HandTable {
+    /// Increasing finite apertures (at least 2), 1..=MAX_FINGERS fingers with one finite pose
+    /// per aperture within 0.5 m of the palm, unit quaternions.
+    pub fn validate(&self) -> Result<(), String> {
+        let a = &self.apertures;
         let bounded = |v: &[f64], m: f64| v.iter().all(|x| x.is_finite() && x.abs() <= m);
-        if self.hand.iter().any(|p| !bounded(p, 2.0))
-            || self.apertures.iter().any(|r| !bounded(r, 4.0))
-        {
-            return Err("a hand position beyond 2 m or an aperture beyond 4 rad".into());
+        if a.len() < 2 || !increasing(a) || !bounded(a, 4.0) {
+            return Err(
+                "the hand table's apertures must be 2 or more, increasing, within 4 rad".into(),
+            );
         }
-        let a = &self.table.apertures;
-        if a.len() != spec.table_samples as usize || !increasing(a) || !bounded(a, 4.0) {
-            return Err("the table's apertures must increase, one per sample".into());
+        if self.fingers.is_empty() || self.fingers.len() > MAX_FINGERS {
+            return Err(format!("{} fingers in the hand table", self.fingers.len()));
         }
-        for f in &self.table.fingers {
+        for f in &self.fingers {
             if f.tips.len() != a.len() || f.origins.len() != a.len() || f.rotations.len() != a.len()
             {
                 return Err("a finger's table has the wrong length".into());
@@ -166,6 +159,50 @@ impl DemoOutcome {
             }) {
                 return Err("a finger frame's quaternion is not of unit norm".into());
             }
+        }
+        Ok(())
+    }
+}
+
+impl DemoOutcome {
+    /// Shapes and ranges, against the spec it answers. The clock is the spec's: 1 s at
+    /// `rate_hz`, so that a worker cannot stretch the primitives' τ (and with it every reach
+    /// and every policy reply).
+    pub fn validate(&self, spec: &DemoSpec) -> Result<(), String> {
+        let n = self.t.len();
+        if n != spec.rate_hz as usize + 1 {
+            return Err(format!(
+                "{n} demonstration samples for 1 s at {} Hz",
+                spec.rate_hz
+            ));
+        }
+        let rate = f64::from(spec.rate_hz);
+        if self
+            .t
+            .iter()
+            .enumerate()
+            .any(|(k, t)| (t - k as f64 / rate).abs() > 1e-9)
+        {
+            return Err("demonstration times must be k / rate_hz".into());
+        }
+        if self.hand.len() != n || self.apertures.len() != n {
+            return Err("hand, apertures and times differ in length".into());
+        }
+        self.table.validate()?;
+        let fingers = self.table.fingers.len();
+        if self.table.apertures.len() != spec.table_samples as usize {
+            return Err("the hand table has not the spec's number of samples".into());
+        }
+        if self.apertures.iter().any(|r| r.len() != fingers) {
+            return Err(format!(
+                "apertures disagree with the table's {fingers} fingers"
+            ));
+        }
+        let bounded = |v: &[f64], m: f64| v.iter().all(|x| x.is_finite() && x.abs() <= m);
+        if self.hand.iter().any(|p| !bounded(p, 2.0))
+            || self.apertures.iter().any(|r| !bounded(r, 4.0))
+        {
+            return Err("a hand position beyond 2 m or an aperture beyond 4 rad".into());
         }
         Ok(())
     }
@@ -253,13 +290,12 @@ pub const PATH_POINTS: usize = 64;
 
 impl ReactiveOutcome {
     pub fn validate(&self, spec: &ReactiveSpec) -> Result<(), String> {
-        let metres = |v: f64| v.is_finite() && (0.0..=10.0).contains(&v);
-        let spread_ok = self
-            .first_contact_spread_s
-            .is_none_or(|s| s.is_finite() && (0.0..=60.0).contains(&s));
-        let ok = (0.0..=1e3).contains(&self.clutter_impulse)
-            && metres(self.lift_slip_m)
-            && metres(self.fingertip_gap_m)
+        // The hand spans ~0.3 m; the close lasts under a second.
+        let within = |v: f64, hi: f64| v.is_finite() && (0.0..=hi).contains(&v);
+        let spread_ok = self.first_contact_spread_s.is_none_or(|s| within(s, 5.0));
+        let ok = within(self.clutter_impulse, 1e3)
+            && within(self.lift_slip_m, 1.0)
+            && within(self.fingertip_gap_m, 0.5)
             && spread_ok;
         if !ok {
             return Err("impulse, slip, gap or contact spread out of range".into());
@@ -270,7 +306,8 @@ impl ReactiveOutcome {
         if self.object_ecvds > 100_000 || self.obstacle_ecvds > 100_000 {
             return Err("more descriptors than any view gives".into());
         }
-        if self.aperture_path.len() != self.palm_path.len()
+        if self.palm_path.len() != PATH_POINTS
+            || self.aperture_path.len() != self.palm_path.len()
             || self
                 .aperture_path
                 .iter()
@@ -278,8 +315,7 @@ impl ReactiveOutcome {
         {
             return Err("aperture path out of range, or not one per palm point".into());
         }
-        if self.palm_path.len() > PATH_POINTS
-            || self.clutter.len() > spec.clutter as usize
+        if self.clutter.len() > spec.clutter as usize
             || self
                 .palm_path
                 .iter()
@@ -345,9 +381,61 @@ pub struct ReachReply {
 }
 
 /// Limits on a `reach` query.
-pub const MAX_QUERY_ECVDS: usize = 20_000;
+pub const MAX_QUERY_ECVDS: usize = 5_000;
+/// The most work one `reach` query may ask for, in set-points × (obstacle descriptors +
+/// fingers × object descriptors): about 0.1 s of planning (a policy is answered inline).
+pub const MAX_QUERY_WORK: f64 = 5e5;
 /// The farthest goal from the start (m): twice the longest reach the trials run (40 cm) and
 /// about what a 7-DoF arm like the paper's PA10 spans; beyond it the amplitude is extrapolated
 /// far past the demonstration.
 pub const MAX_REACH_M: f64 = 0.8;
 pub const MIN_REACH_M: f64 = 0.01;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn demo(spec: &DemoSpec) -> DemoOutcome {
+        let n = spec.rate_hz as usize + 1;
+        let k = spec.table_samples as usize;
+        DemoOutcome {
+            t: (0..n).map(|i| i as f64 / f64::from(spec.rate_hz)).collect(),
+            hand: vec![[0.0; 3]; n],
+            apertures: vec![vec![0.5]; n],
+            table: HandTable {
+                apertures: (0..k).map(|i| i as f64 * 0.1).collect(),
+                fingers: vec![FingerTable {
+                    tips: vec![[0.1, 0.0, 0.0]; k],
+                    origins: vec![[0.0; 3]; k],
+                    rotations: vec![[0.0, 0.0, 0.0, 1.0]; k],
+                }],
+            },
+        }
+    }
+
+    /// A worker cannot stretch the demonstration's clock (and with it τ, every reach and every
+    /// policy reply), nor send a table the planner cannot use.
+    #[test]
+    fn demonstrations_are_held_to_the_spec() {
+        let spec = DemoSpec {
+            rate_hz: 10,
+            table_samples: 3,
+        };
+        demo(&spec).validate(&spec).unwrap();
+        let mut slow = demo(&spec);
+        slow.t.iter_mut().for_each(|t| *t *= 60.0);
+        assert!(slow.validate(&spec).unwrap_err().contains("k / rate_hz"));
+        let mut short = demo(&spec);
+        short.t.pop();
+        assert!(short.validate(&spec).is_err());
+        let mut flat = demo(&spec);
+        flat.table.apertures = vec![0.1; 3];
+        assert!(flat.validate(&spec).unwrap_err().contains("increasing"));
+        let mut skew = demo(&spec);
+        skew.table.fingers[0].rotations[1] = [0.0, 0.0, 0.0, 2.0];
+        assert!(skew.validate(&spec).unwrap_err().contains("unit norm"));
+        let mut far = demo(&spec);
+        far.hand[3] = [f64::NAN, 0.0, 0.0];
+        assert!(far.validate(&spec).is_err());
+    }
+}

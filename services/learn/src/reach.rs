@@ -125,6 +125,21 @@ impl ReachModel {
             }
         }
         let positive = |v: f64| v.is_finite() && v > 0.0;
+        for dmp in [&self.transport, &self.preshape] {
+            let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+            if !(positive(dmp.tau)
+                && dmp.weights.iter().all(|w| finite(w))
+                && finite(&dmp.demo_start)
+                && finite(&dmp.demo_goal)
+                && finite(&dmp.basis.centers)
+                && dmp.basis.widths.iter().all(|w| positive(*w)))
+            {
+                return Err(LearnError::InvalidParameter {
+                    name: "reach model",
+                    reason: "a DMP's τ, weights, basis or demonstration is not finite (or τ ≤ 0)",
+                });
+            }
+        }
         let (r, f) = (&self.reach_field, &self.finger_field);
         if !(positive(r.sigma_d)
             && positive(f.sigma_c)

@@ -59,32 +59,17 @@ impl StoredReach {
     /// The model whole, and a hand table the model's fingers can use.
     pub fn check(&self) -> Result<(), LearnError> {
         self.model.check()?;
-        let t = &self.hand;
-        let n = t.apertures.len();
-        if t.fingers.len() != self.model.preshape.dims() {
+        if self.hand.fingers.len() != self.model.preshape.dims() {
             return Err(LearnError::Dimension {
                 what: "fingers in the hand table",
                 expected: self.model.preshape.dims(),
-                got: t.fingers.len(),
+                got: self.hand.fingers.len(),
             });
         }
-        let increasing = n >= 2 && t.apertures.windows(2).all(|w| w[1] > w[0]);
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-        if !increasing
-            || !finite(&t.apertures)
-            || t.fingers.iter().any(|f| {
-                f.tips.len() != n
-                    || f.origins.len() != n
-                    || f.rotations.len() != n
-                    || f.tips.iter().chain(&f.origins).any(|p| !finite(p))
-                    || f.rotations
-                        .iter()
-                        .any(|q| !finite(q) || q.iter().all(|v| *v == 0.0))
-            })
-        {
+        if self.hand.validate().is_err() {
             return Err(LearnError::InvalidParameter {
                 name: "hand table",
-                reason: "apertures must increase and every finger have one finite, non-zero pose per aperture",
+                reason: "apertures must be 2 or more and increase, every finger have one finite pose per aperture near the palm, rotations of unit norm",
             });
         }
         Ok(())
@@ -100,7 +85,7 @@ impl TabulatedHand<'_> {
     fn locate(&self, aperture: f64) -> (usize, f64) {
         let a = &self.0.apertures;
         let last = a.len() - 1;
-        if aperture.is_nan() || aperture <= a[0] {
+        if last == 0 || aperture.is_nan() || aperture <= a[0] {
             return (0, 0.0);
         }
         if aperture >= a[last] {
@@ -111,7 +96,8 @@ impl TabulatedHand<'_> {
     }
 
     fn lerp(p: &[[f64; 3]], k: usize, u: f64) -> Vector3<f64> {
-        Vector3::from(p[k]) * (1.0 - u) + Vector3::from(p[k + 1]) * u
+        let upper = (k + 1).min(p.len() - 1);
+        Vector3::from(p[k]) * (1.0 - u) + Vector3::from(p[upper]) * u
     }
 }
 
@@ -127,7 +113,8 @@ impl HandKinematics for TabulatedHand<'_> {
             let [x, y, z, w] = finger.rotations[i];
             Quaternion::new(w, x, y, z)
         };
-        let (q0, mut q1) = (q(k), q(k + 1));
+        let upper = (k + 1).min(finger.rotations.len() - 1);
+        let (q0, mut q1) = (q(k), q(upper));
         if q0.dot(&q1) < 0.0 {
             q1 = -q1;
         }

@@ -31,8 +31,8 @@ use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_learn::task_frame::TaskFrame;
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use prehend_protocol::reactive::{
-    ClutterContact, DemoOutcome, DemoSpec, FingerTable, HandTable, PATH_POINTS, ReachCondition,
-    ReactiveOutcome, ReactiveSpec,
+    ClutterContact, DEMO, DemoOutcome, DemoSpec, FingerTable, HandTable, PATH_POINTS, REACH_TAUS,
+    ReachCondition, ReactiveOutcome, ReactiveSpec,
 };
 use prehend_protocol::work::ModelRef;
 use rand::Rng;
@@ -73,8 +73,6 @@ pub const PALM_CLEARANCE_M: f64 = 0.015;
 /// to the side.
 pub const START_BACK_M: (f64, f64) = (0.20, 0.40);
 pub const START_SIDE_M: f64 = 0.04;
-/// The reach runs this many τ (the demonstration's duration) and settles.
-pub const REACH_TAUS: f64 = 1.3;
 pub const CLOSE_S: f64 = 0.8;
 /// The closing motors' targets move from the reach's posture towards [`CLOSE_SHARE`] of each
 /// flexion's way to its limit, all at one rate: the one that takes the farthest this long.
@@ -386,8 +384,8 @@ fn simulate(
         clutter_impulse: clutter_impulse.min(1e3),
         knocked_over,
         lifted: shake.is_some_and(|s| s.success),
-        lift_slip_m: shake.map_or(0.0, |s| s.max_slip_m.min(10.0)),
-        fingertip_gap_m: fingertip_gap_m.min(10.0),
+        lift_slip_m: shake.map_or(0.0, |s| s.max_slip_m.min(1.0)),
+        fingertip_gap_m: fingertip_gap_m.min(0.5),
         first_contact_spread_s,
         object_ecvds: object_ecvds.len() as u32,
         obstacle_ecvds: obstacle_ecvds.len() as u32,
@@ -482,6 +480,7 @@ pub fn demonstrate(spec: &DemoSpec) -> Result<DemoOutcome, TrialError> {
 /// The planner's view of `hand` (see [`SimHand`]) sampled at `n` apertures spanning the
 /// proximal joints' range.
 pub fn hand_table(hand: &Hand, n: usize) -> HandTable {
+    assert!(n >= 2, "a hand table needs two samples or more");
     let sim_hand = SimHand {
         hand,
         posture: power_posture(hand),
@@ -522,12 +521,6 @@ pub fn hand_table(hand: &Hand, n: usize) -> HandTable {
         .collect();
     HandTable { apertures, fingers }
 }
-
-/// The demonstration the `reactive` kind records, as its built-ins set it.
-pub const DEMO: DemoSpec = DemoSpec {
-    rate_hz: 200,
-    table_samples: 121,
-};
 
 /// The model the `reactive` kind fits to [`DEMO`], for tests and examples outside the service.
 pub fn demonstrated_model() -> StoredReach {

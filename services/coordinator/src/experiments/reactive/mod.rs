@@ -1,5 +1,5 @@
 //! `reactive`: seed 002's reactive reaching through clutter. Item 0 is the demonstration, run by
-//! a worker in the simulator (the synthetic human-like reach, and the hand's finger kinematics
+//! a worker in the simulator (re-planned up to [`DEMO_ATTEMPTS`] times if it fails) (the synthetic human-like reach, and the hand's finger kinematics
 //! tabulated for the planner); its absorption fits the motor primitives and stores them as the
 //! model `reach` (version 0). Then every arm (a reach condition with its η and views) runs on the
 //! same seeds: reach `r` runs seed `first_seed + r / arms` with arm `r % arms`, so partial
@@ -22,7 +22,7 @@ use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::reactive::ReactiveTable;
 use prehend_protocol::public::CurvePoint;
-use prehend_protocol::reactive::{ClutterContact, DemoSpec, ReactiveOutcome, ReactiveSpec};
+use prehend_protocol::reactive::{ClutterContact, DEMO, ReactiveOutcome, ReactiveSpec};
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
@@ -40,13 +40,8 @@ pub const KIND: Registered = Registered {
 /// The model the reaches run and the policy serves.
 pub const MODEL: &str = "reach";
 
-/// The demonstration the kind records: 1 s at 200 Hz (seed 002's VICON rate is not given; 200
-/// Hz resolves a 1-s reach's profile many times over), and the hand's table at 121 apertures
-/// (its kinematics within 1 mm between samples; `workers/sim` tests it).
-pub const DEMO: DemoSpec = DemoSpec {
-    rate_hz: 200,
-    table_samples: 121,
-};
+/// Demonstration trials planned before a failing one fails the experiment.
+pub const DEMO_ATTEMPTS: u32 = 3;
 
 /// Reaches per arm whose paths the report draws.
 pub const EXAMPLES: u64 = 4;
@@ -97,7 +92,9 @@ impl Moments {
 /// Everything absorbing builds: what a checkpoint holds.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct Learned {
-    planned: u64,
+    /// Demonstration and reach items planned.
+    demos: u32,
+    reaches: u64,
     stored: Option<StoredReach>,
     demo_error: Option<String>,
     arms: Vec<ArmStats>,
@@ -125,15 +122,9 @@ impl Reactive {
         u64::from(self.table.seeds) * self.table.arms.len() as u64
     }
 
-    /// Reach `r`'s (seed index, arm index).
-    fn locate(&self, r: u64) -> (u64, usize) {
-        let arms = self.table.arms.len() as u64;
-        (r / arms, (r % arms) as usize)
-    }
-
     fn reach_spec(&self, r: u64) -> ReactiveSpec {
-        let (s, a) = self.locate(r);
-        let arm = &self.table.arms[a];
+        let arms = self.table.arms.len() as u64;
+        let (s, arm) = (r / arms, &self.table.arms[(r % arms) as usize]);
         ReactiveSpec {
             seed: self.table.first_seed + s,
             condition: arm.condition,
@@ -165,9 +156,18 @@ impl Reactive {
         }
     }
 
-    fn absorb_reach(&mut self, c: &Committed, out: &mut Effects) {
-        let r = c.item - 1;
-        let (s, a) = self.locate(r);
+    /// A reach's (seed index, arm index), from its spec.
+    fn locate(&self, spec: &ReactiveSpec) -> Option<(u64, usize)> {
+        let a = self.table.arms.iter().position(|arm| {
+            arm.condition == spec.condition && arm.eta == spec.eta && arm.views == spec.views
+        })?;
+        Some((spec.seed.checked_sub(self.table.first_seed)?, a))
+    }
+
+    fn absorb_reach(&mut self, spec: &ReactiveSpec, c: &Committed, out: &mut Effects) {
+        let Some((s, a)) = self.locate(spec) else {
+            return;
+        };
         let arm_name = self.table.arms[a].name();
         let stats = &mut self.learned.arms[a];
         let Ok(TrialOutcome::Reactive(o)) = c.result else {
@@ -213,40 +213,43 @@ impl Experiment for Reactive {
         u32::from(self.learned.stored.is_some())
     }
     fn total(&self) -> u64 {
-        1 + self.reaches()
+        u64::from(self.learned.demos.max(1)) + self.reaches()
     }
-    fn restore(&mut self, _item: u64, _planned: &Planned) {
-        self.learned.planned += 1;
+    fn restore(&mut self, _item: u64, planned: &Planned) {
+        match planned.spec {
+            TrialSpec::ReachDemo(_) => self.learned.demos += 1,
+            _ => self.learned.reaches += 1,
+        }
     }
     fn plan(&mut self, ctx: PlanCtx, _: &mut Effects) -> Result<Plan, String> {
         let l = &mut self.learned;
-        if l.planned == 0 {
-            l.planned = 1;
+        if l.stored.is_none() {
+            if ctx.outstanding > 0 {
+                return Ok(Plan::Wait);
+            }
+            if l.demos >= DEMO_ATTEMPTS {
+                let e = l.demo_error.clone().unwrap_or_default();
+                return Err(format!("{e} ({DEMO_ATTEMPTS} attempts)"));
+            }
+            l.demos += 1;
             return Ok(Plan::Items(vec![Planned {
                 phase: 0,
                 spec: TrialSpec::ReachDemo(DEMO),
             }]));
         }
-        if l.stored.is_none() {
-            return match &l.demo_error {
-                Some(e) => Err(e.clone()),
-                None => Ok(Plan::Wait),
-            };
-        }
-        let total = 1 + self.reaches();
-        let planned = self.learned.planned;
+        let (planned, total) = (self.learned.reaches, self.reaches());
         if planned < total {
             let n = (total - planned).min(ctx.budget);
             if n == 0 {
                 return Ok(Plan::Wait);
             }
             let items = (planned..planned + n)
-                .map(|i| Planned {
+                .map(|r| Planned {
                     phase: 1,
-                    spec: TrialSpec::Reactive(self.reach_spec(i - 1)),
+                    spec: TrialSpec::Reactive(self.reach_spec(r)),
                 })
                 .collect();
-            self.learned.planned += n;
+            self.learned.reaches += n;
             return Ok(Plan::Items(items));
         }
         Ok(if ctx.outstanding > 0 {
@@ -270,10 +273,10 @@ impl Experiment for Reactive {
         Ok(())
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
-        if c.item == 0 {
-            self.absorb_demo(c, out);
-        } else {
-            self.absorb_reach(c, out);
+        match c.spec {
+            TrialSpec::ReachDemo(_) if self.learned.stored.is_none() => self.absorb_demo(c, out),
+            TrialSpec::Reactive(spec) => self.absorb_reach(spec, c, out),
+            _ => {}
         }
     }
     fn scores(&self) -> BTreeMap<String, f64> {
@@ -296,6 +299,9 @@ impl Experiment for Reactive {
             }
             if let Some(m) = s.spread.mean() {
                 out.insert(key("spread_ms"), m * 1e3);
+            }
+            if let Some(m) = s.impulse.mean() {
+                out.insert(key("impulse"), m);
             }
             if s.failed > 0 {
                 out.insert(key("failed"), s.failed as f64);

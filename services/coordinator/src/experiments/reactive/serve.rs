@@ -8,15 +8,13 @@ use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::excerpt;
 use prehend_protocol::reactive::{
-    EcvdJson, MAX_QUERY_ECVDS, MAX_REACH_M, MIN_REACH_M, ReachQuery, ReachReply,
+    EcvdJson, MAX_QUERY_ECVDS, MAX_QUERY_WORK, MAX_REACH_M, MIN_REACH_M, REACH_TAUS, ReachQuery,
+    ReachReply,
 };
 
 use super::{MODEL, model_ref};
 
 const EXAMPLE: &str = r#"{"start": [-0.35, 0, 0.2], "goal": [-0.08, 0, 0.15], "approach": [1, 0, -0.2], "obstacles": [{"position": [-0.2, 0.1, 0.1], "direction": [0, 0, 1]}], "object": []}"#;
-
-/// The reach runs a little past the demonstration's τ, as the trials do, so that it settles.
-const DURATION_TAUS: f64 = 1.3;
 
 fn bad(message: String) -> ErrorReply {
     ErrorReply::bad_request(format!(
@@ -85,7 +83,7 @@ pub(super) fn policy(
     }
     let reach = (goal - start).norm();
     if reach > MAX_REACH_M {
-        return Err(ErrorReply::bad_request(format!(
+        return Err(bad(format!(
             "the goal is out of reach: {reach:.3} m from the start, at most {MAX_REACH_M} m"
         )));
     }
@@ -106,6 +104,17 @@ pub(super) fn policy(
     let object = ecvds("object", &q.object)?;
     let model = &stored.model;
     let fingers = model.preshape.dims();
+    // Planning costs set-points × descriptors near every finger and the hand; refuse what
+    // would hold the coordinator up.
+    let steps = REACH_TAUS * model.transport.tau / dt;
+    let work = steps * (obstacles.len() + fingers * object.len()) as f64;
+    if work > MAX_QUERY_WORK {
+        return Err(bad(format!(
+            "{} obstacle and {} object descriptors at dt = {dt} s are too much work for one query ({work:.0} > {MAX_QUERY_WORK:.0} set-point × descriptor evaluations); send fewer descriptors or a larger dt",
+            obstacles.len(),
+            object.len()
+        )));
+    }
     let request = ReachRequest {
         start,
         goal,
@@ -120,7 +129,7 @@ pub(super) fn policy(
             fingers: true,
         },
         dt,
-        duration_taus: DURATION_TAUS,
+        duration_taus: REACH_TAUS,
     };
     debug_assert_eq!(request.fingers_start.len(), fingers);
     let plan = model

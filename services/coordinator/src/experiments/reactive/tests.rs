@@ -91,17 +91,59 @@ fn the_demonstration_comes_first_then_every_arm_on_the_same_seeds() {
 }
 
 #[test]
-fn a_failed_demonstration_fails_the_experiment_with_its_reason() {
+fn a_failing_demonstration_is_retried_then_fails_the_experiment_with_its_reason() {
     let mut exp = quick();
     let mut fx = Effects::default();
-    let demo = items(exp.plan(ctx(0, 0), &mut fx).unwrap());
-    let failed = Err("the worker's simulator panicked".to_string());
-    absorb_one(&mut exp, 0, &demo[0], failed, &mut fx);
-    let err = exp.plan(ctx(1, 0), &mut fx).err().unwrap();
+    for attempt in 1..=DEMO_ATTEMPTS {
+        let demo = items(exp.plan(ctx(u64::from(attempt) - 1, 0), &mut fx).unwrap());
+        assert!(
+            matches!(demo[0].spec, TrialSpec::ReachDemo(_)),
+            "attempt {attempt}"
+        );
+        let failed = Err("the worker's simulator panicked".to_string());
+        absorb_one(&mut exp, u64::from(attempt) - 1, &demo[0], failed, &mut fx);
+    }
+    let err = exp.plan(ctx(3, 0), &mut fx).err().unwrap();
     assert!(
         err.contains("demonstration") && err.contains("panicked"),
         "{err}"
     );
+    assert!(err.contains("3 attempts"), "{err}");
+    // A retry that succeeds stores the model, whatever its item number.
+    let mut exp = quick();
+    let demo = items(exp.plan(ctx(0, 0), &mut fx).unwrap());
+    absorb_one(&mut exp, 0, &demo[0], Err("lost".into()), &mut fx);
+    let again = items(exp.plan(ctx(1, 0), &mut fx).unwrap());
+    let mut stored = Effects::default();
+    absorb_one(&mut exp, 1, &again[0], demo_outcome(), &mut stored);
+    assert_eq!(stored.snapshots.len(), 1);
+    assert_eq!(exp.phase(), 1);
+}
+
+/// A restart resumes the checkpoint, restores the items planned after it, and plans on from
+/// exactly where the first run was.
+#[test]
+fn resume_then_restore_plans_the_same_items() {
+    let mut a = quick();
+    absorb_demo(&mut a);
+    let window = |budget| PlanCtx {
+        next_item: 0,
+        outstanding: 0,
+        budget,
+    };
+    items(a.plan(window(5), &mut Effects::default()).unwrap());
+    let cp = a.checkpoint().unwrap();
+    let after = items(a.plan(window(4), &mut Effects::default()).unwrap());
+    let next = items(a.plan(window(100), &mut Effects::default()).unwrap());
+    let mut b = quick();
+    b.resume(&cp).unwrap();
+    for (i, p) in after.iter().enumerate() {
+        b.restore(6 + i as u64, p);
+    }
+    let b_next = items(b.plan(window(100), &mut Effects::default()).unwrap());
+    let specs = |v: &[Planned]| v.iter().map(|p| p.spec.clone()).collect::<Vec<_>>();
+    assert_eq!(specs(&b_next), specs(&next));
+    assert_eq!(next.len() as u64, a.reaches() - 9);
 }
 
 /// Replaying the log (a fresh experiment absorbing the same demonstration) stores the same
@@ -207,6 +249,21 @@ fn bad_queries_get_clear_errors() {
     assert!(e.message.contains("eta"), "{}", e.message);
     let e = raw(br#"{"start": [0, 0, 0], "goal": [0.3, 0, 0], "approach": [1, 0, 0], "speed": 2}"#);
     assert!(e.message.contains("unknown field"), "{}", e.message);
+    // Work is bounded: many descriptors at a fine step are refused, not planned for seconds.
+    let edges: Vec<String> = (0..4000)
+        .map(|i| {
+            format!(
+                r#"{{"position": [{}, 0.1, 0.1], "direction": [0, 0, 1]}}"#,
+                i as f64 * 1e-4
+            )
+        })
+        .collect();
+    let heavy = format!(
+        r#"{{"start": [0, 0, 0], "goal": [0.3, 0, 0], "approach": [1, 0, 0], "dt": 0.001, "obstacles": [{}]}}"#,
+        edges.join(",")
+    );
+    let e = raw(heavy.as_bytes());
+    assert!(e.message.contains("too much work"), "{}", e.message);
     let e = exp.policy("grasp", b"{}").unwrap_err();
     assert_eq!(e.error, "not_found");
 }
