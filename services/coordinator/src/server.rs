@@ -707,8 +707,10 @@ fn handle_policies(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), 
                     names.join(", ")
                 )));
             }
-            let answer = exp.policy(policy, &payload(query, MAX_REQUEST)?)?;
-            Ok((key, answer))
+            let task = exp.policy_task(policy, payload(query, MAX_REQUEST)?)?;
+            // Planning-heavy answers are computed without holding the state.
+            drop(state);
+            Ok((key, task()?))
         }
         _ => Err(ErrorReply::not_found(format!(
             "no such key: {key}; use <prefix>/policies/<id>/<policy>"

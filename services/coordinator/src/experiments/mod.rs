@@ -89,6 +89,9 @@ pub struct Effects {
     pub snapshots: Vec<Snapshot>,
 }
 
+/// A policy's answer, computed after the state lock is released.
+pub type PolicyTask = Box<dyn FnOnce() -> Result<Vec<u8>, ErrorReply> + Send>;
+
 /// What an experiment serves on `prehend/models/<id>/<name>` or `prehend/policies/<id>/<name>`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Endpoint {
@@ -158,6 +161,13 @@ pub trait Experiment: Send {
         Err(ErrorReply::not_found(format!(
             "this experiment serves no policy named '{name}'"
         )))
+    }
+    /// A policy answer to compute once the coordinator's state is unlocked. The default answers
+    /// at once (under the lock); a kind whose policy does real work (planning) returns a task
+    /// that owns what it needs.
+    fn policy_task(&self, name: &str, query: Vec<u8>) -> Result<PolicyTask, ErrorReply> {
+        let answer = self.policy(name, &query);
+        Ok(Box::new(move || answer))
     }
     /// The experiment's report: tables and figures that `prehend report` renders. The default
     /// is the table of scores.

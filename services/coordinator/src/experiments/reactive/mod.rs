@@ -29,7 +29,8 @@ use prehend_protocol::work::ModelRef;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, PolicyTask, Registered,
+    Served, Snapshot,
 };
 
 pub const KIND: Registered = Registered {
@@ -326,7 +327,12 @@ impl Experiment for Reactive {
         Some((0, serde_json::to_string(stored).ok()?))
     }
     fn policy(&self, name: &str, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
-        serve::policy(self.learned.stored.as_ref(), name, query)
+        self.policy_task(name, query.to_vec())?()
+    }
+    fn policy_task(&self, name: &str, query: Vec<u8>) -> Result<PolicyTask, ErrorReply> {
+        // A copy of the model (tens of kB) so that planning runs unlocked.
+        let stored = serve::model_for(self.learned.stored.as_ref(), name)?.clone();
+        Ok(Box::new(move || serve::policy(&stored, &query)))
     }
     fn document(&self) -> Document {
         document::document(

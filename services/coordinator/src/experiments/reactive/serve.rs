@@ -57,23 +57,26 @@ fn ecvds(name: &str, given: &[EcvdJson]) -> Result<Vec<Ecvd>, ErrorReply> {
         .collect()
 }
 
-pub(super) fn policy(
-    stored: Option<&StoredReach>,
+/// The model a `name` query plans with, or why there is none.
+pub(super) fn model_for<'a>(
+    stored: Option<&'a StoredReach>,
     name: &str,
-    query: &[u8],
-) -> Result<Vec<u8>, ErrorReply> {
+) -> Result<&'a StoredReach, ErrorReply> {
     if name != MODEL {
         return Err(ErrorReply::not_found(format!(
             "this experiment serves the policy '{MODEL}', not '{}'",
             excerpt(name)
         )));
     }
-    let stored = stored.ok_or_else(|| {
+    stored.ok_or_else(|| {
         ErrorReply::new(
             "unavailable",
             "no reach model yet: the demonstration trial has not been absorbed",
         )
-    })?;
+    })
+}
+
+pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
     let q: ReachQuery = serde_json::from_slice(query).map_err(|e| bad(e.to_string()))?;
     let start = vector("start", q.start)?;
     let goal = vector("goal", q.goal)?;
