@@ -95,6 +95,22 @@ impl EcvdConfig {
     };
 }
 
+/// Segments an edge of `length` is cut into: at most `segment` long (taken as at least 1 mm, so
+/// that a zero, negative or NaN length cannot ask for unbounded work), at most 100,000.
+fn pieces(length: f64, segment: f64) -> usize {
+    let segment = if segment.is_nan() {
+        0.01
+    } else {
+        segment.max(1e-3)
+    };
+    let n = (length / segment).ceil();
+    if n.is_nan() {
+        1
+    } else {
+        n.clamp(1.0, 1e5) as usize
+    }
+}
+
 /// A descriptor and the collider whose edge it lies on.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sensed {
@@ -247,7 +263,7 @@ pub fn sense(
                     continue;
                 }
                 let dir = (b - a) / length;
-                let pieces = (length / config.segment).ceil().max(1.0) as usize;
+                let pieces = pieces(length, config.segment);
                 for k in 0..pieces {
                     let key = (per_view, s, e, k);
                     if seen.contains(&key) {
@@ -294,6 +310,17 @@ pub fn sense(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn segment_counts_stay_bounded_for_any_configuration() {
+        assert_eq!(pieces(0.1, 0.01), 10);
+        assert_eq!(pieces(0.1, 0.0), 100);
+        assert_eq!(pieces(0.1, -1.0), 100);
+        assert_eq!(pieces(0.1, f64::NAN), 10);
+        assert_eq!(pieces(f64::INFINITY, 0.01), 100_000);
+        assert_eq!(pieces(f64::NAN, 0.01), 1);
+        assert_eq!(pieces(0.0, 0.01), 1);
+    }
     use crate::hand::Hand;
     use crate::object::{Geometry, Object};
     use prehend_protocol::grasp::{HandKind, ObjectFamily};
