@@ -4,7 +4,9 @@
 //! `(i / 3) % 4` and seed `mix(seed, i)`, so cells fill evenly and a spec determines its items.
 //!
 //! Scores per `<family>/<controller>`: `mu0_median` (trials without an equilibrium count as
-//! +∞ in the median; reported as 1e9 if the median is one), `score_mean` (mean 1 − μ₀ clamped to
+//! +∞ in the median; reported as 1e9 if the median is one; kept as a histogram of 0.001-wide
+//! bins over [0, 2], so memory does not grow with the trials: the median is the midpoint of its
+//! bin, values above 2 share one bin and report 2), `score_mean` (mean 1 − μ₀ clamped to
 //! [−1, 1], −1 without an equilibrium, seed 000's reward), `shake_success` (fraction that held
 //! through lift and shake), `probes_mean`, `converged` (fraction), and `n`.
 
@@ -15,6 +17,7 @@ use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use serde::{Deserialize, Serialize};
 
 use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, Registered, mix};
 
@@ -32,9 +35,15 @@ pub fn spec_for(seed: u64, index: u64) -> GraspSpec {
     g
 }
 
-#[derive(Default)]
+/// μ₀ histogram bins of [`BIN`] over [0, 2]; one more for values above, one for "none".
+const BIN: f64 = 1e-3;
+const BINS: usize = 2000;
+
+#[derive(Clone, Serialize, Deserialize)]
 struct Cell {
-    mu0: Vec<f64>,
+    n: u64,
+    /// Counts per μ₀ bin: [0, BINS) in range, BINS above 2, BINS + 1 no equilibrium.
+    mu0: Vec<u64>,
     score_sum: f64,
     shake_ok: u64,
     probes: u64,
@@ -47,6 +56,49 @@ pub struct GraspDemo {
     planned: u64,
     failed: u64,
     cells: BTreeMap<(String, String), Cell>,
+}
+
+impl Default for Cell {
+    fn default() -> Self {
+        Self {
+            n: 0,
+            mu0: vec![0; BINS + 2],
+            score_sum: 0.0,
+            shake_ok: 0,
+            probes: 0,
+            converged: 0,
+        }
+    }
+}
+
+impl Cell {
+    fn add_mu0(&mut self, mu0: Option<f64>) {
+        let bin = match mu0 {
+            None => BINS + 1,
+            Some(m) if m.is_nan() => BINS + 1,
+            Some(m) => ((m.max(0.0) / BIN) as usize).min(BINS),
+        };
+        self.mu0[bin] += 1;
+        self.n += 1;
+    }
+
+    /// The median μ₀ (the lower median for an even count, as the sorted list gave): a bin's
+    /// midpoint, 2 above the range, +∞ when it has no equilibrium.
+    fn median(&self) -> f64 {
+        let rank = self.n / 2;
+        let mut seen = 0;
+        for (b, count) in self.mu0.iter().enumerate() {
+            seen += count;
+            if seen > rank {
+                return match b {
+                    b if b < BINS => (b as f64 + 0.5) * BIN,
+                    BINS => 2.0,
+                    _ => f64::INFINITY,
+                };
+            }
+        }
+        f64::NAN
+    }
 }
 
 impl GraspDemo {
@@ -85,6 +137,21 @@ impl Experiment for GraspDemo {
             |i| TrialSpec::Grasp(spec_for(self.seed, i)),
         ))
     }
+    fn windowed(&self) -> bool {
+        true
+    }
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        Some(prehend_protocol::codec::to_postcard(&(
+            self.planned,
+            self.failed,
+            &self.cells,
+        )))
+    }
+    fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
+        (self.planned, self.failed, self.cells) =
+            prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        Ok(())
+    }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         let (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) = (c.spec, c.result) else {
             self.failed += 1;
@@ -102,7 +169,7 @@ impl Experiment for GraspDemo {
             .entry((family.clone(), controller.clone()))
             .or_default();
         let mu0 = o.mu0.unwrap_or(f64::INFINITY);
-        cell.mu0.push(mu0);
+        cell.add_mu0(o.mu0);
         cell.score_sum += match o.mu0 {
             Some(m) => 1.0 - m.clamp(0.0, 2.0),
             None => -1.0,
@@ -119,10 +186,8 @@ impl Experiment for GraspDemo {
     fn scores(&self) -> BTreeMap<String, f64> {
         let mut out = BTreeMap::new();
         for ((family, controller), cell) in &self.cells {
-            let n = cell.mu0.len().max(1) as f64;
-            let mut m = cell.mu0.clone();
-            m.sort_by(f64::total_cmp);
-            let median = m.get(m.len() / 2).copied().unwrap_or(f64::NAN);
+            let n = cell.n.max(1) as f64;
+            let median = cell.median();
             let key = |what: &str| format!("{what}/{family}/{controller}");
             out.insert(
                 key("mu0_median"),
@@ -132,7 +197,7 @@ impl Experiment for GraspDemo {
             out.insert(key("shake_success"), cell.shake_ok as f64 / n);
             out.insert(key("probes_mean"), cell.probes as f64 / n);
             out.insert(key("converged"), cell.converged as f64 / n);
-            out.insert(key("n"), cell.mu0.len() as f64);
+            out.insert(key("n"), cell.n as f64);
         }
         if self.failed > 0 {
             out.insert("failed".into(), self.failed as f64);
@@ -144,6 +209,32 @@ impl Experiment for GraspDemo {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The histogram's median is the sorted list's lower median to within half a bin.
+    #[test]
+    fn the_median_is_kept_in_constant_memory() {
+        let values = [0.31, 0.05, 1.7, 0.2999, 5.0, 0.9];
+        let mut cell = Cell::default();
+        for v in values {
+            cell.add_mu0(Some(v));
+        }
+        cell.add_mu0(None);
+        let mut sorted: Vec<f64> = values.to_vec();
+        sorted.push(f64::INFINITY);
+        sorted.sort_by(f64::total_cmp);
+        let exact = sorted[sorted.len() / 2];
+        assert!(
+            (cell.median() - exact).abs() <= BIN / 2.0 + 1e-12,
+            "{} vs {exact}",
+            cell.median()
+        );
+        let mut none = Cell::default();
+        none.add_mu0(None);
+        assert_eq!(none.median(), f64::INFINITY);
+        let mut high = Cell::default();
+        high.add_mu0(Some(7.0));
+        assert_eq!(high.median(), 2.0);
+    }
 
     #[test]
     fn items_cover_every_family_and_controller() {
