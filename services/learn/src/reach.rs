@@ -108,6 +108,8 @@ impl ReachModel {
                 reason: "no fingers, or schedules not on the DMPs' basis",
             });
         }
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         for dmp in [&self.transport, &self.preshape] {
             let d = dmp.dims();
             if dmp.demo_start.len() != d
@@ -123,10 +125,6 @@ impl ReachModel {
                     reason: "a DMP's demonstration, weights and basis disagree in length",
                 });
             }
-        }
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        for dmp in [&self.transport, &self.preshape] {
-            let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
             if !(positive(dmp.tau)
                 && dmp.weights.iter().all(|w| finite(w))
                 && finite(&dmp.demo_start)

@@ -1,6 +1,7 @@
 //! `reactive`: seed 002's reactive reaching through clutter. Item 0 is the demonstration, run by
-//! a worker in the simulator (re-planned up to [`DEMO_ATTEMPTS`] times if it fails) (the synthetic human-like reach, and the hand's finger kinematics
-//! tabulated for the planner); its absorption fits the motor primitives and stores them as the
+//! a worker in the simulator (the synthetic human-like reach, and the hand's finger kinematics
+//! tabulated for the planner; planned again, up to [`DEMO_ATTEMPTS`] times, if it fails); its
+//! absorption fits the motor primitives and stores them as the
 //! model `reach` (version 0). Then every arm (a reach condition with its η and views) runs on the
 //! same seeds: reach `r` runs seed `first_seed + r / arms` with arm `r % arms`, so partial
 //! progress covers every arm evenly.
