@@ -53,6 +53,19 @@ pushed = client.policy(id, "reach", {**reach, "obstacles": [edge]})
 apart = max(math.dist(a, b) for a, b in zip(bare["palm_position"], pushed["palm_position"]))
 print(f"fields {pushed['fields']}: the path moves up to {apart * 1000:.1f} mm away from the edge's side")
 
+# %% The object's outline (a cylinder's edges ahead of the goal): each finger's preshape goal
+# comes from the contact plane near it
+axis = [-0.09 + 0.07, 0.0, 0.15 - 0.0175]
+outline = [
+    {"position": [axis[0] + 0.035 * math.cos(a), axis[1] + 0.035 * math.sin(a), axis[2] + 0.01 * h],
+     "direction": [0, 0, 1]}
+    for a in [2 * math.pi * k / 24 for k in range(24)]
+    for h in range(-5, 6)
+]
+wrapped = client.policy(id, "reach", {**reach, "object": outline})
+goals = ", ".join(f"{g:.2f} ({s})" for g, s in zip(wrapped["finger_goals"], wrapped["finger_goal_sources"]))
+print(f"finger goals: {goals}")
+
 # %% A bad query gets an error reply, not a crash
 try:
     client.policy(id, "reach", {**reach, "approach": [0, 0, 0]})

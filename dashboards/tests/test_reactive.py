@@ -28,4 +28,6 @@ def test_reach_example_plans_reaches_and_reports_refusals(system, workers):
     assert mm < 10.0, out
     moved = float(re.search(r"fields active: the path moves up to ([0-9.]+) mm", out).group(1))
     assert moved > 2.0, out
+    goals = re.search(r"finger goals: (.*)", out).group(1)
+    assert goals.count("(contact-plane)") == 3, out
     assert "bad query refused (bad_request)" in out and "approach has zero length" in out, out

@@ -378,6 +378,11 @@ pub struct ReachReply {
     /// Palm orientations as unit quaternions (i, j, k, w): x along the approach.
     pub palm_rotation: Vec<[f64; 4]>,
     pub apertures: Vec<Vec<f64>>,
+    /// Each finger's preshape goal (rad), and where it came from: `contact-plane` (fitted to
+    /// the `object` descriptors near the finger) or `demonstration` (no object descriptors
+    /// near it: the demonstration's final aperture).
+    pub finger_goals: Vec<f64>,
+    pub finger_goal_sources: Vec<String>,
 }
 
 /// Limits on a `reach` query.

@@ -13,7 +13,8 @@
 //! * [`dmp`], [`task_frame`], [`fields`]: the reactive reaching of seed 002 — dynamic movement
 //!   primitives learned from one demonstration by locally weighted regression, the task frame
 //!   and amplitude that generalise it, and the potential fields on ECV descriptors (finger and
-//!   reaching pushes, their strength schedule, and the finger's contact line).
+//!   reaching pushes, their strength schedule, and the finger's contact line), and
+//!   [`finger_goal`]: the fingers' preshape goals from the object's contact planes.
 //!
 //! Every parameter the papers leave open is documented at its definition and in
 //! `docs/learning.md`.
@@ -30,6 +31,7 @@ pub mod eigengrasp;
 mod em_kernels;
 pub mod error;
 pub mod fields;
+pub mod finger_goal;
 pub mod fit_job;
 pub mod gmm;
 pub mod gmr;
@@ -42,6 +44,8 @@ pub mod reach;
 pub mod reach_model;
 pub mod supervisor;
 pub mod task_frame;
+#[cfg(test)]
+mod test_hand;
 pub mod wrench;
 
 pub use contact::Contact;

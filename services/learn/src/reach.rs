@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::dmp::{Dmp, RunSpec};
 use crate::error::LearnError;
 use crate::fields::{Ecvd, FingerField, ReachField, Schedule};
+use crate::finger_goal::{ContactGoal, goal_aperture};
 use crate::task_frame::TaskFrame;
 
 /// Where a hand's fingers are, given the palm's pose and each finger's aperture (the finger
@@ -25,6 +26,8 @@ pub trait HandKinematics {
     fn finger_frame(&self, f: usize, palm: &Isometry3<f64>, aperture: f64) -> Isometry3<f64>;
     /// Finger `f`'s tip in the world.
     fn tip(&self, f: usize, palm: &Isometry3<f64>, aperture: f64) -> Vector3<f64>;
+    /// The apertures the fingers can take: (most closed, widest).
+    fn aperture_range(&self) -> (f64, f64);
 }
 
 /// The motor primitives of one demonstrated grasp, and the fields that adapt them: the model
@@ -39,6 +42,8 @@ pub struct ReachModel {
     pub finger_field: FingerField,
     pub reach_schedule: Schedule,
     pub finger_schedule: Schedule,
+    /// How each finger's preshape goal follows the object's contact plane.
+    pub finger_goal: ContactGoal,
 }
 
 /// Which fields act (the ablations switch them one by one).
@@ -55,9 +60,11 @@ pub struct ReachRequest<'a> {
     pub goal: Vector3<f64>,
     /// The direction the hand moves in as it closes on the object.
     pub approach: Vector3<f64>,
-    /// The fingers' apertures at the start and at the goal (e.g. from contact lines).
+    /// The fingers' apertures at the start, and at the goal: `None` sets each finger's goal
+    /// from the object's contact plane ([`crate::finger_goal`]), or the demonstration's goal
+    /// for a finger that sees no descriptors.
     pub fingers_start: &'a [f64],
-    pub fingers_goal: &'a [f64],
+    pub fingers_goal: Option<&'a [f64]>,
     /// ECV descriptors of obstacles (world coordinates): the reaching field pushes the hand
     /// away from them.
     pub obstacles: &'a [Ecvd],
@@ -69,6 +76,9 @@ pub struct ReachRequest<'a> {
     pub dt: f64,
     /// Run time as a multiple of the demonstration's τ (settling takes a little over 1).
     pub duration_taus: f64,
+    /// Whether to record the fields' pushes at every set-point (for recordings; it costs as
+    /// much again as the fields themselves).
+    pub record_pushes: bool,
 }
 
 /// A planned reach: set-points over time.
@@ -81,12 +91,17 @@ pub struct ReachPlan {
     /// Finger apertures, one row per step.
     pub apertures: Vec<Vec<f64>>,
     /// The reaching field's coupling term u at each step, in world coordinates (0 when the
-    /// field is off); the hand is pushed along −u.
+    /// field is off); the hand is pushed along −u. Empty unless the request records pushes.
     pub reach_push: Vec<[f64; 3]>,
-    /// Each finger's coupling term at each step (≤ 0: it opens the finger).
+    /// Each finger's coupling term at each step (≤ 0: it opens the finger). Empty unless the
+    /// request records pushes.
     pub finger_push: Vec<Vec<f64>>,
     /// Whether any field acted (false with no descriptors for the fields switched on).
     pub fields_active: bool,
+    /// Each finger's preshape goal, and whether its contact plane set it (false: given, or
+    /// the demonstration's).
+    pub finger_goals: Vec<f64>,
+    pub contact_goals: Vec<bool>,
 }
 
 impl ReachModel {
@@ -138,6 +153,7 @@ impl ReachModel {
                 });
             }
         }
+        self.finger_goal.check()?;
         let (r, f) = (&self.reach_field, &self.finger_field);
         if !(positive(r.sigma_d)
             && positive(f.sigma_c)
@@ -234,6 +250,20 @@ impl ReachModel {
             duration,
         };
         let (s, g) = (start_q.as_slice().to_vec(), goal_q.as_slice().to_vec());
+        let (finger_goals, contact_goals) = match req.fingers_goal {
+            Some(given) => (given.to_vec(), vec![false; n]),
+            None => {
+                let palm = palm_at(&goal_q);
+                (0..n)
+                    .map(
+                        |f| match goal_aperture(hand, f, &palm, &object, &self.finger_goal) {
+                            Some(a) => (a, true),
+                            None => (self.preshape.demo_goal[f], false),
+                        },
+                    )
+                    .unzip()
+            }
+        };
         // The transport first: its fields depend on the hand's position only.
         let transport = self
             .transport
@@ -250,21 +280,20 @@ impl ReachModel {
             let q = &transport.y[k];
             palm_at(&Vector3::new(q[0], q[1], q[2]))
         };
-        let preshape = self.preshape.rollout(
-            &run(req.fingers_start, req.fingers_goal),
-            &mut |t, x, y, _| {
-                if !fingers_on {
-                    return vec![0.0; n];
-                }
-                let palm = palm_of(step_of(t));
-                (0..n)
-                    .map(|f| self.finger_push(hand, &palm, f, y[f], x, &object))
-                    .collect()
-            },
-        )?;
+        let preshape =
+            self.preshape
+                .rollout(&run(req.fingers_start, &finger_goals), &mut |t, x, y, _| {
+                    if !fingers_on {
+                        return vec![0.0; n];
+                    }
+                    let palm = palm_of(step_of(t));
+                    (0..n)
+                        .map(|f| self.finger_push(hand, &palm, f, y[f], x, &object))
+                        .collect()
+                })?;
         // The pushes at the set-points, for recordings and clients.
         let (mut reach_push, mut finger_push) = (Vec::new(), Vec::new());
-        for (k, q) in transport.y.iter().enumerate() {
+        for (k, q) in transport.y.iter().enumerate().filter(|_| req.record_pushes) {
             let x = transport.x[k];
             let u = if reach_on {
                 self.reach_push(&Vector3::new(q[0], q[1], q[2]), x, &task_obstacles)
@@ -290,6 +319,8 @@ impl ReachModel {
             reach_push,
             finger_push,
             fields_active: reach_on || fingers_on,
+            finger_goals,
+            contact_goals,
         })
     }
 
@@ -362,6 +393,7 @@ impl ReachModel {
         apertures: &[Vec<f64>],
         reach_field: ReachField,
         finger_field: FingerField,
+        finger_goal: ContactGoal,
     ) -> Result<Self, LearnError> {
         let transport = Dmp::fit(params, t, hand)?;
         let preshape = Dmp::fit(params, t, apertures)?;
@@ -373,6 +405,7 @@ impl ReachModel {
             finger_field,
             reach_schedule: Schedule::window(&basis, 0.0, 0.7),
             finger_schedule: Schedule::window(&basis, 0.7, 0.95),
+            finger_goal,
         };
         model.check()?;
         Ok(model)
@@ -383,37 +416,7 @@ impl ReachModel {
 mod tests {
     use super::*;
     use crate::dmp::DmpParams;
-
-    /// Two straight fingers of 10 cm, based 4 cm either side of the palm's centre, opening
-    /// sideways from the palm's normal (aperture 0: straight ahead).
-    struct ToyHand;
-
-    impl ToyHand {
-        fn direction(f: usize, a: f64) -> Vector3<f64> {
-            let side = if f == 0 { 1.0 } else { -1.0 };
-            Vector3::new(a.cos(), side * a.sin(), 0.0)
-        }
-    }
-
-    impl HandKinematics for ToyHand {
-        fn fingers(&self) -> usize {
-            2
-        }
-        fn finger_frame(&self, f: usize, palm: &Isometry3<f64>, a: f64) -> Isometry3<f64> {
-            let base = Vector3::new(0.0, if f == 0 { 0.04 } else { -0.04 }, 0.0);
-            let y = Self::direction(f, a);
-            let z = Vector3::z();
-            let x = y.cross(&z);
-            let r = Rotation3::from_basis_unchecked(&[x, y, z]);
-            palm * Isometry3::from_parts(Translation3::from(base), UnitQuaternion::from(r))
-        }
-        fn tip(&self, f: usize, palm: &Isometry3<f64>, a: f64) -> Vector3<f64> {
-            let frame = self.finger_frame(f, palm, a);
-            frame
-                .transform_point(&Vector3::new(0.0, 0.1, 0.0).into())
-                .coords
-        }
-    }
+    use crate::test_hand::ToyHand;
 
     fn model() -> ReachModel {
         let t: Vec<f64> = (0..=200).map(|k| k as f64 / 200.0).collect();
@@ -451,6 +454,11 @@ mod tests {
             },
             reach_schedule: Schedule::window(&basis, 0.0, 0.7),
             finger_schedule: Schedule::window(&basis, 0.7, 0.95),
+            finger_goal: ContactGoal {
+                sigma: Vector3::new(0.03, 0.03, 0.1),
+                clearance: 0.01,
+                narrowest: 0.0,
+            },
         }
     }
 
@@ -463,7 +471,7 @@ mod tests {
             goal: Vector3::new(0.4, 0.1, 0.2),
             approach: Vector3::new(1.0, 0.0, 0.0),
             fingers_start: &FINGERS_START,
-            fingers_goal: &FINGERS_GOAL,
+            fingers_goal: Some(&FINGERS_GOAL),
             // The same edges as obstacles and as the object: the switches pick the field.
             obstacles: ecvds,
             object: ecvds,
@@ -474,13 +482,20 @@ mod tests {
             },
             dt: 0.002,
             duration_taus: 2.0,
+            record_pushes: false,
         }
     }
 
     fn ends_at_goal(plan: &ReachPlan, req: &ReachRequest) {
         let end = plan.palm.last().unwrap().translation.vector;
         assert!((end - req.goal).norm() < 1e-3, "ends {end:?}");
-        for (a, g) in plan.apertures.last().unwrap().iter().zip(req.fingers_goal) {
+        for (a, g) in plan
+            .apertures
+            .last()
+            .unwrap()
+            .iter()
+            .zip(req.fingers_goal.unwrap())
+        {
             assert!((a - g).abs() < 1e-3, "aperture ends at {a}, goal {g}");
         }
     }

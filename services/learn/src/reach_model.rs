@@ -9,12 +9,14 @@ use serde::{Deserialize, Serialize};
 use crate::dmp::DmpParams;
 use crate::error::LearnError;
 use crate::fields::{FingerField, ReachField};
+use crate::finger_goal::ContactGoal;
 use crate::reach::{HandKinematics, ReachModel};
 
 /// The fields' parameters, chosen on the tuning seeds 1000–1019 (docs/reactive.md): the reaching
 /// field's scale ρ, distance σ_d and kernel widths; the finger field's ρ, contact-plane σ_c and
-/// widths (thin across the finger, long along it).
-pub fn tuned_fields() -> (ReachField, FingerField) {
+/// widths (thin across the finger, long along it); and the finger goals' contact-plane weights
+/// and clearance.
+pub fn tuned_fields() -> (ReachField, FingerField, ContactGoal) {
     (
         ReachField {
             rho: 2.0,
@@ -25,6 +27,14 @@ pub fn tuned_fields() -> (ReachField, FingerField) {
             rho: 100.0,
             sigma_c: 0.15,
             widths: Vector3::new(0.025, 0.13, 0.13),
+        },
+        ContactGoal {
+            sigma: Vector3::new(0.03, 0.03, 0.13),
+            // Lift success rises with the preshape's width in this simulation (narrower
+            // preshapes' grasps slip in the shake): 30 to 90 mm gave 40, 50, 50, 65, 90 and 95%
+            // on the tuning seeds; 75 mm is the narrowest within one trial of the widest tried.
+            clearance: 0.075,
+            narrowest: 0.0,
         },
     )
 }
@@ -39,7 +49,7 @@ impl StoredReach {
     /// Fits the primitives to a recorded demonstration, with the tuned fields.
     pub fn from_demonstration(demo: &DemoOutcome) -> Result<Self, LearnError> {
         let hand: Vec<Vec<f64>> = demo.hand.iter().map(|p| p.to_vec()).collect();
-        let (reach, fingers) = tuned_fields();
+        let (reach, fingers, goal) = tuned_fields();
         let model = ReachModel::from_demonstration(
             DmpParams::default(),
             &demo.t,
@@ -47,6 +57,7 @@ impl StoredReach {
             &demo.apertures,
             reach,
             fingers,
+            goal,
         )?;
         let stored = Self {
             model,
@@ -121,6 +132,11 @@ impl HandKinematics for TabulatedHand<'_> {
         let rotation = UnitQuaternion::from_quaternion(q0 * (1.0 - u) + q1 * u);
         let origin = Self::lerp(&finger.origins, k, u);
         palm * Isometry3::from_parts(Translation3::from(origin), rotation)
+    }
+
+    fn aperture_range(&self) -> (f64, f64) {
+        let a = &self.0.apertures;
+        (a[0], a[a.len() - 1])
     }
 
     fn tip(&self, f: usize, palm: &Isometry3<f64>, aperture: f64) -> Vector3<f64> {

@@ -1,6 +1,7 @@
 //! Clutter-contact, knock-over and lift rates of the reactive reach against the static
 //! preshape on the same seeds: `cargo run --release -p prehend-sim --example reactive_rates
-//! [FIRST_SEED] [N] [CLUTTER] [VIEWS] [ETA_PERCENT]`. Prints one line per condition.
+//! [FIRST_SEED] [N] [CLUTTER] [VIEWS] [ETA_PERCENT] [CLEARANCE_MM]`. Prints one line per
+//! condition. CLEARANCE_MM overrides the finger goals' tuned clearance (for tuning).
 
 use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveSpec};
 use prehend_sim::reactive::{demonstrated_model, run};
@@ -14,14 +15,19 @@ fn main() {
     let clutter = args.next().unwrap_or(8) as u32;
     let views = args.next().unwrap_or(1) as u32;
     let eta = args.next().unwrap_or(100) as f64 / 100.0;
-    let model = demonstrated_model();
+    let mut model = demonstrated_model();
+    if let Some(mm) = args.next() {
+        model.model.finger_goal.clearance = mm as f64 / 1000.0;
+    }
     let conditions = ReachCondition::ALL.map(|c| (c.name(), c));
     println!(
-        "seeds {first}..{}, {clutter} clutter items, {views} view(s), eta {eta}",
-        first + n
+        "seeds {first}..{}, {clutter} clutter items, {views} view(s), eta {eta}, finger-goal clearance {} m",
+        first + n,
+        model.model.finger_goal.clearance
     );
     for (name, condition) in conditions {
         let (mut glancing, mut hard, mut knocked, mut lifted, mut gap) = (0, 0, 0, 0, 0.0);
+        let mut spreads = Vec::new();
         let mut impulses = Vec::new();
         for seed in first..first + n {
             let spec = ReactiveSpec {
@@ -50,7 +56,10 @@ fn main() {
             knocked += usize::from(o.knocked_over);
             lifted += usize::from(o.lifted);
             gap += o.fingertip_gap_m;
+            spreads.extend(o.first_contact_spread_s);
         }
+        spreads.sort_by(f64::total_cmp);
+        let median_spread = spreads.get(spreads.len() / 2).map(|s| 1000.0 * s);
         let pct = |k: usize| 100.0 * k as f64 / n as f64;
         impulses.sort_by(f64::total_cmp);
         let quartiles: Vec<String> = [0.25, 0.5, 0.75]
@@ -64,7 +73,7 @@ fn main() {
             })
             .collect();
         println!(
-            "{name:>18}: clutter contact {:5.1}% (glancing {:4.1}%, hard {:4.1}%), knocked over {:4.1}%, lifted {:5.1}%, mean fingertip gap {:.1} mm, contact impulse quartiles {quartiles:?} N·s",
+            "{name:>18}: clutter contact {:5.1}% (glancing {:4.1}%, hard {:4.1}%), knocked over {:4.1}%, lifted {:5.1}%, mean fingertip gap {:.1} mm, median first-contact spread {median_spread:.0?} ms, contact impulse quartiles {quartiles:?} N·s",
             pct(glancing + hard),
             pct(glancing),
             pct(hard),

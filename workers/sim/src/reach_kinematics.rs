@@ -88,6 +88,15 @@ impl HandKinematics for SimHand<'_> {
         Self::palm(palm) * local
     }
 
+    /// Aperture = −proximal angle: every finger's proximal range, turned round.
+    fn aperture_range(&self) -> (f64, f64) {
+        (0..self.hand.fingers.len())
+            .map(|f| &self.hand.fingers[f].joints[self.proximal(f)])
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), j| {
+                (lo.min(-j.hi), hi.max(-j.lo))
+            })
+    }
+
     fn tip(&self, f: usize, palm: &Isometry3<f64>, aperture: f64) -> Vector3<f64> {
         let qf = self.finger_q(f, aperture);
         (Self::palm(palm) * Point3::from(self.hand.tip(f, &qf))).coords

@@ -86,17 +86,41 @@ pub const HARD_IMPULSE: f64 = 0.005;
 pub const KNOCKED_TILT_RAD: f64 = 0.35;
 pub const KNOCKED_SLIDE_M: f64 = 0.03;
 
-/// The stereo head: 70 cm out and 45 cm up from the grasp point, 70° round from where the hand
-/// comes in (so that the waiting hand does not hide the scene); further views turn about the
-/// object by 45° each, alternating sides.
+/// A stereo head 70 cm out and 45 cm up from `centre`, at azimuth `a`, looking at it.
+fn head_at(centre: &Vector3<f64>, a: f64) -> StereoView {
+    let eye = centre + Vector3::new(0.7 * a.cos(), 0.7 * a.sin(), 0.45);
+    StereoView::new(eye, *centre, 0.09, 60f64.to_radians())
+}
+
+/// The scene's stereo head, 70° round from where the hand comes in (so that the waiting hand
+/// does not hide the scene); further views turn about the object by 45° each, alternating
+/// sides.
 fn views(centre: &Vector3<f64>, azimuth: f64, n: u32) -> Vec<StereoView> {
     (0..n)
         .map(|k| {
             let turn =
                 45f64.to_radians() * (k as f64 / 2.0).ceil() * if k % 2 == 1 { 1.0 } else { -1.0 };
-            let a = azimuth + std::f64::consts::PI + 70f64.to_radians() + turn;
-            let eye = centre + Vector3::new(0.7 * a.cos(), 0.7 * a.sin(), 0.45);
-            StereoView::new(eye, *centre, 0.09, 60f64.to_radians())
+            head_at(
+                centre,
+                azimuth + std::f64::consts::PI + 70f64.to_radians() + turn,
+            )
+        })
+        .collect()
+}
+
+/// Views of the object alone in a ring about it. The paper projects the object's model
+/// descriptors, learned beforehand, into the scene at its estimated pose; these views stand in
+/// for that model (a cylinder's outline differs from every viewpoint, so one view shows neither
+/// of the sides the fingers close on).
+pub const MODEL_VIEWS: u32 = 12;
+
+fn model_views(centre: &Vector3<f64>) -> Vec<StereoView> {
+    (0..MODEL_VIEWS)
+        .map(|k| {
+            head_at(
+                centre,
+                std::f64::consts::TAU * k as f64 / MODEL_VIEWS as f64,
+            )
         })
         .collect()
 }
@@ -172,7 +196,6 @@ fn simulate(
     };
     let fingers = hand.fingers.len();
     let fingers_start = vec![first; fingers];
-    let fingers_goal = vec![model.preshape.demo_goal[0]; fingers];
 
     // The scene, the object free to tip, the clutter around it.
     // The hand waits at the start, facing as the plan will have it (the task frame's axes).
@@ -184,22 +207,23 @@ fn simulate(
     );
     let object = object();
     let mut scene = Scene::new(hand.clone(), &object, &SimHand::palm(&start_palm))?;
-    let clutter_footprints =
-        place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
-
-    // Sense.
-    let head = views(&centre, azimuth, spec.views);
+    // The object's model descriptors, seen before the clutter stands in the way.
     let config = EcvdConfig::default();
     let object_ecvds: Vec<_> = sense(
         &scene,
         &[scene.object_collider],
-        &head,
+        &model_views(&centre),
         &config,
         Some(&mut rng),
     )
     .into_iter()
     .map(|s| s.ecvd)
     .collect();
+    let clutter_footprints =
+        place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
+
+    // Sense the clutter.
+    let head = views(&centre, azimuth, spec.views);
     let clutter = scene.clutter.clone();
     let obstacle_ecvds: Vec<_> = sense(&scene, &clutter, &head, &config, Some(&mut rng))
         .into_iter()
@@ -218,13 +242,14 @@ fn simulate(
         goal,
         approach,
         fingers_start: &fingers_start,
-        fingers_goal: &fingers_goal,
+        fingers_goal: None,
         obstacles: &obstacle_ecvds,
         object: &object_ecvds,
         eta: spec.eta,
         switches,
         dt,
         duration_taus: REACH_TAUS,
+        record_pushes: recording,
     };
     let table = TabulatedHand(&stored.hand);
     if table.fingers() != fingers {
@@ -485,14 +510,7 @@ pub fn hand_table(hand: &Hand, n: usize) -> HandTable {
         hand,
         posture: power_posture(hand),
     };
-    // Aperture = −proximal angle: the range of every finger's proximal joint, turned round.
-    let (lo, hi) = hand
-        .fingers
-        .iter()
-        .filter_map(|f| f.joints.iter().find(|j| j.axis.z.abs() < 0.1))
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), j| {
-            (lo.min(-j.hi), hi.max(-j.lo))
-        });
+    let (lo, hi) = sim_hand.aperture_range();
     let apertures: Vec<f64> = (0..n)
         .map(|k| lo + (hi - lo) * k as f64 / (n - 1) as f64)
         .collect();
@@ -593,6 +611,68 @@ mod tests {
         let demo = demonstrate(&DEMO).unwrap();
         assert_eq!(demo.t.len(), 201);
         demo.validate(&DEMO).unwrap();
+    }
+
+    /// The finger goals rest on contact lines along the cylinder's sides: fitted to the model
+    /// descriptors (noisy, from the ring of views) in each finger's frame, every finger's line
+    /// runs along the axis and lies on its side of it, no farther out than the tangent plane
+    /// (r from the axis, across the approach: a weighted mean of points on the surface cannot
+    /// be) and at most 2 cm inside it (measured: 8 mm for the thumb, 14 mm for the fingers,
+    /// whose bases face the object's front, whose edges the paper's weights about the base let
+    /// in); and the goals open every fingertip clear of the object.
+    #[test]
+    fn contact_lines_lie_along_the_cylinders_sides_and_the_goals_clear_it() {
+        use prehend_learn::finger_goal::{finger_contact_line, goal_aperture};
+        let stored = demonstrated_model();
+        let hand = Hand::builtin(HandKind::Barrett).unwrap();
+        let table = TabulatedHand(&stored.hand);
+        let goal = &stored.model.finger_goal;
+        for (seed, azimuth) in [(1u64, 0.3f64), (2, 2.0), (3, 4.4)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let centre = Vector3::new(0.0, 0.0, 0.15);
+            let approach = Vector3::new(azimuth.cos(), azimuth.sin(), 0.0);
+            let palm_position = centre - approach * 0.075;
+            // Started to one side, as the trials are: the task frame's Y is across the approach.
+            let side = Vector3::new(-approach.y, approach.x, 0.0);
+            let start = palm_position - approach * 0.3 + side * START_SIDE_M;
+            let frame = TaskFrame::new(start, palm_position, approach).unwrap();
+            let palm = Isometry3::from_parts(
+                palm_position.into(),
+                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(frame.axes)),
+            );
+            let far = Isometry3::translation(0.0, 0.0, 2.0);
+            let scene = Scene::new(hand.clone(), &object(), &far).unwrap();
+            let config = EcvdConfig::default();
+            let model: Vec<_> = sense(
+                &scene,
+                &[scene.object_collider],
+                &model_views(&centre),
+                &config,
+                Some(&mut rng),
+            )
+            .into_iter()
+            .map(|s| s.ecvd)
+            .collect();
+            for f in 0..table.fingers() {
+                let (fframe, line) = finger_contact_line(&table, f, &palm, &model, goal).unwrap();
+                let y = fframe.rotation * Vector3::y();
+                let on_line = fframe * Point3::new(0.0, line.offset, 0.0);
+                // The line's point, outward from the axis across the approach.
+                let out = (on_line.coords - centre).dot(&y);
+                assert!(
+                    out > OBJECT_RADIUS_M - 0.02 && out < OBJECT_RADIUS_M + 0.003,
+                    "seed {seed} finger {f}: the line is {out} m from the axis"
+                );
+                assert!(line.angle.abs() < 0.1, "finger {f}: φ = {}", line.angle);
+                let a = goal_aperture(&table, f, &palm, &model, goal).unwrap();
+                let tip = table.tip(f, &palm, a);
+                let off_axis = (tip - centre).xy().norm();
+                assert!(
+                    off_axis > OBJECT_RADIUS_M + 0.01,
+                    "finger {f}: tip {off_axis} m"
+                );
+            }
+        }
     }
 
     #[test]

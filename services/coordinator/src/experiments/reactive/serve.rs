@@ -123,7 +123,7 @@ pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, Erro
         goal,
         approach,
         fingers_start: &model.preshape.demo_start,
-        fingers_goal: &model.preshape.demo_goal,
+        fingers_goal: None,
         obstacles: &obstacles,
         object: &object,
         eta,
@@ -133,6 +133,7 @@ pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, Erro
         },
         dt,
         duration_taus: REACH_TAUS,
+        record_pushes: false,
     };
     debug_assert_eq!(request.fingers_start.len(), fingers);
     let plan = model
@@ -160,6 +161,12 @@ pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, Erro
             .map(|p| [p.rotation.i, p.rotation.j, p.rotation.k, p.rotation.w])
             .collect(),
         apertures: plan.apertures,
+        finger_goals: plan.finger_goals,
+        finger_goal_sources: plan
+            .contact_goals
+            .iter()
+            .map(|c| if *c { "contact-plane" } else { "demonstration" }.into())
+            .collect(),
     };
     serde_json::to_vec(&reply)
         .map_err(|e| ErrorReply::new("internal", format!("cannot encode the answer: {e}")))

@@ -195,6 +195,44 @@ fn the_policy_plans_a_reach_to_the_goal_and_says_when_no_field_acts() {
     assert!((Vector3::from(bare.palm_position[0]) - Vector3::from(q.start)).norm() < 1e-9);
     assert_eq!(bare.t.len(), bare.apertures.len());
     assert_eq!(bare.apertures[0].len(), 3);
+    // Without object descriptors every finger ends at the demonstration's goal (nearly: at
+    // 1.3 τ the preshape is still settling, 0.011 rad off).
+    assert_eq!(bare.finger_goal_sources, vec!["demonstration"; 3]);
+    for (a, g) in bare
+        .apertures
+        .last()
+        .unwrap()
+        .iter()
+        .zip(&bare.finger_goals)
+    {
+        assert!((a - g).abs() < 0.02, "{a} against the goal {g}");
+    }
+    // A cylinder's outline lines ahead of the goal: every finger's goal is its contact plane's.
+    let approach = Vector3::from(q.approach).normalize();
+    let axis = Vector3::from(q.goal) + approach * 0.07;
+    let object: Vec<EcvdJson> = (0..24)
+        .flat_map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 24.0;
+            (-5..=5).map(move |h| EcvdJson {
+                position: [
+                    axis.x + 0.035 * a.cos(),
+                    axis.y + 0.035 * a.sin(),
+                    axis.z + 0.01 * h as f64,
+                ],
+                direction: [0.0, 0.0, 1.0],
+            })
+        })
+        .collect();
+    let wrapped = ask(
+        &exp,
+        &ReachQuery {
+            object,
+            ..q.clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(wrapped.finger_goal_sources, vec!["contact-plane"; 3]);
+    assert_ne!(wrapped.finger_goals, bare.finger_goals);
     // An edge beside the way in pushes the hand off the bare path.
     let with_edge = ReachQuery {
         obstacles: vec![EcvdJson {
