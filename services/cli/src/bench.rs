@@ -33,6 +33,18 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// Rendered intensity + depth images per second on one core, against rapier's raw ray
+    /// casts of the same rays.
+    Render {
+        /// Image width and height, pixels.
+        #[arg(long, default_value_t = 128)]
+        size: u32,
+        /// Images per repeat.
+        #[arg(long, default_value_t = 200)]
+        images: usize,
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
     /// EM of the BIC sweep (seed 003's 19-D data) against scikit-learn on the same data.
     Em {
         #[arg(long, default_value_t = 2000)]
@@ -72,6 +84,18 @@ pub async fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
             let report =
                 tokio::task::spawn_blocking(move || prehend_sim::bench::bench_sim(trials, repeats))
                     .await??;
+            print!("{report}");
+            Ok(0)
+        }
+        BenchCommand::Render {
+            size,
+            images,
+            repeats,
+        } => {
+            let report = tokio::task::spawn_blocking(move || {
+                prehend_sim::bench_render::bench_render(size, images, repeats)
+            })
+            .await??;
             print!("{report}");
             Ok(0)
         }

@@ -2,15 +2,21 @@
 //! rapier's query pipeline, with a sensor noise model.
 //!
 //! Camera frame: x right, y down, z forward (optical axis), as in computer vision. Depth is the
-//! distance along the optical axis (z), metres; pixels that see nothing hold `f32::INFINITY`.
-//! Intensity is Lambertian under a head light plus ambient, with a per-body albedo, in [0, 1].
+//! distance along the optical axis (z), metres; pixels that see nothing hold `f32::INFINITY`
+//! and the background's intensity. Intensity is Lambertian under a head light or a fixed
+//! directional light plus ambient ([`Lighting`]), with a per-body albedo, in [0, 1].
+//! [`Occluder`]s (hand-like shapes, [`hand_occluders`]) are seen by the camera only: they
+//! are not in the physics.
 
 use nalgebra::{Isometry3, Point3, Rotation3, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rapier3d::parry::query::{RayCast, RayIntersection};
+use rapier3d::parry::shape::{Capsule, Cuboid};
 use rapier3d::prelude::{QueryFilter, Ray};
 
-use crate::convert::{from_rapier, to_rapier};
+use crate::convert::{from_rapier, pose_to_rapier, to_rapier};
+use rapier3d::math::Pose;
 use crate::scene::Scene;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -26,6 +32,172 @@ pub struct Camera {
     pub cy: f64,
     pub max_range: f64,
     pub noise: Noise,
+    pub lighting: Lighting,
+    pub background: Background,
+    pub occluders: Vec<Occluder>,
+}
+
+/// Ambient light plus one light source.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lighting {
+    /// The share of the intensity every lit surface gets whatever its normal, in [0, 1].
+    pub ambient: f64,
+    pub light: Light,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Light {
+    /// At the camera: a surface is brightest facing it.
+    Head,
+    /// From a fixed direction (world; the direction *towards* the light, any length).
+    Directional(Vector3<f64>),
+}
+
+impl Lighting {
+    pub const HEAD: Lighting = Lighting {
+        ambient: 0.15,
+        light: Light::Head,
+    };
+}
+
+/// What pixels that see nothing show.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Background {
+    Flat(f32),
+    /// From `top` in the first row to `bottom` in the last.
+    Ramp { top: f32, bottom: f32 },
+}
+
+impl Background {
+    fn at(&self, row: u32, height: u32) -> f32 {
+        match *self {
+            Background::Flat(v) => v,
+            Background::Ramp { top, bottom } => {
+                let u = row as f32 / (height.max(2) - 1) as f32;
+                top + (bottom - top) * u
+            }
+        }
+    }
+}
+
+/// A shape only the camera sees (world pose).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Occluder {
+    pub pose: Isometry3<f64>,
+    pub shape: OccluderShape,
+    pub albedo: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OccluderShape {
+    /// Along the pose's z.
+    Capsule { half_height: f64, radius: f64 },
+    Cuboid { half_extents: Vector3<f64> },
+}
+
+/// An occluder in rapier's terms, made once per image, with a bounding sphere that most rays
+/// miss (testing it costs a few multiplications; a capsule's ray test, many).
+struct Prepared {
+    centre: Vector3<f64>,
+    radius_sq: f64,
+    shape: PreparedShape,
+}
+
+enum PreparedShape {
+    Capsule(Pose, Capsule, f64),
+    Cuboid(Pose, Cuboid, f64),
+}
+
+impl Prepared {
+    fn new(o: &Occluder) -> Self {
+        let radius = match o.shape {
+            OccluderShape::Capsule {
+                half_height,
+                radius,
+            } => half_height + radius,
+            OccluderShape::Cuboid { half_extents } => half_extents.norm(),
+        };
+        Self {
+            centre: o.pose.translation.vector,
+            radius_sq: radius * radius * 1.0001,
+            shape: PreparedShape::new(o),
+        }
+    }
+
+    /// Whether the ray from `eye` along the unit `dir` passes within the bounding sphere.
+    fn may_hit(&self, eye: &Vector3<f64>, dir: &Vector3<f64>) -> bool {
+        let c = self.centre - eye;
+        let along = c.dot(dir);
+        c.norm_squared() - along * along <= self.radius_sq
+    }
+}
+
+impl PreparedShape {
+    fn new(o: &Occluder) -> Self {
+        let pose = pose_to_rapier(&o.pose);
+        match o.shape {
+            OccluderShape::Capsule {
+                half_height,
+                radius,
+            } => PreparedShape::Capsule(
+                pose,
+                Capsule::new_z(half_height as f32, radius as f32),
+                o.albedo,
+            ),
+            OccluderShape::Cuboid { half_extents } => {
+                PreparedShape::Cuboid(pose, Cuboid::new(to_rapier(&half_extents)), o.albedo)
+            }
+        }
+    }
+
+    fn cast(&self, ray: &Ray, max: f32) -> Option<(RayIntersection, f64)> {
+        match self {
+            PreparedShape::Capsule(pose, shape, albedo) => shape
+                .cast_ray_and_get_normal(pose, ray, max, true)
+                .map(|h| (h, *albedo)),
+            PreparedShape::Cuboid(pose, shape, albedo) => shape
+                .cast_ray_and_get_normal(pose, ray, max, true)
+                .map(|h| (h, *albedo)),
+        }
+    }
+}
+
+/// A hand-like occluder between `camera` and `target`: a palm (8 × 4 × 1.5 cm) with three
+/// fingers (capsules 1 cm thick, 5 cm long) pointing off it, a seeded 30–60% of the way from
+/// the camera, turned at random about the line of sight and shifted off it by up to 3 cm, so
+/// that it hides part of the object or none of it.
+pub fn hand_occluders(camera: &Camera, target: &Vector3<f64>, rng: &mut ChaCha8Rng) -> Vec<Occluder> {
+    let eye = camera.pose.translation.vector;
+    let sight = target - eye;
+    let along = rng.random_range(0.3..0.6);
+    let roll = rng.random_range(0.0..std::f64::consts::TAU);
+    let shift = Vector3::new(rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.0);
+    // A frame facing the camera: z along the line of sight, turned by `roll` about it.
+    let facing = camera.pose.rotation * nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, roll);
+    let centre = eye + sight * along + camera.pose.rotation * shift;
+    let hand = Isometry3::from_parts(centre.into(), facing);
+    let skin = 0.7;
+    let mut parts = vec![Occluder {
+        pose: hand,
+        shape: OccluderShape::Cuboid {
+            half_extents: Vector3::new(0.04, 0.02, 0.0075),
+        },
+        albedo: skin,
+    }];
+    for k in 0..3 {
+        // Fingers leave the palm's +y edge, 3 cm apart, bent a little towards the camera.
+        let base = Vector3::new(-0.03 + 0.03 * k as f64, 0.045, 0.0);
+        let bend = nalgebra::UnitQuaternion::from_euler_angles(-std::f64::consts::FRAC_PI_2 + 0.3, 0.0, 0.0);
+        parts.push(Occluder {
+            pose: hand * Isometry3::from_parts(base.into(), bend),
+            shape: OccluderShape::Capsule {
+                half_height: 0.02,
+                radius: 0.005,
+            },
+            albedo: skin,
+        });
+    }
+    parts
 }
 
 /// Sensor noise: Gaussian depth noise growing with the square of the range (structured-light
@@ -70,13 +242,15 @@ impl Image {
     }
 }
 
-const AMBIENT: f64 = 0.15;
-
-fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
-    // Box–Muller; u1 in (0, 1] so the log is finite.
+/// Two independent standard normal draws (Box–Muller, both halves: a pixel's depth and
+/// intensity noise share one pair of uniforms).
+fn gaussian_pair(rng: &mut ChaCha8Rng) -> (f64, f64) {
+    // u1 in (0, 1] so the log is finite.
     let u1: f64 = 1.0 - rng.random::<f64>();
     let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    let r = (-2.0 * u1.ln()).sqrt();
+    let (sin, cos) = (std::f64::consts::TAU * u2).sin_cos();
+    (r * cos, r * sin)
 }
 
 impl Camera {
@@ -109,6 +283,9 @@ impl Camera {
             cy: 0.5 * height as f64,
             max_range: 3.0,
             noise: Noise::NONE,
+            lighting: Lighting::HEAD,
+            background: Background::Flat(0.0),
+            occluders: Vec::new(),
         }
     }
 
@@ -122,39 +299,51 @@ impl Camera {
             .query_pipeline_with_filter(QueryFilter::default().exclude_sensors());
         let eye = self.pose.translation.vector;
         let axis = self.pose.rotation * Vector3::z();
+        let toward_light = match self.lighting.light {
+            Light::Head => None,
+            Light::Directional(d) => Some(d.normalize()),
+        };
+        let ambient = self.lighting.ambient;
+        let occluders: Vec<Prepared> = self.occluders.iter().map(Prepared::new).collect();
         for py in 0..self.height {
             for px in 0..self.width {
-                let dir_cam = Vector3::new(
-                    (px as f64 + 0.5 - self.cx) / self.fx,
-                    (py as f64 + 0.5 - self.cy) / self.fy,
-                    1.0,
-                )
-                .normalize();
-                let dir = self.pose.rotation * dir_cam;
+                let i = (py * self.width + px) as usize;
+                intensity[i] = self.background.at(py, self.height);
+                let dir = self.ray_direction(px, py);
                 let ray = Ray::new(to_rapier(&eye), to_rapier(&dir));
-                let Some((handle, hit)) =
-                    query.cast_ray_and_get_normal(&ray, self.max_range as f32, true)
-                else {
+                let mut nearest = query
+                    .cast_ray_and_get_normal(&ray, self.max_range as f32, true)
+                    .map(|(handle, hit)| {
+                        let albedo = if handle == scene.object_collider {
+                            0.85
+                        } else if handle == scene.support {
+                            0.35
+                        } else {
+                            0.6
+                        };
+                        (hit, albedo)
+                    });
+                for o in occluders.iter().filter(|o| o.may_hit(&eye, &dir)) {
+                    let max = nearest.map_or(self.max_range as f32, |(h, _)| h.time_of_impact);
+                    if let Some(hit) = o.shape.cast(&ray, max) {
+                        nearest = Some(hit);
+                    }
+                }
+                let Some((hit, albedo)) = nearest else {
                     continue;
                 };
-                let i = (py * self.width + px) as usize;
                 let t = hit.time_of_impact as f64;
                 let mut z = t * dir.dot(&axis);
                 let normal = from_rapier(hit.normal);
-                let albedo = if handle == scene.object_collider {
-                    0.85
-                } else if handle == scene.support {
-                    0.35
-                } else {
-                    0.6
-                };
-                let mut shade = AMBIENT + (1.0 - AMBIENT) * albedo * (-dir).dot(&normal).max(0.0);
+                let light = toward_light.unwrap_or(-dir);
+                let mut shade = ambient + (1.0 - ambient) * albedo * light.dot(&normal).max(0.0);
                 if let Some(r) = rng.as_deref_mut() {
                     if r.random::<f64>() < self.noise.dropout {
                         continue;
                     }
-                    z += self.noise.depth_sigma_1m * z * z * gaussian(r);
-                    shade += self.noise.intensity_sigma * gaussian(r);
+                    let (a, b) = gaussian_pair(r);
+                    z += self.noise.depth_sigma_1m * z * z * a;
+                    shade += self.noise.intensity_sigma * b;
                 }
                 depth[i] = z as f32;
                 intensity[i] = shade.clamp(0.0, 1.0) as f32;
@@ -166,6 +355,17 @@ impl Camera {
             depth,
             intensity,
         }
+    }
+
+    /// The world direction of the ray through pixel (`px`, `py`)'s centre.
+    pub fn ray_direction(&self, px: u32, py: u32) -> Vector3<f64> {
+        let dir_cam = Vector3::new(
+            (px as f64 + 0.5 - self.cx) / self.fx,
+            (py as f64 + 0.5 - self.cy) / self.fy,
+            1.0,
+        )
+        .normalize();
+        self.pose.rotation * dir_cam
     }
 
     /// Projects a world point to pixel coordinates (None behind the camera).
@@ -278,6 +478,99 @@ mod tests {
         // The projection of the face centre lands on the image centre.
         let (u, v) = cam.project(&Vector3::new(0.0, -0.03, 0.04)).unwrap();
         assert!((u - 20.0).abs() < 1e-6 && (v - 15.0).abs() < 1e-6);
+    }
+
+    /// Looking straight down at the support beside the box: a light from the side leaves the
+    /// support's top at the ambient level exactly, one from above gives it its Lambert value;
+    /// a capsule held in the way shows at its own depth; rays into the sky show the background.
+    #[test]
+    fn lighting_occluders_and_background_are_what_they_say() {
+        let scene = box_scene();
+        let down = |lighting| {
+            let mut cam = Camera::look_at(
+                Vector3::new(0.15, 0.15, 0.6),
+                Vector3::new(0.15, 0.15, 0.0),
+                Vector3::y(),
+                16,
+                16,
+                0.3,
+            );
+            cam.lighting = lighting;
+            cam
+        };
+        let side = Lighting {
+            ambient: 0.2,
+            light: Light::Directional(Vector3::new(1.0, 0.0, 0.0)),
+        };
+        let img = down(side).render(&scene, None);
+        assert!((img.intensity_at(8, 8) - 0.2).abs() < 1e-6, "{}", img.intensity_at(8, 8));
+        let above = Lighting {
+            ambient: 0.2,
+            light: Light::Directional(Vector3::new(0.0, 0.0, 3.0)),
+        };
+        let img = down(above).render(&scene, None);
+        // The support's albedo is 0.35: 0.2 + 0.8 · 0.35.
+        assert!((img.intensity_at(8, 8) - 0.48).abs() < 1e-5, "{}", img.intensity_at(8, 8));
+        let mut cam = down(Lighting::HEAD);
+        cam.occluders.push(Occluder {
+            pose: Isometry3::translation(0.15, 0.15, 0.4),
+            shape: OccluderShape::Capsule {
+                half_height: 0.05,
+                radius: 0.01,
+            },
+            albedo: 0.7,
+        });
+        let img = cam.render(&scene, None);
+        // The capsule stands on end: its top cap is 0.46 up, 0.14 from the camera, facing it
+        // (the pixel's ray is a little off the axis: 0.2 mm deeper).
+        assert!((img.depth_at(8, 8) - 0.14).abs() < 1e-3, "{}", img.depth_at(8, 8));
+        assert!((img.intensity_at(8, 8) - (0.15 + 0.85 * 0.7)).abs() < 0.02);
+        let mut sky = Camera::look_at(
+            Vector3::new(0.0, 0.0, 0.5),
+            Vector3::new(0.0, 0.0, 2.0),
+            Vector3::y(),
+            8,
+            8,
+            0.5,
+        );
+        sky.background = Background::Ramp {
+            top: 0.2,
+            bottom: 0.6,
+        };
+        let img = sky.render(&scene, None);
+        assert!(img.depth.iter().all(|d| d.is_infinite()));
+        assert!((img.intensity_at(3, 0) - 0.2).abs() < 1e-6);
+        assert!((img.intensity_at(3, 7) - 0.6).abs() < 1e-6);
+    }
+
+    /// Hand-like occluders stand between the camera and the object and hide part of it in
+    /// some images, none of it in others (seeded).
+    #[test]
+    fn hand_occluders_hide_part_of_the_object_sometimes() {
+        let scene = box_scene();
+        let clean = grasp_view(&scene, 48, 36);
+        let target = scene.object_pose().translation.vector;
+        let base = clean.render(&scene, None);
+        let (mut hid, mut kept) = (0, 0);
+        for seed in 0..12 {
+            let mut cam = clean.clone();
+            cam.occluders = hand_occluders(&cam, &target, &mut ChaCha8Rng::seed_from_u64(seed));
+            let img = cam.render(&scene, None);
+            let nearer = img
+                .depth
+                .iter()
+                .zip(&base.depth)
+                .filter(|(a, b)| **a < **b - 0.01)
+                .count();
+            if nearer > 0 {
+                hid += 1;
+            } else {
+                kept += 1;
+            }
+            // Nothing is ever farther: occluders only add surfaces.
+            assert!(img.depth.iter().zip(&base.depth).all(|(a, b)| a <= b));
+        }
+        assert!(hid >= 3, "{hid} of 12 images occluded ({kept} not)");
     }
 
     #[test]

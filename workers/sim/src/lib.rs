@@ -3,6 +3,7 @@
 
 pub mod adaptation;
 pub mod bench;
+pub mod bench_render;
 pub mod camera;
 pub mod convert;
 pub mod ecvd;
