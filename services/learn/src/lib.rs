@@ -42,6 +42,7 @@ pub mod qlearning;
 pub mod quality;
 pub mod reach;
 pub mod reach_model;
+pub mod steerable;
 pub mod supervisor;
 pub mod task_frame;
 #[cfg(test)]

@@ -4,8 +4,8 @@
 
 use std::fmt;
 
-use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
 use ::nalgebra::Isometry3;
+use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{QueryFilter, Ray};
@@ -86,11 +86,7 @@ pub fn bench_render(size: u32, images: usize, repeats: usize) -> Result<RenderRe
     let (scene, cam) = scene_and_camera(size)?;
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let first = cam.render(&scene, Some(&mut rng));
-    let surface_pixels = first
-        .depth
-        .iter()
-        .filter(|d| d.is_finite())
-        .count();
+    let surface_pixels = first.depth.iter().filter(|d| d.is_finite()).count();
 
     let mut rendered = Vec::new();
     for _ in 0..repeats {

@@ -16,8 +16,8 @@ use rapier3d::parry::shape::{Capsule, Cuboid};
 use rapier3d::prelude::{QueryFilter, Ray};
 
 use crate::convert::{from_rapier, pose_to_rapier, to_rapier};
-use rapier3d::math::Pose;
 use crate::scene::Scene;
+use rapier3d::math::Pose;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Camera {
@@ -65,7 +65,10 @@ impl Lighting {
 pub enum Background {
     Flat(f32),
     /// From `top` in the first row to `bottom` in the last.
-    Ramp { top: f32, bottom: f32 },
+    Ramp {
+        top: f32,
+        bottom: f32,
+    },
 }
 
 impl Background {
@@ -91,8 +94,13 @@ pub struct Occluder {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum OccluderShape {
     /// Along the pose's z.
-    Capsule { half_height: f64, radius: f64 },
-    Cuboid { half_extents: Vector3<f64> },
+    Capsule {
+        half_height: f64,
+        radius: f64,
+    },
+    Cuboid {
+        half_extents: Vector3<f64>,
+    },
 }
 
 /// An occluder in rapier's terms, made once per image, with a bounding sphere that most rays
@@ -166,12 +174,20 @@ impl PreparedShape {
 /// fingers (capsules 1 cm thick, 5 cm long) pointing off it, a seeded 30–60% of the way from
 /// the camera, turned at random about the line of sight and shifted off it by up to 3 cm, so
 /// that it hides part of the object or none of it.
-pub fn hand_occluders(camera: &Camera, target: &Vector3<f64>, rng: &mut ChaCha8Rng) -> Vec<Occluder> {
+pub fn hand_occluders(
+    camera: &Camera,
+    target: &Vector3<f64>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Occluder> {
     let eye = camera.pose.translation.vector;
     let sight = target - eye;
     let along = rng.random_range(0.3..0.6);
     let roll = rng.random_range(0.0..std::f64::consts::TAU);
-    let shift = Vector3::new(rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.0);
+    let shift = Vector3::new(
+        rng.random_range(-0.03..0.03),
+        rng.random_range(-0.03..0.03),
+        0.0,
+    );
     // A frame facing the camera: z along the line of sight, turned by `roll` about it.
     let facing = camera.pose.rotation * nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, roll);
     let centre = eye + sight * along + camera.pose.rotation * shift;
@@ -187,7 +203,11 @@ pub fn hand_occluders(camera: &Camera, target: &Vector3<f64>, rng: &mut ChaCha8R
     for k in 0..3 {
         // Fingers leave the palm's +y edge, 3 cm apart, bent a little towards the camera.
         let base = Vector3::new(-0.03 + 0.03 * k as f64, 0.045, 0.0);
-        let bend = nalgebra::UnitQuaternion::from_euler_angles(-std::f64::consts::FRAC_PI_2 + 0.3, 0.0, 0.0);
+        let bend = nalgebra::UnitQuaternion::from_euler_angles(
+            -std::f64::consts::FRAC_PI_2 + 0.3,
+            0.0,
+            0.0,
+        );
         parts.push(Occluder {
             pose: hand * Isometry3::from_parts(base.into(), bend),
             shape: OccluderShape::Capsule {
@@ -503,14 +523,22 @@ mod tests {
             light: Light::Directional(Vector3::new(1.0, 0.0, 0.0)),
         };
         let img = down(side).render(&scene, None);
-        assert!((img.intensity_at(8, 8) - 0.2).abs() < 1e-6, "{}", img.intensity_at(8, 8));
+        assert!(
+            (img.intensity_at(8, 8) - 0.2).abs() < 1e-6,
+            "{}",
+            img.intensity_at(8, 8)
+        );
         let above = Lighting {
             ambient: 0.2,
             light: Light::Directional(Vector3::new(0.0, 0.0, 3.0)),
         };
         let img = down(above).render(&scene, None);
         // The support's albedo is 0.35: 0.2 + 0.8 · 0.35.
-        assert!((img.intensity_at(8, 8) - 0.48).abs() < 1e-5, "{}", img.intensity_at(8, 8));
+        assert!(
+            (img.intensity_at(8, 8) - 0.48).abs() < 1e-5,
+            "{}",
+            img.intensity_at(8, 8)
+        );
         let mut cam = down(Lighting::HEAD);
         cam.occluders.push(Occluder {
             pose: Isometry3::translation(0.15, 0.15, 0.4),
@@ -523,7 +551,11 @@ mod tests {
         let img = cam.render(&scene, None);
         // The capsule stands on end: its top cap is 0.46 up, 0.14 from the camera, facing it
         // (the pixel's ray is a little off the axis: 0.2 mm deeper).
-        assert!((img.depth_at(8, 8) - 0.14).abs() < 1e-3, "{}", img.depth_at(8, 8));
+        assert!(
+            (img.depth_at(8, 8) - 0.14).abs() < 1e-3,
+            "{}",
+            img.depth_at(8, 8)
+        );
         assert!((img.intensity_at(8, 8) - (0.15 + 0.85 * 0.7)).abs() < 0.02);
         let mut sky = Camera::look_at(
             Vector3::new(0.0, 0.0, 0.5),
