@@ -23,6 +23,7 @@ pub mod adapt_policy;
 pub mod axial;
 pub mod canonical;
 pub mod canonical_job;
+pub mod circular;
 pub mod contact;
 pub mod control;
 pub mod dmp;
