@@ -72,7 +72,7 @@ pub fn kappa_for(r: f64) -> f64 {
     for _ in 0..100 {
         let a = mean_resultant(k);
         let slope = 1.0 - a / k - a * a;
-        if !(slope > 0.0) {
+        if slope.is_nan() || slope <= 0.0 {
             break;
         }
         let next = (k - (a - r) / slope).max(0.5 * k);
