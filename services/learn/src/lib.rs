@@ -24,6 +24,7 @@ pub mod axial;
 pub mod canonical;
 pub mod canonical_job;
 pub mod circular;
+pub mod constellation;
 pub mod contact;
 pub mod control;
 pub mod dmp;
