@@ -96,7 +96,7 @@ impl Constellation {
                 let (nx, ny) = pixels[k + 1];
                 let (dx, dy) = (nx as f64 - x as f64, ny as f64 - y as f64);
                 let distance = dx.hypot(dy);
-                if distance < 1.0 || distance > MAX_LINK {
+                if !(1.0..=MAX_LINK).contains(&distance) {
                     return Err(LearnError::InvalidParameter {
                         name: "constellation",
                         reason: "consecutive elements must be 1 to 256 pixels apart",
