@@ -328,6 +328,7 @@ pub fn ks_distance(a: &[f64], b: &[f64]) -> Option<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_sampling::{GridSampler, Lcg};
 
     #[test]
     fn bessel_ratios_and_their_inverse_agree() {
@@ -363,30 +364,14 @@ mod tests {
                 kappa: 700.92,
             },
         ];
-        let mut angles = Vec::new();
-        let mut state = 99u64;
-        let mut uniform = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        };
-        for i in 0..300 {
-            // Inverse-CDF sampling on a fine grid of the component's density.
-            let c = truth[i % 2];
-            let grid: Vec<f64> = (0..20000)
-                .map(|k| -PI + TAU * (k as f64 + 0.5) / 20000.0)
-                .collect();
-            let cdf: Vec<f64> = grid
-                .iter()
-                .scan(0.0, |acc, t| {
-                    *acc += c.pdf(*t) * TAU / 20000.0;
-                    Some(*acc)
-                })
-                .collect();
-            let u = uniform() * cdf[cdf.len() - 1];
-            angles.push(grid[cdf.partition_point(|v| *v < u).min(grid.len() - 1)]);
-        }
+        let mut lcg = Lcg(99);
+        let samplers: Vec<GridSampler> = truth
+            .iter()
+            .map(|c| GridSampler::new(-PI, PI, 20_000, |t| c.pdf(t)))
+            .collect();
+        let angles: Vec<f64> = (0..300)
+            .map(|i| samplers[i % 2].draw(lcg.uniform()))
+            .collect();
         let m = VonMisesMixture::fit_icl(&angles, 4, 1).unwrap();
         assert_eq!(m.components.len(), 2, "{m:?}");
         let mut found = m.components.clone();

@@ -15,7 +15,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::LearnError;
-use crate::steerable::{PrimitiveKind, Response, Responses, similarity};
+use crate::steerable::{PrimitiveKind, Response, Responses, best_response, similarity};
 
 /// Every pixel's primitive vector and orientation, computed once per image and kind.
 pub struct PrimitiveField {
@@ -179,24 +179,9 @@ impl Constellation {
 
     /// s_f: the best placement anywhere at least `margin` pixels from the borders.
     pub fn respond(&self, field: &PrimitiveField, margin: usize) -> Response {
-        let mut best = Response {
-            strength: 0.0,
-            pixel: (margin, margin),
-            orientation: 0.0,
-        };
-        for y in margin..field.height.saturating_sub(margin) {
-            for x in margin..field.width.saturating_sub(margin) {
-                let (s, _) = self.score_at(field, x, y);
-                if s > best.strength {
-                    best = Response {
-                        strength: s,
-                        pixel: (x, y),
-                        orientation: field.at(x, y).1,
-                    };
-                }
-            }
-        }
-        best
+        best_response(field.width, field.height, margin, |x, y| {
+            (self.score_at(field, x, y).0, field.at(x, y).1)
+        })
     }
 }
 

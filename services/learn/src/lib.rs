@@ -51,6 +51,8 @@ pub mod supervisor;
 pub mod task_frame;
 #[cfg(test)]
 mod test_hand;
+#[cfg(test)]
+mod test_sampling;
 pub mod wrench;
 
 pub use contact::Contact;

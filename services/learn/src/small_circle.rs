@@ -217,27 +217,14 @@ pub fn estimate_aspect(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_sampling::{GridSampler, Lcg};
 
     /// Samples from b(· | τ, ν, μ): t = μᵀa from exp(−τ(t − ν)²) on [−1, 1] (by inverse CDF on
     /// a fine grid), the azimuth about μ uniform.
     pub(crate) fn sample(c: &SmallCircle, n: usize, seed: u64) -> Vec<Vector3<f64>> {
-        let mut state = seed;
-        let mut uniform = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        };
-        let grid: Vec<f64> = (0..20_000)
-            .map(|k| -1.0 + 2.0 * (k as f64 + 0.5) / 20_000.0)
-            .collect();
-        let cdf: Vec<f64> = grid
-            .iter()
-            .scan(0.0, |acc, t| {
-                *acc += (-c.tau * (t - c.nu).powi(2)).exp();
-                Some(*acc)
-            })
-            .collect();
+        let mut lcg = Lcg(seed);
+        let t_sampler =
+            GridSampler::new(-1.0, 1.0, 20_000, |t| (-c.tau * (t - c.nu).powi(2)).exp());
         let u = c.mu.cross(&Vector3::x());
         let u = if u.norm() < 1e-6 {
             c.mu.cross(&Vector3::y())
@@ -248,9 +235,8 @@ mod tests {
         let v = c.mu.cross(&u);
         (0..n)
             .map(|_| {
-                let x = uniform() * cdf[cdf.len() - 1];
-                let t = grid[cdf.partition_point(|w| *w < x).min(grid.len() - 1)];
-                let phi = 2.0 * PI * uniform();
+                let t = t_sampler.draw(lcg.uniform());
+                let phi = 2.0 * PI * lcg.uniform();
                 let s = (1.0 - t * t).max(0.0).sqrt();
                 (c.mu * t + (u * phi.cos() + v * phi.sin()) * s).normalize()
             })

@@ -281,30 +281,43 @@ impl Primitive {
     /// the repeated edge pixels make responses of their own). Ties go to the first in row
     /// order.
     pub fn respond(&self, r: &Responses, margin: usize) -> Response {
-        let mut best = Response {
-            strength: 0.0,
-            pixel: (margin, margin),
-            orientation: 0.0,
-        };
-        for y in margin..r.height.saturating_sub(margin) {
-            for x in margin..r.width.saturating_sub(margin) {
-                let i = y * r.width + x;
-                let (v, theta) = match self.kind {
-                    PrimitiveKind::Texel => r.texel(i),
-                    PrimitiveKind::Edgel => r.edgel(i),
+        best_response(r.width, r.height, margin, |x, y| {
+            let i = y * r.width + x;
+            let (v, theta) = match self.kind {
+                PrimitiveKind::Texel => r.texel(i),
+                PrimitiveKind::Edgel => r.edgel(i),
+            };
+            (similarity(&v, &self.pattern), theta)
+        })
+    }
+}
+
+/// The strongest of `score(x, y) = (strength, orientation)` over the pixels at least `margin`
+/// from the borders; ties go to the first in row order.
+pub fn best_response(
+    width: usize,
+    height: usize,
+    margin: usize,
+    mut score: impl FnMut(usize, usize) -> (f64, f64),
+) -> Response {
+    let mut best = Response {
+        strength: 0.0,
+        pixel: (margin, margin),
+        orientation: 0.0,
+    };
+    for y in margin..height.saturating_sub(margin) {
+        for x in margin..width.saturating_sub(margin) {
+            let (strength, orientation) = score(x, y);
+            if strength > best.strength {
+                best = Response {
+                    strength,
+                    pixel: (x, y),
+                    orientation,
                 };
-                let s = similarity(&v, &self.pattern);
-                if s > best.strength {
-                    best = Response {
-                        strength: s,
-                        pixel: (x, y),
-                        orientation: theta,
-                    };
-                }
             }
         }
-        best
     }
+    best
 }
 
 #[cfg(test)]

@@ -125,6 +125,24 @@ fn model_views(centre: &Vector3<f64>) -> Vec<StereoView> {
         .collect()
 }
 
+/// The object's model descriptors: [`model_views`] of `scene`'s object (with the usual noise).
+fn model_ecvds(
+    scene: &Scene,
+    centre: &Vector3<f64>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<prehend_learn::fields::Ecvd> {
+    sense(
+        scene,
+        &[scene.object_collider],
+        &model_views(centre),
+        &EcvdConfig::default(),
+        Some(rng),
+    )
+    .into_iter()
+    .map(|s| s.ecvd)
+    .collect()
+}
+
 fn object() -> Object {
     let geometry = Geometry::Cylinder {
         radius: OBJECT_RADIUS_M,
@@ -209,16 +227,7 @@ fn simulate(
     let mut scene = Scene::new(hand.clone(), &object, &SimHand::palm(&start_palm))?;
     // The object's model descriptors, seen before the clutter stands in the way.
     let config = EcvdConfig::default();
-    let object_ecvds: Vec<_> = sense(
-        &scene,
-        &[scene.object_collider],
-        &model_views(&centre),
-        &config,
-        Some(&mut rng),
-    )
-    .into_iter()
-    .map(|s| s.ecvd)
-    .collect();
+    let object_ecvds = model_ecvds(&scene, &centre, &mut rng);
     let clutter_footprints =
         place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
 
@@ -642,17 +651,7 @@ mod tests {
             );
             let far = Isometry3::translation(0.0, 0.0, 2.0);
             let scene = Scene::new(hand.clone(), &object(), &far).unwrap();
-            let config = EcvdConfig::default();
-            let model: Vec<_> = sense(
-                &scene,
-                &[scene.object_collider],
-                &model_views(&centre),
-                &config,
-                Some(&mut rng),
-            )
-            .into_iter()
-            .map(|s| s.ecvd)
-            .collect();
+            let model = model_ecvds(&scene, &centre, &mut rng);
             for f in 0..table.fingers() {
                 let (fframe, line) = finger_contact_line(&table, f, &palm, &model, goal).unwrap();
                 let y = fframe.rotation * Vector3::y();
