@@ -2,6 +2,7 @@
 //! runners that turn a [`TrialSpec`] into a [`TrialOutcome`]. Pure: no network, no disk.
 
 pub mod adaptation;
+pub mod aspect;
 pub mod bench;
 pub mod bench_render;
 pub mod camera;
