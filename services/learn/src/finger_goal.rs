@@ -76,8 +76,12 @@ pub fn palm_plane_frame(
     ))
 }
 
+/// A finger sees the object when some descriptor's weight exp(−Σ v²/σ²) reaches this (the
+/// line's fit rescales the weights, so that it alone cannot tell near from far).
+pub const NEAR_WEIGHT: f64 = 1e-3;
+
 /// Finger `f`'s contact-plane frame and the contact line fitted in it to `object` (world
-/// coordinates).
+/// coordinates); `None` when no descriptor is near the finger ([`NEAR_WEIGHT`]).
 pub fn finger_contact_line(
     hand: &dyn HandKinematics,
     f: usize,
@@ -88,13 +92,22 @@ pub fn finger_contact_line(
     let frame = palm_plane_frame(hand, f, palm)?;
     let to_finger = frame.inverse();
     let local: Vec<Ecvd> = object.iter().map(|e| e.transformed(&to_finger)).collect();
+    let nearest = local
+        .iter()
+        .map(|e| e.position.component_div(&goal.sigma).norm_squared())
+        .fold(f64::INFINITY, f64::min);
+    if (-nearest).exp() < NEAR_WEIGHT {
+        return None;
+    }
     Some((frame, contact_line(&local, &goal.sigma)?))
 }
 
 /// Finger `f`'s preshape goal with the palm at `palm`: the narrowest aperture, searched from the
 /// widest down, at which the tip is still [`ContactGoal::clearance`] outside the contact line
-/// fitted to `object` (world coordinates). The widest when even that does not clear; `None`
-/// without a contact line (no descriptors near the finger, or none with a direction across it).
+/// fitted to `object` (world coordinates), measured along the frame's y (a slanted line at φ is
+/// then c · cos φ away at right angles; φ ≈ 0 on the sides the trials grasp). The widest when
+/// even that does not clear; `None` without a contact line (no descriptors near the finger, or
+/// none with a direction across it).
 pub fn goal_aperture(
     hand: &dyn HandKinematics,
     f: usize,
@@ -183,7 +196,7 @@ mod tests {
         let behind = goal_aperture(&ToyHand, 0, &palm, &wall(-0.04, 0.0), &GOAL).unwrap();
         assert_eq!(behind, GOAL.narrowest);
         // A plane farther out than the tip reaches: as wide as the finger opens.
-        let far = goal_aperture(&ToyHand, 0, &palm, &wall(0.15, 0.0), &GOAL).unwrap();
+        let far = goal_aperture(&ToyHand, 0, &palm, &wall(0.12, 0.0), &GOAL).unwrap();
         assert_eq!(far, ToyHand.aperture_range().1);
         // No descriptors, or only edges along the finger's own frame z: no plane.
         assert!(goal_aperture(&ToyHand, 0, &palm, &[], &GOAL).is_none());
@@ -192,6 +205,10 @@ mod tests {
             direction: Vector3::x(),
         }];
         assert!(goal_aperture(&ToyHand, 0, &palm, &along_z, &GOAL).is_none());
+        // Edges far from the finger (50 cm sideways): none near it, so no plane, however
+        // the fit would weigh them among themselves.
+        let far: Vec<Ecvd> = wall(0.5, 0.0);
+        assert!(goal_aperture(&ToyHand, 0, &palm, &far, &GOAL).is_none());
     }
 
     /// The frame turns with the palm: the same wall, turned and moved with the palm, gives the

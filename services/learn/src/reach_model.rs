@@ -31,9 +31,10 @@ pub fn tuned_fields() -> (ReachField, FingerField, ContactGoal) {
         ContactGoal {
             sigma: Vector3::new(0.03, 0.03, 0.13),
             // Lift success rises with the preshape's width in this simulation (narrower
-            // preshapes' grasps slip in the shake): 30 to 90 mm gave 40, 50, 50, 65, 90 and 95%
-            // on the tuning seeds; 75 mm is the narrowest within one trial of the widest tried.
-            clearance: 0.075,
+            // preshapes' grasps slip in the shake): 30, 40, 50, 60, 75 and 90 mm lifted 40, 45,
+            // 40, 60, 90 and 100% on the tuning seeds; 90 mm is the narrowest within one trial
+            // of the best tried.
+            clearance: 0.09,
             narrowest: 0.0,
         },
     )

@@ -171,9 +171,10 @@ impl PreparedShape {
 }
 
 /// A hand-like occluder between `camera` and `target`: a palm (8 × 4 × 1.5 cm) with three
-/// fingers (capsules 1 cm thick, 5 cm long) pointing off it, a seeded 30–60% of the way from
-/// the camera, turned at random about the line of sight and shifted off it by up to 3 cm, so
-/// that it hides part of the object or none of it.
+/// fingers (capsules 1 cm thick, 5 cm long) pointing off it, a seeded 50–75% of the way from
+/// the camera (in front of objects up to 10 cm across at the distances used here), turned at
+/// random about the line of sight and shifted off it by up to 5 cm across, so that it hides a
+/// part of the object.
 pub fn hand_occluders(
     camera: &Camera,
     target: &Vector3<f64>,
@@ -181,11 +182,11 @@ pub fn hand_occluders(
 ) -> Vec<Occluder> {
     let eye = camera.pose.translation.vector;
     let sight = target - eye;
-    let along = rng.random_range(0.3..0.6);
+    let along = rng.random_range(0.5..0.75);
     let roll = rng.random_range(0.0..std::f64::consts::TAU);
     let shift = Vector3::new(
-        rng.random_range(-0.03..0.03),
-        rng.random_range(-0.03..0.03),
+        rng.random_range(-0.05..0.05),
+        rng.random_range(-0.05..0.05),
         0.0,
     );
     // A frame facing the camera: z along the line of sight, turned by `roll` about it.
@@ -201,7 +202,7 @@ pub fn hand_occluders(
         albedo: skin,
     }];
     for k in 0..3 {
-        // Fingers leave the palm's +y edge, 3 cm apart, bent a little towards the camera.
+        // Fingers leave the palm's +y edge, 3 cm apart, bent 17° out of the palm's plane.
         let base = Vector3::new(-0.03 + 0.03 * k as f64, 0.045, 0.0);
         let bend = nalgebra::UnitQuaternion::from_euler_angles(
             -std::f64::consts::FRAC_PI_2 + 0.3,
@@ -575,34 +576,46 @@ mod tests {
         assert!((img.intensity_at(3, 7) - 0.6).abs() < 1e-6);
     }
 
-    /// Hand-like occluders stand between the camera and the object and hide part of it in
-    /// some images, none of it in others (seeded).
+    /// Hand-like occluders stand between the camera and the object: in every seeded image they
+    /// hide part of the object (pixels whose ray meets the object without them), never all of
+    /// it, and they only ever add nearer surfaces.
     #[test]
-    fn hand_occluders_hide_part_of_the_object_sometimes() {
+    fn hand_occluders_hide_part_of_the_object() {
         let scene = box_scene();
         let clean = grasp_view(&scene, 48, 36);
         let target = scene.object_pose().translation.vector;
         let base = clean.render(&scene, None);
-        let (mut hid, mut kept) = (0, 0);
+        // The pixels whose ray meets the object first.
+        let query = scene
+            .world
+            .query_pipeline_with_filter(QueryFilter::default().exclude_sensors());
+        let eye = to_rapier(&clean.pose.translation.vector);
+        let object: Vec<usize> = (0..clean.height)
+            .flat_map(|y| (0..clean.width).map(move |x| (x, y)))
+            .filter(|(x, y)| {
+                let ray = Ray::new(eye, to_rapier(&clean.ray_direction(*x, *y)));
+                query
+                    .cast_ray(&ray, clean.max_range as f32, true)
+                    .is_some_and(|(h, _)| h == scene.object_collider)
+            })
+            .map(|(x, y)| (y * clean.width + x) as usize)
+            .collect();
+        assert!(object.len() > 50, "{} object pixels", object.len());
         for seed in 0..12 {
             let mut cam = clean.clone();
             cam.occluders = hand_occluders(&cam, &target, &mut ChaCha8Rng::seed_from_u64(seed));
             let img = cam.render(&scene, None);
-            let nearer = img
-                .depth
+            let hidden = object
                 .iter()
-                .zip(&base.depth)
-                .filter(|(a, b)| **a < **b - 0.01)
+                .filter(|i| img.depth[**i] < base.depth[**i] - 0.01)
                 .count();
-            if nearer > 0 {
-                hid += 1;
-            } else {
-                kept += 1;
-            }
-            // Nothing is ever farther: occluders only add surfaces.
+            assert!(
+                hidden > 0 && hidden < object.len(),
+                "seed {seed}: {hidden} of {} object pixels hidden",
+                object.len()
+            );
             assert!(img.depth.iter().zip(&base.depth).all(|(a, b)| a <= b));
         }
-        assert!(hid >= 3, "{hid} of 12 images occluded ({kept} not)");
     }
 
     #[test]

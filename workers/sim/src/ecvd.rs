@@ -229,18 +229,45 @@ fn visible(
 }
 
 /// The descriptors of colliders `sources` seen from `views`; with `rng`, noisy (seed it from
-/// the trial), else exact.
+/// the trial), else exact. Whatever stands in the way hides them.
 pub fn sense(
     scene: &Scene,
     sources: &[ColliderHandle],
     views: &[StereoView],
     config: &EcvdConfig,
+    rng: Option<&mut ChaCha8Rng>,
+) -> Vec<Sensed> {
+    let everything = |_: ColliderHandle, _: &Collider| true;
+    sense_among(scene, sources, views, config, rng, &everything)
+}
+
+/// As [`sense`], but only the sources hide their own edges: an object's model as it was
+/// learned, alone, whatever else stands in the scene now.
+pub fn sense_alone(
+    scene: &Scene,
+    sources: &[ColliderHandle],
+    views: &[StereoView],
+    config: &EcvdConfig,
+    rng: Option<&mut ChaCha8Rng>,
+) -> Vec<Sensed> {
+    let only_sources = |h: ColliderHandle, _: &Collider| sources.contains(&h);
+    sense_among(scene, sources, views, config, rng, &only_sources)
+}
+
+fn sense_among(
+    scene: &Scene,
+    sources: &[ColliderHandle],
+    views: &[StereoView],
+    config: &EcvdConfig,
     mut rng: Option<&mut ChaCha8Rng>,
+    occluders: &impl Fn(ColliderHandle, &Collider) -> bool,
 ) -> Vec<Sensed> {
     use rand::Rng;
-    let query = scene
-        .world
-        .query_pipeline_with_filter(QueryFilter::default().exclude_sensors());
+    let query = scene.world.query_pipeline_with_filter(
+        QueryFilter::default()
+            .exclude_sensors()
+            .predicate(occluders),
+    );
     let mut out = Vec::new();
     let mut seen = std::collections::HashSet::new();
     for (v, view) in views.iter().enumerate() {
@@ -415,6 +442,15 @@ mod tests {
             None,
         );
         assert!(!wall.is_empty());
+        // Seen alone (as a model), the object shows all it showed before the wall stood there.
+        let alone = sense_alone(
+            &scene,
+            &[scene.object_collider],
+            &[front_view()],
+            &EcvdConfig::EXACT,
+            None,
+        );
+        assert_eq!(alone.len(), before);
         // Out of the field of view, nothing is seen.
         let mut away = front_view();
         away.target = Vector3::new(0.5, 3.0, 0.5);

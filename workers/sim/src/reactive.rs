@@ -42,7 +42,7 @@ use rapier3d::prelude::RigidBodyType;
 
 use crate::TrialError;
 use crate::convert::pose_to_rapier;
-use crate::ecvd::{EcvdConfig, StereoView, sense};
+use crate::ecvd::{EcvdConfig, StereoView, sense, sense_alone};
 use crate::hand::Hand;
 use crate::object::{Geometry, Object};
 use crate::physical;
@@ -125,13 +125,14 @@ fn model_views(centre: &Vector3<f64>) -> Vec<StereoView> {
         .collect()
 }
 
-/// The object's model descriptors: [`model_views`] of `scene`'s object (with the usual noise).
+/// The object's model descriptors: [`model_views`] of `scene`'s object alone (nothing else
+/// hides its edges; with the usual noise).
 fn model_ecvds(
     scene: &Scene,
     centre: &Vector3<f64>,
     rng: &mut ChaCha8Rng,
 ) -> Vec<prehend_learn::fields::Ecvd> {
-    sense(
+    sense_alone(
         scene,
         &[scene.object_collider],
         &model_views(centre),
