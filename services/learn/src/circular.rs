@@ -99,9 +99,19 @@ pub struct VonMises {
 
 impl VonMises {
     pub fn ln_pdf(&self, theta: f64) -> f64 {
+        self.ln_pdf_given(self.ln_normaliser(), theta)
+    }
+
+    /// ln(2π e^(−κ) I₀(κ)): the normaliser less the κ that the density's exponent leaves out.
+    fn ln_normaliser(&self) -> f64 {
         let (i0e, _) = bessel_i01_scaled(self.kappa);
+        (TAU * i0e).ln()
+    }
+
+    /// ln f_vM(θ) with [`Self::ln_normaliser`] already known (it costs a Bessel series).
+    fn ln_pdf_given(&self, ln_normaliser: f64, theta: f64) -> f64 {
         // ln I₀(κ) = ln(e^(−κ) I₀(κ)) + κ.
-        self.kappa * ((theta - self.mu).cos() - 1.0) - (TAU * i0e).ln()
+        self.kappa * ((theta - self.mu).cos() - 1.0) - ln_normaliser
     }
 
     pub fn pdf(&self, theta: f64) -> f64 {
@@ -149,30 +159,42 @@ pub const MAX_KAPPA: f64 = 1e5;
 
 impl VonMisesMixture {
     pub fn ln_pdf(&self, theta: f64) -> f64 {
-        let terms: Vec<f64> = self
-            .weights
-            .iter()
-            .zip(&self.components)
-            .map(|(w, c)| w.ln() + c.ln_pdf(theta))
-            .collect();
-        log_sum_exp(&terms)
+        log_sum_exp(&self.ln_weighted(&self.ln_normalisers(), theta))
     }
 
     pub fn log_likelihood(&self, angles: &[f64]) -> f64 {
-        angles.iter().map(|a| self.ln_pdf(*a)).sum()
+        let norms = self.ln_normalisers();
+        angles
+            .iter()
+            .map(|a| log_sum_exp(&self.ln_weighted(&norms, *a)))
+            .sum()
+    }
+
+    /// Every component's normaliser, once per pass over the angles.
+    fn ln_normalisers(&self) -> Vec<f64> {
+        self.components
+            .iter()
+            .map(VonMises::ln_normaliser)
+            .collect()
+    }
+
+    /// ln(p_k f_k(θ)) for every component k.
+    fn ln_weighted(&self, ln_normalisers: &[f64], theta: f64) -> Vec<f64> {
+        self.weights
+            .iter()
+            .zip(&self.components)
+            .zip(ln_normalisers)
+            .map(|((w, c), n)| w.ln() + c.ln_pdf_given(*n, theta))
+            .collect()
     }
 
     /// Responsibilities, one row per angle.
     fn responsibilities(&self, angles: &[f64]) -> Vec<Vec<f64>> {
+        let norms = self.ln_normalisers();
         angles
             .iter()
             .map(|a| {
-                let t: Vec<f64> = self
-                    .weights
-                    .iter()
-                    .zip(&self.components)
-                    .map(|(w, c)| w.ln() + c.ln_pdf(*a))
-                    .collect();
+                let t = self.ln_weighted(&norms, *a);
                 let z = log_sum_exp(&t);
                 t.iter().map(|v| (v - z).exp()).collect()
             })

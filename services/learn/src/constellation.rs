@@ -29,12 +29,7 @@ pub struct PrimitiveField {
 impl PrimitiveField {
     pub fn new(kind: PrimitiveKind, r: &Responses) -> Self {
         let n = r.width * r.height;
-        let (vectors, orientations) = (0..n)
-            .map(|i| match kind {
-                PrimitiveKind::Texel => r.texel(i),
-                PrimitiveKind::Edgel => r.edgel(i),
-            })
-            .unzip();
+        let (vectors, orientations) = (0..n).map(|i| r.primitive(kind, i)).unzip();
         Self {
             kind,
             width: r.width,

@@ -8,7 +8,7 @@
 //! hand keeps one orientation throughout, the palm facing along the approach (the task frame's
 //! axes), which is what a floating wrist under a Cartesian controller does in `workers/sim`.
 
-use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::dmp::{Dmp, RunSpec};
@@ -195,8 +195,7 @@ impl ReachModel {
             });
         }
         let frame = TaskFrame::new(req.start, req.goal, req.approach)?;
-        let orientation =
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(frame.axes));
+        let orientation = frame.orientation();
         let palm_at = |q: &Vector3<f64>| {
             Isometry3::from_parts(Translation3::from(frame.to_world(*q)), orientation)
         };
@@ -293,23 +292,25 @@ impl ReachModel {
                 })?;
         // The pushes at the set-points, for recordings and clients.
         let (mut reach_push, mut finger_push) = (Vec::new(), Vec::new());
-        for (k, q) in transport.y.iter().enumerate().filter(|_| req.record_pushes) {
-            let x = transport.x[k];
-            let u = if reach_on {
-                self.reach_push(&Vector3::new(q[0], q[1], q[2]), x, &task_obstacles)
-            } else {
-                Vector3::zeros()
-            };
-            reach_push.push(frame.direction_to_world(u).into());
-            let palm = palm_of(k);
-            finger_push.push(
-                (0..n)
-                    .map(|f| match fingers_on {
-                        true => self.finger_push(hand, &palm, f, preshape.y[k][f], x, &object),
-                        false => 0.0,
-                    })
-                    .collect(),
-            );
+        if req.record_pushes {
+            for (k, q) in transport.y.iter().enumerate() {
+                let x = transport.x[k];
+                let u = if reach_on {
+                    self.reach_push(&Vector3::new(q[0], q[1], q[2]), x, &task_obstacles)
+                } else {
+                    Vector3::zeros()
+                };
+                reach_push.push(frame.direction_to_world(u).into());
+                let palm = palm_of(k);
+                finger_push.push(
+                    (0..n)
+                        .map(|f| match fingers_on {
+                            true => self.finger_push(hand, &palm, f, preshape.y[k][f], x, &object),
+                            false => 0.0,
+                        })
+                        .collect(),
+                );
+            }
         }
         Ok(ReachPlan {
             t: transport.t,

@@ -52,19 +52,18 @@ pub const TAU_RANGE: (f64, f64) = (1e-3, 1e5);
 
 impl SmallCircle {
     pub fn ln_pdf(&self, a: &Vector3<f64>) -> f64 {
+        self.ln_pdf_given(ln_normaliser(self.tau, self.nu), a)
+    }
+
+    /// ln b(a) with ln F(τ, ν) already known (it costs two erf calls).
+    fn ln_pdf_given(&self, ln_f: f64, a: &Vector3<f64>) -> f64 {
         let d = self.mu.dot(a) - self.nu;
-        -self.tau * d * d - ln_normaliser(self.tau, self.nu)
+        -self.tau * d * d - ln_f
     }
 
     pub fn log_likelihood(&self, aspects: &[Vector3<f64>]) -> f64 {
         let ln_f = ln_normaliser(self.tau, self.nu);
-        aspects
-            .iter()
-            .map(|a| {
-                let d = self.mu.dot(a) - self.nu;
-                -self.tau * d * d - ln_f
-            })
-            .sum()
+        aspects.iter().map(|a| self.ln_pdf_given(ln_f, a)).sum()
     }
 
     /// The gradient of ln b at `a`, projected onto the sphere's tangent plane there.
@@ -174,7 +173,17 @@ pub fn estimate_aspect(
     if densities.is_empty() {
         return Vec::new();
     }
-    let score = |a: &Vector3<f64>| densities.iter().map(|d| d.ln_pdf(a)).sum::<f64>();
+    let ln_fs: Vec<f64> = densities
+        .iter()
+        .map(|d| ln_normaliser(d.tau, d.nu))
+        .collect();
+    let score = |a: &Vector3<f64>| {
+        densities
+            .iter()
+            .zip(&ln_fs)
+            .map(|(d, f)| d.ln_pdf_given(*f, a))
+            .sum::<f64>()
+    };
     let golden = PI * (3.0 - 5f64.sqrt());
     let mut maxima: Vec<(Vector3<f64>, f64)> = Vec::new();
     for k in 0..starts.max(1) {

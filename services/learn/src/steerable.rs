@@ -114,33 +114,27 @@ pub fn steered_kernel(n: usize, sigma: f64, theta: f64) -> Vec<f64> {
     out
 }
 
-/// Convolves `img` along rows with `kx` and along columns with `ky` (correlation with the
-/// kernels turned round: a derivative kernel's sign is that of the image's slope).
-fn separable(img: &Gray, kx: &[f64], ky: &[f64]) -> Vec<f32> {
-    let (w, h) = (img.width as isize, img.height as isize);
-    let (rx, ry) = ((kx.len() / 2) as isize, (ky.len() / 2) as isize);
-    let clamp = |v: isize, n: isize| v.clamp(0, n - 1) as usize;
-    let mut rows = vec![0f64; img.pixels.len()];
+/// One pass of a separable filter over a `width`-wide row-major image: along its rows
+/// (`along_rows`) or its columns, edge pixels repeated. Correlation with the kernel turned
+/// round, (f * k)(x) = Σ f(x − i) k(i), so that a derivative kernel gives the derivative of f,
+/// not its negative.
+fn convolve_axis(src: &[f64], width: usize, kernel: &[f64], along_rows: bool) -> Vec<f64> {
+    let (w, h) = (width as isize, (src.len() / width) as isize);
+    let r = (kernel.len() / 2) as isize;
+    let mut out = vec![0f64; src.len()];
     for y in 0..h {
         for x in 0..w {
             let mut acc = 0.0;
-            for (i, k) in kx.iter().enumerate() {
-                // (f * k)(x) = Σ f(x − i) k(i): the derivative of f, not its negative.
-                let xi = clamp(x - (i as isize - rx), w);
-                acc += k * img.pixels[(y as usize) * img.width + xi] as f64;
+            for (i, k) in kernel.iter().enumerate() {
+                let d = i as isize - r;
+                let (xi, yi) = if along_rows {
+                    ((x - d).clamp(0, w - 1), y)
+                } else {
+                    (x, (y - d).clamp(0, h - 1))
+                };
+                acc += k * src[(yi * w + xi) as usize];
             }
-            rows[(y * w + x) as usize] = acc;
-        }
-    }
-    let mut out = vec![0f32; img.pixels.len()];
-    for y in 0..h {
-        for x in 0..w {
-            let mut acc = 0.0;
-            for (i, k) in ky.iter().enumerate() {
-                let yi = clamp(y - (i as isize - ry), h);
-                acc += k * rows[yi * img.width + x as usize];
-            }
-            out[(y * w + x) as usize] = acc as f32;
+            out[(y * w + x) as usize] = acc;
         }
     }
     out
@@ -165,12 +159,28 @@ impl Responses {
                 reason: "at least one, each σ in [0.5, 32] pixels",
             });
         }
+        let pixels: Vec<f64> = img.pixels.iter().map(|p| *p as f64).collect();
         let partials = scales
             .iter()
             .map(|&sigma| {
                 let k: Vec<Vec<f64>> = (0..=MAX_ORDER).map(|o| kernel(o, sigma)).collect();
+                // Along the rows with each order once; the partial ∂ₓⁿ⁻ʲ∂ᵧʲ is then that of
+                // order n − j along the columns with order j.
+                let rows: Vec<Vec<f64>> = k
+                    .iter()
+                    .map(|kx| convolve_axis(&pixels, img.width, kx, true))
+                    .collect();
                 (1..=MAX_ORDER)
-                    .map(|n| (0..=n).map(|j| separable(img, &k[n - j], &k[j])).collect())
+                    .map(|n| {
+                        (0..=n)
+                            .map(|j| {
+                                convolve_axis(&rows[n - j], img.width, &k[j], false)
+                                    .into_iter()
+                                    .map(|v| v as f32)
+                                    .collect()
+                            })
+                            .collect()
+                    })
                     .collect()
             })
             .collect();
@@ -211,6 +221,14 @@ impl Responses {
             }
         }
         (v, theta)
+    }
+
+    /// The primitive of `kind` at pixel `i`, with its orientation.
+    pub fn primitive(&self, kind: PrimitiveKind, i: usize) -> (Vec<f64>, f64) {
+        match kind {
+            PrimitiveKind::Texel => self.texel(i),
+            PrimitiveKind::Edgel => self.edgel(i),
+        }
     }
 
     /// The edgel at pixel `i`: the orthogonal pair of first-order derivatives along θ and
@@ -269,11 +287,7 @@ pub fn similarity(a: &[f64], b: &[f64]) -> f64 {
 impl Primitive {
     /// The primitive at pixel (`x`, `y`) of the filtered image.
     pub fn at(kind: PrimitiveKind, r: &Responses, x: usize, y: usize) -> Self {
-        let i = y * r.width + x;
-        let pattern = match kind {
-            PrimitiveKind::Texel => r.texel(i).0,
-            PrimitiveKind::Edgel => r.edgel(i).0,
-        };
+        let pattern = r.primitive(kind, y * r.width + x).0;
         Self { kind, pattern }
     }
 
@@ -282,11 +296,7 @@ impl Primitive {
     /// order.
     pub fn respond(&self, r: &Responses, margin: usize) -> Response {
         best_response(r.width, r.height, margin, |x, y| {
-            let i = y * r.width + x;
-            let (v, theta) = match self.kind {
-                PrimitiveKind::Texel => r.texel(i),
-                PrimitiveKind::Edgel => r.edgel(i),
-            };
+            let (v, theta) = r.primitive(self.kind, y * r.width + x);
             (similarity(&v, &self.pattern), theta)
         })
     }
@@ -416,7 +426,7 @@ mod tests {
                 let (dx, dy) = (x0 as f64 - c, y0 as f64 - c);
                 let (xt, yt) = (c + co * dx - s * dy, c + s * dx + co * dy);
                 let xi = (xt.round() as usize, yt.round() as usize);
-                let there = similarity(&r.texel_or_edgel(kind, xi), &f.pattern);
+                let there = similarity(&r.primitive(kind, xi.1 * size + xi.0).0, &f.pattern);
                 let turned_by = angle_diff(
                     r.orientation(xi.1 * size + xi.0),
                     base.orientation(y0 * size + x0),
@@ -447,16 +457,6 @@ mod tests {
                     let shift = angle_diff(found.orientation, own.orientation);
                     assert!((shift - angle).abs() < max_angle_error.max(0.05), "{shift}");
                 }
-            }
-        }
-    }
-
-    impl Responses {
-        fn texel_or_edgel(&self, kind: PrimitiveKind, (x, y): (usize, usize)) -> Vec<f64> {
-            let i = y * self.width + x;
-            match kind {
-                PrimitiveKind::Texel => self.texel(i).0,
-                PrimitiveKind::Edgel => self.edgel(i).0,
             }
         }
     }

@@ -5,7 +5,7 @@
 //! start s, the goal g and the approach, pointing from s towards g; Z_p = X_p × Y_p. The origin
 //! is the start.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::LearnError;
@@ -73,6 +73,12 @@ impl TaskFrame {
     /// A task-frame direction in world coordinates.
     pub fn direction_to_world(&self, d: Vector3<f64>) -> Vector3<f64> {
         self.axes * d
+    }
+
+    /// The rotation from the task frame's axes to the world's: the orientation of the
+    /// planner's palm, which faces along the approach throughout a reach.
+    pub fn orientation(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.axes))
     }
 }
 

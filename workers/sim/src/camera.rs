@@ -11,8 +11,8 @@
 use nalgebra::{Isometry3, Point3, Rotation3, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rapier3d::parry::query::{RayCast, RayIntersection};
-use rapier3d::parry::shape::{Capsule, Cuboid};
+use rapier3d::parry::query::RayIntersection;
+use rapier3d::parry::shape::SharedShape;
 use rapier3d::prelude::{QueryFilter, Ray};
 
 use crate::convert::{from_rapier, pose_to_rapier, to_rapier};
@@ -108,27 +108,32 @@ pub enum OccluderShape {
 struct Prepared {
     centre: Vector3<f64>,
     radius_sq: f64,
-    shape: PreparedShape,
-}
-
-enum PreparedShape {
-    Capsule(Pose, Capsule, f64),
-    Cuboid(Pose, Cuboid, f64),
+    pose: Pose,
+    shape: SharedShape,
+    albedo: f64,
 }
 
 impl Prepared {
     fn new(o: &Occluder) -> Self {
-        let radius = match o.shape {
+        let (radius, shape) = match o.shape {
             OccluderShape::Capsule {
                 half_height,
                 radius,
-            } => half_height + radius,
-            OccluderShape::Cuboid { half_extents } => half_extents.norm(),
+            } => (
+                half_height + radius,
+                SharedShape::capsule_z(half_height as f32, radius as f32),
+            ),
+            OccluderShape::Cuboid { half_extents } => {
+                let h = half_extents.map(|v| v as f32);
+                (half_extents.norm(), SharedShape::cuboid(h.x, h.y, h.z))
+            }
         };
         Self {
             centre: o.pose.translation.vector,
             radius_sq: radius * radius * 1.0001,
-            shape: PreparedShape::new(o),
+            pose: pose_to_rapier(&o.pose),
+            shape,
+            albedo: o.albedo,
         }
     }
 
@@ -138,35 +143,11 @@ impl Prepared {
         let along = c.dot(dir);
         c.norm_squared() - along * along <= self.radius_sq
     }
-}
-
-impl PreparedShape {
-    fn new(o: &Occluder) -> Self {
-        let pose = pose_to_rapier(&o.pose);
-        match o.shape {
-            OccluderShape::Capsule {
-                half_height,
-                radius,
-            } => PreparedShape::Capsule(
-                pose,
-                Capsule::new_z(half_height as f32, radius as f32),
-                o.albedo,
-            ),
-            OccluderShape::Cuboid { half_extents } => {
-                PreparedShape::Cuboid(pose, Cuboid::new(to_rapier(&half_extents)), o.albedo)
-            }
-        }
-    }
 
     fn cast(&self, ray: &Ray, max: f32) -> Option<(RayIntersection, f64)> {
-        match self {
-            PreparedShape::Capsule(pose, shape, albedo) => shape
-                .cast_ray_and_get_normal(pose, ray, max, true)
-                .map(|h| (h, *albedo)),
-            PreparedShape::Cuboid(pose, shape, albedo) => shape
-                .cast_ray_and_get_normal(pose, ray, max, true)
-                .map(|h| (h, *albedo)),
-        }
+        self.shape
+            .cast_ray_and_get_normal(&self.pose, ray, max, true)
+            .map(|h| (h, self.albedo))
     }
 }
 
@@ -346,7 +327,7 @@ impl Camera {
                     });
                 for o in occluders.iter().filter(|o| o.may_hit(&eye, &dir)) {
                     let max = nearest.map_or(self.max_range as f32, |(h, _)| h.time_of_impact);
-                    if let Some(hit) = o.shape.cast(&ray, max) {
+                    if let Some(hit) = o.cast(&ray, max) {
                         nearest = Some(hit);
                     }
                 }

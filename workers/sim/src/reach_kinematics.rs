@@ -124,10 +124,7 @@ mod tests {
             Vector3::new(1.0, 0.0, -1.0),
         )
         .unwrap();
-        let planner_palm = Isometry3::from_parts(
-            frame.origin.into(),
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(frame.axes)),
-        );
+        let planner_palm = Isometry3::from_parts(frame.origin.into(), frame.orientation());
         // Fingers point along the approach.
         let palm = SimHand::palm(&planner_palm);
         let forward = palm.rotation * -Vector3::z();

@@ -25,7 +25,7 @@
 //! 5. **lift and shake** ([`crate::physical`]), the touching fingers pressing with the hand's
 //!    grip force.
 
-use ::nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
+use ::nalgebra::{Isometry3, Point3, Vector3};
 use prehend_learn::reach::{DEMO_WIDEST, FieldSwitches, HandKinematics, ReachRequest};
 use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_learn::task_frame::TaskFrame;
@@ -220,19 +220,16 @@ fn simulate(
     // The hand waits at the start, facing as the plan will have it (the task frame's axes).
     let frame = TaskFrame::new(start, goal, approach)
         .map_err(|e| TrialError::InvalidSpec(format!("approach: {e}")))?;
-    let start_palm = Isometry3::from_parts(
-        start.into(),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(frame.axes)),
-    );
+    let start_palm = Isometry3::from_parts(start.into(), frame.orientation());
     let object = object();
     let mut scene = Scene::new(hand.clone(), &object, &SimHand::palm(&start_palm))?;
-    // The object's model descriptors, seen before the clutter stands in the way.
-    let config = EcvdConfig::default();
+    // The object's model descriptors (drawn first: the clutter's seeded placement follows).
     let object_ecvds = model_ecvds(&scene, &centre, &mut rng);
     let clutter_footprints =
         place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
 
     // Sense the clutter.
+    let config = EcvdConfig::default();
     let head = views(&centre, azimuth, spec.views);
     let clutter = scene.clutter.clone();
     let obstacle_ecvds: Vec<_> = sense(&scene, &clutter, &head, &config, Some(&mut rng))
@@ -572,6 +569,7 @@ pub fn resolve(r: &ModelRef, models: &dyn crate::Models) -> Result<StoredReach, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ::nalgebra::UnitQuaternion;
 
     fn spec(seed: u64, condition: ReachCondition) -> ReactiveSpec {
         ReactiveSpec {
@@ -646,10 +644,7 @@ mod tests {
             let side = Vector3::new(-approach.y, approach.x, 0.0);
             let start = palm_position - approach * 0.3 + side * START_SIDE_M;
             let frame = TaskFrame::new(start, palm_position, approach).unwrap();
-            let palm = Isometry3::from_parts(
-                palm_position.into(),
-                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(frame.axes)),
-            );
+            let palm = Isometry3::from_parts(palm_position.into(), frame.orientation());
             let far = Isometry3::translation(0.0, 0.0, 2.0);
             let scene = Scene::new(hand.clone(), &object(), &far).unwrap();
             let model = model_ecvds(&scene, &centre, &mut rng);
