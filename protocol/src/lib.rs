@@ -23,6 +23,7 @@ pub mod public;
 pub mod reactive;
 pub mod report;
 pub mod trial;
+pub mod vision;
 pub mod work;
 
 pub use codec::{Encoding, WIRE_VERSION};

@@ -31,6 +31,7 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::ReachGrasp(_), TrialOutcome::ReachGrasp(o)) => o.validate(),
         (TrialSpec::ReachDemo(d), TrialOutcome::ReachDemo(o)) => o.validate(d),
         (TrialSpec::Reactive(r), TrialOutcome::Reactive(o)) => o.validate(r),
+        (TrialSpec::Aspect(a), TrialOutcome::Aspect(o)) => o.validate(a),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
             outcome.kind(),

@@ -30,6 +30,9 @@ pub enum TrialSpec {
     ReachDemo(crate::reactive::DemoSpec),
     /// A reactive reach-and-grasp through clutter (seed 002).
     Reactive(crate::reactive::ReactiveSpec),
+    /// An aspect-recognition run on one split of an object's rendered data set (seed 004,
+    /// part A).
+    Aspect(crate::vision::AspectSpec),
 }
 
 impl TrialSpec {
@@ -45,6 +48,7 @@ impl TrialSpec {
             Self::ReachGrasp(_) => "reach-grasp",
             Self::ReachDemo(_) => "reach-demo",
             Self::Reactive(_) => "reactive",
+            Self::Aspect(_) => "aspect",
         }
     }
 
@@ -63,7 +67,8 @@ impl TrialSpec {
             | Self::Smoke(_)
             | Self::Grasp(_)
             | Self::Teleop(_)
-            | Self::ReachGrasp(_) => Vec::new(),
+            | Self::ReachGrasp(_)
+            | Self::Aspect(_) => Vec::new(),
         }
     }
 
@@ -79,7 +84,8 @@ impl TrialSpec {
             | Self::Teleop(_)
             | Self::ReachGrasp(_)
             | Self::ReachDemo(_)
-            | Self::Reactive(_) => None,
+            | Self::Reactive(_)
+            | Self::Aspect(_) => None,
         }
     }
 }
@@ -102,6 +108,7 @@ pub enum TrialOutcome {
     ReachGrasp(crate::canonical::ReachGraspOutcome),
     ReachDemo(crate::reactive::DemoOutcome),
     Reactive(crate::reactive::ReactiveOutcome),
+    Aspect(crate::vision::AspectOutcome),
 }
 
 impl TrialOutcome {
@@ -118,6 +125,7 @@ impl TrialOutcome {
             Self::ReachGrasp(_) => "reach-grasp",
             Self::ReachDemo(_) => "reach-demo",
             Self::Reactive(_) => "reactive",
+            Self::Aspect(_) => "aspect",
         }
     }
 
@@ -154,6 +162,7 @@ impl TrialOutcome {
                 }
                 .into()
             }
+            Self::Aspect(o) => format!("{} constellations", o.filtered.constellations),
             Self::Adapt(o) if o.dropped => "dropped".into(),
             Self::Adapt(o) => match &o.metrics {
                 Some(m) if m.force_closure >= 0.9 => "force closure ≥ 90%".into(),
@@ -175,7 +184,8 @@ impl TrialOutcome {
             | Self::Teleop(_)
             | Self::ReachGrasp(_)
             | Self::ReachDemo(_)
-            | Self::Reactive(_) => None,
+            | Self::Reactive(_)
+            | Self::Aspect(_) => None,
         }
     }
 }

@@ -135,41 +135,20 @@ impl Constellation {
         x: usize,
         y: usize,
     ) -> (f64, Vec<(usize, usize)>) {
-        let (v, mut theta) = field.at(x, y);
-        let mut score = similarity(v, &self.patterns[0]);
-        let mut at = vec![(x, y)];
-        let (mut px, mut py) = (x as f64, y as f64);
-        for (k, link) in self.links.iter().enumerate() {
-            if score <= 0.0 {
-                return (0.0, at);
-            }
-            let a = theta + link.direction;
-            let (tx, ty) = (px + link.distance * a.cos(), py + link.distance * a.sin());
-            let expected = theta + link.turn;
-            let mut best: Option<(f64, usize, usize, f64)> = None;
-            for oy in -1..=1 {
-                for ox in -1..=1 {
-                    let (cx, cy) = (tx.round() as i64 + ox, ty.round() as i64 + oy);
-                    if cx < 0 || cy < 0 || cx >= field.width as i64 || cy >= field.height as i64 {
-                        continue;
-                    }
-                    let (cx, cy) = (cx as usize, cy as usize);
-                    let (w, t) = field.at(cx, cy);
-                    let s = similarity(w, &self.patterns[k + 1]) * (t - expected).cos().max(0.0);
-                    if best.is_none_or(|b| s > b.0) {
-                        best = Some((s, cx, cy, t));
-                    }
-                }
-            }
-            let Some((s, cx, cy, t)) = best else {
-                return (0.0, at);
-            };
-            score = score.min(s);
-            at.push((cx, cy));
-            // Walk on from where the element was found, along its own orientation.
-            (px, py, theta) = (cx as f64, cy as f64, t);
-        }
-        (score, at)
+        let (v, theta) = field.at(x, y);
+        let first = similarity(v, &self.patterns[0]);
+        walk_chain(
+            &self.links,
+            (field.width, field.height),
+            (x, y, theta),
+            first,
+            0.0,
+            |k, cx, cy, expected| {
+                let (w, t) = field.at(cx, cy);
+                let s = similarity(w, &self.patterns[k + 1]) * (t - expected).cos().max(0.0);
+                Some((s, t))
+            },
+        )
     }
 
     /// s_f: the best placement anywhere at least `margin` pixels from the borders.
@@ -178,6 +157,57 @@ impl Constellation {
             (self.score_at(field, x, y).0, field.at(x, y).1)
         })
     }
+}
+
+/// Walks a chain of `links` from its first element at `start` = (x, y, orientation), which
+/// scored `first`: each link's step lands relative to the element before it, and `element(k,
+/// x, y, expected orientation)` scores element k + 1 at a pixel within one of the landing
+/// (`None`: no element there). The walk goes on from where each element was found, along its
+/// own orientation. The chain scores its least element; the walk stops with 0 as soon as
+/// that falls to `floor` or below (a placement that cannot beat the best so far). Returns the
+/// score and the pixels the elements were found at.
+pub(crate) fn walk_chain(
+    links: &[Link],
+    (width, height): (usize, usize),
+    start: (usize, usize, f64),
+    first: f64,
+    floor: f64,
+    mut element: impl FnMut(usize, usize, usize, f64) -> Option<(f64, f64)>,
+) -> (f64, Vec<(usize, usize)>) {
+    let (x, y, mut theta) = start;
+    let mut score = first;
+    let mut at = vec![(x, y)];
+    let (mut px, mut py) = (x as f64, y as f64);
+    for (k, link) in links.iter().enumerate() {
+        if score <= floor {
+            return (0.0, at);
+        }
+        let a = theta + link.direction;
+        let (tx, ty) = (px + link.distance * a.cos(), py + link.distance * a.sin());
+        let expected = theta + link.turn;
+        let mut best: Option<(f64, usize, usize, f64)> = None;
+        for oy in -1..=1 {
+            for ox in -1..=1 {
+                let (cx, cy) = (tx.round() as i64 + ox, ty.round() as i64 + oy);
+                if cx < 0 || cy < 0 || cx >= width as i64 || cy >= height as i64 {
+                    continue;
+                }
+                let (cx, cy) = (cx as usize, cy as usize);
+                if let Some((s, t)) = element(k, cx, cy, expected)
+                    && best.is_none_or(|b| s > b.0)
+                {
+                    best = Some((s, cx, cy, t));
+                }
+            }
+        }
+        let Some((s, cx, cy, t)) = best else {
+            return (0.0, at);
+        };
+        score = score.min(s);
+        at.push((cx, cy));
+        (px, py, theta) = (cx as f64, cy as f64, t);
+    }
+    if score <= floor { (0.0, at) } else { (score, at) }
 }
 
 #[cfg(test)]

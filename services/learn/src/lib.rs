@@ -20,6 +20,7 @@
 //! `docs/learning.md`.
 
 pub mod adapt_policy;
+pub mod aspect_learning;
 pub mod axial;
 pub mod canonical;
 pub mod canonical_job;
@@ -29,6 +30,7 @@ pub mod contact;
 pub mod control;
 pub mod dmp;
 pub mod dynamic_model;
+pub mod edgel;
 pub mod eigengrasp;
 mod em_kernels;
 pub mod error;

@@ -140,6 +140,22 @@ fn convolve_axis(src: &[f64], width: usize, kernel: &[f64], along_rows: bool) ->
     out
 }
 
+/// The image's gradient (∂ₓ, ∂ᵧ of the Gaussian-smoothed image) at scale σ, row-major: the
+/// first-order partials alone, for edgels that need no higher order.
+pub fn gradient(img: &Gray, sigma: f64) -> Result<(Vec<f64>, Vec<f64>), LearnError> {
+    if !(0.5..=32.0).contains(&sigma) {
+        return Err(LearnError::InvalidParameter {
+            name: "filter scale",
+            reason: "σ in [0.5, 32] pixels",
+        });
+    }
+    let pixels: Vec<f64> = img.pixels.iter().map(|p| *p as f64).collect();
+    let (g0, g1) = (kernel(0, sigma), kernel(1, sigma));
+    let gx = convolve_axis(&convolve_axis(&pixels, img.width, &g1, true), img.width, &g0, false);
+    let gy = convolve_axis(&convolve_axis(&pixels, img.width, &g0, true), img.width, &g1, false);
+    Ok((gx, gy))
+}
+
 /// The partial-derivative responses of one image at several scales.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Responses {

@@ -30,6 +30,9 @@ pub struct AspectCamera {
     pub noise: Noise,
     /// The chance that a hand-like occluder stands in the way.
     pub occluded: f64,
+    /// How far the lamp moves from image to image (each coordinate of its direction, uniform
+    /// within ±this).
+    pub light_jitter: f64,
 }
 
 impl Default for AspectCamera {
@@ -38,10 +41,11 @@ impl Default for AspectCamera {
     fn default() -> Self {
         Self {
             size: 128,
-            distance: 0.45,
+            distance: 0.35,
             fov: 40f64.to_radians(),
             noise: Noise::DEFAULT,
             occluded: 0.25,
+            light_jitter: 0.1,
         }
     }
 }
@@ -66,6 +70,17 @@ pub fn aspect_scene(family: ObjectFamily, params: Vec<f64>) -> Result<Scene, Tri
     )
 }
 
+/// The image's "up" before the roll: the world's z made perpendicular to the line of sight
+/// (x when looking along z).
+fn unrolled_up(aspect: &Vector3<f64>) -> Vector3<f64> {
+    let up = Vector3::z() - aspect * aspect.z;
+    if up.norm() < 1e-6 {
+        (Vector3::x() - aspect * aspect.x).normalize()
+    } else {
+        up.normalize()
+    }
+}
+
 /// The camera for `aspect` (unit, object frame = world axes here) and `roll` (rad, about the
 /// line of sight), looking at the object's origin.
 pub fn aspect_camera(
@@ -84,12 +99,8 @@ pub fn aspect_camera(
     let target = Vector3::new(0.0, 0.0, FLOAT_Z);
     // "Up" in the image: the world's z made perpendicular to the line of sight (x when
     // looking along z), turned by the roll about it.
-    let mut up = Vector3::z() - aspect * aspect.z;
-    if up.norm() < 1e-6 {
-        up = Vector3::x() - aspect * aspect.x;
-    }
     let up = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(*aspect), roll)
-        * up.normalize();
+        * unrolled_up(aspect);
     let mut c = Camera::look_at(
         target + aspect * cam.distance,
         target,
@@ -99,11 +110,13 @@ pub fn aspect_camera(
         cam.fov,
     );
     c.noise = cam.noise;
+    // Nothing beyond the object counts: the support, 1 m below, stays out of every image.
+    c.max_range = cam.distance + 0.5;
     Ok(c)
 }
 
 /// One aspect image: the object from `aspect` with `roll`, lit from a seeded direction
-/// (within 60° of the camera), the camera's noise, and an occluder with the configured chance.
+/// (a lamp fixed beside the camera, jittered), the camera's noise, and an occluder with the configured chance.
 pub fn render_aspect(
     scene: &Scene,
     cam: &AspectCamera,
@@ -112,14 +125,19 @@ pub fn render_aspect(
     rng: &mut ChaCha8Rng,
 ) -> Result<Image, TrialError> {
     let mut c = aspect_camera(cam, aspect, roll)?;
+    // The lab's lamp stays where it is while the object turns in front of the camera (the
+    // paper's set-up): above and to the right of the camera, about 24° off its axis, moved a
+    // little from image to image; the roll turns the object, not the lamp.
+    let up = unrolled_up(aspect);
+    let right = aspect.cross(&up);
     let jitter = Vector3::new(
         rng.random_range(-1.0..1.0),
         rng.random_range(-1.0..1.0),
         rng.random_range(-1.0..1.0),
-    ) * 0.6;
+    ) * cam.light_jitter;
     c.lighting = Lighting {
         ambient: rng.random_range(0.1..0.25),
-        light: Light::Directional(aspect + jitter),
+        light: Light::Directional(aspect + up * 0.35 + right * 0.25 + jitter),
     };
     c.background = Background::Flat(rng.random_range(0.0..0.2));
     if rng.random::<f64>() < cam.occluded {

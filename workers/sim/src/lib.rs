@@ -3,6 +3,7 @@
 
 pub mod adaptation;
 pub mod aspect;
+pub mod aspect_trial;
 pub mod bench;
 pub mod bench_render;
 pub mod camera;
@@ -84,6 +85,7 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
             let stored = reactive::resolve(&r.model, models)?;
             reactive::run(r, &stored).map(TrialOutcome::Reactive)
         }
+        TrialSpec::Aspect(a) => aspect_trial::run(a).map(TrialOutcome::Aspect),
         TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
         )),
