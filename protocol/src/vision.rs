@@ -109,11 +109,11 @@ pub struct AspectLearnParams {
 impl Default for AspectLearnParams {
     fn default() -> Self {
         Self {
-            edge_sigma: 1.0,
+            edge_sigma: 2.0,
             edge_threshold: 0.04,
-            elements: 4,
-            link_min: 5.0,
-            link_max: 25.0,
+            elements: 6,
+            link_min: 10.0,
+            link_max: 45.0,
             neighbour_deg: 15.0,
             match_level: 0.9,
             robust_fraction: 0.5,
@@ -194,7 +194,26 @@ pub struct AspectOutcome {
     pub random: Vec<f64>,
     /// The filtered model, on the item that trains on every image (`split = None`).
     pub model: Option<AspectModel>,
+    /// The first few of its constellations drawn on their source images (model item only).
+    pub drawings: Vec<Drawing>,
 }
+
+/// A constellation on the edgels of the image it was sampled from, for the report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Drawing {
+    /// The index of the constellation in the model, and of its source image.
+    pub chain: u32,
+    pub source: u32,
+    pub aspect: [f64; 3],
+    pub size: u32,
+    /// The image's edgels and the constellation's elements, pixels (x right, y down).
+    pub edgels: Vec<[u16; 2]>,
+    pub elements: Vec<[u16; 2]>,
+}
+
+/// Drawings the model item sends at most, and edgels per drawing.
+pub const MAX_DRAWINGS: usize = 8;
+pub const MAX_DRAWN_EDGELS: usize = 20_000;
 
 fn check(ok: bool, what: &str) -> Result<(), String> {
     if ok { Ok(()) } else { Err(what.to_string()) }
@@ -241,6 +260,19 @@ impl AspectOutcome {
             self.random.len() == expected_tests(spec)
                 && self.random.iter().all(|e| (0.0..=180.0).contains(e)),
             "a random error in [0°, 180°] per test image",
+        )?;
+        check(
+            self.drawings.len() <= MAX_DRAWINGS
+                && self.drawings.iter().all(|d| {
+                    d.size == spec.size
+                        && d.edgels.len() <= MAX_DRAWN_EDGELS
+                        && d.elements.len() == spec.learn.elements as usize
+                        && d.edgels.iter().chain(&d.elements).all(|p| {
+                            u32::from(p[0]) < spec.size && u32::from(p[1]) < spec.size
+                        })
+                        && d.source < spec.images
+                }),
+            "drawings out of range",
         )?;
         match (&self.model, spec.split) {
             (None, Some(_)) => Ok(()),

@@ -14,6 +14,7 @@ pub mod canonical;
 pub mod fit_demo;
 pub mod reactive;
 pub mod trials;
+pub mod vision;
 
 use serde::{Deserialize, Serialize};
 
@@ -153,6 +154,9 @@ kinds! {
     Reactive(reactive::ReactiveParams) = "reactive",
         doc: "seed 002: reactive reaching through clutter, motor primitives from one demonstration adapted by ECVD potential fields, against a static preshape",
         builtins: reactive::BUILTINS;
+    Vision(vision::VisionParams) = "vision",
+        doc: "seed 004 part A: aspect recognition from edgel constellations with small-circle densities, learned on rendered images of a cup, a block, a mug and a spray bottle; filtered against unfiltered and random",
+        builtins: vision::BUILTINS;
 }
 
 impl KindParams {

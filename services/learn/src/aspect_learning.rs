@@ -161,13 +161,17 @@ pub fn learn(
     (kept, stats)
 }
 
+/// The estimate of an image's aspect: the maxima of the log-density (Eq. 2), best first, and
+/// how many constellations were observed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    pub aspects: Vec<(Vector3<f64>, f64)>,
+    pub observed: usize,
+}
+
 /// The aspects (several of about the same height) that best explain the constellations
 /// observed in `edges`; `None` when none is observed (the image is not covered).
-pub fn estimate(
-    model: &[Learned],
-    edges: &EdgelMap,
-    p: &AspectLearnParams,
-) -> Option<Vec<Vector3<f64>>> {
+pub fn estimate(model: &[Learned], edges: &EdgelMap, p: &AspectLearnParams) -> Option<Estimate> {
     let observed: Vec<SmallCircle> = model
         .iter()
         .filter(|l| l.chain.degree(edges).0 > l.threshold)
@@ -178,13 +182,13 @@ pub fn estimate(
     }
     let maxima = estimate_aspect(&observed, p.estimate_starts as usize, 0.05);
     let best = maxima.first()?.1;
-    Some(
-        maxima
+    Some(Estimate {
+        aspects: maxima
             .into_iter()
             .filter(|(_, v)| *v >= best - p.tie_nats)
-            .map(|(a, _)| a)
             .collect(),
-    )
+        observed: observed.len(),
+    })
 }
 
 /// The angle between the true and the estimated aspect after the object's symmetry has done
@@ -228,11 +232,11 @@ pub fn run_method(
     let errors = test
         .iter()
         .map(|&i| {
-            let found = estimate(&model, &images[i].edges, p)?;
+            let found = estimate(&model, &images[i].edges, p)?.aspects;
             let sym = object.symmetry();
             let mean = found
                 .iter()
-                .map(|e| symmetric_error(sym, &images[i].aspect, e))
+                .map(|(e, _)| symmetric_error(sym, &images[i].aspect, e))
                 .sum::<f64>()
                 / found.len() as f64;
             Some(mean.to_degrees())

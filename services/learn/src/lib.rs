@@ -55,6 +55,7 @@ pub mod task_frame;
 mod test_hand;
 #[cfg(test)]
 mod test_sampling;
+pub mod ttest;
 pub mod wrench;
 
 pub use contact::Contact;

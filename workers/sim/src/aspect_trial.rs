@@ -4,11 +4,11 @@
 
 use nalgebra::Vector3;
 use prehend_learn::aspect_learning::{
-    AspectImage, edge_params, random_aspect, run_method, symmetric_error, to_model,
+    AspectImage, Learned, edge_params, random_aspect, run_method, symmetric_error, to_model,
 };
 use prehend_learn::edgel::EdgelMap;
 use prehend_learn::steerable::Gray;
-use prehend_protocol::vision::{AspectOutcome, AspectSpec};
+use prehend_protocol::vision::{AspectOutcome, AspectSpec, Drawing, MAX_DRAWINGS, MAX_DRAWN_EDGELS};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -81,13 +81,44 @@ pub fn run(spec: &AspectSpec) -> Result<AspectOutcome, TrialError> {
                 .to_degrees()
         })
         .collect();
+    let whole = spec.split.is_none();
+    let drawings = if whole {
+        drawings(spec, &images, &model)
+    } else {
+        Vec::new()
+    };
     Ok(AspectOutcome {
         filtered,
         unfiltered,
         random,
-        model: spec
-            .split
-            .is_none()
-            .then(|| to_model(spec.object, &spec.learn, &model)),
+        model: whole.then(|| to_model(spec.object, &spec.learn, &model)),
+        drawings,
     })
+}
+
+/// The first constellations of the model on their source images' edgels.
+fn drawings(spec: &AspectSpec, images: &[AspectImage], model: &[Learned]) -> Vec<Drawing> {
+    let px = |&(x, y): &(usize, usize)| [x as u16, y as u16];
+    model
+        .iter()
+        .enumerate()
+        .take(MAX_DRAWINGS)
+        .map(|(k, l)| {
+            let image = &images[l.source as usize];
+            Drawing {
+                chain: k as u32,
+                source: l.source,
+                aspect: [image.aspect.x, image.aspect.y, image.aspect.z],
+                size: spec.size,
+                edgels: image
+                    .edges
+                    .edges()
+                    .iter()
+                    .take(MAX_DRAWN_EDGELS)
+                    .map(|&(x, y)| [x, y])
+                    .collect(),
+                elements: l.pixels.iter().map(px).collect(),
+            }
+        })
+        .collect()
 }

@@ -16,6 +16,7 @@ pub mod grasp_demo;
 pub mod haptic;
 pub mod reactive;
 pub mod trials;
+pub mod vision;
 
 use std::collections::BTreeMap;
 
@@ -209,6 +210,7 @@ pub static REGISTRY: &[Registered] = &[
     adaptation::KIND,
     canonical::KIND,
     reactive::KIND,
+    vision::KIND,
 ];
 
 /// Planning for single-phase kinds: up to `ctx.budget` items at a time until every item is

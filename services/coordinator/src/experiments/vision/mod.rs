@@ -1,0 +1,332 @@
+//! `vision`: seed 004's aspect recognition (part A), spread over the workers.
+//!
+//! One phase, `aspect`. Per object, item 0 learns the filtered model on the whole rendered
+//! data set (the served `constellations` model and the `aspect` policy) and items 1..=splits
+//! each learn on one split's training images and score the filtered, unfiltered and random
+//! methods on its test images. A worker renders the object's images itself: image k depends
+//! on the object's data seed and k alone, so every split (on any worker) sees the same data
+//! set. Outcomes of one object are absorbed in item order (one stream per object), so the
+//! results do not depend on which worker finished first.
+//!
+//! Scores per object and method: the share of test images covered, and the mean and SD of the
+//! error modulo symmetry over the covered ones; per object the paired two-tailed t-test of
+//! filtered against unfiltered over the test images both covered (the paper's test).
+
+mod document;
+mod serve;
+
+use std::collections::BTreeMap;
+
+use prehend_learn::ttest::{self, TTest};
+use prehend_protocol::ErrorReply;
+use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::vision::VisionTable;
+use prehend_protocol::public::CurvePoint;
+use prehend_protocol::report::Document;
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::vision::{AspectModel, AspectObject, Drawing, MethodResult};
+use serde::{Deserialize, Serialize};
+
+use super::{
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
+    mix,
+};
+
+pub const KIND: Registered = Registered {
+    kind: "vision",
+    create: |spec| Ok(Box::new(Vision::new(spec)?)),
+};
+
+/// The methods compared, in report order.
+pub const METHODS: [&str; 3] = ["filtered", "unfiltered", "random"];
+
+/// One split's results.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SplitResult {
+    pub split: u32,
+    pub filtered: MethodResult,
+    pub unfiltered: MethodResult,
+    pub random: Vec<f64>,
+}
+
+impl SplitResult {
+    /// A method's errors per test image (`None`: not covered; the random guess covers all).
+    pub fn errors(&self, method: &str) -> Vec<Option<f64>> {
+        match method {
+            "filtered" => self.filtered.errors.clone(),
+            "unfiltered" => self.unfiltered.errors.clone(),
+            _ => self.random.iter().map(|e| Some(*e)).collect(),
+        }
+    }
+}
+
+/// Everything learned about one object.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ObjectResults {
+    pub model: Option<AspectModel>,
+    pub drawings: Vec<Drawing>,
+    pub splits: Vec<SplitResult>,
+    pub failed: u32,
+}
+
+/// Mean and sample SD; `None` without values.
+pub fn mean_sd(v: &[f64]) -> Option<(f64, f64)> {
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    Some((mean, var.sqrt()))
+}
+
+impl ObjectResults {
+    /// A method's errors over every split's covered test images, and how many were tested.
+    pub fn covered_errors(&self, method: &str) -> (Vec<f64>, usize) {
+        let all: Vec<Option<f64>> = self.splits.iter().flat_map(|s| s.errors(method)).collect();
+        (all.iter().flatten().copied().collect(), all.len())
+    }
+
+    /// The paired t-test of filtered against unfiltered over the test images both covered,
+    /// and the number of pairs.
+    pub fn paired_test(&self) -> (Option<TTest>, usize) {
+        let (a, b): (Vec<f64>, Vec<f64>) = self
+            .splits
+            .iter()
+            .flat_map(|s| s.filtered.errors.iter().zip(&s.unfiltered.errors))
+            .filter_map(|(f, u)| Some(((*f)?, (*u)?)))
+            .unzip();
+        (ttest::paired(&a, &b), a.len())
+    }
+}
+
+pub struct Vision {
+    table: VisionTable,
+    seed: u64,
+    planned: u64,
+    results: Vec<ObjectResults>,
+}
+
+impl Vision {
+    pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
+        let KindParams::Vision(p) = &spec.params else {
+            return Err(format!("not a vision experiment: {}", spec.kind()));
+        };
+        Ok(Self {
+            table: p.vision.clone(),
+            seed: spec.seed,
+            planned: 0,
+            results: vec![ObjectResults::default(); p.vision.objects.len()],
+        })
+    }
+
+    /// The object's data seed: by the object, not its place in the list, so that naming
+    /// fewer objects leaves the others' data sets as they were.
+    fn data_seed(&self, object: AspectObject) -> u64 {
+        let k = AspectObject::ALL.iter().position(|o| *o == object).unwrap_or(0);
+        mix(self.seed, k as u64)
+    }
+
+    fn spec_for(&self, item: u64) -> TrialSpec {
+        let per = self.table.per_object();
+        let object = (item / per) as usize;
+        let k = item % per;
+        let data_seed = self.data_seed(self.table.objects[object]);
+        let split = (k > 0).then(|| (k - 1) as u32);
+        TrialSpec::Aspect(self.table.item(object, split, data_seed, mix(data_seed, k)))
+    }
+
+    fn object_index(&self, object: AspectObject) -> Option<usize> {
+        self.table.objects.iter().position(|o| *o == object)
+    }
+
+    pub fn table(&self) -> &VisionTable {
+        &self.table
+    }
+
+    pub fn results(&self) -> &[ObjectResults] {
+        &self.results
+    }
+
+    fn models_absorbed(&self) -> u64 {
+        self.results.iter().filter(|r| r.model.is_some()).count() as u64
+    }
+}
+
+impl Experiment for Vision {
+    fn phases(&self) -> Vec<String> {
+        vec!["aspect".into()]
+    }
+    fn phase(&self) -> u32 {
+        0
+    }
+    fn total(&self) -> u64 {
+        self.table.objects.len() as u64 * self.table.per_object()
+    }
+    fn restore(&mut self, _item: u64, _planned: &Planned) {
+        self.planned += 1;
+    }
+    fn plan(&mut self, ctx: PlanCtx, _: &mut Effects) -> Result<Plan, String> {
+        let total = self.total();
+        let mut planned = self.planned;
+        let plan = super::plan_single_phase(&mut planned, total, ctx, |i| self.spec_for(i));
+        self.planned = planned;
+        Ok(plan)
+    }
+    fn stream(&self, _phase: u32, spec: &TrialSpec) -> u32 {
+        match spec {
+            TrialSpec::Aspect(a) => self.object_index(a.object).unwrap_or(0) as u32,
+            _ => 0,
+        }
+    }
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        Some(prehend_protocol::codec::to_postcard(&(
+            self.planned,
+            &self.results,
+        )))
+    }
+    fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
+        (self.planned, self.results) =
+            prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        Ok(())
+    }
+    fn absorb(&mut self, c: &Committed, out: &mut Effects) {
+        let TrialSpec::Aspect(spec) = c.spec else {
+            return;
+        };
+        let Some(k) = self.object_index(spec.object) else {
+            return;
+        };
+        let Ok(TrialOutcome::Aspect(o)) = c.result else {
+            self.results[k].failed += 1;
+            return;
+        };
+        let name = spec.object.name();
+        match spec.split {
+            None => {
+                if let Some(model) = &o.model {
+                    out.snapshots.push(Snapshot {
+                        name: format!("constellations/{name}"),
+                        version: 1,
+                        bytes: prehend_protocol::codec::to_postcard(model),
+                    });
+                }
+                self.results[k].model = o.model.clone();
+                self.results[k].drawings = o.drawings.clone();
+            }
+            Some(split) => {
+                let result = SplitResult {
+                    split,
+                    filtered: o.filtered.clone(),
+                    unfiltered: o.unfiltered.clone(),
+                    random: o.random.clone(),
+                };
+                for method in METHODS {
+                    let errors: Vec<f64> = result.errors(method).into_iter().flatten().collect();
+                    if let Some((mean, _)) = mean_sd(&errors) {
+                        out.points.push(CurvePoint {
+                            series: format!("error/{name}/{method}"),
+                            x: f64::from(split),
+                            y: mean,
+                        });
+                    }
+                }
+                self.results[k].splits.push(result);
+            }
+        }
+    }
+    fn scores(&self) -> BTreeMap<String, f64> {
+        let mut out = BTreeMap::new();
+        let mut covered = [0usize; 3];
+        let mut tested = 0;
+        for (object, r) in self.table.objects.iter().zip(&self.results) {
+            let name = object.name();
+            for (m, method) in METHODS.iter().enumerate() {
+                let (errors, n) = r.covered_errors(method);
+                covered[m] += errors.len();
+                if m == 0 {
+                    tested += n;
+                }
+                if let Some((mean, sd)) = mean_sd(&errors) {
+                    out.insert(format!("error_mean/{name}/{method}"), mean);
+                    out.insert(format!("error_sd/{name}/{method}"), sd);
+                }
+                if n > 0 {
+                    out.insert(
+                        format!("covered/{name}/{method}"),
+                        errors.len() as f64 / n as f64,
+                    );
+                }
+            }
+            if let (Some(t), _) = r.paired_test() {
+                out.insert(format!("t_p/{name}"), t.p);
+            }
+            if let Some(m) = &r.model {
+                out.insert(format!("constellations/{name}"), m.chains.len() as f64);
+            }
+            if r.failed > 0 {
+                out.insert(format!("failed/{name}"), f64::from(r.failed));
+            }
+        }
+        for (m, method) in METHODS.iter().enumerate().take(2) {
+            out.insert(format!("covered/{method}"), covered[m] as f64);
+        }
+        out.insert("tested".into(), tested as f64);
+        out
+    }
+    fn served(&self) -> Vec<Served> {
+        vec![
+            Served {
+                name: "constellations",
+                endpoint: Endpoint::Model,
+            },
+            Served {
+                name: "aspect",
+                endpoint: Endpoint::Policy,
+            },
+        ]
+    }
+    fn model(&self, name: &str) -> Option<(u64, String)> {
+        (name == "constellations").then(|| {
+            let models: BTreeMap<&str, &AspectModel> = self
+                .table
+                .objects
+                .iter()
+                .zip(&self.results)
+                .filter_map(|(o, r)| Some((o.name(), r.model.as_ref()?)))
+                .collect();
+            (
+                self.models_absorbed(),
+                serde_json::json!({ "objects": models }).to_string(),
+            )
+        })
+    }
+    fn policy_task(
+        &self,
+        name: &str,
+        query: Vec<u8>,
+    ) -> Result<super::PolicyTask, ErrorReply> {
+        if name != "aspect" {
+            return Err(ErrorReply::not_found(format!(
+                "this experiment serves the policy 'aspect', not '{}'",
+                prehend_protocol::experiment::excerpt(name)
+            )));
+        }
+        let models: Vec<(AspectObject, Option<AspectModel>)> = self
+            .table
+            .objects
+            .iter()
+            .copied()
+            .zip(self.results.iter().map(|r| r.model.clone()))
+            .collect();
+        let learn = self.table.learn.clone();
+        Ok(Box::new(move || serve::answer(&models, &learn, &query)))
+    }
+    fn document(&self) -> Document {
+        document::document(self)
+    }
+}
+
+#[cfg(test)]
+mod tests;
