@@ -164,6 +164,8 @@ pub struct ChainModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AspectModel {
     pub object: AspectObject,
+    /// The side of the images it was learned on (pixels): the policy takes images of that size.
+    pub size: u32,
     pub edge_sigma: f64,
     pub edge_threshold: f64,
     pub chains: Vec<ChainModel>,
@@ -277,7 +279,10 @@ impl AspectOutcome {
         match (&self.model, spec.split) {
             (None, Some(_)) => Ok(()),
             (Some(m), None) => {
-                check(m.object == spec.object, "a model of another object")?;
+                check(
+                    m.object == spec.object && m.size == spec.size,
+                    "a model of another object or image size",
+                )?;
                 check(
                     m.chains.len() <= spec.learn.max_constellations as usize,
                     "more chains than allowed",

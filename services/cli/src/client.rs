@@ -141,7 +141,8 @@ fn score_breakdown(id: &str, scores: &[(&String, &f64)]) -> String {
     for (metric, cells) in &metrics {
         out.push_str(&format!("\n{id}: {metric}\n{:<14}", ""));
         for c in &columns {
-            out.push_str(&format!("{c:>10}"));
+            // A space before each column, so that names as wide as the column stay apart.
+            out.push_str(&format!(" {c:>10}"));
         }
         out.push('\n');
         let rows: BTreeSet<&str> = cells.keys().map(|(r, _)| *r).collect();
@@ -152,7 +153,7 @@ fn score_breakdown(id: &str, scores: &[(&String, &f64)]) -> String {
                     .get(&(r, *c))
                     .map(|v| short(*v))
                     .unwrap_or_else(|| "-".into());
-                out.push_str(&format!("{cell:>10}"));
+                out.push_str(&format!(" {cell:>10}"));
             }
             out.push('\n');
         }

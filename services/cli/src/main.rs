@@ -1,5 +1,6 @@
 //! `prehend`: run a coordinator and workers, submit and watch experiments, benchmark.
 
+mod aspect_image;
 mod bench;
 mod bench_em;
 mod bench_scale;
@@ -158,6 +159,25 @@ enum Command {
     /// Look into a store directory (the coordinator must not be running on it).
     #[command(subcommand)]
     Store(StoreCommand),
+    /// Render one of seed 004's aspect images (the `vision` kind's input) to a grey PNG.
+    AspectImage {
+        /// cup, block, mug or spray-bottle.
+        #[arg(long)]
+        object: String,
+        /// The direction from the object to the camera, object frame: x,y,z.
+        #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.6, 0.3, 0.5])]
+        aspect: Vec<f64>,
+        /// Turn about the line of sight (rad).
+        #[arg(long, default_value_t = 0.0)]
+        roll: f64,
+        #[arg(long, default_value_t = 128)]
+        size: u32,
+        /// Seeds the lamp's jitter, the noise and the occluder.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write an experiment's report (Markdown and PNG figures) into a directory.
     Report {
         id: String,
@@ -431,6 +451,14 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             net,
         }) => client::trial_show(&net, &id, item, &out, rrd.as_deref()).await,
         Command::Bench(cmd) => bench::run(cmd).await,
+        Command::AspectImage {
+            object,
+            aspect,
+            roll,
+            size,
+            seed,
+            out,
+        } => aspect_image::write(&object, [aspect[0], aspect[1], aspect[2]], roll, size, seed, &out),
         Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
         Command::Store(StoreCommand::Migrate { old, new }) => store_migrate(&old, &new),
         Command::Store(StoreCommand::Check { dir }) => store_check(&dir),

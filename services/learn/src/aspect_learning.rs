@@ -255,9 +255,15 @@ pub fn run_method(
 }
 
 /// The model as the store keeps it.
-pub fn to_model(object: AspectObject, p: &AspectLearnParams, learned: &[Learned]) -> AspectModel {
+pub fn to_model(
+    object: AspectObject,
+    size: u32,
+    p: &AspectLearnParams,
+    learned: &[Learned],
+) -> AspectModel {
     AspectModel {
         object,
+        size,
         edge_sigma: p.edge_sigma,
         edge_threshold: p.edge_threshold,
         chains: learned
@@ -405,7 +411,7 @@ mod tests {
             / test.len() as f64;
         assert!(mean < 15.0 && mean < random / 2.0, "mean {mean}°, random {random}°");
         // The stored form gives the same estimates.
-        let back = from_model(&to_model(AspectObject::Cup, &p, &model));
+        let back = from_model(&to_model(AspectObject::Cup, 64, &p, &model));
         for &i in test.iter().take(10) {
             assert_eq!(
                 estimate(&back, &images[i].edges, &p),

@@ -91,7 +91,7 @@ pub fn run(spec: &AspectSpec) -> Result<AspectOutcome, TrialError> {
         filtered,
         unfiltered,
         random,
-        model: whole.then(|| to_model(spec.object, &spec.learn, &model)),
+        model: whole.then(|| to_model(spec.object, spec.size, &spec.learn, &model)),
         drawings,
     })
 }

@@ -3,6 +3,7 @@
 //! Query (JSON): `{"object": "mug", "png": "<base64 PNG>"}` (grey, grey + alpha, RGB or RGBA,
 //! 8 or 16 bits; colour is read as luminance), or `{"object": "mug", "width": W, "height": H,
 //! "pixels": [...]}` (row-major intensities in [0, 1]). Images are 16 to 1024 pixels a side.
+//! Images must have the size the model was learned on (the experiment's `size`).
 //! The answer: `{"object", "covered", "observed", "aspects": [{"aspect": [x, y, z],
 //! "log_density"}], "constellations"}`, the aspects best first (unit vectors from the object
 //! to the camera in the object's frame); `covered` is false, and `aspects` empty, when no
@@ -152,6 +153,16 @@ pub fn answer(
         ));
     };
     let img = image(q)?;
+    if (img.width, img.height) != (model.size as usize, model.size as usize) {
+        return Err(bad(format!(
+            "the image is {} × {} pixels; the {} model was learned on {} × {} images",
+            img.width,
+            img.height,
+            object.name(),
+            model.size,
+            model.size
+        )));
+    }
     let params = AspectLearnParams {
         edge_sigma: model.edge_sigma,
         edge_threshold: model.edge_threshold,

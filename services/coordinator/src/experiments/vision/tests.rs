@@ -54,6 +54,7 @@ fn outcome(spec: &TrialSpec) -> AspectOutcome {
         random: (0..n).map(|k| err(k, 60.0)).collect(),
         model: a.split.is_none().then(|| AspectModel {
             object: a.object,
+            size: a.size,
             edge_sigma: a.learn.edge_sigma,
             edge_threshold: a.learn.edge_threshold,
             chains: vec![ChainModel {
@@ -219,6 +220,7 @@ fn plate_model(object: AspectObject, learn: &AspectLearnParams) -> AspectModel {
     let (chain, _) = EdgelChain::sample(&map, learn.elements as usize, (8.0, 30.0), &mut rng).unwrap();
     AspectModel {
         object,
+        size: 64,
         edge_sigma: learn.edge_sigma,
         edge_threshold: learn.edge_threshold,
         chains: vec![ChainModel {
@@ -279,7 +281,7 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
     let png = serde_json::json!({"object": "cup", "png": png_b64(64, &pixels)});
     assert_eq!(ask(&models, &learn, &png).unwrap(), a);
     // A dark image holds no edgel: not covered, no aspects.
-    let blank = serde_json::json!({"object": "cup", "width": 32, "height": 32, "pixels": vec![0.1; 1024]});
+    let blank = serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": vec![0.1; 4096]});
     let b = ask(&models, &learn, &blank).unwrap();
     assert_eq!((b["covered"].clone(), b["aspects"].as_array().unwrap().len()), (Value::Bool(false), 0));
 
@@ -296,6 +298,7 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
     refused(serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": []}), "empty");
     refused(serde_json::json!({"object": "cup", "pixels": [0.5]}), "'width' and 'height'");
     refused(serde_json::json!({"object": "cup", "width": 4000, "height": 4000, "pixels": [0.5]}), "16 to 1024");
+    refused(serde_json::json!({"object": "cup", "width": 32, "height": 32, "pixels": vec![0.1; 1024]}), "learned on 64 × 64 images");
     let mut hot = pixels.clone();
     hot[5] = 3.0;
     refused(serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": hot}), "pixel 5 is 3");

@@ -1,0 +1,62 @@
+//! `prehend aspect-image`: one of seed 004's aspect images rendered to a grey PNG, the input
+//! the `aspect` policy takes (dashboards/examples/aspect_query.py sends one).
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use nalgebra::Vector3;
+use prehend_protocol::vision::AspectObject;
+use prehend_sim::aspect::{AspectCamera, aspect_scene, render_aspect};
+use rand::SeedableRng;
+
+pub fn write(
+    object: &str,
+    aspect: [f64; 3],
+    roll: f64,
+    size: u32,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<i32> {
+    let Some(object) = AspectObject::parse(object) else {
+        bail!("unknown object '{object}'; objects: cup, block, mug, spray-bottle");
+    };
+    let a = Vector3::from(aspect);
+    if !(a.norm() > 1e-9 && a.iter().all(|v| v.is_finite())) {
+        bail!("--aspect must be a finite, non-zero direction x,y,z");
+    }
+    if !(32..=512).contains(&size) {
+        bail!("--size must be 32 to 512 pixels");
+    }
+    let scene = aspect_scene(object.family(), object.params())?;
+    let cam = AspectCamera {
+        size,
+        ..AspectCamera::default()
+    };
+    let img = render_aspect(
+        &scene,
+        &cam,
+        &a.normalize(),
+        roll,
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+    )?;
+    let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), img.width, img.height);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    let data: Vec<u8> = img
+        .intensity
+        .iter()
+        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
+    enc.write_header()?.write_image_data(&data)?;
+    let n = a.normalize();
+    println!(
+        "{}: {} seen from ({:.4}, {:.4}, {:.4}), roll {roll}",
+        out.display(),
+        object.name(),
+        n.x,
+        n.y,
+        n.z
+    );
+    Ok(0)
+}
