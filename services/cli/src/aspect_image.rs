@@ -11,7 +11,7 @@ use rand::SeedableRng;
 
 pub fn write(
     object: &str,
-    aspect: [f64; 3],
+    aspect: &str,
     roll: f64,
     size: u32,
     seed: u64,
@@ -20,7 +20,15 @@ pub fn write(
     let Some(object) = AspectObject::parse(object) else {
         bail!("unknown object '{object}'; objects: cup, block, mug, spray-bottle");
     };
-    let a = Vector3::from(aspect);
+    let parts: Vec<f64> = aspect
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--aspect '{aspect}' is not three numbers x,y,z"))?;
+    let [x, y, z] = parts[..] else {
+        bail!("--aspect '{aspect}' is not three numbers x,y,z");
+    };
+    let a = Vector3::new(x, y, z);
     if !(a.norm() > 1e-9 && a.iter().all(|v| v.is_finite())) {
         bail!("--aspect must be a finite, non-zero direction x,y,z");
     }

@@ -165,8 +165,8 @@ enum Command {
         #[arg(long)]
         object: String,
         /// The direction from the object to the camera, object frame: x,y,z.
-        #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.6, 0.3, 0.5])]
-        aspect: Vec<f64>,
+        #[arg(long, default_value = "0.6,0.3,0.5")]
+        aspect: String,
         /// Turn about the line of sight (rad).
         #[arg(long, default_value_t = 0.0)]
         roll: f64,
@@ -458,7 +458,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             size,
             seed,
             out,
-        } => aspect_image::write(&object, [aspect[0], aspect[1], aspect[2]], roll, size, seed, &out),
+        } => aspect_image::write(&object, &aspect, roll, size, seed, &out),
         Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
         Command::Store(StoreCommand::Migrate { old, new }) => store_migrate(&old, &new),
         Command::Store(StoreCommand::Check { dir }) => store_check(&dir),

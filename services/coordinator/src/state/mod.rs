@@ -544,20 +544,26 @@ impl State {
                 items,
             };
         }
+        // Slow items (an aspect item learns from a whole data set) extend their lease.
+        let timeout = self.limits.lease_timeout
+            + items
+                .iter()
+                .map(|i| i.spec.lease_allowance())
+                .sum::<Duration>();
         // Attempts live in memory and reach the store with the commit: writing them at lease
         // time could race a concurrent commit of a reclaimed twin and overwrite its Done record.
         self.leases.insert(
             lease,
             Lease {
                 worker: worker.to_string(),
-                deadline: now + self.limits.lease_timeout,
+                deadline: now + timeout,
                 items: keys,
                 reclaimed: None,
             },
         );
         LeaseReply {
             lease,
-            deadline_ms: self.limits.lease_timeout.as_millis() as u64,
+            deadline_ms: timeout.as_millis() as u64,
             items,
         }
     }

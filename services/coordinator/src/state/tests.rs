@@ -63,6 +63,23 @@ pub(super) fn report(
     [committed, t.duplicates + dup, t.released, t.rejected]
 }
 
+/// A lease of slow items (an aspect item learns from a whole data set) allows them their
+/// time on top of the lease timeout: the deadline and the reclaim alike.
+#[test]
+fn slow_items_extend_their_lease() {
+    let (_dir, mut s) = fresh();
+    s.workers.insert("w".into());
+    s.submit(builtin("vision-quick").unwrap()).unwrap();
+    let now = Instant::now();
+    let a = s.lease("w", 2, now);
+    assert_eq!(a.items.len(), 2);
+    // 400 images each, half a second per image.
+    let allowance = Duration::from_secs(2 * 200);
+    assert_eq!(a.deadline_ms, (LEASE + allowance).as_millis() as u64);
+    assert_eq!(s.reclaim_expired(now + LEASE + Duration::from_secs(1)), 0);
+    assert_eq!(s.reclaim_expired(now + LEASE + allowance + Duration::from_secs(1)), 2);
+}
+
 #[test]
 fn lease_report_and_exactly_once() {
     let (_dir, mut s) = fresh();
