@@ -46,12 +46,18 @@ fn aspect_models_are_learned_served_and_replayed() {
     assert_exactly_once(&results, 6);
     let s = &status["scores"];
     let score = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{k}: {status}"));
-    assert!(score("covered/filtered") >= 0.8 * score("tested"), "{status}");
+    assert!(
+        score("covered/filtered") >= 0.8 * score("tested"),
+        "{status}"
+    );
     for object in ["cup", "mug"] {
         let random = score(&format!("error_mean/{object}/random"));
         for method in ["filtered", "unfiltered"] {
             let e = score(&format!("error_mean/{object}/{method}"));
-            assert!(e < random - 5.0, "{object} {method}: {e}° against random {random}°");
+            assert!(
+                e < random - 5.0,
+                "{object} {method}: {e}° against random {random}°"
+            );
         }
     }
 
@@ -98,12 +104,16 @@ fn aspect_models_are_learned_served_and_replayed() {
         let s = c.session().await;
         let raw = json!({"object": "cup", "width": 96, "height": 96, "pixels": pixels});
         let answer: Value = serde_json::from_slice(
-            &ask_policy(&s, &id, "aspect", &raw.to_string()).await.unwrap(),
+            &ask_policy(&s, &id, "aspect", &raw.to_string())
+                .await
+                .unwrap(),
         )
         .unwrap();
         let png = json!({"object": "cup", "png": png_base64(96, &pixels)});
         let from_png: Value = serde_json::from_slice(
-            &ask_policy(&s, &id, "aspect", &png.to_string()).await.unwrap(),
+            &ask_policy(&s, &id, "aspect", &png.to_string())
+                .await
+                .unwrap(),
         )
         .unwrap();
         assert_eq!(answer, from_png);
@@ -124,17 +134,39 @@ fn aspect_models_are_learned_served_and_replayed() {
         }
         let small: Vec<f32> = pixels[..64 * 64].to_vec();
         for (q, needle) in [
-            (json!({"object": "cup", "png": "bm90IGEgcG5n"}), "not a PNG image"),
-            (json!({"object": "cup", "width": 96, "height": 96, "pixels": [0.5, 0.5]}), "holds 2"),
-            (json!({"object": "cup", "width": 96, "height": 96, "pixels": []}), "empty"),
-            (json!({"object": "cup", "width": 5000, "height": 96, "pixels": [0.5]}), "16 to 1024"),
-            (json!({"object": "cup", "width": 64, "height": 64, "pixels": small}), "learned on 96 × 96"),
-            (json!({"object": "teapot", "png": "AA=="}), "no object 'teapot'"),
+            (
+                json!({"object": "cup", "png": "bm90IGEgcG5n"}),
+                "not a PNG image",
+            ),
+            (
+                json!({"object": "cup", "width": 96, "height": 96, "pixels": [0.5, 0.5]}),
+                "holds 2",
+            ),
+            (
+                json!({"object": "cup", "width": 96, "height": 96, "pixels": []}),
+                "empty",
+            ),
+            (
+                json!({"object": "cup", "width": 5000, "height": 96, "pixels": [0.5]}),
+                "16 to 1024",
+            ),
+            (
+                json!({"object": "cup", "width": 64, "height": 64, "pixels": small}),
+                "learned on 96 × 96",
+            ),
+            (
+                json!({"object": "teapot", "png": "AA=="}),
+                "no object 'teapot'",
+            ),
         ] {
-            let e = ask_policy(&s, &id, "aspect", &q.to_string()).await.unwrap_err();
+            let e = ask_policy(&s, &id, "aspect", &q.to_string())
+                .await
+                .unwrap_err();
             assert!(e.contains(needle), "{needle}: {e}");
         }
-        let e = ask_policy(&s, &id, "aspect", "{not json").await.unwrap_err();
+        let e = ask_policy(&s, &id, "aspect", "{not json")
+            .await
+            .unwrap_err();
         assert!(e.contains("an aspect query is JSON"), "{e}");
     });
 
@@ -150,7 +182,10 @@ fn aspect_models_are_learned_served_and_replayed() {
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("paired two-tailed t-test"), "{md}");
     for png in ["aspect_errors.png", "constellations.png"] {
-        assert!(std::fs::metadata(out.join(png)).unwrap().len() > 1000, "{png}");
+        assert!(
+            std::fs::metadata(out.join(png)).unwrap().len() > 1000,
+            "{png}"
+        );
     }
 }
 

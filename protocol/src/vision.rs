@@ -228,7 +228,10 @@ impl MethodResult {
             "an error per test image",
         )?;
         check(
-            self.errors.iter().flatten().all(|e| (0.0..=180.0).contains(e)),
+            self.errors
+                .iter()
+                .flatten()
+                .all(|e| (0.0..=180.0).contains(e)),
             "errors are angles in [0°, 180°]",
         )?;
         check(
@@ -269,9 +272,10 @@ impl AspectOutcome {
                     d.size == spec.size
                         && d.edgels.len() <= MAX_DRAWN_EDGELS
                         && d.elements.len() == spec.learn.elements as usize
-                        && d.edgels.iter().chain(&d.elements).all(|p| {
-                            u32::from(p[0]) < spec.size && u32::from(p[1]) < spec.size
-                        })
+                        && d.edgels
+                            .iter()
+                            .chain(&d.elements)
+                            .all(|p| u32::from(p[0]) < spec.size && u32::from(p[1]) < spec.size)
                         && d.source < spec.images
                 }),
             "drawings out of range",

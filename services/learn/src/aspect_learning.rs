@@ -196,7 +196,9 @@ pub fn estimate(model: &[Learned], edges: &EdgelMap, p: &AspectLearnParams) -> O
 pub fn symmetric_error(symmetry: Symmetry, truth: &Vector3<f64>, estimate: &Vector3<f64>) -> f64 {
     match symmetry {
         // Any turn about z: only the angle from the axis can be told.
-        Symmetry::AboutZ => (truth.z.clamp(-1.0, 1.0).acos() - estimate.z.clamp(-1.0, 1.0).acos()).abs(),
+        Symmetry::AboutZ => {
+            (truth.z.clamp(-1.0, 1.0).acos() - estimate.z.clamp(-1.0, 1.0).acos()).abs()
+        }
         Symmetry::Cuboid => [
             Matrix3::identity(),
             Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)),
@@ -327,10 +329,15 @@ mod tests {
         let a = Vector3::new(1.0, 0.0, 0.0);
         let b = Vector3::new(0.0, 1.0, 0.0);
         assert!(symmetric_error(Symmetry::AboutZ, &a, &b).abs() < 1e-12);
-        assert!((symmetric_error(Symmetry::None, &a, &b) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!(
+            (symmetric_error(Symmetry::None, &a, &b) - std::f64::consts::FRAC_PI_2).abs() < 1e-12
+        );
         let up = Vector3::z();
         let tilted = Vector3::new(0.5f64.sqrt(), 0.0, 0.5f64.sqrt());
-        assert!((symmetric_error(Symmetry::AboutZ, &up, &tilted) - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+        assert!(
+            (symmetric_error(Symmetry::AboutZ, &up, &tilted) - std::f64::consts::FRAC_PI_4).abs()
+                < 1e-12
+        );
         // −x is x turned half about y or z: no error for the cuboid, π without symmetry.
         assert!(symmetric_error(Symmetry::Cuboid, &a, &-a).abs() < 1e-12);
         assert!((symmetric_error(Symmetry::None, &a, &-a) - std::f64::consts::PI).abs() < 1e-12);
@@ -362,7 +369,11 @@ mod tests {
             .map(|k| {
                 let z = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
                 let r = (1.0 - z * z).sqrt();
-                let aspect = Vector3::new(r * (golden * k as f64).cos(), r * (golden * k as f64).sin(), z);
+                let aspect = Vector3::new(
+                    r * (golden * k as f64).cos(),
+                    r * (golden * k as f64).sin(),
+                    z,
+                );
                 let polar = z.acos();
                 let roll: f64 = rng.random_range(0.0..std::f64::consts::TAU);
                 // Two plates: one as long as the polar angle says, one fixed; their gap
@@ -400,16 +411,30 @@ mod tests {
         assert!(!model.is_empty());
         // Every density is about z (a circle of constant polar angle): |μ_z| near 1.
         let about_z = model.iter().filter(|l| l.density.mu.z.abs() > 0.95).count();
-        assert!(about_z * 10 >= model.len() * 8, "{about_z} of {}", model.len());
+        assert!(
+            about_z * 10 >= model.len() * 8,
+            "{about_z} of {}",
+            model.len()
+        );
         let errors: Vec<f64> = result.errors.iter().flatten().copied().collect();
         assert!(errors.len() >= 50, "{} covered", errors.len());
         let mean = errors.iter().sum::<f64>() / errors.len() as f64;
         let random: f64 = test
             .iter()
-            .map(|&i| symmetric_error(Symmetry::AboutZ, &images[i].aspect, &random_aspect(&mut rng)).to_degrees())
+            .map(|&i| {
+                symmetric_error(
+                    Symmetry::AboutZ,
+                    &images[i].aspect,
+                    &random_aspect(&mut rng),
+                )
+                .to_degrees()
+            })
             .sum::<f64>()
             / test.len() as f64;
-        assert!(mean < 15.0 && mean < random / 2.0, "mean {mean}°, random {random}°");
+        assert!(
+            mean < 15.0 && mean < random / 2.0,
+            "mean {mean}°, random {random}°"
+        );
         // The stored form gives the same estimates.
         let back = from_model(&to_model(AspectObject::Cup, 64, &p, &model));
         for &i in test.iter().take(10) {

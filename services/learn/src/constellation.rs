@@ -207,7 +207,11 @@ pub(crate) fn walk_chain(
         at.push((cx, cy));
         (px, py, theta) = (cx as f64, cy as f64, t);
     }
-    if score <= floor { (0.0, at) } else { (score, at) }
+    if score <= floor {
+        (0.0, at)
+    } else {
+        (score, at)
+    }
 }
 
 #[cfg(test)]

@@ -222,12 +222,14 @@ impl EdgelChain {
         };
         let (px, py) = (x as f64, y as f64);
         let aim = theta0 + second.direction;
-        let (tx, ty) = (px + second.distance * aim.cos(), py + second.distance * aim.sin());
+        let (tx, ty) = (
+            px + second.distance * aim.cos(),
+            py + second.distance * aim.sin(),
+        );
         let reach = (second.distance * ROTATION_SLACK.sin()).max(1.0).ceil() as i64;
         let (w, h) = (map.width as i64, map.height as i64);
         for cy in (ty.round() as i64 - reach).max(0)..=(ty.round() as i64 + reach).min(h - 1) {
-            for cx in (tx.round() as i64 - reach).max(0)..=(tx.round() as i64 + reach).min(w - 1)
-            {
+            for cx in (tx.round() as i64 - reach).max(0)..=(tx.round() as i64 + reach).min(w - 1) {
                 let (cx, cy) = (cx as usize, cy as usize);
                 let Some(theta1) = map.orientation(cx, cy) else {
                     continue;
@@ -242,7 +244,9 @@ impl EdgelChain {
                     continue;
                 }
                 let frame = theta0 + turn;
-                let mut score = turn.cos().min((theta1 - frame - second.turn).cos().max(0.0));
+                let mut score = turn
+                    .cos()
+                    .min((theta1 - frame - second.turn).cos().max(0.0));
                 let mut at = vec![(x, y), (cx, cy)];
                 for link in rest {
                     if score <= floor.max(best.0) {
@@ -272,7 +276,10 @@ impl EdgelChain {
         let a = frame + link.direction;
         let (tx, ty) = (px + link.distance * a.cos(), py + link.distance * a.sin());
         let expected = frame + link.turn;
-        let mut best = ((tx.round().max(0.0) as usize, ty.round().max(0.0) as usize), 0.0);
+        let mut best = (
+            (tx.round().max(0.0) as usize, ty.round().max(0.0) as usize),
+            0.0,
+        );
         for oy in -1..=1 {
             for ox in -1..=1 {
                 let (cx, cy) = (tx.round() as i64 + ox, ty.round() as i64 + oy);
@@ -357,7 +364,12 @@ mod tests {
         }
         // One pixel wide: no two edgels on top of each other in that column.
         // Column 30 crosses the plate's top arm: two edges.
-        assert_eq!((0..64).filter(|&y| map.orientation(30, y).is_some()).count(), 2);
+        assert_eq!(
+            (0..64)
+                .filter(|&y| map.orientation(30, y).is_some())
+                .count(),
+            2
+        );
         assert!(map.orientation(31, 40).is_none());
     }
 
@@ -376,21 +388,34 @@ mod tests {
         // Along an edge a neighbouring edgel of the same orientation fits as well.
         assert_eq!(at[0], pixels[0]);
         for (f, p) in at.iter().zip(&pixels) {
-            assert!((f.0 as f64 - p.0 as f64).hypot(f.1 as f64 - p.1 as f64) < 2.5, "{at:?} {pixels:?}");
+            assert!(
+                (f.0 as f64 - p.0 as f64).hypot(f.1 as f64 - p.1 as f64) < 2.5,
+                "{at:?} {pixels:?}"
+            );
         }
         assert_eq!(chain.degree(&base).0, own);
-        for (angle, shift) in [(PI / 2.0, (0.0, 0.0)), (0.7, (3.0, -2.0)), (-2.3, (-4.0, 1.0))] {
+        for (angle, shift) in [
+            (PI / 2.0, (0.0, 0.0)),
+            (0.7, (3.0, -2.0)),
+            (-2.3, (-4.0, 1.0)),
+        ] {
             let map = EdgelMap::new(&plate(size, angle, shift), &EDGES).unwrap();
             let (degree, first) = chain.degree(&map);
             assert!(degree > 0.9, "turned {angle}: {degree}");
             let c = (size as f64 - 1.0) / 2.0;
             let (dx, dy) = (pixels[0].0 as f64 - c, pixels[0].1 as f64 - c);
             let (s, co) = angle.sin_cos();
-            let expected = (c + shift.0 + co * dx - s * dy, c + shift.1 + s * dx + co * dy);
+            let expected = (
+                c + shift.0 + co * dx - s * dy,
+                c + shift.1 + s * dx + co * dy,
+            );
             let (fx, fy) = first.unwrap();
             // Along a straight edge the chain fits as well a step or two further on.
             let off = (fx as f64 - expected.0).hypot(fy as f64 - expected.1);
-            assert!(off < 4.0, "turned {angle}: found at {first:?}, expected {expected:?}");
+            assert!(
+                off < 4.0,
+                "turned {angle}: found at {first:?}, expected {expected:?}"
+            );
         }
         let mut bent = chain.clone();
         bent.links[1].direction += 0.6;
@@ -409,7 +434,9 @@ mod tests {
         let edge = map.edges()[0];
         assert!(EdgelChain::from_pixels(&map, &[(edge.0 as usize, edge.1 as usize)]).is_err());
         // (20, 20) is outside the plate and on no edge: no edgel.
-        assert!(EdgelChain::from_pixels(&map, &[(edge.0 as usize, edge.1 as usize), (20, 20)]).is_err());
+        assert!(
+            EdgelChain::from_pixels(&map, &[(edge.0 as usize, edge.1 as usize), (20, 20)]).is_err()
+        );
         assert!(EdgelChain::from_pixels(&map, &[(100, 3)]).is_err());
         let bad = EdgeParams {
             sigma: 1.5,

@@ -151,8 +151,18 @@ pub fn gradient(img: &Gray, sigma: f64) -> Result<(Vec<f64>, Vec<f64>), LearnErr
     }
     let pixels: Vec<f64> = img.pixels.iter().map(|p| *p as f64).collect();
     let (g0, g1) = (kernel(0, sigma), kernel(1, sigma));
-    let gx = convolve_axis(&convolve_axis(&pixels, img.width, &g1, true), img.width, &g0, false);
-    let gy = convolve_axis(&convolve_axis(&pixels, img.width, &g0, true), img.width, &g1, false);
+    let gx = convolve_axis(
+        &convolve_axis(&pixels, img.width, &g1, true),
+        img.width,
+        &g0,
+        false,
+    );
+    let gy = convolve_axis(
+        &convolve_axis(&pixels, img.width, &g0, true),
+        img.width,
+        &g1,
+        false,
+    );
     Ok((gx, gy))
 }
 

@@ -21,19 +21,37 @@ fn paired_t_tests_match_scipy() {
         (sample(1000, 2.0, 20.0, 40.0), sample(1000, 2.1, 20.0, 38.5)),
         (vec![1.0, 2.0, 4.0], vec![1.5, 2.1, 3.0]),
     ];
-    let tails = [[0.5, 3.0], [2.2, 9.0], [4.0, 99.0], [7.5, 999.0], [1.3, 1.5], [30.0, 5.0]];
+    let tails = [
+        [0.5, 3.0],
+        [2.2, 9.0],
+        [4.0, 99.0],
+        [7.5, 999.0],
+        [1.3, 1.5],
+        [30.0, 5.0],
+    ];
     let input = json!({"pairs": pairs, "t": tails});
     let out = common::run_reference("ttest_ref.py", input.to_string().as_bytes(), "scipy");
     let reference: Value = serde_json::from_slice(&out).unwrap();
     for ((a, b), r) in pairs.iter().zip(reference["pairs"].as_array().unwrap()) {
         let ours = paired(a, b).unwrap();
         let (t, p) = (r[0].as_f64().unwrap(), r[1].as_f64().unwrap());
-        assert!((ours.t - t).abs() < 1e-10 * t.abs().max(1.0), "t: ours {}, scipy {t}", ours.t);
-        assert!((ours.p - p).abs() < 1e-10 * p.max(1e-300) + 1e-15, "p: ours {}, scipy {p}", ours.p);
+        assert!(
+            (ours.t - t).abs() < 1e-10 * t.abs().max(1.0),
+            "t: ours {}, scipy {t}",
+            ours.t
+        );
+        assert!(
+            (ours.p - p).abs() < 1e-10 * p.max(1e-300) + 1e-15,
+            "p: ours {}, scipy {p}",
+            ours.p
+        );
     }
     for (&[t, df], r) in tails.iter().zip(reference["t"].as_array().unwrap()) {
         let p = r.as_f64().unwrap();
         let ours = two_tailed(t, df);
-        assert!((ours - p).abs() < 1e-10 * p + 1e-300, "t {t}, df {df}: ours {ours}, scipy {p}");
+        assert!(
+            (ours - p).abs() < 1e-10 * p + 1e-300,
+            "t {t}, df {df}: ours {ours}, scipy {p}"
+        );
     }
 }

@@ -15,7 +15,9 @@ fn main() -> anyhow::Result<()> {
     let out = args.get(1).map_or("aspect-edges.png", String::as_str);
     let mut learn = serde_json::to_value(AspectLearnParams::default())?;
     for kv in args.iter().skip(2) {
-        let (k, v) = kv.split_once('=').ok_or_else(|| anyhow::anyhow!("KEY=VALUE"))?;
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| anyhow::anyhow!("KEY=VALUE"))?;
         learn[k] = serde_json::from_str(v)?;
     }
     let learn: AspectLearnParams = serde_json::from_value(learn)?;
@@ -50,13 +52,20 @@ fn main() -> anyhow::Result<()> {
                 };
                 for s in 0..scale * scale {
                     let _ = root.draw_pixel(
-                        ((ox + x * scale + s % scale) as i32, (oy + y * scale + s / scale) as i32),
+                        (
+                            (ox + x * scale + s % scale) as i32,
+                            (oy + y * scale + s / scale) as i32,
+                        ),
                         &c,
                     );
                 }
             }
         }
-        println!("image {k}: aspect {:.2?}, {} edgels", aspect.as_slice(), map.edges().len());
+        println!(
+            "image {k}: aspect {:.2?}, {} edgels",
+            aspect.as_slice(),
+            map.edges().len()
+        );
         Ok(())
     })?;
     root.present()?;

@@ -56,7 +56,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let angle =
                 symmetric_error(object.symmetry(), &set[source].aspect, &img.aspect).to_degrees();
-            let b = bins.iter().position(|&b| angle < b).unwrap_or(bins.len() - 1);
+            let b = bins
+                .iter()
+                .position(|&b| angle < b)
+                .unwrap_or(bins.len() - 1);
             let d = chain.degree(&img.edges).0;
             sums[b].0 += d;
             sums[b].1 += f64::from(u8::from(d > 0.8));

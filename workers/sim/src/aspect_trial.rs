@@ -8,7 +8,9 @@ use prehend_learn::aspect_learning::{
 };
 use prehend_learn::edgel::EdgelMap;
 use prehend_learn::steerable::Gray;
-use prehend_protocol::vision::{AspectOutcome, AspectSpec, Drawing, MAX_DRAWINGS, MAX_DRAWN_EDGELS};
+use prehend_protocol::vision::{
+    AspectOutcome, AspectSpec, Drawing, MAX_DRAWINGS, MAX_DRAWN_EDGELS,
+};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -39,8 +41,12 @@ pub fn render_data_set(
 
 /// An image's intensities as the learner's grey image.
 pub fn gray(img: &Image) -> Result<Gray, TrialError> {
-    Gray::new(img.width as usize, img.height as usize, img.intensity.clone())
-        .map_err(|e| TrialError::InvalidSpec(e.to_string()))
+    Gray::new(
+        img.width as usize,
+        img.height as usize,
+        img.intensity.clone(),
+    )
+    .map_err(|e| TrialError::InvalidSpec(e.to_string()))
 }
 
 /// The split's (train, test) image indices: `test_images` drawn by the split's seed.
@@ -71,14 +77,26 @@ pub fn run(spec: &AspectSpec) -> Result<AspectOutcome, TrialError> {
     })?;
     let (train, test) = split(spec);
     let sets = (train.as_slice(), test.as_slice());
-    let (model, filtered) = run_method(&images, sets, spec.object, &spec.learn, true, spec.seed ^ 1);
-    let (_, unfiltered) = run_method(&images, sets, spec.object, &spec.learn, false, spec.seed ^ 2);
+    let (model, filtered) =
+        run_method(&images, sets, spec.object, &spec.learn, true, spec.seed ^ 1);
+    let (_, unfiltered) = run_method(
+        &images,
+        sets,
+        spec.object,
+        &spec.learn,
+        false,
+        spec.seed ^ 2,
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 3);
     let random = test
         .iter()
         .map(|&i| {
-            symmetric_error(spec.object.symmetry(), &images[i].aspect, &random_aspect(&mut rng))
-                .to_degrees()
+            symmetric_error(
+                spec.object.symmetry(),
+                &images[i].aspect,
+                &random_aspect(&mut rng),
+            )
+            .to_degrees()
         })
         .collect();
     let whole = spec.split.is_none();

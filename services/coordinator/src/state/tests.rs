@@ -77,7 +77,10 @@ fn slow_items_extend_their_lease() {
     let allowance = Duration::from_secs(2 * 200);
     assert_eq!(a.deadline_ms, (LEASE + allowance).as_millis() as u64);
     assert_eq!(s.reclaim_expired(now + LEASE + Duration::from_secs(1)), 0);
-    assert_eq!(s.reclaim_expired(now + LEASE + allowance + Duration::from_secs(1)), 2);
+    assert_eq!(
+        s.reclaim_expired(now + LEASE + allowance + Duration::from_secs(1)),
+        2
+    );
 }
 
 #[test]

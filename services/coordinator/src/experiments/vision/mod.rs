@@ -124,7 +124,10 @@ impl Vision {
     /// The object's data seed: by the object, not its place in the list, so that naming
     /// fewer objects leaves the others' data sets as they were.
     fn data_seed(&self, object: AspectObject) -> u64 {
-        let k = AspectObject::ALL.iter().position(|o| *o == object).unwrap_or(0);
+        let k = AspectObject::ALL
+            .iter()
+            .position(|o| *o == object)
+            .unwrap_or(0);
         mix(self.seed, k as u64)
     }
 
@@ -302,11 +305,7 @@ impl Experiment for Vision {
             )
         })
     }
-    fn policy_task(
-        &self,
-        name: &str,
-        query: Vec<u8>,
-    ) -> Result<super::PolicyTask, ErrorReply> {
+    fn policy_task(&self, name: &str, query: Vec<u8>) -> Result<super::PolicyTask, ErrorReply> {
         if name != "aspect" {
             return Err(ErrorReply::not_found(format!(
                 "this experiment serves the policy 'aspect', not '{}'",

@@ -95,7 +95,9 @@ pub fn decode_png(b64: &str) -> Result<Gray, ErrorReply> {
 
 fn raw(width: Option<u32>, height: Option<u32>, pixels: Vec<f64>) -> Result<Gray, ErrorReply> {
     let (Some(w), Some(h)) = (width, height) else {
-        return Err(bad("a raw image needs 'width' and 'height' with its 'pixels'"));
+        return Err(bad(
+            "a raw image needs 'width' and 'height' with its 'pixels'",
+        ));
     };
     check_sides(w, h)?;
     let n = w as usize * h as usize;
@@ -111,8 +113,12 @@ fn raw(width: Option<u32>, height: Option<u32>, pixels: Vec<f64>) -> Result<Gray
             pixels[i]
         )));
     }
-    Gray::new(w as usize, h as usize, pixels.iter().map(|p| *p as f32).collect())
-        .map_err(|e| bad(e.to_string()))
+    Gray::new(
+        w as usize,
+        h as usize,
+        pixels.iter().map(|p| *p as f32).collect(),
+    )
+    .map_err(|e| bad(e.to_string()))
 }
 
 /// Reads the query's image.

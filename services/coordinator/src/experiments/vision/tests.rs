@@ -39,16 +39,24 @@ fn outcome(spec: &TrialSpec) -> AspectOutcome {
     let TrialSpec::Aspect(a) = spec else {
         panic!("vision plans aspect items")
     };
-    let n = if a.split.is_some() { a.test_images as usize } else { 0 };
+    let n = if a.split.is_some() {
+        a.test_images as usize
+    } else {
+        0
+    };
     let s = a.split.unwrap_or(0) as f64;
     let err = |k: usize, base: f64| (base + s + (k * 7 % 13) as f64).min(180.0);
     AspectOutcome {
         filtered: method(
-            (0..n).map(|k| (k % 10 != 0).then(|| err(k, 10.0))).collect(),
+            (0..n)
+                .map(|k| (k % 10 != 0).then(|| err(k, 10.0)))
+                .collect(),
             20,
         ),
         unfiltered: method(
-            (0..n).map(|k| (k % 12 != 0).then(|| err(k, 14.0 + (k % 3) as f64))).collect(),
+            (0..n)
+                .map(|k| (k % 12 != 0).then(|| err(k, 14.0 + (k % 3) as f64)))
+                .collect(),
             30,
         ),
         random: (0..n).map(|k| err(k, 60.0)).collect(),
@@ -217,14 +225,19 @@ fn plate_model(object: AspectObject, learn: &AspectLearnParams) -> AspectModel {
     };
     let map = EdgelMap::new(&img, &edges).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let (chain, _) = EdgelChain::sample(&map, learn.elements as usize, (8.0, 30.0), &mut rng).unwrap();
+    let (chain, _) =
+        EdgelChain::sample(&map, learn.elements as usize, (8.0, 30.0), &mut rng).unwrap();
     AspectModel {
         object,
         size: 64,
         edge_sigma: learn.edge_sigma,
         edge_threshold: learn.edge_threshold,
         chains: vec![ChainModel {
-            links: chain.links.iter().map(|l| [l.distance, l.direction, l.turn]).collect(),
+            links: chain
+                .links
+                .iter()
+                .map(|l| [l.distance, l.direction, l.turn])
+                .collect(),
             threshold: 0.9,
             mu: [0.0, 0.0, 1.0],
             tau: 50.0,
@@ -266,11 +279,17 @@ fn png_b64(size: u32, pixels: &[f64]) -> String {
 fn the_aspect_policy_answers_and_refuses_bad_images() {
     let learn = AspectLearnParams::default();
     let models = vec![
-        (AspectObject::Cup, Some(plate_model(AspectObject::Cup, &learn))),
+        (
+            AspectObject::Cup,
+            Some(plate_model(AspectObject::Cup, &learn)),
+        ),
         (AspectObject::Mug, None),
     ];
     // Pixels k/255, so that the 8-bit PNG carries the same image.
-    let pixels: Vec<f64> = plate(64).iter().map(|p| (p * 255.0).round() / 255.0).collect();
+    let pixels: Vec<f64> = plate(64)
+        .iter()
+        .map(|p| (p * 255.0).round() / 255.0)
+        .collect();
     let raw = serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": pixels});
     let a = ask(&models, &learn, &raw).unwrap();
     assert_eq!(a["covered"], true, "{a}");
@@ -281,31 +300,74 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
     let png = serde_json::json!({"object": "cup", "png": png_b64(64, &pixels)});
     assert_eq!(ask(&models, &learn, &png).unwrap(), a);
     // A dark image holds no edgel: not covered, no aspects.
-    let blank = serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": vec![0.1; 4096]});
+    let blank =
+        serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": vec![0.1; 4096]});
     let b = ask(&models, &learn, &blank).unwrap();
-    assert_eq!((b["covered"].clone(), b["aspects"].as_array().unwrap().len()), (Value::Bool(false), 0));
+    assert_eq!(
+        (b["covered"].clone(), b["aspects"].as_array().unwrap().len()),
+        (Value::Bool(false), 0)
+    );
 
     let refused = |q: Value, says: &str| {
         let e = ask(&models, &learn, &q).unwrap_err();
         assert!(e.contains(says), "{q}: {e}");
     };
-    refused(serde_json::json!({"object": "teapot", "png": "AA=="}), "no object 'teapot'");
-    refused(serde_json::json!({"object": "mug", "png": "AA=="}), "still being learned");
-    refused(serde_json::json!({"object": "cup", "png": "%%%"}), "not base64");
-    refused(serde_json::json!({"object": "cup", "png": "aGVsbG8gd29ybGQ="}), "not a PNG");
+    refused(
+        serde_json::json!({"object": "teapot", "png": "AA=="}),
+        "no object 'teapot'",
+    );
+    refused(
+        serde_json::json!({"object": "mug", "png": "AA=="}),
+        "still being learned",
+    );
+    refused(
+        serde_json::json!({"object": "cup", "png": "%%%"}),
+        "not base64",
+    );
+    refused(
+        serde_json::json!({"object": "cup", "png": "aGVsbG8gd29ybGQ="}),
+        "not a PNG",
+    );
     refused(serde_json::json!({"object": "cup", "png": ""}), "empty");
-    refused(serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": [0.5, 0.5]}), "holds 2");
-    refused(serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": []}), "empty");
-    refused(serde_json::json!({"object": "cup", "pixels": [0.5]}), "'width' and 'height'");
-    refused(serde_json::json!({"object": "cup", "width": 4000, "height": 4000, "pixels": [0.5]}), "16 to 1024");
-    refused(serde_json::json!({"object": "cup", "width": 32, "height": 32, "pixels": vec![0.1; 1024]}), "learned on 64 × 64 images");
+    refused(
+        serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": [0.5, 0.5]}),
+        "holds 2",
+    );
+    refused(
+        serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": []}),
+        "empty",
+    );
+    refused(
+        serde_json::json!({"object": "cup", "pixels": [0.5]}),
+        "'width' and 'height'",
+    );
+    refused(
+        serde_json::json!({"object": "cup", "width": 4000, "height": 4000, "pixels": [0.5]}),
+        "16 to 1024",
+    );
+    refused(
+        serde_json::json!({"object": "cup", "width": 32, "height": 32, "pixels": vec![0.1; 1024]}),
+        "learned on 64 × 64 images",
+    );
     let mut hot = pixels.clone();
     hot[5] = 3.0;
-    refused(serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": hot}), "pixel 5 is 3");
+    refused(
+        serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": hot}),
+        "pixel 5 is 3",
+    );
     refused(serde_json::json!({"object": "cup"}), "no image");
-    refused(serde_json::json!({"object": "cup", "png": "AA==", "pixels": [0.1]}), "not both");
-    refused(serde_json::json!({"object": "cup", "colour": true}), "aspect query is JSON");
+    refused(
+        serde_json::json!({"object": "cup", "png": "AA==", "pixels": [0.1]}),
+        "not both",
+    );
+    refused(
+        serde_json::json!({"object": "cup", "colour": true}),
+        "aspect query is JSON",
+    );
     let big = png_b64(2000, &vec![0.5; 2000 * 2000]);
-    refused(serde_json::json!({"object": "cup", "png": big}), "2000 × 2000");
+    refused(
+        serde_json::json!({"object": "cup", "png": big}),
+        "2000 × 2000",
+    );
     assert!(serve::answer(&models, &learn, b"\xff\xfe").is_err());
 }
