@@ -364,16 +364,10 @@ mod tests {
         let c = (size as f64 - 1.0) / 2.0;
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let n = 600;
-        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
         let images: Vec<AspectImage> = (0..n)
             .map(|k| {
-                let z = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
-                let r = (1.0 - z * z).sqrt();
-                let aspect = Vector3::new(
-                    r * (golden * k as f64).cos(),
-                    r * (golden * k as f64).sin(),
-                    z,
-                );
+                let aspect = crate::small_circle::fibonacci_point(k, n);
+                let z = aspect.z;
                 let polar = z.acos();
                 let roll: f64 = rng.random_range(0.0..std::f64::consts::TAU);
                 // Two plates: one as long as the polar angle says, one fixed; their gap

@@ -162,6 +162,18 @@ impl SmallCircle {
     }
 }
 
+/// Point `k` of `n` spread evenly over the sphere (a Fibonacci lattice, from z = 1 down).
+pub fn fibonacci_point(k: usize, n: usize) -> Vector3<f64> {
+    let golden = PI * (3.0 - 5f64.sqrt());
+    let z = 1.0 - 2.0 * (k as f64 + 0.5) / n.max(1) as f64;
+    let r = (1.0 - z * z).sqrt();
+    Vector3::new(
+        r * (golden * k as f64).cos(),
+        r * (golden * k as f64).sin(),
+        z,
+    )
+}
+
 /// The aspects maximising Σ ln b_i(a) (Eq. 2), by projected gradient ascent on S² from
 /// `starts` starting points spread over the sphere (a Fibonacci lattice); returns the distinct
 /// maxima (more than `separation` radians apart) with their log-densities, best first.
@@ -184,16 +196,9 @@ pub fn estimate_aspect(
             .map(|(d, f)| d.ln_pdf_given(*f, a))
             .sum::<f64>()
     };
-    let golden = PI * (3.0 - 5f64.sqrt());
     let mut maxima: Vec<(Vector3<f64>, f64)> = Vec::new();
     for k in 0..starts.max(1) {
-        let z = 1.0 - 2.0 * (k as f64 + 0.5) / starts.max(1) as f64;
-        let r = (1.0 - z * z).sqrt();
-        let mut a = Vector3::new(
-            r * (golden * k as f64).cos(),
-            r * (golden * k as f64).sin(),
-            z,
-        );
+        let mut a = fibonacci_point(k, starts.max(1));
         let mut value = score(&a);
         let mut step: f64 = 0.1;
         for _ in 0..2000 {

@@ -7,6 +7,7 @@
 //! background.
 
 use ::nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use prehend_learn::small_circle::fibonacci_point;
 use prehend_protocol::grasp::{HandKind, ObjectFamily, ObjectPose, ObjectSpec};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -36,7 +37,7 @@ pub struct AspectCamera {
 }
 
 impl Default for AspectCamera {
-    /// 128 × 128 at 45 cm with a 40° field of view: the seed-004 objects (10–25 cm) fill about
+    /// 128 × 128 at 35 cm with a 40° field of view: the seed-004 objects (9–18 cm) fill about
     /// half the image; a hand in one image of four.
     fn default() -> Self {
         Self {
@@ -149,17 +150,12 @@ pub fn render_aspect(
 
 /// `n` aspects spread evenly over the sphere (a Fibonacci lattice) with seeded rolls.
 pub fn aspects(n: usize, rng: &mut ChaCha8Rng) -> Vec<(Vector3<f64>, f64)> {
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     (0..n)
         .map(|k| {
-            let z = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let a = Vector3::new(
-                r * (golden * k as f64).cos(),
-                r * (golden * k as f64).sin(),
-                z,
-            );
-            (a, rng.random_range(0.0..std::f64::consts::TAU))
+            (
+                fibonacci_point(k, n),
+                rng.random_range(0.0..std::f64::consts::TAU),
+            )
         })
         .collect()
 }
@@ -198,10 +194,12 @@ mod tests {
             let img = render_aspect(&scene, &cam, &aspect, 0.3, &mut rng).unwrap();
             let centre = img.depth_at(32, 32) as f64;
             assert!(
-                (centre - 0.45).abs() < 0.1,
+                (centre - cam.distance).abs() < 0.1,
                 "{aspect:?}: centre depth {centre}"
             );
             widths.push(width_at(&img));
+            // Nothing but the object: the support a metre below stays out of range.
+            assert!(img.depth_at(0, 0).is_infinite() && img.depth_at(63, 63).is_infinite());
         }
         // From +x the handle sticks out towards the camera and from −x it hides behind the
         // body: the outlines differ little, but from ±y (side on) the handle widens it.

@@ -1,4 +1,9 @@
-//! temp
+//! How robust sampled edgel constellations are to what changes between two images of one
+//! aspect: the noise alone, the lamp's jitter, the roll, and all of these with occluders.
+//! For 20 image pairs of the cup from one aspect, 20 six-edgel constellations sampled from the
+//! first image each; prints how many match the second above 0.9. `cargo run --release -p
+//! prehend-sim --example aspect_robustness -- [EDGE_THRESHOLD [EDGE_SIGMA]]`. This chose the
+//! lamp fixed beside the camera and σ = 2 (docs/vision.md).
 use nalgebra::Vector3;
 use prehend_learn::aspect_learning::edge_params;
 use prehend_learn::edgel::{EdgelChain, EdgelMap};
