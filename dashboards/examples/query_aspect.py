@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Notebook-style example: ask a vision experiment's `aspect` policy which way an object faces.
 
-    prehend aspect-image --object mug --aspect 0.6,0.3,0.5 --out mug.png
+    prehend aspect-image --object mug --aspect 0.6,0.3,0.5 --size 96 --out mug.png
     python3 dashboards/examples/query_aspect.py mug.png --object mug [--connect EP] [--id ID]
 
-Run it against `prehend up --experiment vision-quick --serve`. The image is sent as base64 PNG
+Run it against `prehend up --experiment vision-quick --serve` (its models are learned on
+96 × 96 images; the policy takes images of the size the model was learned on). The image is sent as base64 PNG
 bytes; a raw array works too ({"width", "height", "pixels": row-major intensities in [0, 1]}).
 Each `# %%` cell can be pasted into a notebook.
 """
@@ -22,7 +23,7 @@ from prehend_client import PrehendError
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("image", type=Path, help="a PNG image of the object (prehend aspect-image writes one)")
 ap.add_argument("--object", default="mug", help="cup, block, mug or spray-bottle")
-ap.add_argument("--truth", default=None, help="the true aspect x,y,z, to print the error")
+ap.add_argument("--truth", default=None, help="the true aspect x,y,z, to print the plain angle to it (not modulo the object's symmetry)")
 ap.add_argument("--connect", action="append", metavar="EP", help="Zenoh endpoint (default tcp/127.0.0.1:7447)")
 ap.add_argument("--id", default=None, help="experiment id (default: the latest vision experiment)")
 args = ap.parse_args()

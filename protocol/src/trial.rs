@@ -75,11 +75,15 @@ impl TrialSpec {
     /// Time a worker may need for this item on top of the coordinator's lease timeout. Most
     /// items take well under a second; an aspect item renders and learns from its object's
     /// whole data set (about a minute for 2,000 images in a release build; a debug build on a
-    /// busy machine takes several times longer), so its lease allows half a second per image.
-    /// A worker that dies is still noticed at once, when its liveliness token goes.
+    /// busy machine takes several times longer), so its lease allows half a second per image
+    /// of 128 × 128 pixels, more for larger images. A worker that dies is still noticed at
+    /// once, when its liveliness token goes.
     pub fn lease_allowance(&self) -> std::time::Duration {
         match self {
-            Self::Aspect(a) => std::time::Duration::from_secs_f64(0.5 * f64::from(a.images)),
+            Self::Aspect(a) => {
+                let pixels = (f64::from(a.size) / 128.0).powi(2).max(1.0);
+                std::time::Duration::from_secs_f64(0.5 * f64::from(a.images) * pixels)
+            }
             _ => std::time::Duration::ZERO,
         }
     }

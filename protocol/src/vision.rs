@@ -171,8 +171,8 @@ pub struct AspectModel {
     pub chains: Vec<ChainModel>,
 }
 
-/// One method's run on one split.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One method's run on one split (the default: not run).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct MethodResult {
     /// Per test image, the error modulo symmetry (degrees); `None` when no constellation was
     /// observed in it.
@@ -237,8 +237,10 @@ impl MethodResult {
         check(
             self.constellations <= spec.learn.max_constellations
                 && self.sampled <= spec.learn.max_samples
-                && self.refused_robust + self.refused_discriminative + self.refused_fit
-                    <= self.sampled,
+                && u64::from(self.refused_robust)
+                    + u64::from(self.refused_discriminative)
+                    + u64::from(self.refused_fit)
+                    <= u64::from(self.sampled),
             "more constellations than sampled or allowed",
         )?;
         check(
@@ -266,10 +268,13 @@ impl AspectOutcome {
                 && self.random.iter().all(|e| (0.0..=180.0).contains(e)),
             "a random error in [0°, 180°] per test image",
         )?;
+        let chains = self.model.as_ref().map_or(0, |m| m.chains.len());
         check(
-            self.drawings.len() <= MAX_DRAWINGS
+            self.drawings.len() <= MAX_DRAWINGS.min(chains)
                 && self.drawings.iter().all(|d| {
                     d.size == spec.size
+                        && (d.chain as usize) < chains
+                        && unit(&d.aspect)
                         && d.edgels.len() <= MAX_DRAWN_EDGELS
                         && d.elements.len() == spec.learn.elements as usize
                         && d.edgels
@@ -278,35 +283,65 @@ impl AspectOutcome {
                             .all(|p| u32::from(p[0]) < spec.size && u32::from(p[1]) < spec.size)
                         && d.source < spec.images
                 }),
-            "drawings out of range",
+            "drawings out of range (or without the model they draw)",
         )?;
         match (&self.model, spec.split) {
             (None, Some(_)) => Ok(()),
-            (Some(m), None) => {
-                check(
-                    m.object == spec.object && m.size == spec.size,
-                    "a model of another object or image size",
-                )?;
-                check(
-                    m.chains.len() <= spec.learn.max_constellations as usize,
-                    "more chains than allowed",
-                )?;
-                for c in &m.chains {
-                    let unit = c.mu.iter().map(|v| v * v).sum::<f64>().sqrt();
-                    check(
-                        c.links.len() + 1 == spec.learn.elements as usize
-                            && c.links.iter().all(|l| (1.0..=256.0).contains(&l[0]))
-                            && (0.0..=1.0).contains(&c.threshold)
-                            && (unit - 1.0).abs() < 1e-6
-                            && c.tau > 0.0
-                            && c.source < spec.images,
-                        "a chain out of range",
-                    )?;
-                }
-                Ok(())
-            }
+            (Some(m), None) => m.validate(spec),
             _ => Err("a model comes with the item that trains on every image, only".into()),
         }
+    }
+}
+
+fn unit(v: &[f64; 3]) -> bool {
+    let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    (n - 1.0).abs() < 1e-6
+}
+
+/// The small circle's concentration range the learner keeps τ in (services/learn's
+/// `small_circle::TAU_RANGE`) and its bound on |ν|.
+pub const TAU_RANGE: (f64, f64) = (1e-3, 1e5);
+pub const NU_MAX: f64 = 5.0;
+
+impl AspectModel {
+    /// Everything the policy and the served model rely on, against the spec that learned it:
+    /// the spec's edge settings and image size, and per chain finite links within the spec's
+    /// link range, a threshold in [match_level, 1], and a density within the learner's bounds.
+    pub fn validate(&self, spec: &AspectSpec) -> Result<(), String> {
+        let l = &spec.learn;
+        check(
+            self.object == spec.object
+                && self.size == spec.size
+                && self.edge_sigma == l.edge_sigma
+                && self.edge_threshold == l.edge_threshold,
+            "a model of another object, image size or edge setting",
+        )?;
+        check(
+            self.chains.len() <= l.max_constellations as usize,
+            "more chains than allowed",
+        )?;
+        let slack = 1e-9;
+        for c in &self.chains {
+            check(
+                c.links.len() + 1 == l.elements as usize
+                    && c.links.iter().all(|k| {
+                        k.iter().all(|v| v.is_finite())
+                            && k[0] >= l.link_min - slack
+                            && k[0] <= l.link_max + slack
+                    })
+                    && c.threshold >= l.match_level
+                    && c.threshold <= 1.0
+                    && unit(&c.mu)
+                    && c.tau >= TAU_RANGE.0 * (1.0 - slack)
+                    && c.tau <= TAU_RANGE.1 * (1.0 + slack)
+                    && c.nu.abs() <= NU_MAX
+                    && c.matched >= 1
+                    && c.matched <= spec.images
+                    && c.source < spec.images,
+                "a chain out of range",
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -317,7 +352,7 @@ impl AspectSpec {
             (100..=20_000).contains(&self.images)
                 && (32..=512).contains(&self.size)
                 && self.test_images >= 1
-                && self.test_images * 2 <= self.images,
+                && u64::from(self.test_images) * 2 <= u64::from(self.images),
             "images 100..=20000, size 32..=512, test images 1 to half the data set",
         )?;
         check(

@@ -1,5 +1,5 @@
 //! `prehend aspect-image`: one of seed 004's aspect images rendered to a grey PNG, the input
-//! the `aspect` policy takes (dashboards/examples/aspect_query.py sends one).
+//! the `aspect` policy takes (dashboards/examples/query_aspect.py sends one).
 
 use std::path::Path;
 

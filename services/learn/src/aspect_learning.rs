@@ -180,7 +180,12 @@ pub fn estimate(model: &[Learned], edges: &EdgelMap, p: &AspectLearnParams) -> O
     if observed.is_empty() {
         return None;
     }
-    let maxima = estimate_aspect(&observed, p.estimate_starts as usize, 0.05);
+    let maxima: Vec<(Vector3<f64>, f64)> =
+        estimate_aspect(&observed, p.estimate_starts as usize, 0.05)
+            .into_iter()
+            .filter(|(a, v)| v.is_finite() && a.iter().all(|x| x.is_finite()))
+            .collect();
+    // No finite maximum (densities out of their range): no estimate, as if nothing matched.
     let best = maxima.first()?.1;
     Some(Estimate {
         aspects: maxima

@@ -82,7 +82,8 @@ impl EdgelMap {
                 if m < p.threshold {
                     continue;
                 }
-                // The neighbours along the gradient, its direction rounded to one of 8.
+                // The neighbours along the gradient: its cosine and sine rounded, which gives
+                // 60° sectors about the axes and 30° about the diagonals (not the usual 45°).
                 let theta = gy[i].atan2(gx[i]);
                 let (dx, dy) = (theta.cos().round() as isize, theta.sin().round() as isize);
                 let at = |sx: isize, sy: isize| {

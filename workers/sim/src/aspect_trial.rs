@@ -9,7 +9,7 @@ use prehend_learn::aspect_learning::{
 use prehend_learn::edgel::EdgelMap;
 use prehend_learn::steerable::Gray;
 use prehend_protocol::vision::{
-    AspectOutcome, AspectSpec, Drawing, MAX_DRAWINGS, MAX_DRAWN_EDGELS,
+    AspectOutcome, AspectSpec, Drawing, MAX_DRAWINGS, MAX_DRAWN_EDGELS, MethodResult,
 };
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -79,14 +79,20 @@ pub fn run(spec: &AspectSpec) -> Result<AspectOutcome, TrialError> {
     let sets = (train.as_slice(), test.as_slice());
     let (model, filtered) =
         run_method(&images, sets, spec.object, &spec.learn, true, spec.seed ^ 1);
-    let (_, unfiltered) = run_method(
-        &images,
-        sets,
-        spec.object,
-        &spec.learn,
-        false,
-        spec.seed ^ 2,
-    );
+    // The model item only trains the served (filtered) model.
+    let unfiltered = if spec.split.is_some() {
+        run_method(
+            &images,
+            sets,
+            spec.object,
+            &spec.learn,
+            false,
+            spec.seed ^ 2,
+        )
+        .1
+    } else {
+        MethodResult::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 3);
     let random = test
         .iter()

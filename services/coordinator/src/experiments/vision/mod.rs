@@ -70,14 +70,14 @@ pub struct ObjectResults {
     pub failed: u32,
 }
 
-/// Mean and sample SD; `None` without values.
+/// Mean and sample SD; `None` with fewer than two values (no SD).
 pub fn mean_sd(v: &[f64]) -> Option<(f64, f64)> {
-    if v.is_empty() {
+    if v.len() < 2 {
         return None;
     }
     let n = v.len() as f64;
     let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
     Some((mean, var.sqrt()))
 }
 

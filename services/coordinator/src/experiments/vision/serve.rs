@@ -21,6 +21,8 @@ use serde_json::json;
 
 /// Image sides the policy accepts (pixels).
 pub const SIDES: std::ops::RangeInclusive<u32> = 16..=1024;
+/// Edgels × constellations one query may match (about a tenth of a second).
+pub const WORK_BUDGET: usize = 2_000_000;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -175,6 +177,17 @@ pub fn answer(
         ..learn.clone()
     };
     let edges = EdgelMap::new(&img, &edge_params(&params)).map_err(|e| bad(e.to_string()))?;
+    // A query is answered in the coordinator's serve loop: bound its matching work (an image
+    // of the object has a few hundred edgels; noise can have thousands).
+    let work = edges.edges().len() * model.chains.len().max(1);
+    if work > WORK_BUDGET {
+        return Err(bad(format!(
+            "the image has {} edgels, too many to match {} constellations in one query (at most {} edgels × constellations); is it an image of the object?",
+            edges.edges().len(),
+            model.chains.len(),
+            WORK_BUDGET
+        )));
+    }
     let found = estimate(&from_model(model), &edges, &params);
     let (aspects, observed) = match &found {
         Some(e) => (

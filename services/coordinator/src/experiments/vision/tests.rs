@@ -364,6 +364,24 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
         serde_json::json!({"object": "cup", "colour": true}),
         "aspect query is JSON",
     );
+    // Noise: thousands of edgels, refused before any matching when the model is large.
+    let many = vec![(
+        AspectObject::Cup,
+        Some(AspectModel {
+            chains: vec![plate_model(AspectObject::Cup, &learn).chains[0].clone(); 6000],
+            ..plate_model(AspectObject::Cup, &learn)
+        }),
+    )];
+    let noise: Vec<f64> = (0..4096)
+        .map(|i| if ((i % 64) / 5 + (i / 64) / 5) % 2 == 0 { 0.9 } else { 0.1 })
+        .collect();
+    let e = ask(
+        &many,
+        &learn,
+        &serde_json::json!({"object": "cup", "width": 64, "height": 64, "pixels": noise}),
+    )
+    .unwrap_err();
+    assert!(e.contains("too many to match"), "{e}");
     let big = png_b64(2000, &vec![0.5; 2000 * 2000]);
     refused(
         serde_json::json!({"object": "cup", "png": big}),
