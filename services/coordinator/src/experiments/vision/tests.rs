@@ -373,7 +373,13 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
         }),
     )];
     let noise: Vec<f64> = (0..4096)
-        .map(|i| if ((i % 64) / 5 + (i / 64) / 5) % 2 == 0 { 0.9 } else { 0.1 })
+        .map(|i| {
+            if ((i % 64) / 5 + (i / 64) / 5) % 2 == 0 {
+                0.9
+            } else {
+                0.1
+            }
+        })
         .collect();
     let e = ask(
         &many,
