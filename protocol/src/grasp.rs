@@ -31,6 +31,17 @@ pub struct GraspSpec {
     pub start_joints: Option<Vec<f64>>,
 }
 
+/// A grasp whose single controller stops at the first trace point where every finger it drives
+/// touches the object and ε is below `stop_epsilon` (or when it converges, or the budget is
+/// spent, as a plain grasp does). The haptic experiment's ε-threshold arm: a non-learned early
+/// stop, its threshold chosen on the models phase. The outcome is a [`GraspOutcome`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GraspUntilSpec {
+    pub grasp: GraspSpec,
+    /// ε threshold, finite and ≥ 0 (0 never stops early).
+    pub stop_epsilon: f64,
+}
+
 impl GraspSpec {
     /// The seed-000 defaults: Stanford/JPL-like hand, one controller, 50 probes, δ = 1e-3.
     pub fn seed000(seed: u64, family: ObjectFamily, controller: ContactSubset) -> Self {

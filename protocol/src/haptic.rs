@@ -131,7 +131,7 @@ pub struct HapticParams {
     /// Learning phase: trials per run.
     pub learning_trials: u32,
     /// Test phase: trials per arm (each run's policy, random native, each fixed controller,
-    /// the oracle).
+    /// the oracle, the oracle's controller stopped by an ε threshold).
     pub test_trials: u32,
     /// Learning trials of one run planned but not yet committed, at most (staleness bound).
     pub in_flight: u32,
@@ -203,11 +203,11 @@ impl HapticParams {
         }
     }
 
-    /// Test-phase arms that run trials: every run's policy and the 4 fixed controllers (the
-    /// random native controller and the oracle reuse the fixed-controller trials on the same
-    /// objects: same spec, same outcome).
+    /// Test-phase arms that run trials: every run's policy, the 4 fixed controllers and the
+    /// ε-threshold arm (the random native controller and the oracle reuse the fixed-controller
+    /// trials on the same objects: same spec, same outcome).
     pub fn test_arms(&self) -> u64 {
-        u64::from(self.runs) + 4
+        u64::from(self.runs) + 5
     }
 
     /// Models phase: `model_trials` × 4 controllers × 3 families.
@@ -332,6 +332,23 @@ pub struct PortraitTrace {
     pub points: Vec<[f64; 2]>,
 }
 
+/// The ε-threshold arm's threshold for one family, chosen on the models phase: the τ that
+/// maximises the mean probe-discounted score `γ_probe^probes × score` of the rule "stop at the
+/// first probe where every finger touches and ε < τ" on the models-phase trials of the oracle's
+/// controller (docs/haptic.md, "The ε-threshold arm").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StopThreshold {
+    /// 0: never stop early (run to convergence, as the oracle does).
+    pub tau: f64,
+    /// Mean probe-discounted score of the rule on the models phase.
+    pub value: f64,
+    /// The same for τ = 0.
+    pub value_converged: f64,
+    /// Models-phase trials the rule stops early, of `trials`.
+    pub stopped: u32,
+    pub trials: u32,
+}
+
 /// The haptic experiment's results (the `report` model, `prehend/models/<id>/report`). The
 /// fitted dynamic models are the `dynamic-models` model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -343,6 +360,9 @@ pub struct HapticReport {
     pub models_kept: u64,
     pub model_runs: u64,
     pub oracle: BTreeMap<String, String>,
+    /// Per family, the ε-threshold arm's threshold (empty before the models phase ends).
+    #[serde(default)]
+    pub thresholds: BTreeMap<String, StopThreshold>,
     pub models_phase: Vec<ReportRow>,
     pub rows: Vec<ReportRow>,
     /// Per run, its learning episodes in episode order.

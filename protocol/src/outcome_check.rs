@@ -21,6 +21,7 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::Null, TrialOutcome::Null) => Ok(()),
         (TrialSpec::Smoke(_), TrialOutcome::Smoke(o)) => smoke(o),
         (TrialSpec::Grasp(g), TrialOutcome::Grasp(o)) => grasp(g, o),
+        (TrialSpec::GraspUntil(g), TrialOutcome::Grasp(o)) => grasp(&g.grasp, o),
         (TrialSpec::Haptic(h), TrialOutcome::Haptic(o)) => haptic(h, o),
         (TrialSpec::Fit(FitSpec::Gmm(f)), TrialOutcome::Fit(FitOutcome::Gmm(o))) => fit(f, o),
         (TrialSpec::Adapt(a), TrialOutcome::Adapt(o)) => o.validate(a),

@@ -33,6 +33,9 @@ pub enum TrialSpec {
     /// An aspect-recognition run on one split of an object's rendered data set (seed 004,
     /// part A).
     Aspect(crate::vision::AspectSpec),
+    /// A grasp stopped early by a fixed ε threshold (the haptic experiment's non-learned
+    /// early-stop baseline).
+    GraspUntil(crate::grasp::GraspUntilSpec),
 }
 
 impl TrialSpec {
@@ -49,6 +52,7 @@ impl TrialSpec {
             Self::ReachDemo(_) => "reach-demo",
             Self::Reactive(_) => "reactive",
             Self::Aspect(_) => "aspect",
+            Self::GraspUntil(_) => "grasp-until",
         }
     }
 
@@ -66,6 +70,7 @@ impl TrialSpec {
             | Self::ReachDemo(_)
             | Self::Smoke(_)
             | Self::Grasp(_)
+            | Self::GraspUntil(_)
             | Self::Teleop(_)
             | Self::ReachGrasp(_)
             | Self::Aspect(_) => Vec::new(),
@@ -92,6 +97,7 @@ impl TrialSpec {
     pub fn grasp(&self) -> Option<&crate::grasp::GraspSpec> {
         match self {
             Self::Grasp(g) => Some(g),
+            Self::GraspUntil(g) => Some(&g.grasp),
             Self::Haptic(h) => Some(&h.grasp),
             Self::Null
             | Self::Smoke(_)

@@ -73,6 +73,7 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
         TrialSpec::Null => Ok(TrialOutcome::Null),
         TrialSpec::Smoke(s) => smoke::run(s).map(TrialOutcome::Smoke),
         TrialSpec::Grasp(g) => grasp::run(g).map(TrialOutcome::Grasp),
+        TrialSpec::GraspUntil(g) => grasp::run_until(g).map(TrialOutcome::Grasp),
         TrialSpec::Haptic(h) => {
             let policy = episode::resolve(h, models)?;
             episode::run(h, &policy).map(TrialOutcome::Haptic)

@@ -12,7 +12,7 @@ mod scoring;
 mod session;
 
 use prehend_learn::Contact;
-use prehend_protocol::grasp::{ContactSubset, GraspOutcome, GraspSpec, TracePoint};
+use prehend_protocol::grasp::{ContactSubset, GraspOutcome, GraspSpec, GraspUntilSpec, TracePoint};
 
 use crate::TrialError;
 use crate::object::Object;
@@ -88,6 +88,35 @@ fn validate(spec: &GraspSpec) -> Result<(), TrialError> {
         return bad("grasp: wrist yaw must be finite and |dx|, |dy| ≤ 5 cm");
     }
     Ok(())
+}
+
+/// Runs a grasp stopped by an ε threshold ([`GraspUntilSpec`]): at the first trace point where
+/// every finger of the controller touches and ε < `stop_epsilon`, its contacts are scored as
+/// they are.
+pub fn run_until(spec: &GraspUntilSpec) -> Result<GraspOutcome, TrialError> {
+    let tau = spec.stop_epsilon;
+    if !(tau.is_finite() && tau >= 0.0) {
+        return Err(TrialError::InvalidSpec(
+            "grasp-until: stop_epsilon must be finite and >= 0".into(),
+        ));
+    }
+    if spec.grasp.controllers.len() != 1 {
+        return Err(TrialError::InvalidSpec(
+            "grasp-until: exactly one controller".into(),
+        ));
+    }
+    let mask = spec.grasp.controllers[0]
+        .fingers()
+        .iter()
+        .fold(0u8, |m, f| m | (1 << f));
+    run_observed(&spec.grasp, &mut |o| {
+        if o.touching & mask == mask && o.point.epsilon < tau {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        }
+    })
+    .map(|r| r.outcome)
 }
 
 /// Runs the trial and keeps the scene (and joint snapshots) for rendering.

@@ -6,7 +6,7 @@ use prehend_learn::membership::Pattern;
 use prehend_learn::qlearning::{HapticState, QTable, Transition};
 use prehend_learn::quality;
 use prehend_learn::supervisor::{Action, ActionMask};
-use prehend_protocol::grasp::{ContactSubset, ObjectFamily};
+use prehend_protocol::grasp::{ContactSubset, GraspUntilSpec, ObjectFamily};
 use prehend_protocol::haptic::{HapticEpisodeSpec, PortraitTrace, WireState, WireTransition};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
@@ -15,7 +15,7 @@ use super::plan::{delta_model, native_controller, table_model};
 use super::summary::stats;
 use super::{
     Arm, CURVE_WINDOW, Committed, Effects, Haptic, POLICY_MODEL, PORTRAIT_TRACES, SALT_TEST,
-    SegmentKey, TrialResult, fam, mix, q_config,
+    SegmentKey, TrialResult, fam, mix, q_config, threshold,
 };
 use crate::experiments::Snapshot;
 
@@ -40,6 +40,14 @@ impl Haptic {
             }
             if let Some((_, _, c)) = best {
                 self.oracle.insert(fam(family), c);
+                let traces = self
+                    .stop_traces
+                    .get(&(fam(family), c))
+                    .map_or(&[][..], Vec::as_slice);
+                self.thresholds.insert(
+                    fam(family),
+                    threshold::choose(traces, self.params.gamma_probe),
+                );
             }
         }
         self.phase = 1;
@@ -108,15 +116,20 @@ impl Haptic {
         };
         let family = g.object.family;
         let c = g.controllers.first().copied().unwrap_or(ContactSubset::T12);
+        let score = quality::score(o.mu0.unwrap_or(f64::INFINITY));
         self.model_results
             .entry((fam(family), c))
             .or_default()
             .push(TrialResult {
                 family,
-                score: quality::score(o.mu0.unwrap_or(f64::INFINITY)),
+                score,
                 probes: o.probes,
                 shake: None,
             });
+        self.stop_traces
+            .entry((fam(family), c))
+            .or_default()
+            .push(threshold::StopTrace::of(o, c, score));
         let Ok(runs) = split_trace(&o.trace, &g.controllers, o.mu0) else {
             return;
         };
@@ -222,7 +235,10 @@ impl Haptic {
             return;
         };
         let r = match (spec, result) {
-            (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) => TrialResult {
+            (
+                TrialSpec::Grasp(g) | TrialSpec::GraspUntil(GraspUntilSpec { grasp: g, .. }),
+                Ok(TrialOutcome::Grasp(o)),
+            ) => TrialResult {
                 family: g.object.family,
                 score: quality::score(o.mu0.unwrap_or(f64::INFINITY)),
                 probes: o.probes,

@@ -11,6 +11,7 @@ use prehend_protocol::grasp::{ContactSubset, ObjectFamily};
 use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table, palette};
 
 use prehend_learn::dynamic_model::ModelLibrary;
+use prehend_learn::interval::wilson95;
 use prehend_protocol::haptic::{
     CurveEntry, HapticReport as Report, PortraitTrace, ReportRow, Stats,
 };
@@ -23,7 +24,7 @@ fn families() -> impl Iterator<Item = (Option<ObjectFamily>, &'static str)> {
 }
 
 /// The arms of the terminal summary.
-const SUMMARY_ARMS: [&str; 3] = ["learned", "native-random", "oracle"];
+const SUMMARY_ARMS: [&str; 4] = ["learned", "native-random", "oracle", "epsilon-threshold"];
 
 /// Points on the x grid of the curve bands (at most one per trial).
 const BAND_STEPS: usize = 200;
@@ -58,9 +59,10 @@ pub fn document(report: &Report, library: &ModelLibrary) -> Document {
         oracle.join(", ")
     )));
     blocks.push(Block::Table(models_phase_table(report)));
+    blocks.push(text(thresholds(report)));
 
     blocks.push(heading(2, "Test phase"));
-    blocks.push(text("`learned` pools every run's greedy policy; the spread column gives the range over runs. `native-random` runs one random controller per object; the oracle knows the object's family (not its pose) and runs that family's best controller.".into()));
+    blocks.push(text("`learned` pools every run's greedy policy; the spread column gives the range over runs. `native-random` runs one random controller per object; the oracle knows the object's family (not its pose) and runs that family's best controller; `epsilon-threshold` runs the oracle's controller and stops it at the first probe where every finger touches and ε is below the family's threshold (chosen on the models phase, above). The `> 0.7` column gives a 95% Wilson interval over the arm's trials.".into()));
     for (_, family) in families() {
         blocks.push(heading(3, family));
         blocks.push(Block::Table(test_table(report, family)));
@@ -87,6 +89,28 @@ pub fn document(report: &Report, library: &ModelLibrary) -> Document {
 
 fn pct(x: f64) -> String {
     format!("{:.0}%", 100.0 * x)
+}
+
+/// The ε-threshold arm's thresholds and their models-phase values.
+fn thresholds(report: &Report) -> String {
+    if report.thresholds.is_empty() {
+        return "ε thresholds: chosen when the models phase ends.".into();
+    }
+    let parts: Vec<String> = report
+        .thresholds
+        .iter()
+        .map(|(f, t)| {
+            format!(
+                "{f}: τ = {:.4} (stops {} of {} models-phase trials early; discounted score {:.3} against {:.3} run to convergence)",
+                t.tau, t.stopped, t.trials, t.value, t.value_converged
+            )
+        })
+        .collect();
+    format!(
+        "ε thresholds of the `epsilon-threshold` arm, each maximising the mean of γ_probe^probes × score (γ_probe = {}) over the oracle controller's models-phase trials: {}.",
+        report.params.gamma_probe,
+        parts.join("; ")
+    )
 }
 
 fn row<'a>(report: &'a Report, arm: &str, family: &str) -> Option<&'a ReportRow> {
@@ -163,10 +187,12 @@ fn test_table(report: &Report, family: &str) -> Table {
                     spread(&r.runs, |s| s.median_probes, |x| format!("{x:.0}"))
                 )
             };
+            let above = (st.above_07 * st.n as f64).round() as u64;
+            let (lo, hi) = wilson95(above, st.n).unwrap_or((0.0, 1.0));
             vec![
                 r.arm.clone(),
                 st.n.to_string(),
-                pct(st.above_07),
+                format!("{} ({:.0}–{:.0}%)", pct(st.above_07), 100.0 * lo, 100.0 * hi),
                 format!("{:.3}", st.mean),
                 format!("{:.4}", st.variance),
                 format!("{:.1}", st.median_probes),
@@ -180,7 +206,7 @@ fn test_table(report: &Report, family: &str) -> Table {
         header: [
             "arm",
             "n",
-            "1−μ₀ > 0.7",
+            "1−μ₀ > 0.7 (95% CI)",
             "mean score",
             "variance",
             "median probes",
@@ -646,8 +672,8 @@ mod tests {
 
         let summary = doc.summary.as_ref().unwrap();
         assert_eq!(summary.header[0], "object");
-        // learned, native-random and oracle, overall and per family.
-        assert_eq!(summary.rows.len(), 12, "{:?}", summary.rows);
+        // learned, native-random, oracle and epsilon-threshold, overall and per family.
+        assert_eq!(summary.rows.len(), 16, "{:?}", summary.rows);
         let learned_all = &summary.rows[0];
         assert_eq!(&learned_all[..3], ["all", "learned", "6"]);
 

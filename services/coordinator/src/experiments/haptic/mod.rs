@@ -16,11 +16,12 @@
 //!    depends on commit timing: the same spec and seed give the same tables bit for bit.
 //!    Runs are interleaved so that every worker stays busy.
 //! 2. **test**: `test_trials` objects (families in turn, geometry and pose from the seed) shared
-//!    by every arm: each run's greedy policy, a random native controller, each fixed controller
-//!    and the oracle. Every final grasp takes the lift/shake test. The random native controller
+//!    by every arm: each run's greedy policy, a random native controller, each fixed controller,
+//!    the oracle, and the oracle's controller stopped early by an ε threshold chosen on the
+//!    models phase (`threshold`). Every final grasp takes the lift/shake test. The random native controller
 //!    and the oracle pick one of the fixed controllers per object, and that controller's
 //!    fixed-arm trial on the same object *is* their trial (same spec, deterministic outcome), so
-//!    only the learned and fixed arms are run: `test_trials × (runs + 4)` trials. The learned
+//!    only the learned, fixed and threshold arms are run: `test_trials × (runs + 5)` trials. The learned
 //!    episodes run without the physical test first; then one episode per (object, controller
 //!    sequence) group runs again with it, and its lift/shake result holds for the whole group.
 //!
@@ -37,6 +38,7 @@ mod serve;
 mod summary;
 #[cfg(test)]
 mod tests;
+mod threshold;
 
 pub use absorb::from_wire;
 pub use summary::{median, stats};
@@ -88,6 +90,8 @@ pub enum Arm {
     Native,
     Fixed(ContactSubset),
     Oracle,
+    /// The oracle's controller stopped by the family's ε threshold (chosen on the models phase).
+    Threshold,
 }
 
 impl Arm {
@@ -97,6 +101,7 @@ impl Arm {
             Arm::Native => "native-random".into(),
             Arm::Fixed(c) => format!("fixed-{}", c.as_str()),
             Arm::Oracle => "oracle".into(),
+            Arm::Threshold => "epsilon-threshold".into(),
         }
     }
 }
@@ -134,6 +139,10 @@ pub struct Haptic {
     model_results: BTreeMap<(u8, ContactSubset), Vec<TrialResult>>,
     portraits: Vec<PortraitTrace>,
     oracle: BTreeMap<u8, ContactSubset>,
+    /// Models-phase trials as the ε-threshold choice needs them, per (family, controller).
+    stop_traces: BTreeMap<(u8, ContactSubset), Vec<threshold::StopTrace>>,
+    /// Per family, the ε threshold of the `Threshold` arm (chosen with the oracle).
+    thresholds: BTreeMap<u8, prehend_protocol::haptic::StopThreshold>,
     runs: Vec<RunState>,
     test: BTreeMap<Arm, Vec<TrialResult>>,
     /// Arm of each test item, in planning order.
@@ -237,6 +246,8 @@ impl Haptic {
             model_results: BTreeMap::new(),
             portraits: Vec::new(),
             oracle: BTreeMap::new(),
+            stop_traces: BTreeMap::new(),
+            thresholds: BTreeMap::new(),
             runs,
             test: BTreeMap::new(),
             learned_index: BTreeMap::new(),

@@ -1,12 +1,12 @@
 //! Planning: every phase's item specs, and which items to queue next.
 
-use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
+use prehend_protocol::grasp::{ContactSubset, GraspSpec, GraspUntilSpec, ObjectFamily};
 use prehend_protocol::haptic::{Chooser, HapticEpisodeSpec, HapticParams, PolicyRef};
 use prehend_protocol::trial::TrialSpec;
 use prehend_protocol::work::ModelRef;
 
 use super::{
-    Arm, Effects, Haptic, POLICY_MODEL, Plan, Planned, SALT_EXPLORE, SALT_MODELS, SALT_TEST,
+    Arm, Effects, Haptic, POLICY_MODEL, Plan, Planned, SALT_EXPLORE, SALT_MODELS, SALT_TEST, fam,
     family_of, mix,
 };
 
@@ -123,6 +123,14 @@ impl Haptic {
                 switch_mid_run: self.params.switch_mid_run,
             }),
             Arm::Fixed(c) => TrialSpec::Grasp(physical(self.grasp(seed, family, c))),
+            Arm::Threshold => {
+                let f = fam(family);
+                let c = self.oracle.get(&f).copied().unwrap_or(ContactSubset::T12);
+                TrialSpec::GraspUntil(GraspUntilSpec {
+                    grasp: physical(self.grasp(seed, family, c)),
+                    stop_epsilon: self.thresholds.get(&f).map_or(0.0, |t| t.tau),
+                })
+            }
             // Never planned: these arms reuse the fixed-controller trials (see `absorb_test`).
             Arm::Native | Arm::Oracle => {
                 TrialSpec::Grasp(physical(self.grasp(seed, family, ContactSubset::T12)))
@@ -225,6 +233,7 @@ pub(super) fn test_arms(p: &HapticParams) -> Vec<Arm> {
     for c in ContactSubset::ALL {
         push(Arm::Fixed(c));
     }
+    push(Arm::Threshold);
     arms
 }
 

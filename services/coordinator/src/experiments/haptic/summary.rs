@@ -93,6 +93,11 @@ impl Haptic {
                 .iter()
                 .map(|(f, c)| (fam_name(*f).to_string(), c.as_str().to_string()))
                 .collect(),
+            thresholds: self
+                .thresholds
+                .iter()
+                .map(|(f, t)| (fam_name(*f).to_string(), *t))
+                .collect(),
             models_phase: self
                 .model_results
                 .iter()
@@ -147,13 +152,40 @@ impl Haptic {
             out.insert("learned_median_probes".into(), s.median_probes);
             out.insert("learned_shake_success".into(), s.shake_success);
         }
-        for (arm, key) in [(Arm::Native, "native"), (Arm::Oracle, "oracle")] {
+        let summary_arms = [
+            (Arm::Native, "native"),
+            (Arm::Oracle, "oracle"),
+            (Arm::Threshold, "threshold"),
+        ];
+        for (arm, key) in summary_arms {
             if let Some(v) = self.test.get(&arm) {
                 let s = stats(v);
                 out.insert(format!("{key}_above_0.7"), s.above_07);
                 out.insert(format!("{key}_mean_score"), s.mean);
                 out.insert(format!("{key}_median_probes"), s.median_probes);
             }
+        }
+        // Per arm and family (`metric/arm/family`: a table on the terminal, and what a
+        // replicate summary gives intervals for).
+        let per_arm = std::iter::once(("learned", learned))
+            .chain(
+                summary_arms
+                    .iter()
+                    .filter_map(|(a, k)| self.test.get(a).map(|v| (*k, v.clone()))),
+            );
+        for (key, v) in per_arm {
+            for family in ObjectFamily::SEED000 {
+                let s = stats(v.iter().filter(|r| r.family == family));
+                if s.n > 0 {
+                    let f = family.as_str();
+                    out.insert(format!("above_0.7/{key}/{f}"), s.above_07);
+                    out.insert(format!("mean_score/{key}/{f}"), s.mean);
+                    out.insert(format!("median_probes/{key}/{f}"), s.median_probes);
+                }
+            }
+        }
+        for (f, t) in &self.thresholds {
+            out.insert(format!("epsilon_threshold/tau/{}", fam_name(*f)), t.tau);
         }
         out
     }

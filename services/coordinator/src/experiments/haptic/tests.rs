@@ -300,13 +300,48 @@ fn replay_rebuilds_the_served_q_tables_bit_for_bit() {
 
     // The test phase filled every arm, native and oracle from the fixed-controller trials.
     let report = exp.report();
-    for arm in ["learned", "native-random", "oracle", "fixed-T12"] {
+    for arm in [
+        "learned",
+        "native-random",
+        "oracle",
+        "fixed-T12",
+        "epsilon-threshold",
+    ] {
         let row = report
             .rows
             .iter()
             .find(|r| r.arm == arm && r.family == "all")
             .unwrap_or_else(|| panic!("no row {arm}"));
         assert_eq!(row.stats.n, if arm == "learned" { 6 } else { 3 }, "{arm}");
+    }
+
+    // The ε-threshold arm ran each object's oracle controller with its family's threshold,
+    // and its trial is the oracle's trial on the same object cut short: never more probes, and
+    // the same trace up to the stop.
+    assert_eq!(report.thresholds.len(), 3);
+    for l in log.iter().filter(|l| l.phase == 2) {
+        let TrialSpec::GraspUntil(g) = &l.spec else {
+            continue;
+        };
+        let family = g.grasp.object.family;
+        let f = fam(family);
+        assert_eq!(g.grasp.controllers, vec![exp.oracle[&f]]);
+        assert_eq!(g.stop_epsilon, exp.thresholds[&f].tau);
+        let oracle = log
+            .iter()
+            .find(|o| matches!(&o.spec, TrialSpec::Grasp(x) if *x == g.grasp))
+            .expect("the fixed-controller trial on the same object");
+        let (Ok(TrialOutcome::Grasp(cut)), Ok(TrialOutcome::Grasp(full))) =
+            (&l.result, &oracle.result)
+        else {
+            panic!("grasp outcomes")
+        };
+        assert!(cut.probes <= full.probes);
+        assert_eq!(cut.trace[..], full.trace[..cut.trace.len()]);
+        if cut.probes < full.probes {
+            let stop = cut.trace.last().unwrap();
+            assert!(stop.epsilon < g.stop_epsilon, "{stop:?}");
+        }
     }
 }
 
