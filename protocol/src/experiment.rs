@@ -57,32 +57,17 @@ impl ExperimentSpec {
         self.params.total()
     }
 
-    /// Parses a TOML experiment file. Errors name the line and the offending field.
+    /// Parses a TOML experiment file. Errors name the line and the offending field. A file
+    /// that sets `replicates` is refused here (it stands for several experiments): read it
+    /// with [`ExperimentFile::from_toml`].
     pub fn from_toml(text: &str) -> Result<Self, ProtocolError> {
-        let mut keys: toml::Table =
-            toml::from_str(text).map_err(|e| ProtocolError::Spec(toml_error(text, &e)))?;
-        crate::codec::check_version(keys.remove("version").map(|v| {
-            v.as_integer()
-                .and_then(|i| u64::try_from(i).ok())
-                .unwrap_or(u64::MAX)
-        }))?;
-        let parsed = take_head(
-            |k| keys.remove(k),
-            |v| match v {
-                toml::Value::String(s) => Ok(s),
-                other => Err(other),
-            },
-            |v| v.as_integer().and_then(|i| u64::try_from(i).ok()),
-        )
-        .and_then(|(name, kind, seed)| {
-            let params = KindParams::from_keys(&kind, toml::Value::Table(keys))?;
-            Ok(Self { name, seed, params })
-        });
-        let spec = parsed.and_then(|s| s.validate().map(|()| s));
-        spec.map_err(|e| match e {
-            ProtocolError::Spec(m) => ProtocolError::Spec(with_line(text, &m)),
-            other => other,
-        })
+        let file = ExperimentFile::from_toml(text)?;
+        if !file.replicates.is_empty() {
+            return Err(ProtocolError::Spec(
+                "`replicates` stands for one experiment per seed: `prehend up` and `prehend submit` expand it; submit each seed's experiment on its own here".into(),
+            ));
+        }
+        Ok(file.spec)
     }
 
     /// Parses a JSON spec (the public submit API).
@@ -169,6 +154,108 @@ impl<'de> Deserialize<'de> for ExperimentSpec {
             })
         }
     }
+}
+
+/// Most replicates one experiment file may ask for.
+pub const MAX_REPLICATES: usize = 100;
+
+/// An experiment file: the spec, and the master seeds of `replicates = [11, 12, 13]` when the
+/// file sets it (empty otherwise): the same experiment run once per seed (see [`replicate`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExperimentFile {
+    pub spec: ExperimentSpec,
+    pub replicates: Vec<u64>,
+}
+
+impl ExperimentFile {
+    pub fn from_toml(text: &str) -> Result<Self, ProtocolError> {
+        let parsed = Self::parse(text);
+        parsed.map_err(|e| match e {
+            ProtocolError::Spec(m) => ProtocolError::Spec(with_line(text, &m)),
+            other => other,
+        })
+    }
+
+    fn parse(text: &str) -> Result<Self, ProtocolError> {
+        let mut keys: toml::Table =
+            toml::from_str(text).map_err(|e| ProtocolError::Spec(toml_error(text, &e)))?;
+        crate::codec::check_version(keys.remove("version").map(|v| {
+            v.as_integer()
+                .and_then(|i| u64::try_from(i).ok())
+                .unwrap_or(u64::MAX)
+        }))?;
+        let replicates = match keys.remove("replicates") {
+            None => Vec::new(),
+            Some(toml::Value::Array(a)) => a
+                .iter()
+                .map(|v| v.as_integer().and_then(|i| u64::try_from(i).ok()))
+                .collect::<Option<Vec<u64>>>()
+                .ok_or_else(|| {
+                    ProtocolError::Spec(
+                        "`replicates` must be a list of master seeds (integers in 0..=2^64-1)"
+                            .into(),
+                    )
+                })?,
+            Some(other) => {
+                return Err(ProtocolError::Spec(format!(
+                    "`replicates` must be a list of master seeds such as [11, 12, 13], not {}",
+                    excerpt(&other.to_string())
+                )));
+            }
+        };
+        let (name, kind, seed) = take_head(
+            |k| keys.remove(k),
+            |v| match v {
+                toml::Value::String(s) => Ok(s),
+                other => Err(other),
+            },
+            |v| v.as_integer().and_then(|i| u64::try_from(i).ok()),
+        )?;
+        let params = KindParams::from_keys(&kind, toml::Value::Table(keys))?;
+        let spec = ExperimentSpec { name, seed, params };
+        spec.validate()?;
+        replicate(&spec, &replicates)?;
+        Ok(Self { spec, replicates })
+    }
+
+    /// The experiments this file stands for: one per replicate seed, or the spec itself.
+    pub fn specs(&self) -> Result<Vec<ExperimentSpec>, ProtocolError> {
+        replicate(&self.spec, &self.replicates)
+    }
+}
+
+/// `spec` at each master seed of `seeds`, named `<name>-s<seed>` so that each replicate's id
+/// says its seed; `spec` itself when `seeds` is empty. Seeds must be distinct, at most
+/// [`MAX_REPLICATES`].
+pub fn replicate(spec: &ExperimentSpec, seeds: &[u64]) -> Result<Vec<ExperimentSpec>, ProtocolError> {
+    if seeds.is_empty() {
+        return Ok(vec![spec.clone()]);
+    }
+    if seeds.len() > MAX_REPLICATES {
+        return Err(ProtocolError::Spec(format!(
+            "`replicates` lists {} seeds; at most {MAX_REPLICATES}",
+            seeds.len()
+        )));
+    }
+    let mut sorted = seeds.to_vec();
+    sorted.sort_unstable();
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return Err(ProtocolError::Spec(format!(
+            "`replicates` lists seed {} twice",
+            w[0]
+        )));
+    }
+    seeds
+        .iter()
+        .map(|&seed| {
+            let r = ExperimentSpec {
+                name: format!("{}-s{seed}", spec.name),
+                seed,
+                params: spec.params.clone(),
+            };
+            r.validate().map(|()| r)
+        })
+        .collect()
 }
 
 /// Takes `name`, `kind` and `seed` (default 0) out of a spec's keys, TOML or JSON alike:
@@ -310,6 +397,37 @@ mod tests {
     }
 
     #[test]
+    fn replicates_expand_into_one_experiment_per_seed() {
+        let text = "name = \"h\"\nkind = \"smoke\"\ntrials = 5\nreplicates = [11, 12, 13]\n";
+        let file = ExperimentFile::from_toml(text).unwrap();
+        let specs = file.specs().unwrap();
+        let named: Vec<(&str, u64)> = specs.iter().map(|s| (s.name.as_str(), s.seed)).collect();
+        assert_eq!(named, [("h-s11", 11), ("h-s12", 12), ("h-s13", 13)]);
+        assert!(specs.iter().all(|s| s.params == file.spec.params));
+        // A plain file is one experiment; the one-spec reader refuses a replicated file.
+        let plain = ExperimentFile::from_toml("name = \"h\"\nkind = \"null\"\ntrials = 1\n");
+        assert_eq!(plain.unwrap().specs().unwrap().len(), 1);
+        let err = ExperimentSpec::from_toml(text).unwrap_err();
+        assert!(err.to_string().contains("prehend up"), "{err}");
+        for (bad, says) in [
+            ("replicates = [1, 1]", "twice"),
+            ("replicates = [1, -2]", "list of master seeds"),
+            ("replicates = 3", "list of master seeds such as"),
+            ("replicates = [\"a\"]", "list of master seeds"),
+        ] {
+            let text = format!("name = \"h\"\nkind = \"null\"\ntrials = 1\n{bad}\n");
+            let err = ExperimentFile::from_toml(&text).unwrap_err().to_string();
+            assert!(err.contains(says), "{bad}: {err}");
+            assert!(err.contains("line 4"), "{bad}: {err}");
+        }
+        let many: Vec<u64> = (0..=MAX_REPLICATES as u64).collect();
+        assert!(replicate(&file.spec, &many).is_err());
+        // A name too long for a replicate suffix is refused, not truncated.
+        let long = ExperimentSpec::new(&"x".repeat(127), 0, file.spec.params.clone());
+        assert!(replicate(&long, &[5]).is_err());
+    }
+
+    #[test]
     fn malformed_toml_names_the_line() {
         let err = ExperimentSpec::from_toml("name = \"a\"\nkind = smoke\n").unwrap_err();
         assert!(err.to_string().contains("line 2"), "{err}");
@@ -350,7 +468,7 @@ mod tests {
         // test episode.
         assert_eq!(
             builtin("haptic-full").unwrap().total(),
-            420 + 15 * 1600 + 1900 + 1500
+            420 + 15 * 1600 + 2000 + 1500
         );
         assert!(builtin("nope").is_none());
     }

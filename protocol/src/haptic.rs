@@ -210,8 +210,14 @@ impl HapticParams {
         u64::from(self.runs) + 5
     }
 
-    /// Models phase: `model_trials` × 4 controllers × 3 families.
+    /// Models phase: `model_trials` × 4 controllers × 3 families, each grasp run to
+    /// convergence and once per [`STOP_GRID`] threshold.
     pub fn model_phase_trials(&self) -> u64 {
+        self.model_grasps() * (1 + STOP_GRID.len() as u64)
+    }
+
+    /// The models phase's grasps run to convergence: `model_trials` × 4 × 3.
+    pub fn model_grasps(&self) -> u64 {
         u64::from(self.model_trials) * 4 * 3
     }
 
@@ -332,20 +338,27 @@ pub struct PortraitTrace {
     pub points: Vec<[f64; 2]>,
 }
 
-/// The ε-threshold arm's threshold for one family, chosen on the models phase: the τ that
-/// maximises the mean probe-discounted score `γ_probe^probes × score` of the rule "stop at the
-/// first probe where every finger touches and ε < τ" on the models-phase trials of the oracle's
-/// controller (docs/haptic.md, "The ε-threshold arm").
+/// The ε thresholds the models phase tries for the ε-threshold arm: half-decades over the ε
+/// the controllers visit (a 3-contact ε ranges over 0 to 9; converged grasps end near
+/// 0.01–1). Each models-phase grasp also runs once per threshold, stopped early.
+pub const STOP_GRID: [f64; 6] = [0.01, 0.03, 0.1, 0.3, 1.0, 3.0];
+
+/// The ε-threshold arm's threshold for one family, chosen on the models phase: of τ = 0 (run
+/// to convergence, as the oracle does) and [`STOP_GRID`], the τ with the best mean
+/// probe-discounted score `γ_probe^probes × score` of the oracle controller's models-phase
+/// grasps stopped at the first probe where every finger touches and ε < τ (docs/haptic.md,
+/// "The ε-threshold arm").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StopThreshold {
-    /// 0: never stop early (run to convergence, as the oracle does).
+    /// 0: never stop early.
     pub tau: f64,
-    /// Mean probe-discounted score of the rule on the models phase.
+    /// Mean probe-discounted score at `tau` on the models phase.
     pub value: f64,
     /// The same for τ = 0.
     pub value_converged: f64,
-    /// Models-phase trials the rule stops early, of `trials`.
-    pub stopped: u32,
+    pub median_probes: f64,
+    pub median_probes_converged: f64,
+    /// Models-phase grasps of the oracle's controller on the family.
     pub trials: u32,
 }
 

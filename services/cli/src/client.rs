@@ -36,12 +36,17 @@ fn endpoints(net: &NetArgs) -> String {
     }
 }
 
-pub async fn submit(net: &NetArgs, experiment: &str) -> anyhow::Result<i32> {
-    let spec = crate::load_experiment(experiment)?;
+pub async fn submit(net: &NetArgs, experiment: &str, replicates: &[u64]) -> anyhow::Result<i32> {
+    let specs = crate::load_experiments(experiment, replicates)?;
     let (session, keys) = open(net).await?;
-    let status = submit_spec(&session, &keys, &spec).await?;
-    eprintln!("submitted {} ({} trials)", status.id, status.total);
-    println!("{}", status.id);
+    for spec in &specs {
+        let status = submit_spec(&session, &keys, spec).await?;
+        eprintln!(
+            "submitted {} (seed {}, {} trials)",
+            status.id, spec.seed, status.total
+        );
+        println!("{}", status.id);
+    }
     Ok(0)
 }
 

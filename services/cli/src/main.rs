@@ -7,6 +7,7 @@ mod bench_scale;
 mod client;
 mod reach_show;
 mod render;
+mod replicates;
 mod report;
 mod spec;
 mod trial_show;
@@ -109,9 +110,14 @@ enum Command {
         #[command(flatten)]
         net: NetArgs,
     },
-    /// Submit an experiment (a built-in name or a TOML file); prints its id on stdout.
+    /// Submit an experiment (a built-in name or a TOML file); prints its id on stdout (one per
+    /// line when replicated).
     Submit {
         experiment: String,
+        /// Run it once per master seed (e.g. `11..15` or `1,4,9`); overrides the file's
+        /// `replicates`. Each replicate is named `<name>-s<seed>`.
+        #[arg(long, value_name = "SEEDS", value_parser = spec::seeds_arg)]
+        replicates: Option<spec::Seeds>,
         #[command(flatten)]
         net: NetArgs,
     },
@@ -180,7 +186,10 @@ enum Command {
     },
     /// Write an experiment's report (Markdown and PNG figures) into a directory.
     Report {
-        id: String,
+        /// One experiment id, or several: the replicates of one experiment, summarised with
+        /// 95% intervals over their seeds (`replicates.md`) besides each one's report.
+        #[arg(required = true)]
+        ids: Vec<String>,
         /// Output directory (created if missing).
         #[arg(long)]
         out: PathBuf,
@@ -437,7 +446,14 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             let _ = session.close().await;
             Ok(0)
         }
-        Command::Submit { experiment, net } => client::submit(&net, &experiment).await,
+        Command::Submit {
+            experiment,
+            replicates,
+            net,
+        } => {
+            let seeds = replicates.map(|s| s.0).unwrap_or_default();
+            client::submit(&net, &experiment, &seeds).await
+        }
         Command::Status { id, json, net } => client::status(&net, id.as_deref(), json).await,
         Command::Watch { id, net } => client::watch(&net, &id).await,
         Command::Results { id, json, net } => client::results(&net, &id, json).await,
@@ -464,7 +480,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
         Command::Store(StoreCommand::Check { dir }) => store_check(&dir),
         Command::Store(StoreCommand::Export { dir, out }) => store_export(&dir, out.as_deref()),
         Command::Store(StoreCommand::Import { file, new }) => store_import(&file, &new),
-        Command::Report { id, out, net } => report::run(&net, &id, &out).await,
+        Command::Report { ids, out, net } => report::run(&net, &ids, &out).await,
     }
 }
 
@@ -519,6 +535,10 @@ pub async fn shutdown_signal() {
 }
 
 /// Reads an experiment argument: a built-in name or a TOML file.
-pub fn load_experiment(arg: &str) -> anyhow::Result<prehend_protocol::experiment::ExperimentSpec> {
-    spec::load(arg).context("loading the experiment")
+/// The experiments `arg` stands for (one per replicate seed when replicated).
+pub fn load_experiments(
+    arg: &str,
+    replicates: &[u64],
+) -> anyhow::Result<Vec<prehend_protocol::experiment::ExperimentSpec>> {
+    spec::load(arg, replicates).context("loading the experiment")
 }

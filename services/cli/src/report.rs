@@ -18,10 +18,23 @@ use crate::render;
 
 const TIMEOUT: Duration = Duration::from_secs(30);
 
-pub async fn run(net: &NetArgs, id: &str, out: &Path) -> anyhow::Result<i32> {
+/// One id: its report into `out`. Several (one experiment's replicates): each report into
+/// `out/<id>/`, and `out/replicates.md` with every score's 95% interval over the seeds.
+pub async fn run(net: &NetArgs, ids: &[String], out: &Path) -> anyhow::Result<i32> {
     let (session, keys) = crate::client::open(net).await?;
-    let (path, _) = fetch_and_write(&session, &keys, id, out).await?;
-    println!("{}", path.display());
+    if let [id] = ids {
+        let (path, _) = fetch_and_write(&session, &keys, id, out).await?;
+        println!("{}", path.display());
+        return Ok(0);
+    }
+    let mut statuses = Vec::new();
+    for id in ids {
+        let (path, _) = fetch_and_write(&session, &keys, id, &out.join(id)).await?;
+        println!("{}", path.display());
+        statuses.push(crate::client::fetch_status(&session, &keys, id).await?);
+    }
+    println!("{}", crate::replicates::write(&statuses, out)?.display());
+    print!("{}", crate::replicates::terminal(&statuses));
     Ok(0)
 }
 

@@ -30,6 +30,10 @@ pub struct UpArgs {
     /// quick configuration of the haptic learning experiment).
     #[arg(long = "experiment", value_name = "NAME|FILE")]
     pub experiments: Vec<String>,
+    /// Run each experiment once per master seed (e.g. `11..15` or `1,4,9`; overrides a file's
+    /// `replicates`), and write a summary with 95% intervals over the seeds.
+    #[arg(long, value_name = "SEEDS", value_parser = crate::spec::seeds_arg)]
+    pub replicates: Option<crate::spec::Seeds>,
     /// Keep serving (status, models, policies, dashboards) after the experiments finish.
     #[arg(long)]
     pub serve: bool,
@@ -215,9 +219,11 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
     } else {
         args.experiments.clone()
     };
-    let specs = names
+    let seeds = args.replicates.clone().map(|s| s.0).unwrap_or_default();
+    // One group per experiment argument: its replicates, or the experiment alone.
+    let groups = names
         .iter()
-        .map(|n| crate::load_experiment(n))
+        .map(|n| crate::load_experiments(n, &seeds))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let store = args.store.clone().unwrap_or_else(default_store);
     let workers = args.workers.unwrap_or_else(crate::num_cores).max(1);
@@ -239,11 +245,27 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
     let started = Instant::now();
     let run = async {
         let mut ids = Vec::new();
-        for spec in &specs {
-            ids.push(submit_spec(&cluster.session, &cluster.keys, spec).await?.id);
+        let mut group_ids = Vec::new();
+        for group in &groups {
+            let mut g = Vec::new();
+            for spec in group {
+                let id = submit_spec(&cluster.session, &cluster.keys, spec).await?.id;
+                ids.push(id.clone());
+                g.push(id);
+            }
+            // Replicates are named `<name>-s<seed>`; the summary is named after `<name>`.
+            let base = match group.first() {
+                Some(first) => first
+                    .name
+                    .strip_suffix(&format!("-s{}", first.seed))
+                    .unwrap_or(&first.name)
+                    .to_string(),
+                None => String::new(),
+            };
+            group_ids.push((base, g));
         }
         let finals = follow(&mut cluster, &ids).await?;
-        anyhow::Ok(finals)
+        anyhow::Ok((finals, group_ids))
     };
     let result = tokio::select! {
         r = run => Some(r),
@@ -259,7 +281,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
         );
         return Ok(130);
     };
-    let finals = match result {
+    let (finals, group_ids) = match result {
         Ok(f) => f,
         Err(e) => {
             let _ = cluster.stop().await;
@@ -285,6 +307,25 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
                 eprintln!("report for {}: {}", s.id, path.display());
             }
             Err(e) => eprintln!("could not write the report for {}: {e:#}", s.id),
+        }
+    }
+    // Replicated experiments: every score's 95% interval over the seeds.
+    for (base, ids) in group_ids.iter().filter(|(_, g)| g.len() > 1) {
+        let group: Vec<Status> = finals
+            .iter()
+            .filter(|s| ids.contains(&s.id))
+            .cloned()
+            .collect();
+        let dir = cluster
+            .store
+            .join("reports")
+            .join(format!("{base}-replicates"));
+        match crate::replicates::write(&group, &dir) {
+            Ok(path) => {
+                println!("\n{}", crate::replicates::terminal(&group));
+                eprintln!("replicate summary: {}", path.display());
+            }
+            Err(e) => eprintln!("could not write the replicate summary: {e:#}"),
         }
     }
     let ok = finals.iter().all(|s| s.state == ExperimentState::Done);

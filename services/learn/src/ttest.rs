@@ -40,6 +40,34 @@ pub fn two_tailed(t: f64, df: f64) -> f64 {
     incomplete_beta(df / 2.0, 0.5, df / (df + t * t))
 }
 
+/// The two-sided 95% quantile of Student's t with `df` ≥ 1 degrees of freedom: the t with
+/// P(|T| ≥ t) = 0.05, by bisection on [`two_tailed`] (monotone in t).
+pub fn quantile_975(df: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0_f64, 1.0e3_f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if two_tailed(mid, df) > 0.05 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The mean of `x` and its two-sided 95% t interval (mean ± t₀.₉₇₅,ₙ₋₁ · s/√n), as
+/// `(mean, low, high)`. `None` with fewer than 2 values or a non-finite one.
+pub fn mean_interval(x: &[f64]) -> Option<(f64, f64, f64)> {
+    if x.len() < 2 || x.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let half = quantile_975(n - 1.0) * sd / n.sqrt();
+    Some((mean, mean - half, mean + half))
+}
+
 /// The regularised incomplete beta function I_x(a, b).
 pub fn incomplete_beta(a: f64, b: f64, x: f64) -> f64 {
     if x <= 0.0 {

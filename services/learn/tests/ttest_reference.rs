@@ -4,7 +4,7 @@
 
 mod common;
 
-use prehend_learn::ttest::{paired, two_tailed};
+use prehend_learn::ttest::{mean_interval, paired, two_tailed};
 use serde_json::{Value, json};
 
 fn sample(n: usize, phase: f64, scale: f64, shift: f64) -> Vec<f64> {
@@ -29,7 +29,13 @@ fn paired_t_tests_match_scipy() {
         [1.3, 1.5],
         [30.0, 5.0],
     ];
-    let input = json!({"pairs": pairs, "t": tails});
+    let means = vec![
+        vec![0.93, 0.95, 0.98, 0.96, 0.97],
+        vec![1.0, 2.0],
+        sample(30, 0.3, 2.0, 5.0),
+        vec![3.0, 3.0, 3.0],
+    ];
+    let input = json!({"pairs": pairs, "t": tails, "means": means});
     let out = common::run_reference("ttest_ref.py", input.to_string().as_bytes(), "scipy");
     let reference: Value = serde_json::from_slice(&out).unwrap();
     for ((a, b), r) in pairs.iter().zip(reference["pairs"].as_array().unwrap()) {
@@ -45,6 +51,18 @@ fn paired_t_tests_match_scipy() {
             "p: ours {}, scipy {p}",
             ours.p
         );
+    }
+    // 95% intervals of a mean (replicate summaries) against scipy's t.interval; scipy gives
+    // NaN bounds for values that do not vary, ours collapse onto the mean.
+    for (x, r) in means.iter().zip(reference["means"].as_array().unwrap()) {
+        let (mean, lo, hi) = mean_interval(x).unwrap();
+        match (r[0].as_f64(), r[1].as_f64()) {
+            (Some(l), Some(h)) => assert!(
+                (lo - l).abs() < 1e-9 && (hi - h).abs() < 1e-9,
+                "{x:?}: ours ({lo}, {hi}), scipy ({l}, {h})"
+            ),
+            _ => assert_eq!((lo, hi), (mean, mean), "{x:?}"),
+        }
     }
     for (&[t, df], r) in tails.iter().zip(reference["t"].as_array().unwrap()) {
         let p = r.as_f64().unwrap();

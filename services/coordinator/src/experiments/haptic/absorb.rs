@@ -7,7 +7,9 @@ use prehend_learn::qlearning::{HapticState, QTable, Transition};
 use prehend_learn::quality;
 use prehend_learn::supervisor::{Action, ActionMask};
 use prehend_protocol::grasp::{ContactSubset, GraspUntilSpec, ObjectFamily};
-use prehend_protocol::haptic::{HapticEpisodeSpec, PortraitTrace, WireState, WireTransition};
+use prehend_protocol::haptic::{
+    HapticEpisodeSpec, PortraitTrace, STOP_GRID, WireState, WireTransition,
+};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
@@ -40,14 +42,18 @@ impl Haptic {
             }
             if let Some((_, _, c)) = best {
                 self.oracle.insert(fam(family), c);
-                let traces = self
-                    .stop_traces
-                    .get(&(fam(family), c))
-                    .map_or(&[][..], Vec::as_slice);
-                self.thresholds.insert(
-                    fam(family),
-                    threshold::choose(traces, self.params.gamma_probe),
-                );
+                let f = fam(family);
+                let converged = self.model_results.get(&(f, c)).map_or(&[][..], Vec::as_slice);
+                let candidates: Vec<(f64, &[TrialResult])> = STOP_GRID
+                    .iter()
+                    .enumerate()
+                    .map(|(k, tau)| {
+                        let v = self.stop_results.get(&(f, c, k as u8));
+                        (*tau, v.map_or(&[][..], Vec::as_slice))
+                    })
+                    .collect();
+                let chosen = threshold::choose(converged, &candidates, self.params.gamma_probe);
+                self.thresholds.insert(f, chosen);
             }
         }
         self.phase = 1;
@@ -110,6 +116,10 @@ impl Haptic {
     }
 
     fn absorb_model(&mut self, spec: &TrialSpec, result: &Result<TrialOutcome, String>) {
+        if let TrialSpec::GraspUntil(u) = spec {
+            self.absorb_stop_trial(u, result);
+            return;
+        }
         let (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) = (spec, result) else {
             self.failed[0] += 1;
             return;
@@ -126,10 +136,6 @@ impl Haptic {
                 probes: o.probes,
                 shake: None,
             });
-        self.stop_traces
-            .entry((fam(family), c))
-            .or_default()
-            .push(threshold::StopTrace::of(o, c, score));
         let Ok(runs) = split_trace(&o.trace, &g.controllers, o.mu0) else {
             return;
         };
@@ -151,6 +157,29 @@ impl Haptic {
                 });
             }
         }
+    }
+
+    /// A models-phase grasp stopped by a threshold of the grid: the threshold choice's data
+    /// (never the model library's: its trace is cut short).
+    fn absorb_stop_trial(&mut self, u: &GraspUntilSpec, result: &Result<TrialOutcome, String>) {
+        let Ok(TrialOutcome::Grasp(o)) = result else {
+            self.failed[0] += 1;
+            return;
+        };
+        let Some(k) = STOP_GRID.iter().position(|t| *t == u.stop_epsilon) else {
+            return;
+        };
+        let family = u.grasp.object.family;
+        let c = u.grasp.controllers.first().copied().unwrap_or(ContactSubset::T12);
+        self.stop_results
+            .entry((fam(family), c, k as u8))
+            .or_default()
+            .push(TrialResult {
+                family,
+                score: quality::score(o.mu0.unwrap_or(f64::INFINITY)),
+                probes: o.probes,
+                shake: None,
+            });
     }
 
     fn absorb_learning(

@@ -101,13 +101,14 @@ fn thresholds(report: &Report) -> String {
         .iter()
         .map(|(f, t)| {
             format!(
-                "{f}: τ = {:.4} (stops {} of {} models-phase trials early; discounted score {:.3} against {:.3} run to convergence)",
-                t.tau, t.stopped, t.trials, t.value, t.value_converged
+                "{f}: τ = {} (over its {} models-phase grasps: discounted score {:.3} at a median of {:.1} probes, against {:.3} at {:.1} run to convergence)",
+                t.tau, t.trials, t.value, t.median_probes, t.value_converged, t.median_probes_converged
             )
         })
         .collect();
     format!(
-        "ε thresholds of the `epsilon-threshold` arm, each maximising the mean of γ_probe^probes × score (γ_probe = {}) over the oracle controller's models-phase trials: {}.",
+        "ε thresholds of the `epsilon-threshold` arm: of 0 (never stop early) and {:?}, the one with the best mean γ_probe^probes × score (γ_probe = {}) of the oracle controller's models-phase grasps stopped at the first probe where every finger touches and ε < τ: {}.",
+        prehend_protocol::haptic::STOP_GRID,
         report.params.gamma_probe,
         parts.join("; ")
     )

@@ -139,8 +139,8 @@ pub struct Haptic {
     model_results: BTreeMap<(u8, ContactSubset), Vec<TrialResult>>,
     portraits: Vec<PortraitTrace>,
     oracle: BTreeMap<u8, ContactSubset>,
-    /// Models-phase trials as the ε-threshold choice needs them, per (family, controller).
-    stop_traces: BTreeMap<(u8, ContactSubset), Vec<threshold::StopTrace>>,
+    /// Models-phase grasps stopped by threshold `STOP_GRID[k]`, per (family, controller, k).
+    stop_results: BTreeMap<(u8, ContactSubset, u8), Vec<TrialResult>>,
     /// Per family, the ε threshold of the `Threshold` arm (chosen with the oracle).
     thresholds: BTreeMap<u8, prehend_protocol::haptic::StopThreshold>,
     runs: Vec<RunState>,
@@ -246,7 +246,7 @@ impl Haptic {
             model_results: BTreeMap::new(),
             portraits: Vec::new(),
             oracle: BTreeMap::new(),
-            stop_traces: BTreeMap::new(),
+            stop_results: BTreeMap::new(),
             thresholds: BTreeMap::new(),
             runs,
             test: BTreeMap::new(),

@@ -1,7 +1,7 @@
 //! Planning: every phase's item specs, and which items to queue next.
 
 use prehend_protocol::grasp::{ContactSubset, GraspSpec, GraspUntilSpec, ObjectFamily};
-use prehend_protocol::haptic::{Chooser, HapticEpisodeSpec, HapticParams, PolicyRef};
+use prehend_protocol::haptic::{Chooser, HapticEpisodeSpec, HapticParams, PolicyRef, STOP_GRID};
 use prehend_protocol::trial::TrialSpec;
 use prehend_protocol::work::ModelRef;
 
@@ -11,11 +11,22 @@ use super::{
 };
 
 impl Haptic {
+    /// Models-phase item `i`: grasp `i mod g` of the `g` grasps (families, controllers,
+    /// objects), run to convergence for `i < g`, else stopped by threshold `STOP_GRID[i / g − 1]`.
     pub(super) fn model_item(&self, i: u64) -> TrialSpec {
         let n = u64::from(self.params.model_trials);
-        let family = ObjectFamily::SEED000[(i / (4 * n)) as usize % 3];
-        let c = ContactSubset::ALL[((i / n) % 4) as usize];
-        TrialSpec::Grasp(self.grasp(mix(self.seed ^ SALT_MODELS, i), family, c))
+        let g = self.params.model_grasps();
+        let (stop, m) = (i / g, i % g);
+        let family = ObjectFamily::SEED000[(m / (4 * n)) as usize % 3];
+        let c = ContactSubset::ALL[((m / n) % 4) as usize];
+        let grasp = self.grasp(mix(self.seed ^ SALT_MODELS, m), family, c);
+        match stop.checked_sub(1).and_then(|k| STOP_GRID.get(k as usize)) {
+            None => TrialSpec::Grasp(grasp),
+            Some(&tau) => TrialSpec::GraspUntil(GraspUntilSpec {
+                grasp,
+                stop_epsilon: tau,
+            }),
+        }
     }
 
     pub(super) fn run_seed(&self, run: u32) -> u64 {

@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::ObjectFamily;
-use prehend_protocol::haptic::{HapticKindParams, HapticParams};
+use prehend_protocol::haptic::{HapticKindParams, HapticParams, STOP_GRID};
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
@@ -318,15 +318,20 @@ fn replay_rebuilds_the_served_q_tables_bit_for_bit() {
     // The ε-threshold arm ran each object's oracle controller with its family's threshold,
     // and its trial is the oracle's trial on the same object cut short: never more probes, and
     // the same trace up to the stop.
+    // The models phase's threshold trials are cut-short copies of its own grasps, likewise.
     assert_eq!(report.thresholds.len(), 3);
-    for l in log.iter().filter(|l| l.phase == 2) {
+    let mut cut_short = [0, 0];
+    for l in &log {
         let TrialSpec::GraspUntil(g) = &l.spec else {
             continue;
         };
-        let family = g.grasp.object.family;
-        let f = fam(family);
-        assert_eq!(g.grasp.controllers, vec![exp.oracle[&f]]);
-        assert_eq!(g.stop_epsilon, exp.thresholds[&f].tau);
+        let f = fam(g.grasp.object.family);
+        if l.phase == 2 {
+            assert_eq!(g.grasp.controllers, vec![exp.oracle[&f]]);
+            assert_eq!(g.stop_epsilon, exp.thresholds[&f].tau);
+        } else {
+            assert!(STOP_GRID.contains(&g.stop_epsilon));
+        }
         let oracle = log
             .iter()
             .find(|o| matches!(&o.spec, TrialSpec::Grasp(x) if *x == g.grasp))
@@ -341,8 +346,16 @@ fn replay_rebuilds_the_served_q_tables_bit_for_bit() {
         if cut.probes < full.probes {
             let stop = cut.trace.last().unwrap();
             assert!(stop.epsilon < g.stop_epsilon, "{stop:?}");
+            cut_short[(l.phase == 2) as usize] += 1;
         }
     }
+    assert_eq!(
+        log.iter()
+            .filter(|l| l.phase == 0 && matches!(l.spec, TrialSpec::GraspUntil(_)))
+            .count(),
+        24 * STOP_GRID.len()
+    );
+    assert!(cut_short[0] > 0, "no models-phase threshold stopped a grasp early");
 }
 
 /// Two runs that ran T12 on the same object but stopped it after different probes reached
