@@ -127,6 +127,15 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
             "trails",
         )
         .await;
+        // A replicated file stands for several experiments: the CLI expands it, the
+        // coordinator refuses it whole.
+        expect_error(
+            &s,
+            "prehend/experiments",
+            Some(b"name = \"r\"\nkind = \"null\"\ntrials = 1\nreplicates = [1, 2]\n".to_vec()),
+            "replicates",
+        )
+        .await;
         expect_error(
             &s,
             "prehend/experiments",

@@ -49,6 +49,25 @@ fn quick_haptic_experiment_learns_serves_replays_and_reports() {
         sc["learned_above_0.7"].as_f64().unwrap() > sc["native_above_0.7"].as_f64().unwrap(),
         "{sc}"
     );
+    // The ε-threshold arm ran with a threshold of the models phase's grid per family, and
+    // every arm has its per-family scores.
+    for f in ["cylinder", "rect-prism", "tri-prism"] {
+        let tau = sc[format!("epsilon_threshold/tau/{f}")].as_f64().unwrap();
+        assert!(
+            [0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0].contains(&tau),
+            "{f}: {tau}"
+        );
+        for arm in ["learned", "native", "oracle", "threshold"] {
+            assert!(
+                sc[format!("above_0.7/{arm}/{f}")].is_f64(),
+                "{arm} {f}: {sc}"
+            );
+        }
+        // The threshold arm cuts the oracle's trials short on the same objects: never more
+        // probes per object, so never a larger median.
+        let probes = |arm: &str| sc[format!("median_probes/{arm}/{f}")].as_f64().unwrap();
+        assert!(probes("threshold") <= probes("oracle"), "{f}: {sc}");
+    }
 
     let rt = tokio::runtime::Runtime::new().unwrap();
     let (tables, models) = rt.block_on(async {

@@ -272,3 +272,43 @@ fn a_second_process_under_a_workers_name_keeps_its_leases() {
         "the live name lost its leases: {log}"
     );
 }
+
+/// `prehend up --replicates` runs the experiment once per seed, named `<name>-s<seed>`, and
+/// writes every score's mean and 95% interval over the seeds beside each seed's value.
+#[test]
+fn prehend_up_replicates_an_experiment_and_summarises_the_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("small.toml");
+    std::fs::write(&file, smoke_file(30)).unwrap();
+    let store = dir.path().join("store");
+    let out = Command::new(bin())
+        .args(["up", "--workers", "1", "--store", store.to_str().unwrap()])
+        .args([
+            "--listen",
+            &free_endpoint(),
+            "--experiment",
+            file.to_str().unwrap(),
+        ])
+        .args(["--replicates", "3..4"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for id in ["smoke-it-s3-1", "smoke-it-s4-2"] {
+        assert!(stdout.contains(id), "{stdout}");
+    }
+    let md =
+        std::fs::read_to_string(store.join("reports/smoke-it-replicates/replicates.md")).unwrap();
+    assert!(md.contains("2 replicates at master seeds 3, 4"), "{md}");
+    // The mean contacts row: mean of the two seeds' values, and an interval around it.
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| `mean_contacts` |"))
+        .unwrap_or_else(|| panic!("{md}"));
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    let num = |s: &str| s.parse::<f64>().unwrap();
+    let (mean, a, b) = (num(cells[2]), num(cells[4]), num(cells[5]));
+    assert!((mean - (a + b) / 2.0).abs() < 2e-3, "{row}");
+    assert!(cells[3].starts_with('['), "{row}");
+}

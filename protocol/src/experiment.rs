@@ -227,7 +227,10 @@ impl ExperimentFile {
 /// `spec` at each master seed of `seeds`, named `<name>-s<seed>` so that each replicate's id
 /// says its seed; `spec` itself when `seeds` is empty. Seeds must be distinct, at most
 /// [`MAX_REPLICATES`].
-pub fn replicate(spec: &ExperimentSpec, seeds: &[u64]) -> Result<Vec<ExperimentSpec>, ProtocolError> {
+pub fn replicate(
+    spec: &ExperimentSpec,
+    seeds: &[u64],
+) -> Result<Vec<ExperimentSpec>, ProtocolError> {
     if seeds.is_empty() {
         return Ok(vec![spec.clone()]);
     }
@@ -253,7 +256,9 @@ pub fn replicate(spec: &ExperimentSpec, seeds: &[u64]) -> Result<Vec<ExperimentS
                 seed,
                 params: spec.params.clone(),
             };
-            r.validate().map(|()| r)
+            r.validate()
+                .map(|()| r)
+                .map_err(|e| ProtocolError::Spec(format!("replicate name `<name>-s{seed}`: {e}")))
         })
         .collect()
 }
@@ -464,11 +469,11 @@ mod tests {
         }
         assert_eq!(builtin("null").unwrap().total(), 10_000);
         assert_eq!(builtin("smoke").unwrap().total(), 200);
-        // Models, learning, the test phase's arms and at most one lift/shake re-run per learned
-        // test episode.
+        // Models (420 grasps, each also at 6 ε thresholds), learning, the test phase's arms and
+        // at most one lift/shake re-run per learned test episode.
         assert_eq!(
             builtin("haptic-full").unwrap().total(),
-            420 + 15 * 1600 + 2000 + 1500
+            2940 + 15 * 1600 + 2000 + 1500
         );
         assert!(builtin("nope").is_none());
     }

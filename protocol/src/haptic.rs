@@ -293,7 +293,7 @@ pub static BUILTINS: &[Builtin] = &[
     },
     Builtin {
         name: "haptic-full",
-        doc: "the paper's configuration: 420 model trials, 15 runs × 1,600 learning trials, 100 test trials per arm",
+        doc: "the paper's configuration: 420 model grasps (each also re-run at 6 ε thresholds), 15 runs × 1,600 learning trials, 100 test trials per arm",
         params: || KindParams::Haptic(HapticKindParams::default()),
     },
 ];

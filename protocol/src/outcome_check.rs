@@ -6,7 +6,7 @@
 use crate::canonical::{TeleopOutcome, TeleopSpec};
 use crate::finite;
 use crate::fit::{FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
-use crate::grasp::{GraspOutcome, GraspSpec, ShakeResult, TracePoint};
+use crate::grasp::{GraspOutcome, GraspSpec, GraspUntilSpec, ShakeResult, TracePoint};
 use crate::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec};
 use crate::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
 
@@ -21,7 +21,7 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::Null, TrialOutcome::Null) => Ok(()),
         (TrialSpec::Smoke(_), TrialOutcome::Smoke(o)) => smoke(o),
         (TrialSpec::Grasp(g), TrialOutcome::Grasp(o)) => grasp(g, o),
-        (TrialSpec::GraspUntil(g), TrialOutcome::Grasp(o)) => grasp(&g.grasp, o),
+        (TrialSpec::GraspUntil(g), TrialOutcome::Grasp(o)) => grasp_until(g, o),
         (TrialSpec::Haptic(h), TrialOutcome::Haptic(o)) => haptic(h, o),
         (TrialSpec::Fit(FitSpec::Gmm(f)), TrialOutcome::Fit(FitOutcome::Gmm(o))) => fit(f, o),
         (TrialSpec::Adapt(a), TrialOutcome::Adapt(o)) => o.validate(a),
@@ -161,6 +161,22 @@ fn grasp(g: &GraspSpec, o: &GraspOutcome) -> Result<(), String> {
     })
 }
 
+/// A grasp stopped by a threshold: a plain grasp's checks, and an early stop only where the
+/// rule stops (ε below the threshold at the last point), so a worker cannot invent one.
+fn grasp_until(g: &GraspUntilSpec, o: &GraspOutcome) -> Result<(), String> {
+    grasp(&g.grasp, o)?;
+    if o.converged || o.timed_out {
+        return Ok(());
+    }
+    let last = o.trace.last().map_or(f64::INFINITY, |p| p.epsilon);
+    ensure(last < g.stop_epsilon, || {
+        format!(
+            "stopped early at ε = {last}, not below the threshold {}",
+            g.stop_epsilon
+        )
+    })
+}
+
 fn haptic(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String> {
     ensure((o.run, o.index) == (h.run, h.index), || {
         format!(
@@ -259,6 +275,48 @@ mod tests {
         let e = check(&smoke, &TrialOutcome::Null).unwrap_err();
         assert_eq!(e, "a null outcome does not answer a smoke trial");
         assert_eq!(check(&TrialSpec::Null, &TrialOutcome::Null), Ok(()));
+    }
+
+    /// A threshold-stopped grasp may end early only below its threshold.
+    #[test]
+    fn a_grasp_until_outcome_must_have_stopped_below_its_threshold() {
+        use crate::grasp::{ContactSubset, GraspUntilSpec, ObjectFamily, ObjectPose};
+        let spec = TrialSpec::GraspUntil(GraspUntilSpec {
+            grasp: GraspSpec::seed000(1, ObjectFamily::Cylinder, ContactSubset::T12),
+            stop_epsilon: 0.1,
+        });
+        let point = |probe, epsilon| TracePoint {
+            controller: 0,
+            probe,
+            epsilon,
+            epsilon_dot: 0.0,
+            converged: false,
+        };
+        let outcome = |last_epsilon: f64, converged: bool| {
+            TrialOutcome::Grasp(GraspOutcome {
+                object_params: vec![0.04, 0.1],
+                object_pose: ObjectPose {
+                    x: 0.0,
+                    y: 0.0,
+                    yaw: 0.0,
+                },
+                contacts: Vec::new(),
+                mu0: Some(0.1),
+                epsilon: last_epsilon,
+                ferrari_canny: 0.0,
+                probes: 2,
+                converged,
+                timed_out: false,
+                trace: vec![point(1, 0.5), point(2, last_epsilon)],
+                first_contact_probe: vec![1, 1, 1],
+                final_joints: vec![0.0; 9],
+                shake: None,
+            })
+        };
+        assert_eq!(check(&spec, &outcome(0.05, false)), Ok(()));
+        assert_eq!(check(&spec, &outcome(0.5, true)), Ok(()), "converged");
+        let err = check(&spec, &outcome(0.5, false)).unwrap_err();
+        assert!(err.contains("not below the threshold 0.1"), "{err}");
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub fn markdown(replicates: &[Status]) -> String {
     let base = base_name(replicates);
     let seeds: Vec<String> = replicates.iter().map(|s| s.spec.seed.to_string()).collect();
     let mut out = format!(
-        "# Replicates of `{base}`\n\n{} replicates at master seeds {} ({}). Each score: the mean over replicates and its two-sided 95% t interval (mean ± t₀.₉₇₅,ₙ₋₁ · s/√n, n = the replicates that report it).\n\n",
+        "# Replicates of `{base}`\n\n{} replicates at master seeds {} ({}). Each score: the mean over the finished replicates and its two-sided 95% t interval (mean ± t₀.₉₇₅,ₙ₋₁ · s/√n, n = the finished replicates that report it; not clamped to a score's range).\n\n",
         replicates.len(),
         seeds.join(", "),
         replicates
@@ -34,7 +34,7 @@ pub fn markdown(replicates: &[Status]) -> String {
         .count();
     if unfinished > 0 {
         out.push_str(&format!(
-            "**{unfinished} replicate(s) did not finish**: their scores are partial.\n\n"
+            "**{unfinished} replicate(s) did not finish**: their columns show partial scores, which the means and intervals leave out.\n\n"
         ));
     }
     let shown = replicates.len().min(SEED_COLUMNS);
@@ -51,7 +51,12 @@ pub fn markdown(replicates: &[Status]) -> String {
             .iter()
             .map(|s| s.scores.get(key).copied())
             .collect();
-        let present: Vec<f64> = values.iter().flatten().copied().collect();
+        let present: Vec<f64> = replicates
+            .iter()
+            .zip(&values)
+            .filter(|(s, _)| s.state == ExperimentState::Done)
+            .filter_map(|(_, v)| *v)
+            .collect();
         let (mean, interval) = match mean_interval(&present) {
             Some((m, lo, hi)) => (fmt(m), format!("[{}, {}]", fmt(lo), fmt(hi))),
             None if present.len() == 1 => (fmt(present[0]), "one replicate".into()),
@@ -70,7 +75,10 @@ pub fn markdown(replicates: &[Status]) -> String {
 /// by arm, columns by family, cells `mean [low, high]`.
 pub fn terminal(replicates: &[Status]) -> String {
     let mut cells: BTreeMap<&str, BTreeMap<(&str, &str), Vec<f64>>> = BTreeMap::new();
-    for s in replicates {
+    for s in replicates
+        .iter()
+        .filter(|s| s.state == ExperimentState::Done)
+    {
         for (key, v) in &s.scores {
             let mut parts = key.splitn(3, '/');
             if let (Some(m), Some(r), Some(c)) = (parts.next(), parts.next(), parts.next()) {
@@ -83,11 +91,20 @@ pub fn terminal(replicates: &[Status]) -> String {
             }
         }
     }
+    let done = replicates
+        .iter()
+        .filter(|s| s.state == ExperimentState::Done)
+        .count();
     let mut out = format!(
-        "{} over {} replicates: mean [95% interval]\n",
+        "{} over {done} finished replicates: mean [95% interval]\n",
         base_name(replicates),
-        replicates.len()
     );
+    if done < replicates.len() {
+        out.push_str(&format!(
+            "({} replicate(s) did not finish and are left out)\n",
+            replicates.len() - done
+        ));
+    }
     for (metric, table) in &cells {
         let columns: BTreeSet<&str> = table.keys().map(|(_, c)| *c).collect();
         let rows: BTreeSet<&str> = table.keys().map(|(r, _)| *r).collect();
@@ -181,7 +198,9 @@ mod tests {
         assert!(md.starts_with("# Replicates of `smoke`"), "{md}");
         assert!(md.contains("master seeds 11, 12, 13"), "{md}");
         assert!(
-            md.contains("| `above_0.7/learned/cylinder` | 0.950 | [0.826, 1.074] | 0.900 | 0.950 | 1 |"),
+            md.contains(
+                "| `above_0.7/learned/cylinder` | 0.950 | [0.826, 1.074] | 0.900 | 0.950 | 1 |"
+            ),
             "{md}"
         );
         // Two replicates report `x`, with no spread: the interval collapses on the mean.
@@ -189,5 +208,25 @@ mod tests {
         let t = terminal(&r);
         assert!(t.contains("above_0.7"), "{t}");
         assert!(t.contains("0.950 [0.826, 1.074]"), "{t}");
+    }
+
+    /// A replicate that did not finish shows its partial values, outside the intervals.
+    #[test]
+    fn unfinished_replicates_are_left_out_of_the_intervals() {
+        let mut failed = status(13, &[("x", 100.0)]);
+        failed.state = ExperimentState::Failed;
+        let r = [status(11, &[("x", 1.0)]), status(12, &[("x", 3.0)]), failed];
+        let md = markdown(&r);
+        assert!(md.contains("1 replicate(s) did not finish"), "{md}");
+        // Mean 2, s = √2, t₀.₉₇₅,₁ = 12.706205: half-width 12.706205 · √2/√2 = 12.706.
+        assert!(
+            md.contains("| `x` | 2 | [-10.706, 14.706] | 1 | 3 | 100 |"),
+            "{md}"
+        );
+        let t = terminal(&r);
+        assert!(
+            t.contains("over 2 finished replicates") && t.contains("left out"),
+            "{t}"
+        );
     }
 }

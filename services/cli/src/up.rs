@@ -316,10 +316,19 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
             .filter(|s| ids.contains(&s.id))
             .cloned()
             .collect();
-        let dir = cluster
+        // Two groups of one name (the same file twice) get a directory each.
+        let mut dir = cluster
             .store
             .join("reports")
             .join(format!("{base}-replicates"));
+        let mut n = 1;
+        while dir.exists() {
+            n += 1;
+            dir = cluster
+                .store
+                .join("reports")
+                .join(format!("{base}-replicates-{n}"));
+        }
         match crate::replicates::write(&group, &dir) {
             Ok(path) => {
                 println!("\n{}", crate::replicates::terminal(&group));

@@ -43,7 +43,10 @@ impl Haptic {
             if let Some((_, _, c)) = best {
                 self.oracle.insert(fam(family), c);
                 let f = fam(family);
-                let converged = self.model_results.get(&(f, c)).map_or(&[][..], Vec::as_slice);
+                let converged = self
+                    .model_results
+                    .get(&(f, c))
+                    .map_or(&[][..], Vec::as_slice);
                 let candidates: Vec<(f64, &[TrialResult])> = STOP_GRID
                     .iter()
                     .enumerate()
@@ -170,7 +173,12 @@ impl Haptic {
             return;
         };
         let family = u.grasp.object.family;
-        let c = u.grasp.controllers.first().copied().unwrap_or(ContactSubset::T12);
+        let c = u
+            .grasp
+            .controllers
+            .first()
+            .copied()
+            .unwrap_or(ContactSubset::T12);
         self.stop_results
             .entry((fam(family), c, k as u8))
             .or_default()

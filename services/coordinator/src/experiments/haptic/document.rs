@@ -193,7 +193,12 @@ fn test_table(report: &Report, family: &str) -> Table {
             vec![
                 r.arm.clone(),
                 st.n.to_string(),
-                format!("{} ({:.0}–{:.0}%)", pct(st.above_07), 100.0 * lo, 100.0 * hi),
+                format!(
+                    "{} ({:.0}–{:.0}%)",
+                    pct(st.above_07),
+                    100.0 * lo,
+                    100.0 * hi
+                ),
                 format!("{:.3}", st.mean),
                 format!("{:.4}", st.variance),
                 format!("{:.1}", st.median_probes),

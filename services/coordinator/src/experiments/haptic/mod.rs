@@ -160,10 +160,13 @@ pub struct Haptic {
     absorbed: u64,
     /// Learning episodes absorbed over all runs (the q-table model's version).
     episodes: u64,
+    /// Set when restored items do not follow this build's item layout (a store written by an
+    /// older build): the experiment then fails with this message instead of running on.
+    layout_error: Option<String>,
 }
 
 /// The experiment's Q-learning parameters: the `[haptic]` table's `gamma` (default 1 per
-/// decision), `gamma_probe` (0.97 per probe), `q_init` (1, optimistic) and `alpha_min` (0.02),
+/// decision), `gamma_probe` (0.95 per probe), `q_init` (1, optimistic) and `alpha_min` (0.02),
 /// and a **temperature schedule scaled to the run length**: `e_τ = learning_trials / 4`, so
 /// every configuration ends at τ ≈ 0.029 (the learn default `e_τ = 400` is the full 1,600-trial
 /// run's). Why these values: docs/haptic.md.
@@ -255,6 +258,7 @@ impl Haptic {
             shake_groups: None,
             absorbed: 0,
             episodes: 0,
+            layout_error: None,
         })
     }
 
@@ -305,8 +309,19 @@ impl Experiment for Haptic {
         self.params.total_trials() + shakes
     }
 
-    fn restore(&mut self, _item: u64, planned: &Planned) {
+    fn restore(&mut self, item: u64, planned: &Planned) {
         let ph = planned.phase.min(2) as usize;
+        // Items below `phase_total(0)` are the models phase's, and only they are.
+        if (ph == 0) != (item < self.phase_total(0)) && self.layout_error.is_none() {
+            self.layout_error = Some(format!(
+                "item {item} of this haptic experiment was planned in phase {ph}, where this build plans the {} phase: an older Prehend planned it (before the models phase re-ran its grasps at ε thresholds). Its trial log is kept as it is; submit the spec again to run it with this build",
+                if item < self.phase_total(0) {
+                    "models"
+                } else {
+                    "learning or test"
+                }
+            ));
+        }
         self.planned[ph] += 1;
         if let (1, TrialSpec::Haptic(h)) = (ph, &planned.spec)
             && let Some(r) = self.runs.get_mut(h.run as usize)
@@ -316,6 +331,9 @@ impl Experiment for Haptic {
     }
 
     fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
+        if let Some(e) = &self.layout_error {
+            return Err(e.clone());
+        }
         self.plan_next(ctx.outstanding, out)
     }
 
@@ -362,6 +380,13 @@ impl Experiment for Haptic {
     }
 
     fn document(&self) -> Document {
-        document::document(&self.report(), &self.library)
+        let mut doc = document::document(&self.report(), &self.library);
+        if let Some(e) = &self.layout_error {
+            doc.blocks.insert(
+                0,
+                prehend_protocol::report::Block::Text(format!("**Not valid:** {e}.")),
+            );
+        }
+        doc
     }
 }

@@ -163,16 +163,16 @@ impl Haptic {
                 out.insert(format!("{key}_above_0.7"), s.above_07);
                 out.insert(format!("{key}_mean_score"), s.mean);
                 out.insert(format!("{key}_median_probes"), s.median_probes);
+                out.insert(format!("{key}_shake_success"), s.shake_success);
             }
         }
         // Per arm and family (`metric/arm/family`: a table on the terminal, and what a
         // replicate summary gives intervals for).
-        let per_arm = std::iter::once(("learned", learned))
-            .chain(
-                summary_arms
-                    .iter()
-                    .filter_map(|(a, k)| self.test.get(a).map(|v| (*k, v.clone()))),
-            );
+        let per_arm = std::iter::once(("learned", learned)).chain(
+            summary_arms
+                .iter()
+                .filter_map(|(a, k)| self.test.get(a).map(|v| (*k, v.clone()))),
+        );
         for (key, v) in per_arm {
             for family in ObjectFamily::SEED000 {
                 let s = stats(v.iter().filter(|r| r.family == family));

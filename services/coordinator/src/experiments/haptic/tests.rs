@@ -355,7 +355,21 @@ fn replay_rebuilds_the_served_q_tables_bit_for_bit() {
             .count(),
         24 * STOP_GRID.len()
     );
-    assert!(cut_short[0] > 0, "no models-phase threshold stopped a grasp early");
+    assert!(
+        cut_short[0] > 0,
+        "no models-phase threshold stopped a grasp early"
+    );
+    // This configuration (seed 5) picks τ = 0.03 on every family, which stops 2 test grasps
+    // before their oracle trial converges.
+    assert!(
+        exp.thresholds.values().all(|t| t.tau > 0.0),
+        "{:?}",
+        exp.thresholds
+    );
+    assert!(
+        cut_short[1] > 0,
+        "no test-phase threshold trial stopped early"
+    );
 }
 
 /// Two runs that ran T12 on the same object but stopped it after different probes reached
@@ -450,4 +464,44 @@ fn policy_queries_with_bad_states_get_clear_errors() {
         );
     }
     assert_eq!(exp.policy("other", b"{}").unwrap_err().error, "not_found");
+}
+
+/// A store planned by a build before the threshold re-runs has learning items right after the
+/// 24 converged models-phase grasps: the experiment fails with a message, never runs on a
+/// mislaid layout.
+#[test]
+fn items_of_an_older_layout_fail_the_experiment_with_a_message() {
+    let mut exp = Haptic::new(&spec()).unwrap();
+    let mut restore = |item: u64, phase: u32| {
+        let spec = if phase == 0 {
+            exp.model_item(item)
+        } else {
+            exp.learning_item(0, 0)
+        };
+        exp.restore(item, &Planned { phase, spec });
+    };
+    for i in 0..24 {
+        restore(i, 0);
+    }
+    restore(24, 1);
+    let err = match exp.plan(PlanCtx::unbounded(25, 25), &mut Effects::default()) {
+        Err(e) => e,
+        Ok(_) => panic!("an older layout was planned on"),
+    };
+    assert!(
+        err.contains("older Prehend") && err.contains("item 24"),
+        "{err}"
+    );
+    assert!(
+        matches!(&exp.document().blocks[0], prehend_protocol::report::Block::Text(t) if t.contains("Not valid")),
+        "the report says so first"
+    );
+    // This build's own layout restores cleanly.
+    let (fresh, planned, _) = run_all();
+    assert!(fresh.layout_error.is_none());
+    let mut again = Haptic::new(&spec()).unwrap();
+    for (i, p) in planned.iter().enumerate() {
+        again.restore(i as u64, p);
+    }
+    assert!(again.layout_error.is_none());
 }
