@@ -16,6 +16,7 @@ mod document;
 mod serve;
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use prehend_learn::ttest::{self, TTest};
 use prehend_protocol::ErrorReply;
@@ -106,6 +107,8 @@ pub struct Vision {
     seed: u64,
     planned: u64,
     results: Vec<ObjectResults>,
+    /// Each object's model as the policy serves it: shared with running queries, not copied.
+    served: Vec<Option<Arc<AspectModel>>>,
 }
 
 impl Vision {
@@ -118,6 +121,7 @@ impl Vision {
             seed: spec.seed,
             planned: 0,
             results: vec![ObjectResults::default(); p.vision.objects.len()],
+            served: vec![None; p.vision.objects.len()],
         })
     }
 
@@ -192,6 +196,11 @@ impl Experiment for Vision {
     fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
         (self.planned, self.results) =
             prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        self.served = self
+            .results
+            .iter()
+            .map(|r| r.model.clone().map(Arc::new))
+            .collect();
         Ok(())
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
@@ -216,6 +225,7 @@ impl Experiment for Vision {
                     });
                 }
                 self.results[k].model = o.model.clone();
+                self.served[k] = o.model.clone().map(Arc::new);
                 self.results[k].drawings = o.drawings.clone();
             }
             Some(split) => {
@@ -312,12 +322,12 @@ impl Experiment for Vision {
                 prehend_protocol::experiment::excerpt(name)
             )));
         }
-        let models: Vec<(AspectObject, Option<AspectModel>)> = self
+        let models: Vec<(AspectObject, Option<Arc<AspectModel>>)> = self
             .table
             .objects
             .iter()
             .copied()
-            .zip(self.results.iter().map(|r| r.model.clone()))
+            .zip(self.served.iter().cloned())
             .collect();
         let learn = self.table.learn.clone();
         Ok(Box::new(move || serve::answer(&models, &learn, &query)))

@@ -9,6 +9,8 @@
 //! to the camera in the object's frame); `covered` is false, and `aspects` empty, when no
 //! learned constellation is observed in the image.
 
+use std::sync::Arc;
+
 use base64::Engine;
 use prehend_learn::aspect_learning::{edge_params, estimate, from_model};
 use prehend_learn::edgel::EdgelMap;
@@ -137,7 +139,7 @@ fn image(q: Query) -> Result<Gray, ErrorReply> {
 }
 
 pub fn answer(
-    models: &[(AspectObject, Option<AspectModel>)],
+    models: &[(AspectObject, Option<Arc<AspectModel>>)],
     learn: &AspectLearnParams,
     query: &[u8],
 ) -> Result<Vec<u8>, ErrorReply> {

@@ -249,9 +249,10 @@ fn plate_model(object: AspectObject, learn: &AspectLearnParams) -> AspectModel {
 }
 
 use prehend_protocol::vision::AspectLearnParams;
+use std::sync::Arc;
 
 fn ask(
-    models: &[(AspectObject, Option<AspectModel>)],
+    models: &[(AspectObject, Option<Arc<AspectModel>>)],
     learn: &AspectLearnParams,
     q: &Value,
 ) -> Result<Value, String> {
@@ -281,7 +282,7 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
     let models = vec![
         (
             AspectObject::Cup,
-            Some(plate_model(AspectObject::Cup, &learn)),
+            Some(Arc::new(plate_model(AspectObject::Cup, &learn))),
         ),
         (AspectObject::Mug, None),
     ];
@@ -367,10 +368,10 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
     // Noise: thousands of edgels, refused before any matching when the model is large.
     let many = vec![(
         AspectObject::Cup,
-        Some(AspectModel {
+        Some(Arc::new(AspectModel {
             chains: vec![plate_model(AspectObject::Cup, &learn).chains[0].clone(); 6000],
             ..plate_model(AspectObject::Cup, &learn)
-        }),
+        })),
     )];
     let noise: Vec<f64> = (0..4096)
         .map(|i| {
