@@ -2,8 +2,8 @@
 //! built-in `haptic-quick` configuration end to end. Then, over a real Zenoh session:
 //! * the learned policy beats the random native controller on the test set by the margin below;
 //! * policy queries with malformed or unknown states get clear error replies;
-//! * after a `kill -9` of the coordinator, recovery by replay of the trial log serves the very
-//!   same Q-tables (postcard bytes) and dynamic models as before;
+//! * after a `kill -9` of the coordinator, recovery from its checkpoint serves the very same
+//!   Q-tables (postcard bytes) and dynamic models as before;
 //! * `prehend report` writes the Markdown report and its figures.
 
 mod common;
@@ -29,7 +29,9 @@ async fn ask(s: &zenoh::Session, id: &str, q: &str) -> Result<Value, String> {
 #[test]
 fn quick_haptic_experiment_learns_serves_replays_and_reports() {
     let mut c = Cluster::new();
-    c.start_coordinator(&[]);
+    // Checkpoints along the way (the kind's learned state and counters, every 500 outcomes)
+    // and at the end, so that the restart below resumes from one.
+    c.start_coordinator(&["--checkpoint-every", "500"]);
     c.start_worker("w0", &[]);
     c.start_worker("w1", &[]);
     c.wait_workers(2);
@@ -146,7 +148,8 @@ fn quick_haptic_experiment_learns_serves_replays_and_reports() {
     assert_eq!(before.len(), 3);
     assert!(body(&models)["models_kept"].as_u64().unwrap() > 0);
 
-    // Kill the coordinator; its replacement rebuilds everything by replaying the trial log.
+    // Kill the coordinator; its replacement rebuilds everything from the last checkpoint (and
+    // the log after it, if any).
     c.coordinator.as_mut().unwrap().kill9();
     c.start_coordinator(&[]);
     let (tables2, models2) = rt.block_on(async {

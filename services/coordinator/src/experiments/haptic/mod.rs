@@ -32,6 +32,7 @@
 //! query) and `document` (the report's tables and figures).
 
 mod absorb;
+mod checkpoint;
 mod document;
 mod plan;
 mod serve;
@@ -339,6 +340,14 @@ impl Experiment for Haptic {
 
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         self.absorb_one(c, out)
+    }
+
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        Some(self.checkpoint_bytes())
+    }
+
+    fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
+        self.resume_from(bytes)
     }
 
     /// Each learning run is a stream of its own: runs learn independent tables, so one run's

@@ -505,3 +505,69 @@ fn items_of_an_older_layout_fail_the_experiment_with_a_message() {
     }
     assert!(again.layout_error.is_none());
 }
+
+/// Checkpoints taken during a live run (models phase, learning, first and second test
+/// stage), resumed on a fresh experiment with the items planned after them restored and the
+/// log after them absorbed, give the whole run's state bit for bit: every field, the served
+/// tables and library, the report.
+#[test]
+fn a_checkpoint_and_the_log_after_it_rebuild_the_run_bit_for_bit() {
+    let cut_after = [30u64, 180, 200, 210];
+    let mut checkpoints: Vec<(u64, u64, Vec<u8>)> = Vec::new();
+    let (exp, planned, log, _) = run_chunked_with(7, &mut |h, item| {
+        if cut_after.contains(&item) {
+            let next_item = h.planned.iter().sum();
+            checkpoints.push((item, next_item, h.checkpoint().unwrap()));
+        }
+    });
+    assert!(
+        log.len() > 212,
+        "{} items: the cuts must fall inside",
+        log.len()
+    );
+    assert_eq!(checkpoints.len(), cut_after.len());
+    for (cut, next_item, bytes) in checkpoints {
+        let mut r = Haptic::new(&spec()).unwrap();
+        r.resume(&bytes).unwrap();
+        for (i, p) in planned.iter().enumerate().skip(next_item as usize) {
+            r.restore(i as u64, p);
+        }
+        for l in log.iter().filter(|l| l.item > cut) {
+            r.absorb(
+                &Committed {
+                    item: l.item,
+                    phase: l.phase,
+                    spec: &l.spec,
+                    result: &l.result,
+                },
+                &mut Effects::default(),
+            );
+        }
+        assert_eq!(r.checkpoint(), exp.checkpoint(), "cut after item {cut}");
+        for run in 0..2 {
+            assert_eq!(r.table_bytes(run), exp.table_bytes(run));
+        }
+        assert_eq!(r.model("dynamic-models"), exp.model("dynamic-models"));
+        assert_eq!(r.report(), exp.report());
+        assert!(matches!(
+            r.plan(
+                PlanCtx::unbounded(planned.len() as u64, 0),
+                &mut Effects::default()
+            )
+            .unwrap(),
+            Plan::Done
+        ));
+    }
+    // A checkpoint of another spec, or bytes that are not one, are refused.
+    let mut other = Haptic::new(&spec()).unwrap();
+    assert!(other.resume(b"\x04\x00garbage").is_err());
+    let mut three_runs = spec();
+    if let KindParams::Haptic(h) = &mut three_runs.params {
+        h.haptic.runs = 3;
+    }
+    let err = Haptic::new(&three_runs)
+        .unwrap()
+        .resume(&exp.checkpoint().unwrap())
+        .unwrap_err();
+    assert!(err.contains("learning runs"), "{err}");
+}
