@@ -152,6 +152,20 @@ impl Experiment for FitDemo {
     fn restore(&mut self, _item: u64, _planned: &Planned) {
         self.planned += 1;
     }
+    /// Counters and each K's best restart: all the selection needs.
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        Some(prehend_protocol::codec::to_postcard(&(
+            self.planned,
+            self.failed,
+            self.absorbed,
+            &self.best,
+        )))
+    }
+    fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
+        (self.planned, self.failed, self.absorbed, self.best) =
+            prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        Ok(())
+    }
     fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
         if self.planned == 0 {
             out.snapshots.push(Snapshot {
@@ -314,6 +328,15 @@ mod tests {
     /// Runs every fit in this process, computed in the order of `order` (a permutation) and
     /// absorbed in item order as the coordinator does; returns the selection's JSON.
     fn select(order: impl Fn(usize) -> usize) -> (String, FitDemo) {
+        select_with_checkpoint(order, None).0
+    }
+
+    /// [`select`], also resuming a fresh experiment from a checkpoint taken after `cut` items
+    /// and absorbing the rest into it; returns both.
+    fn select_with_checkpoint(
+        order: impl Fn(usize) -> usize,
+        cut: Option<usize>,
+    ) -> ((String, FitDemo), Option<FitDemo>) {
         let mut exp = FitDemo::new(&spec()).unwrap();
         let mut fx = Effects::default();
         let Plan::Items(items) = exp.plan(PlanCtx::unbounded(0, 0), &mut fx).unwrap() else {
@@ -334,18 +357,42 @@ mod tests {
             );
         }
         let results: Vec<_> = results.into_iter().map(Option::unwrap).collect();
+        let mut resumed = None;
         for i in 0..n {
-            exp.absorb(
-                &Committed {
-                    item: i as u64,
-                    phase: 0,
-                    spec: &items[i].spec,
-                    result: &results[i],
-                },
-                &mut Effects::default(),
-            );
+            if Some(i) == cut {
+                let mut r = FitDemo::new(&spec()).unwrap();
+                r.resume(&exp.checkpoint().unwrap()).unwrap();
+                resumed = Some(r);
+            }
+            let c = Committed {
+                item: i as u64,
+                phase: 0,
+                spec: &items[i].spec,
+                result: &results[i],
+            };
+            exp.absorb(&c, &mut Effects::default());
+            if let Some(r) = resumed.as_mut() {
+                r.absorb(&c, &mut Effects::default());
+            }
         }
-        (exp.model("selection").unwrap().1, exp)
+        ((exp.model("selection").unwrap().1, exp), resumed)
+    }
+
+    /// A checkpoint mid-run and the rest absorbed after it give the same selection, scores and
+    /// state as the whole run; bytes that are not a checkpoint are refused.
+    #[test]
+    fn a_checkpoint_and_the_rest_give_the_whole_selection() {
+        let ((json, exp), resumed) = select_with_checkpoint(|i| i, Some(17));
+        let r = resumed.unwrap();
+        assert_eq!(r.model("selection").unwrap().1, json);
+        assert_eq!(r.scores(), exp.scores());
+        assert_eq!(r.checkpoint(), exp.checkpoint());
+        assert!(
+            FitDemo::new(&spec())
+                .unwrap()
+                .resume(b"\x04\x00zz")
+                .is_err()
+        );
     }
 
     /// The distributed reduction equals the same fits run in one process, and the selection
