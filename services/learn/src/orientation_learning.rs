@@ -1,0 +1,388 @@
+//! Seed 000's visual context (Sec. 6.1): constellations whose orientation in an image predicts
+//! the hand orientation of a good grasp, learned case by case.
+//!
+//! A feature f is a [`Constellation`]; on an image it responds with s_f and the orientation θ_f
+//! of its strongest occurrence. Its case list holds the offsets Δθ = θ_h − θ_f of the training
+//! images where it was present (s_f ≥ `presence`), θ_h the hand orientation of the grasp;
+//! a von Mises mixture over them, K by ICL, models them. Angles are folded by the object's
+//! symmetry: with period P = 2π/n, every angle is multiplied by n, so orientations P apart are
+//! one.
+//!
+//! **Recommend.** Among features responding above both their threshold t_f and `presence`,
+//! the one of highest KSD_f; of its mixture's modes with at least `min_support` offsets (each
+//! offset supports its most probable mode), the one of largest κ; θ = θ_f + μ_k.
+//!
+//! **KSD_f** is the Kolmogorov–Smirnov distance between f's responses on the past cases where
+//! its recommendation was correct and where it was wrong, t_f the threshold attaining it. The
+//! paper counts "recommendations made in the past"; here every feature that could recommend is
+//! scored on every case (what it would have recommended, before the case enters its list), so a
+//! feature earns its KSD without having to be chosen first. A feature never wrong so far has
+//! KSD 1 − 1/(c + 1) after c correct cases, so longer records rank higher.
+//!
+//! **Learn one case** (the paper's loop): recommend; if the error modulo symmetry exceeds
+//! `correct_within`, refit every mixture from the case lists and recommend again; if still
+//! wrong, add two features: a random primitive of the image (one of its strongest-response
+//! pixels) and an existing feature extended by a random strong pixel near its last element.
+//! Every `discard_every` cases, features never chosen that are older than that are dropped.
+
+use rand::seq::IndexedRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::circular::{VonMisesMixture, ks_distance, wrap};
+use crate::constellation::{Constellation, PrimitiveField};
+use crate::error::LearnError;
+
+/// The loop's settings; the paper leaves every one open (docs/vision.md lists our choices).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OrientationParams {
+    /// A recommendation is correct within this error modulo symmetry, rad.
+    pub correct_within: f64,
+    /// The object's symmetry order n: hand orientations 2π/n apart are equivalent.
+    pub symmetry: u32,
+    /// Offsets a mode needs to be recommended from.
+    pub min_support: usize,
+    /// Largest number of mixture components tried by ICL.
+    pub max_k: usize,
+    /// A feature is present in an image from this response on.
+    pub presence: f64,
+    /// Cases between discards of unused features.
+    pub discard_every: usize,
+    /// Features kept at most (the oldest unused go first).
+    pub max_features: usize,
+    /// A new element of an extended feature lies this far from its last element, pixels.
+    pub extend_radius: (f64, f64),
+    /// New primitives come from the strongest pixels: this fraction of them.
+    pub strong_fraction: f64,
+    /// Placements this close to the border are not scored, pixels.
+    pub margin: usize,
+    pub seed: u64,
+}
+
+impl Default for OrientationParams {
+    fn default() -> Self {
+        Self {
+            correct_within: 15f64.to_radians(),
+            symmetry: 1,
+            min_support: 3,
+            max_k: 3,
+            presence: 0.7,
+            discard_every: 25,
+            max_features: 200,
+            extend_radius: (5.0, 16.0),
+            strong_fraction: 0.05,
+            margin: 3,
+            seed: 0,
+        }
+    }
+}
+
+/// A learned feature and its record.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Feature {
+    pub constellation: Constellation,
+    /// Folded offsets n·(θ_h − θ_f) of the cases where the feature was present.
+    pub offsets: Vec<f64>,
+    pub mixture: Option<VonMisesMixture>,
+    /// Responses on the cases where its recommendation was correct, and wrong.
+    pub correct: Vec<f64>,
+    pub wrong: Vec<f64>,
+    pub ksd: f64,
+    pub threshold: f64,
+    /// Times chosen as the recommendation, and the case it was added on.
+    pub chosen: u32,
+    pub born: usize,
+}
+
+/// A recommended hand orientation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Recommendation {
+    /// Hand orientation, rad, in [0, 2π/n).
+    pub orientation: f64,
+    pub feature: usize,
+    /// The feature's response, its KSD and the chosen mode's κ.
+    pub strength: f64,
+    pub ksd: f64,
+    pub kappa: f64,
+}
+
+/// What one training case did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Step {
+    /// The first recommendation was within `correct_within`.
+    Correct,
+    /// Wrong at first, right after refitting the mixtures.
+    Corrected,
+    /// Still wrong (or no recommendation): two features were added.
+    Added,
+}
+
+#[derive(Clone, Debug)]
+pub struct OrientationLearner {
+    pub params: OrientationParams,
+    pub features: Vec<Feature>,
+    rng: ChaCha8Rng,
+    cases: usize,
+}
+
+impl OrientationLearner {
+    pub fn new(params: OrientationParams) -> Result<Self, LearnError> {
+        let ok = params.correct_within > 0.0
+            && params.correct_within.is_finite()
+            && (1..=360).contains(&params.symmetry)
+            && params.min_support >= 1
+            && (1..=8).contains(&params.max_k)
+            && (0.0..1.0).contains(&params.presence)
+            && params.discard_every >= 1
+            && params.max_features >= 2
+            && 1.0 <= params.extend_radius.0
+            && params.extend_radius.0 <= params.extend_radius.1
+            && params.strong_fraction > 0.0
+            && params.strong_fraction <= 1.0;
+        if !ok {
+            return Err(LearnError::InvalidParameter {
+                name: "orientation learning",
+                reason: "threshold > 0, symmetry 1..=360, support ≥ 1, K 1..=8, presence in [0, 1), discard ≥ 1, ≥ 2 features, 1 ≤ radii in order, strong fraction in (0, 1]",
+            });
+        }
+        Ok(Self {
+            rng: ChaCha8Rng::seed_from_u64(params.seed),
+            params,
+            features: Vec::new(),
+            cases: 0,
+        })
+    }
+
+    fn fold(&self) -> f64 {
+        f64::from(self.params.symmetry)
+    }
+
+    /// The error between two hand orientations modulo the object's symmetry, rad.
+    pub fn error(&self, a: f64, b: f64) -> f64 {
+        wrap(self.fold() * (a - b)).abs() / self.fold()
+    }
+
+    /// Every feature's response to `field`: (s_f, θ_f, pixel of the first element).
+    fn respond_all(&self, field: &PrimitiveField) -> Vec<(f64, f64, (usize, usize))> {
+        self.features
+            .iter()
+            .map(|f| {
+                let r = f.constellation.respond(field, self.params.margin);
+                (r.strength, r.orientation, r.pixel)
+            })
+            .collect()
+    }
+
+    /// What feature `i` would recommend at response (s, θ_f), with the mode's κ.
+    fn feature_says(&self, i: usize, theta_f: f64) -> Option<(f64, f64)> {
+        let f = &self.features[i];
+        let m = f.mixture.as_ref()?;
+        let mut support = vec![0usize; m.components.len()];
+        for &o in &f.offsets {
+            let best = (0..m.components.len()).max_by(|&a, &b| {
+                let pa = m.weights[a] * m.components[a].pdf(o);
+                let pb = m.weights[b] * m.components[b].pdf(o);
+                pa.total_cmp(&pb)
+            })?;
+            support[best] += 1;
+        }
+        let mode = (0..m.components.len())
+            .filter(|&k| support[k] >= self.params.min_support)
+            .max_by(|&a, &b| m.components[a].kappa.total_cmp(&m.components[b].kappa))?;
+        let c = m.components[mode];
+        let n = self.fold();
+        let folded = wrap(n * theta_f + c.mu);
+        Some((folded.rem_euclid(std::f64::consts::TAU) / n, c.kappa))
+    }
+
+    fn choose(&self, responses: &[(f64, f64, (usize, usize))]) -> Option<Recommendation> {
+        let mut best: Option<Recommendation> = None;
+        for (i, &(s, theta_f, _)) in responses.iter().enumerate() {
+            let f = &self.features[i];
+            if s < self.params.presence || s <= f.threshold {
+                continue;
+            }
+            let Some((orientation, kappa)) = self.feature_says(i, theta_f) else {
+                continue;
+            };
+            let better = best.is_none_or(|b| {
+                f.ksd > b.ksd
+                    || (f.ksd == b.ksd && f.correct.len() > self.features[b.feature].correct.len())
+            });
+            if better {
+                best = Some(Recommendation {
+                    orientation,
+                    feature: i,
+                    strength: s,
+                    ksd: f.ksd,
+                    kappa,
+                });
+            }
+        }
+        best
+    }
+
+    /// The recommended hand orientation for an image, if any feature can give one.
+    pub fn recommend(&self, field: &PrimitiveField) -> Option<Recommendation> {
+        self.choose(&self.respond_all(field))
+    }
+
+    /// Learns from one training case: the image and the hand orientation of its good grasp.
+    pub fn learn(&mut self, field: &PrimitiveField, hand: f64) -> Result<Step, LearnError> {
+        if !hand.is_finite() {
+            return Err(LearnError::InvalidParameter {
+                name: "hand orientation",
+                reason: "must be finite",
+            });
+        }
+        let responses = self.respond_all(field);
+        // Score every feature that could recommend, before this case enters its list.
+        for (i, &(s, theta_f, _)) in responses.iter().enumerate() {
+            if s < self.params.presence {
+                continue;
+            }
+            if let Some((says, _)) = self.feature_says(i, theta_f) {
+                let right = self.error(says, hand) <= self.params.correct_within;
+                let f = &mut self.features[i];
+                if right {
+                    f.correct.push(s);
+                } else {
+                    f.wrong.push(s);
+                }
+                (f.ksd, f.threshold) = discrimination(&f.correct, &f.wrong);
+            }
+        }
+        let first = self.choose(&responses);
+        if let Some(r) = first {
+            self.features[r.feature].chosen += 1;
+        }
+        let n = self.fold();
+        for (f, &(s, theta_f, _)) in self.features.iter_mut().zip(&responses) {
+            if s >= self.params.presence {
+                f.offsets.push(wrap(n * (hand - theta_f)));
+            }
+        }
+        let right = |r: Option<Recommendation>, me: &Self| {
+            r.is_some_and(|r| me.error(r.orientation, hand) <= me.params.correct_within)
+        };
+        let step = if right(first, self) {
+            Step::Correct
+        } else {
+            self.refit()?;
+            if right(self.choose(&responses), self) {
+                Step::Corrected
+            } else {
+                self.add_features(field, &responses)?;
+                Step::Added
+            }
+        };
+        self.cases += 1;
+        if self.cases.is_multiple_of(self.params.discard_every) {
+            self.discard();
+        }
+        Ok(step)
+    }
+
+    /// Refits every feature's mixture from its case list (K by ICL).
+    fn refit(&mut self) -> Result<(), LearnError> {
+        let (max_k, min) = (self.params.max_k, self.params.min_support);
+        for (i, f) in self.features.iter_mut().enumerate() {
+            if f.offsets.len() >= min {
+                let seed = self.params.seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+                f.mixture = Some(VonMisesMixture::fit_icl(&f.offsets, max_k, seed)?);
+            }
+        }
+        Ok(())
+    }
+
+    /// Two new features from this image: a random strong primitive, and a random existing
+    /// feature extended by a strong pixel near where its last element lies here.
+    fn add_features(
+        &mut self,
+        field: &PrimitiveField,
+        responses: &[(f64, f64, (usize, usize))],
+    ) -> Result<(), LearnError> {
+        let strong = strong_pixels(field, self.params.margin, self.params.strong_fraction);
+        let Some(&p) = strong.choose(&mut self.rng) else {
+            return Ok(());
+        };
+        let primitive = Constellation::from_pixels(field, &[p])?;
+        self.push(primitive);
+        if !responses.is_empty() {
+            let i = self.rng.random_range(0..responses.len());
+            let (_, _, at) = responses[i];
+            let (_, elements) = self.features[i].constellation.score_at(field, at.0, at.1);
+            let last = *elements.last().unwrap_or(&at);
+            let (lo, hi) = self.params.extend_radius;
+            let near: Vec<(usize, usize)> = strong
+                .iter()
+                .copied()
+                .filter(|&(x, y)| {
+                    let d = (x as f64 - last.0 as f64).hypot(y as f64 - last.1 as f64);
+                    (lo..=hi).contains(&d)
+                })
+                .collect();
+            if let Some(&q) = near.choose(&mut self.rng)
+                && let Ok(c) = self.features[i].constellation.extended(field, last, q)
+            {
+                self.push(c);
+            }
+        }
+        Ok(())
+    }
+
+    fn push(&mut self, constellation: Constellation) {
+        self.features.push(Feature {
+            constellation,
+            offsets: Vec::new(),
+            mixture: None,
+            correct: Vec::new(),
+            wrong: Vec::new(),
+            ksd: 0.0,
+            threshold: 0.0,
+            chosen: 0,
+            born: self.cases,
+        });
+    }
+
+    /// Drops features never chosen that are older than one discard period, and the oldest
+    /// unused ones beyond `max_features`.
+    fn discard(&mut self) {
+        let (now, every) = (self.cases, self.params.discard_every);
+        self.features
+            .retain(|f| f.chosen > 0 || f.born + every > now);
+        while self.features.len() > self.params.max_features {
+            let Some(i) = (0..self.features.len())
+                .min_by_key(|&i| (self.features[i].chosen, self.features[i].born))
+            else {
+                break;
+            };
+            self.features.remove(i);
+        }
+    }
+}
+
+/// KSD and its threshold from a feature's correct and wrong responses (see the module docs).
+fn discrimination(correct: &[f64], wrong: &[f64]) -> (f64, f64) {
+    match (correct.is_empty(), wrong.is_empty()) {
+        (true, _) => (0.0, 0.0),
+        (false, true) => (1.0 - 1.0 / (correct.len() as f64 + 1.0), 0.0),
+        (false, false) => ks_distance(correct, wrong).unwrap_or((0.0, 0.0)),
+    }
+}
+
+/// The `fraction` of pixels (at least `margin` from the borders) with the largest primitive
+/// vectors: where the image has structure.
+fn strong_pixels(field: &PrimitiveField, margin: usize, fraction: f64) -> Vec<(usize, usize)> {
+    let mut all: Vec<(f64, (usize, usize))> = Vec::new();
+    for y in margin..field.height.saturating_sub(margin) {
+        for x in margin..field.width.saturating_sub(margin) {
+            let (v, _) = field.at(x, y);
+            all.push((v.iter().map(|a| a * a).sum::<f64>(), (x, y)));
+        }
+    }
+    all.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let keep = ((all.len() as f64 * fraction).ceil() as usize).clamp(1, all.len().max(1));
+    all.into_iter().take(keep).map(|(_, p)| p).collect()
+}

@@ -1,0 +1,155 @@
+//! Seed 000's orientation learner on images whose answer is known by construction: an L-shaped
+//! plate (no symmetry) at a random rotation ψ and position, with noise; the hand orientation
+//! of the "good grasp" is ψ + 0.5 rad plus 2° of noise. Trained on some images, the learner
+//! must recommend orientations for images it has not seen within a few degrees, far better
+//! than a guess; a 2-fold symmetric bar checks the folding.
+
+use prehend_learn::constellation::PrimitiveField;
+use prehend_learn::orientation_learning::{OrientationLearner, OrientationParams, Step};
+use prehend_learn::steerable::{Gray, PrimitiveKind, Responses};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const SIZE: usize = 64;
+const OFFSET: f64 = 0.5;
+
+/// Inside the shape, in its own frame (pixels).
+fn l_plate(u: f64, v: f64) -> bool {
+    let bar = (-13.0..=13.0).contains(&u) && (-4.0..=4.0).contains(&v);
+    let leg = (-13.0..=-5.0).contains(&u) && (-4.0..=16.0).contains(&v);
+    bar || leg
+}
+
+fn bar(u: f64, v: f64) -> bool {
+    (-16.0..=16.0).contains(&u) && (-5.0..=5.0).contains(&v)
+}
+
+/// The shape at rotation `psi` about a jittered centre, 4× supersampled, plus noise.
+fn image(shape: fn(f64, f64) -> bool, psi: f64, rng: &mut ChaCha8Rng) -> PrimitiveField {
+    let (cx, cy) = (
+        32.0 + rng.random_range(-4.0..4.0),
+        32.0 + rng.random_range(-4.0..4.0),
+    );
+    let (c, s) = (psi.cos(), psi.sin());
+    let mut px = Vec::with_capacity(SIZE * SIZE);
+    for y in 0..SIZE {
+        for x in 0..SIZE {
+            let mut inside = 0;
+            for k in 0..16 {
+                let (sx, sy) = (
+                    x as f64 + (k % 4) as f64 / 4.0 + 0.125 - cx,
+                    y as f64 + (k / 4) as f64 / 4.0 + 0.125 - cy,
+                );
+                let (u, v) = (c * sx + s * sy, -s * sx + c * sy);
+                inside += shape(u, v) as u32;
+            }
+            let noise: f64 = rng.random_range(-0.05..0.05);
+            px.push((0.2 + 0.6 * f64::from(inside) / 16.0 + noise) as f32);
+        }
+    }
+    let gray = Gray::new(SIZE, SIZE, px).unwrap();
+    PrimitiveField::new(
+        PrimitiveKind::Texel,
+        &Responses::new(&gray, &[1.5, 3.0]).unwrap(),
+    )
+}
+
+fn cases(shape: fn(f64, f64) -> bool, n: usize, seed: u64) -> Vec<(PrimitiveField, f64)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            let psi = rng.random_range(0.0..std::f64::consts::TAU);
+            let hand = psi + OFFSET + rng.random_range(-2.0f64..2.0).to_radians();
+            (image(shape, psi, &mut rng), hand)
+        })
+        .collect()
+}
+
+/// Trains `passes` times over `train`; returns the learner and the test errors in degrees
+/// (180 for an image it cannot recommend for).
+fn run(
+    shape: fn(f64, f64) -> bool,
+    symmetry: u32,
+    passes: usize,
+) -> (OrientationLearner, Vec<Step>, Vec<f64>) {
+    let params = OrientationParams {
+        symmetry,
+        seed: 7,
+        ..OrientationParams::default()
+    };
+    let mut learner = OrientationLearner::new(params).unwrap();
+    let train = cases(shape, 60, 1);
+    let mut steps = Vec::new();
+    for _ in 0..passes {
+        for (field, hand) in &train {
+            steps.push(learner.learn(field, *hand).unwrap());
+        }
+    }
+    let errors = cases(shape, 40, 2)
+        .iter()
+        .map(|(field, hand)| match learner.recommend(field) {
+            Some(r) => learner.error(r.orientation, *hand).to_degrees(),
+            None => 180.0 / f64::from(symmetry),
+        })
+        .collect();
+    (learner, steps, errors)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn learned_features_recommend_the_hand_orientation_of_unseen_images() {
+    let (learner, steps, errors) = run(l_plate, 1, 2);
+    let added = steps.iter().filter(|s| **s == Step::Added).count();
+    let late_correct = steps[60..].iter().filter(|s| **s == Step::Correct).count();
+    let m = median(errors.clone());
+    let within = errors.iter().filter(|e| **e <= 15.0).count();
+    eprintln!(
+        "features {}, added {added}, second pass correct {late_correct}/60, test median {m:.1}°, within 15°: {within}/40",
+        learner.features.len()
+    );
+    // A guess is off by 90° on average (uniform on the circle); half within 15° is 8%.
+    assert!(m < 10.0, "median test error {m:.1}°");
+    assert!(within >= 28, "{within}/40 within 15°");
+    assert!(
+        late_correct > 40,
+        "{late_correct}/60 correct on the second pass"
+    );
+}
+
+#[test]
+fn a_two_fold_symmetric_object_is_learned_modulo_its_symmetry() {
+    let (_, _, errors) = run(bar, 2, 2);
+    let m = median(errors.clone());
+    eprintln!("bar: test median {m:.1}° (errors modulo 180°)");
+    assert!(m < 10.0, "median test error {m:.1}° modulo 180°");
+    // Errors are folded: none exceeds 90°.
+    assert!(errors.iter().all(|e| *e <= 90.0));
+}
+
+#[test]
+fn bad_settings_and_inputs_are_refused() {
+    for p in [
+        OrientationParams {
+            symmetry: 0,
+            ..OrientationParams::default()
+        },
+        OrientationParams {
+            presence: 1.5,
+            ..OrientationParams::default()
+        },
+        OrientationParams {
+            correct_within: f64::NAN,
+            ..OrientationParams::default()
+        },
+    ] {
+        assert!(OrientationLearner::new(p).is_err());
+    }
+    let mut l = OrientationLearner::new(OrientationParams::default()).unwrap();
+    let (field, _) = cases(l_plate, 1, 3).remove(0);
+    assert!(l.learn(&field, f64::NAN).is_err());
+    assert!(l.recommend(&field).is_none(), "nothing learned yet");
+}
