@@ -13,7 +13,8 @@
 //! offset supports its most probable mode), the one of largest κ; θ = θ_f + μ_k.
 //!
 //! **KSD_f** is the Kolmogorov–Smirnov distance between f's responses on the past cases where
-//! its recommendation was correct and where it was wrong, t_f the threshold attaining it. The
+//! its recommendation was correct and where it was wrong, taken one-sided (wrong ones below,
+//! correct ones above: f is consulted only when s_f > t_f), t_f the threshold attaining it. The
 //! paper counts "recommendations made in the past"; here every feature that could recommend is
 //! scored on every case (what it would have recommended, before the case enters its list), so a
 //! feature earns its KSD without having to be chosen first. A feature never wrong so far has
@@ -23,14 +24,15 @@
 //! `correct_within`, refit every mixture from the case lists and recommend again; if still
 //! wrong, add two features: a random primitive of the image (one of its strongest-response
 //! pixels) and an existing feature extended by a random strong pixel near its last element.
-//! Every `discard_every` cases, features never chosen that are older than that are dropped.
+//! Every `discard_every` cases, the features not chosen within that many cases are dropped
+//! (except those added within them).
 
+use rand::SeedableRng;
 use rand::seq::IndexedRandom;
-use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::circular::{VonMisesMixture, ks_distance, wrap};
+use crate::circular::{VonMisesMixture, wrap};
 use crate::constellation::{Constellation, PrimitiveField};
 use crate::error::LearnError;
 
@@ -90,8 +92,8 @@ pub struct Feature {
     pub wrong: Vec<f64>,
     pub ksd: f64,
     pub threshold: f64,
-    /// Times chosen as the recommendation, and the case it was added on.
-    pub chosen: u32,
+    /// The last case it was chosen as the recommendation on, and the case it was added on.
+    pub last_chosen: Option<usize>,
     pub born: usize,
 }
 
@@ -114,7 +116,8 @@ pub enum Step {
     Correct,
     /// Wrong at first, right after refitting the mixtures.
     Corrected,
-    /// Still wrong (or no recommendation): two features were added.
+    /// Still wrong (or no recommendation): new features were added (two when the image has a
+    /// feature to extend, else one).
     Added,
 }
 
@@ -192,8 +195,11 @@ impl OrientationLearner {
             .max_by(|&a, &b| m.components[a].kappa.total_cmp(&m.components[b].kappa))?;
         let c = m.components[mode];
         let n = self.fold();
-        let folded = wrap(n * theta_f + c.mu);
-        Some((folded.rem_euclid(std::f64::consts::TAU) / n, c.kappa))
+        let mut folded = wrap(n * theta_f + c.mu).rem_euclid(std::f64::consts::TAU);
+        if folded >= std::f64::consts::TAU {
+            folded = 0.0; // rem_euclid of a tiny negative number
+        }
+        Some((folded / n, c.kappa))
     }
 
     fn choose(&self, responses: &[(f64, f64, (usize, usize))]) -> Option<Recommendation> {
@@ -236,8 +242,20 @@ impl OrientationLearner {
                 reason: "must be finite",
             });
         }
+        let m = self.params.margin;
+        if field.width <= 2 * m || field.height <= 2 * m {
+            return Err(LearnError::InvalidParameter {
+                name: "image",
+                reason: "must be larger than twice the margin each way",
+            });
+        }
         let responses = self.respond_all(field);
-        // Score every feature that could recommend, before this case enters its list.
+        // The recommendation first, from what was learned before this case.
+        let first = self.choose(&responses);
+        if let Some(r) = first {
+            self.features[r.feature].last_chosen = Some(self.cases);
+        }
+        // Then score every feature that could recommend, before the case enters its list.
         for (i, &(s, theta_f, _)) in responses.iter().enumerate() {
             if s < self.params.presence {
                 continue;
@@ -252,10 +270,6 @@ impl OrientationLearner {
                 }
                 (f.ksd, f.threshold) = discrimination(&f.correct, &f.wrong);
             }
-        }
-        let first = self.choose(&responses);
-        if let Some(r) = first {
-            self.features[r.feature].chosen += 1;
         }
         let n = self.fold();
         for (f, &(s, theta_f, _)) in self.features.iter_mut().zip(&responses) {
@@ -309,11 +323,17 @@ impl OrientationLearner {
         };
         let primitive = Constellation::from_pixels(field, &[p])?;
         self.push(primitive);
-        if !responses.is_empty() {
-            let i = self.rng.random_range(0..responses.len());
+        // Extend a feature present in this image, from where its whole chain was found.
+        let present: Vec<usize> = (0..responses.len())
+            .filter(|&i| responses[i].0 >= self.params.presence)
+            .collect();
+        if let Some(&i) = present.choose(&mut self.rng) {
             let (_, _, at) = responses[i];
             let (_, elements) = self.features[i].constellation.score_at(field, at.0, at.1);
-            let last = *elements.last().unwrap_or(&at);
+            if elements.len() != self.features[i].constellation.patterns.len() {
+                return Ok(());
+            }
+            let last = elements[elements.len() - 1];
             let (lo, hi) = self.params.extend_radius;
             let near: Vec<(usize, usize)> = strong
                 .iter()
@@ -341,20 +361,21 @@ impl OrientationLearner {
             wrong: Vec::new(),
             ksd: 0.0,
             threshold: 0.0,
-            chosen: 0,
+            last_chosen: None,
             born: self.cases,
         });
     }
 
-    /// Drops features never chosen that are older than one discard period, and the oldest
-    /// unused ones beyond `max_features`.
+    /// Drops the features not chosen within the last discard period, except those added in
+    /// it; beyond `max_features`, the least recently chosen (then oldest) go.
     fn discard(&mut self) {
         let (now, every) = (self.cases, self.params.discard_every);
-        self.features
-            .retain(|f| f.chosen > 0 || f.born + every > now);
+        let recent =
+            |f: &Feature| f.born + every > now || f.last_chosen.is_some_and(|c| c + every >= now);
+        self.features.retain(recent);
         while self.features.len() > self.params.max_features {
             let Some(i) = (0..self.features.len())
-                .min_by_key(|&i| (self.features[i].chosen, self.features[i].born))
+                .min_by_key(|&i| (self.features[i].last_chosen, self.features[i].born))
             else {
                 break;
             };
@@ -364,12 +385,25 @@ impl OrientationLearner {
 }
 
 /// KSD and its threshold from a feature's correct and wrong responses (see the module docs).
+/// One-sided: D = max_t F_wrong(t) − F_correct(t), the share of wrong cases at or below t
+/// less the share of correct ones, so that "consult only when s > t" is what separates them
+/// (a feature right only on its weak responses gets no credit).
 fn discrimination(correct: &[f64], wrong: &[f64]) -> (f64, f64) {
-    match (correct.is_empty(), wrong.is_empty()) {
-        (true, _) => (0.0, 0.0),
-        (false, true) => (1.0 - 1.0 / (correct.len() as f64 + 1.0), 0.0),
-        (false, false) => ks_distance(correct, wrong).unwrap_or((0.0, 0.0)),
+    if correct.is_empty() {
+        return (0.0, 0.0);
     }
+    if wrong.is_empty() {
+        return (1.0 - 1.0 / (correct.len() as f64 + 1.0), 0.0);
+    }
+    let below = |v: &[f64], t: f64| v.iter().filter(|x| **x <= t).count() as f64 / v.len() as f64;
+    let mut best = (0.0, 0.0);
+    for &t in correct.iter().chain(wrong) {
+        let d = below(wrong, t) - below(correct, t);
+        if d > best.0 || (d == best.0 && d > 0.0 && t < best.1) {
+            best = (d, t);
+        }
+    }
+    best
 }
 
 /// The `fraction` of pixels (at least `margin` from the borders) with the largest primitive
@@ -385,4 +419,21 @@ fn strong_pixels(field: &PrimitiveField, margin: usize, fraction: f64) -> Vec<(u
     all.sort_by(|a, b| b.0.total_cmp(&a.0));
     let keep = ((all.len() as f64 * fraction).ceil() as usize).clamp(1, all.len().max(1));
     all.into_iter().take(keep).map(|(_, p)| p).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One-sided by hand: right on strong responses, wrong on weak ones separates fully at
+    /// t = 0.3; the reverse earns nothing; a mix in between.
+    #[test]
+    fn ksd_credits_only_a_separation_above_the_threshold() {
+        assert_eq!(discrimination(&[0.8, 0.9], &[0.2, 0.3]), (1.0, 0.3));
+        assert_eq!(discrimination(&[0.2, 0.3], &[0.8, 0.9]), (0.0, 0.0));
+        // Wrong {0.4, 0.7}, correct {0.5, 0.9}: at t = 0.4, 1/2 − 0 = 0.5; at 0.7, 1 − 1/2.
+        assert_eq!(discrimination(&[0.5, 0.9], &[0.4, 0.7]), (0.5, 0.4));
+        assert_eq!(discrimination(&[0.5, 0.6, 0.7], &[]).0, 0.75);
+        assert_eq!(discrimination(&[], &[0.5]), (0.0, 0.0));
+    }
 }

@@ -104,6 +104,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn learned_features_recommend_the_hand_orientation_of_unseen_images() {
     let (learner, steps, errors) = run(l_plate, 1, 2);
     let added = steps.iter().filter(|s| **s == Step::Added).count();
+    // On its second pass over the training images (memory more than learning, but the loop
+    // must settle).
     let late_correct = steps[60..].iter().filter(|s| **s == Step::Correct).count();
     let m = median(errors.clone());
     let within = errors.iter().filter(|e| **e <= 15.0).count();
@@ -120,14 +122,27 @@ fn learned_features_recommend_the_hand_orientation_of_unseen_images() {
     );
 }
 
+/// The bar looks the same turned by 180°: its hand orientations are learned modulo 180°,
+/// recommended in [0, 180°), and their errors (computed here, not by the learner) are small.
 #[test]
 fn a_two_fold_symmetric_object_is_learned_modulo_its_symmetry() {
-    let (_, _, errors) = run(bar, 2, 2);
-    let m = median(errors.clone());
+    let (learner, _, _) = run(bar, 2, 2);
+    let mut errors = Vec::new();
+    for (field, hand) in cases(bar, 40, 2) {
+        let Some(r) = learner.recommend(&field) else {
+            errors.push(90.0);
+            continue;
+        };
+        assert!(
+            (0.0..std::f64::consts::PI).contains(&r.orientation),
+            "{r:?}"
+        );
+        let d = (r.orientation - hand).rem_euclid(std::f64::consts::PI);
+        errors.push(d.min(std::f64::consts::PI - d).to_degrees());
+    }
+    let m = median(errors);
     eprintln!("bar: test median {m:.1}° (errors modulo 180°)");
     assert!(m < 10.0, "median test error {m:.1}° modulo 180°");
-    // Errors are folded: none exceeds 90°.
-    assert!(errors.iter().all(|e| *e <= 90.0));
 }
 
 #[test]
@@ -151,5 +166,11 @@ fn bad_settings_and_inputs_are_refused() {
     let mut l = OrientationLearner::new(OrientationParams::default()).unwrap();
     let (field, _) = cases(l_plate, 1, 3).remove(0);
     assert!(l.learn(&field, f64::NAN).is_err());
-    assert!(l.recommend(&field).is_none(), "nothing learned yet");
+    let tiny = Gray::new(6, 6, vec![0.5; 36]).unwrap();
+    let tiny = PrimitiveField::new(
+        PrimitiveKind::Texel,
+        &Responses::new(&tiny, &[1.5]).unwrap(),
+    );
+    assert!(l.learn(&tiny, 0.0).is_err(), "an image within the margins");
+    assert!(l.features.is_empty(), "refused cases leave nothing behind");
 }

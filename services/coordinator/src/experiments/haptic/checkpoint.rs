@@ -22,8 +22,15 @@ struct SavedRun {
     failed: u32,
 }
 
+/// Bumped whenever the saved state or the item layout changes: an older checkpoint is then
+/// refused and recovery replays the whole log.
+const FORMAT: u32 = 1;
+
 #[derive(Serialize, Deserialize)]
 struct Saved {
+    format: u32,
+    /// The phases' item counts this state was planned with.
+    phase_totals: [u64; 3],
     phase: u32,
     planned: [u64; 3],
     committed: [u64; 3],
@@ -47,6 +54,8 @@ struct Saved {
 impl Haptic {
     pub(super) fn checkpoint_bytes(&self) -> Vec<u8> {
         let saved = Saved {
+            format: FORMAT,
+            phase_totals: [0, 1, 2].map(|p| self.phase_total(p)),
             phase: self.phase,
             planned: self.planned,
             committed: self.committed,
@@ -83,6 +92,14 @@ impl Haptic {
     /// Takes back a checkpoint on a freshly created experiment of the same spec.
     pub(super) fn resume_from(&mut self, bytes: &[u8]) -> Result<(), String> {
         let s: Saved = prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        if s.format != FORMAT || s.phase_totals != [0, 1, 2].map(|p| self.phase_total(p)) {
+            return Err(format!(
+                "a haptic checkpoint of format {} with phases of {:?} items; this build writes format {FORMAT} with {:?}",
+                s.format,
+                s.phase_totals,
+                [0, 1, 2].map(|p| self.phase_total(p))
+            ));
+        }
         if s.runs.len() != self.runs.len() {
             return Err(format!(
                 "the checkpoint has {} learning runs, the spec {}",

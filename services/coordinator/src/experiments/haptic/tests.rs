@@ -512,19 +512,21 @@ fn items_of_an_older_layout_fail_the_experiment_with_a_message() {
 /// tables and library, the report.
 #[test]
 fn a_checkpoint_and_the_log_after_it_rebuild_the_run_bit_for_bit() {
-    let cut_after = [30u64, 180, 200, 210];
+    // Items: models 0–167, learning 168–191, first test stage 192–212, lift/shake 213 on.
+    let cut_after = [30u64, 167, 180, 200, 212, 214];
     let mut checkpoints: Vec<(u64, u64, Vec<u8>)> = Vec::new();
-    let (exp, planned, log, _) = run_chunked_with(7, &mut |h, item| {
+    let (exp, planned, log, models) = run_chunked_with(7, &mut |h, item| {
         if cut_after.contains(&item) {
             let next_item = h.planned.iter().sum();
             checkpoints.push((item, next_item, h.checkpoint().unwrap()));
         }
     });
     assert!(
-        log.len() > 212,
+        log.len() > 215,
         "{} items: the cuts must fall inside",
         log.len()
     );
+    assert_eq!(exp.test_base(), 192);
     assert_eq!(checkpoints.len(), cut_after.len());
     for (cut, next_item, bytes) in checkpoints {
         let mut r = Haptic::new(&spec()).unwrap();
@@ -532,7 +534,9 @@ fn a_checkpoint_and_the_log_after_it_rebuild_the_run_bit_for_bit() {
         for (i, p) in planned.iter().enumerate().skip(next_item as usize) {
             r.restore(i as u64, p);
         }
+        let mut tail = Models::new();
         for l in log.iter().filter(|l| l.item > cut) {
+            let mut fx = Effects::default();
             r.absorb(
                 &Committed {
                     item: l.item,
@@ -540,8 +544,13 @@ fn a_checkpoint_and_the_log_after_it_rebuild_the_run_bit_for_bit() {
                     spec: &l.spec,
                     result: &l.result,
                 },
-                &mut Effects::default(),
+                &mut fx,
             );
+            store(&mut tail, fx);
+        }
+        // What the tail stores (table versions, deltas, the policy) is what the run stored.
+        for (key, bytes) in &tail {
+            assert_eq!(models.get(key), Some(bytes), "cut after {cut}: {key:?}");
         }
         assert_eq!(r.checkpoint(), exp.checkpoint(), "cut after item {cut}");
         for run in 0..2 {
@@ -569,5 +578,5 @@ fn a_checkpoint_and_the_log_after_it_rebuild_the_run_bit_for_bit() {
         .unwrap()
         .resume(&exp.checkpoint().unwrap())
         .unwrap_err();
-    assert!(err.contains("learning runs"), "{err}");
+    assert!(err.contains("phases of"), "{err}");
 }
