@@ -2,25 +2,14 @@
 //! resumes it and replays only the log after it (issue "Scale"). The parameters, the seed and
 //! the test arms' order come from the spec; everything else is here.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 use prehend_learn::dynamic_model::ModelLibrary;
-use prehend_learn::qlearning::{HapticState, QTable};
-use prehend_protocol::grasp::{ContactSubset, ObjectFamily};
+use prehend_protocol::grasp::ContactSubset;
 use prehend_protocol::haptic::{PortraitTrace, StopThreshold};
 use serde::{Deserialize, Serialize};
 
 use super::{Arm, Haptic, RunState, SegmentKey, TrialResult};
-
-#[derive(Serialize, Deserialize)]
-struct SavedRun {
-    table: QTable,
-    touched: BTreeSet<HapticState>,
-    planned: u32,
-    committed: u32,
-    curve: Vec<(ObjectFamily, f64, u32)>,
-    failed: u32,
-}
 
 /// Bumped whenever the saved state or the item layout changes: an older checkpoint is then
 /// refused and recovery replays the whole log.
@@ -41,7 +30,7 @@ struct Saved {
     portraits: Vec<PortraitTrace>,
     oracle: BTreeMap<u8, ContactSubset>,
     thresholds: BTreeMap<u8, StopThreshold>,
-    runs: Vec<SavedRun>,
+    runs: Vec<RunState>,
     test: BTreeMap<Arm, Vec<TrialResult>>,
     learned_index: BTreeMap<(u32, u32), usize>,
     sequences: BTreeMap<(u32, Vec<SegmentKey>), Vec<u32>>,
@@ -66,18 +55,7 @@ impl Haptic {
             portraits: self.portraits.clone(),
             oracle: self.oracle.clone(),
             thresholds: self.thresholds.clone(),
-            runs: self
-                .runs
-                .iter()
-                .map(|r| SavedRun {
-                    table: r.table.clone(),
-                    touched: r.touched.clone(),
-                    planned: r.planned,
-                    committed: r.committed,
-                    curve: r.curve.clone(),
-                    failed: r.failed,
-                })
-                .collect(),
+            runs: self.runs.clone(),
             test: self.test.clone(),
             learned_index: self.learned_index.clone(),
             sequences: self.sequences.clone(),
@@ -117,18 +95,7 @@ impl Haptic {
         self.portraits = s.portraits;
         self.oracle = s.oracle;
         self.thresholds = s.thresholds;
-        self.runs = s
-            .runs
-            .into_iter()
-            .map(|r| RunState {
-                table: r.table,
-                touched: r.touched,
-                planned: r.planned,
-                committed: r.committed,
-                curve: r.curve,
-                failed: r.failed,
-            })
-            .collect();
+        self.runs = s.runs;
         self.test = s.test;
         self.learned_index = s.learned_index;
         self.sequences = s.sequences;

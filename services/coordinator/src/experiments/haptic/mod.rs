@@ -117,6 +117,7 @@ pub struct TrialResult {
     pub shake: Option<bool>,
 }
 
+#[derive(Clone, Serialize, Deserialize)]
 struct RunState {
     table: QTable,
     /// States updated since the table's last stored version: the next delta's entries.
