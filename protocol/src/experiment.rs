@@ -160,7 +160,7 @@ impl<'de> Deserialize<'de> for ExperimentSpec {
 pub const MAX_REPLICATES: usize = 100;
 
 /// An experiment file: the spec, and the master seeds of `replicates = [11, 12, 13]` when the
-/// file sets it (empty otherwise): the same experiment run once per seed (see [`replicate`]).
+/// file sets it (empty otherwise): the same experiment run once per seed ([`replicate`] expands it).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExperimentFile {
     pub spec: ExperimentSpec,
@@ -216,11 +216,6 @@ impl ExperimentFile {
         spec.validate()?;
         replicate(&spec, &replicates)?;
         Ok(Self { spec, replicates })
-    }
-
-    /// The experiments this file stands for: one per replicate seed, or the spec itself.
-    pub fn specs(&self) -> Result<Vec<ExperimentSpec>, ProtocolError> {
-        replicate(&self.spec, &self.replicates)
     }
 }
 
@@ -405,13 +400,14 @@ mod tests {
     fn replicates_expand_into_one_experiment_per_seed() {
         let text = "name = \"h\"\nkind = \"smoke\"\ntrials = 5\nreplicates = [11, 12, 13]\n";
         let file = ExperimentFile::from_toml(text).unwrap();
-        let specs = file.specs().unwrap();
+        let specs = replicate(&file.spec, &file.replicates).unwrap();
         let named: Vec<(&str, u64)> = specs.iter().map(|s| (s.name.as_str(), s.seed)).collect();
         assert_eq!(named, [("h-s11", 11), ("h-s12", 12), ("h-s13", 13)]);
         assert!(specs.iter().all(|s| s.params == file.spec.params));
         // A plain file is one experiment; the one-spec reader refuses a replicated file.
         let plain = ExperimentFile::from_toml("name = \"h\"\nkind = \"null\"\ntrials = 1\n");
-        assert_eq!(plain.unwrap().specs().unwrap().len(), 1);
+        let plain = plain.unwrap();
+        assert_eq!(replicate(&plain.spec, &plain.replicates).unwrap().len(), 1);
         let err = ExperimentSpec::from_toml(text).unwrap_err();
         assert!(err.to_string().contains("prehend up"), "{err}");
         for (bad, says) in [

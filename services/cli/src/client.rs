@@ -166,7 +166,8 @@ fn score_breakdown(id: &str, scores: &[(&String, &f64)]) -> String {
     out
 }
 
-fn short(v: f64) -> String {
+/// A score for a terminal or a table: integers bare, others to three decimals.
+pub fn short(v: f64) -> String {
     if v.fract() == 0.0 && v.abs() < 1e9 {
         format!("{v:.0}")
     } else {

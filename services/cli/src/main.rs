@@ -534,8 +534,8 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// Reads an experiment argument: a built-in name or a TOML file.
-/// The experiments `arg` stands for (one per replicate seed when replicated).
+/// The experiments an argument (a built-in name or a TOML file) stands for: one, or one per
+/// replicate seed.
 pub fn load_experiments(
     arg: &str,
     replicates: &[u64],

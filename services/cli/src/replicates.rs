@@ -11,12 +11,15 @@ use anyhow::Context;
 use prehend_learn::ttest::mean_interval;
 use prehend_protocol::public::{ExperimentState, Status};
 
+use crate::client::short;
+use crate::spec::base_name;
+
 /// Seeds beyond this many get no column of their own (the interval still uses them all).
 const SEED_COLUMNS: usize = 10;
 
 /// The Markdown summary of `replicates` (statuses of one experiment at different seeds).
 pub fn markdown(replicates: &[Status]) -> String {
-    let base = base_name(replicates);
+    let base = replicates.first().map_or("", |s| base_name(&s.spec));
     let seeds: Vec<String> = replicates.iter().map(|s| s.spec.seed.to_string()).collect();
     let mut out = format!(
         "# Replicates of `{base}`\n\n{} replicates at master seeds {} ({}). Each score: the mean over the finished replicates and its two-sided 95% t interval (mean ± t₀.₉₇₅,ₙ₋₁ · s/√n, n = the finished replicates that report it; not clamped to a score's range).\n\n",
@@ -58,13 +61,13 @@ pub fn markdown(replicates: &[Status]) -> String {
             .filter_map(|(_, v)| *v)
             .collect();
         let (mean, interval) = match mean_interval(&present) {
-            Some((m, lo, hi)) => (fmt(m), format!("[{}, {}]", fmt(lo), fmt(hi))),
-            None if present.len() == 1 => (fmt(present[0]), "one replicate".into()),
+            Some((m, lo, hi)) => (short(m), format!("[{}, {}]", short(lo), short(hi))),
+            None if present.len() == 1 => (short(present[0]), "one replicate".into()),
             None => ("–".into(), "–".into()),
         };
         out.push_str(&format!("| `{key}` | {mean} | {interval} |"));
         for v in &values[..shown] {
-            out.push_str(&format!(" {} |", v.map_or("–".into(), fmt)));
+            out.push_str(&format!(" {} |", v.map_or("–".into(), short)));
         }
         out.push('\n');
     }
@@ -97,7 +100,7 @@ pub fn terminal(replicates: &[Status]) -> String {
         .count();
     let mut out = format!(
         "{} over {done} finished replicates: mean [95% interval]\n",
-        base_name(replicates),
+        replicates.first().map_or("", |s| base_name(&s.spec)),
     );
     if done < replicates.len() {
         out.push_str(&format!(
@@ -117,7 +120,7 @@ pub fn terminal(replicates: &[Status]) -> String {
             out.push_str(&format!("{r:<18}"));
             for c in &columns {
                 let cell = match table.get(&(r, *c)).and_then(|v| mean_interval(v)) {
-                    Some((m, lo, hi)) => format!("{} [{}, {}]", fmt(m), fmt(lo), fmt(hi)),
+                    Some((m, lo, hi)) => format!("{} [{}, {}]", short(m), short(lo), short(hi)),
                     None => "-".into(),
                 };
                 out.push_str(&format!(" {cell:>24}"));
@@ -135,28 +138,6 @@ pub fn write(replicates: &[Status], dir: &Path) -> anyhow::Result<PathBuf> {
     std::fs::write(&path, markdown(replicates))
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
-}
-
-/// The experiment's name without the replicate suffix `-s<seed>`.
-fn base_name(replicates: &[Status]) -> String {
-    let Some(first) = replicates.first() else {
-        return String::new();
-    };
-    let suffix = format!("-s{}", first.spec.seed);
-    first
-        .spec
-        .name
-        .strip_suffix(&suffix)
-        .unwrap_or(&first.spec.name)
-        .to_string()
-}
-
-fn fmt(v: f64) -> String {
-    if v.fract() == 0.0 && v.abs() < 1e9 {
-        format!("{v:.0}")
-    } else {
-        format!("{v:.3}")
-    }
 }
 
 #[cfg(test)]

@@ -35,6 +35,13 @@ pub fn load(arg: &str, seeds: &[u64]) -> anyhow::Result<Vec<ExperimentSpec>> {
     Ok(experiment::replicate(&file.spec, seeds)?)
 }
 
+/// A replicate's experiment name without its `-s<seed>` suffix (the name itself otherwise).
+pub fn base_name(spec: &ExperimentSpec) -> &str {
+    spec.name
+        .strip_suffix(&format!("-s{}", spec.seed))
+        .unwrap_or(&spec.name)
+}
+
 /// The master seeds of a `--replicates` flag.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Seeds(pub Vec<u64>);

@@ -254,14 +254,9 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
                 g.push(id);
             }
             // Replicates are named `<name>-s<seed>`; the summary is named after `<name>`.
-            let base = match group.first() {
-                Some(first) => first
-                    .name
-                    .strip_suffix(&format!("-s{}", first.seed))
-                    .unwrap_or(&first.name)
-                    .to_string(),
-                None => String::new(),
-            };
+            let base = group
+                .first()
+                .map_or(String::new(), |s| crate::spec::base_name(s).to_string());
             group_ids.push((base, g));
         }
         let finals = follow(&mut cluster, &ids).await?;

@@ -4,7 +4,6 @@
 use prehend_learn::dynamic_model::split_trace;
 use prehend_learn::membership::Pattern;
 use prehend_learn::qlearning::{HapticState, QTable, Transition};
-use prehend_learn::quality;
 use prehend_learn::supervisor::{Action, ActionMask};
 use prehend_protocol::grasp::{ContactSubset, GraspUntilSpec, ObjectFamily};
 use prehend_protocol::haptic::{
@@ -41,8 +40,8 @@ impl Haptic {
                 }
             }
             if let Some((_, _, c)) = best {
-                self.oracle.insert(fam(family), c);
                 let f = fam(family);
+                self.oracle.insert(f, c);
                 let converged = self
                     .model_results
                     .get(&(f, c))
@@ -129,16 +128,10 @@ impl Haptic {
         };
         let family = g.object.family;
         let c = g.controllers.first().copied().unwrap_or(ContactSubset::T12);
-        let score = quality::score(o.mu0.unwrap_or(f64::INFINITY));
         self.model_results
             .entry((fam(family), c))
             .or_default()
-            .push(TrialResult {
-                family,
-                score,
-                probes: o.probes,
-                shake: None,
-            });
+            .push(TrialResult::of_grasp(g, o));
         let Ok(runs) = split_trace(&o.trace, &g.controllers, o.mu0) else {
             return;
         };
@@ -172,22 +165,12 @@ impl Haptic {
         let Some(k) = STOP_GRID.iter().position(|t| *t == u.stop_epsilon) else {
             return;
         };
-        let family = u.grasp.object.family;
-        let c = u
-            .grasp
-            .controllers
-            .first()
-            .copied()
-            .unwrap_or(ContactSubset::T12);
+        let g = &u.grasp;
+        let c = g.controllers.first().copied().unwrap_or(ContactSubset::T12);
         self.stop_results
-            .entry((fam(family), c, k as u8))
+            .entry((fam(g.object.family), c, k as u8))
             .or_default()
-            .push(TrialResult {
-                family,
-                score: quality::score(o.mu0.unwrap_or(f64::INFINITY)),
-                probes: o.probes,
-                shake: None,
-            });
+            .push(TrialResult::of_grasp(g, o));
     }
 
     fn absorb_learning(
@@ -275,12 +258,7 @@ impl Haptic {
             (
                 TrialSpec::Grasp(g) | TrialSpec::GraspUntil(GraspUntilSpec { grasp: g, .. }),
                 Ok(TrialOutcome::Grasp(o)),
-            ) => TrialResult {
-                family: g.object.family,
-                score: quality::score(o.mu0.unwrap_or(f64::INFINITY)),
-                probes: o.probes,
-                shake: o.shake.map(|s| s.success),
-            },
+            ) => TrialResult::of_grasp(g, o),
             // The object comes from the spec the coordinator planned, never from the report.
             (TrialSpec::Haptic(h), Ok(TrialOutcome::Haptic(o))) => TrialResult {
                 family: h.grasp.object.family,

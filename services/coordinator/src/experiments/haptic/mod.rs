@@ -52,7 +52,7 @@ use prehend_learn::qlearning::{HapticState, QConfig, QTable};
 use prehend_learn::supervisor::{Rule, Supervisor};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
+use prehend_protocol::grasp::{ContactSubset, GraspOutcome, GraspSpec, ObjectFamily};
 use prehend_protocol::haptic::{HapticParams, PortraitTrace};
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::report::Document;
@@ -115,6 +115,19 @@ pub struct TrialResult {
     pub probes: u32,
     /// Lift/shake success, when tested.
     pub shake: Option<bool>,
+}
+
+impl TrialResult {
+    /// A grasp trial's result; the object comes from the spec the coordinator planned, never
+    /// from the report, and a lift/shake result counts only where the spec asked for one.
+    pub fn of_grasp(g: &GraspSpec, o: &GraspOutcome) -> Self {
+        Self {
+            family: g.object.family,
+            score: prehend_learn::quality::score(o.mu0.unwrap_or(f64::INFINITY)),
+            probes: o.probes,
+            shake: o.shake.filter(|_| g.physical_test).map(|s| s.success),
+        }
+    }
 }
 
 #[derive(Clone, Serialize, Deserialize)]

@@ -168,10 +168,10 @@ impl Haptic {
         }
         // Per arm and family (`metric/arm/family`: a table on the terminal, and what a
         // replicate summary gives intervals for).
-        let per_arm = std::iter::once(("learned", learned)).chain(
+        let per_arm = std::iter::once(("learned", learned.as_slice())).chain(
             summary_arms
                 .iter()
-                .filter_map(|(a, k)| self.test.get(a).map(|v| (*k, v.clone()))),
+                .filter_map(|(a, k)| self.test.get(a).map(|v| (*k, v.as_slice()))),
         );
         for (key, v) in per_arm {
             for family in ObjectFamily::SEED000 {
