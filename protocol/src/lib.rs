@@ -24,6 +24,7 @@ pub mod reactive;
 pub mod report;
 pub mod trial;
 pub mod vision;
+pub mod vision_grasp;
 pub mod work;
 
 pub use codec::{Encoding, WIRE_VERSION};

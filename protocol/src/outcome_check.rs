@@ -33,6 +33,8 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::ReachDemo(d), TrialOutcome::ReachDemo(o)) => o.validate(d),
         (TrialSpec::Reactive(r), TrialOutcome::Reactive(o)) => o.validate(r),
         (TrialSpec::Aspect(a), TrialOutcome::Aspect(o)) => o.validate(a),
+        (TrialSpec::ViewGrasps(v), TrialOutcome::ViewGrasps(o)) => o.validate(v),
+        (TrialSpec::OrientationLearn(l), TrialOutcome::OrientationLearn(o)) => o.validate(l),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
             outcome.kind(),

@@ -36,6 +36,10 @@ pub enum TrialSpec {
     /// A grasp stopped early by a fixed ε threshold (the haptic experiment's non-learned
     /// early-stop baseline).
     GraspUntil(crate::grasp::GraspUntilSpec),
+    /// A prism's image and its grasps from a turn of wrist yaws (seed 000, Sec. 6.2).
+    ViewGrasps(crate::vision_grasp::ViewGraspsSpec),
+    /// Seed 000's orientation learner, per grasp type, on one fold's training objects.
+    OrientationLearn(crate::vision_grasp::OrientationLearnSpec),
 }
 
 impl TrialSpec {
@@ -53,6 +57,8 @@ impl TrialSpec {
             Self::Reactive(_) => "reactive",
             Self::Aspect(_) => "aspect",
             Self::GraspUntil(_) => "grasp-until",
+            Self::ViewGrasps(_) => "view-grasps",
+            Self::OrientationLearn(_) => "orientation-learn",
         }
     }
 
@@ -73,7 +79,9 @@ impl TrialSpec {
             | Self::GraspUntil(_)
             | Self::Teleop(_)
             | Self::ReachGrasp(_)
-            | Self::Aspect(_) => Vec::new(),
+            | Self::Aspect(_)
+            | Self::ViewGrasps(_)
+            | Self::OrientationLearn(_) => Vec::new(),
         }
     }
 
@@ -88,6 +96,12 @@ impl TrialSpec {
             Self::Aspect(a) => {
                 let pixels = (f64::from(a.size) / 128.0).powi(2).max(1.0);
                 std::time::Duration::from_secs_f64(0.5 * f64::from(a.images) * pixels)
+            }
+            // Renders and filters every image, then learns case by case over them.
+            Self::OrientationLearn(o) => {
+                let pixels = (f64::from(o.size) / 128.0).powi(2).max(0.25);
+                let cases = (o.train.len() * o.learn.passes as usize + o.test.len()) as f64;
+                std::time::Duration::from_secs_f64(0.5 * cases * pixels)
             }
             _ => std::time::Duration::ZERO,
         }
@@ -107,7 +121,9 @@ impl TrialSpec {
             | Self::ReachGrasp(_)
             | Self::ReachDemo(_)
             | Self::Reactive(_)
-            | Self::Aspect(_) => None,
+            | Self::Aspect(_)
+            | Self::ViewGrasps(_)
+            | Self::OrientationLearn(_) => None,
         }
     }
 }
@@ -131,6 +147,8 @@ pub enum TrialOutcome {
     ReachDemo(crate::reactive::DemoOutcome),
     Reactive(crate::reactive::ReactiveOutcome),
     Aspect(crate::vision::AspectOutcome),
+    ViewGrasps(crate::vision_grasp::ViewGraspsOutcome),
+    OrientationLearn(crate::vision_grasp::OrientationLearnOutcome),
 }
 
 impl TrialOutcome {
@@ -148,6 +166,8 @@ impl TrialOutcome {
             Self::ReachDemo(_) => "reach-demo",
             Self::Reactive(_) => "reactive",
             Self::Aspect(_) => "aspect",
+            Self::ViewGrasps(_) => "view-grasps",
+            Self::OrientationLearn(_) => "orientation-learn",
         }
     }
 
@@ -185,6 +205,10 @@ impl TrialOutcome {
                 .into()
             }
             Self::Aspect(o) => format!("{} constellations", o.filtered.constellations),
+            Self::ViewGrasps(_) => "grasps from every yaw".into(),
+            Self::OrientationLearn(o) => {
+                format!("{} features", o.features.iter().sum::<u32>())
+            }
             Self::Adapt(o) if o.dropped => "dropped".into(),
             Self::Adapt(o) => match &o.metrics {
                 Some(m) if m.force_closure >= 0.9 => "force closure ≥ 90%".into(),
@@ -207,7 +231,9 @@ impl TrialOutcome {
             | Self::ReachGrasp(_)
             | Self::ReachDemo(_)
             | Self::Reactive(_)
-            | Self::Aspect(_) => None,
+            | Self::Aspect(_)
+            | Self::ViewGrasps(_)
+            | Self::OrientationLearn(_) => None,
         }
     }
 }

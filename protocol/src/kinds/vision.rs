@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use super::{Builtin, KindParams, Params, check_int};
 use crate::ProtocolError;
 use crate::vision::{AspectLearnParams, AspectObject, AspectSpec};
+use crate::vision_grasp::{OrientationSettings, SIZE_RANGE};
 
 /// The `[vision]` table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -21,6 +22,54 @@ pub struct VisionTable {
     pub splits: u32,
     pub test_images: u32,
     pub learn: AspectLearnParams,
+    /// Part (a), seed 000's orientation and grasp type (`[vision.grasp]`); absent: not run.
+    pub grasp: Option<GraspVisionTable>,
+}
+
+/// `[vision.grasp]`: seed 000's choice of hand orientation and grasp type from an image of a
+/// rectangular or triangular prism, with 2-fold cross-validation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraspVisionTable {
+    /// Prisms per family (rect- and tri-prism); odd and even ones make the two folds.
+    pub objects: u32,
+    /// Wrist yaws per prism in the data, evenly over a full turn.
+    pub yaws: u32,
+    /// The image's side, pixels.
+    pub size: u32,
+    pub learn: OrientationSettings,
+}
+
+impl Default for GraspVisionTable {
+    fn default() -> Self {
+        Self {
+            objects: 100,
+            yaws: 24,
+            size: 64,
+            learn: OrientationSettings::default(),
+        }
+    }
+}
+
+/// Learning items of part (a): one per fold, and the served model's.
+pub const GRASP_FOLDS: u32 = 2;
+
+impl GraspVisionTable {
+    /// Every item part (a) plans at most: a data item per prism, the learning items, and
+    /// three test grasps per prism.
+    pub fn total(&self) -> u64 {
+        let prisms = 2 * u64::from(self.objects);
+        prisms + u64::from(GRASP_FOLDS) + 1 + 3 * prisms
+    }
+
+    fn validate(&self) -> Result<(), ProtocolError> {
+        check_int("vision.grasp", "objects", self.objects, 4, 2000)?;
+        check_int("vision.grasp", "yaws", self.yaws, 4, 72)?;
+        check_int("vision.grasp", "size", self.size, SIZE_RANGE.0, SIZE_RANGE.1)?;
+        self.learn
+            .validate()
+            .map_err(|e| ProtocolError::Spec(format!("[vision.grasp.learn] {e}")))
+    }
 }
 
 impl Default for VisionTable {
@@ -33,6 +82,7 @@ impl Default for VisionTable {
             splits: 10,
             test_images: 100,
             learn: AspectLearnParams::default(),
+            grasp: None,
         }
     }
 }
@@ -72,28 +122,35 @@ impl Params for VisionParams {
         let mut distinct = t.objects.clone();
         distinct.sort();
         distinct.dedup();
-        if t.objects.is_empty() || distinct.len() != t.objects.len() {
+        if (t.objects.is_empty() && t.grasp.is_none()) || distinct.len() != t.objects.len() {
             return Err(ProtocolError::Spec(
-                "[vision] objects must name cup, block, mug or spray-bottle, each once".into(),
+                "[vision] objects must name cup, block, mug or spray-bottle, each once (none only with [vision.grasp])".into(),
             ));
         }
         check_int("vision", "images", t.images, 100, 20_000)?;
         check_int("vision", "size", t.size, 32, 512)?;
         check_int("vision", "splits", t.splits, 1, 100)?;
         check_int("vision", "test_images", t.test_images, 1, t.images / 2)?;
+        if let Some(g) = &t.grasp {
+            g.validate()?;
+        }
+        if t.objects.is_empty() {
+            return Ok(());
+        }
         t.item(0, Some(0), 0, 0)
             .validate()
             .map_err(|e| ProtocolError::Spec(format!("[vision.learn] {e}")))
     }
     fn total(&self) -> u64 {
         self.vision.objects.len() as u64 * self.vision.per_object()
+            + self.vision.grasp.as_ref().map_or(0, GraspVisionTable::total)
     }
 }
 
 pub static BUILTINS: &[Builtin] = &[
     Builtin {
         name: "vision-quick",
-        doc: "aspect recognition on the cup and the mug: 400 rendered images each, 2 splits of 50 test images, 96 × 96 pixels",
+        doc: "aspect recognition on the cup and the mug: 400 rendered images each, 2 splits of 50 test images, 96 × 96 pixels; grasp choice from images of 16 rect- and 16 tri-prisms, one pass",
         params: || {
             KindParams::Vision(VisionParams {
                 vision: VisionTable {
@@ -109,13 +166,28 @@ pub static BUILTINS: &[Builtin] = &[
                         max_samples: 800,
                         ..AspectLearnParams::default()
                     },
+                    grasp: Some(GraspVisionTable {
+                        objects: 16,
+                        learn: OrientationSettings {
+                            passes: 1,
+                            ..OrientationSettings::default()
+                        },
+                        ..GraspVisionTable::default()
+                    }),
                 },
             })
         },
     },
     Builtin {
         name: "vision-full",
-        doc: "seed 004's protocol: cup, block, mug and spray bottle, 2,000 rendered images each, 10 splits of 100 test images",
-        params: || KindParams::Vision(VisionParams::default()),
+        doc: "seed 004's protocol: cup, block, mug and spray bottle, 2,000 rendered images each, 10 splits of 100 test images; seed 000's grasp choice from images of 100 rect- and 100 tri-prisms, 2-fold cross-validation",
+        params: || {
+            KindParams::Vision(VisionParams {
+                vision: VisionTable {
+                    grasp: Some(GraspVisionTable::default()),
+                    ..VisionTable::default()
+                },
+            })
+        },
     },
 ];

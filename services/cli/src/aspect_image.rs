@@ -1,12 +1,16 @@
-//! `prehend aspect-image`: one of seed 004's aspect images rendered to a grey PNG, the input
-//! the `aspect` policy takes (dashboards/examples/query_aspect.py sends one).
+//! `prehend aspect-image` and `prehend prism-image`: one of seed 004's aspect images, or one
+//! of the prisms of the vision experiment's part (a), rendered to a grey PNG: the inputs the
+//! `aspect` and `orientation` policies take (dashboards/examples/query_aspect.py and
+//! query_orientation.py send one).
 
 use std::path::Path;
 
 use anyhow::{Context, bail};
 use nalgebra::Vector3;
 use prehend_protocol::vision::AspectObject;
+use prehend_protocol::vision_grasp::{FAMILIES, PrismView, image_seed};
 use prehend_sim::aspect::{AspectCamera, aspect_scene, render_aspect};
+use prehend_sim::camera::Image;
 use rand::SeedableRng;
 
 pub fn write(
@@ -47,6 +51,20 @@ pub fn write(
         roll,
         &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed),
     )?;
+    write_png(&img, out)?;
+    let n = a.normalize();
+    println!(
+        "{}: {} seen from ({:.4}, {:.4}, {:.4}), roll {roll}",
+        out.display(),
+        object.name(),
+        n.x,
+        n.y,
+        n.z
+    );
+    Ok(0)
+}
+
+fn write_png(img: &Image, out: &Path) -> anyhow::Result<()> {
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), img.width, img.height);
     enc.set_color(png::ColorType::Grayscale);
@@ -57,14 +75,34 @@ pub fn write(
         .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
         .collect();
     enc.write_header()?.write_image_data(&data)?;
-    let n = a.normalize();
+    Ok(())
+}
+
+/// A prism drawn by `seed` as a data item of the vision experiment's part (a) draws it, seen
+/// from above as its learner sees it.
+pub fn write_prism(family: &str, seed: u64, size: u32, out: &Path) -> anyhow::Result<i32> {
+    let Some(family) = FAMILIES.into_iter().find(|f| f.as_str() == family) else {
+        bail!("unknown prism family '{family}'; families: rect-prism, tri-prism");
+    };
+    let (lo, hi) = prehend_protocol::vision_grasp::SIZE_RANGE;
+    if !(lo..=hi).contains(&size) {
+        bail!("--size must be {lo} to {hi} pixels");
+    }
+    let (params, pose) = prehend_sim::view_grasps::draw(family, seed)?;
+    let view = PrismView {
+        family,
+        params,
+        yaw: pose.yaw,
+        seed: image_seed(seed),
+    };
+    let img = prehend_sim::view_grasps::render(&view, size)?;
+    write_png(&img, out)?;
     println!(
-        "{}: {} seen from ({:.4}, {:.4}, {:.4}), roll {roll}",
+        "{}: {} {:?}, yaw {:.4} rad",
         out.display(),
-        object.name(),
-        n.x,
-        n.y,
-        n.z
+        family.as_str(),
+        view.params,
+        view.yaw
     );
     Ok(0)
 }

@@ -184,6 +184,21 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Render a prism of the vision experiment's part (a) from above (the `orientation`
+    /// policy's input) to a grey PNG: the prism a data item of `seed` draws.
+    PrismImage {
+        /// rect-prism or tri-prism.
+        #[arg(long, default_value = "rect-prism")]
+        family: String,
+        /// Draws the prism's geometry and yaw (and the image's light and noise).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The image side: the experiment's `[vision.grasp] size` (64 in the built-ins).
+        #[arg(long, default_value_t = 64)]
+        size: u32,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write an experiment's report (Markdown and PNG figures) into a directory.
     Report {
         /// One experiment id, or several: the replicates of one experiment, summarised with
@@ -475,6 +490,12 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             seed,
             out,
         } => aspect_image::write(&object, &aspect, roll, size, seed, &out),
+        Command::PrismImage {
+            family,
+            seed,
+            size,
+            out,
+        } => aspect_image::write_prism(&family, seed, size, &out),
         Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
         Command::Store(StoreCommand::Migrate { old, new }) => store_migrate(&old, &new),
         Command::Store(StoreCommand::Check { dir }) => store_check(&dir),

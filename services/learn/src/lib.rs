@@ -43,6 +43,7 @@ pub mod interval;
 pub mod membership;
 pub mod nelder_mead;
 pub mod orientation_learning;
+pub mod orientation_model;
 pub mod policy;
 pub mod qlearning;
 pub mod quality;

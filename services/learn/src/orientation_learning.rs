@@ -95,6 +95,39 @@ pub struct Feature {
     /// The last case it was chosen as the recommendation on, and the case it was added on.
     pub last_chosen: Option<usize>,
     pub born: usize,
+    /// The utilities (seed 000: the grasp's μ₀) of its recommendations on past cases.
+    #[serde(default)]
+    pub utilities: Vec<f64>,
+}
+
+impl Feature {
+    /// The mean utility of its past recommendations (the expected μ₀ that decides between
+    /// grasp types); `None` before any case with a utility.
+    pub fn expected_utility(&self) -> Option<f64> {
+        (!self.utilities.is_empty())
+            .then(|| self.utilities.iter().sum::<f64>() / self.utilities.len() as f64)
+    }
+}
+
+/// One training case besides its image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Case<'a> {
+    /// The hand orientation of its good grasp, rad.
+    pub hand: f64,
+    /// The object's symmetry order for this case's correctness check (images of objects of
+    /// different symmetries can train one learner whose offsets are not folded).
+    pub symmetry: u32,
+    /// The utility (seed 000: μ₀) of a grasp from each hand orientation of an even grid over
+    /// a full turn (entry k at k · 2π / len), finite; or none. Each feature that could
+    /// recommend records the utility at the orientation it recommends: its μ₀ statistics.
+    pub utility: Option<&'a [f64]>,
+}
+
+/// The utility of `row` (a grid over a full turn) nearest orientation `a`.
+pub fn utility_at(row: &[f64], a: f64) -> f64 {
+    let n = row.len() as f64;
+    let k = (a.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * n).round() as usize;
+    row[k % row.len()]
 }
 
 /// A recommended hand orientation.
@@ -107,6 +140,8 @@ pub struct Recommendation {
     pub strength: f64,
     pub ksd: f64,
     pub kappa: f64,
+    /// The feature's expected utility ([`Feature::expected_utility`]).
+    pub expected_utility: Option<f64>,
 }
 
 /// What one training case did.
@@ -163,7 +198,7 @@ impl OrientationLearner {
 
     /// The error between two hand orientations modulo the object's symmetry, rad.
     pub fn error(&self, a: f64, b: f64) -> f64 {
-        wrap(self.fold() * (a - b)).abs() / self.fold()
+        error_modulo(a, b, self.params.symmetry)
     }
 
     /// Every feature's response to `field`: (s_f, θ_f, pixel of the first element).
@@ -223,6 +258,7 @@ impl OrientationLearner {
                     strength: s,
                     ksd: f.ksd,
                     kappa,
+                    expected_utility: f.expected_utility(),
                 });
             }
         }
@@ -236,10 +272,29 @@ impl OrientationLearner {
 
     /// Learns from one training case: the image and the hand orientation of its good grasp.
     pub fn learn(&mut self, field: &PrimitiveField, hand: f64) -> Result<Step, LearnError> {
-        if !hand.is_finite() {
+        let symmetry = self.params.symmetry;
+        self.learn_case(
+            field,
+            Case {
+                hand,
+                symmetry,
+                utility: None,
+            },
+        )
+    }
+
+    /// [`OrientationLearner::learn`] with the case's own symmetry and utility.
+    pub fn learn_case(&mut self, field: &PrimitiveField, case: Case) -> Result<Step, LearnError> {
+        let hand = case.hand;
+        if !hand.is_finite()
+            || !(1..=360).contains(&case.symmetry)
+            || case
+                .utility
+                .is_some_and(|u| u.is_empty() || u.iter().any(|x| !x.is_finite()))
+        {
             return Err(LearnError::InvalidParameter {
-                name: "hand orientation",
-                reason: "must be finite",
+                name: "training case",
+                reason: "the hand orientation and the utilities must be finite (a nonempty row), the symmetry 1..=360",
             });
         }
         let m = self.params.margin;
@@ -261,8 +316,10 @@ impl OrientationLearner {
                 continue;
             }
             if let Some((says, _)) = self.feature_says(i, theta_f) {
-                let right = self.error(says, hand) <= self.params.correct_within;
+                let right =
+                    error_modulo(says, hand, case.symmetry) <= self.params.correct_within;
                 let f = &mut self.features[i];
+                f.utilities.extend(case.utility.map(|row| utility_at(row, says)));
                 if right {
                     f.correct.push(s);
                 } else {
@@ -278,7 +335,9 @@ impl OrientationLearner {
             }
         }
         let right = |r: Option<Recommendation>, me: &Self| {
-            r.is_some_and(|r| me.error(r.orientation, hand) <= me.params.correct_within)
+            r.is_some_and(|r| {
+                error_modulo(r.orientation, hand, case.symmetry) <= me.params.correct_within
+            })
         };
         let step = if right(first, self) {
             Step::Correct
@@ -363,6 +422,7 @@ impl OrientationLearner {
             threshold: 0.0,
             last_chosen: None,
             born: self.cases,
+            utilities: Vec::new(),
         });
     }
 
@@ -382,6 +442,12 @@ impl OrientationLearner {
             self.features.remove(i);
         }
     }
+}
+
+/// The error between two orientations modulo an n-fold symmetry, rad, in [0, π/n].
+pub fn error_modulo(a: f64, b: f64, n: u32) -> f64 {
+    let n = f64::from(n.max(1));
+    wrap(n * (a - b)).abs() / n
 }
 
 /// KSD and its threshold from a feature's correct and wrong responses (see the module docs).

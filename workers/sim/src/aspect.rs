@@ -53,6 +53,15 @@ impl Default for AspectCamera {
 
 /// A scene holding one seed-004 object (`params` as its family documents) upright, floating.
 pub fn aspect_scene(family: ObjectFamily, params: Vec<f64>) -> Result<Scene, TrialError> {
+    floating_scene(family, params, 0.0)
+}
+
+/// [`aspect_scene`] with the object turned by `yaw` (rad) about the vertical.
+pub fn floating_scene(
+    family: ObjectFamily,
+    params: Vec<f64>,
+    yaw: f64,
+) -> Result<Scene, TrialError> {
     let spec = ObjectSpec {
         family,
         params: Some(params),
@@ -62,7 +71,7 @@ pub fn aspect_scene(family: ObjectFamily, params: Vec<f64>) -> Result<Scene, Tri
     let object = Object::from_spec(&spec, &mut rand::SeedableRng::seed_from_u64(0))?;
     let hand =
         Hand::builtin(HandKind::Barrett).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
-    let pose = Isometry3::translation(0.0, 0.0, FLOAT_Z);
+    let pose = Isometry3::new(Vector3::new(0.0, 0.0, FLOAT_Z), Vector3::z() * yaw);
     Scene::with_object_at(
         hand,
         &object,

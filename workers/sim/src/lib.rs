@@ -21,6 +21,7 @@ pub mod reactive;
 pub mod scene;
 pub mod smoke;
 pub mod teleop;
+pub mod view_grasps;
 #[cfg(test)]
 mod tests;
 
@@ -87,6 +88,10 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
             reactive::run(r, &stored).map(TrialOutcome::Reactive)
         }
         TrialSpec::Aspect(a) => aspect_trial::run(a).map(TrialOutcome::Aspect),
+        TrialSpec::ViewGrasps(v) => view_grasps::run_view_grasps(v).map(TrialOutcome::ViewGrasps),
+        TrialSpec::OrientationLearn(l) => {
+            view_grasps::run_orientation_learn(l).map(TrialOutcome::OrientationLearn)
+        }
         TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
         )),

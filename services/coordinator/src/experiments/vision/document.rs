@@ -208,8 +208,12 @@ pub fn document(v: &Vision) -> Document {
             panels: drawings,
         }));
     }
+    let mut blocks = blocks;
+    if let Some(g) = v.grasp() {
+        blocks.extend(g.blocks());
+    }
     Document {
-        title: "Aspect recognition (seed 004, part A)".into(),
+        title: "Vision: aspect recognition (seed 004, part A) and grasp choice (seed 000)".into(),
         summary: Some(summary),
         blocks,
     }

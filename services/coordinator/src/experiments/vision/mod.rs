@@ -13,6 +13,9 @@
 //! filtered against unfiltered over the test images both covered (the paper's test).
 
 mod document;
+pub mod grasp;
+mod grasp_report;
+mod orientation_serve;
 mod serve;
 
 use std::collections::BTreeMap;
@@ -109,6 +112,8 @@ pub struct Vision {
     results: Vec<ObjectResults>,
     /// Each object's model as the policy serves it: shared with running queries, not copied.
     served: Vec<Option<Arc<AspectModel>>>,
+    /// Part (a), when the spec has `[vision.grasp]`.
+    grasp: Option<grasp::GraspPart>,
 }
 
 impl Vision {
@@ -122,6 +127,11 @@ impl Vision {
             planned: 0,
             results: vec![ObjectResults::default(); p.vision.objects.len()],
             served: vec![None; p.vision.objects.len()],
+            grasp: p
+                .vision
+                .grasp
+                .clone()
+                .map(|t| grasp::GraspPart::new(t, mix(spec.seed, 0x6a))),
         })
     }
 
@@ -156,6 +166,14 @@ impl Vision {
         &self.results
     }
 
+    pub fn grasp(&self) -> Option<&grasp::GraspPart> {
+        self.grasp.as_ref()
+    }
+
+    fn aspect_total(&self) -> u64 {
+        self.table.objects.len() as u64 * self.table.per_object()
+    }
+
     fn models_absorbed(&self) -> u64 {
         self.results.iter().filter(|r| r.model.is_some()).count() as u64
     }
@@ -163,39 +181,72 @@ impl Vision {
 
 impl Experiment for Vision {
     fn phases(&self) -> Vec<String> {
-        vec!["aspect".into()]
+        let mut phases = vec!["aspect".to_string()];
+        if self.grasp.is_some() {
+            phases.extend(["grasp data", "grasp learn", "grasp test"].map(String::from));
+        }
+        phases
     }
     fn phase(&self) -> u32 {
-        0
+        self.grasp.as_ref().map_or(0, grasp::GraspPart::phase)
     }
     fn total(&self) -> u64 {
-        self.table.objects.len() as u64 * self.table.per_object()
+        self.aspect_total() + self.grasp.as_ref().map_or(0, grasp::GraspPart::total)
     }
-    fn restore(&mut self, _item: u64, _planned: &Planned) {
-        self.planned += 1;
+    fn restore(&mut self, _item: u64, planned: &Planned) {
+        match &mut self.grasp {
+            Some(g) if planned.phase > 0 => g.restore(planned),
+            _ => self.planned += 1,
+        }
     }
+    /// The aspect items and part (a)'s data items at once (they do not depend on each
+    /// other); part (a)'s later phases as the ones before them are absorbed.
     fn plan(&mut self, ctx: PlanCtx, _: &mut Effects) -> Result<Plan, String> {
-        let total = self.total();
-        let mut planned = self.planned;
-        let plan = super::plan_single_phase(&mut planned, total, ctx, |i| self.spec_for(i));
-        self.planned = planned;
-        Ok(plan)
+        let total = self.aspect_total();
+        let mut items: Vec<Planned> = (self.planned..total)
+            .map(|i| Planned {
+                phase: 0,
+                spec: self.spec_for(i),
+            })
+            .collect();
+        self.planned = total;
+        if let Some(g) = &mut self.grasp {
+            g.plan(&mut items);
+        }
+        Ok(if !items.is_empty() {
+            Plan::Items(items)
+        } else if ctx.outstanding > 0 || self.grasp.as_ref().is_some_and(|g| !g.done()) {
+            Plan::Wait
+        } else {
+            Plan::Done
+        })
     }
-    fn stream(&self, _phase: u32, spec: &TrialSpec) -> u32 {
+    fn stream(&self, phase: u32, spec: &TrialSpec) -> u32 {
         match spec {
             TrialSpec::Aspect(a) => self.object_index(a.object).unwrap_or(0) as u32,
-            _ => 0,
+            // Part (a): one stream per phase, after the aspect objects' streams.
+            _ => 1000 + phase,
         }
     }
     fn checkpoint(&self) -> Option<Vec<u8>> {
         Some(prehend_protocol::codec::to_postcard(&(
             self.planned,
             &self.results,
+            self.grasp.as_ref().map(|g| &g.state),
         )))
     }
     fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
-        (self.planned, self.results) =
+        let grasp_state: Option<grasp::GraspState>;
+        (self.planned, self.results, grasp_state) =
             prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        match (&mut self.grasp, grasp_state) {
+            (Some(g), Some(state)) => {
+                g.state = state;
+                g.serve_model();
+            }
+            (None, None) => {}
+            _ => return Err("a checkpoint of another vision spec".into()),
+        }
         self.served = self
             .results
             .iter()
@@ -204,6 +255,12 @@ impl Experiment for Vision {
         Ok(())
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
+        if c.phase > 0 {
+            if let Some(g) = &mut self.grasp {
+                g.absorb(c, out);
+            }
+            return;
+        }
         let TrialSpec::Aspect(spec) = c.spec else {
             return;
         };
@@ -286,10 +343,13 @@ impl Experiment for Vision {
             out.insert(format!("covered/{method}"), covered[m] as f64);
         }
         out.insert("tested".into(), tested as f64);
+        if let Some(g) = &self.grasp {
+            g.scores(&mut out);
+        }
         out
     }
     fn served(&self) -> Vec<Served> {
-        vec![
+        let mut served = vec![
             Served {
                 name: "constellations",
                 endpoint: Endpoint::Model,
@@ -298,9 +358,30 @@ impl Experiment for Vision {
                 name: "aspect",
                 endpoint: Endpoint::Policy,
             },
-        ]
+        ];
+        if self.grasp.is_some() {
+            served.extend([
+                Served {
+                    name: "orientation",
+                    endpoint: Endpoint::Model,
+                },
+                Served {
+                    name: "orientation",
+                    endpoint: Endpoint::Policy,
+                },
+            ]);
+        }
+        served
     }
     fn model(&self, name: &str) -> Option<(u64, String)> {
+        if name == "orientation" {
+            let g = self.grasp.as_ref()?;
+            let m = g.state.model.as_ref();
+            return Some((
+                u64::from(m.is_some()),
+                serde_json::json!({ "model": m }).to_string(),
+            ));
+        }
         (name == "constellations").then(|| {
             let models: BTreeMap<&str, &AspectModel> = self
                 .table
@@ -316,9 +397,18 @@ impl Experiment for Vision {
         })
     }
     fn policy_task(&self, name: &str, query: Vec<u8>) -> Result<super::PolicyTask, ErrorReply> {
+        if let (Some(g), "orientation") = (&self.grasp, name) {
+            let served = g.served.clone();
+            return Ok(Box::new(move || orientation_serve::answer(served, &query)));
+        }
         if name != "aspect" {
+            let names = if self.grasp.is_some() {
+                "'aspect' and 'orientation'"
+            } else {
+                "'aspect'"
+            };
             return Err(ErrorReply::not_found(format!(
-                "this experiment serves the policy 'aspect', not '{}'",
+                "this experiment serves the policies {names}, not '{}'",
                 prehend_protocol::experiment::excerpt(name)
             )));
         }
@@ -337,5 +427,7 @@ impl Experiment for Vision {
     }
 }
 
+#[cfg(test)]
+mod grasp_tests;
 #[cfg(test)]
 mod tests;

@@ -36,7 +36,7 @@ struct Query {
     pixels: Option<Vec<f64>>,
 }
 
-fn bad(m: impl Into<String>) -> ErrorReply {
+pub fn bad(m: impl Into<String>) -> ErrorReply {
     ErrorReply::bad_request(m)
 }
 
@@ -125,13 +125,18 @@ fn raw(width: Option<u32>, height: Option<u32>, pixels: Vec<f64>) -> Result<Gray
     .map_err(|e| bad(e.to_string()))
 }
 
-/// Reads the query's image.
-fn image(q: Query) -> Result<Gray, ErrorReply> {
-    match (q.png, q.pixels) {
+/// Reads a query's image: base64 PNG bytes, or a raw row-major array of intensities.
+pub fn image(
+    png: Option<String>,
+    width: Option<u32>,
+    height: Option<u32>,
+    pixels: Option<Vec<f64>>,
+) -> Result<Gray, ErrorReply> {
+    match (png, pixels) {
         (Some(_), Some(_)) => Err(bad("send 'png' or 'pixels', not both")),
         (Some(b64), None) => decode_png(&b64),
         (None, Some(pixels)) if pixels.is_empty() => Err(bad("the image is empty")),
-        (None, Some(pixels)) => raw(q.width, q.height, pixels),
+        (None, Some(pixels)) => raw(width, height, pixels),
         (None, None) => Err(bad(
             "no image: send 'png' (base64 PNG bytes) or 'width', 'height' and 'pixels'",
         )),
@@ -162,7 +167,7 @@ pub fn answer(
             format!("the {} model is still being learned", object.name()),
         ));
     };
-    let img = image(q)?;
+    let img = image(q.png, q.width, q.height, q.pixels)?;
     if (img.width, img.height) != (model.size as usize, model.size as usize) {
         return Err(bad(format!(
             "the image is {} × {} pixels; the {} model was learned on {} × {} images",

@@ -8,7 +8,7 @@ use serde_json::Value;
 
 use super::*;
 
-fn quick() -> (ExperimentSpec, Vision) {
+pub(super) fn quick() -> (ExperimentSpec, Vision) {
     let spec = builtin("vision-quick").unwrap();
     let v = Vision::new(&spec).unwrap();
     (spec, v)
@@ -16,8 +16,9 @@ fn quick() -> (ExperimentSpec, Vision) {
 
 fn planned(v: &mut Vision) -> Vec<Planned> {
     let mut out = Effects::default();
+    // The aspect items (part (a)'s data items come with them: grasp_tests.rs).
     match v.plan(PlanCtx::unbounded(0, 0), &mut out).unwrap() {
-        Plan::Items(items) => items,
+        Plan::Items(items) => items.into_iter().filter(|p| p.phase == 0).collect(),
         _ => panic!("a fresh experiment plans its items"),
     }
 }
@@ -103,7 +104,8 @@ fn items_cover_every_object_and_split_on_one_data_set() {
     let (spec, mut v) = quick();
     let items = planned(&mut v);
     let t = v.table().clone();
-    assert_eq!(items.len() as u64, spec.total());
+    let grasp = t.grasp.as_ref().map_or(0, |g| g.total());
+    assert_eq!(items.len() as u64 + grasp, spec.total());
     assert_eq!(items.len(), t.objects.len() * (1 + t.splits as usize));
     for (o, chunk) in items.chunks(1 + t.splits as usize).enumerate() {
         let specs: Vec<_> = chunk

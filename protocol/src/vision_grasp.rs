@@ -1,0 +1,419 @@
+//! Seed 000's visual context (Sec. 6.2, Fig. 15–16): from a rendered image of a prism, choose
+//! the hand orientation and the grasp type (2- or 3-finger) before the first contact.
+//!
+//! Two items: a [`ViewGraspsSpec`] draws one prism, renders it from above and runs both grasp
+//! types' native controllers from a full turn of wrist yaws (the data: which orientations give
+//! good grasps); an [`OrientationLearnSpec`] trains seed 000's orientation learner, one per
+//! grasp type, on a fold's training objects (their images rendered again by the worker) and
+//! recommends for the held-out fold.
+
+use serde::{Deserialize, Serialize};
+
+use crate::grasp::{ContactSubset, ObjectFamily};
+
+/// Seed 000's two grasp types, each one native controller of the 3-finger hand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GraspType {
+    /// The thumb and finger 1 (T1): by the hand's symmetry T2 and 12 are the same grasp turned.
+    TwoFinger,
+    /// T12.
+    ThreeFinger,
+}
+
+impl GraspType {
+    pub const ALL: [GraspType; 2] = [Self::TwoFinger, Self::ThreeFinger];
+
+    pub fn controller(self) -> ContactSubset {
+        match self {
+            Self::TwoFinger => ContactSubset::T1,
+            Self::ThreeFinger => ContactSubset::T12,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::TwoFinger => "two-finger",
+            Self::ThreeFinger => "three-finger",
+        }
+    }
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The hand's own symmetry order for this grasp: T12's fingers stand 120° apart.
+    pub fn hand_symmetry(self) -> u32 {
+        match self {
+            Self::TwoFinger => 1,
+            Self::ThreeFinger => 3,
+        }
+    }
+
+    /// Wrist yaws this many turns apart give the same grasp of `family`: the least common
+    /// multiple of the object's order (rectangles 2, triangles 3: the irregular triangles are
+    /// near-equilateral) and the hand's.
+    pub fn symmetry(self, family: ObjectFamily) -> u32 {
+        let object = object_symmetry(family);
+        let hand = self.hand_symmetry();
+        object * hand / gcd(object, hand)
+    }
+}
+
+/// The object's rotational symmetry order as the error "modulo symmetry" takes it.
+pub fn object_symmetry(family: ObjectFamily) -> u32 {
+    match family {
+        ObjectFamily::RectPrism => 2,
+        ObjectFamily::TriPrism => 3,
+        _ => 1,
+    }
+}
+
+fn gcd(a: u32, b: u32) -> u32 {
+    if b == 0 { a } else { gcd(b, a % b) }
+}
+
+/// The families part (a) is for.
+pub const FAMILIES: [ObjectFamily; 2] = [ObjectFamily::RectPrism, ObjectFamily::TriPrism];
+
+/// The orientation learner's settings (`services/learn/src/orientation_learning.rs`); the
+/// paper leaves every one open (docs/vision.md lists our choices).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OrientationSettings {
+    /// A recommendation is correct within this error modulo symmetry, degrees.
+    pub correct_within_deg: f64,
+    pub min_support: u32,
+    pub max_k: u32,
+    pub presence: f64,
+    pub discard_every: u32,
+    pub max_features: u32,
+    /// Extended features' new element lies this far from the last one, pixels.
+    pub extend_min: f64,
+    pub extend_max: f64,
+    pub strong_fraction: f64,
+    /// The steerable filters' scales (pixels).
+    pub scales: Vec<f64>,
+    /// Passes over the training objects.
+    pub passes: u32,
+}
+
+impl Default for OrientationSettings {
+    fn default() -> Self {
+        Self {
+            correct_within_deg: 15.0,
+            min_support: 3,
+            max_k: 3,
+            presence: 0.7,
+            discard_every: 25,
+            max_features: 200,
+            extend_min: 5.0,
+            extend_max: 16.0,
+            strong_fraction: 0.05,
+            scales: vec![1.5, 3.0],
+            passes: 2,
+        }
+    }
+}
+
+impl OrientationSettings {
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = self.correct_within_deg > 0.0
+            && self.correct_within_deg <= 90.0
+            && (1..=100).contains(&self.min_support)
+            && (1..=8).contains(&self.max_k)
+            && (0.0..1.0).contains(&self.presence)
+            && (1..=10_000).contains(&self.discard_every)
+            && (2..=2000).contains(&self.max_features)
+            && self.extend_min >= 1.0
+            && self.extend_max >= self.extend_min
+            && self.extend_max <= 128.0
+            && self.strong_fraction > 0.0
+            && self.strong_fraction <= 1.0
+            && !self.scales.is_empty()
+            && self.scales.len() <= 4
+            && self.scales.iter().all(|s| (0.5..=16.0).contains(s))
+            && (1..=10).contains(&self.passes);
+        if ok {
+            Ok(())
+        } else {
+            Err("an orientation-learning setting out of range (docs/vision.md lists the ranges)".into())
+        }
+    }
+}
+
+/// One prism seen and grasped: the data of part (a).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViewGraspsSpec {
+    pub family: ObjectFamily,
+    /// Draws the prism's geometry and yaw, the image's light and noise, and the grasps' noise.
+    pub seed: u64,
+    /// Wrist yaws, evenly over a full turn: yaw k is k · 2π / yaws.
+    pub yaws: u32,
+    /// The image's side, pixels.
+    pub size: u32,
+}
+
+/// A grasp from one wrist yaw.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct YawGrasp {
+    /// μ₀ with free contact forces (the haptic experiment's reward) and with every contact
+    /// loaded alike (the paper's unit inward forces); `None`: no equilibrium.
+    pub mu0: Option<f64>,
+    pub mu0_unit: Option<f64>,
+    pub probes: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViewGraspsOutcome {
+    /// The prism drawn: its geometry parameters and its pose on the support.
+    pub params: Vec<f64>,
+    pub pose: crate::grasp::ObjectPose,
+    /// Per grasp type (in [`GraspType::ALL`] order), the grasp from each wrist yaw.
+    pub grasps: Vec<Vec<YawGrasp>>,
+}
+
+/// A prism as the learner sees it: enough to render its image again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PrismView {
+    pub family: ObjectFamily,
+    pub params: Vec<f64>,
+    pub yaw: f64,
+    /// The seed of its image's light and noise.
+    pub seed: u64,
+}
+
+/// The seed of a prism's image (light and noise), apart from the prism's own draw.
+pub fn image_seed(prism_seed: u64) -> u64 {
+    prism_seed ^ 0x5eed_1a6e
+}
+
+/// A training object: its view, and per grasp type the wrist yaw of its best grasp and the
+/// μ₀ of the grasp from every wrist yaw of the data's grid (the unit-force reading, clamped
+/// to [0, 2]; 2 without equilibrium).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainView {
+    pub view: PrismView,
+    pub hand: [f64; 2],
+    pub mu0: [Vec<f64>; 2],
+}
+
+/// Trains one learner per grasp type on `train` and recommends for `test`. `fold = None`
+/// trains on every object: the served model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrientationLearnSpec {
+    pub fold: Option<u32>,
+    pub size: u32,
+    pub train: Vec<TrainView>,
+    pub test: Vec<PrismView>,
+    pub learn: OrientationSettings,
+    pub seed: u64,
+}
+
+/// A grasp type's recommendation for one image.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Recommended {
+    /// Wrist yaw, rad, in [0, 2π).
+    pub yaw: f64,
+    /// The recommending feature's response, KSD, its mode's κ, and its expected μ₀.
+    pub strength: f64,
+    pub ksd: f64,
+    pub kappa: f64,
+    pub expected_mu0: Option<f64>,
+}
+
+/// A learned feature as stored and served: the constellation (primitive kind texel, one
+/// pattern per element, links as distance, direction, turn), its folded offsets and their von
+/// Mises mixture, its KSD and threshold, and its expected μ₀.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrientationFeature {
+    pub patterns: Vec<Vec<f64>>,
+    pub links: Vec<[f64; 3]>,
+    pub offsets: Vec<f64>,
+    /// Mixture components (weight, μ, κ).
+    pub mixture: Vec<[f64; 3]>,
+    pub ksd: f64,
+    pub threshold: f64,
+    /// Its responses on the past cases where its recommendation was correct, and wrong.
+    pub correct: Vec<f64>,
+    pub wrong: Vec<f64>,
+    pub expected_mu0: Option<f64>,
+}
+
+/// The served model: per grasp type, its learner's features.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrientationModel {
+    pub size: u32,
+    pub learn: OrientationSettings,
+    pub features: Vec<Vec<OrientationFeature>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrientationLearnOutcome {
+    /// Per test object, per grasp type, its learner's recommendation.
+    pub recommended: Vec<Vec<Option<Recommended>>>,
+    /// Per grasp type: features kept, and training cases correct at once / corrected / adding.
+    pub features: Vec<u32>,
+    pub steps: Vec<[u32; 3]>,
+    /// The learned features, on the item that trains on every object.
+    pub model: Option<OrientationModel>,
+}
+
+fn check(ok: bool, what: &str) -> Result<(), String> {
+    if ok { Ok(()) } else { Err(what.to_string()) }
+}
+
+/// Images part (a) renders: 32 to 256 pixels a side.
+pub const SIZE_RANGE: (u32, u32) = (32, 256);
+/// Training or test objects per learning item at most.
+pub const MAX_OBJECTS: usize = 5_000;
+
+impl ViewGraspsSpec {
+    pub fn validate(&self) -> Result<(), String> {
+        check(
+            FAMILIES.contains(&self.family)
+                && (4..=72).contains(&self.yaws)
+                && (SIZE_RANGE.0..=SIZE_RANGE.1).contains(&self.size),
+            "a rect- or tri-prism, 4..=72 yaws, an image of 32..=256 pixels",
+        )
+    }
+}
+
+fn mu0_ok(m: Option<f64>) -> bool {
+    m.is_none_or(|m| m.is_finite() && m >= 0.0)
+}
+
+impl ViewGraspsOutcome {
+    pub fn validate(&self, spec: &ViewGraspsSpec) -> Result<(), String> {
+        check(
+            self.params.len() == if spec.family == ObjectFamily::RectPrism { 3 } else { 7 }
+                && self.params.iter().all(|p| p.is_finite() && p.abs() < 1.0)
+                && [self.pose.x, self.pose.y, self.pose.yaw]
+                    .iter()
+                    .all(|v| v.is_finite() && v.abs() < 10.0),
+            "the prism's parameters and pose",
+        )?;
+        check(
+            self.grasps.len() == GraspType::ALL.len()
+                && self.grasps.iter().all(|g| {
+                    g.len() == spec.yaws as usize
+                        && g.iter()
+                            .all(|y| mu0_ok(y.mu0) && mu0_ok(y.mu0_unit) && y.probes <= 50)
+                }),
+            "a grasp per type and yaw, μ₀ finite and ≥ 0, at most 50 probes",
+        )
+    }
+}
+
+impl PrismView {
+    fn valid(&self) -> bool {
+        FAMILIES.contains(&self.family)
+            && self.params.len() == if self.family == ObjectFamily::RectPrism { 3 } else { 7 }
+            && self.params.iter().all(|p| p.is_finite() && p.abs() < 1.0)
+            && self.yaw.is_finite()
+    }
+}
+
+impl OrientationLearnSpec {
+    pub fn validate(&self) -> Result<(), String> {
+        self.learn.validate()?;
+        check(
+            (SIZE_RANGE.0..=SIZE_RANGE.1).contains(&self.size)
+                && !self.train.is_empty()
+                && self.train.len() <= MAX_OBJECTS
+                && self.test.len() <= MAX_OBJECTS,
+            "an image of 32..=256 pixels, 1 to 5,000 training objects, at most 5,000 test ones",
+        )?;
+        check(
+            self.train.iter().all(|t| {
+                t.view.valid()
+                    && t.hand.iter().all(|h| h.is_finite())
+                    && t.mu0.iter().all(|row| {
+                        (4..=72).contains(&row.len())
+                            && row.iter().all(|m| (0.0..=2.0).contains(m))
+                    })
+            }) && self.test.iter().all(PrismView::valid),
+            "a prism view out of range",
+        )
+    }
+}
+
+fn recommended_ok(r: &Recommended) -> bool {
+    (0.0..std::f64::consts::TAU + 1e-9).contains(&r.yaw)
+        && (0.0..=1.0 + 1e-9).contains(&r.strength)
+        && (0.0..=1.0).contains(&r.ksd)
+        && r.kappa.is_finite()
+        && r.kappa >= 0.0
+        && mu0_ok(r.expected_mu0)
+}
+
+impl OrientationFeature {
+    fn valid(&self, settings: &OrientationSettings) -> bool {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        !self.patterns.is_empty()
+            && self.links.len() + 1 == self.patterns.len()
+            && self.patterns.iter().all(|p| !p.is_empty() && finite(p))
+            && self.links.iter().all(|l| finite(l) && (0.0..=256.0).contains(&l[0]))
+            && finite(&self.offsets)
+            && self.mixture.len() <= settings.max_k as usize
+            && self
+                .mixture
+                .iter()
+                .all(|c| finite(c) && (0.0..=1.0 + 1e-9).contains(&c[0]) && c[2] >= 0.0)
+            && (0.0..=1.0).contains(&self.ksd)
+            && self.threshold.is_finite()
+            && self.correct.iter().chain(&self.wrong).all(|s| (0.0..=1.0 + 1e-9).contains(s))
+            && mu0_ok(self.expected_mu0)
+    }
+}
+
+impl OrientationLearnOutcome {
+    pub fn validate(&self, spec: &OrientationLearnSpec) -> Result<(), String> {
+        let types = GraspType::ALL.len();
+        check(
+            self.recommended.len() == spec.test.len()
+                && self
+                    .recommended
+                    .iter()
+                    .all(|r| r.len() == types && r.iter().flatten().all(recommended_ok)),
+            "a recommendation (or none) per test object and grasp type, in range",
+        )?;
+        let cases = spec.train.len() as u64 * u64::from(spec.learn.passes);
+        check(
+            self.features.len() == types
+                && self.features.iter().all(|f| *f <= spec.learn.max_features)
+                && self.steps.len() == types
+                && self
+                    .steps
+                    .iter()
+                    .all(|s| s.iter().map(|n| u64::from(*n)).sum::<u64>() == cases),
+            "features and steps per grasp type, one step per training case",
+        )?;
+        match (&self.model, spec.fold) {
+            (None, Some(_)) => Ok(()),
+            (Some(m), None) => check(
+                m.size == spec.size
+                    && m.learn == spec.learn
+                    && m.features.len() == types
+                    && m.features.iter().zip(&self.features).all(|(f, n)| {
+                        f.len() == *n as usize && f.iter().all(|f| f.valid(&spec.learn))
+                    }),
+                "a model of another size or settings, or a feature out of range",
+            ),
+            _ => Err("a model comes with the item that trains on every object, only".into()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_grasps_symmetry_combines_the_objects_and_the_hands() {
+        assert_eq!(GraspType::TwoFinger.symmetry(ObjectFamily::RectPrism), 2);
+        assert_eq!(GraspType::ThreeFinger.symmetry(ObjectFamily::RectPrism), 6);
+        assert_eq!(GraspType::TwoFinger.symmetry(ObjectFamily::TriPrism), 3);
+        assert_eq!(GraspType::ThreeFinger.symmetry(ObjectFamily::TriPrism), 3);
+    }
+}

@@ -1,0 +1,451 @@
+//! Part (a) of the vision experiment: seed 000's choice of hand orientation and grasp type
+//! from an image (Sec. 6.2, Fig. 16), with 2-fold cross-validation.
+//!
+//! Three phases. **Data**: per prism (rect and tri, `objects` each), a worker draws it,
+//! renders it from above and grasps it with both grasp types' native controllers from every
+//! wrist yaw of a grid over a full turn. **Learn**: per fold, a worker trains one orientation
+//! learner per grasp type on the other fold's images, labelled with each prism's best yaw per
+//! type and the μ₀ from every yaw (so a feature's μ₀ statistics are those of the grasps it
+//! recommends), and recommends for the fold's prisms; a last item trains on every prism (the
+//! served model). **Test**: per prism, three real grasps from the recommended yaw: of the
+//! grasp type with the lower expected μ₀ (the vision-chosen arm), and of each type.
+//!
+//! The native arms need no new trials: the data's grid is the native controller from a
+//! uniformly random yaw (every yaw once). The oracle is the best grid grasp of either type.
+//! Scores use the unit-force μ₀ (the paper's controller; docs/notes/two-finger-premise.md),
+//! with the free-force μ₀ of the haptic experiment beside it.
+
+use std::collections::HashMap;
+use std::f64::consts::TAU;
+use std::sync::Arc;
+
+use prehend_learn::quality;
+use prehend_protocol::grasp::{GraspOutcome, GraspSpec, ObjectPose, ObjectSpec, WristPose};
+use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::vision_grasp::{
+    FAMILIES, GraspType, OrientationLearnSpec, image_seed, OrientationModel, PrismView, Recommended,
+    TrainView, ViewGraspsOutcome, ViewGraspsSpec, YawGrasp,
+};
+use serde::{Deserialize, Serialize};
+
+use super::super::{Committed, Effects, Planned, Snapshot, mix};
+use super::orientation_serve::Served;
+
+/// Phase numbers within the vision kind.
+pub const DATA: u32 = 1;
+pub const LEARN: u32 = 2;
+pub const TEST: u32 = 3;
+
+/// The vision arms, each a real grasp from the recommended yaw (in test-item order).
+pub const VISION_ARMS: [&str; 3] = ["vision", "vision-2f", "vision-3f"];
+/// Every arm in report order.
+pub const ARMS: [&str; 6] = [
+    "native-2f",
+    "native-3f",
+    "vision",
+    "vision-2f",
+    "vision-3f",
+    "oracle",
+];
+
+/// μ₀ where there is no equilibrium, for the learner's statistics (scores count it −1).
+const NO_EQUILIBRIUM: f64 = 2.0;
+
+/// One graded grasp.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Graded {
+    /// 1 − μ₀ under the unit-force and the free-force readings (−1 without equilibrium).
+    pub score: f64,
+    pub score_free: f64,
+    pub probes: u32,
+}
+
+impl Graded {
+    fn of(y: &YawGrasp) -> Self {
+        let s = |m: Option<f64>| quality::score(m.unwrap_or(f64::NAN));
+        Self {
+            score: s(y.mu0_unit),
+            score_free: s(y.mu0),
+            probes: y.probes,
+        }
+    }
+}
+
+/// What the data phase found on one prism.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PrismData {
+    pub view: PrismView,
+    pub pose: ObjectPose,
+    /// Per grasp type, per grid yaw.
+    pub grasps: Vec<Vec<Graded>>,
+    pub mu0_unit: Vec<Vec<f64>>,
+}
+
+impl PrismData {
+    fn yaw(&self, k: usize) -> f64 {
+        k as f64 * TAU / self.grasps[0].len() as f64
+    }
+
+    /// The best grid yaw of a grasp type (the first of equals).
+    pub fn best(&self, g: GraspType) -> (f64, Graded) {
+        let row = &self.grasps[g.index()];
+        let mut k = 0;
+        for (i, x) in row.iter().enumerate() {
+            if x.score > row[k].score {
+                k = i;
+            }
+        }
+        (self.yaw(k), row[k])
+    }
+
+    fn train_view(&self) -> TrainView {
+        let best = GraspType::ALL.map(|g| self.best(g).0);
+        TrainView {
+            view: self.view.clone(),
+            hand: best,
+            mu0: [0, 1].map(|g| self.mu0_unit[g].clone()),
+        }
+    }
+}
+
+/// A prism's vision arms: the learners' recommendations and the three test grasps.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PrismTest {
+    pub recommended: Vec<Option<Recommended>>,
+    pub chosen: Option<GraspType>,
+    pub grasps: Vec<Option<Graded>>,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GraspState {
+    /// Per phase: whether it is planned, and its items planned, absorbed and failed.
+    pub started: [bool; 3],
+    pub planned: [u64; 3],
+    pub absorbed: [u64; 3],
+    pub failed: [u64; 3],
+    pub prisms: Vec<Option<PrismData>>,
+    pub tests: Vec<PrismTest>,
+    /// Per learning item (folds, then the model): features and steps per grasp type.
+    pub learned: Vec<Option<(Vec<u32>, Vec<[u32; 3]>)>>,
+    pub model: Option<OrientationModel>,
+}
+
+pub struct GraspPart {
+    pub table: GraspVisionTable,
+    seed: u64,
+    pub state: GraspState,
+    /// A test grasp's seed → (prism, vision arm); a prism's seed, and its image's, → prism.
+    test_of: HashMap<u64, (usize, usize)>,
+    prism_of: HashMap<u64, usize>,
+    image_of: HashMap<u64, usize>,
+    /// The `orientation` policy's learners, built once from the model.
+    pub served: Option<Arc<Served>>,
+}
+
+impl GraspPart {
+    pub fn new(table: GraspVisionTable, seed: u64) -> Self {
+        let n = 2 * table.objects as usize;
+        let mut part = Self {
+            table,
+            seed,
+            state: GraspState {
+                prisms: vec![None; n],
+                tests: vec![PrismTest::default(); n],
+                learned: vec![None; GRASP_FOLDS as usize + 1],
+                ..GraspState::default()
+            },
+            test_of: HashMap::new(),
+            prism_of: HashMap::new(),
+            image_of: HashMap::new(),
+            served: None,
+        };
+        for i in 0..n {
+            part.prism_of.insert(part.prism_seed(i), i);
+            part.image_of.insert(image_seed(part.prism_seed(i)), i);
+            for arm in 0..VISION_ARMS.len() {
+                part.test_of.insert(part.test_seed(i, arm), (i, arm));
+            }
+        }
+        part
+    }
+
+    pub fn prisms(&self) -> usize {
+        2 * self.table.objects as usize
+    }
+
+    pub fn family_of(&self, i: usize) -> prehend_protocol::grasp::ObjectFamily {
+        FAMILIES[i / self.table.objects as usize]
+    }
+
+    /// Odd and even prisms of each family make the two folds.
+    pub fn fold_of(&self, i: usize) -> u32 {
+        (i % self.table.objects as usize) as u32 % GRASP_FOLDS
+    }
+
+    fn prism_seed(&self, i: usize) -> u64 {
+        mix(self.seed, 0x6a5f_0000 + i as u64)
+    }
+
+    fn test_seed(&self, i: usize, arm: usize) -> u64 {
+        mix(self.seed, 0x7e57_0000 + 4 * i as u64 + arm as u64)
+    }
+
+    pub fn total(&self) -> u64 {
+        self.table.total()
+    }
+
+    pub fn phase(&self) -> u32 {
+        match self.state.started {
+            [_, _, true] => TEST,
+            [_, true, _] => LEARN,
+            _ => DATA,
+        }
+    }
+
+    pub fn restore(&mut self, planned: &Planned) {
+        if let Some(stage) = planned.phase.checked_sub(DATA)
+            && stage < 3
+        {
+            self.state.started[stage as usize] = true;
+            self.state.planned[stage as usize] += 1;
+        }
+    }
+
+    /// Every phase planned and absorbed.
+    pub fn done(&self) -> bool {
+        let s = &self.state;
+        s.started == [true; 3] && s.absorbed == s.planned
+    }
+
+    fn data_item(&self, i: usize) -> TrialSpec {
+        TrialSpec::ViewGrasps(ViewGraspsSpec {
+            family: self.family_of(i),
+            seed: self.prism_seed(i),
+            yaws: self.table.yaws,
+            size: self.table.size,
+        })
+    }
+
+    /// The learning item for `fold` (`None`: every prism trains), when any prism can train.
+    fn trainable(&self, item: usize) -> Option<TrialSpec> {
+        let fold = (item < GRASP_FOLDS as usize).then_some(item as u32);
+        let mut train = Vec::new();
+        let mut test = Vec::new();
+        for (i, p) in self.state.prisms.iter().enumerate() {
+            let Some(p) = p else { continue };
+            if fold == Some(self.fold_of(i)) {
+                test.push(p.view.clone());
+            } else {
+                train.push(p.train_view());
+            }
+        }
+        (!train.is_empty()).then(|| {
+            TrialSpec::OrientationLearn(OrientationLearnSpec {
+                fold,
+                size: self.table.size,
+                train,
+                test,
+                learn: self.table.learn.clone(),
+                seed: mix(self.seed, 0x1ea7_0000 + item as u64),
+            })
+        })
+    }
+
+    /// The three test grasps of prism `i` from its recommendations (none: no test).
+    fn test_items(&self, i: usize) -> Vec<TrialSpec> {
+        let (Some(p), t) = (&self.state.prisms[i], &self.state.tests[i]) else {
+            return Vec::new();
+        };
+        let Some(chosen) = t.chosen else {
+            return Vec::new();
+        };
+        let object = ObjectSpec {
+            family: p.view.family,
+            params: Some(p.view.params.clone()),
+            pose: Some(p.pose),
+            material: None,
+        };
+        let types = [chosen, GraspType::TwoFinger, GraspType::ThreeFinger];
+        types
+            .iter()
+            .enumerate()
+            .filter_map(|(arm, g)| {
+                let r = t.recommended[g.index()]?;
+                let mut spec = GraspSpec::seed000(self.test_seed(i, arm), p.view.family, g.controller());
+                spec.object = object.clone();
+                spec.wrist = WristPose {
+                    yaw: r.yaw,
+                    ..WristPose::default()
+                };
+                Some(TrialSpec::Grasp(spec))
+            })
+            .collect()
+    }
+
+    /// Plans the next phase once the one before is absorbed (a phase with nothing to run,
+    /// when no prism could be learned from or none got a recommendation, is planned empty).
+    pub fn plan(&mut self, items: &mut Vec<Planned>) {
+        let s = &self.state;
+        let next = s.started.iter().position(|b| !b);
+        let ready = |k: usize| k == 0 || s.absorbed[k - 1] == s.planned[k - 1];
+        let Some(k) = next.filter(|&k| ready(k)) else {
+            return;
+        };
+        let specs: Vec<TrialSpec> = match k {
+            0 => (0..self.prisms()).map(|i| self.data_item(i)).collect(),
+            1 => (0..=GRASP_FOLDS as usize)
+                .filter_map(|f| self.trainable(f))
+                .collect(),
+            _ => (0..self.prisms()).flat_map(|i| self.test_items(i)).collect(),
+        };
+        self.state.started[k] = true;
+        self.state.planned[k] = specs.len() as u64;
+        items.extend(specs.into_iter().map(|spec| Planned {
+            phase: DATA + k as u32,
+            spec,
+        }));
+    }
+
+    pub fn absorb(&mut self, c: &Committed, out: &mut Effects) {
+        let Some(stage) = c.phase.checked_sub(DATA).filter(|s| *s < 3) else {
+            return;
+        };
+        let stage = stage as usize;
+        self.state.absorbed[stage] += 1;
+        let ok = match (c.spec, c.result) {
+            (TrialSpec::ViewGrasps(spec), Ok(TrialOutcome::ViewGrasps(o))) => {
+                self.absorb_data(spec, o)
+            }
+            (TrialSpec::OrientationLearn(spec), Ok(TrialOutcome::OrientationLearn(o))) => {
+                self.absorb_learned(spec, o, out)
+            }
+            (TrialSpec::Grasp(spec), Ok(TrialOutcome::Grasp(o))) => self.absorb_test(spec, o),
+            _ => false,
+        };
+        if !ok {
+            self.state.failed[stage] += 1;
+        }
+    }
+
+    fn absorb_data(&mut self, spec: &ViewGraspsSpec, o: &ViewGraspsOutcome) -> bool {
+        let Some(&i) = self
+            .prism_of
+            .get(&spec.seed)
+            .filter(|i| self.family_of(**i) == spec.family)
+        else {
+            return false;
+        };
+        let grasps: Vec<Vec<Graded>> = o
+            .grasps
+            .iter()
+            .map(|row| row.iter().map(Graded::of).collect())
+            .collect();
+        let mu0_unit = o
+            .grasps
+            .iter()
+            .map(|row| {
+                row.iter()
+                    .map(|y| y.mu0_unit.unwrap_or(NO_EQUILIBRIUM).min(NO_EQUILIBRIUM))
+                    .collect()
+            })
+            .collect();
+        self.state.prisms[i] = Some(PrismData {
+            view: PrismView {
+                family: spec.family,
+                params: o.params.clone(),
+                yaw: o.pose.yaw,
+                seed: image_seed(spec.seed),
+            },
+            pose: o.pose,
+            grasps,
+            mu0_unit,
+        });
+        true
+    }
+
+    fn absorb_learned(
+        &mut self,
+        spec: &OrientationLearnSpec,
+        o: &prehend_protocol::vision_grasp::OrientationLearnOutcome,
+        out: &mut Effects,
+    ) -> bool {
+        let slot = spec.fold.map_or(GRASP_FOLDS as usize, |f| f as usize);
+        if slot >= self.state.learned.len() {
+            return false;
+        }
+        self.state.learned[slot] = Some((o.features.clone(), o.steps.clone()));
+        if let Some(m) = &o.model {
+            out.snapshots.push(Snapshot {
+                name: "orientation".into(),
+                version: 1,
+                bytes: prehend_protocol::codec::to_postcard(m),
+            });
+            self.state.model = Some(m.clone());
+            self.serve_model();
+            return true;
+        }
+        for (view, recommended) in spec.test.iter().zip(&o.recommended) {
+            let Some(&i) = self.image_of.get(&view.seed) else {
+                continue;
+            };
+            let t = &mut self.state.tests[i];
+            t.recommended = recommended.clone();
+            t.chosen = choose(recommended);
+            t.grasps = vec![None; VISION_ARMS.len()];
+        }
+        true
+    }
+
+    /// Builds the policy's learners from the stored model (after absorbing or resuming it).
+    pub fn serve_model(&mut self) {
+        self.served = self
+            .state
+            .model
+            .clone()
+            .and_then(|m| Served::new(m).ok())
+            .map(Arc::new);
+    }
+
+    fn absorb_test(&mut self, spec: &GraspSpec, o: &GraspOutcome) -> bool {
+        let Some(&(i, arm)) = self.test_of.get(&spec.seed) else {
+            return false;
+        };
+        let t = &mut self.state.tests[i];
+        if t.grasps.len() != VISION_ARMS.len() {
+            return false;
+        }
+        let contacts: Vec<prehend_learn::contact::Contact> = o
+            .contacts
+            .iter()
+            .filter_map(|g| {
+                prehend_learn::contact::Contact::new(g.position.into(), g.normal.into()).ok()
+            })
+            .collect();
+        let unit = quality::mu0_loaded(&contacts, &nalgebra::Vector3::zeros()).ok();
+        t.grasps[arm] = Some(Graded::of(&YawGrasp {
+            mu0: o.mu0,
+            mu0_unit: unit.filter(|m| m.is_finite()),
+            probes: o.probes,
+        }));
+        true
+    }
+}
+
+/// The grasp type whose recommending feature expects the lower μ₀ (seed 000); with one
+/// recommendation, its type.
+pub fn choose(recommended: &[Option<Recommended>]) -> Option<GraspType> {
+    let expected = |g: GraspType| {
+        recommended
+            .get(g.index())
+            .copied()
+            .flatten()
+            .map(|r| r.expected_mu0.unwrap_or(NO_EQUILIBRIUM))
+    };
+    match (expected(GraspType::TwoFinger), expected(GraspType::ThreeFinger)) {
+        (Some(a), Some(b)) if a < b => Some(GraspType::TwoFinger),
+        (_, Some(_)) => Some(GraspType::ThreeFinger),
+        (Some(_), None) => Some(GraspType::TwoFinger),
+        (None, None) => None,
+    }
+}

@@ -1,0 +1,226 @@
+//! Part (a)'s scores and report section: per arm and family the score distribution (mean,
+//! share above 0.7 with its Wilson interval), probes per trial (single-probe share, share
+//! above 20), and per grasp type the orientation error modulo symmetry against a uniform
+//! guess's (90°/n in closed form).
+
+use std::collections::BTreeMap;
+
+use prehend_learn::interval::wilson95;
+use prehend_learn::orientation_learning::error_modulo;
+use prehend_protocol::grasp::ObjectFamily;
+use prehend_protocol::report::{Block, Table};
+use prehend_protocol::vision_grasp::{FAMILIES, GraspType};
+
+use super::grasp::{ARMS, GraspPart, Graded};
+
+fn family_name(f: ObjectFamily) -> &'static str {
+    f.as_str()
+}
+
+impl GraspPart {
+    /// One arm's graded grasps on one family.
+    pub fn arm(&self, arm: &str, family: ObjectFamily) -> Vec<Graded> {
+        let prisms = self
+            .state
+            .prisms
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| self.family_of(*i) == family)
+            .filter_map(|(i, p)| Some((i, p.as_ref()?)));
+        match arm {
+            "native-2f" | "native-3f" => {
+                let g = if arm == "native-2f" {
+                    GraspType::TwoFinger
+                } else {
+                    GraspType::ThreeFinger
+                };
+                prisms
+                    .flat_map(|(_, p)| p.grasps[g.index()].iter().copied())
+                    .collect()
+            }
+            "oracle" => prisms
+                .map(|(_, p)| {
+                    let [a, b] = GraspType::ALL.map(|g| p.best(g).1);
+                    if b.score > a.score { b } else { a }
+                })
+                .collect(),
+            _ => {
+                let k = super::grasp::VISION_ARMS
+                    .iter()
+                    .position(|a| *a == arm)
+                    .unwrap_or(0);
+                prisms
+                    .filter_map(|(i, _)| *self.state.tests[i].grasps.get(k)?)
+                    .collect()
+            }
+        }
+    }
+
+    /// Per grasp type and family: the errors (degrees) of the recommended yaw against the
+    /// best grid yaw, modulo the grasp's symmetry, over the prisms with a recommendation.
+    pub fn orientation_errors(&self, g: GraspType, family: ObjectFamily) -> Vec<f64> {
+        self.state
+            .prisms
+            .iter()
+            .zip(&self.state.tests)
+            .filter_map(|(p, t)| {
+                let p = p.as_ref().filter(|p| p.view.family == family)?;
+                let r = (*t.recommended.get(g.index())?)?;
+                let n = g.symmetry(family);
+                Some(error_modulo(r.yaw, p.best(g).0, n).to_degrees())
+            })
+            .collect()
+    }
+
+    pub fn scores(&self, out: &mut BTreeMap<String, f64>) {
+        for family in FAMILIES {
+            let f = family_name(family);
+            for arm in ARMS {
+                let graded = self.arm(arm, family);
+                if graded.is_empty() {
+                    continue;
+                }
+                let n = graded.len() as f64;
+                let share = |p: &dyn Fn(&Graded) -> bool| {
+                    graded.iter().filter(|g| p(g)).count() as f64 / n
+                };
+                let mean = |v: &dyn Fn(&Graded) -> f64| graded.iter().map(v).sum::<f64>() / n;
+                out.insert(format!("grasp/mean_score/{arm}/{f}"), mean(&|g| g.score));
+                out.insert(
+                    format!("grasp/mean_score_free/{arm}/{f}"),
+                    mean(&|g| g.score_free),
+                );
+                out.insert(format!("grasp/above_0.7/{arm}/{f}"), share(&|g| g.score > 0.7));
+                out.insert(format!("grasp/single_probe/{arm}/{f}"), share(&|g| g.probes <= 1));
+                out.insert(format!("grasp/over_20_probes/{arm}/{f}"), share(&|g| g.probes > 20));
+            }
+            for g in GraspType::ALL {
+                let errors = self.orientation_errors(g, family);
+                if let Some(m) = mean(&errors) {
+                    out.insert(
+                        format!("grasp/orientation_error/{}/{f}", g.name()),
+                        m,
+                    );
+                }
+            }
+            let chosen: Vec<GraspType> = self
+                .state
+                .tests
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| self.family_of(*i) == family)
+                .filter_map(|(_, t)| t.chosen)
+                .collect();
+            if !chosen.is_empty() {
+                let three = chosen.iter().filter(|g| **g == GraspType::ThreeFinger).count();
+                out.insert(
+                    format!("grasp/chose_3f/{f}"),
+                    three as f64 / chosen.len() as f64,
+                );
+            }
+        }
+        if let Some(m) = &self.state.model {
+            for (g, features) in GraspType::ALL.iter().zip(&m.features) {
+                out.insert(format!("grasp/features/{}", g.name()), features.len() as f64);
+            }
+        }
+        for (phase, n) in ["data", "learn", "test"].iter().zip(self.state.failed) {
+            if n > 0 {
+                out.insert(format!("grasp/failed/{phase}"), n as f64);
+            }
+        }
+    }
+
+    pub fn blocks(&self) -> Vec<Block> {
+        let mut rows = Vec::new();
+        for family in FAMILIES {
+            for arm in ARMS {
+                let graded = self.arm(arm, family);
+                if graded.is_empty() {
+                    continue;
+                }
+                let n = graded.len();
+                let above = graded.iter().filter(|g| g.score > 0.7).count();
+                let (lo, hi) = wilson95(above as u64, n as u64).unwrap_or((0.0, 1.0));
+                let share = |p: &dyn Fn(&Graded) -> bool| {
+                    100.0 * graded.iter().filter(|g| p(g)).count() as f64 / n as f64
+                };
+                let mean_of = |v: &dyn Fn(&Graded) -> f64| {
+                    graded.iter().map(v).sum::<f64>() / n as f64
+                };
+                rows.push(vec![
+                    family_name(family).into(),
+                    arm.into(),
+                    n.to_string(),
+                    format!("{:.2}", mean_of(&|g| g.score)),
+                    format!(
+                        "{:.0}% [{:.0}, {:.0}]",
+                        100.0 * above as f64 / n as f64,
+                        100.0 * lo,
+                        100.0 * hi
+                    ),
+                    format!("{:.2}", mean_of(&|g| g.score_free)),
+                    format!("{:.0}%", share(&|g| g.probes <= 1)),
+                    format!("{:.0}%", share(&|g| g.probes > 20)),
+                ]);
+            }
+        }
+        let mut errors = Vec::new();
+        for family in FAMILIES {
+            for g in GraspType::ALL {
+                let e = self.orientation_errors(g, family);
+                let n = g.symmetry(family);
+                errors.push(vec![
+                    family_name(family).into(),
+                    g.name().into(),
+                    n.to_string(),
+                    e.len().to_string(),
+                    mean(&e).map_or("–".into(), |m| format!("{m:.1}")),
+                    format!("{:.1}", 90.0 / f64::from(n)),
+                ]);
+            }
+        }
+        vec![
+            Block::Heading {
+                level: 2,
+                text: "Part (a): hand orientation and grasp type from an image".into(),
+            },
+            Block::Text(
+                "Native arms: the controller from every wrist yaw of the data's grid (a uniformly random yaw). \
+                 Vision arms: a real grasp from the learners' recommended yaw, of the grasp type whose feature \
+                 expects the lower μ₀ (`vision`), or of a fixed type. Oracle: the best grid grasp of either type. \
+                 Score 1 − μ₀ with unit contact forces (the paper's controller); the free-force reading (the \
+                 haptic experiment's reward) beside it. 2-fold cross-validation: every prism is tested by the \
+                 learners trained on the other fold."
+                    .into(),
+            ),
+            Block::Table(Table {
+                caption: Some("Scores and probes per trial, per arm (Wilson 95% interval on the share above 0.7)".into()),
+                header: [
+                    "family",
+                    "arm",
+                    "grasps",
+                    "mean score",
+                    "> 0.7",
+                    "mean score, free forces",
+                    "single probe",
+                    "> 20 probes",
+                ]
+                .map(String::from)
+                .to_vec(),
+                rows,
+            }),
+            Block::Table(Table {
+                caption: Some("Orientation error modulo symmetry (degrees) against the best grid yaw; a uniform guess averages 90°/n".into()),
+                header: ["family", "grasp type", "symmetry n", "prisms", "mean error", "uniform guess"]
+                    .map(String::from)
+                    .to_vec(),
+                rows: errors,
+            }),
+        ]
+    }
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}

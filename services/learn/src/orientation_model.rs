@@ -1,0 +1,110 @@
+//! The orientation learner's features as the protocol stores and serves them
+//! ([`OrientationFeature`]), and back: the served model recommends exactly as the learner did.
+
+use prehend_protocol::vision_grasp::{OrientationFeature, OrientationSettings, Recommended};
+
+use crate::circular::{VonMises, VonMisesMixture};
+use crate::constellation::{Constellation, Link, PrimitiveField};
+use crate::error::LearnError;
+use crate::orientation_learning::{Feature, OrientationLearner, OrientationParams};
+use crate::steerable::PrimitiveKind;
+
+/// The learner's parameters from the protocol's settings (offsets unfolded: one learner sees
+/// objects of different symmetries; each case is checked modulo its own).
+pub fn params(s: &OrientationSettings, seed: u64) -> OrientationParams {
+    OrientationParams {
+        correct_within: s.correct_within_deg.to_radians(),
+        symmetry: 1,
+        min_support: s.min_support as usize,
+        max_k: s.max_k as usize,
+        presence: s.presence,
+        discard_every: s.discard_every as usize,
+        max_features: s.max_features as usize,
+        extend_radius: (s.extend_min, s.extend_max),
+        strong_fraction: s.strong_fraction,
+        margin: 3,
+        seed,
+    }
+}
+
+pub fn export(f: &Feature) -> OrientationFeature {
+    OrientationFeature {
+        patterns: f.constellation.patterns.clone(),
+        links: f
+            .constellation
+            .links
+            .iter()
+            .map(|l| [l.distance, l.direction, l.turn])
+            .collect(),
+        offsets: f.offsets.clone(),
+        mixture: f.mixture.as_ref().map_or_else(Vec::new, |m| {
+            m.weights
+                .iter()
+                .zip(&m.components)
+                .map(|(w, c)| [*w, c.mu, c.kappa])
+                .collect()
+        }),
+        ksd: f.ksd,
+        threshold: f.threshold,
+        correct: f.correct.clone(),
+        wrong: f.wrong.clone(),
+        expected_mu0: f.expected_utility(),
+    }
+}
+
+/// A learner holding `features` (as [`export`] wrote them), ready to recommend.
+pub fn import(
+    params: OrientationParams,
+    features: &[OrientationFeature],
+) -> Result<OrientationLearner, LearnError> {
+    let mut learner = OrientationLearner::new(params)?;
+    for f in features {
+        let mixture = (!f.mixture.is_empty()).then(|| VonMisesMixture {
+            weights: f.mixture.iter().map(|c| c[0]).collect(),
+            components: f
+                .mixture
+                .iter()
+                .map(|c| VonMises {
+                    mu: c[1],
+                    kappa: c[2],
+                })
+                .collect(),
+        });
+        learner.features.push(Feature {
+            constellation: Constellation {
+                kind: PrimitiveKind::Texel,
+                patterns: f.patterns.clone(),
+                links: f
+                    .links
+                    .iter()
+                    .map(|l| Link {
+                        distance: l[0],
+                        direction: l[1],
+                        turn: l[2],
+                    })
+                    .collect(),
+            },
+            offsets: f.offsets.clone(),
+            mixture,
+            correct: f.correct.clone(),
+            wrong: f.wrong.clone(),
+            ksd: f.ksd,
+            threshold: f.threshold,
+            last_chosen: None,
+            born: 0,
+            utilities: f.expected_mu0.into_iter().collect(),
+        });
+    }
+    Ok(learner)
+}
+
+/// The learner's recommendation for an image, as the protocol carries it (yaw in [0, 2π)).
+pub fn recommend(learner: &OrientationLearner, field: &PrimitiveField) -> Option<Recommended> {
+    learner.recommend(field).map(|r| Recommended {
+        yaw: r.orientation.rem_euclid(std::f64::consts::TAU),
+        strength: r.strength.clamp(0.0, 1.0),
+        ksd: r.ksd,
+        kappa: r.kappa,
+        expected_mu0: r.expected_utility,
+    })
+}

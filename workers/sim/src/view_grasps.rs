@@ -1,0 +1,203 @@
+//! Seed 000's visual context, part (a) of the vision experiment: a prism's image from above,
+//! the grasps of both grasp types from a full turn of wrist yaws, and the orientation learner
+//! trained on a fold's images.
+
+use std::f64::consts::TAU;
+
+use nalgebra::Vector3;
+use prehend_learn::constellation::PrimitiveField;
+use prehend_learn::contact::Contact;
+use prehend_learn::orientation_learning::{Case, OrientationLearner, Step};
+use prehend_learn::orientation_model::{export, params, recommend};
+use prehend_learn::quality::mu0_loaded;
+use prehend_learn::steerable::{PrimitiveKind, Responses};
+use prehend_protocol::grasp::{
+    GraspOutcome, GraspSpec, ObjectFamily, ObjectPose, ObjectSpec, WristPose,
+};
+use prehend_protocol::vision_grasp::{
+    GraspType, OrientationLearnOutcome, OrientationLearnSpec, OrientationModel,
+    OrientationSettings, PrismView, ViewGraspsOutcome, ViewGraspsSpec, YawGrasp,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::TrialError;
+use crate::aspect::{AspectCamera, floating_scene, render_aspect};
+use crate::aspect_trial::gray;
+use crate::camera::Image;
+use crate::object::Object;
+
+/// The camera of part (a): straight down on the prism from 20 cm (its top 15–18 cm away), no occluders (the
+/// paper's rendered images show the object alone).
+fn camera(size: u32) -> AspectCamera {
+    AspectCamera {
+        size,
+        distance: 0.2,
+        occluded: 0.0,
+        ..AspectCamera::default()
+    }
+}
+
+/// The prism's image from above: its yaw turns it in the image (by −yaw in the image's
+/// x-right, y-down pixel frame: the learner's orientations are in that frame, and it learns
+/// the offsets to the hand's yaw, whatever their sign).
+pub fn render(view: &PrismView, size: u32) -> Result<Image, TrialError> {
+    let scene = floating_scene(view.family, view.params.clone(), view.yaw)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(view.seed);
+    render_aspect(&scene, &camera(size), &Vector3::z(), 0.0, &mut rng)
+}
+
+/// The image's texel field, as the learner reads it.
+pub fn field(view: &PrismView, size: u32, scales: &[f64]) -> Result<PrimitiveField, TrialError> {
+    let img = render(view, size)?;
+    let responses =
+        Responses::new(&gray(&img)?, scales).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
+    Ok(PrimitiveField::new(PrimitiveKind::Texel, &responses))
+}
+
+/// μ₀ under both readings from a grasp's final contacts (seed-000 prisms have their frame's
+/// origin at the centre of mass).
+fn yaw_grasp(o: &GraspOutcome) -> YawGrasp {
+    let contacts: Vec<Contact> = o
+        .contacts
+        .iter()
+        .filter_map(|g| Contact::new(Vector3::from(g.position), Vector3::from(g.normal)).ok())
+        .collect();
+    let finite = |m: f64| (m.is_finite() && m >= 0.0).then_some(m);
+    YawGrasp {
+        mu0: o.mu0.and_then(finite),
+        mu0_unit: mu0_loaded(&contacts, &Vector3::zeros())
+            .ok()
+            .and_then(finite),
+        probes: o.probes,
+    }
+}
+
+/// The grasp of `grasp` type on the drawn prism from wrist `yaw`.
+pub fn grasp_spec(
+    seed: u64,
+    object: &ObjectSpec,
+    grasp: GraspType,
+    yaw: f64,
+) -> GraspSpec {
+    let mut g = GraspSpec::seed000(seed, object.family, grasp.controller());
+    g.object = object.clone();
+    g.wrist = WristPose {
+        yaw,
+        ..WristPose::default()
+    };
+    g
+}
+
+/// The prism a data item of `seed` grasps: its geometry and pose, drawn as a grasp trial
+/// with no given object draws them.
+pub fn draw(family: ObjectFamily, seed: u64) -> Result<(Vec<f64>, ObjectPose), TrialError> {
+    let drawn = Object::from_spec(
+        &ObjectSpec {
+            family,
+            params: None,
+            pose: None,
+            material: None,
+        },
+        &mut ChaCha8Rng::seed_from_u64(seed),
+    )?;
+    Ok((drawn.params, drawn.pose))
+}
+
+pub fn run_view_grasps(spec: &ViewGraspsSpec) -> Result<ViewGraspsOutcome, TrialError> {
+    spec.validate().map_err(TrialError::InvalidSpec)?;
+    let (params, pose) = draw(spec.family, spec.seed)?;
+    let object = ObjectSpec {
+        family: spec.family,
+        params: Some(params.clone()),
+        pose: Some(pose),
+        material: None,
+    };
+    let mut grasps = Vec::new();
+    for grasp in GraspType::ALL {
+        let mut row = Vec::new();
+        for k in 0..spec.yaws {
+            let yaw = f64::from(k) * TAU / f64::from(spec.yaws);
+            let o = crate::grasp::run(&grasp_spec(spec.seed, &object, grasp, yaw))?;
+            row.push(yaw_grasp(&o));
+        }
+        grasps.push(row);
+    }
+    Ok(ViewGraspsOutcome {
+        params,
+        pose,
+        grasps,
+    })
+}
+
+fn learn_error(e: prehend_learn::error::LearnError) -> TrialError {
+    TrialError::InvalidSpec(e.to_string())
+}
+
+/// One learner of `grasp` type trained over `fields` (`spec.learn.passes` times).
+fn train(
+    spec: &OrientationLearnSpec,
+    fields: &[PrimitiveField],
+    grasp: GraspType,
+) -> Result<(OrientationLearner, [u32; 3]), TrialError> {
+    let g = grasp.index();
+    let mut learner = OrientationLearner::new(params(&spec.learn, spec.seed ^ g as u64))
+        .map_err(learn_error)?;
+    let mut steps = [0u32; 3];
+    for _ in 0..spec.learn.passes {
+        for (t, field) in spec.train.iter().zip(fields) {
+            let case = Case {
+                hand: t.hand[g],
+                symmetry: grasp.symmetry(t.view.family),
+                utility: Some(&t.mu0[g]),
+            };
+            let step = learner.learn_case(field, case).map_err(learn_error)?;
+            steps[match step {
+                Step::Correct => 0,
+                Step::Corrected => 1,
+                Step::Added => 2,
+            }] += 1;
+        }
+    }
+    Ok((learner, steps))
+}
+
+fn fields(
+    views: impl Iterator<Item = PrismView>,
+    size: u32,
+    s: &OrientationSettings,
+) -> Result<Vec<PrimitiveField>, TrialError> {
+    views.map(|v| field(&v, size, &s.scales)).collect()
+}
+
+pub fn run_orientation_learn(
+    spec: &OrientationLearnSpec,
+) -> Result<OrientationLearnOutcome, TrialError> {
+    spec.validate().map_err(TrialError::InvalidSpec)?;
+    let train_fields = fields(spec.train.iter().map(|t| t.view.clone()), spec.size, &spec.learn)?;
+    let test_fields = fields(spec.test.iter().cloned(), spec.size, &spec.learn)?;
+    let mut learners = Vec::new();
+    let mut steps = Vec::new();
+    for grasp in GraspType::ALL {
+        let (l, s) = train(spec, &train_fields, grasp)?;
+        learners.push(l);
+        steps.push(s);
+    }
+    let recommended = test_fields
+        .iter()
+        .map(|f| learners.iter().map(|l| recommend(l, f)).collect())
+        .collect();
+    Ok(OrientationLearnOutcome {
+        recommended,
+        features: learners.iter().map(|l| l.features.len() as u32).collect(),
+        steps,
+        model: spec.fold.is_none().then(|| OrientationModel {
+            size: spec.size,
+            learn: spec.learn.clone(),
+            features: learners
+                .iter()
+                .map(|l| l.features.iter().map(export).collect())
+                .collect(),
+        }),
+    })
+}
