@@ -43,7 +43,12 @@ fn aspect_models_are_learned_served_and_replayed() {
     let status = c.wait_done(&id, Duration::from_secs(600));
     assert_eq!(status["failed"], 0, "{status}");
     let results = c.results(&id);
-    assert_exactly_once(&results, 6);
+    // Six aspect items; part (a): 32 data items, 3 learning items and up to 3 test grasps per
+    // prism (fewer where a learner has no recommendation).
+    let n = results.len();
+    assert!((6 + 32 + 3..=6 + 32 + 3 + 96).contains(&n), "{n} items");
+    assert_eq!(status["done"].as_u64(), Some(n as u64), "{status}");
+    assert_exactly_once(&results, n);
     let s = &status["scores"];
     let score = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{k}: {status}"));
     assert!(
@@ -170,10 +175,13 @@ fn aspect_models_are_learned_served_and_replayed() {
         assert!(e.contains("an aspect query is JSON"), "{e}");
     });
 
+    let orientation = orientation_policy(&c, &id, &status);
+
     // A coordinator killed with -9 replays the same models and scores.
     c.coordinator.as_mut().unwrap().kill9();
     c.start_coordinator(&[]);
     assert_eq!(served_body(&c, &id, "constellations"), served);
+    assert_eq!(served_body(&c, &id, "orientation"), orientation);
     assert_eq!(c.status(&id).unwrap()["scores"], status["scores"]);
 
     let out = c.dir.path().join("report");
@@ -181,6 +189,7 @@ fn aspect_models_are_learned_served_and_replayed() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("paired two-tailed t-test"), "{md}");
+    assert!(md.contains("Part (a): hand orientation and grasp type"), "{md}");
     for png in ["aspect_errors.png", "constellations.png"] {
         assert!(
             std::fs::metadata(out.join(png)).unwrap().len() > 1000,
@@ -196,4 +205,118 @@ fn builtin_learn() -> AspectLearnParams {
         prehend_protocol::kinds::KindParams::Vision(v) => v.vision.learn,
         _ => unreachable!(),
     }
+}
+
+/// Part (a) of vision-quick: every arm is scored on both prism families; the served
+/// `orientation` policy answers a fresh prism image (raw and PNG alike) as the library's
+/// learners rebuilt from the served model do, and refuses bad images saying why. Returns the
+/// served model.
+fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
+    use prehend_learn::constellation::PrimitiveField;
+    use prehend_learn::orientation_model::{import, params, recommend};
+    use prehend_learn::steerable::{PrimitiveKind, Responses};
+    use prehend_protocol::grasp::ObjectFamily;
+    use prehend_protocol::vision_grasp::{OrientationModel, PrismView, image_seed};
+
+    let s = &status["scores"];
+    for family in ["rect-prism", "tri-prism"] {
+        for arm in ["native-2f", "native-3f", "vision", "vision-3f", "oracle"] {
+            let k = format!("grasp/mean_score/{arm}/{family}");
+            assert!(s[&k].as_f64().is_some(), "{k}: {status}");
+        }
+        // The oracle (best grid grasp) bounds the native arms (every grid grasp) from above.
+        let oracle = s[&format!("grasp/mean_score/oracle/{family}")].as_f64().unwrap();
+        let native = s[&format!("grasp/mean_score/native-3f/{family}")].as_f64().unwrap();
+        assert!(oracle >= native, "{family}: oracle {oracle}, native {native}");
+    }
+    assert!(s.get("grasp/failed/data").is_none(), "{status}");
+
+    let body = served_body(c, id, "orientation");
+    let model: OrientationModel = serde_json::from_value(body["model"].clone()).unwrap();
+    assert_eq!(model.size, 64);
+    assert_eq!(
+        model.features[1].len() as f64,
+        s["grasp/features/three-finger"].as_f64().unwrap()
+    );
+
+    // A prism the experiment never drew, rendered as its learner sees prisms.
+    let seed = 987_654;
+    let (prism_params, pose) =
+        prehend_sim::view_grasps::draw(ObjectFamily::TriPrism, seed).unwrap();
+    let view = PrismView {
+        family: ObjectFamily::TriPrism,
+        params: prism_params,
+        yaw: pose.yaw,
+        seed: image_seed(seed),
+    };
+    let img = prehend_sim::view_grasps::render(&view, 64).unwrap();
+    let pixels: Vec<f32> = img
+        .intensity
+        .iter()
+        .map(|p| (p.clamp(0.0, 1.0) * 255.0).round() / 255.0)
+        .collect();
+    let gray = Gray::new(64, 64, pixels.clone()).unwrap();
+    let field = PrimitiveField::new(
+        PrimitiveKind::Texel,
+        &Responses::new(&gray, &model.learn.scales).unwrap(),
+    );
+    let mine: Vec<_> = model
+        .features
+        .iter()
+        .map(|f| recommend(&import(params(&model.learn, 0), f).unwrap(), &field))
+        .collect();
+
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let session = c.session().await;
+        let raw = json!({"width": 64, "height": 64, "pixels": pixels});
+        let answer: Value = serde_json::from_slice(
+            &ask_policy(&session, id, "orientation", &raw.to_string())
+                .await
+                .unwrap(),
+        )
+        .unwrap();
+        let png = json!({"png": png_base64(64, &pixels)});
+        let from_png: Value = serde_json::from_slice(
+            &ask_policy(&session, id, "orientation", &png.to_string())
+                .await
+                .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(answer, from_png);
+        for (name, r) in ["two-finger", "three-finger"].iter().zip(&mine) {
+            let served = &answer["types"][name];
+            match r {
+                None => assert!(served.is_null(), "{answer}"),
+                Some(r) => {
+                    assert!((served["yaw"].as_f64().unwrap() - r.yaw).abs() < 1e-12);
+                    assert_eq!(served["expected_mu0"].as_f64(), r.expected_mu0);
+                }
+            }
+        }
+        // The chosen type is the one expecting the lower μ₀.
+        if let (Some(a), Some(b)) = (mine[0], mine[1]) {
+            let lower = if a.expected_mu0 < b.expected_mu0 { "two-finger" } else { "three-finger" };
+            assert_eq!(answer["grasp"], lower, "{answer}");
+        }
+        assert_eq!(answer["recommended"], mine.iter().any(Option::is_some));
+
+        let small: Vec<f32> = pixels[..32 * 32].to_vec();
+        for (q, needle) in [
+            (json!({"png": "bm90IGEgcG5n"}), "not a PNG image"),
+            (json!({"png": ""}), "empty"),
+            (json!({"width": 64, "height": 64, "pixels": [0.5, 0.5]}), "holds 2"),
+            (json!({"width": 64, "height": 64, "pixels": []}), "empty"),
+            (json!({"width": 5000, "height": 64, "pixels": [0.5]}), "16 to 1024"),
+            (json!({"width": 32, "height": 32, "pixels": small}), "learned on 64 × 64"),
+            (json!({"width": 1, "height": 1, "pixels": [7.0]}), "16 to 1024"),
+            (json!({"image": "x"}), "an orientation query is JSON"),
+        ] {
+            let e = ask_policy(&session, id, "orientation", &q.to_string())
+                .await
+                .unwrap_err();
+            assert!(e.contains(needle), "{needle}: {e}");
+        }
+    });
+    body
 }

@@ -101,11 +101,21 @@ pub struct Feature {
 }
 
 impl Feature {
-    /// The mean utility of its past recommendations (the expected μ₀ that decides between
-    /// grasp types); `None` before any case with a utility.
+    /// The median utility of its past recommendations (the expected μ₀ that decides between
+    /// grasp types; the median, so that a few grasps without equilibrium do not outweigh many
+    /// good ones); `None` before any case with a utility.
     pub fn expected_utility(&self) -> Option<f64> {
-        (!self.utilities.is_empty())
-            .then(|| self.utilities.iter().sum::<f64>() / self.utilities.len() as f64)
+        if self.utilities.is_empty() {
+            return None;
+        }
+        let mut v = self.utilities.clone();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        Some(if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            (v[n / 2 - 1] + v[n / 2]) / 2.0
+        })
     }
 }
 

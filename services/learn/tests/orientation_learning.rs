@@ -174,3 +174,105 @@ fn bad_settings_and_inputs_are_refused() {
     assert!(l.learn(&tiny, 0.0).is_err(), "an image within the margins");
     assert!(l.features.is_empty(), "refused cases leave nothing behind");
 }
+
+/// The bar again, on a learner that does not fold (symmetry 1) but checks each case modulo
+/// the case's own symmetry (2): the way one learner serves objects of different symmetries.
+/// Its recommendations are right modulo 180°, and each feature's μ₀ statistics are the
+/// utilities at the orientations it recommended: with a utility row that is the error to the
+/// true hand orientation (modulo 180°, on a 5° grid), a feature's median is its own median
+/// error, small for the features the learner relies on.
+#[test]
+fn per_case_symmetry_and_the_utility_of_recommendations() {
+    use prehend_learn::orientation_learning::{Case, error_modulo, utility_at};
+    let params = OrientationParams {
+        symmetry: 1,
+        seed: 7,
+        ..OrientationParams::default()
+    };
+    let mut learner = OrientationLearner::new(params).unwrap();
+    let train = cases(bar, 60, 1);
+    let grid = 72;
+    let rows: Vec<Vec<f64>> = train
+        .iter()
+        .map(|(_, hand)| {
+            (0..grid)
+                .map(|k| {
+                    let yaw = k as f64 * std::f64::consts::TAU / grid as f64;
+                    error_modulo(yaw, *hand, 2)
+                })
+                .collect()
+        })
+        .collect();
+    for _ in 0..2 {
+        for ((field, hand), row) in train.iter().zip(&rows) {
+            let case = Case {
+                hand: *hand,
+                symmetry: 2,
+                utility: Some(row),
+            };
+            learner.learn_case(field, case).unwrap();
+        }
+    }
+    let mut errors = Vec::new();
+    let mut expected = Vec::new();
+    for (field, hand) in cases(bar, 40, 2) {
+        match learner.recommend(&field) {
+            Some(r) => {
+                errors.push(error_modulo(r.orientation, hand, 2).to_degrees());
+                expected.push(r.expected_utility.unwrap().to_degrees());
+            }
+            None => errors.push(90.0),
+        }
+    }
+    let m = median(errors);
+    eprintln!("bar, unfolded: test median {m:.1}° modulo 180°; expected utilities {expected:?}");
+    assert!(m < 10.0, "median test error {m:.1}° modulo 180°");
+    // The recommending features' expected utility (their median error on past cases) is
+    // small, as their test errors are.
+    assert!(median(expected) < 10.0);
+    // utility_at reads the grid entry nearest the orientation, wrapping at 2π.
+    let row = [0.0, 1.0, 2.0, 3.0];
+    assert_eq!(utility_at(&row, 0.0), 0.0);
+    assert_eq!(utility_at(&row, 1.6), 1.0);
+    assert_eq!(utility_at(&row, std::f64::consts::TAU - 0.1), 0.0);
+    assert_eq!(utility_at(&row, -1.5), 3.0);
+    // A case with a non-finite utility or a symmetry of 0 is refused.
+    let (field, hand) = &train[0];
+    for case in [
+        Case {
+            hand: *hand,
+            symmetry: 0,
+            utility: None,
+        },
+        Case {
+            hand: *hand,
+            symmetry: 2,
+            utility: Some(&[f64::NAN]),
+        },
+        Case {
+            hand: *hand,
+            symmetry: 2,
+            utility: Some(&[]),
+        },
+    ] {
+        assert!(learner.clone().learn_case(field, case).is_err());
+    }
+}
+
+/// The stored form of a learner (protocol's `OrientationFeature`) recommends exactly what
+/// the learner does, on images neither has seen.
+#[test]
+fn the_stored_model_recommends_as_the_learner_does() {
+    use prehend_learn::orientation_model::{export, import};
+    let (learner, _, _) = run(l_plate, 1, 1);
+    let stored: Vec<_> = learner.features.iter().map(export).collect();
+    let served = import(learner.params.clone(), &stored).unwrap();
+    let mut compared = 0;
+    for (field, _) in cases(l_plate, 20, 5) {
+        let (a, b) = (learner.recommend(&field), served.recommend(&field));
+        assert_eq!(a.map(|r| r.orientation), b.map(|r| r.orientation));
+        assert_eq!(a.map(|r| r.feature), b.map(|r| r.feature));
+        compared += usize::from(a.is_some());
+    }
+    assert!(compared >= 10, "{compared} of 20 recommended");
+}
