@@ -189,7 +189,10 @@ fn aspect_models_are_learned_served_and_replayed() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("paired two-tailed t-test"), "{md}");
-    assert!(md.contains("Part (a): hand orientation and grasp type"), "{md}");
+    assert!(
+        md.contains("Part (a): hand orientation and grasp type"),
+        "{md}"
+    );
     for png in ["aspect_errors.png", "constellations.png"] {
         assert!(
             std::fs::metadata(out.join(png)).unwrap().len() > 1000,
@@ -225,9 +228,16 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
             assert!(s[&k].as_f64().is_some(), "{k}: {status}");
         }
         // The oracle (best grid grasp) bounds the native arms (every grid grasp) from above.
-        let oracle = s[&format!("grasp/mean_score/oracle/{family}")].as_f64().unwrap();
-        let native = s[&format!("grasp/mean_score/native-3f/{family}")].as_f64().unwrap();
-        assert!(oracle >= native, "{family}: oracle {oracle}, native {native}");
+        let oracle = s[&format!("grasp/mean_score/oracle/{family}")]
+            .as_f64()
+            .unwrap();
+        let native = s[&format!("grasp/mean_score/native-3f/{family}")]
+            .as_f64()
+            .unwrap();
+        assert!(
+            oracle >= native,
+            "{family}: oracle {oracle}, native {native}"
+        );
     }
     assert!(s.get("grasp/failed/data").is_none(), "{status}");
 
@@ -296,7 +306,11 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
         }
         // The chosen type is the one expecting the lower μ₀.
         if let (Some(a), Some(b)) = (mine[0], mine[1]) {
-            let lower = if a.expected_mu0 < b.expected_mu0 { "two-finger" } else { "three-finger" };
+            let lower = if a.expected_mu0 < b.expected_mu0 {
+                "two-finger"
+            } else {
+                "three-finger"
+            };
             assert_eq!(answer["grasp"], lower, "{answer}");
         }
         assert_eq!(answer["recommended"], mine.iter().any(Option::is_some));
@@ -305,11 +319,23 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
         for (q, needle) in [
             (json!({"png": "bm90IGEgcG5n"}), "not a PNG image"),
             (json!({"png": ""}), "empty"),
-            (json!({"width": 64, "height": 64, "pixels": [0.5, 0.5]}), "holds 2"),
+            (
+                json!({"width": 64, "height": 64, "pixels": [0.5, 0.5]}),
+                "holds 2",
+            ),
             (json!({"width": 64, "height": 64, "pixels": []}), "empty"),
-            (json!({"width": 5000, "height": 64, "pixels": [0.5]}), "16 to 1024"),
-            (json!({"width": 32, "height": 32, "pixels": small}), "learned on 64 × 64"),
-            (json!({"width": 1, "height": 1, "pixels": [7.0]}), "16 to 1024"),
+            (
+                json!({"width": 5000, "height": 64, "pixels": [0.5]}),
+                "16 to 1024",
+            ),
+            (
+                json!({"width": 32, "height": 32, "pixels": small}),
+                "learned on 64 × 64",
+            ),
+            (
+                json!({"width": 1, "height": 1, "pixels": [7.0]}),
+                "16 to 1024",
+            ),
             (json!({"image": "x"}), "an orientation query is JSON"),
         ] {
             let e = ask_policy(&session, id, "orientation", &q.to_string())

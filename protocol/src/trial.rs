@@ -97,11 +97,15 @@ impl TrialSpec {
                 let pixels = (f64::from(a.size) / 128.0).powi(2).max(1.0);
                 std::time::Duration::from_secs_f64(0.5 * f64::from(a.images) * pixels)
             }
-            // Renders and filters every image, then learns case by case over them.
+            // Learns case by case for each grasp type: every case matches every feature (up to
+            // `max_features`) over the image; about 0.3 s per case and type at 64 × 64 with 50
+            // features in a release build, so 2 s leaves room for more features, a debug build
+            // and a busy machine.
             Self::OrientationLearn(o) => {
-                let pixels = (f64::from(o.size) / 128.0).powi(2).max(0.25);
+                let pixels = (f64::from(o.size) / 64.0).powi(2).max(0.25);
                 let cases = (o.train.len() * o.learn.passes as usize + o.test.len()) as f64;
-                std::time::Duration::from_secs_f64(0.5 * cases * pixels)
+                let types = crate::vision_grasp::GraspType::ALL.len() as f64;
+                std::time::Duration::from_secs_f64(2.0 * cases * types * pixels)
             }
             _ => std::time::Duration::ZERO,
         }

@@ -137,7 +137,10 @@ impl OrientationSettings {
         if ok {
             Ok(())
         } else {
-            Err("an orientation-learning setting out of range (docs/vision.md lists the ranges)".into())
+            Err(
+                "an orientation-learning setting out of range (docs/vision.md lists the ranges)"
+                    .into(),
+            )
         }
     }
 }
@@ -286,7 +289,12 @@ fn mu0_ok(m: Option<f64>) -> bool {
 impl ViewGraspsOutcome {
     pub fn validate(&self, spec: &ViewGraspsSpec) -> Result<(), String> {
         check(
-            self.params.len() == if spec.family == ObjectFamily::RectPrism { 3 } else { 7 }
+            self.params.len()
+                == if spec.family == ObjectFamily::RectPrism {
+                    3
+                } else {
+                    7
+                }
                 && self.params.iter().all(|p| p.is_finite() && p.abs() < 1.0)
                 && [self.pose.x, self.pose.y, self.pose.yaw]
                     .iter()
@@ -308,7 +316,12 @@ impl ViewGraspsOutcome {
 impl PrismView {
     fn valid(&self) -> bool {
         FAMILIES.contains(&self.family)
-            && self.params.len() == if self.family == ObjectFamily::RectPrism { 3 } else { 7 }
+            && self.params.len()
+                == if self.family == ObjectFamily::RectPrism {
+                    3
+                } else {
+                    7
+                }
             && self.params.iter().all(|p| p.is_finite() && p.abs() < 1.0)
             && self.yaw.is_finite()
     }
@@ -329,8 +342,7 @@ impl OrientationLearnSpec {
                 t.view.valid()
                     && t.hand.iter().all(|h| h.is_finite())
                     && t.mu0.iter().all(|row| {
-                        (4..=72).contains(&row.len())
-                            && row.iter().all(|m| (0.0..=2.0).contains(m))
+                        (4..=72).contains(&row.len()) && row.iter().all(|m| (0.0..=2.0).contains(m))
                     })
             }) && self.test.iter().all(PrismView::valid),
             "a prism view out of range",
@@ -353,7 +365,10 @@ impl OrientationFeature {
         !self.patterns.is_empty()
             && self.links.len() + 1 == self.patterns.len()
             && self.patterns.iter().all(|p| !p.is_empty() && finite(p))
-            && self.links.iter().all(|l| finite(l) && (0.0..=256.0).contains(&l[0]))
+            && self
+                .links
+                .iter()
+                .all(|l| finite(l) && (0.0..=256.0).contains(&l[0]))
             && finite(&self.offsets)
             && self.mixture.len() <= settings.max_k as usize
             && self
@@ -362,7 +377,11 @@ impl OrientationFeature {
                 .all(|c| finite(c) && (0.0..=1.0 + 1e-9).contains(&c[0]) && c[2] >= 0.0)
             && (0.0..=1.0).contains(&self.ksd)
             && self.threshold.is_finite()
-            && self.correct.iter().chain(&self.wrong).all(|s| (0.0..=1.0 + 1e-9).contains(s))
+            && self
+                .correct
+                .iter()
+                .chain(&self.wrong)
+                .all(|s| (0.0..=1.0 + 1e-9).contains(s))
             && mu0_ok(self.expected_mu0)
     }
 }

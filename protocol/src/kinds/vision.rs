@@ -43,7 +43,7 @@ pub struct GraspVisionTable {
 impl Default for GraspVisionTable {
     fn default() -> Self {
         Self {
-            objects: 100,
+            objects: 60,
             yaws: 24,
             size: 64,
             learn: OrientationSettings::default(),
@@ -65,7 +65,13 @@ impl GraspVisionTable {
     fn validate(&self) -> Result<(), ProtocolError> {
         check_int("vision.grasp", "objects", self.objects, 4, 2000)?;
         check_int("vision.grasp", "yaws", self.yaws, 4, 72)?;
-        check_int("vision.grasp", "size", self.size, SIZE_RANGE.0, SIZE_RANGE.1)?;
+        check_int(
+            "vision.grasp",
+            "size",
+            self.size,
+            SIZE_RANGE.0,
+            SIZE_RANGE.1,
+        )?;
         self.learn
             .validate()
             .map_err(|e| ProtocolError::Spec(format!("[vision.grasp.learn] {e}")))
@@ -143,7 +149,11 @@ impl Params for VisionParams {
     }
     fn total(&self) -> u64 {
         self.vision.objects.len() as u64 * self.vision.per_object()
-            + self.vision.grasp.as_ref().map_or(0, GraspVisionTable::total)
+            + self
+                .vision
+                .grasp
+                .as_ref()
+                .map_or(0, GraspVisionTable::total)
     }
 }
 
@@ -180,7 +190,7 @@ pub static BUILTINS: &[Builtin] = &[
     },
     Builtin {
         name: "vision-full",
-        doc: "seed 004's protocol: cup, block, mug and spray bottle, 2,000 rendered images each, 10 splits of 100 test images; seed 000's grasp choice from images of 100 rect- and 100 tri-prisms, 2-fold cross-validation",
+        doc: "seed 004's protocol: cup, block, mug and spray bottle, 2,000 rendered images each, 10 splits of 100 test images; seed 000's grasp choice from images of 60 rect- and 60 tri-prisms, 2-fold cross-validation",
         params: || {
             KindParams::Vision(VisionParams {
                 vision: VisionTable {

@@ -326,10 +326,10 @@ impl OrientationLearner {
                 continue;
             }
             if let Some((says, _)) = self.feature_says(i, theta_f) {
-                let right =
-                    error_modulo(says, hand, case.symmetry) <= self.params.correct_within;
+                let right = error_modulo(says, hand, case.symmetry) <= self.params.correct_within;
                 let f = &mut self.features[i];
-                f.utilities.extend(case.utility.map(|row| utility_at(row, says)));
+                f.utilities
+                    .extend(case.utility.map(|row| utility_at(row, says)));
                 if right {
                     f.correct.push(s);
                 } else {

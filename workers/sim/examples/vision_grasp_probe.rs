@@ -4,14 +4,22 @@ use prehend_sim::view_grasps::*;
 use std::time::Instant;
 
 fn main() {
-    let n: u64 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(10);
+    let n: u64 = std::env::args()
+        .nth(1)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(10);
     let yaws = 24;
     let mut views = Vec::new();
     let mut scores_rows: Vec<[Vec<f64>; 2]> = Vec::new();
     let t = Instant::now();
     for i in 0..n {
         for family in FAMILIES {
-            let spec = ViewGraspsSpec { family, seed: 1000 + i, yaws, size: 64 };
+            let spec = ViewGraspsSpec {
+                family,
+                seed: 1000 + i,
+                yaws,
+                size: 64,
+            };
             let o = run_view_grasps(&spec).unwrap();
             let score = |m: Option<f64>| prehend_learn::quality::score(m.unwrap_or(f64::NAN));
             let mut hand = [0.0; 2];
@@ -19,33 +27,92 @@ fn main() {
             let mut means = [0.0; 2];
             for g in GraspType::ALL {
                 let row = &o.grasps[g.index()];
-                let w: i64 = std::env::var("W").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+                let w: i64 = std::env::var("W")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(1);
                 let n = row.len() as i64;
-                let smooth = |k: i64| (-w..=w).map(|d| score(row[((k + d).rem_euclid(n)) as usize].mu0_unit)).sum::<f64>();
-                let k = (0..n).max_by(|a, b| smooth(*a).total_cmp(&smooth(*b))).unwrap() as usize;
+                let smooth = |k: i64| {
+                    (-w..=w)
+                        .map(|d| score(row[((k + d).rem_euclid(n)) as usize].mu0_unit))
+                        .sum::<f64>()
+                };
+                let k = (0..n)
+                    .max_by(|a, b| smooth(*a).total_cmp(&smooth(*b)))
+                    .unwrap() as usize;
                 let best = row[k];
                 hand[g.index()] = k as f64 * std::f64::consts::TAU / yaws as f64;
                 let _ = best;
-                mu0[g.index()] = row.iter().map(|y| y.mu0_unit.unwrap_or(2.0).min(2.0)).collect();
-                means[g.index()] = row.iter().map(|y| score(y.mu0_unit)).sum::<f64>() / row.len() as f64;
+                mu0[g.index()] = row
+                    .iter()
+                    .map(|y| y.mu0_unit.unwrap_or(2.0).min(2.0))
+                    .collect();
+                means[g.index()] =
+                    row.iter().map(|y| score(y.mu0_unit)).sum::<f64>() / row.len() as f64;
             }
-            let row: Vec<String> = o.grasps[0].iter().map(|y| format!("{:.2}", score(y.mu0_unit))).collect();
-            if std::env::var("Q").is_err() { println!("{family:?} yaw {:.2} mean2 {:.2} mean3 {:.2} best {hand:?} mu0 {mu0:?} T1: {}", o.pose.yaw, means[0], means[1], row.join(" ")); }
-            scores_rows.push([0, 1].map(|g| o.grasps[g].iter().map(|y| score(y.mu0_unit)).collect()));
-            views.push(TrainView { view: PrismView { family, params: o.params, yaw: o.pose.yaw, seed: prehend_protocol::vision_grasp::image_seed(1000 + i) }, hand, mu0 });
+            let row: Vec<String> = o.grasps[0]
+                .iter()
+                .map(|y| format!("{:.2}", score(y.mu0_unit)))
+                .collect();
+            if std::env::var("Q").is_err() {
+                println!(
+                    "{family:?} yaw {:.2} mean2 {:.2} mean3 {:.2} best {hand:?} mu0 {mu0:?} T1: {}",
+                    o.pose.yaw,
+                    means[0],
+                    means[1],
+                    row.join(" ")
+                );
+            }
+            scores_rows
+                .push([0, 1].map(|g| o.grasps[g].iter().map(|y| score(y.mu0_unit)).collect()));
+            views.push(TrainView {
+                view: PrismView {
+                    family,
+                    params: o.params,
+                    yaw: o.pose.yaw,
+                    seed: prehend_protocol::vision_grasp::image_seed(1000 + i),
+                },
+                hand,
+                mu0,
+            });
         }
     }
     println!("data: {:.1} s", t.elapsed().as_secs_f64());
     let rows = scores_rows;
     let half = views.len() / 2;
-    let spec = OrientationLearnSpec { fold: Some(0), size: 64, train: views[..half].to_vec(), test: views[half..].iter().map(|v| v.view.clone()).collect(), learn: OrientationSettings::default(), seed: 3 };
+    let spec = OrientationLearnSpec {
+        fold: Some(0),
+        size: 64,
+        train: views[..half].to_vec(),
+        test: views[half..].iter().map(|v| v.view.clone()).collect(),
+        learn: OrientationSettings::default(),
+        seed: 3,
+    };
     let t = Instant::now();
     let o = run_orientation_learn(&spec).unwrap();
-    println!("learn: {:.1} s, features {:?} steps {:?}", t.elapsed().as_secs_f64(), o.features, o.steps);
+    println!(
+        "learn: {:.1} s, features {:?} steps {:?}",
+        t.elapsed().as_secs_f64(),
+        o.features,
+        o.steps
+    );
     for (v, r) in views[half..].iter().zip(&o.recommended) {
-        let errs: Vec<String> = GraspType::ALL.iter().map(|g| match r[g.index()] {
-            Some(rec) => format!("{:.0}° (exp μ0 {:?})", prehend_learn::orientation_learning::error_modulo(rec.yaw, v.hand[g.index()], g.symmetry(v.view.family)).to_degrees(), rec.expected_mu0.map(|m| (m*100.0).round()/100.0)),
-            None => "-".into() }).collect();
+        let errs: Vec<String> = GraspType::ALL
+            .iter()
+            .map(|g| match r[g.index()] {
+                Some(rec) => format!(
+                    "{:.0}° (exp μ0 {:?})",
+                    prehend_learn::orientation_learning::error_modulo(
+                        rec.yaw,
+                        v.hand[g.index()],
+                        g.symmetry(v.view.family)
+                    )
+                    .to_degrees(),
+                    rec.expected_mu0.map(|m| (m * 100.0).round() / 100.0)
+                ),
+                None => "-".into(),
+            })
+            .collect();
         println!("{:?}: {}", v.view.family, errs.join(" | "));
     }
     let mut tot = [[0.0; 4]; 2];
@@ -56,8 +123,21 @@ fn main() {
         for g in 0..2 {
             let mean = row[g].iter().sum::<f64>() / row[g].len() as f64;
             tot[fam][2 * g] += mean;
-            if let Some(rec) = r[g] { tot[fam][2 * g + 1] += prehend_learn::orientation_learning::utility_at(&row[g], rec.yaw); } else { tot[fam][2 * g + 1] += mean; }
+            if let Some(rec) = r[g] {
+                tot[fam][2 * g + 1] +=
+                    prehend_learn::orientation_learning::utility_at(&row[g], rec.yaw);
+            } else {
+                tot[fam][2 * g + 1] += mean;
+            }
         }
     }
-    for f in 0..2 { println!("family {f}: native2 {:.3} vision2 {:.3} native3 {:.3} vision3 {:.3}", tot[f][0]/cnt[f], tot[f][1]/cnt[f], tot[f][2]/cnt[f], tot[f][3]/cnt[f]); }
+    for f in 0..2 {
+        println!(
+            "family {f}: native2 {:.3} vision2 {:.3} native3 {:.3} vision3 {:.3}",
+            tot[f][0] / cnt[f],
+            tot[f][1] / cnt[f],
+            tot[f][2] / cnt[f],
+            tot[f][3] / cnt[f]
+        );
+    }
 }

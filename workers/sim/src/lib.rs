@@ -21,9 +21,9 @@ pub mod reactive;
 pub mod scene;
 pub mod smoke;
 pub mod teleop;
-pub mod view_grasps;
 #[cfg(test)]
 mod tests;
+pub mod view_grasps;
 
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;

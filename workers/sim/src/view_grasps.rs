@@ -74,12 +74,7 @@ fn yaw_grasp(o: &GraspOutcome) -> YawGrasp {
 }
 
 /// The grasp of `grasp` type on the drawn prism from wrist `yaw`.
-pub fn grasp_spec(
-    seed: u64,
-    object: &ObjectSpec,
-    grasp: GraspType,
-    yaw: f64,
-) -> GraspSpec {
+pub fn grasp_spec(seed: u64, object: &ObjectSpec, grasp: GraspType, yaw: f64) -> GraspSpec {
     let mut g = GraspSpec::seed000(seed, object.family, grasp.controller());
     g.object = object.clone();
     g.wrist = WristPose {
@@ -141,8 +136,8 @@ fn train(
     grasp: GraspType,
 ) -> Result<(OrientationLearner, [u32; 3]), TrialError> {
     let g = grasp.index();
-    let mut learner = OrientationLearner::new(params(&spec.learn, spec.seed ^ g as u64))
-        .map_err(learn_error)?;
+    let mut learner =
+        OrientationLearner::new(params(&spec.learn, spec.seed ^ g as u64)).map_err(learn_error)?;
     let mut steps = [0u32; 3];
     for _ in 0..spec.learn.passes {
         for (t, field) in spec.train.iter().zip(fields) {
@@ -174,7 +169,11 @@ pub fn run_orientation_learn(
     spec: &OrientationLearnSpec,
 ) -> Result<OrientationLearnOutcome, TrialError> {
     spec.validate().map_err(TrialError::InvalidSpec)?;
-    let train_fields = fields(spec.train.iter().map(|t| t.view.clone()), spec.size, &spec.learn)?;
+    let train_fields = fields(
+        spec.train.iter().map(|t| t.view.clone()),
+        spec.size,
+        &spec.learn,
+    )?;
     let test_fields = fields(spec.test.iter().cloned(), spec.size, &spec.learn)?;
     let mut learners = Vec::new();
     let mut steps = Vec::new();

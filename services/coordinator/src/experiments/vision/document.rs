@@ -208,7 +208,6 @@ pub fn document(v: &Vision) -> Document {
             panels: drawings,
         }));
     }
-    let mut blocks = blocks;
     if let Some(g) = v.grasp() {
         blocks.extend(g.blocks());
     }

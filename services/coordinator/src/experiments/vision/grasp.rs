@@ -24,8 +24,8 @@ use prehend_protocol::grasp::{GraspOutcome, GraspSpec, ObjectPose, ObjectSpec, W
 use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::vision_grasp::{
-    FAMILIES, GraspType, OrientationLearnSpec, image_seed, OrientationModel, PrismView, Recommended,
-    TrainView, ViewGraspsOutcome, ViewGraspsSpec, YawGrasp,
+    FAMILIES, GraspType, OrientationLearnSpec, OrientationModel, PrismView, Recommended, TrainView,
+    ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, image_seed,
 };
 use serde::{Deserialize, Serialize};
 
@@ -117,6 +117,14 @@ pub struct PrismTest {
     pub grasps: Vec<Option<Graded>>,
 }
 
+/// What one learning item reported, per grasp type: the features kept, and its training
+/// cases correct at once, corrected by a refit, and adding features.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Learned {
+    pub features: Vec<u32>,
+    pub steps: Vec<[u32; 3]>,
+}
+
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct GraspState {
     /// Per phase: whether it is planned, and its items planned, absorbed and failed.
@@ -126,8 +134,8 @@ pub struct GraspState {
     pub failed: [u64; 3],
     pub prisms: Vec<Option<PrismData>>,
     pub tests: Vec<PrismTest>,
-    /// Per learning item (folds, then the model): features and steps per grasp type.
-    pub learned: Vec<Option<(Vec<u32>, Vec<[u32; 3]>)>>,
+    /// Per learning item (folds, then the model).
+    pub learned: Vec<Option<Learned>>,
     pub model: Option<OrientationModel>,
 }
 
@@ -272,7 +280,8 @@ impl GraspPart {
             .enumerate()
             .filter_map(|(arm, g)| {
                 let r = t.recommended[g.index()]?;
-                let mut spec = GraspSpec::seed000(self.test_seed(i, arm), p.view.family, g.controller());
+                let mut spec =
+                    GraspSpec::seed000(self.test_seed(i, arm), p.view.family, g.controller());
                 spec.object = object.clone();
                 spec.wrist = WristPose {
                     yaw: r.yaw,
@@ -297,7 +306,9 @@ impl GraspPart {
             1 => (0..=GRASP_FOLDS as usize)
                 .filter_map(|f| self.trainable(f))
                 .collect(),
-            _ => (0..self.prisms()).flat_map(|i| self.test_items(i)).collect(),
+            _ => (0..self.prisms())
+                .flat_map(|i| self.test_items(i))
+                .collect(),
         };
         self.state.started[k] = true;
         self.state.planned[k] = specs.len() as u64;
@@ -374,7 +385,10 @@ impl GraspPart {
         if slot >= self.state.learned.len() {
             return false;
         }
-        self.state.learned[slot] = Some((o.features.clone(), o.steps.clone()));
+        self.state.learned[slot] = Some(Learned {
+            features: o.features.clone(),
+            steps: o.steps.clone(),
+        });
         if let Some(m) = &o.model {
             out.snapshots.push(Snapshot {
                 name: "orientation".into(),
@@ -442,7 +456,10 @@ pub fn choose(recommended: &[Option<Recommended>]) -> Option<GraspType> {
             .flatten()
             .map(|r| r.expected_mu0.unwrap_or(NO_EQUILIBRIUM))
     };
-    match (expected(GraspType::TwoFinger), expected(GraspType::ThreeFinger)) {
+    match (
+        expected(GraspType::TwoFinger),
+        expected(GraspType::ThreeFinger),
+    ) {
         (Some(a), Some(b)) if a < b => Some(GraspType::TwoFinger),
         (_, Some(_)) => Some(GraspType::ThreeFinger),
         (Some(_), None) => Some(GraspType::TwoFinger),

@@ -11,7 +11,7 @@ use prehend_protocol::grasp::ObjectFamily;
 use prehend_protocol::report::{Block, Table};
 use prehend_protocol::vision_grasp::{FAMILIES, GraspType};
 
-use super::grasp::{ARMS, GraspPart, Graded};
+use super::grasp::{ARMS, Graded, GraspPart};
 
 fn family_name(f: ObjectFamily) -> &'static str {
     f.as_str()
@@ -81,26 +81,31 @@ impl GraspPart {
                     continue;
                 }
                 let n = graded.len() as f64;
-                let share = |p: &dyn Fn(&Graded) -> bool| {
-                    graded.iter().filter(|g| p(g)).count() as f64 / n
-                };
+                let share =
+                    |p: &dyn Fn(&Graded) -> bool| graded.iter().filter(|g| p(g)).count() as f64 / n;
                 let mean = |v: &dyn Fn(&Graded) -> f64| graded.iter().map(v).sum::<f64>() / n;
                 out.insert(format!("grasp/mean_score/{arm}/{f}"), mean(&|g| g.score));
                 out.insert(
                     format!("grasp/mean_score_free/{arm}/{f}"),
                     mean(&|g| g.score_free),
                 );
-                out.insert(format!("grasp/above_0.7/{arm}/{f}"), share(&|g| g.score > 0.7));
-                out.insert(format!("grasp/single_probe/{arm}/{f}"), share(&|g| g.probes <= 1));
-                out.insert(format!("grasp/over_20_probes/{arm}/{f}"), share(&|g| g.probes > 20));
+                out.insert(
+                    format!("grasp/above_0.7/{arm}/{f}"),
+                    share(&|g| g.score > 0.7),
+                );
+                out.insert(
+                    format!("grasp/single_probe/{arm}/{f}"),
+                    share(&|g| g.probes <= 1),
+                );
+                out.insert(
+                    format!("grasp/over_20_probes/{arm}/{f}"),
+                    share(&|g| g.probes > 20),
+                );
             }
             for g in GraspType::ALL {
                 let errors = self.orientation_errors(g, family);
                 if let Some(m) = mean(&errors) {
-                    out.insert(
-                        format!("grasp/orientation_error/{}/{f}", g.name()),
-                        m,
-                    );
+                    out.insert(format!("grasp/orientation_error/{}/{f}", g.name()), m);
                 }
             }
             let chosen: Vec<GraspType> = self
@@ -112,7 +117,10 @@ impl GraspPart {
                 .filter_map(|(_, t)| t.chosen)
                 .collect();
             if !chosen.is_empty() {
-                let three = chosen.iter().filter(|g| **g == GraspType::ThreeFinger).count();
+                let three = chosen
+                    .iter()
+                    .filter(|g| **g == GraspType::ThreeFinger)
+                    .count();
                 out.insert(
                     format!("grasp/chose_3f/{f}"),
                     three as f64 / chosen.len() as f64,
@@ -121,7 +129,10 @@ impl GraspPart {
         }
         if let Some(m) = &self.state.model {
             for (g, features) in GraspType::ALL.iter().zip(&m.features) {
-                out.insert(format!("grasp/features/{}", g.name()), features.len() as f64);
+                out.insert(
+                    format!("grasp/features/{}", g.name()),
+                    features.len() as f64,
+                );
             }
         }
         for (phase, n) in ["data", "learn", "test"].iter().zip(self.state.failed) {
@@ -145,9 +156,8 @@ impl GraspPart {
                 let share = |p: &dyn Fn(&Graded) -> bool| {
                     100.0 * graded.iter().filter(|g| p(g)).count() as f64 / n as f64
                 };
-                let mean_of = |v: &dyn Fn(&Graded) -> f64| {
-                    graded.iter().map(v).sum::<f64>() / n as f64
-                };
+                let mean_of =
+                    |v: &dyn Fn(&Graded) -> f64| graded.iter().map(v).sum::<f64>() / n as f64;
                 rows.push(vec![
                     family_name(family).into(),
                     arm.into(),
@@ -177,6 +187,28 @@ impl GraspPart {
                     e.len().to_string(),
                     mean(&e).map_or("–".into(), |m| format!("{m:.1}")),
                     format!("{:.1}", 90.0 / f64::from(n)),
+                ]);
+            }
+        }
+        let mut learning = Vec::new();
+        for (k, l) in self.state.learned.iter().enumerate() {
+            let Some(l) = l else { continue };
+            for g in GraspType::ALL {
+                let i = g.index();
+                let (Some(f), Some(s)) = (l.features.get(i), l.steps.get(i)) else {
+                    continue;
+                };
+                learning.push(vec![
+                    if k < self.state.learned.len() - 1 {
+                        format!("fold {k}")
+                    } else {
+                        "model (every prism)".into()
+                    },
+                    g.name().into(),
+                    f.to_string(),
+                    s[0].to_string(),
+                    s[1].to_string(),
+                    s[2].to_string(),
                 ]);
             }
         }
@@ -216,6 +248,13 @@ impl GraspPart {
                     .map(String::from)
                     .to_vec(),
                 rows: errors,
+            }),
+            Block::Table(Table {
+                caption: Some("Learning: features kept, and training cases (× passes) right at once, right after a refit, and adding features".into()),
+                header: ["item", "grasp type", "features", "correct", "corrected", "added"]
+                    .map(String::from)
+                    .to_vec(),
+                rows: learning,
             }),
         ]
     }

@@ -60,7 +60,11 @@ fn mu0(family: ObjectFamily, g: GraspType, k: usize) -> Option<f64> {
 }
 
 fn data_outcome(s: &ViewGraspsSpec) -> ViewGraspsOutcome {
-    let n = if s.family == ObjectFamily::RectPrism { 3 } else { 7 };
+    let n = if s.family == ObjectFamily::RectPrism {
+        3
+    } else {
+        7
+    };
     ViewGraspsOutcome {
         params: vec![0.04; n],
         pose: ObjectPose {
@@ -99,17 +103,24 @@ fn learn_outcome(s: &OrientationLearnSpec) -> OrientationLearnOutcome {
             .collect(),
         features: vec![0, 0],
         steps: vec![[s.train.len() as u32 * s.learn.passes, 0, 0]; 2],
-        model: s.fold.is_none().then(|| prehend_protocol::vision_grasp::OrientationModel {
-            size: s.size,
-            learn: s.learn.clone(),
-            features: vec![Vec::new(), Vec::new()],
-        }),
+        model: s
+            .fold
+            .is_none()
+            .then(|| prehend_protocol::vision_grasp::OrientationModel {
+                size: s.size,
+                learn: s.learn.clone(),
+                features: vec![Vec::new(), Vec::new()],
+            }),
     }
 }
 
 fn test_outcome(g: &GraspSpec) -> GraspOutcome {
     let mut o = prehend_sim_free_outcome();
-    o.mu0 = Some(if g.controllers == [ContactSubset::T1] { 0.2 } else { 0.4 });
+    o.mu0 = Some(if g.controllers == [ContactSubset::T1] {
+        0.2
+    } else {
+        0.4
+    });
     o.probes = 3;
     o
 }
@@ -173,7 +184,10 @@ fn run() -> (Vision, Vec<Vec<u8>>) {
     assert!(data.iter().all(|p| p.phase == DATA));
     assert!(matches!(plan(&mut v, 8), Plan::Wait));
     absorb(&mut v, &data[..7], &mut out);
-    assert!(matches!(plan(&mut v, 1), Plan::Wait), "learning waits for all data");
+    assert!(
+        matches!(plan(&mut v, 1), Plan::Wait),
+        "learning waits for all data"
+    );
     absorb(&mut v, &data[7..], &mut out);
     checkpoints.push(v.checkpoint().unwrap());
 
@@ -207,7 +221,10 @@ fn run() -> (Vision, Vec<Vec<u8>>) {
     assert_eq!(rect.mu0[1][5], 0.1);
     absorb(&mut v, &learn, &mut out);
     assert_eq!(
-        out.snapshots.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
+        out.snapshots
+            .iter()
+            .map(|s| s.name.as_str())
+            .collect::<Vec<_>>(),
         vec!["orientation"]
     );
     checkpoints.push(v.checkpoint().unwrap());
@@ -217,9 +234,15 @@ fn run() -> (Vision, Vec<Vec<u8>>) {
     // recommendation: the chosen type is then 3-finger, and vision-2f has no grasp).
     assert_eq!(tests.len(), 8 * 3 - 2);
     for p in &tests {
-        let TrialSpec::Grasp(g) = &p.spec else { panic!() };
+        let TrialSpec::Grasp(g) = &p.spec else {
+            panic!()
+        };
         assert_eq!(p.phase, TEST);
-        let yaw = if g.controllers == [ContactSubset::T1] { 1.0 } else { 2.0 };
+        let yaw = if g.controllers == [ContactSubset::T1] {
+            1.0
+        } else {
+            2.0
+        };
         assert_eq!(g.wrist.yaw, yaw);
         assert!(g.object.params.is_some() && g.object.pose.is_some());
     }
@@ -299,7 +322,9 @@ fn part_a_restores_planned_items() {
     }
     assert!(matches!(plan(&mut again, 8), Plan::Wait));
     absorb(&mut again, &data, &mut Effects::default());
-    assert!(matches!(plan(&mut again, 0), Plan::Items(ref l) if l.len() == 3 && l[0].phase == LEARN));
+    assert!(
+        matches!(plan(&mut again, 0), Plan::Items(ref l) if l.len() == 3 && l[0].phase == LEARN)
+    );
 }
 
 /// A bad outcome (a data item's rows of the wrong length, or an answer for another item) is
@@ -308,7 +333,9 @@ fn part_a_restores_planned_items() {
 fn part_a_counts_bad_outcomes_as_failures() {
     let mut v = fresh();
     let data = items(&mut v);
-    let TrialSpec::ViewGrasps(s) = &data[0].spec else { panic!() };
+    let TrialSpec::ViewGrasps(s) = &data[0].spec else {
+        panic!()
+    };
     let mut bad = data_outcome(s);
     bad.grasps[0].pop();
     assert!(bad.validate(s).is_err());
@@ -340,9 +367,18 @@ fn the_grasp_type_with_the_lower_expected_mu0_is_chosen() {
             expected_mu0: m,
         })
     };
-    assert_eq!(choose(&[rec(Some(0.1)), rec(Some(0.2))]), Some(GraspType::TwoFinger));
-    assert_eq!(choose(&[rec(Some(0.3)), rec(Some(0.2))]), Some(GraspType::ThreeFinger));
-    assert_eq!(choose(&[rec(None), rec(Some(0.2))]), Some(GraspType::ThreeFinger));
+    assert_eq!(
+        choose(&[rec(Some(0.1)), rec(Some(0.2))]),
+        Some(GraspType::TwoFinger)
+    );
+    assert_eq!(
+        choose(&[rec(Some(0.3)), rec(Some(0.2))]),
+        Some(GraspType::ThreeFinger)
+    );
+    assert_eq!(
+        choose(&[rec(None), rec(Some(0.2))]),
+        Some(GraspType::ThreeFinger)
+    );
     assert_eq!(choose(&[rec(Some(0.9)), None]), Some(GraspType::TwoFinger));
     assert_eq!(choose(&[None, None]), None);
 }

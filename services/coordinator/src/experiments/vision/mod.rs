@@ -339,10 +339,12 @@ impl Experiment for Vision {
                 out.insert(format!("failed/{name}"), f64::from(r.failed));
             }
         }
-        for (m, method) in METHODS.iter().enumerate().take(2) {
-            out.insert(format!("covered/{method}"), covered[m] as f64);
+        if !self.table.objects.is_empty() {
+            for (m, method) in METHODS.iter().enumerate().take(2) {
+                out.insert(format!("covered/{method}"), covered[m] as f64);
+            }
+            out.insert("tested".into(), tested as f64);
         }
-        out.insert("tested".into(), tested as f64);
         if let Some(g) = &self.grasp {
             g.scores(&mut out);
         }

@@ -98,7 +98,9 @@ pub fn answer(served: Option<Arc<Served>>, query: &[u8]) -> Result<Vec<u8>, Erro
     for g in GraspType::ALL {
         types.insert(
             g.name().into(),
-            per_type[g.index()].as_ref().map_or(Value::Null, recommended_json),
+            per_type[g.index()]
+                .as_ref()
+                .map_or(Value::Null, recommended_json),
         );
     }
     let mut out = json!({
@@ -107,10 +109,10 @@ pub fn answer(served: Option<Arc<Served>>, query: &[u8]) -> Result<Vec<u8>, Erro
         "types": types,
         "features": served.learners.iter().map(|l| l.features.len()).collect::<Vec<_>>(),
     });
-    if let (Some(b), Some(map)) = (best, out.as_object_mut()) {
-        if let Value::Object(fields) = recommended_json(&b) {
-            map.extend(fields);
-        }
+    if let (Some(b), Some(map)) = (best, out.as_object_mut())
+        && let Value::Object(fields) = recommended_json(&b)
+    {
+        map.extend(fields);
     }
     Ok(out.to_string().into_bytes())
 }
