@@ -38,13 +38,19 @@ fn camera(size: u32) -> AspectCamera {
     }
 }
 
-/// The prism's image from above: its yaw turns it in the image (by −yaw in the image's
-/// x-right, y-down pixel frame: the learner's orientations are in that frame, and it learns
-/// the offsets to the hand's yaw, whatever their sign).
+/// The prism's image from above, mirrored left to right: the camera looking down maps the
+/// world to pixels (x right, y down) with a reflection, so that a prism turned by +φ would
+/// turn its features' orientations (atan2 in pixels) by −φ while the best wrist yaw turns by
+/// +φ, and no offset between them would stay fixed. Mirrored, both turn by +φ.
 pub fn render(view: &PrismView, size: u32) -> Result<Image, TrialError> {
     let scene = floating_scene(view.family, view.params.clone(), view.yaw)?;
     let mut rng = ChaCha8Rng::seed_from_u64(view.seed);
-    render_aspect(&scene, &camera(size), &Vector3::z(), 0.0, &mut rng)
+    let mut img = render_aspect(&scene, &camera(size), &Vector3::z(), 0.0, &mut rng)?;
+    let w = img.width as usize;
+    for row in img.intensity.chunks_mut(w).chain(img.depth.chunks_mut(w)) {
+        row.reverse();
+    }
+    Ok(img)
 }
 
 /// The image's texel field, as the learner reads it.
@@ -199,4 +205,104 @@ pub fn run_orientation_learn(
                 .collect(),
         }),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prehend_learn::orientation_learning::error_modulo;
+    use prehend_protocol::vision_grasp::{TrainView, image_seed};
+
+    fn view(seed: u64) -> PrismView {
+        let (params, pose) = draw(ObjectFamily::RectPrism, seed).unwrap();
+        PrismView {
+            family: ObjectFamily::RectPrism,
+            params,
+            yaw: pose.yaw,
+            seed: image_seed(seed),
+        }
+    }
+
+    /// End to end through the renderer: rectangular prisms at random yaws, each labelled with
+    /// a hand yaw tied to its own (yaw + 0.5 rad). Learned on 24 images, unseen ones get
+    /// recommendations within a few degrees modulo 90° (a guess: 22.5° on average). Modulo
+    /// 90°, not the prism's 180°: after so few cases the features are single texels, and a
+    /// rectangle's four corners look alike (about half the recommendations are off by 90°).
+    /// With the image's frame mirrored relative to the world's, the offsets would be spread
+    /// uniformly and this would fail.
+    #[test]
+    fn the_learner_finds_a_hand_yaw_tied_to_the_prisms_yaw_in_rendered_images() {
+        let learn = OrientationSettings::default();
+        let row = vec![0.3; 8];
+        let train: Vec<TrainView> = (0..24)
+            .map(|s| {
+                let v = view(100 + s);
+                let hand = v.yaw + 0.5;
+                TrainView {
+                    view: v,
+                    hand: [hand, hand],
+                    mu0: [row.clone(), row.clone()],
+                }
+            })
+            .collect();
+        let test: Vec<PrismView> = (0..12).map(|s| view(500 + s)).collect();
+        let spec = OrientationLearnSpec {
+            fold: Some(0),
+            size: 64,
+            train,
+            test: test.clone(),
+            learn,
+            seed: 3,
+        };
+        let o = run_orientation_learn(&spec).unwrap();
+        assert_eq!(o.validate(&spec), Ok(()));
+        let mut errors: Vec<f64> = test
+            .iter()
+            .zip(&o.recommended)
+            .map(|(v, r)| {
+                r[0].map_or(45.0, |r| error_modulo(r.yaw, v.yaw + 0.5, 4).to_degrees())
+            })
+            .collect();
+        errors.sort_by(f64::total_cmp);
+        let median = errors[errors.len() / 2];
+        eprintln!("errors modulo 90°: {errors:.1?}");
+        assert!(median < 8.0, "median {median:.1}° (a guess: 22.5°)");
+    }
+
+    /// A prism turned by +φ turns in the (mirrored) image by +φ: its silhouette's principal
+    /// axis, from image moments, moves by φ modulo π.
+    #[test]
+    fn the_image_turns_with_the_prism() {
+        let axis = |yaw: f64| {
+            let v = PrismView {
+                family: ObjectFamily::RectPrism,
+                params: vec![0.07, 0.03, 0.05],
+                yaw,
+                seed: 1,
+            };
+            let img = render(&v, 64).unwrap();
+            let (mut n, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            for y in 0..64u32 {
+                for x in 0..64u32 {
+                    if img.intensity_at(x, y) > 0.5 {
+                        let (fx, fy) = (f64::from(x), f64::from(y));
+                        n += 1.0;
+                        sx += fx;
+                        sy += fy;
+                        sxx += fx * fx;
+                        syy += fy * fy;
+                        sxy += fx * fy;
+                    }
+                }
+            }
+            let (mx, my) = (sx / n, sy / n);
+            let (cxx, cyy, cxy) = (sxx / n - mx * mx, syy / n - my * my, sxy / n - mx * my);
+            0.5 * (2.0 * cxy).atan2(cxx - cyy)
+        };
+        for phi in [0.3, 0.9, -0.6] {
+            let turned = axis(0.2 + phi) - axis(0.2);
+            let e = error_modulo(turned, phi, 2).to_degrees();
+            assert!(e < 4.0, "turned by {phi} rad: the image by {turned} rad");
+        }
+    }
 }
