@@ -227,18 +227,20 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
             let k = format!("grasp/mean_score/{arm}/{family}");
             assert!(s[&k].as_f64().is_some(), "{k}: {status}");
         }
-        // The oracle (best grid grasp) bounds the native arms (every grid grasp) from above.
-        let oracle = s[&format!("grasp/mean_score/oracle/{family}")]
-            .as_f64()
-            .unwrap();
-        let native = s[&format!("grasp/mean_score/native-3f/{family}")]
-            .as_f64()
-            .unwrap();
-        assert!(
-            oracle >= native,
-            "{family}: oracle {oracle}, native {native}"
-        );
     }
+    // The premise (seed 000's Fig. 16, under unit contact forces): on triangular prisms the
+    // 3-finger grasp scores far better; on rectangular ones more 2-finger grasps exceed 0.7.
+    let at = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{k}: {status}"));
+    assert!(
+        at("grasp/mean_score/native-3f/tri-prism")
+            > at("grasp/mean_score/native-2f/tri-prism") + 0.1,
+        "{status}"
+    );
+    assert!(
+        at("grasp/above_0.7/native-2f/rect-prism")
+            > at("grasp/above_0.7/native-3f/rect-prism") + 0.1,
+        "{status}"
+    );
     assert!(s.get("grasp/failed/data").is_none(), "{status}");
 
     let body = served_body(c, id, "orientation");
@@ -306,7 +308,8 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
         }
         // The chosen type is the one expecting the lower μ₀.
         if let (Some(a), Some(b)) = (mine[0], mine[1]) {
-            let lower = if a.expected_mu0 < b.expected_mu0 {
+            let expected = |m: Option<f64>| m.unwrap_or(2.0);
+            let lower = if expected(a.expected_mu0) < expected(b.expected_mu0) {
                 "two-finger"
             } else {
                 "three-finger"

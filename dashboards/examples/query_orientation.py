@@ -51,12 +51,15 @@ answer = client.policy(id, "orientation", {"png": png})
 if not answer["recommended"]:
     print(f"no learned feature responds to {args.image}")
 else:
+    def mu0(m):
+        return "unknown" if m is None else f"{m:.3f}"
+
     c = answer["confidence"]
     print(f"grasp: {answer['grasp']} at wrist yaw {answer['yaw_deg']:.1f}° "
-          f"(expected μ0 {answer['expected_mu0']:.3f}; KSD {c['ksd']:.2f}, κ {c['kappa']:.1f})")
+          f"(expected μ0 {mu0(answer['expected_mu0'])}; KSD {c['ksd']:.2f}, κ {c['kappa']:.1f})")
     for name, r in answer["types"].items():
         if r is not None:
-            print(f"  {name}: yaw {r['yaw_deg']:.1f}°, expected μ0 {r['expected_mu0']:.3f}")
+            print(f"  {name}: yaw {r['yaw_deg']:.1f}°, expected μ0 {mu0(r['expected_mu0'])}")
 
 # %% A bad image gets an error reply, not a crash
 try:

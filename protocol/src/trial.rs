@@ -97,6 +97,9 @@ impl TrialSpec {
                 let pixels = (f64::from(a.size) / 128.0).powi(2).max(1.0);
                 std::time::Duration::from_secs_f64(0.5 * f64::from(a.images) * pixels)
             }
+            // Two grasp types' native controllers from every yaw: under a tenth of a second
+            // each in a release build.
+            Self::ViewGrasps(v) => std::time::Duration::from_secs_f64(0.5 * f64::from(2 * v.yaws)),
             // Learns case by case for each grasp type: every case matches every feature (up to
             // `max_features`) over the image; about 0.3 s per case and type at 64 × 64 with 50
             // features in a release build, so 2 s leaves room for more features, a debug build

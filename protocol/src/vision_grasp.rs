@@ -77,7 +77,7 @@ fn gcd(a: u32, b: u32) -> u32 {
 pub const FAMILIES: [ObjectFamily; 2] = [ObjectFamily::RectPrism, ObjectFamily::TriPrism];
 
 /// The orientation learner's settings (`services/learn/src/orientation_learning.rs`); the
-/// paper leaves every one open (docs/vision.md lists our choices).
+/// paper leaves every one open (docs/vision.md gives our choices, docs/protocol.md the ranges).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OrientationSettings {
@@ -138,23 +138,22 @@ impl OrientationSettings {
             Ok(())
         } else {
             Err(
-                "an orientation-learning setting out of range (docs/vision.md lists the ranges)"
+                "an orientation-learning setting out of range (docs/protocol.md lists the ranges)"
                     .into(),
             )
         }
     }
 }
 
-/// One prism seen and grasped: the data of part (a).
+/// One prism grasped from every wrist yaw: the data of part (a) (its image is rendered by
+/// the learning items, from the prism the outcome reports).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ViewGraspsSpec {
     pub family: ObjectFamily,
-    /// Draws the prism's geometry and yaw, the image's light and noise, and the grasps' noise.
+    /// Draws the prism's geometry and pose, and the grasps' sensor noise.
     pub seed: u64,
     /// Wrist yaws, evenly over a full turn: yaw k is k · 2π / yaws.
     pub yaws: u32,
-    /// The image's side, pixels.
-    pub size: u32,
 }
 
 /// A grasp from one wrist yaw.
@@ -274,12 +273,34 @@ pub const MAX_OBJECTS: usize = 5_000;
 impl ViewGraspsSpec {
     pub fn validate(&self) -> Result<(), String> {
         check(
-            FAMILIES.contains(&self.family)
-                && (4..=72).contains(&self.yaws)
-                && (SIZE_RANGE.0..=SIZE_RANGE.1).contains(&self.size),
-            "a rect- or tri-prism, 4..=72 yaws, an image of 32..=256 pixels",
+            FAMILIES.contains(&self.family) && (4..=72).contains(&self.yaws),
+            "a rect- or tri-prism, 4..=72 yaws",
         )
     }
+}
+
+/// A prism the simulator builds: rect sides of 5 mm to 30 cm; a triangle within 30 cm of the
+/// centre with at least 0.1 cm² of area; a height of 2 mm to 50 cm.
+pub fn prism_ok(family: ObjectFamily, params: &[f64]) -> bool {
+    let finite = params.iter().all(|p| p.is_finite());
+    match (family, params) {
+        (ObjectFamily::RectPrism, [x, y, z]) => {
+            finite && [x, y, z].iter().all(|s| (0.005..=0.3).contains(*s))
+        }
+        (ObjectFamily::TriPrism, [x0, y0, x1, y1, x2, y2, h]) => {
+            let area = 0.5 * ((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)).abs();
+            finite
+                && params[..6].iter().all(|c| c.abs() <= 0.3)
+                && area >= 1e-5
+                && (0.002..=0.5).contains(h)
+        }
+        _ => false,
+    }
+}
+
+/// A pose on the support as the simulator draws it: within 5 cm of its place.
+fn pose_ok(p: &crate::grasp::ObjectPose) -> bool {
+    p.x.abs() <= 0.05 && p.y.abs() <= 0.05 && p.yaw.is_finite() && p.yaw.abs() <= 100.0
 }
 
 fn mu0_ok(m: Option<f64>) -> bool {
@@ -289,17 +310,8 @@ fn mu0_ok(m: Option<f64>) -> bool {
 impl ViewGraspsOutcome {
     pub fn validate(&self, spec: &ViewGraspsSpec) -> Result<(), String> {
         check(
-            self.params.len()
-                == if spec.family == ObjectFamily::RectPrism {
-                    3
-                } else {
-                    7
-                }
-                && self.params.iter().all(|p| p.is_finite() && p.abs() < 1.0)
-                && [self.pose.x, self.pose.y, self.pose.yaw]
-                    .iter()
-                    .all(|v| v.is_finite() && v.abs() < 10.0),
-            "the prism's parameters and pose",
+            prism_ok(spec.family, &self.params) && pose_ok(&self.pose),
+            "the prism's parameters or pose out of range",
         )?;
         check(
             self.grasps.len() == GraspType::ALL.len()
@@ -315,15 +327,7 @@ impl ViewGraspsOutcome {
 
 impl PrismView {
     fn valid(&self) -> bool {
-        FAMILIES.contains(&self.family)
-            && self.params.len()
-                == if self.family == ObjectFamily::RectPrism {
-                    3
-                } else {
-                    7
-                }
-            && self.params.iter().all(|p| p.is_finite() && p.abs() < 1.0)
-            && self.yaw.is_finite()
+        prism_ok(self.family, &self.params) && self.yaw.is_finite() && self.yaw.abs() <= 100.0
     }
 }
 
@@ -398,9 +402,12 @@ impl OrientationLearnOutcome {
             "a recommendation (or none) per test object and grasp type, in range",
         )?;
         let cases = spec.train.len() as u64 * u64::from(spec.learn.passes);
+        // The learner enforces `max_features` when it discards (every `discard_every` cases);
+        // in between, each case can add two.
+        let most = spec.learn.max_features + 2 * spec.learn.discard_every;
         check(
             self.features.len() == types
-                && self.features.iter().all(|f| *f <= spec.learn.max_features)
+                && self.features.iter().all(|f| *f <= most)
                 && self.steps.len() == types
                 && self
                     .steps
@@ -427,6 +434,20 @@ impl OrientationLearnOutcome {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn prisms_the_simulator_would_refuse_are_refused() {
+        assert!(prism_ok(ObjectFamily::RectPrism, &[0.05, 0.04, 0.08]));
+        assert!(!prism_ok(ObjectFamily::RectPrism, &[0.05, -0.04, 0.08]));
+        assert!(!prism_ok(ObjectFamily::RectPrism, &[0.05, 0.04]));
+        let tri = [0.03, 0.0, -0.015, 0.026, -0.015, -0.026, 0.07];
+        assert!(prism_ok(ObjectFamily::TriPrism, &tri));
+        let mut flat = tri;
+        flat[4] = 0.03; // the third corner on the first: no area
+        flat[5] = 0.0;
+        assert!(!prism_ok(ObjectFamily::TriPrism, &flat));
+        assert!(!prism_ok(ObjectFamily::Cylinder, &[0.03, 0.08]));
+    }
 
     #[test]
     fn a_grasps_symmetry_combines_the_objects_and_the_hands() {

@@ -36,7 +36,7 @@ use crate::circular::{VonMisesMixture, wrap};
 use crate::constellation::{Constellation, PrimitiveField};
 use crate::error::LearnError;
 
-/// The loop's settings; the paper leaves every one open (docs/vision.md lists our choices).
+/// The loop's settings; the paper leaves every one open (docs/vision.md gives our choices).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OrientationParams {
     /// A recommendation is correct within this error modulo symmetry, rad.

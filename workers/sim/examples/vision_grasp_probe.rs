@@ -18,7 +18,6 @@ fn main() {
                 family,
                 seed: 1000 + i,
                 yaws,
-                size: 64,
             };
             let o = run_view_grasps(&spec).unwrap();
             let score = |m: Option<f64>| prehend_learn::quality::score(m.unwrap_or(f64::NAN));

@@ -1,6 +1,6 @@
-//! Seed 000's visual context, part (a) of the vision experiment: a prism's image from above,
-//! the grasps of both grasp types from a full turn of wrist yaws, and the orientation learner
-//! trained on a fold's images.
+//! Seed 000's visual context, part (a) of the vision experiment: the grasps of both grasp
+//! types on a prism from a full turn of wrist yaws, the prism's image from above, and the
+//! orientation learner trained on a fold's images.
 
 use std::f64::consts::TAU;
 
@@ -259,9 +259,7 @@ mod tests {
         let mut errors: Vec<f64> = test
             .iter()
             .zip(&o.recommended)
-            .map(|(v, r)| {
-                r[0].map_or(45.0, |r| error_modulo(r.yaw, v.yaw + 0.5, 4).to_degrees())
-            })
+            .map(|(v, r)| r[0].map_or(45.0, |r| error_modulo(r.yaw, v.yaw + 0.5, 4).to_degrees()))
             .collect();
         errors.sort_by(f64::total_cmp);
         let median = errors[errors.len() / 2];

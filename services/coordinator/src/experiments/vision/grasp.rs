@@ -1,11 +1,11 @@
 //! Part (a) of the vision experiment: seed 000's choice of hand orientation and grasp type
 //! from an image (Sec. 6.2, Fig. 16), with 2-fold cross-validation.
 //!
-//! Three phases. **Data**: per prism (rect and tri, `objects` each), a worker draws it,
-//! renders it from above and grasps it with both grasp types' native controllers from every
-//! wrist yaw of a grid over a full turn. **Learn**: per fold, a worker trains one orientation
+//! Three phases. **Data**: per prism (rect and tri, `objects` each), a worker draws it and
+//! grasps it with both grasp types' native controllers from every wrist yaw of a grid over a
+//! full turn. **Learn**: per fold, a worker trains one orientation
 //! learner per grasp type on the other fold's images, labelled with each prism's best yaw per
-//! type and the μ₀ from every yaw (so a feature's μ₀ statistics are those of the grasps it
+//! type and the μ₀ from every yaw (the learning worker renders each prism from above) (so a feature's μ₀ statistics are those of the grasps it
 //! recommends), and recommends for the fold's prisms; a last item trains on every prism (the
 //! served model). **Test**: per prism, three real grasps from the recommended yaw: of the
 //! grasp type with the lower expected μ₀ (the vision-chosen arm), and of each type.
@@ -231,7 +231,6 @@ impl GraspPart {
             family: self.family_of(i),
             seed: self.prism_seed(i),
             yaws: self.table.yaws,
-            size: self.table.size,
         })
     }
 
@@ -295,27 +294,33 @@ impl GraspPart {
     /// Plans the next phase once the one before is absorbed (a phase with nothing to run,
     /// when no prism could be learned from or none got a recommendation, is planned empty).
     pub fn plan(&mut self, items: &mut Vec<Planned>) {
-        let s = &self.state;
-        let next = s.started.iter().position(|b| !b);
-        let ready = |k: usize| k == 0 || s.absorbed[k - 1] == s.planned[k - 1];
-        let Some(k) = next.filter(|&k| ready(k)) else {
-            return;
-        };
-        let specs: Vec<TrialSpec> = match k {
-            0 => (0..self.prisms()).map(|i| self.data_item(i)).collect(),
-            1 => (0..=GRASP_FOLDS as usize)
-                .filter_map(|f| self.trainable(f))
-                .collect(),
-            _ => (0..self.prisms())
-                .flat_map(|i| self.test_items(i))
-                .collect(),
-        };
-        self.state.started[k] = true;
-        self.state.planned[k] = specs.len() as u64;
-        items.extend(specs.into_iter().map(|spec| Planned {
-            phase: DATA + k as u32,
-            spec,
-        }));
+        // An empty phase is complete at once: go on to the next (nothing would ask again).
+        loop {
+            let s = &self.state;
+            let next = s.started.iter().position(|b| !b);
+            let ready = |k: usize| k == 0 || s.absorbed[k - 1] == s.planned[k - 1];
+            let Some(k) = next.filter(|&k| ready(k)) else {
+                return;
+            };
+            let specs: Vec<TrialSpec> = match k {
+                0 => (0..self.prisms()).map(|i| self.data_item(i)).collect(),
+                1 => (0..=GRASP_FOLDS as usize)
+                    .filter_map(|f| self.trainable(f))
+                    .collect(),
+                _ => (0..self.prisms())
+                    .flat_map(|i| self.test_items(i))
+                    .collect(),
+            };
+            self.state.started[k] = true;
+            self.state.planned[k] = specs.len() as u64;
+            if !specs.is_empty() {
+                items.extend(specs.into_iter().map(|spec| Planned {
+                    phase: DATA + k as u32,
+                    spec,
+                }));
+                return;
+            }
+        }
     }
 
     pub fn absorb(&mut self, c: &Committed, out: &mut Effects) {

@@ -60,13 +60,12 @@ fn mu0(family: ObjectFamily, g: GraspType, k: usize) -> Option<f64> {
 }
 
 fn data_outcome(s: &ViewGraspsSpec) -> ViewGraspsOutcome {
-    let n = if s.family == ObjectFamily::RectPrism {
-        3
-    } else {
-        7
-    };
     ViewGraspsOutcome {
-        params: vec![0.04; n],
+        params: if s.family == ObjectFamily::RectPrism {
+            vec![0.05, 0.04, 0.08]
+        } else {
+            vec![0.03, 0.0, -0.015, 0.026, -0.015, -0.026, 0.07]
+        },
         pose: ObjectPose {
             x: 0.0,
             y: 0.0,
@@ -327,8 +326,9 @@ fn part_a_restores_planned_items() {
     );
 }
 
-/// A bad outcome (a data item's rows of the wrong length, or an answer for another item) is
-/// a failure, never data.
+/// A bad outcome is a failure, never data: rows of the wrong length or a prism the simulator
+/// would not build are refused by the outcome check (and logged as a failed trial, which is
+/// counted), and an answer for another item is not absorbed.
 #[test]
 fn part_a_counts_bad_outcomes_as_failures() {
     let mut v = fresh();
@@ -336,9 +336,24 @@ fn part_a_counts_bad_outcomes_as_failures() {
     let TrialSpec::ViewGrasps(s) = &data[0].spec else {
         panic!()
     };
-    let mut bad = data_outcome(s);
-    bad.grasps[0].pop();
-    assert!(bad.validate(s).is_err());
+    let mut short = data_outcome(s);
+    short.grasps[0].pop();
+    let mut flat = data_outcome(s);
+    flat.params[1] = -0.04;
+    for bad in [short, flat] {
+        let refused =
+            prehend_protocol::outcome_check::check(&data[0].spec, &TrialOutcome::ViewGrasps(bad));
+        v.absorb(
+            &Committed {
+                item: 0,
+                phase: DATA,
+                spec: &data[0].spec,
+                result: &Err(refused.unwrap_err()),
+            },
+            &mut Effects::default(),
+        );
+    }
+    assert_eq!(v.scores()["grasp/failed/data"], 2.0);
     let mut other = s.clone();
     other.seed ^= 1;
     let result = Ok(TrialOutcome::ViewGrasps(data_outcome(&other)));
@@ -352,7 +367,7 @@ fn part_a_counts_bad_outcomes_as_failures() {
         },
         &mut Effects::default(),
     );
-    assert_eq!(v.scores()["grasp/failed/data"], 1.0);
+    assert_eq!(v.scores()["grasp/failed/data"], 3.0);
 }
 
 /// The type whose recommending feature expects the lower μ₀; one recommendation decides alone.
