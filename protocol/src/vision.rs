@@ -217,7 +217,7 @@ pub struct Drawing {
 pub const MAX_DRAWINGS: usize = 8;
 pub const MAX_DRAWN_EDGELS: usize = 20_000;
 
-fn check(ok: bool, what: &str) -> Result<(), String> {
+pub(crate) fn check(ok: bool, what: &str) -> Result<(), String> {
     if ok { Ok(()) } else { Err(what.to_string()) }
 }
 

@@ -261,9 +261,7 @@ pub struct OrientationLearnOutcome {
     pub model: Option<OrientationModel>,
 }
 
-fn check(ok: bool, what: &str) -> Result<(), String> {
-    if ok { Ok(()) } else { Err(what.to_string()) }
-}
+use crate::vision::check;
 
 /// Images part (a) renders: 32 to 256 pixels a side.
 pub const SIZE_RANGE: (u32, u32) = (32, 256);

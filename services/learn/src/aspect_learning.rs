@@ -276,12 +276,7 @@ pub fn to_model(
         chains: learned
             .iter()
             .map(|l| ChainModel {
-                links: l
-                    .chain
-                    .links
-                    .iter()
-                    .map(|k| [k.distance, k.direction, k.turn])
-                    .collect(),
+                links: l.chain.links.iter().map(Link::to_array).collect(),
                 threshold: l.threshold,
                 mu: [l.density.mu.x, l.density.mu.y, l.density.mu.z],
                 tau: l.density.tau,
@@ -299,15 +294,7 @@ pub fn from_model(m: &AspectModel) -> Vec<Learned> {
         .iter()
         .map(|c| Learned {
             chain: EdgelChain {
-                links: c
-                    .links
-                    .iter()
-                    .map(|l| Link {
-                        distance: l[0],
-                        direction: l[1],
-                        turn: l[2],
-                    })
-                    .collect(),
+                links: c.links.iter().copied().map(Link::from_array).collect(),
             },
             threshold: c.threshold,
             density: SmallCircle {

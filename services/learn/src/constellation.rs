@@ -54,6 +54,21 @@ pub struct Link {
     pub turn: f64,
 }
 
+impl Link {
+    /// The stored form: `[distance, direction, turn]`.
+    pub fn to_array(&self) -> [f64; 3] {
+        [self.distance, self.direction, self.turn]
+    }
+
+    pub fn from_array(l: [f64; 3]) -> Self {
+        Self {
+            distance: l[0],
+            direction: l[1],
+            turn: l[2],
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Constellation {
     pub kind: PrimitiveKind,

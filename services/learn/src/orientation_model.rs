@@ -30,12 +30,7 @@ pub fn params(s: &OrientationSettings, seed: u64) -> OrientationParams {
 pub fn export(f: &Feature) -> OrientationFeature {
     OrientationFeature {
         patterns: f.constellation.patterns.clone(),
-        links: f
-            .constellation
-            .links
-            .iter()
-            .map(|l| [l.distance, l.direction, l.turn])
-            .collect(),
+        links: f.constellation.links.iter().map(Link::to_array).collect(),
         offsets: f.offsets.clone(),
         mixture: f.mixture.as_ref().map_or_else(Vec::new, |m| {
             m.weights
@@ -74,15 +69,7 @@ pub fn import(
             constellation: Constellation {
                 kind: PrimitiveKind::Texel,
                 patterns: f.patterns.clone(),
-                links: f
-                    .links
-                    .iter()
-                    .map(|l| Link {
-                        distance: l[0],
-                        direction: l[1],
-                        turn: l[2],
-                    })
-                    .collect(),
+                links: f.links.iter().copied().map(Link::from_array).collect(),
             },
             offsets: f.offsets.clone(),
             mixture,
