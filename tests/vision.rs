@@ -193,7 +193,11 @@ fn aspect_models_are_learned_served_and_replayed() {
         md.contains("Part (a): hand orientation and grasp type"),
         "{md}"
     );
-    for png in ["aspect_errors.png", "constellations.png"] {
+    for png in [
+        "aspect_errors.png",
+        "constellations.png",
+        "grasp_scores.png",
+    ] {
         assert!(
             std::fs::metadata(out.join(png)).unwrap().len() > 1000,
             "{png}"

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use prehend_learn::interval::wilson95;
 use prehend_learn::orientation_learning::error_modulo;
 use prehend_protocol::grasp::ObjectFamily;
-use prehend_protocol::report::{Block, Table};
+use prehend_protocol::report::{Block, Figure, Panel, Series, Style, Table, palette};
 use prehend_protocol::vision_grasp::{FAMILIES, GraspType};
 
 use super::grasp::{ARMS, Graded, GraspPart};
@@ -212,7 +212,7 @@ impl GraspPart {
                 ]);
             }
         }
-        vec![
+        let mut blocks = vec![
             Block::Heading {
                 level: 2,
                 text: "Part (a): hand orientation and grasp type from an image".into(),
@@ -256,7 +256,65 @@ impl GraspPart {
                     .to_vec(),
                 rows: learning,
             }),
-        ]
+        ];
+        if let Some(figure) = self.score_figure() {
+            blocks.push(Block::Figure(figure));
+        }
+        blocks
+    }
+
+    /// Per family, each arm's scores as a cumulative distribution: the share of grasps scoring
+    /// at most x (lower and further right is better).
+    fn score_figure(&self) -> Option<Figure> {
+        let arms = [
+            ("native-2f", palette::ORANGE, Style::Line),
+            ("native-3f", palette::GREEN, Style::Line),
+            ("vision", palette::BLUE, Style::Line),
+            ("oracle", palette::GREY, Style::Dashed),
+        ];
+        let panels: Vec<Panel> = FAMILIES
+            .iter()
+            .map(|&family| Panel {
+                title: family_name(family).into(),
+                x_label: "score 1 − μ₀ (unit forces; −1: no equilibrium)".into(),
+                y_label: "share of grasps scoring ≤ x".into(),
+                x_range: Some([-1.0, 1.0]),
+                y_range: Some([0.0, 1.0]),
+                series: arms
+                    .iter()
+                    .filter_map(|(arm, colour, style)| {
+                        let mut scores: Vec<f64> =
+                            self.arm(arm, family).iter().map(|g| g.score).collect();
+                        if scores.is_empty() {
+                            return None;
+                        }
+                        scores.sort_by(f64::total_cmp);
+                        let n = scores.len() as f64;
+                        let mut points = vec![[-1.0, 0.0]];
+                        for (k, x) in scores.iter().enumerate() {
+                            points.push([*x, k as f64 / n]);
+                            points.push([*x, (k + 1) as f64 / n]);
+                        }
+                        points.push([1.0, 1.0]);
+                        Some(Series {
+                            label: (*arm).into(),
+                            colour: *colour,
+                            style: style.clone(),
+                            width: 2,
+                            points,
+                        })
+                    })
+                    .collect(),
+            })
+            .collect();
+        panels.iter().any(|p| !p.series.is_empty()).then(|| Figure {
+            file: "grasp_scores.png".into(),
+            caption: "Part (a): the distribution of grasp scores per arm (native: every grid yaw; vision: the recommended yaw and grasp type; oracle: the best grid grasp).".into(),
+            columns: 2,
+            panel_width: 500,
+            panel_height: 360,
+            panels,
+        })
     }
 }
 
