@@ -32,6 +32,19 @@ fn colour(method: &str) -> u8 {
 
 pub fn document(v: &Vision) -> Document {
     let t = v.table();
+    if let (true, Some(g)) = (t.objects.is_empty(), v.grasp()) {
+        // Part (a) alone: its scores table is the summary.
+        let blocks = g.blocks();
+        let summary = blocks.iter().find_map(|b| match b {
+            Block::Table(t) => Some(t.clone()),
+            _ => None,
+        });
+        return Document {
+            title: "Vision: grasp choice from an image (seed 000)".into(),
+            summary,
+            blocks,
+        };
+    }
     let mut rows = Vec::new();
     let mut tests = Vec::new();
     for (object, r) in t.objects.iter().zip(v.results()) {

@@ -3,12 +3,13 @@
 //!
 //! Three phases. **Data**: per prism (rect and tri, `objects` each), a worker draws it and
 //! grasps it with both grasp types' native controllers from every wrist yaw of a grid over a
-//! full turn. **Learn**: per fold, a worker trains one orientation
-//! learner per grasp type on the other fold's images, labelled with each prism's best yaw per
-//! type and the μ₀ from every yaw (the learning worker renders each prism from above) (so a feature's μ₀ statistics are those of the grasps it
-//! recommends), and recommends for the fold's prisms; a last item trains on every prism (the
-//! served model). **Test**: per prism, three real grasps from the recommended yaw: of the
-//! grasp type with the lower expected μ₀ (the vision-chosen arm), and of each type.
+//! full turn. **Learn**: per fold, a worker renders the prisms from above and trains one
+//! orientation learner per grasp type on the other fold's images, labelled per type with the
+//! grid yaw whose neighbourhood scores best and with the μ₀ from every yaw (so that a
+//! feature's μ₀ statistics are those of the grasps it recommends), and recommends for the
+//! fold's prisms; a last item trains on every prism (the served model). **Test**: per prism,
+//! three real grasps from the recommended yaw: of the grasp type with the lower expected μ₀
+//! (the vision-chosen arm), and of each type.
 //!
 //! The native arms need no new trials: the data's grid is the native controller from a
 //! uniformly random yaw (every yaw once). The oracle is the best grid grasp of either type.
@@ -48,6 +49,9 @@ pub const ARMS: [&str; 6] = [
     "vision-3f",
     "oracle",
 ];
+
+/// Grid steps either side of a yaw that its label score sums over (15° at 24 yaws).
+pub const LABEL_HALF_WINDOW: usize = 1;
 
 /// μ₀ where there is no equilibrium, for the learner's statistics (scores count it −1).
 const NO_EQUILIBRIUM: f64 = 2.0;
@@ -99,8 +103,31 @@ impl PrismData {
         (self.yaw(k), row[k])
     }
 
+    /// The training label of a grasp type: the grid yaw whose neighbourhood (it and the yaws
+    /// `LABEL_HALF_WINDOW` steps either side) scores best in sum, ties to the better yaw itself,
+    /// then to the first: the middle of a broad good region rather than a lucky single yaw.
+    pub fn label(&self, g: GraspType) -> f64 {
+        let row = &self.grasps[g.index()];
+        let n = row.len() as i64;
+        let w = LABEL_HALF_WINDOW as i64;
+        let key = |k: i64| {
+            let around: f64 = (-w..=w)
+                .map(|d| row[(k + d).rem_euclid(n) as usize].score)
+                .sum();
+            (around, row[k as usize].score)
+        };
+        let mut best = 0;
+        for k in 1..n {
+            let (a, b) = (key(k), key(best));
+            if a.0 > b.0 || (a.0 == b.0 && a.1 > b.1) {
+                best = k;
+            }
+        }
+        self.yaw(best as usize)
+    }
+
     fn train_view(&self) -> TrainView {
-        let best = GraspType::ALL.map(|g| self.best(g).0);
+        let best = GraspType::ALL.map(|g| self.label(g));
         TrainView {
             view: self.view.clone(),
             hand: best,

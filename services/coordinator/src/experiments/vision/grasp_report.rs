@@ -57,7 +57,8 @@ impl GraspPart {
     }
 
     /// Per grasp type and family: the errors (degrees) of the recommended yaw against the
-    /// best grid yaw, modulo the grasp's symmetry, over the prisms with a recommendation.
+    /// training label (`PrismData::label`), modulo the grasp's symmetry, over the prisms with
+    /// a recommendation.
     pub fn orientation_errors(&self, g: GraspType, family: ObjectFamily) -> Vec<f64> {
         self.state
             .prisms
@@ -67,7 +68,7 @@ impl GraspPart {
                 let p = p.as_ref().filter(|p| p.view.family == family)?;
                 let r = (*t.recommended.get(g.index())?)?;
                 let n = g.symmetry(family);
-                Some(error_modulo(r.yaw, p.best(g).0, n).to_degrees())
+                Some(error_modulo(r.yaw, p.label(g), n).to_degrees())
             })
             .collect()
     }
@@ -243,7 +244,7 @@ impl GraspPart {
                 rows,
             }),
             Block::Table(Table {
-                caption: Some("Orientation error modulo symmetry (degrees) against the best grid yaw; a uniform guess averages 90°/n".into()),
+                caption: Some("Orientation error modulo symmetry (degrees) against the label (the grid yaw whose ±15° neighbourhood scores best); a uniform guess averages 90°/n".into()),
                 header: ["family", "grasp type", "symmetry n", "prisms", "mean error", "uniform guess"]
                     .map(String::from)
                     .to_vec(),

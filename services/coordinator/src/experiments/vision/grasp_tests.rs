@@ -397,3 +397,31 @@ fn the_grasp_type_with_the_lower_expected_mu0_is_chosen() {
     assert_eq!(choose(&[rec(Some(0.9)), None]), Some(GraspType::TwoFinger));
     assert_eq!(choose(&[None, None]), None);
 }
+
+/// The label is the middle of a broad good region: a lone best yaw (0.9 at k = 0) loses to
+/// three good neighbours (0.8 at k = 3, 4, 5), whose middle k = 4 is the label.
+#[test]
+fn the_label_is_the_yaw_whose_neighbourhood_scores_best() {
+    let scores = [0.9, 0.1, 0.1, 0.8, 0.8, 0.8, 0.1, 0.1];
+    let row: Vec<super::grasp::Graded> = scores
+        .iter()
+        .map(|&score| super::grasp::Graded {
+            score,
+            score_free: score,
+            probes: 3,
+        })
+        .collect();
+    let p = super::grasp::PrismData {
+        view: prehend_protocol::vision_grasp::PrismView {
+            family: ObjectFamily::RectPrism,
+            params: vec![0.05, 0.04, 0.08],
+            yaw: 0.0,
+            seed: 1,
+        },
+        pose: ObjectPose::default(),
+        grasps: vec![row.clone(), row],
+        mu0_unit: vec![vec![0.5; 8]; 2],
+    };
+    assert_eq!(p.best(GraspType::TwoFinger).0, 0.0);
+    assert_eq!(p.label(GraspType::TwoFinger), 4.0 * TAU / 8.0);
+}
