@@ -190,7 +190,8 @@ pub fn image_seed(prism_seed: u64) -> u64 {
     prism_seed ^ 0x5eed_1a6e
 }
 
-/// A training object: its view, and per grasp type the wrist yaw of its best grasp and the
+/// A training object: its view, and per grasp type its label (the coordinator's choice of a
+/// good wrist yaw: the grid yaw whose neighbourhood scores best) and the
 /// μ₀ of the grasp from every wrist yaw of the data's grid (the unit-force reading, clamped
 /// to [0, 2]; 2 without equilibrium).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -225,7 +226,7 @@ pub struct Recommended {
 }
 
 /// A learned feature as stored and served: the constellation (primitive kind texel, one
-/// pattern per element, links as distance, direction, turn), its folded offsets and their von
+/// pattern per element, links as distance, direction, turn), its offsets (unfolded in part (a)) and their von
 /// Mises mixture, its KSD and threshold, and its expected μ₀.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OrientationFeature {

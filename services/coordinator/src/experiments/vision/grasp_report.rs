@@ -244,7 +244,7 @@ impl GraspPart {
                 rows,
             }),
             Block::Table(Table {
-                caption: Some("Orientation error modulo symmetry (degrees) against the label (the grid yaw whose ±15° neighbourhood scores best); a uniform guess averages 90°/n".into()),
+                caption: Some("Orientation error modulo symmetry (degrees) against the label (the grid yaw whose neighbourhood of ±1 grid step scores best); a uniform guess averages 90°/n".into()),
                 header: ["family", "grasp type", "symmetry n", "prisms", "mean error", "uniform guess"]
                     .map(String::from)
                     .to_vec(),
