@@ -60,6 +60,23 @@ impl GraspType {
     }
 }
 
+/// The grasp of `grasp` type on `object` from wrist `yaw`: the seed-000 defaults with the
+/// type's native controller (the data items' grid grasps and the test grasps alike).
+pub fn grasp_spec(
+    seed: u64,
+    object: &crate::grasp::ObjectSpec,
+    grasp: GraspType,
+    yaw: f64,
+) -> crate::grasp::GraspSpec {
+    let mut g = crate::grasp::GraspSpec::seed000(seed, object.family, grasp.controller());
+    g.object = object.clone();
+    g.wrist = crate::grasp::WristPose {
+        yaw,
+        ..crate::grasp::WristPose::default()
+    };
+    g
+}
+
 /// The object's rotational symmetry order as the error "modulo symmetry" takes it.
 pub fn object_symmetry(family: ObjectFamily) -> u32 {
     match family {

@@ -1,10 +1,15 @@
 //! The orientation learner's features as the protocol stores and serves them
 //! ([`OrientationFeature`]), and back: the served model recommends exactly as the learner did.
 
-use prehend_protocol::vision_grasp::{OrientationFeature, OrientationSettings, Recommended};
+use nalgebra::Vector3;
+use prehend_protocol::grasp::GraspOutcome;
+use prehend_protocol::vision_grasp::{
+    OrientationFeature, OrientationSettings, Recommended, YawGrasp,
+};
 
 use crate::circular::{VonMises, VonMisesMixture};
 use crate::constellation::{Constellation, Link, PrimitiveField};
+use crate::contact::Contact;
 use crate::error::LearnError;
 use crate::orientation_learning::{Feature, OrientationLearner, OrientationParams};
 use crate::steerable::PrimitiveKind;
@@ -94,4 +99,24 @@ pub fn recommend(learner: &OrientationLearner, field: &PrimitiveField) -> Option
         kappa: r.kappa,
         expected_mu0: r.expected_utility,
     })
+}
+
+/// A grasp's μ₀ under both readings (free forces, as the grasp reports it; every contact
+/// loaded alike, from its final contacts: seed-000 prisms have their frame's origin at the
+/// centre of mass), `None` where there is no equilibrium, and its probes. The data items and
+/// the coordinator's test grasps grade alike.
+pub fn yaw_grasp(o: &GraspOutcome) -> YawGrasp {
+    let contacts: Vec<Contact> = o
+        .contacts
+        .iter()
+        .filter_map(|g| Contact::new(Vector3::from(g.position), Vector3::from(g.normal)).ok())
+        .collect();
+    let finite = |m: f64| (m.is_finite() && m >= 0.0).then_some(m);
+    YawGrasp {
+        mu0: o.mu0.and_then(finite),
+        mu0_unit: crate::quality::mu0_loaded(&contacts, &Vector3::zeros())
+            .ok()
+            .and_then(finite),
+        probes: o.probes,
+    }
 }

@@ -6,17 +6,13 @@ use std::f64::consts::TAU;
 
 use nalgebra::Vector3;
 use prehend_learn::constellation::PrimitiveField;
-use prehend_learn::contact::Contact;
 use prehend_learn::orientation_learning::{Case, OrientationLearner, Step};
-use prehend_learn::orientation_model::{export, params, recommend};
-use prehend_learn::quality::mu0_loaded;
+use prehend_learn::orientation_model::{export, params, recommend, yaw_grasp};
 use prehend_learn::steerable::{PrimitiveKind, Responses};
-use prehend_protocol::grasp::{
-    GraspOutcome, GraspSpec, ObjectFamily, ObjectPose, ObjectSpec, WristPose,
-};
+use prehend_protocol::grasp::{ObjectFamily, ObjectPose, ObjectSpec};
 use prehend_protocol::vision_grasp::{
     GraspType, OrientationLearnOutcome, OrientationLearnSpec, OrientationModel,
-    OrientationSettings, PrismView, ViewGraspsOutcome, ViewGraspsSpec, YawGrasp,
+    OrientationSettings, PrismView, ViewGraspsOutcome, ViewGraspsSpec, grasp_spec,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -59,35 +55,6 @@ pub fn field(view: &PrismView, size: u32, scales: &[f64]) -> Result<PrimitiveFie
     let responses =
         Responses::new(&gray(&img)?, scales).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
     Ok(PrimitiveField::new(PrimitiveKind::Texel, &responses))
-}
-
-/// μ₀ under both readings from a grasp's final contacts (seed-000 prisms have their frame's
-/// origin at the centre of mass).
-fn yaw_grasp(o: &GraspOutcome) -> YawGrasp {
-    let contacts: Vec<Contact> = o
-        .contacts
-        .iter()
-        .filter_map(|g| Contact::new(Vector3::from(g.position), Vector3::from(g.normal)).ok())
-        .collect();
-    let finite = |m: f64| (m.is_finite() && m >= 0.0).then_some(m);
-    YawGrasp {
-        mu0: o.mu0.and_then(finite),
-        mu0_unit: mu0_loaded(&contacts, &Vector3::zeros())
-            .ok()
-            .and_then(finite),
-        probes: o.probes,
-    }
-}
-
-/// The grasp of `grasp` type on the drawn prism from wrist `yaw`.
-pub fn grasp_spec(seed: u64, object: &ObjectSpec, grasp: GraspType, yaw: f64) -> GraspSpec {
-    let mut g = GraspSpec::seed000(seed, object.family, grasp.controller());
-    g.object = object.clone();
-    g.wrist = WristPose {
-        yaw,
-        ..WristPose::default()
-    };
-    g
 }
 
 /// The prism a data item of `seed` grasps: its geometry and pose, drawn as a grasp trial
@@ -163,24 +130,20 @@ fn train(
     Ok((learner, steps))
 }
 
-fn fields(
-    views: impl Iterator<Item = PrismView>,
+fn fields<'a>(
+    views: impl Iterator<Item = &'a PrismView>,
     size: u32,
     s: &OrientationSettings,
 ) -> Result<Vec<PrimitiveField>, TrialError> {
-    views.map(|v| field(&v, size, &s.scales)).collect()
+    views.map(|v| field(v, size, &s.scales)).collect()
 }
 
 pub fn run_orientation_learn(
     spec: &OrientationLearnSpec,
 ) -> Result<OrientationLearnOutcome, TrialError> {
     spec.validate().map_err(TrialError::InvalidSpec)?;
-    let train_fields = fields(
-        spec.train.iter().map(|t| t.view.clone()),
-        spec.size,
-        &spec.learn,
-    )?;
-    let test_fields = fields(spec.test.iter().cloned(), spec.size, &spec.learn)?;
+    let train_fields = fields(spec.train.iter().map(|t| &t.view), spec.size, &spec.learn)?;
+    let test_fields = fields(spec.test.iter(), spec.size, &spec.learn)?;
     let mut learners = Vec::new();
     let mut steps = Vec::new();
     for grasp in GraspType::ALL {

@@ -20,13 +20,14 @@ use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::sync::Arc;
 
+use prehend_learn::orientation_model::yaw_grasp;
 use prehend_learn::quality;
-use prehend_protocol::grasp::{GraspOutcome, GraspSpec, ObjectPose, ObjectSpec, WristPose};
+use prehend_protocol::grasp::{GraspOutcome, GraspSpec, ObjectPose, ObjectSpec};
 use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::vision_grasp::{
     FAMILIES, GraspType, OrientationLearnSpec, OrientationModel, PrismView, Recommended, TrainView,
-    ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, image_seed,
+    ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, grasp_spec, image_seed,
 };
 use serde::{Deserialize, Serialize};
 
@@ -93,23 +94,23 @@ impl PrismData {
 
     /// The best grid yaw of a grasp type (the first of equals).
     pub fn best(&self, g: GraspType) -> (f64, Graded) {
-        let row = &self.grasps[g.index()];
-        let mut k = 0;
-        for (i, x) in row.iter().enumerate() {
-            if x.score > row[k].score {
-                k = i;
-            }
-        }
-        (self.yaw(k), row[k])
+        let k = self.best_index(g, 0);
+        (self.yaw(k), self.grasps[g.index()][k])
     }
 
     /// The training label of a grasp type: the grid yaw whose neighbourhood (it and the yaws
     /// `LABEL_HALF_WINDOW` steps either side) scores best in sum, ties to the better yaw itself,
     /// then to the first: the middle of a broad good region rather than a lucky single yaw.
     pub fn label(&self, g: GraspType) -> f64 {
+        self.yaw(self.best_index(g, LABEL_HALF_WINDOW))
+    }
+
+    /// The grid index whose scores summed over `half_window` steps either side are highest,
+    /// ties to the better score of its own, then to the first (with no window: the best yaw).
+    fn best_index(&self, g: GraspType, half_window: usize) -> usize {
         let row = &self.grasps[g.index()];
         let n = row.len() as i64;
-        let w = LABEL_HALF_WINDOW as i64;
+        let w = half_window as i64;
         let key = |k: i64| {
             let around: f64 = (-w..=w)
                 .map(|d| row[(k + d).rem_euclid(n) as usize].score)
@@ -123,7 +124,7 @@ impl PrismData {
                 best = k;
             }
         }
-        self.yaw(best as usize)
+        best as usize
     }
 
     fn train_view(&self) -> TrainView {
@@ -306,13 +307,7 @@ impl GraspPart {
             .enumerate()
             .filter_map(|(arm, g)| {
                 let r = t.recommended[g.index()]?;
-                let mut spec =
-                    GraspSpec::seed000(self.test_seed(i, arm), p.view.family, g.controller());
-                spec.object = object.clone();
-                spec.wrist = WristPose {
-                    yaw: r.yaw,
-                    ..WristPose::default()
-                };
+                let spec = grasp_spec(self.test_seed(i, arm), &object, *g, r.yaw);
                 Some(TrialSpec::Grasp(spec))
             })
             .collect()
@@ -448,7 +443,7 @@ impl GraspPart {
         self.served = self
             .state
             .model
-            .clone()
+            .as_ref()
             .and_then(|m| Served::new(m).ok())
             .map(Arc::new);
     }
@@ -461,19 +456,7 @@ impl GraspPart {
         if t.grasps.len() != VISION_ARMS.len() {
             return false;
         }
-        let contacts: Vec<prehend_learn::contact::Contact> = o
-            .contacts
-            .iter()
-            .filter_map(|g| {
-                prehend_learn::contact::Contact::new(g.position.into(), g.normal.into()).ok()
-            })
-            .collect();
-        let unit = quality::mu0_loaded(&contacts, &nalgebra::Vector3::zeros()).ok();
-        t.grasps[arm] = Some(Graded::of(&YawGrasp {
-            mu0: o.mu0,
-            mu0_unit: unit.filter(|m| m.is_finite()),
-            probes: o.probes,
-        }));
+        t.grasps[arm] = Some(Graded::of(&yaw_grasp(o)));
         true
     }
 }

@@ -81,27 +81,12 @@ impl GraspPart {
                 if graded.is_empty() {
                     continue;
                 }
-                let n = graded.len() as f64;
-                let share =
-                    |p: &dyn Fn(&Graded) -> bool| graded.iter().filter(|g| p(g)).count() as f64 / n;
-                let mean = |v: &dyn Fn(&Graded) -> f64| graded.iter().map(v).sum::<f64>() / n;
-                out.insert(format!("grasp/mean_score/{arm}/{f}"), mean(&|g| g.score));
-                out.insert(
-                    format!("grasp/mean_score_free/{arm}/{f}"),
-                    mean(&|g| g.score_free),
-                );
-                out.insert(
-                    format!("grasp/above_0.7/{arm}/{f}"),
-                    share(&|g| g.score > 0.7),
-                );
-                out.insert(
-                    format!("grasp/single_probe/{arm}/{f}"),
-                    share(&|g| g.probes <= 1),
-                );
-                out.insert(
-                    format!("grasp/over_20_probes/{arm}/{f}"),
-                    share(&|g| g.probes > 20),
-                );
+                let a = ArmSummary::of(&graded);
+                out.insert(format!("grasp/mean_score/{arm}/{f}"), a.mean);
+                out.insert(format!("grasp/mean_score_free/{arm}/{f}"), a.mean_free);
+                out.insert(format!("grasp/above_0.7/{arm}/{f}"), a.above_share());
+                out.insert(format!("grasp/single_probe/{arm}/{f}"), a.single_probe);
+                out.insert(format!("grasp/over_20_probes/{arm}/{f}"), a.over_20_probes);
             }
             for g in GraspType::ALL {
                 let errors = self.orientation_errors(g, family);
@@ -151,28 +136,22 @@ impl GraspPart {
                 if graded.is_empty() {
                     continue;
                 }
-                let n = graded.len();
-                let above = graded.iter().filter(|g| g.score > 0.7).count();
-                let (lo, hi) = wilson95(above as u64, n as u64).unwrap_or((0.0, 1.0));
-                let share = |p: &dyn Fn(&Graded) -> bool| {
-                    100.0 * graded.iter().filter(|g| p(g)).count() as f64 / n as f64
-                };
-                let mean_of =
-                    |v: &dyn Fn(&Graded) -> f64| graded.iter().map(v).sum::<f64>() / n as f64;
+                let a = ArmSummary::of(&graded);
+                let (lo, hi) = wilson95(a.above as u64, a.n as u64).unwrap_or((0.0, 1.0));
                 rows.push(vec![
                     family_name(family).into(),
                     arm.into(),
-                    n.to_string(),
-                    format!("{:.2}", mean_of(&|g| g.score)),
+                    a.n.to_string(),
+                    format!("{:.2}", a.mean),
                     format!(
                         "{:.0}% [{:.0}, {:.0}]",
-                        100.0 * above as f64 / n as f64,
+                        100.0 * a.above_share(),
                         100.0 * lo,
                         100.0 * hi
                     ),
-                    format!("{:.2}", mean_of(&|g| g.score_free)),
-                    format!("{:.0}%", share(&|g| g.probes <= 1)),
-                    format!("{:.0}%", share(&|g| g.probes > 20)),
+                    format!("{:.2}", a.mean_free),
+                    format!("{:.0}%", 100.0 * a.single_probe),
+                    format!("{:.0}%", 100.0 * a.over_20_probes),
                 ]);
             }
         }
@@ -316,6 +295,39 @@ impl GraspPart {
             panel_height: 360,
             panels,
         })
+    }
+}
+
+/// One arm's graded grasps summed up: what the scores and the report's table both show.
+struct ArmSummary {
+    n: usize,
+    /// Grasps scoring above 0.7.
+    above: usize,
+    mean: f64,
+    mean_free: f64,
+    /// Shares of grasps with at most one probe and with more than 20.
+    single_probe: f64,
+    over_20_probes: f64,
+}
+
+impl ArmSummary {
+    /// `graded` is not empty.
+    fn of(graded: &[Graded]) -> Self {
+        let n = graded.len() as f64;
+        let share = |p: &dyn Fn(&Graded) -> bool| graded.iter().filter(|g| p(g)).count() as f64 / n;
+        let mean = |v: &dyn Fn(&Graded) -> f64| graded.iter().map(v).sum::<f64>() / n;
+        Self {
+            n: graded.len(),
+            above: graded.iter().filter(|g| g.score > 0.7).count(),
+            mean: mean(&|g| g.score),
+            mean_free: mean(&|g| g.score_free),
+            single_probe: share(&|g| g.probes <= 1),
+            over_20_probes: share(&|g| g.probes > 20),
+        }
+    }
+
+    fn above_share(&self) -> f64 {
+        self.above as f64 / self.n as f64
     }
 }
 

@@ -32,14 +32,16 @@ struct Query {
     pixels: Option<Vec<f64>>,
 }
 
-/// The served model with a learner per grasp type built from it once.
+/// A learner per grasp type built once from the served model, with the image size and filter
+/// scales it was learned with.
 pub struct Served {
-    pub model: OrientationModel,
+    pub size: u32,
+    pub scales: Vec<f64>,
     pub learners: Vec<OrientationLearner>,
 }
 
 impl Served {
-    pub fn new(model: OrientationModel) -> Result<Self, String> {
+    pub fn new(model: &OrientationModel) -> Result<Self, String> {
         let learners = model
             .features
             .iter()
@@ -51,7 +53,11 @@ impl Served {
                 .map_err(|e| e.to_string())
             })
             .collect::<Result<_, _>>()?;
-        Ok(Self { model, learners })
+        Ok(Self {
+            size: model.size,
+            scales: model.learn.scales.clone(),
+            learners,
+        })
     }
 }
 
@@ -77,15 +83,14 @@ pub fn answer(served: Option<Arc<Served>>, query: &[u8]) -> Result<Vec<u8>, Erro
         ));
     };
     let img = image(q.png, q.width, q.height, q.pixels)?;
-    let size = served.model.size as usize;
+    let size = served.size as usize;
     if (img.width, img.height) != (size, size) {
         return Err(bad(format!(
             "the image is {} × {} pixels; the orientation model was learned on {size} × {size} images",
             img.width, img.height
         )));
     }
-    let responses =
-        Responses::new(&img, &served.model.learn.scales).map_err(|e| bad(e.to_string()))?;
+    let responses = Responses::new(&img, &served.scales).map_err(|e| bad(e.to_string()))?;
     let field = PrimitiveField::new(PrimitiveKind::Texel, &responses);
     let per_type: Vec<Option<Recommended>> = served
         .learners
