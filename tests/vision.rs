@@ -43,10 +43,28 @@ fn aspect_models_are_learned_served_and_replayed() {
     let status = c.wait_done(&id, Duration::from_secs(600));
     assert_eq!(status["failed"], 0, "{status}");
     let results = c.results(&id);
-    // Six aspect items; part (a): 32 data items, 3 learning items and up to 3 test grasps per
-    // prism (fewer where a learner has no recommendation).
+    // Six aspect items; part (a): 32 data items, 3 learning items and up to 5 test trials per
+    // prism (fewer where a learner has no recommendation; the blind policy always runs); the
+    // haptic experiment inside it: haptic-quick's items, with one lift/shake trial per group
+    // of identical learned test episodes.
     let n = results.len();
-    assert!((6 + 32 + 3..=6 + 32 + 3 + 96).contains(&n), "{n} items");
+    let in_phase = |name: &str| results.iter().filter(|r| r["phase"] == name).count();
+    assert_eq!(in_phase("aspect"), 6);
+    assert_eq!(in_phase("grasp data"), 32);
+    assert_eq!(in_phase("grasp learn"), 3);
+    assert!((32..=5 * 32).contains(&in_phase("grasp test")), "{n} items");
+    let h = prehend_protocol::haptic::HapticParams::quick();
+    let haptic = in_phase("haptic models") + in_phase("haptic learning") + in_phase("haptic test");
+    assert_eq!(in_phase("haptic models") as u64, h.model_phase_trials());
+    assert_eq!(
+        in_phase("haptic learning") as u64,
+        h.learning_phase_trials()
+    );
+    let fixed = h.total_trials() as usize;
+    assert!(
+        (fixed..=fixed + h.shake_bound() as usize).contains(&haptic),
+        "{haptic} haptic items"
+    );
     assert_eq!(status["done"].as_u64(), Some(n as u64), "{status}");
     assert_exactly_once(&results, n);
     let s = &status["scores"];
@@ -227,11 +245,26 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
 
     let s = &status["scores"];
     for family in ["rect-prism", "tri-prism"] {
-        for arm in ["native-2f", "native-3f", "vision", "vision-3f", "oracle"] {
+        for arm in [
+            "native-2f",
+            "native-3f",
+            "vision",
+            "vision-3f",
+            "learned-blind",
+            "learned-primed",
+            "oracle",
+        ] {
             let k = format!("grasp/mean_score/{arm}/{family}");
             assert!(s[&k].as_f64().is_some(), "{k}: {status}");
         }
     }
+    // The blind policy, on the haptic experiment's own test (free-force reward), beats the
+    // random native controller, as seed 000's Fig. 9b has it.
+    assert!(
+        s["haptic/mean_score/learned/tri-prism"].as_f64().unwrap()
+            > s["haptic/mean_score/native/tri-prism"].as_f64().unwrap(),
+        "{status}"
+    );
     // The premise (seed 000's Fig. 16, under unit contact forces): on triangular prisms the
     // 3-finger grasp scores far better; on rectangular ones more 2-finger grasps exceed 0.7.
     let at = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{k}: {status}"));

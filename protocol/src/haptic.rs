@@ -52,6 +52,16 @@ pub struct PolicyRef {
     pub deltas: Vec<ModelRef>,
 }
 
+impl PolicyRef {
+    /// Every model the snapshot is built from, in the order they apply.
+    pub fn refs(&self) -> Vec<&ModelRef> {
+        [&self.base, &self.table]
+            .into_iter()
+            .chain(&self.deltas)
+            .collect()
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Chooser {

@@ -9,6 +9,7 @@ use crate::fit::{FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
 use crate::grasp::{GraspOutcome, GraspSpec, GraspUntilSpec, ShakeResult, TracePoint};
 use crate::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec};
 use crate::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
+use crate::vision_grasp::{PolicyGraspOutcome, PolicyGraspSpec};
 
 /// No number in any outcome is larger in magnitude (positions are metres, angles radians,
 /// pressures taxel units, log-likelihoods at most ~1e6 for our data sets).
@@ -35,6 +36,7 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::Aspect(a), TrialOutcome::Aspect(o)) => o.validate(a),
         (TrialSpec::ViewGrasps(v), TrialOutcome::ViewGrasps(o)) => o.validate(v),
         (TrialSpec::OrientationLearn(l), TrialOutcome::OrientationLearn(o)) => o.validate(l),
+        (TrialSpec::PolicyGrasp(p), TrialOutcome::PolicyGrasp(o)) => policy_grasp(p, o),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
             outcome.kind(),
@@ -216,6 +218,34 @@ fn haptic(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String>
     Ok(())
 }
 
+/// An episode's checks, its first controller the one the spec forces, and final contacts a
+/// hand can have: fingers T, 1, 2 once each, unit normals, points within a metre.
+fn policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), String> {
+    haptic(&p.episode, &o.episode)?;
+    if let Some(c) = p.first {
+        ensure(
+            o.episode.segments.first().map(|s| s.controller) == Some(c),
+            || format!("the episode did not start with {}", c.as_str()),
+        )?;
+    }
+    ensure(o.contacts.len() <= 3, || {
+        format!("{} final contacts for a 3-finger hand", o.contacts.len())
+    })?;
+    let mut fingers = 0u8;
+    for k in &o.contacts {
+        ensure(k.finger < 3 && fingers & (1 << k.finger) == 0, || {
+            format!("finger {} twice or out of range", k.finger)
+        })?;
+        fingers |= 1 << k.finger;
+        let norm = k.normal.iter().map(|v| v * v).sum::<f64>().sqrt();
+        in_range("contact normal's norm", norm, 1.0 - 1e-6, 1.0 + 1e-6)?;
+        for v in k.position {
+            in_range("contact position", v, -1.0, 1.0)?;
+        }
+    }
+    Ok(())
+}
+
 fn fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
     ensure((o.k, o.restart) == (f.k, f.restart), || {
         format!(
@@ -319,6 +349,87 @@ mod tests {
         assert_eq!(check(&spec, &outcome(0.5, true)), Ok(()), "converged");
         let err = check(&spec, &outcome(0.5, false)).unwrap_err();
         assert!(err.contains("not below the threshold 0.1"), "{err}");
+    }
+
+    /// A policy episode on a part (a) prism: it must start with the controller the spec
+    /// forces, and its final contacts must be ones a 3-finger hand can make.
+    #[test]
+    fn a_policy_grasp_outcome_is_range_checked() {
+        use crate::grasp::{ContactSubset, GraspContact, ObjectFamily, ObjectPose};
+        use crate::haptic::{Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, PolicyRef, Segment};
+        use crate::vision_grasp::{PolicyGraspOutcome, PolicyGraspSpec};
+        let model = |name: &str| ModelRef {
+            name: name.into(),
+            version: 0,
+        };
+        let spec = TrialSpec::PolicyGrasp(PolicyGraspSpec {
+            episode: HapticEpisodeSpec {
+                run: 0,
+                index: 3,
+                grasp: GraspSpec::seed000(1, ObjectFamily::RectPrism, ContactSubset::T12),
+                chooser: Chooser::Greedy,
+                policy: PolicyRef {
+                    base: model("policy"),
+                    table: model("q-run0"),
+                    deltas: vec![],
+                },
+                switch_mid_run: true,
+            },
+            first: Some(ContactSubset::T1),
+        });
+        let contact = |finger: u8, normal: [f64; 3]| GraspContact {
+            finger,
+            position: [0.03, 0.0, 0.0],
+            normal,
+            position_hand: [0.0; 3],
+            normal_force: 0.0,
+        };
+        let outcome = |first: ContactSubset, contacts: Vec<GraspContact>| {
+            TrialOutcome::PolicyGrasp(Box::new(PolicyGraspOutcome {
+                episode: HapticEpisodeOutcome {
+                    run: 0,
+                    index: 3,
+                    family: ObjectFamily::RectPrism,
+                    object_params: vec![],
+                    object_pose: ObjectPose::default(),
+                    segments: vec![Segment {
+                        controller: first,
+                        probes: 2,
+                        converged: true,
+                    }],
+                    mu0: Some(0.2),
+                    score: 0.8,
+                    probes: 2,
+                    timed_out: false,
+                    trace: vec![],
+                    transitions: vec![],
+                    shake: None,
+                },
+                contacts,
+            }))
+        };
+        let x = [-1.0, 0.0, 0.0];
+        let ok = vec![contact(0, x), contact(1, [1.0, 0.0, 0.0])];
+        assert_eq!(
+            check(&spec, &outcome(ContactSubset::T1, ok.clone())),
+            Ok(())
+        );
+        let e = check(&spec, &outcome(ContactSubset::T12, ok)).unwrap_err();
+        assert!(e.contains("did not start with T1"), "{e}");
+        let e = check(
+            &spec,
+            &outcome(ContactSubset::T1, vec![contact(0, x), contact(0, x)]),
+        )
+        .unwrap_err();
+        assert!(e.contains("finger 0 twice"), "{e}");
+        let e = check(
+            &spec,
+            &outcome(ContactSubset::T1, vec![contact(1, [2.0, 0.0, 0.0])]),
+        )
+        .unwrap_err();
+        assert!(e.contains("normal's norm"), "{e}");
+        let e = check(&spec, &outcome(ContactSubset::T1, vec![contact(5, x)])).unwrap_err();
+        assert!(e.contains("out of range"), "{e}");
     }
 
     #[test]

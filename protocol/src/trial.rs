@@ -40,6 +40,8 @@ pub enum TrialSpec {
     ViewGrasps(crate::vision_grasp::ViewGraspsSpec),
     /// Seed 000's orientation learner, per grasp type, on one fold's training objects.
     OrientationLearn(crate::vision_grasp::OrientationLearnSpec),
+    /// A learned haptic policy's greedy episode on a part (a) prism, blind or primed by vision.
+    PolicyGrasp(crate::vision_grasp::PolicyGraspSpec),
 }
 
 impl TrialSpec {
@@ -59,16 +61,15 @@ impl TrialSpec {
             Self::GraspUntil(_) => "grasp-until",
             Self::ViewGrasps(_) => "view-grasps",
             Self::OrientationLearn(_) => "orientation-learn",
+            Self::PolicyGrasp(_) => "policy-grasp",
         }
     }
 
     /// The versioned models of its experiment this item needs (fetched by the worker).
     pub fn model_refs(&self) -> Vec<&ModelRef> {
         match self {
-            Self::Haptic(h) => [&h.policy.base, &h.policy.table]
-                .into_iter()
-                .chain(&h.policy.deltas)
-                .collect(),
+            Self::Haptic(h) => h.policy.refs(),
+            Self::PolicyGrasp(p) => p.episode.policy.refs(),
             Self::Fit(f) => vec![f.data()],
             Self::Adapt(a) => a.models(),
             Self::Reactive(r) => vec![&r.model],
@@ -120,6 +121,7 @@ impl TrialSpec {
             Self::Grasp(g) => Some(g),
             Self::GraspUntil(g) => Some(&g.grasp),
             Self::Haptic(h) => Some(&h.grasp),
+            Self::PolicyGrasp(p) => Some(&p.episode.grasp),
             Self::Null
             | Self::Smoke(_)
             | Self::Fit(_)
@@ -156,6 +158,7 @@ pub enum TrialOutcome {
     Aspect(crate::vision::AspectOutcome),
     ViewGrasps(crate::vision_grasp::ViewGraspsOutcome),
     OrientationLearn(crate::vision_grasp::OrientationLearnOutcome),
+    PolicyGrasp(Box<crate::vision_grasp::PolicyGraspOutcome>),
 }
 
 impl TrialOutcome {
@@ -175,6 +178,7 @@ impl TrialOutcome {
             Self::Aspect(_) => "aspect",
             Self::ViewGrasps(_) => "view-grasps",
             Self::OrientationLearn(_) => "orientation-learn",
+            Self::PolicyGrasp(_) => "policy-grasp",
         }
     }
 
@@ -194,6 +198,9 @@ impl TrialOutcome {
             Self::Haptic(o) if o.timed_out => "timed out".into(),
             Self::Haptic(o) if o.score >= 0.7 => "score ≥ 0.7".into(),
             Self::Haptic(_) => "score < 0.7".into(),
+            Self::PolicyGrasp(o) if o.episode.timed_out => "timed out".into(),
+            Self::PolicyGrasp(o) if o.episode.score >= 0.7 => "score ≥ 0.7".into(),
+            Self::PolicyGrasp(_) => "score < 0.7".into(),
             Self::Fit(crate::fit::FitOutcome::Gmm(o)) => format!("K = {}", o.k),
             Self::Fit(crate::fit::FitOutcome::Canonical(o)) => {
                 format!("M = {}, {} girdles", o.clusters, o.girdles)
@@ -230,6 +237,7 @@ impl TrialOutcome {
         match self {
             Self::Grasp(o) => Some(&o.trace),
             Self::Haptic(o) => Some(&o.trace),
+            Self::PolicyGrasp(o) => Some(&o.episode.trace),
             Self::Null
             | Self::Smoke(_)
             | Self::Fit(_)

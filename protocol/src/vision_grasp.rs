@@ -192,6 +192,25 @@ pub struct ViewGraspsOutcome {
     pub grasps: Vec<Vec<YawGrasp>>,
 }
 
+/// A greedy episode of the blind learned haptic policy (the haptic experiment's, learned
+/// inside the vision experiment) on a part (a) prism. **Blind** (`first: None`): the policy
+/// chooses every controller, from the episode's wrist pose. **Primed by vision**: the grasp
+/// type vision chose runs first (`first`), from the wrist yaw vision recommends; the policy
+/// takes every decision after it (switch, continue or stop).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyGraspSpec {
+    pub episode: crate::haptic::HapticEpisodeSpec,
+    pub first: Option<ContactSubset>,
+}
+
+/// The episode, and its final contacts (so that it is graded under both μ₀ readings, as the
+/// other arms are).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyGraspOutcome {
+    pub episode: crate::haptic::HapticEpisodeOutcome,
+    pub contacts: Vec<crate::grasp::GraspContact>,
+}
+
 /// A prism as the learner sees it: enough to render its image again.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PrismView {

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{Builtin, KindParams, Params, check_int};
 use crate::ProtocolError;
+use crate::haptic::HapticParams;
 use crate::vision::{AspectLearnParams, AspectObject, AspectSpec};
 use crate::vision_grasp::{OrientationSettings, SIZE_RANGE};
 
@@ -23,7 +24,7 @@ pub struct VisionTable {
     pub test_images: u32,
     pub learn: AspectLearnParams,
     /// Part (a), seed 000's orientation and grasp type (`[vision.grasp]`); absent: not run.
-    pub grasp: Option<GraspVisionTable>,
+    pub grasp: Option<Box<GraspVisionTable>>,
 }
 
 /// `[vision.grasp]`: seed 000's choice of hand orientation and grasp type from an image of a
@@ -38,6 +39,9 @@ pub struct GraspVisionTable {
     /// The image's side, pixels.
     pub size: u32,
     pub learn: OrientationSettings,
+    /// The haptic experiment run inside this one, whose learned policies make the blind and
+    /// the vision-primed arms (`[vision.grasp.haptic]`, the `[haptic]` table's keys).
+    pub haptic: HapticParams,
 }
 
 impl Default for GraspVisionTable {
@@ -47,19 +51,24 @@ impl Default for GraspVisionTable {
             yaws: 24,
             size: 64,
             learn: OrientationSettings::default(),
+            haptic: HapticParams::default(),
         }
     }
 }
 
 /// Learning items of part (a): one per fold, and the served model's.
 pub const GRASP_FOLDS: u32 = 2;
+/// Test grasps per prism: vision's choice, each grasp type from its recommended yaw, the
+/// blind learned policy and the policy primed by vision.
+pub const TEST_ARMS: u64 = 5;
 
 impl GraspVisionTable {
-    /// Every item part (a) plans at most: a data item per prism, the learning items, and
-    /// three test grasps per prism.
+    /// Every item part (a) plans at most: a data item per prism, the learning items, five
+    /// test grasps per prism, and the haptic experiment inside it.
     pub fn total(&self) -> u64 {
         let prisms = 2 * u64::from(self.objects);
-        prisms + u64::from(GRASP_FOLDS) + 1 + 3 * prisms
+        let haptic = self.haptic.total_trials() + self.haptic.shake_bound();
+        prisms + u64::from(GRASP_FOLDS) + 1 + TEST_ARMS * prisms + haptic
     }
 
     fn validate(&self) -> Result<(), ProtocolError> {
@@ -74,7 +83,10 @@ impl GraspVisionTable {
         )?;
         self.learn
             .validate()
-            .map_err(|e| ProtocolError::Spec(format!("[vision.grasp.learn] {e}")))
+            .map_err(|e| ProtocolError::Spec(format!("[vision.grasp.learn] {e}")))?;
+        self.haptic
+            .validate()
+            .map_err(|e| ProtocolError::Spec(format!("[vision.grasp.haptic] {e}")))
     }
 }
 
@@ -149,11 +161,7 @@ impl Params for VisionParams {
     }
     fn total(&self) -> u64 {
         self.vision.objects.len() as u64 * self.vision.per_object()
-            + self
-                .vision
-                .grasp
-                .as_ref()
-                .map_or(0, GraspVisionTable::total)
+            + self.vision.grasp.as_ref().map_or(0, |g| g.total())
     }
 }
 
@@ -176,14 +184,15 @@ pub static BUILTINS: &[Builtin] = &[
                         max_samples: 800,
                         ..AspectLearnParams::default()
                     },
-                    grasp: Some(GraspVisionTable {
+                    grasp: Some(Box::new(GraspVisionTable {
                         objects: 16,
                         learn: OrientationSettings {
                             passes: 1,
                             ..OrientationSettings::default()
                         },
+                        haptic: HapticParams::quick(),
                         ..GraspVisionTable::default()
-                    }),
+                    })),
                 },
             })
         },
@@ -194,7 +203,7 @@ pub static BUILTINS: &[Builtin] = &[
         params: || {
             KindParams::Vision(VisionParams {
                 vision: VisionTable {
-                    grasp: Some(GraspVisionTable::default()),
+                    grasp: Some(Box::default()),
                     ..VisionTable::default()
                 },
             })

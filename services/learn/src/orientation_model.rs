@@ -2,7 +2,7 @@
 //! ([`OrientationFeature`]), and back: the served model recommends exactly as the learner did.
 
 use nalgebra::Vector3;
-use prehend_protocol::grasp::GraspOutcome;
+use prehend_protocol::grasp::{GraspContact, GraspOutcome};
 use prehend_protocol::vision_grasp::{
     OrientationFeature, OrientationSettings, Recommended, YawGrasp,
 };
@@ -106,17 +106,22 @@ pub fn recommend(learner: &OrientationLearner, field: &PrimitiveField) -> Option
 /// centre of mass), `None` where there is no equilibrium, and its probes. The data items and
 /// the coordinator's test grasps grade alike.
 pub fn yaw_grasp(o: &GraspOutcome) -> YawGrasp {
-    let contacts: Vec<Contact> = o
-        .contacts
+    graded(&o.contacts, o.mu0, o.probes)
+}
+
+/// [`yaw_grasp`] from a grasp's final contacts, its reported (free-force) μ₀ and its probes
+/// (a policy episode's as a plain grasp's).
+pub fn graded(contacts: &[GraspContact], mu0: Option<f64>, probes: u32) -> YawGrasp {
+    let contacts: Vec<Contact> = contacts
         .iter()
         .filter_map(|g| Contact::new(Vector3::from(g.position), Vector3::from(g.normal)).ok())
         .collect();
     let finite = |m: f64| (m.is_finite() && m >= 0.0).then_some(m);
     YawGrasp {
-        mu0: o.mu0.and_then(finite),
+        mu0: mu0.and_then(finite),
         mu0_unit: crate::quality::mu0_loaded(&contacts, &Vector3::zeros())
             .ok()
             .and_then(finite),
-        probes: o.probes,
+        probes,
     }
 }

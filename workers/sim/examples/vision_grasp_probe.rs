@@ -12,7 +12,12 @@ fn main() {
     let mut views = Vec::new();
     let mut scores_rows: Vec<[Vec<f64>; 2]> = Vec::new();
     let t = Instant::now();
-    for i in 0..n {
+    // CACHE=path: the data phase is read from (or written to) this JSON file.
+    let cache = std::env::var("CACHE").ok();
+    if let Some(text) = cache.as_ref().and_then(|c| std::fs::read_to_string(c).ok()) {
+        (views, scores_rows) = serde_json::from_str(&text).unwrap();
+    }
+    for i in 0..if views.is_empty() { n } else { 0 } {
         for family in FAMILIES {
             let spec = ViewGraspsSpec {
                 family,
@@ -77,8 +82,15 @@ fn main() {
         }
     }
     println!("data: {:.1} s", t.elapsed().as_secs_f64());
+    if let Some(c) = &cache {
+        std::fs::write(c, serde_json::to_string(&(&views, &scores_rows)).unwrap()).unwrap();
+    }
     let rows = scores_rows;
-    let half = views.len() / 2;
+    // TRAIN=k: the first k prisms of each family train, the rest test (default: half).
+    let half = std::env::var("TRAIN")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .map_or(views.len() / 2, |k| 2 * k);
     let spec = OrientationLearnSpec {
         fold: Some(0),
         size: 64,
@@ -129,6 +141,33 @@ fn main() {
                 tot[fam][2 * g + 1] += mean;
             }
         }
+    }
+    // The type choice: how often the chosen type's recommended yaw scores at least as well
+    // as the other type's.
+    let mut chose3 = [0.0; 2];
+    let mut chosen_score = [0.0; 2];
+    for ((v, r), row) in views[half..].iter().zip(&o.recommended).zip(&rows[half..]) {
+        let fam = (v.view.family == prehend_protocol::grasp::ObjectFamily::TriPrism) as usize;
+        let pick = {
+            let e = |g: usize| r[g].map(|x| x.expected_mu0.unwrap_or(2.0));
+            match (e(0), e(1)) {
+                (Some(a), Some(b)) if a < b => 0,
+                (_, Some(_)) => 1,
+                (Some(_), None) => 0,
+                _ => 1,
+            }
+        };
+        chose3[fam] += pick as f64;
+        chosen_score[fam] += r[pick]
+            .map(|rec| prehend_learn::orientation_learning::utility_at(&row[pick], rec.yaw))
+            .unwrap_or(row[pick].iter().sum::<f64>() / row[pick].len() as f64);
+    }
+    for f in 0..2 {
+        println!(
+            "family {f}: chose 3f {:.2}, chosen score {:.3}",
+            chose3[f] / cnt[f],
+            chosen_score[f] / cnt[f]
+        );
     }
     for f in 0..2 {
         println!(

@@ -32,10 +32,11 @@ use prehend_learn::qlearning::{Explorer, HapticState, Transition, eps_band};
 use prehend_learn::quality;
 use prehend_learn::supervisor::{Action, ActionMask, Context, finger_bits};
 use prehend_protocol::codec;
-use prehend_protocol::grasp::{ContactSubset, ObjectSpec, TracePoint};
+use prehend_protocol::grasp::{ContactSubset, GraspContact, ObjectSpec, TracePoint};
 use prehend_protocol::haptic::{
     Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, Segment, WireState, WireTransition,
 };
+use prehend_protocol::vision_grasp::{PolicyGraspOutcome, PolicyGraspSpec};
 
 use crate::grasp::{Flow, GraspRun, run_observed};
 use crate::{Models, TrialError};
@@ -129,6 +130,27 @@ pub fn run(
     spec: &HapticEpisodeSpec,
     policy: &HapticPolicy,
 ) -> Result<HapticEpisodeOutcome, TrialError> {
+    run_from(spec, policy, None).map(|(o, _)| o)
+}
+
+/// A part (a) prism's policy episode (blind, or primed by vision's grasp type): the episode
+/// and its final contacts.
+pub fn run_policy_grasp(
+    spec: &PolicyGraspSpec,
+    models: &dyn Models,
+) -> Result<PolicyGraspOutcome, TrialError> {
+    let policy = resolve(&spec.episode, models)?;
+    let (episode, contacts) = run_from(&spec.episode, &policy, spec.first)?;
+    Ok(PolicyGraspOutcome { episode, contacts })
+}
+
+/// [`run`], with the first controller forced when `first` is given (recorded as the start
+/// state's decision), and the final contacts of the last controller's subset.
+fn run_from(
+    spec: &HapticEpisodeSpec,
+    policy: &HapticPolicy,
+    first: Option<ContactSubset>,
+) -> Result<(HapticEpisodeOutcome, Vec<GraspContact>), TrialError> {
     if spec.grasp.start_joints.is_some() {
         return Err(TrialError::InvalidSpec(
             "haptic: the episode starts from the open preshape (start_joints must be None)".into(),
@@ -157,12 +179,21 @@ pub fn run(
         probe_budget: budget,
         converged: false,
     };
-    let mut action = decider.decide(
-        HapticState::start(),
-        supervisor.allowed(&start_ctx),
-        0,
-        || -1.0,
-    );
+    let mut action = match first {
+        Some(c) => {
+            let allowed = supervisor.allowed(&start_ctx);
+            decider
+                .recorder
+                .decide(HapticState::start(), allowed, Action::run(c), 0);
+            Action::run(c)
+        }
+        None => decider.decide(
+            HapticState::start(),
+            supervisor.allowed(&start_ctx),
+            0,
+            || -1.0,
+        ),
+    };
 
     let mut object: ObjectSpec = spec.grasp.object.clone();
     let mut joints: Option<Vec<f64>> = None;
@@ -309,7 +340,7 @@ pub fn run(
     };
     let o = &run.outcome;
     let transitions = decider.recorder.finish(score, probes);
-    Ok(HapticEpisodeOutcome {
+    let episode = HapticEpisodeOutcome {
         run: spec.run,
         index: spec.index,
         family: spec.grasp.object.family,
@@ -323,7 +354,8 @@ pub fn run(
         trace,
         transitions: transitions.iter().map(to_wire).collect(),
         shake,
-    })
+    };
+    Ok((episode, o.contacts.clone()))
 }
 
 #[cfg(test)]
@@ -465,5 +497,70 @@ mod tests {
             }
         }
         assert!(decisions >= 12, "only {decisions} decisions checked");
+    }
+
+    /// A primed episode starts with the forced controller (the T12 policy would never run T1
+    /// first) and reports the final grasp's contacts, one per finger of the last subset; an
+    /// unprimed one is the plain episode.
+    #[test]
+    fn a_primed_episode_runs_the_forced_controller_first() {
+        let policy = t12_policy();
+        let mut models = std::collections::BTreeMap::new();
+        models.insert(
+            ModelRef {
+                name: "policy".into(),
+                version: 0,
+            },
+            prehend_protocol::codec::to_postcard(&HapticPolicy {
+                table: QTable::new(QConfig::default()).unwrap(),
+                ..policy.clone()
+            }),
+        );
+        models.insert(
+            ModelRef {
+                name: "q-run0".into(),
+                version: 0,
+            },
+            prehend_protocol::codec::to_postcard(&policy.table),
+        );
+        for seed in 100..103 {
+            let episode = spec(seed, 50);
+            let blind = run_policy_grasp(
+                &PolicyGraspSpec {
+                    episode: episode.clone(),
+                    first: None,
+                },
+                &models,
+            )
+            .unwrap();
+            assert_eq!(blind.episode, run(&episode, &policy).unwrap());
+            let primed = run_policy_grasp(
+                &PolicyGraspSpec {
+                    episode: episode.clone(),
+                    first: Some(ContactSubset::T1),
+                },
+                &models,
+            )
+            .unwrap();
+            let segments = &primed.episode.segments;
+            assert_eq!(segments[0].controller, ContactSubset::T1, "seed {seed}");
+            let last = segments.last().unwrap().controller;
+            let fingers: Vec<u8> = primed.contacts.iter().map(|c| c.finger).collect();
+            assert!(
+                fingers
+                    .iter()
+                    .all(|f| last.fingers().contains(&usize::from(*f))),
+                "{fingers:?} for {last:?}"
+            );
+            let spec = prehend_protocol::trial::TrialSpec::PolicyGrasp(PolicyGraspSpec {
+                episode,
+                first: Some(ContactSubset::T1),
+            });
+            let outcome = prehend_protocol::trial::TrialOutcome::PolicyGrasp(Box::new(primed));
+            assert_eq!(
+                prehend_protocol::outcome_check::check(&spec, &outcome),
+                Ok(())
+            );
+        }
     }
 }

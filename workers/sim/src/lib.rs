@@ -92,6 +92,9 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
         TrialSpec::OrientationLearn(l) => {
             view_grasps::run_orientation_learn(l).map(TrialOutcome::OrientationLearn)
         }
+        TrialSpec::PolicyGrasp(p) => {
+            episode::run_policy_grasp(p, models).map(|o| TrialOutcome::PolicyGrasp(Box::new(o)))
+        }
         TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
         )),

@@ -231,7 +231,11 @@ impl Haptic {
         let KindParams::Haptic(p) = &spec.params else {
             return Err(format!("not a haptic experiment: {}", spec.kind()));
         };
-        let params = p.haptic.clone();
+        Self::from_params(p.haptic.clone(), spec.seed)
+    }
+
+    /// The experiment of these parameters and master seed (also run inside the vision kind).
+    pub fn from_params(params: HapticParams, seed: u64) -> Result<Self, String> {
         params.validate().map_err(|e| e.to_string())?;
         let library = ModelLibrary::new(MergeConfig {
             delta: params.merge_delta,
@@ -255,7 +259,7 @@ impl Haptic {
         Ok(Self {
             test_arms: plan::test_arms(&params),
             params,
-            seed: spec.seed,
+            seed,
             phase: 0,
             planned: [0; 3],
             committed: [0; 3],
@@ -291,6 +295,20 @@ impl Haptic {
         g.max_probes = self.params.max_probes;
         g.convergence_delta = self.params.convergence_delta;
         g
+    }
+
+    pub fn params(&self) -> &HapticParams {
+        &self.params
+    }
+
+    /// Every learning episode is absorbed: the runs' final tables are stored.
+    pub fn policies_final(&self) -> bool {
+        self.phase >= 2
+    }
+
+    /// The reference to `run`'s final policy (stored once the learning phase is absorbed).
+    pub fn final_policy(&self, run: u32) -> prehend_protocol::haptic::PolicyRef {
+        self.policy_ref(run, self.params.learning_trials)
     }
 
     /// The policy snapshot of `run` as it stands.

@@ -65,7 +65,7 @@ impl Haptic {
 
     /// The run's table at a stored `version`: the checkpoint at or below it and the deltas
     /// after it, in order.
-    fn policy_ref(&self, run: u32, version: u32) -> PolicyRef {
+    pub(super) fn policy_ref(&self, run: u32, version: u32) -> PolicyRef {
         let (checkpoint, deltas) = if self.is_checkpoint(version) {
             (version, Vec::new())
         } else {

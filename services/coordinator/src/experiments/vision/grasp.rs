@@ -20,18 +20,20 @@ use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::sync::Arc;
 
-use prehend_learn::orientation_model::yaw_grasp;
+use prehend_learn::orientation_model::{graded, yaw_grasp};
 use prehend_learn::quality;
-use prehend_protocol::grasp::{GraspOutcome, GraspSpec, ObjectPose, ObjectSpec};
+use prehend_protocol::grasp::{ObjectPose, ObjectSpec};
+use prehend_protocol::haptic::{Chooser, HapticEpisodeSpec};
 use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::vision_grasp::{
-    FAMILIES, GraspType, OrientationLearnSpec, OrientationModel, PrismView, Recommended, TrainView,
-    ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, grasp_spec, image_seed,
+    FAMILIES, GraspType, OrientationLearnSpec, OrientationModel, PolicyGraspSpec, PrismView,
+    Recommended, TrainView, ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, grasp_spec, image_seed,
 };
 use serde::{Deserialize, Serialize};
 
 use super::super::{Committed, Effects, Planned, Snapshot, mix};
+use super::haptic_part::HapticPart;
 use super::orientation_serve::Served;
 
 /// Phase numbers within the vision kind.
@@ -39,15 +41,28 @@ pub const DATA: u32 = 1;
 pub const LEARN: u32 = 2;
 pub const TEST: u32 = 3;
 
-/// The vision arms, each a real grasp from the recommended yaw (in test-item order).
-pub const VISION_ARMS: [&str; 3] = ["vision", "vision-2f", "vision-3f"];
+/// The arms that run test trials, in test-item order: three real grasps from the recommended
+/// yaw (vision's choice of type, and each type), then the learned haptic policy blind and
+/// primed by vision (its type first, from its yaw).
+pub const VISION_ARMS: [&str; 5] = [
+    "vision",
+    "vision-2f",
+    "vision-3f",
+    "learned-blind",
+    "learned-primed",
+];
+const BLIND: usize = 3;
+const PRIMED: usize = 4;
+const _: () = assert!(VISION_ARMS.len() as u64 == prehend_protocol::kinds::vision::TEST_ARMS);
 /// Every arm in report order.
-pub const ARMS: [&str; 6] = [
+pub const ARMS: [&str; 8] = [
     "native-2f",
     "native-3f",
     "vision",
     "vision-2f",
     "vision-3f",
+    "learned-blind",
+    "learned-primed",
     "oracle",
 ];
 
@@ -171,6 +186,8 @@ pub struct GraspPart {
     pub table: GraspVisionTable,
     seed: u64,
     pub state: GraspState,
+    /// The haptic experiment whose learned policies run the `learned-*` arms.
+    pub haptic: HapticPart,
     /// A test grasp's seed → (prism, vision arm); a prism's seed, and its image's, → prism.
     test_of: HashMap<u64, (usize, usize)>,
     prism_of: HashMap<u64, usize>,
@@ -180,14 +197,21 @@ pub struct GraspPart {
 }
 
 impl GraspPart {
-    pub fn new(table: GraspVisionTable, seed: u64) -> Self {
+    pub fn new(table: GraspVisionTable, seed: u64) -> Result<Self, String> {
         let n = 2 * table.objects as usize;
         let mut part = Self {
+            haptic: HapticPart::new(table.haptic.clone(), mix(seed, 0x4a7))?,
             table,
             seed,
             state: GraspState {
                 prisms: vec![None; n],
-                tests: vec![PrismTest::default(); n],
+                tests: vec![
+                    PrismTest {
+                        grasps: vec![None; VISION_ARMS.len()],
+                        ..PrismTest::default()
+                    };
+                    n
+                ],
                 learned: vec![None; GRASP_FOLDS as usize + 1],
                 ..GraspState::default()
             },
@@ -203,7 +227,7 @@ impl GraspPart {
                 part.test_of.insert(part.test_seed(i, arm), (i, arm));
             }
         }
-        part
+        Ok(part)
     }
 
     pub fn prisms(&self) -> usize {
@@ -224,7 +248,10 @@ impl GraspPart {
     }
 
     fn test_seed(&self, i: usize, arm: usize) -> u64 {
-        mix(self.seed, 0x7e57_0000 + 4 * i as u64 + arm as u64)
+        match arm.checked_sub(BLIND) {
+            None => mix(self.seed, 0x7e57_0000 + 4 * i as u64 + arm as u64),
+            Some(k) => mix(self.seed, 0x7e58_0000 + 2 * i as u64 + k as u64),
+        }
     }
 
     pub fn total(&self) -> u64 {
@@ -292,17 +319,18 @@ impl GraspPart {
         let (Some(p), t) = (&self.state.prisms[i], &self.state.tests[i]) else {
             return Vec::new();
         };
-        let Some(chosen) = t.chosen else {
-            return Vec::new();
-        };
         let object = ObjectSpec {
             family: p.view.family,
             params: Some(p.view.params.clone()),
             pose: Some(p.pose),
             material: None,
         };
+        let Some(chosen) = t.chosen else {
+            // No recommendation: only the blind policy runs.
+            return vec![self.policy_item(i, BLIND, &object, None)];
+        };
         let types = [chosen, GraspType::TwoFinger, GraspType::ThreeFinger];
-        types
+        let mut items: Vec<TrialSpec> = types
             .iter()
             .enumerate()
             .filter_map(|(arm, g)| {
@@ -310,7 +338,42 @@ impl GraspPart {
                 let spec = grasp_spec(self.test_seed(i, arm), &object, *g, r.yaw);
                 Some(TrialSpec::Grasp(spec))
             })
-            .collect()
+            .collect();
+        let primed = t.recommended[chosen.index()].map(|r| (chosen, r.yaw));
+        items.push(self.policy_item(i, BLIND, &object, None));
+        if let Some(primed) = primed {
+            items.push(self.policy_item(i, PRIMED, &object, Some(primed)));
+        }
+        items
+    }
+
+    /// A greedy episode of the learned policy (run `i mod runs`, so every run is tested) on
+    /// prism `i`: blind from wrist yaw 0 (the haptic experiment's own start: the prism's drawn
+    /// yaw makes the relative yaw uniform), or primed with a grasp type and its yaw.
+    fn policy_item(
+        &self,
+        i: usize,
+        arm: usize,
+        object: &ObjectSpec,
+        primed: Option<(GraspType, f64)>,
+    ) -> TrialSpec {
+        let h = self.haptic.haptic.params();
+        let run = i as u32 % h.runs;
+        let (g, yaw) = primed.unwrap_or((GraspType::ThreeFinger, 0.0));
+        let mut grasp = grasp_spec(self.test_seed(i, arm), object, g, yaw);
+        grasp.max_probes = h.max_probes;
+        grasp.convergence_delta = h.convergence_delta;
+        TrialSpec::PolicyGrasp(PolicyGraspSpec {
+            episode: HapticEpisodeSpec {
+                run,
+                index: i as u32,
+                grasp,
+                chooser: Chooser::Greedy,
+                policy: self.haptic.haptic.final_policy(run),
+                switch_mid_run: h.switch_mid_run,
+            },
+            first: primed.map(|(g, _)| g.controller()),
+        })
     }
 
     /// Plans the next phase once the one before is absorbed (a phase with nothing to run,
@@ -320,7 +383,10 @@ impl GraspPart {
         loop {
             let s = &self.state;
             let next = s.started.iter().position(|b| !b);
-            let ready = |k: usize| k == 0 || s.absorbed[k - 1] == s.planned[k - 1];
+            // The test phase also needs the haptic experiment's final policies.
+            let learned = self.haptic.haptic.policies_final();
+            let ready =
+                |k: usize| k == 0 || (s.absorbed[k - 1] == s.planned[k - 1] && (k < 2 || learned));
             let Some(k) = next.filter(|&k| ready(k)) else {
                 return;
             };
@@ -358,7 +424,13 @@ impl GraspPart {
             (TrialSpec::OrientationLearn(spec), Ok(TrialOutcome::OrientationLearn(o))) => {
                 self.absorb_learned(spec, o, out)
             }
-            (TrialSpec::Grasp(spec), Ok(TrialOutcome::Grasp(o))) => self.absorb_test(spec, o),
+            (TrialSpec::Grasp(spec), Ok(TrialOutcome::Grasp(o))) => {
+                self.absorb_test(spec.seed, yaw_grasp(o))
+            }
+            (TrialSpec::PolicyGrasp(spec), Ok(TrialOutcome::PolicyGrasp(o))) => self.absorb_test(
+                spec.episode.grasp.seed,
+                graded(&o.contacts, o.episode.mu0, o.episode.probes),
+            ),
             _ => false,
         };
         if !ok {
@@ -433,7 +505,6 @@ impl GraspPart {
             let t = &mut self.state.tests[i];
             t.recommended = recommended.clone();
             t.chosen = choose(recommended);
-            t.grasps = vec![None; VISION_ARMS.len()];
         }
         true
     }
@@ -448,15 +519,15 @@ impl GraspPart {
             .map(Arc::new);
     }
 
-    fn absorb_test(&mut self, spec: &GraspSpec, o: &GraspOutcome) -> bool {
-        let Some(&(i, arm)) = self.test_of.get(&spec.seed) else {
+    fn absorb_test(&mut self, seed: u64, grasp: YawGrasp) -> bool {
+        let Some(&(i, arm)) = self.test_of.get(&seed) else {
             return false;
         };
         let t = &mut self.state.tests[i];
         if t.grasps.len() != VISION_ARMS.len() {
             return false;
         }
-        t.grasps[arm] = Some(Graded::of(&yaw_grasp(o)));
+        t.grasps[arm] = Some(Graded::of(&grasp));
         true
     }
 }

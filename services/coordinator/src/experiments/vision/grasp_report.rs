@@ -11,6 +11,7 @@ use prehend_protocol::grasp::ObjectFamily;
 use prehend_protocol::report::{Block, Figure, Panel, Series, Style, Table, palette};
 use prehend_protocol::vision_grasp::{FAMILIES, GraspType};
 
+use super::super::Experiment;
 use super::grasp::{ARMS, Graded, GraspPart};
 
 fn family_name(f: ObjectFamily) -> &'static str {
@@ -74,6 +75,11 @@ impl GraspPart {
     }
 
     pub fn scores(&self, out: &mut BTreeMap<String, f64>) {
+        // The haptic experiment inside: its own test of the learned policies (seed 000's
+        // Fig. 9b, on its own objects) beside the arms here.
+        for (k, v) in self.haptic.haptic.scores() {
+            out.insert(format!("haptic/{k}"), v);
+        }
         for family in FAMILIES {
             let f = family_name(family);
             for arm in ARMS {
@@ -200,10 +206,13 @@ impl GraspPart {
             Block::Text(
                 "Native arms: the controller from every wrist yaw of the data's grid (a uniformly random yaw). \
                  Vision arms: a real grasp from the learners' recommended yaw, of the grasp type whose feature \
-                 expects the lower μ₀ (`vision`), or of a fixed type. Oracle: the best grid grasp of either type. \
-                 Score 1 − μ₀ with unit contact forces (the paper's controller); the free-force reading (the \
-                 haptic experiment's reward) beside it. 2-fold cross-validation: every prism is tested by the \
-                 learners trained on the other fold."
+                 expects the lower μ₀ (`vision`), or of a fixed type. Learned arms: a greedy episode of the \
+                 haptic experiment run inside this one (its section below; run `i mod runs` on prism `i`), \
+                 `learned-blind` from wrist yaw 0 with the policy choosing every controller, `learned-primed` \
+                 with vision's grasp type first from vision's yaw, then the policy. Oracle: the best grid grasp \
+                 of either type. Score 1 − μ₀ with unit contact forces (the paper's controller); the free-force \
+                 reading (the haptic experiment's reward, which its policy learned on) beside it. 2-fold \
+                 cross-validation: every prism is tested by the learners trained on the other fold."
                     .into(),
             ),
             Block::Table(Table {
@@ -240,6 +249,30 @@ impl GraspPart {
         if let Some(figure) = self.score_figure() {
             blocks.push(Block::Figure(figure));
         }
+        blocks.push(Block::Heading {
+            level: 2,
+            text: "Part (a): the haptic experiment behind the learned arms".into(),
+        });
+        blocks.push(Block::Text(
+            "The blind policy of seed 000 Sec. 5, learned here as the `haptic` kind learns it (`[vision.grasp.haptic]`), \
+             tested on its own objects (cylinders and both prisms, free-force reward). Its sections follow, one level down."
+                .into(),
+        ));
+        let inner = self.haptic.haptic.document();
+        if let Some(summary) = inner.summary {
+            blocks.push(Block::Table(summary));
+        }
+        blocks.extend(inner.blocks.into_iter().map(|b| match b {
+            Block::Heading { level, text } => Block::Heading {
+                level: (level + 1).min(6),
+                text: format!("Haptic: {text}"),
+            },
+            Block::Figure(mut f) => {
+                f.file = format!("haptic_{}", f.file);
+                Block::Figure(f)
+            }
+            other => other,
+        }));
         blocks
     }
 
@@ -250,13 +283,21 @@ impl GraspPart {
             ("native-2f", palette::ORANGE, Style::Line),
             ("native-3f", palette::GREEN, Style::Line),
             ("vision", palette::BLUE, Style::Line),
+            ("learned-blind", palette::RED, Style::Line),
+            ("learned-primed", palette::RED, Style::Dashed),
             ("oracle", palette::GREY, Style::Dashed),
         ];
-        let panels: Vec<Panel> = FAMILIES
+        type Reading = (&'static str, fn(&Graded) -> f64);
+        let readings: [Reading; 2] = [
+            ("unit forces", |g| g.score),
+            ("free forces", |g| g.score_free),
+        ];
+        let panels: Vec<Panel> = readings
             .iter()
-            .map(|&family| Panel {
-                title: family_name(family).into(),
-                x_label: "score 1 − μ₀ (unit forces; −1: no equilibrium)".into(),
+            .flat_map(|r| FAMILIES.iter().map(move |f| (r, *f)))
+            .map(|((reading, score), family)| Panel {
+                title: format!("{}, {reading}", family_name(family)),
+                x_label: format!("score 1 − μ₀ ({reading}; −1: no equilibrium)"),
                 y_label: "share of grasps scoring ≤ x".into(),
                 x_range: Some([-1.0, 1.0]),
                 y_range: Some([0.0, 1.0]),
@@ -264,7 +305,7 @@ impl GraspPart {
                     .iter()
                     .filter_map(|(arm, colour, style)| {
                         let mut scores: Vec<f64> =
-                            self.arm(arm, family).iter().map(|g| g.score).collect();
+                            self.arm(arm, family).iter().map(score).collect();
                         if scores.is_empty() {
                             return None;
                         }
@@ -289,7 +330,7 @@ impl GraspPart {
             .collect();
         panels.iter().any(|p| !p.series.is_empty()).then(|| Figure {
             file: "grasp_scores.png".into(),
-            caption: "Part (a): the distribution of grasp scores per arm (native: every grid yaw; vision: the recommended yaw and grasp type; oracle: the best grid grasp).".into(),
+            caption: "Part (a): the distribution of grasp scores per arm (native: every grid yaw; vision: the recommended yaw and grasp type; learned: the haptic policy, blind and primed by vision; oracle: the best grid grasp), under the unit-force reading (top) and the free-force one (bottom).".into(),
             columns: 2,
             panel_width: 500,
             panel_height: 360,

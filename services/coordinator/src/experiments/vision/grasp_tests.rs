@@ -6,10 +6,13 @@
 use std::f64::consts::TAU;
 
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::grasp::{ContactSubset, GraspOutcome, GraspSpec, ObjectFamily, ObjectPose};
+use prehend_protocol::grasp::{
+    ContactSubset, GraspContact, GraspOutcome, GraspSpec, ObjectFamily, ObjectPose,
+};
+use prehend_protocol::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec, Segment};
 use prehend_protocol::vision_grasp::{
-    GraspType, OrientationLearnOutcome, OrientationLearnSpec, Recommended, ViewGraspsOutcome,
-    ViewGraspsSpec, YawGrasp,
+    GraspType, OrientationLearnOutcome, OrientationLearnSpec, PolicyGraspOutcome, Recommended,
+    ViewGraspsOutcome, ViewGraspsSpec, YawGrasp,
 };
 
 use super::grasp::{DATA, LEARN, TEST, choose};
@@ -27,22 +30,107 @@ objects = []
 objects = 4
 yaws = 8
 size = 48
+
+[vision.grasp.haptic]
+model_trials = 1
+runs = 2
+learning_trials = 3
+test_trials = 2
+in_flight = 1
 "#;
 
 fn fresh() -> Vision {
     Vision::new(&ExperimentSpec::from_toml(SPEC).unwrap()).unwrap()
 }
 
-fn plan(v: &mut Vision, outstanding: u64) -> Plan {
-    v.plan(PlanCtx::unbounded(0, outstanding), &mut Effects::default())
-        .unwrap()
+/// An item and its number.
+type Item = (u64, Planned);
+
+/// Plans and absorbs as the coordinator does: items numbered in planning order, the haptic
+/// experiment's absorbed as soon as they are planned (its own tests cover it), part (a)'s
+/// handed to the test.
+struct Driver {
+    v: Vision,
+    next: u64,
+    outstanding: u64,
+    out: Effects,
 }
 
-fn items(v: &mut Vision) -> Vec<Planned> {
-    match plan(v, 0) {
-        Plan::Items(items) => items,
-        Plan::Wait => panic!("expected items, got Wait"),
-        Plan::Done => panic!("expected items, got Done"),
+enum Step {
+    Items(Vec<Item>),
+    Wait,
+    Done,
+}
+
+impl Driver {
+    fn new() -> Self {
+        Self::resumed(fresh(), 0, 0)
+    }
+
+    fn resumed(v: Vision, next: u64, outstanding: u64) -> Self {
+        Self {
+            v,
+            next,
+            outstanding,
+            out: Effects::default(),
+        }
+    }
+
+    /// Plans until part (a) plans items, absorbing the haptic experiment's at once.
+    fn plan(&mut self) -> Step {
+        loop {
+            let ctx = PlanCtx::unbounded(self.next, self.outstanding);
+            let items = match self.v.plan(ctx, &mut self.out).unwrap() {
+                Plan::Items(items) => items,
+                Plan::Wait => return Step::Wait,
+                Plan::Done => return Step::Done,
+            };
+            let numbered: Vec<Item> = (self.next..).zip(items).collect();
+            self.next += numbered.len() as u64;
+            self.outstanding += numbered.len() as u64;
+            let (haptic, mine): (Vec<Item>, Vec<Item>) = numbered
+                .into_iter()
+                .partition(|(_, p)| HapticPart::is_mine(p.phase));
+            self.absorb(&haptic);
+            if !mine.is_empty() {
+                return Step::Items(mine);
+            }
+        }
+    }
+
+    fn items(&mut self) -> Vec<Item> {
+        match self.plan() {
+            Step::Items(items) => items,
+            Step::Wait => panic!("expected items, got Wait"),
+            Step::Done => panic!("expected items, got Done"),
+        }
+    }
+
+    fn absorb(&mut self, items: &[Item]) {
+        for (i, p) in items {
+            let result = Ok(outcome(&p.spec));
+            assert_eq!(
+                prehend_protocol::outcome_check::check(&p.spec, result.as_ref().unwrap()),
+                Ok(()),
+                "the made-up outcome is a valid one"
+            );
+            self.v.absorb(
+                &Committed {
+                    item: *i,
+                    phase: p.phase,
+                    spec: &p.spec,
+                    result: &result,
+                },
+                &mut self.out,
+            );
+            self.outstanding -= 1;
+        }
+    }
+
+    /// What a restart needs besides the checkpoint: the next item's number.
+    fn checkpoint(&self) -> (Vec<u8>, u64) {
+        assert_eq!(self.outstanding, 0, "checkpoints are taken between phases");
+        (self.v.checkpoint().unwrap(), self.next)
     }
 }
 
@@ -143,58 +231,78 @@ fn prehend_sim_free_outcome() -> GraspOutcome {
     }
 }
 
+/// A policy episode: one T12 segment of 4 probes (the forced first controller when primed),
+/// μ₀ 0.1 free; its final contacts an opposing pair through the centre (unit-force μ₀ 0).
+fn episode_outcome(h: &HapticEpisodeSpec, first: Option<ContactSubset>) -> HapticEpisodeOutcome {
+    HapticEpisodeOutcome {
+        run: h.run,
+        index: h.index,
+        family: h.grasp.object.family,
+        object_params: vec![],
+        object_pose: ObjectPose::default(),
+        segments: vec![Segment {
+            controller: first.unwrap_or(ContactSubset::T12),
+            probes: 4,
+            converged: true,
+        }],
+        mu0: Some(0.1),
+        score: 0.9,
+        probes: 4,
+        timed_out: false,
+        trace: vec![],
+        transitions: vec![],
+        shake: None,
+    }
+}
+
+fn contact(finger: u8, x: f64) -> GraspContact {
+    GraspContact {
+        finger,
+        position: [x, 0.0, 0.0],
+        normal: [-x.signum(), 0.0, 0.0],
+        position_hand: [0.0; 3],
+        normal_force: 0.0,
+    }
+}
+
 fn outcome(spec: &TrialSpec) -> TrialOutcome {
     match spec {
         TrialSpec::ViewGrasps(s) => TrialOutcome::ViewGrasps(data_outcome(s)),
         TrialSpec::OrientationLearn(s) => TrialOutcome::OrientationLearn(learn_outcome(s)),
         TrialSpec::Grasp(g) => TrialOutcome::Grasp(test_outcome(g)),
+        TrialSpec::GraspUntil(g) => TrialOutcome::Grasp(test_outcome(&g.grasp)),
+        TrialSpec::Haptic(h) => TrialOutcome::Haptic(episode_outcome(h, None)),
+        TrialSpec::PolicyGrasp(p) => TrialOutcome::PolicyGrasp(Box::new(PolicyGraspOutcome {
+            episode: episode_outcome(&p.episode, p.first),
+            contacts: vec![contact(0, 0.03), contact(1, -0.03)],
+        })),
         other => panic!("part (a) planned a {} item", other.kind()),
     }
 }
 
-fn absorb(v: &mut Vision, items: &[Planned], out: &mut Effects) {
-    for (i, p) in items.iter().enumerate() {
-        let result = Ok(outcome(&p.spec));
-        assert_eq!(
-            prehend_protocol::outcome_check::check(&p.spec, result.as_ref().unwrap()),
-            Ok(()),
-            "the made-up outcome is a valid one"
-        );
-        v.absorb(
-            &Committed {
-                item: i as u64,
-                phase: p.phase,
-                spec: &p.spec,
-                result: &result,
-            },
-            out,
-        );
-    }
-}
+/// Runs every phase, checking each plan; returns the experiment and a checkpoint at each phase
+/// boundary.
+fn run() -> (Driver, Vec<(Vec<u8>, u64)>) {
+    let mut d = Driver::new();
+    let mut checkpoints = vec![d.checkpoint()];
 
-/// Runs every phase, checking each plan; returns the experiment and each phase's checkpoint.
-fn run() -> (Vision, Vec<Vec<u8>>) {
-    let mut v = fresh();
-    let mut checkpoints = vec![v.checkpoint().unwrap()];
-    let mut out = Effects::default();
-
-    let data = items(&mut v);
+    let data = d.items();
     assert_eq!(data.len(), 8, "a data item per prism");
-    assert!(data.iter().all(|p| p.phase == DATA));
-    assert!(matches!(plan(&mut v, 8), Plan::Wait));
-    absorb(&mut v, &data[..7], &mut out);
+    assert!(data.iter().all(|(_, p)| p.phase == DATA));
+    assert!(matches!(d.plan(), Step::Wait));
+    d.absorb(&data[..7]);
     assert!(
-        matches!(plan(&mut v, 1), Plan::Wait),
+        matches!(d.plan(), Step::Wait),
         "learning waits for all data"
     );
-    absorb(&mut v, &data[7..], &mut out);
-    checkpoints.push(v.checkpoint().unwrap());
+    d.absorb(&data[7..]);
+    checkpoints.push(d.checkpoint());
 
-    let learn = items(&mut v);
+    let learn = d.items();
     assert_eq!(learn.len(), 3, "two folds and the model");
     let specs: Vec<&OrientationLearnSpec> = learn
         .iter()
-        .map(|p| match &p.spec {
+        .map(|(_, p)| match &p.spec {
             TrialSpec::OrientationLearn(s) => s,
             _ => panic!(),
         })
@@ -218,43 +326,70 @@ fn run() -> (Vision, Vec<Vec<u8>>) {
     assert_eq!(rect.hand, [2.0 * TAU / 8.0, 5.0 * TAU / 8.0]);
     assert_eq!(rect.mu0[0][7], 2.0);
     assert_eq!(rect.mu0[1][5], 0.1);
-    absorb(&mut v, &learn, &mut out);
-    assert_eq!(
-        out.snapshots
-            .iter()
-            .map(|s| s.name.as_str())
-            .collect::<Vec<_>>(),
-        vec!["orientation"]
-    );
-    checkpoints.push(v.checkpoint().unwrap());
+    d.absorb(&learn);
+    assert!(d.out.snapshots.iter().any(|s| s.name == "orientation"));
+    checkpoints.push(d.checkpoint());
 
-    let tests = items(&mut v);
-    // Per prism three grasps, but two for each fold's first prism (no 2-finger
-    // recommendation: the chosen type is then 3-finger, and vision-2f has no grasp).
-    assert_eq!(tests.len(), 8 * 3 - 2);
-    for p in &tests {
-        let TrialSpec::Grasp(g) = &p.spec else {
-            panic!()
-        };
+    let tests = d.items();
+    // Per prism three grasps and two policy episodes, but no vision-2f grasp on each fold's
+    // first prism (no 2-finger recommendation: the chosen type is then 3-finger).
+    assert_eq!(tests.len(), 8 * 5 - 2);
+    let (mut blind, mut primed) = (0, 0);
+    for (_, p) in &tests {
         assert_eq!(p.phase, TEST);
-        let yaw = if g.controllers == [ContactSubset::T1] {
-            1.0
-        } else {
-            2.0
-        };
-        assert_eq!(g.wrist.yaw, yaw);
-        assert!(g.object.params.is_some() && g.object.pose.is_some());
+        match &p.spec {
+            TrialSpec::Grasp(g) => {
+                let yaw = if g.controllers == [ContactSubset::T1] {
+                    1.0
+                } else {
+                    2.0
+                };
+                assert_eq!(g.wrist.yaw, yaw);
+                assert!(g.object.params.is_some() && g.object.pose.is_some());
+            }
+            // The learned policies: the haptic experiment's final tables, every run tested.
+            TrialSpec::PolicyGrasp(pg) => {
+                let e = &pg.episode;
+                assert_eq!(e.chooser, prehend_protocol::haptic::Chooser::Greedy);
+                assert_eq!(e.policy.table.version, 3, "the final table");
+                assert_eq!(e.policy.table.name, format!("q-run{}", e.run));
+                assert!(e.grasp.object.params.is_some() && e.grasp.object.pose.is_some());
+                match pg.first {
+                    None => {
+                        blind += 1;
+                        assert_eq!(e.grasp.wrist.yaw, 0.0);
+                    }
+                    Some(c) => {
+                        primed += 1;
+                        // Vision's type and its recommended yaw.
+                        let yaw = if c == ContactSubset::T1 { 1.0 } else { 2.0 };
+                        assert_eq!(e.grasp.wrist.yaw, yaw);
+                    }
+                }
+            }
+            other => panic!("a {} test item", other.kind()),
+        }
     }
-    absorb(&mut v, &tests, &mut out);
-    assert!(matches!(plan(&mut v, 0), Plan::Done));
-    assert_eq!(v.phase(), TEST);
-    checkpoints.push(v.checkpoint().unwrap());
-    (v, checkpoints)
+    assert_eq!((blind, primed), (8, 8));
+    let runs: std::collections::BTreeSet<u32> = tests
+        .iter()
+        .filter_map(|(_, p)| match &p.spec {
+            TrialSpec::PolicyGrasp(pg) => Some(pg.episode.run),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(runs.len(), 2, "every learned run is tested");
+    d.absorb(&tests);
+    assert!(matches!(d.plan(), Step::Done));
+    assert_eq!(d.v.phase(), TEST);
+    checkpoints.push(d.checkpoint());
+    (d, checkpoints)
 }
 
 #[test]
 fn part_a_plans_learns_tests_and_scores() {
-    let (v, _) = run();
+    let (d, _) = run();
+    let v = &d.v;
     let s = v.scores();
     // Native arms: every grid grasp. Rect 2-finger: scores 1 − μ₀ = 0.95 once, −1 once (no
     // equilibrium), 0.4 six times.
@@ -279,6 +414,16 @@ fn part_a_plans_learns_tests_and_scores() {
     let label = 2.0 * TAU / 8.0;
     let e = prehend_learn::orientation_learning::error_modulo(1.0, label, 2).to_degrees();
     assert!((s["grasp/orientation_error/two-finger/rect-prism"] - e).abs() < 1e-9);
+    // The learned policy's episodes: free μ₀ 0.1 (0.9), unit-force μ₀ 0 from the opposing
+    // pair (1.0), 4 probes.
+    for arm in ["learned-blind", "learned-primed"] {
+        for f in ["rect-prism", "tri-prism"] {
+            assert!((s[&format!("grasp/mean_score_free/{arm}/{f}")] - 0.9).abs() < 1e-12);
+            assert!((s[&format!("grasp/mean_score/{arm}/{f}")] - 1.0).abs() < 1e-9);
+        }
+    }
+    // The haptic experiment's own scores sit under their prefix.
+    assert!(s.keys().any(|k| k.starts_with("haptic/")), "{s:?}");
     let (version, body) = v.model("orientation").unwrap();
     assert_eq!(version, 1);
     assert!(body.contains("\"features\""));
@@ -289,19 +434,19 @@ fn part_a_plans_learns_tests_and_scores() {
 #[test]
 fn part_a_resumes_from_a_checkpoint_at_every_boundary() {
     let (whole, checkpoints) = run();
-    for (k, cp) in checkpoints.iter().enumerate() {
+    for (k, (cp, next)) in checkpoints.iter().enumerate() {
         let mut v = fresh();
         v.resume(cp).unwrap();
-        let mut out = Effects::default();
+        let mut d = Driver::resumed(v, *next, 0);
         loop {
-            match plan(&mut v, 0) {
-                Plan::Items(items) => absorb(&mut v, &items, &mut out),
-                Plan::Done => break,
-                Plan::Wait => panic!("nothing outstanding, yet waiting (checkpoint {k})"),
+            match d.plan() {
+                Step::Items(items) => d.absorb(&items),
+                Step::Done => break,
+                Step::Wait => panic!("nothing outstanding, yet waiting (checkpoint {k})"),
             }
         }
-        assert_eq!(v.checkpoint(), whole.checkpoint(), "checkpoint {k}");
-        assert_eq!(v.scores(), whole.scores());
+        assert_eq!(d.v.checkpoint(), whole.v.checkpoint(), "checkpoint {k}");
+        assert_eq!(d.v.scores(), whole.v.scores());
     }
     // A checkpoint of a spec without part (a) is refused.
     let (_, mut plain) = super::tests::quick();
@@ -309,21 +454,32 @@ fn part_a_resumes_from_a_checkpoint_at_every_boundary() {
     assert!(fresh().resume(&plain.checkpoint().unwrap()).is_err());
 }
 
-/// Restoring planned items (a restart before any checkpoint) counts them per phase, so the
-/// replay plans nothing twice.
+/// Restoring planned items (a restart before any checkpoint) counts them per phase, and the
+/// haptic experiment's under their own numbers, so the replay plans nothing twice.
 #[test]
 fn part_a_restores_planned_items() {
     let mut v = fresh();
-    let data = items(&mut v);
-    let mut again = fresh();
-    for (i, p) in data.iter().enumerate() {
-        again.restore(i as u64, p);
+    let Plan::Items(first) = v
+        .plan(PlanCtx::unbounded(0, 0), &mut Effects::default())
+        .unwrap()
+    else {
+        panic!()
+    };
+    assert!(first.iter().any(|p| HapticPart::is_mine(p.phase)));
+    let mut again = Driver::resumed(fresh(), first.len() as u64, first.len() as u64);
+    for (i, p) in first.iter().enumerate() {
+        again.v.restore(i as u64, p);
     }
-    assert!(matches!(plan(&mut again, 8), Plan::Wait));
-    absorb(&mut again, &data, &mut Effects::default());
-    assert!(
-        matches!(plan(&mut again, 0), Plan::Items(ref l) if l.len() == 3 && l[0].phase == LEARN)
-    );
+    let numbered: Vec<Item> = (0..).zip(first).collect();
+    again.absorb(&numbered);
+    // Next: part (a)'s learning items and the haptic experiment's first learning episodes
+    // (one per run), nothing of the models phase again.
+    let ctx = PlanCtx::unbounded(again.next, 0);
+    let Plan::Items(next) = again.v.plan(ctx, &mut Effects::default()).unwrap() else {
+        panic!()
+    };
+    let phases: Vec<u32> = next.iter().map(|p| p.phase).collect();
+    assert_eq!(phases, vec![LEARN, LEARN, LEARN, 5, 5]);
 }
 
 /// A bad outcome is a failure, never data: rows of the wrong length or a prism the simulator
@@ -331,8 +487,9 @@ fn part_a_restores_planned_items() {
 /// counted), and an answer for another item is not absorbed.
 #[test]
 fn part_a_counts_bad_outcomes_as_failures() {
-    let mut v = fresh();
-    let data = items(&mut v);
+    let mut d = Driver::new();
+    let data: Vec<Planned> = d.items().into_iter().map(|(_, p)| p).collect();
+    let v = &mut d.v;
     let TrialSpec::ViewGrasps(s) = &data[0].spec else {
         panic!()
     };

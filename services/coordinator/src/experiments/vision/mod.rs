@@ -15,6 +15,7 @@
 mod document;
 pub mod grasp;
 mod grasp_report;
+mod haptic_part;
 mod orientation_serve;
 mod serve;
 
@@ -32,10 +33,16 @@ use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::vision::{AspectModel, AspectObject, Drawing, MethodResult};
 use serde::{Deserialize, Serialize};
 
+use haptic_part::HapticPart;
+
 use super::{
     Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
     mix,
 };
+
+/// Bumped whenever the checkpoint's layout changes: an older one is refused and the whole log
+/// replayed (2: part (a)'s haptic experiment).
+const CHECKPOINT_FORMAT: u32 = 2;
 
 pub const KIND: Registered = Registered {
     kind: "vision",
@@ -131,7 +138,8 @@ impl Vision {
                 .vision
                 .grasp
                 .clone()
-                .map(|t| grasp::GraspPart::new(t, mix(spec.seed, 0x6a))),
+                .map(|t| grasp::GraspPart::new(*t, mix(spec.seed, 0x6a)))
+                .transpose()?,
         })
     }
 
@@ -184,6 +192,7 @@ impl Experiment for Vision {
         let mut phases = vec!["aspect".to_string()];
         if self.grasp.is_some() {
             phases.extend(["grasp data", "grasp learn", "grasp test"].map(String::from));
+            phases.extend(haptic_part::PHASES.map(String::from));
         }
         phases
     }
@@ -193,15 +202,16 @@ impl Experiment for Vision {
     fn total(&self) -> u64 {
         self.aspect_total() + self.grasp.as_ref().map_or(0, grasp::GraspPart::total)
     }
-    fn restore(&mut self, _item: u64, planned: &Planned) {
+    fn restore(&mut self, item: u64, planned: &Planned) {
         match &mut self.grasp {
+            Some(g) if HapticPart::is_mine(planned.phase) => g.haptic.restore(item, planned),
             Some(g) if planned.phase > 0 => g.restore(planned),
             _ => self.planned += 1,
         }
     }
-    /// The aspect items and part (a)'s data items at once (they do not depend on each
-    /// other); part (a)'s later phases as the ones before them are absorbed.
-    fn plan(&mut self, ctx: PlanCtx, _: &mut Effects) -> Result<Plan, String> {
+    /// The aspect items, part (a)'s data items and its haptic experiment's at once (they do
+    /// not depend on each other); part (a)'s later phases as the ones before them are absorbed.
+    fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
         let total = self.aspect_total();
         let mut items: Vec<Planned> = (self.planned..total)
             .map(|i| Planned {
@@ -212,36 +222,56 @@ impl Experiment for Vision {
         self.planned = total;
         if let Some(g) = &mut self.grasp {
             g.plan(&mut items);
+            let haptic = g.haptic.plan(ctx.next_item + items.len() as u64, out)?;
+            items.extend(haptic);
         }
         Ok(if !items.is_empty() {
             Plan::Items(items)
-        } else if ctx.outstanding > 0 || self.grasp.as_ref().is_some_and(|g| !g.done()) {
+        } else if ctx.outstanding > 0
+            || self
+                .grasp
+                .as_ref()
+                .is_some_and(|g| !g.done() || !g.haptic.counters.done)
+        {
             Plan::Wait
         } else {
             Plan::Done
         })
     }
     fn stream(&self, phase: u32, spec: &TrialSpec) -> u32 {
-        match spec {
-            TrialSpec::Aspect(a) => self.object_index(a.object).unwrap_or(0) as u32,
+        match (spec, &self.grasp) {
+            (_, Some(g)) if HapticPart::is_mine(phase) => g.haptic.stream(phase, spec),
+            (TrialSpec::Aspect(a), _) => self.object_index(a.object).unwrap_or(0) as u32,
             // Part (a): one stream per phase, after the aspect objects' streams.
             _ => 1000 + phase,
         }
     }
     fn checkpoint(&self) -> Option<Vec<u8>> {
+        let grasp = match &self.grasp {
+            Some(g) => Some((&g.state, g.haptic.checkpoint()?)),
+            None => None,
+        };
         Some(prehend_protocol::codec::to_postcard(&(
+            CHECKPOINT_FORMAT,
             self.planned,
             &self.results,
-            self.grasp.as_ref().map(|g| &g.state),
+            grasp,
         )))
     }
     fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
-        let grasp_state: Option<grasp::GraspState>;
-        (self.planned, self.results, grasp_state) =
+        let grasp_state: Option<(grasp::GraspState, Vec<u8>)>;
+        let format: u32;
+        (format, self.planned, self.results, grasp_state) =
             prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        if format != CHECKPOINT_FORMAT {
+            return Err(format!(
+                "a vision checkpoint of format {format}; this build writes {CHECKPOINT_FORMAT}"
+            ));
+        }
         match (&mut self.grasp, grasp_state) {
-            (Some(g), Some(state)) => {
+            (Some(g), Some((state, haptic))) => {
                 g.state = state;
+                g.haptic.resume(&haptic)?;
                 g.serve_model();
             }
             (None, None) => {}
@@ -257,7 +287,11 @@ impl Experiment for Vision {
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         if c.phase > 0 {
             if let Some(g) = &mut self.grasp {
-                g.absorb(c, out);
+                if HapticPart::is_mine(c.phase) {
+                    g.haptic.absorb(c, out);
+                } else {
+                    g.absorb(c, out);
+                }
             }
             return;
         }
