@@ -52,7 +52,11 @@ fn aspect_models_are_learned_served_and_replayed() {
     assert_eq!(in_phase("aspect"), 6);
     assert_eq!(in_phase("grasp data"), 32);
     assert_eq!(in_phase("grasp learn"), 3);
-    assert!((32..=5 * 32).contains(&in_phase("grasp test")), "{n} items");
+    // (and the report's drawing item)
+    assert!(
+        (32 + 1..=5 * 32 + 1).contains(&in_phase("grasp test")),
+        "{n} items"
+    );
     let h = prehend_protocol::haptic::HapticParams::quick();
     let haptic = in_phase("haptic models") + in_phase("haptic learning") + in_phase("haptic test");
     assert_eq!(in_phase("haptic models") as u64, h.model_phase_trials());
@@ -215,6 +219,8 @@ fn aspect_models_are_learned_served_and_replayed() {
         "aspect_errors.png",
         "constellations.png",
         "grasp_scores.png",
+        "orientation_features.png",
+        "haptic_learning_curves.png",
     ] {
         assert!(
             std::fs::metadata(out.join(png)).unwrap().len() > 1000,

@@ -37,6 +37,7 @@ pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
         (TrialSpec::ViewGrasps(v), TrialOutcome::ViewGrasps(o)) => o.validate(v),
         (TrialSpec::OrientationLearn(l), TrialOutcome::OrientationLearn(o)) => o.validate(l),
         (TrialSpec::PolicyGrasp(p), TrialOutcome::PolicyGrasp(o)) => policy_grasp(p, o),
+        (TrialSpec::OrientationDraw(d), TrialOutcome::OrientationDraw(o)) => o.validate(d),
         _ => Err(format!(
             "a {} outcome does not answer a {} trial",
             outcome.kind(),

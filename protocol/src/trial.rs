@@ -42,6 +42,8 @@ pub enum TrialSpec {
     OrientationLearn(crate::vision_grasp::OrientationLearnSpec),
     /// A learned haptic policy's greedy episode on a part (a) prism, blind or primed by vision.
     PolicyGrasp(crate::vision_grasp::PolicyGraspSpec),
+    /// The served orientation model's recommendations drawn on sample prism images.
+    OrientationDraw(crate::vision_grasp::OrientationDrawSpec),
 }
 
 impl TrialSpec {
@@ -62,6 +64,7 @@ impl TrialSpec {
             Self::ViewGrasps(_) => "view-grasps",
             Self::OrientationLearn(_) => "orientation-learn",
             Self::PolicyGrasp(_) => "policy-grasp",
+            Self::OrientationDraw(_) => "orientation-draw",
         }
     }
 
@@ -70,6 +73,7 @@ impl TrialSpec {
         match self {
             Self::Haptic(h) => h.policy.refs(),
             Self::PolicyGrasp(p) => p.episode.policy.refs(),
+            Self::OrientationDraw(d) => vec![&d.model],
             Self::Fit(f) => vec![f.data()],
             Self::Adapt(a) => a.models(),
             Self::Reactive(r) => vec![&r.model],
@@ -111,6 +115,10 @@ impl TrialSpec {
                 let types = crate::vision_grasp::GraspType::ALL.len() as f64;
                 std::time::Duration::from_secs_f64(2.0 * cases * types * pixels)
             }
+            // Renders and matches every feature on each view: 2 s a view is generous.
+            Self::OrientationDraw(d) => {
+                std::time::Duration::from_secs_f64(2.0 * d.views.len() as f64)
+            }
             _ => std::time::Duration::ZERO,
         }
     }
@@ -132,7 +140,8 @@ impl TrialSpec {
             | Self::Reactive(_)
             | Self::Aspect(_)
             | Self::ViewGrasps(_)
-            | Self::OrientationLearn(_) => None,
+            | Self::OrientationLearn(_)
+            | Self::OrientationDraw(_) => None,
         }
     }
 }
@@ -159,6 +168,7 @@ pub enum TrialOutcome {
     ViewGrasps(crate::vision_grasp::ViewGraspsOutcome),
     OrientationLearn(crate::vision_grasp::OrientationLearnOutcome),
     PolicyGrasp(Box<crate::vision_grasp::PolicyGraspOutcome>),
+    OrientationDraw(crate::vision_grasp::OrientationDrawOutcome),
 }
 
 impl TrialOutcome {
@@ -179,6 +189,7 @@ impl TrialOutcome {
             Self::ViewGrasps(_) => "view-grasps",
             Self::OrientationLearn(_) => "orientation-learn",
             Self::PolicyGrasp(_) => "policy-grasp",
+            Self::OrientationDraw(_) => "orientation-draw",
         }
     }
 
@@ -220,6 +231,7 @@ impl TrialOutcome {
             }
             Self::Aspect(o) => format!("{} constellations", o.filtered.constellations),
             Self::ViewGrasps(_) => "grasps from every yaw".into(),
+            Self::OrientationDraw(o) => format!("{} drawings", o.drawings.len()),
             Self::OrientationLearn(o) => {
                 format!("{} features", o.features.iter().sum::<u32>())
             }
@@ -248,7 +260,8 @@ impl TrialOutcome {
             | Self::Reactive(_)
             | Self::Aspect(_)
             | Self::ViewGrasps(_)
-            | Self::OrientationLearn(_) => None,
+            | Self::OrientationLearn(_)
+            | Self::OrientationDraw(_) => None,
         }
     }
 }

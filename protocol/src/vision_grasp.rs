@@ -287,6 +287,78 @@ pub struct OrientationModel {
     pub features: Vec<Vec<OrientationFeature>>,
 }
 
+/// Part (a)'s report figure: the served model (the experiment's `orientation` snapshot) on
+/// sample prism images, each grasp type's recommendation drawn with the feature that made it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrientationDrawSpec {
+    pub model: crate::work::ModelRef,
+    /// At most [`MAX_DRAWN_VIEWS`].
+    pub views: Vec<PrismView>,
+}
+
+/// Sample views a drawing item takes at most.
+pub const MAX_DRAWN_VIEWS: usize = 8;
+
+/// One grasp type's recommendation on one view: the image's edgels, the recommending
+/// feature's elements where it was found (pixels, x right, y down), its orientation θ_f at the
+/// first element, and the recommended hand orientation (both rad, in the image's frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrientationDrawing {
+    pub grasp: GraspType,
+    pub view: u32,
+    pub size: u32,
+    pub feature: u32,
+    pub strength: f64,
+    pub theta_f: f64,
+    pub hand: f64,
+    pub edgels: Vec<[u16; 2]>,
+    pub elements: Vec<[u16; 2]>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrientationDrawOutcome {
+    /// Per view and grasp type with a recommendation, in that order.
+    pub drawings: Vec<OrientationDrawing>,
+}
+
+impl OrientationDrawSpec {
+    pub fn validate(&self) -> Result<(), String> {
+        check(
+            !self.views.is_empty()
+                && self.views.len() <= MAX_DRAWN_VIEWS
+                && self.views.iter().all(PrismView::valid),
+            "1 to 8 prism views, in range",
+        )
+    }
+}
+
+impl OrientationDrawOutcome {
+    pub fn validate(&self, spec: &OrientationDrawSpec) -> Result<(), String> {
+        let most = spec.views.len() * GraspType::ALL.len();
+        check(
+            self.drawings.len() <= most,
+            "at most one drawing per view and grasp type",
+        )?;
+        for d in &self.drawings {
+            let inside = |p: &[u16; 2]| u32::from(p[0]) < d.size && u32::from(p[1]) < d.size;
+            check(
+                (d.view as usize) < spec.views.len()
+                    && (SIZE_RANGE.0..=SIZE_RANGE.1).contains(&d.size)
+                    && (0.0..=1.0 + 1e-9).contains(&d.strength)
+                    && d.theta_f.is_finite()
+                    && d.theta_f.abs() <= 100.0
+                    && (0.0..std::f64::consts::TAU + 1e-9).contains(&d.hand)
+                    && d.edgels.len() <= crate::vision::MAX_DRAWN_EDGELS
+                    && !d.elements.is_empty()
+                    && d.elements.len() <= 64
+                    && d.edgels.iter().chain(&d.elements).all(inside),
+                "a drawing out of range (its view, size, response, angles or pixels)",
+            )?;
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OrientationLearnOutcome {
     /// Per test object, per grasp type, its learner's recommendation.

@@ -64,11 +64,11 @@ pub const TEST_ARMS: u64 = 5;
 
 impl GraspVisionTable {
     /// Every item part (a) plans at most: a data item per prism, the learning items, five
-    /// test grasps per prism, and the haptic experiment inside it.
+    /// test grasps per prism and the report's drawing item, and the haptic experiment inside.
     pub fn total(&self) -> u64 {
         let prisms = 2 * u64::from(self.objects);
         let haptic = self.haptic.total_trials() + self.haptic.shake_bound();
-        prisms + u64::from(GRASP_FOLDS) + 1 + TEST_ARMS * prisms + haptic
+        prisms + u64::from(GRASP_FOLDS) + 1 + TEST_ARMS * prisms + 1 + haptic
     }
 
     fn validate(&self) -> Result<(), ProtocolError> {

@@ -13,6 +13,7 @@ pub mod episode;
 pub mod grasp;
 pub mod hand;
 pub mod object;
+pub mod orientation_draw;
 pub mod physical;
 pub mod reach_grasp;
 pub mod reach_kinematics;
@@ -91,6 +92,9 @@ pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, 
         TrialSpec::ViewGrasps(v) => view_grasps::run_view_grasps(v).map(TrialOutcome::ViewGrasps),
         TrialSpec::OrientationLearn(l) => {
             view_grasps::run_orientation_learn(l).map(TrialOutcome::OrientationLearn)
+        }
+        TrialSpec::OrientationDraw(d) => {
+            orientation_draw::run(d, models).map(TrialOutcome::OrientationDraw)
         }
         TrialSpec::PolicyGrasp(p) => {
             episode::run_policy_grasp(p, models).map(|o| TrialOutcome::PolicyGrasp(Box::new(o)))

@@ -166,32 +166,12 @@ pub fn document(v: &Vision) -> Document {
     for (object, r) in t.objects.iter().zip(v.results()) {
         for d in r.drawings.iter().take(4) {
             let size = f64::from(d.size);
-            let flip = |p: &[u16; 2]| [f64::from(p[0]), size - f64::from(p[1])];
-            let mut series = vec![Series {
-                label: "edgels of the source image".into(),
-                colour: palette::GREY,
-                style: Style::Points,
-                width: 1,
-                points: d.edgels.iter().map(flip).collect(),
-            }];
-            if let Some(first) = d.elements.first() {
-                for e in &d.elements[1..] {
-                    series.push(Series {
-                        label: String::new(),
-                        colour: palette::RED,
-                        style: Style::Dashed,
-                        width: 1,
-                        points: vec![flip(first), flip(e)],
-                    });
-                }
-            }
-            series.push(Series {
-                label: "constellation's edgels".into(),
-                colour: palette::RED,
-                style: Style::Points,
-                width: 4,
-                points: d.elements.iter().map(flip).collect(),
-            });
+            let series = drawn_constellation(
+                d.size,
+                &d.edgels,
+                &d.elements,
+                ["edgels of the source image", "constellation's edgels"],
+            );
             drawings.push(Panel {
                 title: format!(
                     "{} #{} (image {}, aspect {:.2}, {:.2}, {:.2})",
@@ -229,4 +209,47 @@ pub fn document(v: &Vision) -> Document {
         summary: Some(summary),
         blocks,
     }
+}
+
+/// A constellation drawn on its image: the image's edgels (grey), dashed offsets from the
+/// first element to the others (which fix its rotation), and its elements (red). Pixels have
+/// y down; the panel has y up.
+pub(super) fn drawn_constellation(
+    size: u32,
+    edgels: &[[u16; 2]],
+    elements: &[[u16; 2]],
+    [edgel_label, element_label]: [&str; 2],
+) -> Vec<Series> {
+    let flip = |p: &[u16; 2]| flipped(size, [f64::from(p[0]), f64::from(p[1])]);
+    let mut series = vec![Series {
+        label: edgel_label.into(),
+        colour: palette::GREY,
+        style: Style::Points,
+        width: 1,
+        points: edgels.iter().map(flip).collect(),
+    }];
+    if let Some(first) = elements.first() {
+        for e in &elements[1..] {
+            series.push(Series {
+                label: String::new(),
+                colour: palette::RED,
+                style: Style::Dashed,
+                width: 1,
+                points: vec![flip(first), flip(e)],
+            });
+        }
+    }
+    series.push(Series {
+        label: element_label.into(),
+        colour: palette::RED,
+        style: Style::Points,
+        width: 4,
+        points: elements.iter().map(flip).collect(),
+    });
+    series
+}
+
+/// A pixel (x right, y down) in a panel's frame (y up).
+pub(super) fn flipped(size: u32, [x, y]: [f64; 2]) -> [f64; 2] {
+    [x, f64::from(size) - y]
 }

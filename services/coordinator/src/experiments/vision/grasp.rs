@@ -22,14 +22,16 @@ use std::sync::Arc;
 
 use prehend_learn::orientation_model::{graded, yaw_grasp};
 use prehend_learn::quality;
-use prehend_protocol::grasp::{ObjectPose, ObjectSpec};
+use prehend_protocol::grasp::{ObjectFamily, ObjectPose, ObjectSpec};
 use prehend_protocol::haptic::{Chooser, HapticEpisodeSpec};
 use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::vision_grasp::{
-    FAMILIES, GraspType, OrientationLearnSpec, OrientationModel, PolicyGraspSpec, PrismView,
-    Recommended, TrainView, ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, grasp_spec, image_seed,
+    FAMILIES, GraspType, MAX_DRAWN_VIEWS, OrientationDrawSpec, OrientationDrawing,
+    OrientationLearnSpec, OrientationModel, PolicyGraspSpec, PrismView, Recommended, TrainView,
+    ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, grasp_spec, image_seed,
 };
+use prehend_protocol::work::ModelRef;
 use serde::{Deserialize, Serialize};
 
 use super::super::{Committed, Effects, Planned, Snapshot, mix};
@@ -65,6 +67,9 @@ pub const ARMS: [&str; 8] = [
     "learned-primed",
     "oracle",
 ];
+
+/// The served model's snapshot name (version 1, once learned).
+pub const MODEL: &str = "orientation";
 
 /// Grid steps either side of a yaw that its label score sums over (15° at 24 yaws).
 pub const LABEL_HALF_WINDOW: usize = 1;
@@ -180,6 +185,9 @@ pub struct GraspState {
     /// Per learning item (folds, then the model).
     pub learned: Vec<Option<Learned>>,
     pub model: Option<OrientationModel>,
+    /// The model's recommendations drawn on sample prisms (with each prism's family), for
+    /// the report.
+    pub drawings: Vec<(ObjectFamily, OrientationDrawing)>,
 }
 
 pub struct GraspPart {
@@ -376,6 +384,27 @@ impl GraspPart {
         })
     }
 
+    /// The report's drawing item: the served model on the first prisms of each family (their
+    /// images as the learner saw them), once the model is learned.
+    fn draw_item(&self) -> Option<TrialSpec> {
+        self.state.model.as_ref()?;
+        let per_family = MAX_DRAWN_VIEWS / FAMILIES.len();
+        let n = self.table.objects as usize;
+        let views: Vec<PrismView> = (0..FAMILIES.len())
+            .flat_map(|f| f * n..f * n + per_family.min(n))
+            .filter_map(|i| Some(self.state.prisms[i].as_ref()?.view.clone()))
+            .collect();
+        (!views.is_empty()).then(|| {
+            TrialSpec::OrientationDraw(OrientationDrawSpec {
+                model: ModelRef {
+                    name: MODEL.into(),
+                    version: 1,
+                },
+                views,
+            })
+        })
+    }
+
     /// Plans the next phase once the one before is absorbed (a phase with nothing to run,
     /// when no prism could be learned from or none got a recommendation, is planned empty).
     pub fn plan(&mut self, items: &mut Vec<Planned>) {
@@ -397,6 +426,7 @@ impl GraspPart {
                     .collect(),
                 _ => (0..self.prisms())
                     .flat_map(|i| self.test_items(i))
+                    .chain(self.draw_item())
                     .collect(),
             };
             self.state.started[k] = true;
@@ -426,6 +456,15 @@ impl GraspPart {
             }
             (TrialSpec::Grasp(spec), Ok(TrialOutcome::Grasp(o))) => {
                 self.absorb_test(spec.seed, yaw_grasp(o))
+            }
+            (TrialSpec::OrientationDraw(spec), Ok(TrialOutcome::OrientationDraw(o))) => {
+                // The outcome check keeps every view index within the spec's views.
+                self.state.drawings = o
+                    .drawings
+                    .iter()
+                    .map(|d| (spec.views[d.view as usize].family, d.clone()))
+                    .collect();
+                true
             }
             (TrialSpec::PolicyGrasp(spec), Ok(TrialOutcome::PolicyGrasp(o))) => self.absorb_test(
                 spec.episode.grasp.seed,
@@ -490,7 +529,7 @@ impl GraspPart {
         });
         if let Some(m) = &o.model {
             out.snapshots.push(Snapshot {
-                name: "orientation".into(),
+                name: MODEL.into(),
                 version: 1,
                 bytes: prehend_protocol::codec::to_postcard(m),
             });

@@ -12,6 +12,7 @@ use prehend_protocol::report::{Block, Figure, Panel, Series, Style, Table, palet
 use prehend_protocol::vision_grasp::{FAMILIES, GraspType};
 
 use super::super::Experiment;
+use super::document::{drawn_constellation, flipped};
 use super::grasp::{ARMS, Graded, GraspPart};
 
 fn family_name(f: ObjectFamily) -> &'static str {
@@ -249,6 +250,9 @@ impl GraspPart {
         if let Some(figure) = self.score_figure() {
             blocks.push(Block::Figure(figure));
         }
+        if let Some(figure) = self.feature_figure() {
+            blocks.push(Block::Figure(figure));
+        }
         blocks.push(Block::Heading {
             level: 2,
             text: "Part (a): the haptic experiment behind the learned arms".into(),
@@ -274,6 +278,59 @@ impl GraspPart {
             other => other,
         }));
         blocks
+    }
+
+    /// The served model on sample prisms: per view and grasp type, the feature that made the
+    /// recommendation, where it was found, and its orientation θ_f (blue, from the first
+    /// element); the recommended yaw is θ_f plus the feature's learned offset.
+    fn feature_figure(&self) -> Option<Figure> {
+        let panels: Vec<Panel> = self
+            .state
+            .drawings
+            .iter()
+            .map(|(family, d)| {
+                let mut series = drawn_constellation(
+                    d.size,
+                    &d.edgels,
+                    &d.elements,
+                    ["edgels of the image", "feature's elements"],
+                );
+                let [x, y] = d.elements[0].map(f64::from);
+                let r = f64::from(d.size) / 8.0;
+                let (dx, dy) = (r * d.theta_f.cos(), r * d.theta_f.sin());
+                series.push(Series {
+                    label: "θ_f at the first element".into(),
+                    colour: palette::BLUE,
+                    style: Style::Line,
+                    width: 2,
+                    points: vec![flipped(d.size, [x, y]), flipped(d.size, [x + dx, y + dy])],
+                });
+                Panel {
+                    title: format!(
+                        "{} view {}: {} feature {} (s = {:.2}), yaw {:.0}°",
+                        family.as_str(),
+                        d.view,
+                        d.grasp.name(),
+                        d.feature,
+                        d.strength,
+                        d.hand.to_degrees()
+                    ),
+                    x_label: "x (px)".into(),
+                    y_label: "y (px, up)".into(),
+                    x_range: Some([0.0, f64::from(d.size)]),
+                    y_range: Some([0.0, f64::from(d.size)]),
+                    series,
+                }
+            })
+            .collect();
+        (!panels.is_empty()).then(|| Figure {
+            file: "orientation_features.png".into(),
+            caption: "Part (a): the served model's recommendations on sample prisms (the first of each family), each with the constellation that made it where it was found, and its orientation θ_f; the recommended wrist yaw is θ_f plus the feature's learned offset (the mode of its von Mises mixture).".into(),
+            columns: 4.min(panels.len() as u32),
+            panel_width: 360,
+            panel_height: 360,
+            panels,
+        })
     }
 
     /// Per family, each arm's scores as a cumulative distribution: the share of grasps scoring

@@ -11,8 +11,9 @@ use prehend_protocol::grasp::{
 };
 use prehend_protocol::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec, Segment};
 use prehend_protocol::vision_grasp::{
-    GraspType, OrientationLearnOutcome, OrientationLearnSpec, PolicyGraspOutcome, Recommended,
-    ViewGraspsOutcome, ViewGraspsSpec, YawGrasp,
+    GraspType, OrientationDrawOutcome, OrientationDrawing, OrientationLearnOutcome,
+    OrientationLearnSpec, PolicyGraspOutcome, Recommended, ViewGraspsOutcome, ViewGraspsSpec,
+    YawGrasp,
 };
 
 use super::grasp::{DATA, LEARN, TEST, choose};
@@ -276,6 +277,22 @@ fn outcome(spec: &TrialSpec) -> TrialOutcome {
             episode: episode_outcome(&p.episode, p.first),
             contacts: vec![contact(0, 0.03), contact(1, -0.03)],
         })),
+        // Each view's 3-finger recommendation, by a two-element feature.
+        TrialSpec::OrientationDraw(d) => TrialOutcome::OrientationDraw(OrientationDrawOutcome {
+            drawings: (0..d.views.len() as u32)
+                .map(|view| OrientationDrawing {
+                    grasp: GraspType::ThreeFinger,
+                    view,
+                    size: 48,
+                    feature: 0,
+                    strength: 0.8,
+                    theta_f: 0.5,
+                    hand: 2.0,
+                    edgels: vec![[10, 10], [11, 10]],
+                    elements: vec![[10, 10], [20, 30]],
+                })
+                .collect(),
+        }),
         other => panic!("part (a) planned a {} item", other.kind()),
     }
 }
@@ -332,8 +349,9 @@ fn run() -> (Driver, Vec<(Vec<u8>, u64)>) {
 
     let tests = d.items();
     // Per prism three grasps and two policy episodes, but no vision-2f grasp on each fold's
-    // first prism (no 2-finger recommendation: the chosen type is then 3-finger).
-    assert_eq!(tests.len(), 8 * 5 - 2);
+    // first prism (no 2-finger recommendation: the chosen type is then 3-finger); and the
+    // report's drawing item.
+    assert_eq!(tests.len(), 8 * 5 - 2 + 1);
     let (mut blind, mut primed) = (0, 0);
     for (_, p) in &tests {
         assert_eq!(p.phase, TEST);
@@ -366,6 +384,17 @@ fn run() -> (Driver, Vec<(Vec<u8>, u64)>) {
                         assert_eq!(e.grasp.wrist.yaw, yaw);
                     }
                 }
+            }
+            // The served model (stored when the model item was absorbed) on the first prisms of
+            // each family: here all four of each.
+            TrialSpec::OrientationDraw(od) => {
+                assert_eq!(
+                    (od.model.name.as_str(), od.model.version),
+                    ("orientation", 1)
+                );
+                let families: Vec<ObjectFamily> = od.views.iter().map(|v| v.family).collect();
+                assert_eq!(families[..4], [ObjectFamily::RectPrism; 4]);
+                assert_eq!(families[4..], [ObjectFamily::TriPrism; 4]);
             }
             other => panic!("a {} test item", other.kind()),
         }
@@ -424,6 +453,14 @@ fn part_a_plans_learns_tests_and_scores() {
     }
     // The haptic experiment's own scores sit under their prefix.
     assert!(s.keys().any(|k| k.starts_with("haptic/")), "{s:?}");
+    // The drawings, one per view, each with its view's family, make the report's figure.
+    let drawn = &v.grasp().unwrap().state.drawings;
+    assert_eq!(drawn.len(), 8);
+    assert_eq!(drawn[5].0, ObjectFamily::TriPrism);
+    let doc = v.document();
+    assert!(doc.blocks.iter().any(
+        |b| matches!(b, prehend_protocol::report::Block::Figure(f) if f.file == "orientation_features.png" && f.panels.len() == 8)
+    ));
     let (version, body) = v.model("orientation").unwrap();
     assert_eq!(version, 1);
     assert!(body.contains("\"features\""));
