@@ -36,7 +36,8 @@ async fn mixtures(s: &zenoh::Session, id: &str) -> Vec<(String, String)> {
 #[test]
 fn adaptation_quick_learns_serves_and_replays_its_mixtures() {
     let mut c = Cluster::new();
-    c.start_coordinator(&[]);
+    // Checkpoints every 10 outcomes and at the end: the restart below resumes from the last.
+    c.start_coordinator(&["--checkpoint-every", "10"]);
     c.start_worker("w0", &[]);
     c.start_worker("w1", &[]);
     c.wait_workers(2);
@@ -96,9 +97,9 @@ fn adaptation_quick_learns_serves_and_replays_its_mixtures() {
         all
     });
 
-    // Kill the coordinator; its replacement replays the trial log.
+    // Kill the coordinator; its replacement resumes from the checkpoint.
     c.coordinator.as_mut().unwrap().kill9();
-    c.start_coordinator(&[]);
+    c.start_coordinator(&["--checkpoint-every", "10"]);
     let after = rt.block_on(async { mixtures(&c.session().await, &id).await });
     assert_eq!(after, before, "replayed mixtures differ");
 

@@ -16,7 +16,9 @@ use serde_json::Value;
 
 fn run(workers: usize) -> (Value, Value, Cluster, String) {
     let mut c = Cluster::new();
-    c.start_coordinator(&[]);
+    // Checkpoints along the way (every 10 outcomes) and at the end: the restart below
+    // resumes from the last one.
+    c.start_coordinator(&["--checkpoint-every", "10"]);
     for i in 0..workers {
         c.start_worker(&format!("w{i}"), &["--throttle-ms", "5"]);
     }
@@ -126,9 +128,10 @@ fn the_selection_is_the_same_on_one_and_three_workers() {
         }
     });
 
-    // A coordinator killed with -9 replays the log into the same selection and tallies.
+    // A coordinator killed with -9 resumes from its checkpoint into the same selection and
+    // tallies.
     c.coordinator.as_mut().unwrap().kill9();
-    c.start_coordinator(&[]);
+    c.start_coordinator(&["--checkpoint-every", "10"]);
     assert_eq!(served_body(&c, &id, "selection"), one);
 
     let out = c.dir.path().join("report");

@@ -31,6 +31,11 @@ impl GraspType {
         }
     }
 
+    /// Fingers the grasp uses.
+    pub fn fingers(self) -> usize {
+        self.controller().fingers().len()
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Self::TwoFinger => "two-finger",

@@ -14,6 +14,7 @@ use prehend_protocol::adaptation::{
 use prehend_protocol::codec::to_postcard;
 use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
 use prehend_protocol::work::ModelRef;
+use serde::{Deserialize, Serialize};
 
 use super::super::{Snapshot, mix};
 
@@ -33,21 +34,21 @@ const SALT_EVAL: u64 = 0x6576_616c;
 const SALT_OBJECT: u64 = 0x6f62_6a65;
 
 /// What a lane's mixture is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Target {
     pub round: u32,
     pub corrected_only: bool,
 }
 
 /// A fitted mixture of the lane.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Fitted {
     pub model: ModelRef,
     pub stored: StoredMixture,
 }
 
 /// The fits of one data set in flight.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct FitGroup {
     target: Target,
     samples: u32,
@@ -57,7 +58,7 @@ struct FitGroup {
     best: BTreeMap<u32, GmmFitOutcome>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 enum Stage {
     /// Waiting for the demonstration (DRR) or for the source lane's final model (reuse).
     Start,
@@ -74,6 +75,7 @@ enum Stage {
     GaveUp,
 }
 
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Lane {
     pub id: u32,
     pub object: AdaptObject,
@@ -149,8 +151,24 @@ impl Lane {
         }
     }
 
+    /// One more of the lane's items was planned before the restart. Resumed from a
+    /// checkpoint, the items the lane had emitted but not yet handed out then are at the
+    /// front of `ready`, in order: one that was planned after the checkpoint leaves it.
     pub fn restore(&mut self) {
+        if self.restored < self.emitted && !self.ready.is_empty() {
+            self.ready.remove(0);
+        }
         self.restored += 1;
+    }
+
+    /// The lane as a checkpoint keeps it: `restored` counts every item planned so far (the
+    /// emitted ones not in `ready`), so that a resume needs `restore` only for later items.
+    pub fn for_checkpoint(&self) -> Lane {
+        let planned = self.restored.max(self.emitted - self.ready.len() as u64);
+        Lane {
+            restored: planned,
+            ..self.clone()
+        }
     }
 
     pub fn take_ready(&mut self) -> Vec<prehend_protocol::trial::TrialSpec> {

@@ -33,6 +33,10 @@ pub const KIND: Registered = Registered {
     create: |spec| Ok(Box::new(Adaptation::new(spec)?)),
 };
 
+/// Bumped whenever the checkpoint's layout changes: an older one is refused and the whole log
+/// replayed.
+const CHECKPOINT_FORMAT: u32 = 1;
+
 pub struct Adaptation {
     table: AdaptationTable,
     lanes: Vec<Lane>,
@@ -133,6 +137,36 @@ impl Experiment for Adaptation {
         if let Some(l) = self.lane_of(&planned.spec) {
             self.lanes[l].restore();
         }
+    }
+    /// Every lane whole (its stage, fits in flight, mixtures and evaluations), and the counts.
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        let lanes: Vec<Lane> = self.lanes.iter().map(Lane::for_checkpoint).collect();
+        Some(prehend_protocol::codec::to_postcard(&(
+            CHECKPOINT_FORMAT,
+            self.absorbed,
+            self.rejected,
+            lanes,
+        )))
+    }
+    fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
+        let (format, absorbed, rejected, lanes): (u32, u64, u64, Vec<Lane>) =
+            prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
+        let same = |a: &Lane, b: &Lane| {
+            (a.id, a.object, a.repetition, a.reused_from)
+                == (b.id, b.object, b.repetition, b.reused_from)
+        };
+        if format != CHECKPOINT_FORMAT
+            || lanes.len() != self.lanes.len()
+            || !lanes.iter().zip(&self.lanes).all(|(a, b)| same(a, b))
+        {
+            return Err(format!(
+                "an adaptation checkpoint of format {format} with {} lanes; this build writes format {CHECKPOINT_FORMAT}, the spec has {} lanes",
+                lanes.len(),
+                self.lanes.len()
+            ));
+        }
+        (self.absorbed, self.rejected, self.lanes) = (absorbed, rejected, lanes);
+        Ok(())
     }
     fn plan(&mut self, ctx: PlanCtx, _out: &mut Effects) -> Result<Plan, String> {
         let outstanding = ctx.outstanding;

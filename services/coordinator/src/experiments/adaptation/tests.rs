@@ -235,6 +235,103 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
     }
 }
 
+/// A checkpoint taken after any absorbed item (with the items planned by then restored), then
+/// resumed on a fresh experiment with the later items restored and the rest of the log
+/// replayed, plans nothing twice and ends where the live run ended, bit for bit.
+#[test]
+fn a_checkpoint_and_the_log_after_it_rebuild_the_run() {
+    let mut live = quick();
+    let (log, _) = drive(&mut live, |i| i == 2);
+    // The live run planned in batches and absorbed each before the next: replay it to find
+    // how many items were planned when each item was absorbed.
+    let mut planned_at = Vec::new();
+    {
+        let mut exp = quick();
+        let mut planned = 0;
+        let mut i = 0;
+        while i < log.len() {
+            match exp
+                .plan(
+                    PlanCtx::unbounded(planned as u64, 0),
+                    &mut Effects::default(),
+                )
+                .unwrap()
+            {
+                Plan::Items(items) => planned += items.len(),
+                _ => panic!("the replay planned less than the live run"),
+            }
+            while i < planned {
+                let (p, r) = &log[i];
+                exp.absorb(
+                    &Committed {
+                        item: i as u64,
+                        phase: 0,
+                        spec: &p.spec,
+                        result: r,
+                    },
+                    &mut Effects::default(),
+                );
+                planned_at.push(planned);
+                i += 1;
+            }
+        }
+    }
+    let absorb = |exp: &mut Adaptation, range: std::ops::Range<usize>| {
+        for i in range {
+            let (p, r) = &log[i];
+            exp.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: 0,
+                    spec: &p.spec,
+                    result: r,
+                },
+                &mut Effects::default(),
+            );
+        }
+    };
+    let n = log.len();
+    for k in [1, n / 4, n / 2, 3 * n / 4, n - 1, n] {
+        // After absorbing k items (and before the next plan), the live run had planned this many.
+        let planned = planned_at[k - 1];
+        let mut before = quick();
+        for (p, _) in &log[..planned] {
+            before.restore(0, p);
+        }
+        absorb(&mut before, 0..k);
+        let mut after = quick();
+        after.resume(&before.checkpoint().unwrap()).unwrap();
+        for (p, _) in &log[planned..] {
+            after.restore(0, p);
+        }
+        absorb(&mut after, k..n);
+        assert!(
+            matches!(
+                after.plan(PlanCtx::unbounded(n as u64, 0), &mut Effects::default()),
+                Ok(Plan::Done)
+            ),
+            "checkpoint after {k}: planned again"
+        );
+        assert_eq!(
+            after.checkpoint(),
+            live.checkpoint(),
+            "checkpoint after {k}"
+        );
+        assert_eq!(after.scores(), live.scores(), "checkpoint after {k}");
+        assert_eq!(after.document(), live.document(), "checkpoint after {k}");
+    }
+    // A checkpoint of another spec is refused.
+    let mut other = builtin("adaptation-quick").unwrap();
+    if let prehend_protocol::kinds::KindParams::Adaptation(p) = &mut other.params {
+        p.adaptation.repetitions += 1;
+    }
+    let e = Adaptation::new(&other)
+        .unwrap()
+        .resume(&live.checkpoint().unwrap())
+        .unwrap_err();
+    assert!(e.contains("lanes"), "{e}");
+}
+
 #[test]
 fn drops_redo_the_correction_and_too_many_give_up() {
     // The first correction drops: redone once, and the lane finishes.

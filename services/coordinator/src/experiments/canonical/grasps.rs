@@ -21,7 +21,7 @@ use super::Chosen;
 use crate::experiments::mix;
 
 /// One fitted mixture: its finger model, candidate and restart name it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub struct MixtureKey {
     pub fingers: bool,
     pub clusters: usize,
@@ -41,7 +41,7 @@ impl MixtureKey {
 }
 
 /// The trials of one condition on one object.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum Group {
     Cluster {
         object: usize,
@@ -53,7 +53,7 @@ pub enum Group {
     },
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Tally {
     pub trials: u64,
     pub successes: u64,

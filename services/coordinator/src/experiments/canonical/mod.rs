@@ -15,6 +15,7 @@
 //! and random grasps; the served policy `canonical-grasps` ranks clusters by their measured
 //! success.
 
+mod checkpoint;
 mod document;
 mod grasps;
 
@@ -322,8 +323,22 @@ impl Experiment for Canonical {
         match planned.spec {
             TrialSpec::Teleop(_) => self.teleops_planned += 1,
             TrialSpec::Fit(_) => self.fits_planned += 1,
-            _ => self.grasps_planned += 1,
+            _ => {
+                self.grasps_planned += 1;
+                // Resumed from a checkpoint taken between the selection and the grasp plan:
+                // the plan depends only on the selections, so rebuild it for these items.
+                if !self.grasps.built && !self.selections.is_empty() {
+                    self.grasps
+                        .build(&self.table, self.seed, &self.selections, &self.datasets);
+                }
+            }
         }
+    }
+    fn checkpoint(&self) -> Option<Vec<u8>> {
+        Some(self.checkpoint_bytes())
+    }
+    fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
+        self.resume_from(bytes)
     }
     fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
         let outstanding = ctx.outstanding;
@@ -778,6 +793,75 @@ mod tests {
             .count();
         assert!(grasp_items >= 2 * 2 + 2 * 2, "{grasp_items}");
         assert!(live.scores().contains_key("rail/random_success"));
+    }
+
+    /// A checkpoint taken after any item (before the fits are planned, among the fits, between
+    /// the selection and the grasp plan, among the grasps, at the end), resumed on a fresh
+    /// experiment with the rest of the log, rebuilds the whole run bit for bit: its next
+    /// checkpoint, scores, served models and report.
+    #[test]
+    fn a_checkpoint_and_the_log_after_it_rebuild_the_run() {
+        let (live, log) = run_logged(|j, _| j);
+        let count = |f: fn(&TrialSpec) -> bool| log.iter().filter(|(p, _)| f(&p.spec)).count();
+        let teleops = count(|s| matches!(s, TrialSpec::Teleop(_)));
+        let fits = count(|s| matches!(s, TrialSpec::Fit(_)));
+        let absorb = |exp: &mut Canonical, range: std::ops::Range<usize>| {
+            for i in range {
+                let (planned, result) = &log[i];
+                exp.absorb(
+                    &Committed {
+                        item: i as u64,
+                        phase: planned.phase,
+                        spec: &planned.spec,
+                        result,
+                    },
+                    &mut Effects::default(),
+                );
+            }
+        };
+        let end = log.len();
+        // (items absorbed, items planned) when the checkpoint is taken.
+        let cuts = [
+            (0, teleops),
+            (teleops, teleops),
+            (teleops, teleops + fits),
+            (teleops + fits / 2, teleops + fits),
+            (teleops + fits, teleops + fits),
+            (teleops + fits, end),
+            (teleops + fits + 1, end),
+            (end, end),
+        ];
+        for (absorbed, planned) in cuts {
+            let mut before = Canonical::new(&spec()).unwrap();
+            for (i, (p, _)) in log[..planned].iter().enumerate() {
+                before.restore(i as u64, p);
+            }
+            absorb(&mut before, 0..absorbed);
+            let mut after = Canonical::new(&spec()).unwrap();
+            after.resume(&before.checkpoint().unwrap()).unwrap();
+            for (i, (p, _)) in log.iter().enumerate().skip(planned) {
+                after.restore(i as u64, p);
+            }
+            absorb(&mut after, absorbed..end);
+            let at = format!("checkpoint after {absorbed} of {planned} planned");
+            assert_eq!(after.checkpoint(), live.checkpoint(), "{at}");
+            assert_eq!(after.scores(), live.scores(), "{at}");
+            for name in ["selection", "candidates"] {
+                assert_eq!(after.model(name), live.model(name), "{at}: {name}");
+            }
+            assert_eq!(after.document(), live.document(), "{at}");
+            assert_eq!(after.total(), live.total(), "{at}");
+        }
+        // Another spec's checkpoint is refused.
+        let mut other = spec();
+        if let KindParams::Canonical(p) = &mut other.params {
+            p.canonical.objects.truncate(1);
+        }
+        let e = Canonical::new(&other)
+            .unwrap()
+            .resume(&live.checkpoint().unwrap())
+            .unwrap_err();
+        assert!(e.contains("objects"), "{e}");
     }
 
     /// `canonical-grasps`: hand targets on the queried object pose, ranked by measured success;

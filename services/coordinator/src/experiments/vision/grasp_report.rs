@@ -307,12 +307,11 @@ impl GraspPart {
                 });
                 Panel {
                     title: format!(
-                        "{} view {}: {} feature {} (s = {:.2}), yaw {:.0}°",
+                        "{} {}: {}f feature {}, yaw {:.0}°",
                         family.as_str(),
                         d.view,
-                        d.grasp.name(),
+                        d.grasp.fingers(),
                         d.feature,
-                        d.strength,
                         d.hand.to_degrees()
                     ),
                     x_label: "x (px)".into(),
