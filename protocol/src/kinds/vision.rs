@@ -168,7 +168,7 @@ impl Params for VisionParams {
 pub static BUILTINS: &[Builtin] = &[
     Builtin {
         name: "vision-quick",
-        doc: "aspect recognition on the cup and the mug: 400 rendered images each, 2 splits of 50 test images, 96 × 96 pixels; grasp choice from images of 16 rect- and 16 tri-prisms, one pass",
+        doc: "aspect recognition on the cup and the mug: 400 rendered images each, 2 splits of 50 test images, 96 × 96 pixels; grasp choice from images of 16 rect- and 16 tri-prisms, one pass, against the blind policy of haptic-quick run inside",
         params: || {
             KindParams::Vision(VisionParams {
                 vision: VisionTable {
@@ -199,7 +199,7 @@ pub static BUILTINS: &[Builtin] = &[
     },
     Builtin {
         name: "vision-full",
-        doc: "seed 004's protocol: cup, block, mug and spray bottle, 2,000 rendered images each, 10 splits of 100 test images; seed 000's grasp choice from images of 60 rect- and 60 tri-prisms, 2-fold cross-validation",
+        doc: "seed 004's protocol: cup, block, mug and spray bottle, 2,000 rendered images each, 10 splits of 100 test images; seed 000's grasp choice from images of 60 rect- and 60 tri-prisms, 2-fold cross-validation, against the blind policy of haptic-full run inside",
         params: || {
             KindParams::Vision(VisionParams {
                 vision: VisionTable {

@@ -195,6 +195,9 @@ impl Experiment for Adaptation {
             return;
         };
         let lane = &mut self.lanes[l];
+        // A replay absorbs before any plan: the lane's first item (the demonstration) must be
+        // counted as emitted first, or every later item's number and seed would be off by one.
+        lane.begin();
         match c.spec {
             TrialSpec::Adapt(a) => {
                 let outcome = match c.result {

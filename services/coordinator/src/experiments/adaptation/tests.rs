@@ -332,6 +332,48 @@ fn a_checkpoint_and_the_log_after_it_rebuild_the_run() {
     assert!(e.contains("lanes"), "{e}");
 }
 
+/// A restart that finds only a prefix of the planned items in the store (and every outcome of
+/// them) plans exactly the live run's next items again: same specs, seeds included.
+#[test]
+fn a_replay_of_a_prefix_plans_the_same_next_items() {
+    let mut live = quick();
+    let (log, _) = drive(&mut live, |_| false);
+    let n = log.len();
+    for prefix in [1, n / 3, n / 2] {
+        let mut again = quick();
+        for (p, _) in &log[..prefix] {
+            again.restore(0, p);
+        }
+        for (i, (p, r)) in log[..prefix].iter().enumerate() {
+            again.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: 0,
+                    spec: &p.spec,
+                    result: r,
+                },
+                &mut Effects::default(),
+            );
+        }
+        let ctx = PlanCtx::unbounded(prefix as u64, 0);
+        let Plan::Items(next) = again.plan(ctx, &mut Effects::default()).unwrap() else {
+            panic!("nothing planned after a prefix of {prefix}")
+        };
+        let want: Vec<&TrialSpec> = log[prefix..prefix + next.len()]
+            .iter()
+            .map(|(p, _)| &p.spec)
+            .collect();
+        let got: Vec<&TrialSpec> = next.iter().map(|p| &p.spec).collect();
+        // The same items, though a lane may hand them out in another order than the live
+        // run's batches did: compare as sets.
+        let mut want: Vec<String> = want.iter().map(|s| format!("{s:?}")).collect();
+        let mut got: Vec<String> = got.iter().map(|s| format!("{s:?}")).collect();
+        want.sort();
+        got.sort();
+        assert_eq!(got, want, "after a prefix of {prefix}");
+    }
+}
+
 #[test]
 fn drops_redo_the_correction_and_too_many_give_up() {
     // The first correction drops: redone once, and the lane finishes.

@@ -14,7 +14,7 @@ use super::{Canonical, Kept};
 
 /// Bumped whenever the saved state changes: an older checkpoint is refused and recovery
 /// replays the whole log.
-const FORMAT: u32 = 1;
+const FORMAT: u32 = 2;
 
 /// A candidate's best restart: its key (object, finger model, BIC?, candidate), score and fit.
 type SavedBest = (
@@ -36,6 +36,8 @@ struct Saved {
     datasets: Vec<Option<GraspDataset>>,
     best: Vec<SavedBest>,
     tallies: BTreeMap<Group, Tally>,
+    /// The grasp plan was made (it may be empty: no selection chose anything).
+    grasps_built: bool,
     grasps_absorbed: usize,
     grasps_failed: u64,
 }
@@ -58,6 +60,7 @@ impl Canonical {
                 .map(|(k, v)| (*k, v.score, v.outcome.clone()))
                 .collect(),
             tallies: self.grasps.tallies.clone(),
+            grasps_built: self.grasps.built,
             grasps_absorbed: self.grasps.absorbed,
             grasps_failed: self.grasps.failed,
         };
@@ -89,7 +92,7 @@ impl Canonical {
             .collect();
         if self.fits_done() {
             self.selections = (0..self.objects()).map(|i| self.chosen(i)).collect();
-            if self.grasps_planned > 0 {
+            if s.grasps_built || self.grasps_planned > 0 {
                 self.grasps
                     .build(&self.table, self.seed, &self.selections, &self.datasets);
             }

@@ -283,6 +283,13 @@ impl GraspPart {
         }
     }
 
+    /// Data and learning are absorbed, and the test waits for the haptic experiment's final
+    /// policies.
+    pub fn waits_for_policies(&self) -> bool {
+        let s = &self.state;
+        s.started[1] && s.absorbed[1] == s.planned[1] && !s.started[2]
+    }
+
     /// Every phase planned and absorbed.
     pub fn done(&self) -> bool {
         let s = &self.state;

@@ -491,6 +491,65 @@ fn part_a_resumes_from_a_checkpoint_at_every_boundary() {
     assert!(fresh().resume(&plain.checkpoint().unwrap()).is_err());
 }
 
+/// A checkpoint taken with the haptic experiment's items in flight (half of its models phase
+/// absorbed, the data items not at all), resumed on a fresh experiment that absorbs the rest
+/// under the same item numbers, ends where the whole run ended.
+#[test]
+fn part_a_resumes_with_haptic_items_in_flight() {
+    let (whole, _) = run();
+    let mut v = fresh();
+    let Plan::Items(first) = v
+        .plan(PlanCtx::unbounded(0, 0), &mut Effects::default())
+        .unwrap()
+    else {
+        panic!()
+    };
+    let numbered: Vec<Item> = (0..).zip(first).collect();
+    let (haptic, data): (Vec<Item>, Vec<Item>) = numbered
+        .iter()
+        .cloned()
+        .partition(|(_, p)| HapticPart::is_mine(p.phase));
+    let half = haptic.len() / 2;
+    let mut d = Driver::resumed(v, numbered.len() as u64, numbered.len() as u64);
+    d.absorb(&haptic[..half]);
+    let mut resumed = fresh();
+    resumed.resume(&d.v.checkpoint().unwrap()).unwrap();
+    let mut d = Driver::resumed(resumed, d.next, d.outstanding);
+    d.absorb(&haptic[half..]);
+    d.absorb(&data);
+    loop {
+        match d.plan() {
+            Step::Items(items) => d.absorb(&items),
+            Step::Done => break,
+            Step::Wait => panic!("nothing outstanding, yet waiting"),
+        }
+    }
+    assert_eq!(d.v.checkpoint(), whole.v.checkpoint());
+    assert_eq!(d.v.scores(), whole.v.scores());
+}
+
+/// A store written by a build without the haptic experiment inside part (a): a grasp test
+/// item restored before any haptic item fails the experiment with a message, and nothing is
+/// planned on top of the old layout.
+#[test]
+fn an_older_layout_fails_the_experiment_with_a_message() {
+    let mut v = fresh();
+    let old_test = Planned {
+        phase: TEST,
+        spec: TrialSpec::Grasp(GraspSpec::seed000(
+            1,
+            ObjectFamily::RectPrism,
+            ContactSubset::T1,
+        )),
+    };
+    v.restore(0, &old_test);
+    let e = v
+        .plan(PlanCtx::unbounded(1, 1), &mut Effects::default())
+        .err()
+        .expect("the old layout is refused");
+    assert!(e.contains("older Prehend"), "{e}");
+}
+
 /// Restoring planned items (a restart before any checkpoint) counts them per phase, and the
 /// haptic experiment's under their own numbers, so the replay plans nothing twice.
 #[test]

@@ -40,9 +40,10 @@ use super::{
     mix,
 };
 
-/// Bumped whenever the checkpoint's layout changes: an older one is refused and the whole log
-/// replayed (2: part (a)'s haptic experiment).
-const CHECKPOINT_FORMAT: u32 = 2;
+/// Changed whenever the checkpoint's layout changes: an older one is refused and the whole log
+/// replayed. A large tag ("VIS" 2: part (a)'s haptic experiment), since the first layout began
+/// with a small count where this stands.
+const CHECKPOINT_FORMAT: u32 = 0x5649_5302;
 
 pub const KIND: Registered = Registered {
     kind: "vision",
@@ -121,6 +122,9 @@ pub struct Vision {
     served: Vec<Option<Arc<AspectModel>>>,
     /// Part (a), when the spec has `[vision.grasp]`.
     grasp: Option<grasp::GraspPart>,
+    /// Set when restored items do not follow this build's item layout (a store written by an
+    /// older build): the experiment then fails with this message instead of running on.
+    layout_error: Option<String>,
 }
 
 impl Vision {
@@ -140,6 +144,7 @@ impl Vision {
                 .clone()
                 .map(|t| grasp::GraspPart::new(*t, mix(spec.seed, 0x6a)))
                 .transpose()?,
+            layout_error: None,
         })
     }
 
@@ -196,13 +201,27 @@ impl Experiment for Vision {
         }
         phases
     }
+    /// Part (a)'s phase, or its haptic experiment's while the grasp test waits for its policies.
     fn phase(&self) -> u32 {
-        self.grasp.as_ref().map_or(0, grasp::GraspPart::phase)
+        match &self.grasp {
+            Some(g) if g.waits_for_policies() => g.haptic.phase(),
+            Some(g) => g.phase(),
+            None => 0,
+        }
     }
     fn total(&self) -> u64 {
         self.aspect_total() + self.grasp.as_ref().map_or(0, grasp::GraspPart::total)
     }
     fn restore(&mut self, item: u64, planned: &Planned) {
+        if let Some(g) = &self.grasp
+            && planned.phase == grasp::TEST
+            && g.haptic.counters.planned == 0
+            && self.layout_error.is_none()
+        {
+            self.layout_error = Some(format!(
+                "item {item} is a grasp test planned before any item of the haptic experiment that this build runs inside part (a): an older Prehend planned it. Its trial log is kept as it is; submit the spec again to run it with this build"
+            ));
+        }
         match &mut self.grasp {
             Some(g) if HapticPart::is_mine(planned.phase) => g.haptic.restore(item, planned),
             Some(g) if planned.phase > 0 => g.restore(planned),
@@ -212,6 +231,9 @@ impl Experiment for Vision {
     /// The aspect items, part (a)'s data items and its haptic experiment's at once (they do
     /// not depend on each other); part (a)'s later phases as the ones before them are absorbed.
     fn plan(&mut self, ctx: PlanCtx, out: &mut Effects) -> Result<Plan, String> {
+        if let Some(e) = &self.layout_error {
+            return Err(e.clone());
+        }
         let total = self.aspect_total();
         let mut items: Vec<Planned> = (self.planned..total)
             .map(|i| Planned {
