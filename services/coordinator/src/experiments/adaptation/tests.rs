@@ -129,6 +129,22 @@ fn drive_with(
     (log, store)
 }
 
+/// Absorbs the log's items `range` into `exp`, in item order.
+fn absorb_range(exp: &mut Adaptation, log: &Log, range: std::ops::Range<usize>) {
+    for i in range {
+        let (p, r) = &log[i];
+        exp.absorb(
+            &Committed {
+                item: i as u64,
+                phase: 0,
+                spec: &p.spec,
+                result: r,
+            },
+            &mut Effects::default(),
+        );
+    }
+}
+
 fn quick() -> Adaptation {
     Adaptation::new(&builtin("adaptation-quick").unwrap()).unwrap()
 }
@@ -260,36 +276,11 @@ fn a_checkpoint_and_the_log_after_it_rebuild_the_run() {
                 Plan::Items(items) => planned += items.len(),
                 _ => panic!("the replay planned less than the live run"),
             }
-            while i < planned {
-                let (p, r) = &log[i];
-                exp.absorb(
-                    &Committed {
-                        item: i as u64,
-                        phase: 0,
-                        spec: &p.spec,
-                        result: r,
-                    },
-                    &mut Effects::default(),
-                );
-                planned_at.push(planned);
-                i += 1;
-            }
+            absorb_range(&mut exp, &log, i..planned);
+            planned_at.resize(planned, planned);
+            i = planned;
         }
     }
-    let absorb = |exp: &mut Adaptation, range: std::ops::Range<usize>| {
-        for i in range {
-            let (p, r) = &log[i];
-            exp.absorb(
-                &Committed {
-                    item: i as u64,
-                    phase: 0,
-                    spec: &p.spec,
-                    result: r,
-                },
-                &mut Effects::default(),
-            );
-        }
-    };
     let n = log.len();
     for k in [1, n / 4, n / 2, 3 * n / 4, n - 1, n] {
         // After absorbing k items (and before the next plan), the live run had planned this many.
@@ -298,13 +289,13 @@ fn a_checkpoint_and_the_log_after_it_rebuild_the_run() {
         for (p, _) in &log[..planned] {
             before.restore(0, p);
         }
-        absorb(&mut before, 0..k);
+        absorb_range(&mut before, &log, 0..k);
         let mut after = quick();
         after.resume(&before.checkpoint().unwrap()).unwrap();
         for (p, _) in &log[planned..] {
             after.restore(0, p);
         }
-        absorb(&mut after, k..n);
+        absorb_range(&mut after, &log, k..n);
         assert!(
             matches!(
                 after.plan(PlanCtx::unbounded(n as u64, 0), &mut Effects::default()),
@@ -344,17 +335,7 @@ fn a_replay_of_a_prefix_plans_the_same_next_items() {
         for (p, _) in &log[..prefix] {
             again.restore(0, p);
         }
-        for (i, (p, r)) in log[..prefix].iter().enumerate() {
-            again.absorb(
-                &Committed {
-                    item: i as u64,
-                    phase: 0,
-                    spec: &p.spec,
-                    result: r,
-                },
-                &mut Effects::default(),
-            );
-        }
+        absorb_range(&mut again, &log, 0..prefix);
         let ctx = PlanCtx::unbounded(prefix as u64, 0);
         let Plan::Items(next) = again.plan(ctx, &mut Effects::default()).unwrap() else {
             panic!("nothing planned after a prefix of {prefix}")

@@ -44,6 +44,18 @@ fn fresh() -> Vision {
     Vision::new(&ExperimentSpec::from_toml(SPEC).unwrap()).unwrap()
 }
 
+/// A fresh experiment and its first plan (data items and the haptic models phase).
+fn first_plan() -> (Vision, Vec<Planned>) {
+    let mut v = fresh();
+    let Plan::Items(first) = v
+        .plan(PlanCtx::unbounded(0, 0), &mut Effects::default())
+        .unwrap()
+    else {
+        panic!("nothing planned at first")
+    };
+    (v, first)
+}
+
 /// An item and its number.
 type Item = (u64, Planned);
 
@@ -497,13 +509,7 @@ fn part_a_resumes_from_a_checkpoint_at_every_boundary() {
 #[test]
 fn part_a_resumes_with_haptic_items_in_flight() {
     let (whole, _) = run();
-    let mut v = fresh();
-    let Plan::Items(first) = v
-        .plan(PlanCtx::unbounded(0, 0), &mut Effects::default())
-        .unwrap()
-    else {
-        panic!()
-    };
+    let (v, first) = first_plan();
     let numbered: Vec<Item> = (0..).zip(first).collect();
     let (haptic, data): (Vec<Item>, Vec<Item>) = numbered
         .iter()
@@ -554,13 +560,7 @@ fn an_older_layout_fails_the_experiment_with_a_message() {
 /// haptic experiment's under their own numbers, so the replay plans nothing twice.
 #[test]
 fn part_a_restores_planned_items() {
-    let mut v = fresh();
-    let Plan::Items(first) = v
-        .plan(PlanCtx::unbounded(0, 0), &mut Effects::default())
-        .unwrap()
-    else {
-        panic!()
-    };
+    let (_, first) = first_plan();
     assert!(first.iter().any(|p| HapticPart::is_mine(p.phase)));
     let mut again = Driver::resumed(fresh(), first.len() as u64, first.len() as u64);
     for (i, p) in first.iter().enumerate() {
