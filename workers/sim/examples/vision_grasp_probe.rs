@@ -96,7 +96,14 @@ fn main() {
         size: 64,
         train: views[..half].to_vec(),
         test: views[half..].iter().map(|v| v.view.clone()).collect(),
-        learn: OrientationSettings::default(),
+        learn: {
+            // EXT=px: the longest link a constellation may grow by (tuning the type choice).
+            let mut l = OrientationSettings::default();
+            if let Some(v) = std::env::var("EXT").ok().and_then(|v| v.parse().ok()) {
+                l.extend_max = v;
+            }
+            l
+        },
         seed: 3,
     };
     let t = Instant::now();
