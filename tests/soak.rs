@@ -1,7 +1,7 @@
 //! A bounded soak: null and grasp trials under random worker kills and repeated coordinator
 //! kill -9 / restart cycles. Passes when every experiment ends with each trial done exactly
 //! once, the store reopens every time, a long-lived worker's anonymous memory stays flat (growth after
-//! its warm-up under 10% in the 10-minute soak, 50% in the suite's 60 s) and the store stays
+//! its warm-up under 10% in the 10-minute soak, 50% + 8 MiB in the suite's 60 s) and the store stays
 //! bounded.
 //!
 //! In the suite it runs 60 s with 4 workers and 20 coordinator cycles; `scripts/soak` runs it
@@ -66,8 +66,13 @@ fn soak_with_worker_kills_and_coordinator_restarts() {
     let cycles = env("PREHEND_SOAK_CYCLES", 20);
     // The bound, 10%, is the 10-minute soak's (scripts/soak sets it). In the suite's
     // 60 s the debug worker's heap is still settling (its median rose 5%, 16% and 34% from the
-    // middle to the last third on three runs), so the suite catches only gross leaks: 50%.
+    // middle to the last third on three runs), so the suite catches only gross leaks: 50%, and
+    // 8 MiB beyond it, since the whole heap is about 8 MB and one step as a buffer or a size
+    // class first fills moves it by megabytes (a CI run went 8.2 → 12.9 MB in two steps, at 35
+    // and 55 s, flat in between). A leak of 100 bytes per null trial crosses 8 MiB within the
+    // run; subtler ones are the 10-minute soak's, which has no slack.
     let rss_pct = env("PREHEND_SOAK_RSS_PCT", 50);
+    let rss_slack_kb = env("PREHEND_SOAK_RSS_SLACK_KB", 8192);
     let mut c = Cluster::new();
     c.start_coordinator(&["--lease-timeout", "5"]);
     // Worker 0 lives through the whole soak: its memory is the one measured.
@@ -152,8 +157,8 @@ fn soak_with_worker_kills_and_coordinator_restarts() {
     );
     assert_eq!(restarts, cycles, "every coordinator cycle ran");
     assert!(
-        rss_start > 0 && rss_end * 100 < rss_start * (100 + rss_pct),
-        "worker anonymous RSS grew {rss_start} → {rss_end} kB (bound {rss_pct}%)"
+        rss_start > 0 && rss_end * 100 < rss_start * (100 + rss_pct) + rss_slack_kb * 100,
+        "worker anonymous RSS grew {rss_start} → {rss_end} kB (bound {rss_pct}% + {rss_slack_kb} kB)"
     );
     assert!(store < 1 << 30, "the store grew to {store} bytes");
 }
