@@ -69,8 +69,8 @@ fn soak_with_worker_kills_and_coordinator_restarts() {
     // middle to the last third on three runs), so the suite catches only gross leaks: 50%, and
     // 8 MiB beyond it, since the whole heap is about 8 MB and one step as a buffer or a size
     // class first fills moves it by megabytes (a CI run went 8.2 → 12.9 MB in two steps, at 35
-    // and 55 s, flat in between). A leak of a kept spec or outcome per trial (kilobytes) still
-    // crosses it within the run; subtler ones are the 10-minute soak's, which has no slack.
+    // and 55 s, flat in between). Only a gross leak grows the heap by both within the run;
+    // subtler ones are the 10-minute soak's, which has no slack.
     let rss_pct = env("PREHEND_SOAK_RSS_PCT", 50);
     let rss_slack_kb = env("PREHEND_SOAK_RSS_SLACK_KB", 8192);
     let mut c = Cluster::new();
