@@ -243,9 +243,7 @@ fn builtin_learn() -> AspectLearnParams {
 /// learners rebuilt from the served model do, and refuses bad images saying why. Returns the
 /// served model.
 fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
-    use prehend_learn::constellation::PrimitiveField;
-    use prehend_learn::orientation_model::{import, params, recommend};
-    use prehend_learn::steerable::{PrimitiveKind, Responses};
+    use prehend_learn::orientation_model::{learners, recommend, texel_field};
     use prehend_protocol::grasp::ObjectFamily;
     use prehend_protocol::vision_grasp::{OrientationModel, PrismView, image_seed};
 
@@ -311,14 +309,11 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
         .map(|p| (p.clamp(0.0, 1.0) * 255.0).round() / 255.0)
         .collect();
     let gray = Gray::new(64, 64, pixels.clone()).unwrap();
-    let field = PrimitiveField::new(
-        PrimitiveKind::Texel,
-        &Responses::new(&gray, &model.learn.scales).unwrap(),
-    );
-    let mine: Vec<_> = model
-        .features
+    let field = texel_field(&gray, &model.learn.scales).unwrap();
+    let mine: Vec<_> = learners(&model)
+        .unwrap()
         .iter()
-        .map(|f| recommend(&import(params(&model.learn, 0), f).unwrap(), &field))
+        .map(|l| recommend(l, &field))
         .collect();
 
     let rt = tokio::runtime::Runtime::new().unwrap();

@@ -67,8 +67,7 @@ fn teleop(t: &TeleopSpec, o: &TeleopOutcome) -> Result<(), String> {
         in_range("position", *p, -10.0, 10.0)?;
     }
     for q in &o.orientations {
-        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        in_range("orientation's norm", norm, 1.0 - 1e-6, 1.0 + 1e-6)?;
+        unit_norm("orientation's norm", q)?;
     }
     for j in &o.joints {
         in_range("joint angle", *j, -10.0, 10.0)?;
@@ -90,13 +89,18 @@ fn in_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
     })
 }
 
+/// A unit vector or quaternion, within 1e-6 of norm 1.
+fn unit_norm(name: &str, v: &[f64]) -> Result<(), String> {
+    let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    in_range(name, norm, 1.0 - 1e-6, 1.0 + 1e-6)
+}
+
 fn smoke(o: &SmokeOutcome) -> Result<(), String> {
     ensure(
         ["box", "cylinder", "prism"].contains(&o.shape.as_str()),
         || format!("shape '{:.40}' is not box, cylinder or prism", o.shape),
     )?;
-    let norm = o.rest_rotation.iter().map(|q| q * q).sum::<f64>().sqrt();
-    in_range("rest_rotation's norm", norm, 1.0 - 1e-6, 1.0 + 1e-6)?;
+    unit_norm("rest_rotation's norm", &o.rest_rotation)?;
     for p in o.rest_position {
         in_range("rest_position", p, -10.0, 10.0)?;
     }
@@ -238,8 +242,7 @@ fn policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), Strin
             format!("finger {} twice or out of range", k.finger)
         })?;
         fingers |= 1 << k.finger;
-        let norm = k.normal.iter().map(|v| v * v).sum::<f64>().sqrt();
-        in_range("contact normal's norm", norm, 1.0 - 1e-6, 1.0 + 1e-6)?;
+        unit_norm("contact normal's norm", &k.normal)?;
         for v in k.position {
             in_range("contact position", v, -1.0, 1.0)?;
         }

@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 use prehend_protocol::grasp::{GraspContact, GraspOutcome};
 use prehend_protocol::vision_grasp::{
-    OrientationFeature, OrientationSettings, Recommended, YawGrasp,
+    OrientationFeature, OrientationModel, OrientationSettings, Recommended, YawGrasp,
 };
 
 use crate::circular::{VonMises, VonMisesMixture};
@@ -12,7 +12,7 @@ use crate::constellation::{Constellation, Link, PrimitiveField};
 use crate::contact::Contact;
 use crate::error::LearnError;
 use crate::orientation_learning::{Feature, OrientationLearner, OrientationParams};
-use crate::steerable::PrimitiveKind;
+use crate::steerable::{Gray, PrimitiveKind, Responses};
 
 /// The learner's parameters from the protocol's settings (offsets unfolded: one learner sees
 /// objects of different symmetries; each case is checked modulo its own).
@@ -50,6 +50,26 @@ pub fn export(f: &Feature) -> OrientationFeature {
         wrong: f.wrong.clone(),
         expected_mu0: f.expected_utility(),
     }
+}
+
+/// The served model's learners, one per grasp type (in [`GraspType::ALL`] order), as the
+/// `orientation` policy and the report's drawings rebuild them.
+///
+/// [`GraspType::ALL`]: prehend_protocol::vision_grasp::GraspType::ALL
+pub fn learners(model: &OrientationModel) -> Result<Vec<OrientationLearner>, LearnError> {
+    model
+        .features
+        .iter()
+        .map(|f| import(params(&model.learn, 0), f))
+        .collect()
+}
+
+/// An image's texel field at the filter `scales`: what part (a)'s learner reads.
+pub fn texel_field(img: &Gray, scales: &[f64]) -> Result<PrimitiveField, LearnError> {
+    Ok(PrimitiveField::new(
+        PrimitiveKind::Texel,
+        &Responses::new(img, scales)?,
+    ))
 }
 
 /// A learner holding `features` (as [`export`] wrote them), ready to recommend.

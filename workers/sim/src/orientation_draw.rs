@@ -3,9 +3,7 @@
 //! recommendation is drawn with the constellation that made it, where it was found.
 
 use prehend_learn::edgel::{EdgeParams, EdgelMap};
-use prehend_learn::orientation_learning::OrientationLearner;
-use prehend_learn::orientation_model::{import, params};
-use prehend_learn::steerable::{PrimitiveKind, Responses};
+use prehend_learn::orientation_model::{learners, texel_field};
 use prehend_protocol::vision::MAX_DRAWN_EDGELS;
 use prehend_protocol::vision_grasp::{
     GraspType, OrientationDrawOutcome, OrientationDrawSpec, OrientationDrawing, OrientationModel,
@@ -35,18 +33,11 @@ pub fn run(
     let model: OrientationModel = prehend_protocol::codec::from_postcard(bytes)
         .map_err(|e| TrialError::InvalidSpec(format!("orientation-draw: the model: {e}")))?;
     let invalid = |e: prehend_learn::error::LearnError| TrialError::InvalidSpec(e.to_string());
-    let learners: Vec<OrientationLearner> = model
-        .features
-        .iter()
-        .map(|f| import(params(&model.learn, 0), f).map_err(invalid))
-        .collect::<Result<_, _>>()?;
+    let learners = learners(&model).map_err(invalid)?;
     let mut drawings = Vec::new();
     for (v, view) in spec.views.iter().enumerate() {
         let img = gray(&render(view, model.size)?)?;
-        let field = prehend_learn::constellation::PrimitiveField::new(
-            PrimitiveKind::Texel,
-            &Responses::new(&img, &model.learn.scales).map_err(invalid)?,
-        );
+        let field = texel_field(&img, &model.learn.scales).map_err(invalid)?;
         let edgels: Vec<[u16; 2]> = EdgelMap::new(&img, &EDGES)
             .map_err(invalid)?
             .edges()
@@ -80,7 +71,6 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use prehend_learn::constellation::PrimitiveField;
     use prehend_learn::orientation_model::recommend;
     use prehend_protocol::grasp::ObjectFamily;
     use prehend_protocol::vision_grasp::{
@@ -152,14 +142,10 @@ mod tests {
         assert_eq!(out.validate(&spec), Ok(()));
         assert!(out.drawings.len() >= 2, "{} drawings", out.drawings.len());
         for d in &out.drawings {
-            let img = gray(&render(&views[d.view as usize], 64).unwrap()).unwrap();
-            let field = PrimitiveField::new(
-                PrimitiveKind::Texel,
-                &Responses::new(&img, &learn.scales).unwrap(),
-            );
-            let g = d.grasp.index();
-            let learner = import(params(&model.learn, 0), &model.features[g]).unwrap();
-            let served = recommend(&learner, &field).unwrap();
+            let field =
+                crate::view_grasps::field(&views[d.view as usize], 64, &learn.scales).unwrap();
+            let learner = &learners(&model).unwrap()[d.grasp.index()];
+            let served = recommend(learner, &field).unwrap();
             assert!((served.yaw - d.hand).abs() < 1e-12, "{d:?}");
             assert!((served.strength - d.strength).abs() < 1e-12);
             let c = &learner.features[d.feature as usize].constellation;

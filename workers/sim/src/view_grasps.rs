@@ -7,8 +7,7 @@ use std::f64::consts::TAU;
 use nalgebra::Vector3;
 use prehend_learn::constellation::PrimitiveField;
 use prehend_learn::orientation_learning::{Case, OrientationLearner, Step};
-use prehend_learn::orientation_model::{export, params, recommend, yaw_grasp};
-use prehend_learn::steerable::{PrimitiveKind, Responses};
+use prehend_learn::orientation_model::{export, params, recommend, texel_field, yaw_grasp};
 use prehend_protocol::grasp::{ObjectFamily, ObjectPose, ObjectSpec};
 use prehend_protocol::vision_grasp::{
     GraspType, OrientationLearnOutcome, OrientationLearnSpec, OrientationModel,
@@ -51,10 +50,8 @@ pub fn render(view: &PrismView, size: u32) -> Result<Image, TrialError> {
 
 /// The image's texel field, as the learner reads it.
 pub fn field(view: &PrismView, size: u32, scales: &[f64]) -> Result<PrimitiveField, TrialError> {
-    let img = render(view, size)?;
-    let responses =
-        Responses::new(&gray(&img)?, scales).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
-    Ok(PrimitiveField::new(PrimitiveKind::Texel, &responses))
+    texel_field(&gray(&render(view, size)?)?, scales)
+        .map_err(|e| TrialError::InvalidSpec(e.to_string()))
 }
 
 /// The prism a data item of `seed` grasps: its geometry and pose, drawn as a grasp trial

@@ -212,21 +212,7 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
     }
     let half = log.len() / 2;
     let mut fx = Effects::default();
-    let replay = |exp: &mut Adaptation, range: std::ops::Range<usize>, fx: &mut Effects| {
-        for i in range {
-            let (p, r) = &log[i];
-            exp.absorb(
-                &Committed {
-                    item: i as u64,
-                    phase: 0,
-                    spec: &p.spec,
-                    result: r,
-                },
-                fx,
-            );
-        }
-    };
-    replay(&mut again, 0..half, &mut fx);
+    absorb_range(&mut again, &log, 0..half);
     match again
         .plan(
             PlanCtx::unbounded(log.len() as u64, (log.len() - half) as u64),
@@ -238,7 +224,7 @@ fn a_replay_of_the_log_rebuilds_every_mixture_and_plans_nothing_twice() {
         Plan::Items(items) => panic!("planned {} items twice", items.len()),
         Plan::Done => panic!("done with outcomes outstanding"),
     }
-    replay(&mut again, half..log.len(), &mut fx);
+    absorb_range(&mut again, &log, half..log.len());
     assert!(matches!(
         again
             .plan(PlanCtx::unbounded(log.len() as u64, 0), &mut fx)

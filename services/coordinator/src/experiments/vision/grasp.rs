@@ -68,7 +68,7 @@ pub const ARMS: [&str; 8] = [
     "oracle",
 ];
 
-/// The served model's snapshot name (version 1, once learned).
+/// The served model's name: its snapshot (version 1, once learned), model and policy.
 pub const MODEL: &str = "orientation";
 
 /// Grid steps either side of a yaw that its label score sums over (15° at 24 yaws).

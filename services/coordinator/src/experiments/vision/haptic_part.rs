@@ -29,8 +29,7 @@ pub const PHASES: [&str; 3] = ["haptic models", "haptic learning", "haptic test"
 pub struct Counters {
     /// Inner items planned (the next one's inner number).
     pub planned: u64,
-    pub absorbed: u64,
-    /// Vision item → inner item, for the items not absorbed yet.
+    /// Vision item → inner item, for the items not absorbed yet (the inner outstanding).
     pub inner: BTreeMap<u64, u64>,
     pub done: bool,
 }
@@ -76,7 +75,7 @@ impl HapticPart {
             return Ok(Vec::new());
         }
         let c = &self.counters;
-        let ctx = PlanCtx::unbounded(c.planned, c.planned - c.absorbed);
+        let ctx = PlanCtx::unbounded(c.planned, c.inner.len() as u64);
         let items = match self.haptic.plan(ctx, out)? {
             Plan::Items(items) => items,
             Plan::Wait => Vec::new(),
@@ -107,7 +106,6 @@ impl HapticPart {
         let Some(inner) = self.counters.inner.remove(&c.item) else {
             return;
         };
-        self.counters.absorbed += 1;
         self.haptic.absorb(
             &Committed {
                 item: inner,

@@ -420,11 +420,11 @@ impl Experiment for Vision {
         if self.grasp.is_some() {
             served.extend([
                 Served {
-                    name: "orientation",
+                    name: grasp::MODEL,
                     endpoint: Endpoint::Model,
                 },
                 Served {
-                    name: "orientation",
+                    name: grasp::MODEL,
                     endpoint: Endpoint::Policy,
                 },
             ]);
@@ -432,7 +432,7 @@ impl Experiment for Vision {
         served
     }
     fn model(&self, name: &str) -> Option<(u64, String)> {
-        if name == "orientation" {
+        if name == grasp::MODEL {
             let g = self.grasp.as_ref()?;
             let m = g.state.model.as_ref();
             return Some((
@@ -455,7 +455,7 @@ impl Experiment for Vision {
         })
     }
     fn policy_task(&self, name: &str, query: Vec<u8>) -> Result<super::PolicyTask, ErrorReply> {
-        if let (Some(g), "orientation") = (&self.grasp, name) {
+        if let (Some(g), grasp::MODEL) = (&self.grasp, name) {
             let served = g.served.clone();
             return Ok(Box::new(move || orientation_serve::answer(served, &query)));
         }

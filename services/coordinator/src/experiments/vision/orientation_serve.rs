@@ -12,9 +12,7 @@
 
 use std::sync::Arc;
 
-use prehend_learn::constellation::PrimitiveField;
 use prehend_learn::orientation_learning::OrientationLearner;
-use prehend_learn::steerable::{PrimitiveKind, Responses};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::vision_grasp::{GraspType, OrientationModel, Recommended};
 use serde::Deserialize;
@@ -42,17 +40,8 @@ pub struct Served {
 
 impl Served {
     pub fn new(model: &OrientationModel) -> Result<Self, String> {
-        let learners = model
-            .features
-            .iter()
-            .map(|f| {
-                prehend_learn::orientation_model::import(
-                    prehend_learn::orientation_model::params(&model.learn, 0),
-                    f,
-                )
-                .map_err(|e| e.to_string())
-            })
-            .collect::<Result<_, _>>()?;
+        let learners =
+            prehend_learn::orientation_model::learners(model).map_err(|e| e.to_string())?;
         Ok(Self {
             size: model.size,
             scales: model.learn.scales.clone(),
@@ -90,8 +79,8 @@ pub fn answer(served: Option<Arc<Served>>, query: &[u8]) -> Result<Vec<u8>, Erro
             img.width, img.height
         )));
     }
-    let responses = Responses::new(&img, &served.scales).map_err(|e| bad(e.to_string()))?;
-    let field = PrimitiveField::new(PrimitiveKind::Texel, &responses);
+    let field = prehend_learn::orientation_model::texel_field(&img, &served.scales)
+        .map_err(|e| bad(e.to_string()))?;
     let per_type: Vec<Option<Recommended>> = served
         .learners
         .iter()
