@@ -1,5 +1,5 @@
-//! Byte layouts of the store's keys: `<exp id> 0x00 <u64 big-endian>`, so that a prefix scan
-//! returns one experiment's records in numeric order. Experiment ids never contain NUL.
+//! Byte layouts of the store's keys: `<exp id> 0x00 [tag] <u64 big-endian>`, so that a prefix
+//! scan returns one experiment's records in numeric order. Experiment ids never contain NUL.
 
 pub const SCHEMA: &[u8] = b"schema";
 
@@ -17,10 +17,26 @@ pub fn exp_end(exp: &str) -> Vec<u8> {
     k
 }
 
-pub fn item(exp: &str, n: u64) -> Vec<u8> {
+/// The key of a block of items (`block.rs`): `<exp id> 0x00 'B' <u64 big-endian>`. Schema 5's
+/// one key per item had no 'B' (`is_item_key`).
+pub fn item_block(exp: &str, block: u64) -> Vec<u8> {
     let mut k = exp_prefix(exp);
-    k.extend_from_slice(&n.to_be_bytes());
+    k.push(b'B');
+    k.extend_from_slice(&block.to_be_bytes());
     k
+}
+
+/// Whether an `items` key is schema 5's `<exp id> 0x00 <item u64>`, not a block's.
+pub fn is_item_key(key: &[u8]) -> bool {
+    key.len() >= 9 && key[key.len() - 9] == 0
+}
+
+/// The experiment id of an `items` key of either layout.
+pub fn exp_of_item_key(key: &[u8]) -> Option<&str> {
+    let end = key
+        .len()
+        .checked_sub(if is_item_key(key) { 9 } else { 10 })?;
+    std::str::from_utf8(&key[..end]).ok()
 }
 
 pub fn model_prefix(exp: &str, model: &str) -> Vec<u8> {

@@ -6,16 +6,21 @@
 //! group many commits per flush and acknowledge nothing before it returns.
 
 mod archive;
+mod block;
 pub mod export;
 mod keys;
 pub mod migrate;
 mod records;
 
-use std::collections::HashMap;
+use std::collections::btree_map::Entry as BTreeEntry;
+use std::collections::hash_map::Entry;
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use sled::transaction::{ConflictableTransactionError, TransactionError};
+
+use block::Block;
 
 pub use records::{
     CommitOutcome, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome, Summary,
@@ -25,10 +30,13 @@ pub use records::{
 const CACHE_BYTES: u64 = 16 << 20;
 
 /// Bumped whenever a record layout changes; a store written by another schema is refused.
-/// Schema 5 moved the trial log out of sled into files and added the archive (`archive.rs`),
-/// keeping every record of schema 4: a schema-4 store's log is moved on open, and the store
-/// marked 5 (an older build would find no log).
-pub const SCHEMA_VERSION: u32 = 5;
+/// Schema 5 moved the trial log out of sled into files and added the archive (`archive.rs`);
+/// schema 6 keeps items in blocks of 64 per sled key (`block.rs`). Both keep every record of
+/// schema 4: an older store is brought up to date on open, and marked 6 (an older build would
+/// find no log, or no items).
+pub const SCHEMA_VERSION: u32 = 6;
+/// The first schema whose trial log is in files.
+const LOG_IN_FILES_SINCE: u32 = 5;
 /// The oldest schema whose records are this schema's: stores and exports of it are read as
 /// they are.
 pub const SAME_RECORDS_SINCE: u32 = 4;
@@ -160,12 +168,13 @@ impl Store {
                         message: "schema version".into(),
                     }
                 })?;
-                if (SAME_RECORDS_SINCE..SCHEMA_VERSION).contains(&found) {
-                    tracing::info!(
-                        found,
-                        "moving the trial log out of sled (schema {SCHEMA_VERSION})"
-                    );
+                if (SAME_RECORDS_SINCE..LOG_IN_FILES_SINCE).contains(&found) {
+                    tracing::info!(found, "moving the trial log out of sled");
                     self.move_log_out_of_sled()?;
+                }
+                if (SAME_RECORDS_SINCE..SCHEMA_VERSION).contains(&found) {
+                    tracing::info!(found, "putting items in blocks (schema {SCHEMA_VERSION})");
+                    self.items_into_blocks()?;
                     self.meta
                         .insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes())?;
                     self.db.flush()?;
@@ -245,13 +254,40 @@ impl Store {
             .collect()
     }
 
-    /// Plans new work items (not yet leased), atomically. A transaction, not a `sled::Batch`:
-    /// sled 0.34 keeps kilobytes per key in memory after large batches (1.4 GB after 2^19
-    /// items in batches of 4096, 0.1 GB in transactions of the same size: `examples/sled_memory.rs`).
+    /// Plans new work items (not yet leased), or overwrites items, atomically. A transaction,
+    /// not a `sled::Batch`: sled 0.34 keeps kilobytes per key in memory after large batches
+    /// (`examples/sled_memory.rs`).
     pub fn put_items(&self, exp: &str, items: &[(u64, ItemRecord)]) -> Result<()> {
-        let encoded: Vec<(Vec<u8>, Vec<u8>)> = items
-            .iter()
-            .map(|(item, rec)| (keys::item(exp, *item), records::encode(rec)))
+        // A block may hold items being committed: its read-modify-write is the writer's.
+        let _writer = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let mut blocks: BTreeMap<u64, Block> = BTreeMap::new();
+        for (item, rec) in items {
+            let b = block::of(*item);
+            let blk = match blocks.entry(b) {
+                BTreeEntry::Occupied(e) => e.into_mut(),
+                BTreeEntry::Vacant(e) => e.insert(self.block(exp, b)?.unwrap_or(Block::empty(b))),
+            };
+            blk.set(*item, records::encode(rec));
+        }
+        let written = self.write_blocks(blocks.iter().map(|(b, blk)| (exp, *b, blk)));
+        self.written(written)
+    }
+
+    /// One block of items, if sled holds it.
+    fn block(&self, exp: &str, b: u64) -> Result<Option<Block>> {
+        self.items
+            .get(keys::item_block(exp, b))?
+            .map(|raw| Block::decode(b, &raw))
+            .transpose()
+    }
+
+    /// Writes blocks of items in one transaction.
+    fn write_blocks<'a>(
+        &self,
+        blocks: impl Iterator<Item = (&'a str, u64, &'a Block)>,
+    ) -> Result<()> {
+        let encoded: Vec<(Vec<u8>, Vec<u8>)> = blocks
+            .map(|(exp, b, blk)| (keys::item_block(exp, b), blk.encode()))
             .collect();
         let result = self.items.transaction(|tx| {
             for (k, v) in &encoded {
@@ -259,25 +295,26 @@ impl Store {
             }
             Ok::<_, ConflictableTransactionError<StoreError>>(())
         });
-        self.written(match result {
+        match result {
             Ok(()) => Ok(()),
             Err(TransactionError::Abort(e)) => Err(e),
             Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
-        })
+        }
     }
 
     pub fn item(&self, exp: &str, item: u64) -> Result<Option<ItemRecord>> {
         // sled first: a record being archived is in the archive before it leaves sled.
-        match self.items.get(keys::item(exp, item))? {
-            Some(v) => records::decode("items", &v).map(Some),
-            None => self
-                .archive
-                .of(exp)?
-                .items
-                .get(item)?
-                .map(|v| records::decode("items", &v))
-                .transpose(),
+        if let Some(blk) = self.block(exp, block::of(item))?
+            && let Some(v) = blk.get(item)
+        {
+            return records::decode("items", v).map(Some);
         }
+        self.archive
+            .of(exp)?
+            .items
+            .get(item)?
+            .map(|v| records::decode("items", &v))
+            .transpose()
     }
 
     /// Every item of an experiment, in item order.
@@ -305,7 +342,8 @@ impl Store {
         // Only this turns items from pending to committed, so their states read here stay true.
         let _writer = self.writer.lock().unwrap_or_else(|p| p.into_inner());
         let mut results = Vec::with_capacity(group.len());
-        let mut updated: HashMap<Vec<u8>, Vec<u8>> = HashMap::new();
+        // The blocks read, and whether one of their items was marked.
+        let mut blocks: HashMap<(&str, u64), (Option<Block>, bool)> = HashMap::new();
         let mut logs: HashMap<&str, (Arc<archive::ExpArchive>, Vec<Vec<u8>>)> = HashMap::new();
         type Pending<'a> = &'a (Arc<archive::ExpArchive>, Vec<Vec<u8>>);
         for req in group {
@@ -313,12 +351,12 @@ impl Store {
                 logs.insert(&req.exp, (self.archive.of(&req.exp)?, Vec::new()));
             }
             let (a, entries) = logs.get_mut(req.exp.as_str()).expect("inserted above");
-            let key = keys::item(&req.exp, req.item);
-            if updated.contains_key(&key) {
-                results.push(CommitOutcome::Duplicate);
-                continue;
-            }
-            let Some(raw) = self.items.get(&key)? else {
+            let b = block::of(req.item);
+            let (blk, marked) = match blocks.entry((req.exp.as_str(), b)) {
+                Entry::Occupied(e) => e.into_mut(),
+                Entry::Vacant(e) => e.insert((self.block(&req.exp, b)?, false)),
+            };
+            let Some(raw) = blk.as_ref().and_then(|blk| blk.get(req.item)) else {
                 // Only committed items are archived.
                 results.push(if req.item < a.items.len() {
                     CommitOutcome::Duplicate
@@ -327,7 +365,8 @@ impl Store {
                 });
                 continue;
             };
-            let mut rec: ItemRecord = records::decode("items", &raw)?;
+            // A second report of an item in this group finds the first one's mark.
+            let mut rec: ItemRecord = records::decode("items", raw)?;
             if rec.state != ItemState::Pending {
                 results.push(CommitOutcome::Duplicate);
                 continue;
@@ -345,7 +384,10 @@ impl Store {
                 worker: req.worker.clone(),
                 result: req.result.clone(),
             }));
-            updated.insert(key, records::encode(&rec));
+            blk.as_mut()
+                .expect("read above")
+                .set(req.item, records::encode(&rec));
+            *marked = true;
             results.push(CommitOutcome::Committed { seq });
         }
         let logged: Vec<(u64, Pending)> = logs.values().map(|l| (l.0.log.len(), l)).collect();
@@ -361,17 +403,9 @@ impl Store {
         // After a failed transaction some marks may be in sled's memory: the entries stay, and
         // the caller stops (a reopen keeps exactly the entries whose marks reached disk).
         let written = appended.and_then(|()| {
-            let r = self.items.transaction(|tx| {
-                for (k, v) in &updated {
-                    tx.insert(k.as_slice(), v.as_slice())?;
-                }
-                Ok::<_, ConflictableTransactionError<StoreError>>(())
-            });
-            match r {
-                Ok(()) => Ok(()),
-                Err(TransactionError::Abort(e)) => Err(e),
-                Err(TransactionError::Storage(e)) => Err(StoreError::Io(e)),
-            }
+            self.write_blocks(blocks.iter().filter_map(|((exp, b), (blk, marked))| {
+                Some((*exp, *b, blk.as_ref().filter(|_| *marked)?))
+            }))
         });
         self.written(written).map(|()| results)
     }
@@ -422,12 +456,76 @@ impl Store {
     /// nothing is needed at recovery (a durable checkpoint's). Moves at most `max` (so that
     /// one call takes bounded time); returns how many moved.
     pub fn archive(&self, exp: &str, items_below: u64, max: u64) -> Result<u64> {
+        const CHUNK: u64 = 4096;
         let a = self.archive.of(exp)?;
+        let seg = &a.items;
         let committed = |v: &[u8]| {
             records::decode::<ItemRecord>("items", v).map(|r| r.state != ItemState::Pending)
         };
-        let below = items_below.min(a.items.len().saturating_add(max));
-        self.move_prefix(&self.items, &a.items, exp, below, committed)
+        let below = items_below.min(seg.len().saturating_add(max));
+        // Blocks a crash left in sled after their items reached the archive.
+        self.drop_archived_blocks(exp, seg.len().saturating_sub(CHUNK), seg.len())?;
+        let mut moved = 0;
+        loop {
+            let start = seg.len();
+            if start >= below {
+                return Ok(moved);
+            }
+            let mut values = Vec::new();
+            let mut stopped = false;
+            // Scans start at the archive's end, never at 0: sled walks the empty nodes deleted
+            // keys leave, so a scan from 0 costs what was ever archived.
+            let blocks = self
+                .items
+                .range(keys::item_block(exp, block::of(start))..keys::exp_end(exp))
+                .take((CHUNK / block::ITEMS) as usize);
+            'blocks: for kv in blocks {
+                let (k, v) = kv?;
+                for (n, v) in Block::decode(keys::suffix_u64(&k), &v)?.into_entries() {
+                    let next = start + values.len() as u64;
+                    if n < next {
+                        continue; // archived before, its block kept for later items
+                    }
+                    if n != next || n >= below || !committed(&v)? {
+                        stopped = true;
+                        break 'blocks;
+                    }
+                    values.push(v);
+                }
+            }
+            if values.is_empty() {
+                return Ok(moved);
+            }
+            // The marks read above must be durable before their copies are.
+            self.flush_blocking()?;
+            let end = seg.append(start, &values)?;
+            moved += values.len() as u64;
+            self.drop_archived_blocks(exp, start, end)?;
+            self.flush_blocking()?;
+            if stopped {
+                return Ok(moved);
+            }
+        }
+    }
+
+    /// Deletes from sled the blocks among items `from..end` whose every record is archived
+    /// (all below `end`). A block also holding later items stays until they are archived.
+    fn drop_archived_blocks(&self, exp: &str, from: u64, end: u64) -> Result<()> {
+        if from >= end {
+            return Ok(());
+        }
+        // Under the writer, so that no item is planned into a block being deleted.
+        let _writer = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let mut batch = sled::Batch::default();
+        for b in block::of(from)..=block::of(end - 1) {
+            if let Some(blk) = self.block(exp, b)?
+                && blk.last().is_some_and(|last| last < end)
+            {
+                batch.remove(keys::item_block(exp, b));
+            }
+        }
+        let r = self.items.apply_batch(batch);
+        self.written(r.map_err(StoreError::Io))
     }
 
     /// Drops trial-log entries at the log's end whose items are not marked committed: a
@@ -460,6 +558,61 @@ impl Store {
             );
             log.truncate(n)?;
         }
+        Ok(())
+    }
+
+    /// Rewrites schema 5's one sled key per item as blocks (`block.rs`), a block per
+    /// transaction (its records in, the per-item keys out), so a crash in the middle leaves
+    /// each item in one layout or the other and the next open finishes.
+    fn items_into_blocks(&self) -> Result<()> {
+        let corrupt = || StoreError::Corrupt {
+            tree: "items",
+            message: "a key without an experiment".into(),
+        };
+        let mut pending: Option<(String, Block, Vec<sled::IVec>)> = None;
+        let write = |(exp, fresh, old): (String, Block, Vec<sled::IVec>)| -> Result<()> {
+            let b = block::of(fresh.first);
+            let mut blk = self.block(&exp, b)?.unwrap_or(Block::empty(b));
+            for (n, v) in fresh.into_entries() {
+                blk.set(n, v);
+            }
+            let (key, value) = (keys::item_block(&exp, b), blk.encode());
+            let r = self.items.transaction(|tx| {
+                tx.insert(key.as_slice(), value.as_slice())?;
+                for k in &old {
+                    tx.remove(k)?;
+                }
+                Ok::<_, ConflictableTransactionError<StoreError>>(())
+            });
+            r.map_err(|e| match e {
+                TransactionError::Abort(e) => e,
+                TransactionError::Storage(e) => StoreError::Io(e),
+            })
+        };
+        for kv in self.items.iter() {
+            let (k, v) = kv?;
+            if !keys::is_item_key(&k) {
+                continue;
+            }
+            let exp = keys::exp_of_item_key(&k).ok_or_else(corrupt)?;
+            let n = keys::suffix_u64(&k);
+            let same = |p: &(String, Block, Vec<sled::IVec>)| {
+                p.0 == exp && block::of(p.1.first) == block::of(n)
+            };
+            if !pending.as_ref().is_some_and(same) {
+                if let Some(p) = pending.take() {
+                    write(p)?;
+                }
+                pending = Some((exp.to_string(), Block::empty(block::of(n)), Vec::new()));
+            }
+            let p = pending.as_mut().expect("set above");
+            p.1.set(n, v.to_vec());
+            p.2.push(k);
+        }
+        if let Some(p) = pending.take() {
+            write(p)?;
+        }
+        self.db.flush()?;
         Ok(())
     }
 
@@ -502,68 +655,6 @@ impl Store {
             write(&p)?;
         }
         Ok(())
-    }
-
-    /// Moves `tree`'s records of `exp` numbered below `below` into `seg`, in order, while
-    /// `movable` says so.
-    ///
-    /// A chunk at a time: append it to the archive (durably), delete it from sled, flush sled.
-    /// So a crash can leave records in both places only in the last chunk archived, which is
-    /// where leftovers are looked for. Scans start at the archive's end, never at 0: sled
-    /// walks the empty nodes deleted keys leave, so a scan from 0 costs what was ever archived.
-    fn move_prefix(
-        &self,
-        tree: &sled::Tree,
-        seg: &archive::Segment,
-        exp: &str,
-        below: u64,
-        movable: impl Fn(&[u8]) -> Result<bool>,
-    ) -> Result<u64> {
-        const CHUNK: u64 = 4096;
-        let remove = |from: u64, to: u64| -> Result<()> {
-            let mut batch = sled::Batch::default();
-            for k in tree
-                .range(keys::item(exp, from)..keys::item(exp, to))
-                .keys()
-            {
-                batch.remove(k?);
-            }
-            let r = tree.apply_batch(batch);
-            self.written(r.map_err(StoreError::Io))
-        };
-        let len = seg.len();
-        remove(len.saturating_sub(CHUNK), len.min(below))?;
-        let mut moved = 0;
-        loop {
-            let start = seg.len();
-            let chunk: Vec<(u64, sled::IVec)> = tree
-                .range(keys::item(exp, start)..keys::item(exp, below))
-                .take(CHUNK as usize)
-                .map(|kv| kv.map(|(k, v)| (keys::suffix_u64(&k), v)))
-                .collect::<std::result::Result<_, _>>()?;
-            let full = chunk.len() as u64 == CHUNK;
-            let mut values = Vec::new();
-            let mut stopped = false;
-            for (n, v) in &chunk {
-                if *n != start + values.len() as u64 || !movable(v)? {
-                    stopped = true;
-                    break;
-                }
-                values.push(v.to_vec());
-            }
-            if values.is_empty() {
-                return Ok(moved);
-            }
-            // The marks read above must be durable before their copies are.
-            self.flush_blocking()?;
-            let end = seg.append(start, &values)?;
-            moved += values.len() as u64;
-            remove(start, end)?;
-            self.flush_blocking()?;
-            if stopped || !full {
-                return Ok(moved);
-            }
-        }
     }
 
     /// The model snapshots of `exp` (name, version, bytes), in key order.
@@ -717,14 +808,16 @@ impl Store {
 }
 
 /// The items of one experiment from number `from` on, in order, decoded: the archived ones,
-/// then sled's. Items archived meanwhile leave a gap in sled's keys, which sends the cursor
+/// then sled's. Items archived meanwhile leave a gap in sled's blocks, which sends the cursor
 /// back to the archive (they reach it before they leave sled).
 struct Numbered<'a> {
     store: &'a Store,
     exp: String,
     archive: Option<Arc<archive::ExpArchive>>,
     next: u64,
+    /// sled's blocks from the cursor on, and the rest of the last one read.
     sled: Option<sled::Iter>,
+    block: VecDeque<(u64, Vec<u8>)>,
     error: Option<StoreError>,
 }
 
@@ -740,6 +833,7 @@ impl<'a> Numbered<'a> {
             archive,
             next: from,
             sled: None,
+            block: VecDeque::new(),
             error,
         }
     }
@@ -753,6 +847,7 @@ impl<'a> Numbered<'a> {
         loop {
             if self.archived(self.next) {
                 self.sled = None;
+                self.block.clear();
                 let n = self.next;
                 let a = self.archive.as_ref().expect("archived");
                 let v = a.items.get(n)?;
@@ -760,18 +855,22 @@ impl<'a> Numbered<'a> {
                 self.next += 1;
                 return Ok(Some((n, records::decode("items", &v)?)));
             }
+            if let Some((n, v)) = self.block.pop_front() {
+                if n < self.next || (n > self.next && self.archived(self.next)) {
+                    continue;
+                }
+                self.next = n + 1;
+                return Ok(Some((n, records::decode("items", &v)?)));
+            }
             let (exp, next) = (&self.exp, self.next);
-            let it = self
-                .sled
-                .get_or_insert_with(|| tree.range(keys::item(exp, next)..keys::exp_end(exp)));
+            let it = self.sled.get_or_insert_with(|| {
+                tree.range(keys::item_block(exp, block::of(next))..keys::exp_end(exp))
+            });
             match it.next().transpose()? {
                 Some((k, v)) => {
-                    let n = keys::suffix_u64(&k);
-                    if n > self.next && self.archived(self.next) {
-                        continue;
-                    }
-                    self.next = n + 1;
-                    return Ok(Some((n, records::decode("items", &v)?)));
+                    self.block = Block::decode(keys::suffix_u64(&k), &v)?
+                        .into_entries()
+                        .into()
                 }
                 None if self.archived(self.next) => continue,
                 None => return Ok(None),

@@ -240,7 +240,12 @@ fn archiving_moves_committed_items_and_every_read_still_finds_them() {
     let archive = usage.iter().find(|u| u.what == "archive").unwrap();
     assert_eq!(archive.entries, 4321);
     let items = usage.iter().find(|u| u.what == "items").unwrap();
-    assert_eq!(items.entries, 10_000 - 4321, "archived items leave sled");
+    // Blocks of 64 items: those wholly archived leave sled, the one holding 4288..4351 stays.
+    assert_eq!(
+        items.entries,
+        10_000u64.div_ceil(64) - 4321 / 64,
+        "archived items leave sled"
+    );
 
     // An archived item is a duplicate; the log goes on where it was.
     let r = store
@@ -282,7 +287,7 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     store
         .commit(&(0..100).map(|i| req("e", i)).collect::<Vec<_>>())
         .unwrap();
-    store.archive("e", 60, u64::MAX).unwrap();
+    store.archive("e", 70, u64::MAX).unwrap();
     let before = snapshot(&store, "e");
     store.flush_blocking().unwrap();
     drop(store);
@@ -299,12 +304,12 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), before);
     assert_eq!(std::fs::metadata(&seg).unwrap().len(), seg_len);
-    assert_eq!(std::fs::metadata(&idx).unwrap().len(), 60 * 8);
+    assert_eq!(std::fs::metadata(&idx).unwrap().len(), 70 * 8);
     // A torn index: its last entries zeroed (offset 0 is record 0, whole by itself), then
     // an index behind its records. Every whole record is indexed again.
     drop(store);
     let mut index = std::fs::read(&idx).unwrap();
-    index[57 * 8..].fill(0);
+    index[67 * 8..].fill(0);
     std::fs::write(&idx, &index).unwrap();
     let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), before);
@@ -312,8 +317,9 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
     std::fs::write(&idx, &std::fs::read(&idx).unwrap()[..10 * 8]).unwrap();
     let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), before);
-    assert_eq!(std::fs::metadata(&idx).unwrap().len(), 60 * 8);
-    // A flipped byte inside an archived record is reported, not returned.
+    assert_eq!(std::fs::metadata(&idx).unwrap().len(), 70 * 8);
+    // A flipped byte inside an archived record is reported, not returned (item 0's block,
+    // 0..63, is wholly archived, so only the archive holds it).
     drop(store);
     let mut bytes = std::fs::read(&seg).unwrap();
     bytes[12] ^= 0xff;
@@ -446,11 +452,17 @@ fn a_schema_4_stores_log_moves_out_of_sled_on_open() {
             ]
         );
     }
+    assert_eq!(store.items("b").count(), 5001);
     drop(store);
     let db = raw_sled(dir.path());
     assert!(
         !db.tree_names().iter().any(|n| n.as_ref() == b"outcomes"),
         "sled keeps no log"
+    );
+    assert_eq!(
+        db.open_tree("items").unwrap().len() as u64,
+        1 + 5001u64.div_ceil(64),
+        "one key per block"
     );
     let schema = db
         .open_tree("meta")
@@ -475,14 +487,9 @@ fn log_entries_of_items_a_crash_left_pending_are_dropped_on_open() {
     drop(store);
     {
         // The log's entries were written, the marks of the last two items were not.
-        let db = raw_sled(dir.path());
-        let items = db.open_tree("items").unwrap();
-        for i in [2, 7] {
-            items
-                .insert(raw_key("e", i), postcard::to_stdvec(&item(0)).unwrap())
-                .unwrap();
-        }
-        db.flush().unwrap();
+        let store = open_store(dir.path());
+        store.put_items("e", &[(2, item(0)), (7, item(0))]).unwrap();
+        store.flush_blocking().unwrap();
     }
     let store = open_store(dir.path());
     assert_eq!(store.log_len("e").unwrap(), 1);
@@ -495,4 +502,59 @@ fn log_entries_of_items_a_crash_left_pending_are_dropped_on_open() {
     );
     let logged: Vec<u64> = store.log("e", 0).map(|r| r.unwrap().1.item).collect();
     assert_eq!(logged, [4, 7]);
+}
+
+#[test]
+fn a_schema_5_stores_items_go_into_blocks_on_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (0..150u64, 1000..1003u64);
+    {
+        // What schema 5 wrote: one sled key per item.
+        let db = raw_sled(dir.path());
+        db.open_tree("meta")
+            .unwrap()
+            .insert("schema", &5u32.to_be_bytes())
+            .unwrap();
+        let items = db.open_tree("items").unwrap();
+        for (exp, range) in [("a", a.clone()), ("a-b", b.clone())] {
+            for i in range {
+                items
+                    .insert(
+                        raw_key(exp, i),
+                        postcard::to_stdvec(&item(i as u32)).unwrap(),
+                    )
+                    .unwrap();
+            }
+        }
+        db.flush().unwrap();
+    }
+    let store = open_store(dir.path());
+    for (exp, range) in [("a", a.clone()), ("a-b", b.clone())] {
+        let read: Vec<(u64, u32)> = store
+            .items(exp)
+            .map(|r| r.map(|(n, rec)| (n, rec.phase)).unwrap())
+            .collect();
+        assert_eq!(read, range.map(|i| (i, i as u32)).collect::<Vec<_>>());
+    }
+    assert_eq!(
+        store
+            .commit(&[req("a", 149), req("a", 150), req("a-b", 1001)])
+            .unwrap(),
+        vec![
+            CommitOutcome::Committed { seq: 0 },
+            CommitOutcome::UnknownItem,
+            CommitOutcome::Committed { seq: 0 }
+        ]
+    );
+    store.flush_blocking().unwrap();
+    drop(store);
+    let db = raw_sled(dir.path());
+    let keys = db.open_tree("items").unwrap().len();
+    assert_eq!(keys, 3 + 1, "blocks 0..2 of a, block 15 of a-b");
+    drop(db);
+    let store = open_store(dir.path());
+    assert_eq!(
+        store.item("a", 149).unwrap().unwrap().state,
+        ItemState::Done { seq: 0 }
+    );
 }

@@ -219,13 +219,16 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
         "it was written with outcomes held"
     );
     assert!(newest.log_position < live.done, "a tail to replay");
-    // sled keeps the items from the newest checkpoint's lowest unabsorbed one; the rest are
-    // archived.
+    // sled keeps the items from the newest checkpoint's lowest unabsorbed one (in blocks of
+    // 64: from that item's block); the rest are archived.
     for job in s.take_archive_due() {
         job.run(&s.store, u64::MAX).unwrap();
     }
     assert_eq!(entries(&s, "archive"), newest.unabsorbed[0]);
-    assert_eq!(entries(&s, "items"), live.next_item - newest.unabsorbed[0]);
+    assert_eq!(
+        entries(&s, "items"),
+        (live.next_item - 1) / 64 - newest.unabsorbed[0] / 64 + 1
+    );
     assert_eq!(entries(&s, "log"), live.log_position);
     drop(s);
 

@@ -1,0 +1,138 @@
+//! Items in blocks: the records of items `64·b .. 64·b + 64` of one experiment share one sled
+//! key (schema 6). sled's cost is per operation, not per byte (`examples/commit_speed.rs`), so
+//! planning, committing and archiving a group of consecutive items takes one sled operation
+//! per block instead of one per item.
+//!
+//! A block's value is its items' records back to back, in item order, each
+//! `[u8 offset in the block][u32 length, little-endian][record]`; items not planned yet, or
+//! already archived and dropped, are simply absent.
+
+use crate::{Result, StoreError};
+
+pub const ITEMS: u64 = 64;
+
+pub fn of(item: u64) -> u64 {
+    item / ITEMS
+}
+
+/// One block's records: (item number, encoded `ItemRecord`), in item order.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Block {
+    pub first: u64,
+    entries: Vec<(u64, Vec<u8>)>,
+}
+
+impl Block {
+    pub fn empty(block: u64) -> Self {
+        Self {
+            first: block * ITEMS,
+            entries: Vec::new(),
+        }
+    }
+
+    pub fn decode(block: u64, raw: &[u8]) -> Result<Self> {
+        let corrupt = |message: &str| StoreError::Corrupt {
+            tree: "items",
+            message: format!("block {block}: {message}"),
+        };
+        let mut b = Self::empty(block);
+        let mut rest = raw;
+        while !rest.is_empty() {
+            let (&offset, tail) = rest.split_first().ok_or_else(|| corrupt("truncated"))?;
+            let len = tail
+                .get(..4)
+                .map(|l| u32::from_le_bytes(l.try_into().expect("4 bytes")) as usize)
+                .ok_or_else(|| corrupt("truncated length"))?;
+            let value = tail
+                .get(4..4 + len)
+                .ok_or_else(|| corrupt("truncated record"))?;
+            let item = b.first + offset as u64;
+            if u64::from(offset) >= ITEMS || b.entries.last().is_some_and(|(n, _)| *n >= item) {
+                return Err(corrupt("records out of order"));
+            }
+            b.entries.push((item, value.to_vec()));
+            rest = &tail[4 + len..];
+        }
+        Ok(b)
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        let size = self.entries.iter().map(|(_, v)| 5 + v.len()).sum();
+        let mut out = Vec::with_capacity(size);
+        for (item, v) in &self.entries {
+            out.push((item - self.first) as u8);
+            out.extend_from_slice(&(v.len() as u32).to_le_bytes());
+            out.extend_from_slice(v);
+        }
+        out
+    }
+
+    pub fn get(&self, item: u64) -> Option<&[u8]> {
+        self.position(item)
+            .ok()
+            .map(|i| self.entries[i].1.as_slice())
+    }
+
+    /// Sets an item's record; the item must be in this block.
+    pub fn set(&mut self, item: u64, value: Vec<u8>) {
+        debug_assert_eq!(of(item) * ITEMS, self.first);
+        match self.position(item) {
+            Ok(i) => self.entries[i].1 = value,
+            Err(i) => self.entries.insert(i, (item, value)),
+        }
+    }
+
+    pub fn into_entries(self) -> Vec<(u64, Vec<u8>)> {
+        self.entries
+    }
+
+    /// The last item held, if any.
+    pub fn last(&self) -> Option<u64> {
+        self.entries.last().map(|(n, _)| *n)
+    }
+
+    fn position(&self, item: u64) -> std::result::Result<usize, usize> {
+        self.entries.binary_search_by_key(&item, |(n, _)| *n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blocks_round_trip_and_keep_item_order() {
+        let mut b = Block::empty(3);
+        b.set(200, vec![1, 2, 3]);
+        b.set(192, vec![]);
+        b.set(255, vec![9; 300]);
+        b.set(200, vec![4]);
+        let raw = b.encode();
+        // offset 0, empty; offset 8, [4]; offset 63, 300 bytes.
+        assert_eq!(raw.len(), 5 + 6 + 305);
+        assert_eq!(&raw[..5], &[0, 0, 0, 0, 0]);
+        let back = Block::decode(3, &raw).unwrap();
+        assert_eq!(back, b);
+        assert_eq!(back.get(200), Some(&[4u8][..]));
+        assert_eq!(back.get(201), None);
+        assert_eq!(back.last(), Some(255));
+        let items: Vec<u64> = back.into_entries().iter().map(|(n, _)| *n).collect();
+        assert_eq!(items, [192, 200, 255]);
+    }
+
+    #[test]
+    fn damaged_blocks_are_corrupt_not_a_panic() {
+        let mut b = Block::empty(0);
+        b.set(1, vec![7; 10]);
+        b.set(2, vec![7; 10]);
+        let raw = b.encode();
+        for cut in (1..raw.len()).filter(|c| *c != 15) {
+            assert!(Block::decode(0, &raw[..cut]).is_err(), "cut at {cut}");
+        }
+        let mut swapped = raw.clone();
+        swapped[0] = 2;
+        swapped[15] = 1;
+        assert!(Block::decode(0, &swapped).is_err());
+        assert!(Block::decode(0, &[64, 0, 0, 0, 0]).is_err());
+    }
+}
