@@ -12,12 +12,11 @@ use std::time::Duration;
 
 use common::*;
 
-/// A bound on the coordinator's resident memory at 200,000 trials. Planning everything up
-/// front took ~3.6 kB per item (over 700 MB here); now the coordinator's own state is bounded
-/// by the planning window, but sled 0.34 keeps state per stored page in memory, so the process
-/// still grows with the store (docs/architecture.md, "Memory and restarts": 287 MB measured
-/// here, 350 MB at 10⁶, 916 MB at 10⁷; the issue's goal is 300 MB at any size).
-const MAX_RSS_MB: u64 = 400;
+/// The issue's bound on the coordinator's resident memory, at any size. Planning everything up
+/// front took ~3.6 kB per item (over 700 MB at 200,000 trials); now the coordinator holds the
+/// planning window and sled holds only blocks in flight (docs/architecture.md, "Memory and
+/// restarts": `prehend bench scale` peaks at 160 MB at 10⁷ trials).
+const MAX_RSS_MB: u64 = 300;
 
 fn peak_rss_mb(pid: u32) -> u64 {
     std::fs::read_to_string(format!("/proc/{pid}/status"))

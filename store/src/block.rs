@@ -31,29 +31,24 @@ impl Block {
     }
 
     pub fn decode(block: u64, raw: &[u8]) -> Result<Self> {
-        let corrupt = |message: &str| StoreError::Corrupt {
-            tree: "items",
-            message: format!("block {block}: {message}"),
-        };
         let mut b = Self::empty(block);
-        let mut rest = raw;
-        while !rest.is_empty() {
-            let (&offset, tail) = rest.split_first().ok_or_else(|| corrupt("truncated"))?;
-            let len = tail
-                .get(..4)
-                .map(|l| u32::from_le_bytes(l.try_into().expect("4 bytes")) as usize)
-                .ok_or_else(|| corrupt("truncated length"))?;
-            let value = tail
-                .get(4..4 + len)
-                .ok_or_else(|| corrupt("truncated record"))?;
-            let item = b.first + offset as u64;
-            if u64::from(offset) >= ITEMS || b.entries.last().is_some_and(|(n, _)| *n >= item) {
-                return Err(corrupt("records out of order"));
-            }
+        for entry in Raw::new(block, raw) {
+            let (item, value) = entry?;
             b.entries.push((item, value.to_vec()));
-            rest = &tail[4 + len..];
         }
         Ok(b)
+    }
+
+    /// One item's record in an encoded block, read in place (a lookup copies nothing else).
+    pub fn find(block: u64, raw: &[u8], item: u64) -> Result<Option<&[u8]>> {
+        for entry in Raw::new(block, raw) {
+            match entry? {
+                (n, value) if n == item => return Ok(Some(value)),
+                (n, _) if n > item => break,
+                _ => {}
+            }
+        }
+        Ok(None)
     }
 
     pub fn encode(&self) -> Vec<u8> {
@@ -96,6 +91,54 @@ impl Block {
     }
 }
 
+/// The entries of an encoded block, checked as they are read.
+struct Raw<'a> {
+    block: u64,
+    rest: &'a [u8],
+    last: Option<u64>,
+}
+
+impl<'a> Raw<'a> {
+    fn new(block: u64, raw: &'a [u8]) -> Self {
+        Self {
+            block,
+            rest: raw,
+            last: None,
+        }
+    }
+
+    fn corrupt(&mut self, message: &str) -> StoreError {
+        self.rest = &[];
+        StoreError::Corrupt {
+            tree: "items",
+            message: format!("block {}: {message}", self.block),
+        }
+    }
+}
+
+impl<'a> Iterator for Raw<'a> {
+    type Item = Result<(u64, &'a [u8])>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let rest = self.rest;
+        let (&offset, tail) = rest.split_first()?;
+        let Some(len) = tail.get(..4) else {
+            return Some(Err(self.corrupt("truncated length")));
+        };
+        let len = u32::from_le_bytes(len.try_into().expect("4 bytes")) as usize;
+        let Some(value) = tail.get(4..4 + len) else {
+            return Some(Err(self.corrupt("truncated record")));
+        };
+        let item = self.block * ITEMS + offset as u64;
+        if u64::from(offset) >= ITEMS || self.last.is_some_and(|n| n >= item) {
+            return Some(Err(self.corrupt("records out of order")));
+        }
+        self.last = Some(item);
+        self.rest = &tail[4 + len..];
+        Some(Ok((item, value)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -115,6 +158,9 @@ mod tests {
         assert_eq!(back, b);
         assert_eq!(back.get(200), Some(&[4u8][..]));
         assert_eq!(back.get(201), None);
+        assert_eq!(Block::find(3, &raw, 200).unwrap(), Some(&[4u8][..]));
+        assert_eq!(Block::find(3, &raw, 255).unwrap().map(<[u8]>::len), Some(300));
+        assert_eq!(Block::find(3, &raw, 193).unwrap(), None);
         assert_eq!(back.last(), Some(255));
         let items: Vec<u64> = back.into_entries().iter().map(|(n, _)| *n).collect();
         assert_eq!(items, [192, 200, 255]);
@@ -134,5 +180,6 @@ mod tests {
         swapped[15] = 1;
         assert!(Block::decode(0, &swapped).is_err());
         assert!(Block::decode(0, &[64, 0, 0, 0, 0]).is_err());
+        assert!(Block::find(0, &raw[..20], 2).is_err());
     }
 }

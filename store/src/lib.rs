@@ -304,8 +304,9 @@ impl Store {
 
     pub fn item(&self, exp: &str, item: u64) -> Result<Option<ItemRecord>> {
         // sled first: a record being archived is in the archive before it leaves sled.
-        if let Some(blk) = self.block(exp, block::of(item))?
-            && let Some(v) = blk.get(item)
+        let b = block::of(item);
+        if let Some(raw) = self.items.get(keys::item_block(exp, b))?
+            && let Some(v) = Block::find(b, &raw, item)?
         {
             return records::decode("items", v).map(Some);
         }

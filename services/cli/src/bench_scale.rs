@@ -139,6 +139,8 @@ async fn one_size(n: u64, workers: usize) -> anyhow::Result<Row> {
         killed.elapsed().as_secs_f64()
     );
     let resumed = Instant::now();
+    // At small sizes the workers finish while the queries above run: say so, not a rate.
+    let left = n - fetch_status(&session, &keys, &id).await?.done;
     let end = wait_done(&session, &keys, &id, n).await?;
     anyhow::ensure!(
         end.state == ExperimentState::Done && end.done == n,
@@ -146,10 +148,14 @@ async fn one_size(n: u64, workers: usize) -> anyhow::Result<Row> {
         end.state,
         end.done
     );
-    eprintln!(
-        "  second half: {:.0} trials/s",
-        (n - n / 2) as f64 / resumed.elapsed().as_secs_f64()
-    );
+    if left == 0 {
+        eprintln!("  every trial was done before the kill");
+    } else {
+        eprintln!(
+            "  after the restart: {left} trials at {:.0} trials/s",
+            left as f64 / resumed.elapsed().as_secs_f64()
+        );
+    }
     let restart_peak_mb = peak_rss_mb(coordinator.id());
 
     for c in &children {
