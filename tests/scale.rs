@@ -15,7 +15,8 @@ use common::*;
 /// The issue's bound on the coordinator's resident memory, at any size. Planning everything up
 /// front took ~3.6 kB per item (over 700 MB at 200,000 trials); now the coordinator holds the
 /// planning window and sled holds only blocks in flight (docs/architecture.md, "Memory and
-/// restarts": `prehend bench scale` peaks at 160 MB at 10⁷ trials).
+/// restarts": `prehend bench scale` peaks at 111 MB before a kill at half done and 145 MB after it,
+/// at 10⁷ trials).
 const MAX_RSS_MB: u64 = 300;
 
 fn peak_rss_mb(pid: u32) -> u64 {

@@ -31,6 +31,9 @@ impl Block {
     }
 
     pub fn decode(block: u64, raw: &[u8]) -> Result<Self> {
+        if block > u64::MAX / ITEMS {
+            return Err(Raw::new(block, raw).corrupt("no such block"));
+        }
         let mut b = Self::empty(block);
         for entry in Raw::new(block, raw) {
             let (item, value) = entry?;
@@ -129,7 +132,9 @@ impl<'a> Iterator for Raw<'a> {
         let Some(value) = tail.get(4..4 + len) else {
             return Some(Err(self.corrupt("truncated record")));
         };
-        let item = self.block * ITEMS + offset as u64;
+        let Some(item) = self.block.checked_mul(ITEMS).map(|f| f + offset as u64) else {
+            return Some(Err(self.corrupt("no such block")));
+        };
         if u64::from(offset) >= ITEMS || self.last.is_some_and(|n| n >= item) {
             return Some(Err(self.corrupt("records out of order")));
         }
@@ -159,7 +164,10 @@ mod tests {
         assert_eq!(back.get(200), Some(&[4u8][..]));
         assert_eq!(back.get(201), None);
         assert_eq!(Block::find(3, &raw, 200).unwrap(), Some(&[4u8][..]));
-        assert_eq!(Block::find(3, &raw, 255).unwrap().map(<[u8]>::len), Some(300));
+        assert_eq!(
+            Block::find(3, &raw, 255).unwrap().map(<[u8]>::len),
+            Some(300)
+        );
         assert_eq!(Block::find(3, &raw, 193).unwrap(), None);
         assert_eq!(back.last(), Some(255));
         let items: Vec<u64> = back.into_entries().iter().map(|(n, _)| *n).collect();
@@ -181,5 +189,8 @@ mod tests {
         assert!(Block::decode(0, &swapped).is_err());
         assert!(Block::decode(0, &[64, 0, 0, 0, 0]).is_err());
         assert!(Block::find(0, &raw[..20], 2).is_err());
+        // A block number no item has (a damaged key).
+        assert!(Block::decode(u64::MAX, &raw).is_err());
+        assert!(Block::find(u64::MAX, &raw, 3).is_err());
     }
 }

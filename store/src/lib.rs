@@ -104,7 +104,8 @@ pub struct Store {
     models: sled::Tree,
     /// The trial logs, and absorbed items moved out of sled.
     archive: archive::Archive,
-    /// Held by `commit`, the one writer of trial logs and item states.
+    /// Held by `commit`, the one writer of trial logs and item states, and by whatever else
+    /// rewrites a block of items (`put_items`, `drop_archived_blocks`).
     writer: Mutex<()>,
     /// The first write that failed with an I/O error (a full disk, say): see
     /// [`Store::write_failure`].
@@ -168,18 +169,26 @@ impl Store {
                         message: "schema version".into(),
                     }
                 })?;
-                if (SAME_RECORDS_SINCE..LOG_IN_FILES_SINCE).contains(&found) {
-                    tracing::info!(found, "moving the trial log out of sled");
-                    self.move_log_out_of_sled()?;
-                }
                 if (SAME_RECORDS_SINCE..SCHEMA_VERSION).contains(&found) {
-                    tracing::info!(found, "putting items in blocks (schema {SCHEMA_VERSION})");
-                    self.items_into_blocks()?;
-                    self.meta
-                        .insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes())?;
+                    if found < LOG_IN_FILES_SINCE {
+                        tracing::info!(found, "moving the trial log out of sled");
+                        self.move_log_out_of_sled()?;
+                    }
+                    // Marked 6 before any item key changes, so that no older build opens a
+                    // store half converted; the flag has the next open finish the job.
+                    let mut mark = sled::Batch::default();
+                    mark.insert(keys::ITEMS_INTO_BLOCKS, &[]);
+                    mark.insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes());
+                    self.meta.apply_batch(mark)?;
                     self.db.flush()?;
                 }
                 if (SAME_RECORDS_SINCE..=SCHEMA_VERSION).contains(&found) {
+                    if self.meta.contains_key(keys::ITEMS_INTO_BLOCKS)? {
+                        tracing::info!(found, "putting items in blocks (schema {SCHEMA_VERSION})");
+                        self.items_into_blocks()?;
+                        self.meta.remove(keys::ITEMS_INTO_BLOCKS)?;
+                        self.db.flush()?;
+                    }
                     // Also after a crash between marking and dropping.
                     if self
                         .db

@@ -551,10 +551,141 @@ fn a_schema_5_stores_items_go_into_blocks_on_open() {
     let db = raw_sled(dir.path());
     let keys = db.open_tree("items").unwrap().len();
     assert_eq!(keys, 3 + 1, "blocks 0..2 of a, block 15 of a-b");
+    let meta = db.open_tree("meta").unwrap();
+    assert_eq!(
+        meta.get("schema").unwrap().unwrap().as_ref(),
+        &SCHEMA_VERSION.to_be_bytes()
+    );
+    assert!(!meta.contains_key("items-into-blocks").unwrap());
+    drop(meta);
     drop(db);
     let store = open_store(dir.path());
     assert_eq!(
         store.item("a", 149).unwrap().unwrap().state,
         ItemState::Done { seq: 0 }
     );
+}
+
+#[test]
+fn a_conversion_into_blocks_cut_short_is_finished_on_the_next_open() {
+    let dir = tempfile::tempdir().unwrap();
+    {
+        // What a crash in the middle leaves: the store marked 6 with the flag, block 0 written
+        // (`[offset][u32 length][record]` per item), items 64..100 still one key each.
+        let db = raw_sled(dir.path());
+        let meta = db.open_tree("meta").unwrap();
+        meta.insert("schema", &6u32.to_be_bytes()).unwrap();
+        meta.insert("items-into-blocks", &[]).unwrap();
+        let items = db.open_tree("items").unwrap();
+        let mut block = Vec::new();
+        for i in 0..64u64 {
+            let rec = postcard::to_stdvec(&item(i as u32)).unwrap();
+            block.push(i as u8);
+            block.extend_from_slice(&(rec.len() as u32).to_le_bytes());
+            block.extend_from_slice(&rec);
+        }
+        let mut key = b"e\0B".to_vec();
+        key.extend_from_slice(&0u64.to_be_bytes());
+        items.insert(key, block).unwrap();
+        for i in 64..100u64 {
+            items
+                .insert(
+                    raw_key("e", i),
+                    postcard::to_stdvec(&item(i as u32)).unwrap(),
+                )
+                .unwrap();
+        }
+        db.flush().unwrap();
+    }
+    let store = open_store(dir.path());
+    let read: Vec<(u64, u32)> = store
+        .items("e")
+        .map(|r| r.map(|(n, rec)| (n, rec.phase)).unwrap())
+        .collect();
+    assert_eq!(read, (0..100).map(|i| (i, i as u32)).collect::<Vec<_>>());
+    drop(store);
+    let db = raw_sled(dir.path());
+    assert_eq!(
+        db.open_tree("items").unwrap().len(),
+        2,
+        "two blocks, no item keys"
+    );
+    assert!(
+        !db.open_tree("meta")
+            .unwrap()
+            .contains_key("items-into-blocks")
+            .unwrap(),
+        "the flag goes once the job is done"
+    );
+}
+
+#[test]
+fn planning_committing_and_archiving_at_once_lose_and_repeat_nothing() {
+    // Three threads share blocks of 64: one plans 37 items at a time, one commits what is
+    // planned 29 at a time, one archives what is committed. Chunks cut blocks anywhere. (With
+    // `put_items` off the writer lock, it fails: a commit's marks are lost.)
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let dir = tempfile::tempdir().unwrap();
+    let store = std::sync::Arc::new(open_store(dir.path()));
+    let n = 6_000u64;
+    let (planned, committed) = (
+        std::sync::Arc::new(AtomicU64::new(0)),
+        std::sync::Arc::new(AtomicU64::new(0)),
+    );
+    let planner = {
+        let (store, planned, committed) = (store.clone(), planned.clone(), committed.clone());
+        std::thread::spawn(move || {
+            for from in (0..n).step_by(37) {
+                // Close behind the commits, so that both keep writing the same blocks.
+                while from > committed.load(Ordering::SeqCst) + 40 {
+                    std::thread::yield_now();
+                }
+                let items: Vec<_> = (from..(from + 37).min(n)).map(|i| (i, item(7))).collect();
+                store.put_items("e", &items).unwrap();
+                planned.store(from + items.len() as u64, Ordering::SeqCst);
+            }
+        })
+    };
+    let committer = {
+        let (store, planned, committed) = (store.clone(), planned.clone(), committed.clone());
+        std::thread::spawn(move || {
+            let mut next = 0;
+            while next < n {
+                let to = planned.load(Ordering::SeqCst).min(next + 29);
+                let reqs: Vec<_> = (next..to).map(|i| req("e", i)).collect();
+                let outcomes = store.commit(&reqs).unwrap();
+                assert!(
+                    outcomes
+                        .iter()
+                        .all(|o| matches!(o, CommitOutcome::Committed { .. })),
+                    "{outcomes:?}"
+                );
+                store.flush_blocking().unwrap();
+                committed.store(to, Ordering::SeqCst);
+                next = to;
+            }
+        })
+    };
+    while !committer.is_finished() {
+        store
+            .archive("e", committed.load(Ordering::SeqCst), u64::MAX)
+            .unwrap();
+    }
+    // The committer first: if it fails, the planner waits for it forever.
+    committer.join().unwrap();
+    planner.join().unwrap();
+    store.archive("e", n - 10, u64::MAX).unwrap();
+    let items: Vec<(u64, ItemRecord)> = store.items("e").map(|r| r.unwrap()).collect();
+    assert!(items.iter().map(|(i, _)| *i).eq(0..n), "every item once");
+    assert!(
+        items
+            .iter()
+            .all(|(_, r)| r.phase == 7 && matches!(r.state, ItemState::Done { .. })),
+        "every item committed"
+    );
+    let mut logged: Vec<u64> = store.log("e", 0).map(|r| r.unwrap().1.item).collect();
+    logged.sort();
+    assert!(logged.into_iter().eq(0..n), "one log entry per item");
+    let again = store.commit(&[req("e", 3), req("e", n - 1)]).unwrap();
+    assert_eq!(again, [CommitOutcome::Duplicate, CommitOutcome::Duplicate]);
 }

@@ -138,9 +138,9 @@ async fn one_size(n: u64, workers: usize) -> anyhow::Result<Row> {
         "  killed at half done; ready again {restart_s:.2} s later ({:.2} s with the sled open)",
         killed.elapsed().as_secs_f64()
     );
-    let resumed = Instant::now();
     // At small sizes the workers finish while the queries above run: say so, not a rate.
     let left = n - fetch_status(&session, &keys, &id).await?.done;
+    let resumed = Instant::now();
     let end = wait_done(&session, &keys, &id, n).await?;
     anyhow::ensure!(
         end.state == ExperimentState::Done && end.done == n,
