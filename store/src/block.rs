@@ -84,9 +84,12 @@ impl Block {
         self.entries
     }
 
-    /// The last item held, if any.
-    pub fn last(&self) -> Option<u64> {
-        self.entries.last().map(|(n, _)| *n)
+    /// The last item an encoded block holds, if any, read in place.
+    pub fn last_in(block: u64, raw: &[u8]) -> Result<Option<u64>> {
+        Raw::new(block, raw)
+            .last()
+            .transpose()
+            .map(|last| last.map(|(n, _)| n))
     }
 
     fn position(&self, item: u64) -> std::result::Result<usize, usize> {
@@ -169,7 +172,8 @@ mod tests {
             Some(300)
         );
         assert_eq!(Block::find(3, &raw, 193).unwrap(), None);
-        assert_eq!(back.last(), Some(255));
+        assert_eq!(Block::last_in(3, &raw).unwrap(), Some(255));
+        assert_eq!(Block::last_in(3, &[]).unwrap(), None);
         let items: Vec<u64> = back.into_entries().iter().map(|(n, _)| *n).collect();
         assert_eq!(items, [192, 200, 255]);
     }
@@ -189,6 +193,7 @@ mod tests {
         assert!(Block::decode(0, &swapped).is_err());
         assert!(Block::decode(0, &[64, 0, 0, 0, 0]).is_err());
         assert!(Block::find(0, &raw[..20], 2).is_err());
+        assert!(Block::last_in(0, &raw[..20]).is_err());
         // A block number no item has (a damaged key).
         assert!(Block::decode(u64::MAX, &raw).is_err());
         assert!(Block::find(u64::MAX, &raw, 3).is_err());

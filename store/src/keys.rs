@@ -33,12 +33,9 @@ pub fn is_item_key(key: &[u8]) -> bool {
     key.len() >= 9 && key[key.len() - 9] == 0
 }
 
-/// The experiment id of an `items` key of either layout.
+/// The experiment id of a schema-5 item key ([`is_item_key`]).
 pub fn exp_of_item_key(key: &[u8]) -> Option<&str> {
-    let end = key
-        .len()
-        .checked_sub(if is_item_key(key) { 9 } else { 10 })?;
-    std::str::from_utf8(&key[..end]).ok()
+    std::str::from_utf8(&key[..key.len().checked_sub(9)?]).ok()
 }
 
 pub fn model_prefix(exp: &str, model: &str) -> Vec<u8> {

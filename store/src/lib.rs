@@ -278,7 +278,7 @@ impl Store {
             };
             blk.set(*item, records::encode(rec));
         }
-        let written = self.write_blocks(blocks.iter().map(|(b, blk)| (exp, *b, blk)));
+        let written = self.write_blocks(blocks.iter().map(|(b, blk)| (exp, *b, blk)), &[]);
         self.written(written)
     }
 
@@ -290,10 +290,11 @@ impl Store {
             .transpose()
     }
 
-    /// Writes blocks of items in one transaction.
+    /// Writes blocks of items, and deletes the `items` keys `removed`, in one transaction.
     fn write_blocks<'a>(
         &self,
         blocks: impl Iterator<Item = (&'a str, u64, &'a Block)>,
+        removed: &[sled::IVec],
     ) -> Result<()> {
         let encoded: Vec<(Vec<u8>, Vec<u8>)> = blocks
             .map(|(exp, b, blk)| (keys::item_block(exp, b), blk.encode()))
@@ -301,6 +302,9 @@ impl Store {
         let result = self.items.transaction(|tx| {
             for (k, v) in &encoded {
                 tx.insert(k.as_slice(), v.as_slice())?;
+            }
+            for k in removed {
+                tx.remove(k)?;
             }
             Ok::<_, ConflictableTransactionError<StoreError>>(())
         });
@@ -413,9 +417,10 @@ impl Store {
         // After a failed transaction some marks may be in sled's memory: the entries stay, and
         // the caller stops (a reopen keeps exactly the entries whose marks reached disk).
         let written = appended.and_then(|()| {
-            self.write_blocks(blocks.iter().filter_map(|((exp, b), (blk, marked))| {
+            let marked = blocks.iter().filter_map(|((exp, b), (blk, marked))| {
                 Some((*exp, *b, blk.as_ref().filter(|_| *marked)?))
-            }))
+            });
+            self.write_blocks(marked, &[])
         });
         self.written(written).map(|()| results)
     }
@@ -528,10 +533,11 @@ impl Store {
         let _writer = self.writer.lock().unwrap_or_else(|p| p.into_inner());
         let mut batch = sled::Batch::default();
         for b in block::of(from)..=block::of(end - 1) {
-            if let Some(blk) = self.block(exp, b)?
-                && blk.last().is_some_and(|last| last < end)
+            let key = keys::item_block(exp, b);
+            if let Some(raw) = self.items.get(&key)?
+                && Block::last_in(b, &raw)?.is_some_and(|last| last < end)
             {
-                batch.remove(keys::item_block(exp, b));
+                batch.remove(key);
             }
         }
         let r = self.items.apply_batch(batch);
@@ -586,18 +592,7 @@ impl Store {
             for (n, v) in fresh.into_entries() {
                 blk.set(n, v);
             }
-            let (key, value) = (keys::item_block(&exp, b), blk.encode());
-            let r = self.items.transaction(|tx| {
-                tx.insert(key.as_slice(), value.as_slice())?;
-                for k in &old {
-                    tx.remove(k)?;
-                }
-                Ok::<_, ConflictableTransactionError<StoreError>>(())
-            });
-            r.map_err(|e| match e {
-                TransactionError::Abort(e) => e,
-                TransactionError::Storage(e) => StoreError::Io(e),
-            })
+            self.write_blocks(std::iter::once((exp.as_str(), b, &blk)), &old)
         };
         for kv in self.items.iter() {
             let (k, v) = kv?;
@@ -629,7 +624,7 @@ impl Store {
     /// Moves a schema-4 store's trial log from sled's `outcomes` tree into the log files, in
     /// one pass in key order (experiment, then position). Idempotent (appends skip what the
     /// files hold), so a crash in the middle is finished by the next open; the tree is
-    /// dropped once the store is marked schema 5.
+    /// dropped once the store is marked with a newer schema.
     fn move_log_out_of_sled(&self) -> Result<()> {
         let outcomes = self.db.open_tree("outcomes")?;
         let mut pending: Option<(String, u64, Vec<Vec<u8>>)> = None;

@@ -141,10 +141,11 @@ mod tests {
         let out = run(&spec, &models).unwrap();
         assert_eq!(out.validate(&spec), Ok(()));
         assert!(out.drawings.len() >= 2, "{} drawings", out.drawings.len());
+        let served_learners = learners(&model).unwrap();
         for d in &out.drawings {
             let field =
                 crate::view_grasps::field(&views[d.view as usize], 64, &learn.scales).unwrap();
-            let learner = &learners(&model).unwrap()[d.grasp.index()];
+            let learner = &served_learners[d.grasp.index()];
             let served = recommend(learner, &field).unwrap();
             assert!((served.yaw - d.hand).abs() < 1e-12, "{d:?}");
             assert!((served.strength - d.strength).abs() < 1e-12);
