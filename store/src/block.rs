@@ -9,9 +9,9 @@
 
 use crate::{Result, StoreError};
 
-/// Items per block. Not tuned: small enough that a commit touching one item of a block
-/// rewrites a few kilobytes at most, large enough that sled's per-operation cost is paid
-/// once per typical lease slice; offsets fit in a byte.
+/// Items per block. Not tuned: a commit touching one item rewrites its whole block, so blocks
+/// stay small, while a lease of thousands of items still spans few blocks; offsets fit in a
+/// byte.
 pub const ITEMS: u64 = 64;
 
 pub fn of(item: u64) -> u64 {
