@@ -64,11 +64,18 @@ fn a_full_disk_stops_the_coordinator_and_a_restart_recovers() {
         "not one experiment fitted before the disk was full"
     );
     // Refused with the cause when the submission's own write failed; unanswered when the
-    // commit loop hit the full disk first and stopped the coordinator at once.
+    // commit loop hit the full disk first and stopped the coordinator at once, during the
+    // submission ("no coordinator answered") or before its CLI connected ("nothing answered
+    // at": at 10⁵ trials/s the worker fills the disk between two submissions).
     assert!(
-        ["No space left", "cannot write", "no coordinator answered"]
-            .iter()
-            .any(|m| refused.contains(m)),
+        [
+            "No space left",
+            "cannot write",
+            "no coordinator answered",
+            "nothing answered at"
+        ]
+        .iter()
+        .any(|m| refused.contains(m)),
         "{refused}"
     );
 
