@@ -72,6 +72,10 @@ impl Keys {
     pub fn stats(&self) -> String {
         format!("{}/stats", self.prefix)
     }
+    /// The coordinator's health: unacknowledged reports and the store work running now.
+    pub fn coordinator(&self) -> String {
+        format!("{}/coordinator", self.prefix)
+    }
     pub fn worker(&self, name: &str) -> String {
         format!("{}/workers/{name}", self.prefix)
     }

@@ -161,6 +161,36 @@ pub struct Stats {
     pub queued: u64,
     pub leased: u64,
     pub workers: Vec<String>,
+    /// Seconds the oldest report still waiting for its acknowledgement has waited (none when
+    /// every report is acknowledged). Absent from older coordinators.
+    #[serde(default)]
+    pub oldest_unacked_report_s: Option<f64>,
+}
+
+/// Reply of `prehend/coordinator`: what the coordinator's store work is doing now, so that a
+/// stall shows before the watchdog ends the coordinator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    /// Reports received and not acknowledged yet (their commit group is still running).
+    pub unacked_reports: u64,
+    /// Seconds the oldest of them has waited; none when there is none.
+    pub oldest_unacked_report_s: Option<f64>,
+    /// A commit group, flush or archive move that runs longer than this stops the coordinator
+    /// (status 70), to be restarted by its supervisor.
+    pub stall_timeout_s: f64,
+    /// The store work running now, the longest-running first.
+    pub busy: Vec<Busy>,
+}
+
+/// One piece of store work in progress.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Busy {
+    /// `commit group`, `archive move` or `flush`.
+    pub task: String,
+    /// The stage it is in: `commit`, `flush`, `apply`, `move`.
+    pub stage: String,
+    pub detail: String,
+    pub elapsed_s: f64,
 }
 
 /// A model snapshot as served on `prehend/models/<id>/<model>`.

@@ -40,7 +40,7 @@ fn main() -> Result<()> {
             .collect();
         store.commit(&group)?;
     }
-    store.flush_blocking()?;
+    store.flush()?;
     let commit_s = t.elapsed().as_secs_f64();
     println!("commit {n}: {commit_s:.2} s");
     // In steps, as checkpoints come: a step must not cost more as the archive grows.
@@ -49,7 +49,7 @@ fn main() -> Result<()> {
         let below = n * k / steps;
         let t = Instant::now();
         let moved = store.archive("e", below, u64::MAX)?;
-        store.flush_blocking()?;
+        store.flush()?;
         let archive_s = t.elapsed().as_secs_f64();
         println!(
             "archive step {k}: {moved} items in {archive_s:.3} s (ratio to commit {:.2})",

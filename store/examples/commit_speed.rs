@@ -62,7 +62,7 @@ fn store_rate(dir: &std::path::Path, n: u64, group: u64) -> Result<f64> {
             .collect();
         store.commit(&requests)?;
         split(1);
-        store.flush_blocking()?;
+        store.flush()?;
         split(2);
     }
     eprintln!(

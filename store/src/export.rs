@@ -188,7 +188,7 @@ pub fn import(input: impl BufRead, dir: &Path) -> Result<Counts> {
             }
         }
     }
-    store.flush_blocking()?;
+    store.flush()?;
     Ok(n)
 }
 

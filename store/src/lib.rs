@@ -110,6 +110,8 @@ pub struct Store {
     /// The first write that failed with an I/O error (a full disk, say): see
     /// [`Store::write_failure`].
     write_failure: Mutex<Option<String>>,
+    /// Held through each flush: see [`Store::flush`].
+    flusher: Mutex<()>,
 }
 
 impl Store {
@@ -148,6 +150,7 @@ impl Store {
             db,
             writer: Mutex::new(()),
             write_failure: Mutex::new(None),
+            flusher: Mutex::new(()),
         };
         store.check_schema()?;
         for exp in store.archive.experiments()? {
@@ -512,11 +515,11 @@ impl Store {
                 return Ok(moved);
             }
             // The marks read above must be durable before their copies are.
-            self.flush_blocking()?;
+            self.flush()?;
             let end = seg.append(start, &values)?;
             moved += values.len() as u64;
             self.drop_archived_blocks(exp, start, end)?;
-            self.flush_blocking()?;
+            self.flush()?;
             if stopped {
                 return Ok(moved);
             }
@@ -801,13 +804,17 @@ impl Store {
         Ok(out)
     }
 
-    /// Makes every write so far durable. Group many commits per call.
-    pub async fn flush(&self) -> Result<()> {
-        let r = self.db.flush_async().await;
-        self.written(r.map(drop).map_err(StoreError::Io))
-    }
-
-    pub fn flush_blocking(&self) -> Result<()> {
+    /// Makes every write so far durable. Blocks the calling thread (async callers: run it on
+    /// a blocking thread); group many commits per call.
+    ///
+    /// sled's `flush_async` is never used: it runs the flush on sled's own I/O pool, whose
+    /// threads then wait for buffer writes queued on that same pool, and with seven flushes
+    /// waiting the pool grows no thread to run the writes (sled#1241: a coordinator hung for an
+    /// hour so). A blocking flush waits on the caller's thread and leaves sled's pool free.
+    /// Flushes take turns: one flusher at a time, and a flush that waited for another still
+    /// flushes (what it must make durable may have been written after the other began).
+    pub fn flush(&self) -> Result<()> {
+        let _turn = self.flusher.lock().unwrap_or_else(|p| p.into_inner());
         self.written(self.db.flush().map(drop).map_err(StoreError::Io))
     }
 }

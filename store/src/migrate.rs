@@ -209,7 +209,7 @@ fn migrate_into(old: &Path, new: &Path) -> Result<Migrated> {
     }
     // New ids must not reuse the copied ones' numbers.
     while to.next_experiment_number()? <= numbers {}
-    to.flush_blocking()?;
+    to.flush()?;
     drop(to);
     Ok(report)
 }

@@ -44,7 +44,7 @@ fn crash_child_writer() {
             })
             .collect();
         store.put_items("e", &items).unwrap();
-        store.flush_blocking().unwrap();
+        store.flush().unwrap();
     }
     let mut next = store.log_len("e").unwrap();
     loop {
@@ -65,7 +65,7 @@ fn crash_child_writer() {
             });
         }
         store.commit(&group).unwrap();
-        store.flush_blocking().unwrap();
+        store.flush().unwrap();
         next += 50;
         println!("acked {next}");
         // Every few groups, move old records to the archive, so that kills land mid-move too.

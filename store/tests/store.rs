@@ -117,7 +117,7 @@ fn survives_reopen_and_keeps_log_positions() {
         store.commit(&[req("e1", 0)]).unwrap();
         store.put_model("e1", "q", 1, b"one").unwrap();
         store.put_model("e1", "q", 2, b"two").unwrap();
-        store.flush_blocking().unwrap();
+        store.flush().unwrap();
     }
     let store = open_store(dir.path());
     assert_eq!(store.experiments().unwrap().len(), 1);
@@ -263,7 +263,7 @@ fn archiving_moves_committed_items_and_every_read_still_finds_them() {
     assert_eq!(store.archive("e", 8000, u64::MAX).unwrap(), 6000 - 4321);
     assert_eq!(store.archive("e", 8000, u64::MAX).unwrap(), 0);
     let after = snapshot(&store, "e");
-    store.flush_blocking().unwrap();
+    store.flush().unwrap();
     drop(store);
     let store = open_store(dir.path());
     assert_eq!(snapshot(&store, "e"), after);
@@ -289,7 +289,7 @@ fn an_interrupted_archive_append_is_dropped_on_open() {
         .unwrap();
     store.archive("e", 70, u64::MAX).unwrap();
     let before = snapshot(&store, "e");
-    store.flush_blocking().unwrap();
+    store.flush().unwrap();
     drop(store);
     // A crash mid-append: half a record in the segment, an index entry pointing past it, and
     // a torn index entry.
@@ -483,13 +483,13 @@ fn log_entries_of_items_a_crash_left_pending_are_dropped_on_open() {
     store
         .commit(&[req("e", 4), req("e", 2), req("e", 7)])
         .unwrap();
-    store.flush_blocking().unwrap();
+    store.flush().unwrap();
     drop(store);
     {
         // The log's entries were written, the marks of the last two items were not.
         let store = open_store(dir.path());
         store.put_items("e", &[(2, item(0)), (7, item(0))]).unwrap();
-        store.flush_blocking().unwrap();
+        store.flush().unwrap();
     }
     let store = open_store(dir.path());
     assert_eq!(store.log_len("e").unwrap(), 1);
@@ -546,7 +546,7 @@ fn a_schema_5_stores_items_go_into_blocks_on_open() {
             CommitOutcome::Committed { seq: 0 }
         ]
     );
-    store.flush_blocking().unwrap();
+    store.flush().unwrap();
     drop(store);
     let db = raw_sled(dir.path());
     let keys = db.open_tree("items").unwrap().len();
@@ -660,7 +660,7 @@ fn planning_committing_and_archiving_at_once_lose_and_repeat_nothing() {
                         .all(|o| matches!(o, CommitOutcome::Committed { .. })),
                     "{outcomes:?}"
                 );
-                store.flush_blocking().unwrap();
+                store.flush().unwrap();
                 committed.store(to, Ordering::SeqCst);
                 next = to;
             }

@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use prehend_protocol::Keys;
 use prehend_protocol::codec;
 use prehend_protocol::net::{self, NetOptions};
-use prehend_protocol::public::{ItemView, ProgressEvent, ResultsPage, Status};
+use prehend_protocol::public::{Health, ItemView, ProgressEvent, ResultsPage, Status};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
 use crate::NetArgs;
@@ -91,8 +91,39 @@ pub async fn status(net: &NetArgs, id: Option<&str>, json: bool) -> anyhow::Resu
         println!("{text}");
     } else {
         print!("{}", status_table(&list));
+        // The coordinator's store work: a stall shows here before its watchdog fires.
+        match net::query(&session, &keys.coordinator(), None, TIMEOUT).await {
+            Ok(bytes) => match serde_json::from_slice::<Health>(&bytes) {
+                Ok(h) => println!("{}", health_line(&h)),
+                Err(e) => eprintln!("undecodable coordinator health reply: {e}"),
+            },
+            Err(e) => eprintln!("no coordinator health: {e}"),
+        }
     }
     Ok(0)
+}
+
+/// One line on the coordinator's unacknowledged reports and the store work running now.
+pub fn health_line(h: &Health) -> String {
+    let mut line = match h.oldest_unacked_report_s {
+        None => "coordinator: every report acknowledged".to_string(),
+        Some(age) => format!(
+            "coordinator: {} report{} waiting for their commit, the oldest for {age:.2} s",
+            h.unacked_reports,
+            if h.unacked_reports == 1 { "" } else { "s" }
+        ),
+    };
+    line.push_str(&format!(
+        " (store work over {:.0} s stops it, status 70)",
+        h.stall_timeout_s
+    ));
+    for b in &h.busy {
+        line.push_str(&format!(
+            "; {} ({}) in '{}' for {:.2} s",
+            b.task, b.detail, b.stage, b.elapsed_s
+        ));
+    }
+    line
 }
 
 pub fn status_table(list: &[Status]) -> String {

@@ -89,6 +89,14 @@ enum Command {
         /// Write a checkpoint after this many outcomes, so a restart replays at most this many.
         #[arg(long, env = "PREHEND_CHECKPOINT_EVERY", default_value_t = prehend_coordinator::Limits::default().checkpoint_every)]
         checkpoint_every: u64,
+        /// Seconds a commit group, a flush or an archive move may take before the watchdog
+        /// stops the coordinator with status 70 (nothing is lost: restart it on the same store;
+        /// `prehend up` does so itself).
+        #[arg(long, env = "PREHEND_STALL_TIMEOUT", default_value_t = prehend_coordinator::DEFAULT_STALL_TIMEOUT.as_secs_f64())]
+        stall_timeout: f64,
+        /// Stop when the parent process goes away (`prehend up` starts its coordinator so).
+        #[arg(long, hide = true)]
+        exit_with_parent: bool,
         #[command(flatten)]
         net: NetArgs,
     },
@@ -414,6 +422,8 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             lease_timeout,
             plan_window,
             checkpoint_every,
+            stall_timeout,
+            exit_with_parent,
             net,
         } => {
             let listen = if listen.is_empty() && net.zenoh_config.is_none() {
@@ -428,7 +438,20 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
                 std::time::Duration::from_secs_f64(lease_timeout.max(0.1));
             config.limits.plan_window = plan_window.max(1);
             config.limits.checkpoint_every = checkpoint_every.max(1);
-            prehend_coordinator::run(config, session, shutdown_signal()).await?;
+            if !(stall_timeout.is_finite() && stall_timeout > 0.0) {
+                anyhow::bail!("--stall-timeout must be a positive number of seconds");
+            }
+            config.limits.stall_timeout = std::time::Duration::from_secs_f64(stall_timeout);
+            let parent = unsafe { libc::getppid() };
+            let stop = async move {
+                tokio::select! {
+                    _ = shutdown_signal() => tracing::info!("signal received: stopping"),
+                    _ = parent_gone(parent), if exit_with_parent => {
+                        tracing::warn!("the parent process (prehend up) is gone: stopping")
+                    }
+                }
+            };
+            prehend_coordinator::run(config, session, stop).await?;
             Ok(0)
         }
         Command::Worker {
@@ -525,24 +548,29 @@ fn default_worker_name() -> String {
     )
 }
 
-/// Resolves on SIGINT or SIGTERM.
-/// Watches the parent: once it is gone (this process was re-parented), stops the worker, and
-/// exits a few seconds later whatever it is doing. The parent was `prehend up`, whose
-/// coordinator went with it, so nothing is waiting for the reports.
-async fn exit_with(parent: i32, stop: Arc<AtomicBool>) {
+/// Resolves once this process's parent is no longer `parent` (it was re-parented).
+async fn parent_gone(parent: i32) {
     loop {
         tokio::time::sleep(std::time::Duration::from_millis(500)).await;
         // SAFETY: getppid has no preconditions.
         if unsafe { libc::getppid() } != parent {
-            break;
+            return;
         }
     }
+}
+
+/// Watches the parent: once it is gone (this process was re-parented), stops the worker, and
+/// exits a few seconds later whatever it is doing. The parent was `prehend up`, whose
+/// coordinator goes with it, so nothing is waiting for the reports.
+async fn exit_with(parent: i32, stop: Arc<AtomicBool>) {
+    parent_gone(parent).await;
     tracing::warn!("the parent process (prehend up) is gone: stopping");
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     tokio::time::sleep(std::time::Duration::from_secs(3)).await;
     std::process::exit(0);
 }
 
+/// Resolves on SIGINT or SIGTERM.
 pub async fn shutdown_signal() {
     use tokio::signal::unix::{SignalKind, signal};
     let mut term = match signal(SignalKind::terminate()) {

@@ -2,7 +2,7 @@
 //! loopback with no router; runs experiments with progress bars and prints a summary.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -44,14 +44,134 @@ pub struct UpArgs {
     pub prefix: String,
 }
 
-/// A coordinator running in this process plus worker child processes.
+/// A coordinator process and worker processes, children of this one, and a client session to
+/// them. The coordinator is a process of its own so that its watchdog can end it (status 70,
+/// nothing lost) and this process start it again on the same store.
 pub struct LocalCluster {
     pub session: zenoh::Session,
     pub keys: Keys,
     pub store: PathBuf,
     workers: Vec<Child>,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    coordinator: tokio::task::JoinHandle<anyhow::Result<()>>,
+    coordinator: Coordinator,
+}
+
+/// Watchdog stops (status 70) taken in a row before `prehend up` gives up.
+const MAX_RESTARTS: usize = 5;
+/// A SIGTERM stop waits this long for the workers, then as long for the coordinator: within
+/// 10 s in all.
+const WORKER_STOP: Duration = Duration::from_secs(4);
+const COORDINATOR_STOP: Duration = Duration::from_secs(5);
+
+/// The coordinator child and how to start it again.
+struct Coordinator {
+    child: Child,
+    store: PathBuf,
+    listen: String,
+    prefix: String,
+    log: PathBuf,
+    restarts: usize,
+}
+
+impl Coordinator {
+    fn spawn(store: &Path, listen: &str, prefix: &str) -> anyhow::Result<Self> {
+        let log = store.join("coordinator.log");
+        let child = spawn_coordinator(store, listen, prefix, &log)?;
+        Ok(Self {
+            child,
+            store: store.to_path_buf(),
+            listen: listen.to_string(),
+            prefix: prefix.to_string(),
+            log,
+            restarts: 0,
+        })
+    }
+
+    /// The last lines of its log, for a message.
+    fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+        lines[lines.len().saturating_sub(3)..].join("\n")
+    }
+
+    /// Restarts the coordinator if its watchdog stopped it (status 70: nothing was lost); any
+    /// other exit is an error with its log's last lines.
+    fn supervise(&mut self) -> anyhow::Result<()> {
+        let Some(status) = self.child.try_wait()? else {
+            return Ok(());
+        };
+        if status.code() != Some(70) {
+            anyhow::bail!(
+                "the coordinator exited ({status}); its log, {}, ends:\n{}",
+                self.log.display(),
+                self.log_tail()
+            );
+        }
+        self.restarts += 1;
+        if self.restarts > MAX_RESTARTS {
+            anyhow::bail!(
+                "the coordinator stopped with status 70 {MAX_RESTARTS} times; its log, {}, ends:\n{}",
+                self.log.display(),
+                self.log_tail()
+            );
+        }
+        eprintln!(
+            "\nthe coordinator stopped with status 70 (nothing acknowledged is lost):\n{}\nrestarting it on the same store ({} of at most {MAX_RESTARTS})",
+            self.log_tail(),
+            self.restarts
+        );
+        self.child = spawn_coordinator(&self.store, &self.listen, &self.prefix, &self.log)?;
+        Ok(())
+    }
+}
+
+fn spawn_coordinator(store: &Path, listen: &str, prefix: &str, log: &Path) -> anyhow::Result<Child> {
+    let exe = std::env::current_exe().context("locating the prehend binary")?;
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .with_context(|| format!("creating {}", log.display()))?;
+    use std::os::unix::process::CommandExt;
+    Command::new(exe)
+        // Its own process group: a Ctrl-C reaches this process and the workers, and the
+        // coordinator is stopped after them, so that their last reports are committed.
+        .process_group(0)
+        .arg("coordinator")
+        .arg("--store")
+        .arg(store)
+        .args(["--listen", listen, "--prefix", prefix, "--exit-with-parent"])
+        .env(
+            "PREHEND_LOG",
+            std::env::var("PREHEND_LOG").unwrap_or_else(|_| "info".into()),
+        )
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .context("starting the coordinator")
+}
+
+/// Whether a TCP endpoint (`tcp/HOST:PORT`) can be bound here now; other endpoints are left
+/// to the coordinator.
+fn check_free(listen: &str) -> anyhow::Result<()> {
+    let Some(addr) = listen.strip_prefix("tcp/") else {
+        return Ok(());
+    };
+    std::net::TcpListener::bind(addr).map(drop).with_context(|| {
+        format!("cannot listen on {listen}: another prehend or zenohd may be using it (pick another port with --listen)")
+    })
+}
+
+/// Waits until something accepts TCP connections at a `tcp/HOST:PORT` endpoint.
+fn accepts(listen: &str) -> bool {
+    use std::net::ToSocketAddrs;
+    let Some(addr) = listen.strip_prefix("tcp/") else {
+        return true;
+    };
+    addr.to_socket_addrs()
+        .ok()
+        .and_then(|mut a| a.next())
+        .is_some_and(|a| std::net::TcpStream::connect_timeout(&a, Duration::from_millis(200)).is_ok())
 }
 
 impl LocalCluster {
@@ -64,46 +184,43 @@ impl LocalCluster {
     ) -> anyhow::Result<Self> {
         std::fs::create_dir_all(&store)
             .with_context(|| format!("creating the store directory {}", store.display()))?;
-        let options = NetOptions {
-            listen: vec![listen.to_string()],
-            ..Default::default()
-        };
-        let session = options
-            .open()
-            .await
-            .with_context(|| format!("cannot listen on {listen}: another prehend or zenohd may be using it (pick another port with --listen)"))?;
-        let mut config = prehend_coordinator::CoordinatorConfig::new(store.clone());
-        config.prefix = prefix.to_string();
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let coordinator = tokio::spawn(prehend_coordinator::run(
-            config,
-            session.clone(),
-            async move {
-                let _ = rx.await;
-            },
-        ));
+        check_free(listen)?;
+        let mut coordinator = Coordinator::spawn(&store, listen, prefix)?;
         let keys = Keys::new(prefix);
-        // Ready once the coordinator answers its own list query.
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
-            if prehend_protocol::net::query(
-                &session,
-                &keys.experiments(),
-                None,
-                Duration::from_secs(1),
-            )
+        // Ready once our coordinator listens and answers its own list query.
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let early_exit = |c: &mut Coordinator| -> anyhow::Result<()> {
+            if let Some(status) = c.child.try_wait()? {
+                anyhow::bail!(
+                    "the coordinator exited during start-up ({status}):\n{}\n(its log: {})",
+                    c.log_tail(),
+                    c.log.display()
+                );
+            }
+            anyhow::ensure!(
+                Instant::now() < deadline,
+                "the coordinator did not start within 60 s (its log: {})",
+                c.log.display()
+            );
+            Ok(())
+        };
+        while !accepts(listen) {
+            early_exit(&mut coordinator)?;
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let session = NetOptions {
+            mode: Some("client".into()),
+            connect: vec![listen.to_string()],
+            ..Default::default()
+        }
+        .open()
+        .await
+        .with_context(|| format!("connecting to the coordinator at {listen}"))?;
+        while prehend_protocol::net::query(&session, &keys.experiments(), None, Duration::from_secs(1))
             .await
-            .is_ok()
-            {
-                break;
-            }
-            if coordinator.is_finished() || Instant::now() > deadline {
-                let err = match coordinator.await {
-                    Ok(Err(e)) => e,
-                    _ => anyhow::anyhow!("the coordinator did not start within 30 s"),
-                };
-                return Err(err);
-            }
+            .is_err()
+        {
+            early_exit(&mut coordinator)?;
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
         let log =
@@ -114,32 +231,47 @@ impl LocalCluster {
             keys,
             store,
             workers: children,
-            stop: Some(tx),
             coordinator,
         })
     }
 
-    /// SIGTERM the workers (they finish or release their batch), then stop the coordinator.
+    /// Restarts the coordinator after a watchdog stop; an error when it cannot run.
+    pub fn supervise(&mut self) -> anyhow::Result<()> {
+        self.coordinator.supervise()
+    }
+
+    /// SIGTERM the workers (they finish or release their batch), then the coordinator; each
+    /// that does not stop in its time is killed, with a word on which. Within 10 s in all.
     pub async fn stop(mut self) -> anyhow::Result<()> {
         for child in &self.workers {
             unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
         }
-        let deadline = Instant::now() + Duration::from_secs(15);
-        for child in &mut self.workers {
-            while child.try_wait()?.is_none() {
-                if Instant::now() > deadline {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    break;
-                }
-                tokio::time::sleep(Duration::from_millis(20)).await;
+        let deadline = Instant::now() + WORKER_STOP;
+        for (i, child) in self.workers.iter_mut().enumerate() {
+            if !exits_by(child, deadline).await? {
+                eprintln!(
+                    "worker {i} did not stop within {} s of SIGTERM (a trial still running): killed; its items go back to the queue",
+                    WORKER_STOP.as_secs()
+                );
+                let _ = child.kill();
+                let _ = child.wait();
             }
         }
-        if let Some(tx) = self.stop.take() {
-            let _ = tx.send(());
+        let c = &mut self.coordinator;
+        if matches!(c.child.try_wait(), Ok(None)) {
+            unsafe { libc::kill(c.child.id() as i32, libc::SIGTERM) };
+            if !exits_by(&mut c.child, Instant::now() + COORDINATOR_STOP).await? {
+                eprintln!(
+                    "the coordinator did not stop within {} s of SIGTERM: killed (every acknowledged trial is on disk, and the store reopens); its log, {}, ends:\n{}",
+                    COORDINATOR_STOP.as_secs(),
+                    c.log.display(),
+                    c.log_tail()
+                );
+                let _ = c.child.kill();
+                let _ = c.child.wait();
+            }
         }
-        (&mut self.coordinator).await??;
-        let _ = self.session.close().await;
+        let _ = tokio::time::timeout(Duration::from_millis(500), self.session.close()).await;
         Ok(())
     }
 
@@ -150,6 +282,17 @@ impl LocalCluster {
             .filter(|r| matches!(r, Ok(Some(_))))
             .count()
     }
+}
+
+/// Whether `child` exits before `deadline`.
+async fn exits_by(child: &mut Child, deadline: Instant) -> anyhow::Result<bool> {
+    while child.try_wait()?.is_none() {
+        if Instant::now() > deadline {
+            return Ok(false);
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    Ok(true)
 }
 
 /// Starts `n` worker processes connected to `listen`, their stderr into `log`. They exit with
@@ -190,10 +333,11 @@ pub fn spawn_workers(
     Ok(children)
 }
 
-/// On any early exit (an error before `stop`), no worker process is left behind.
+/// On any early exit (an error before `stop`), no worker or coordinator process is left behind.
 impl Drop for LocalCluster {
     fn drop(&mut self) {
-        for child in &mut self.workers {
+        let workers = self.workers.iter_mut();
+        for child in workers.chain(std::iter::once(&mut self.coordinator.child)) {
             if matches!(child.try_wait(), Ok(None)) {
                 let _ = child.kill();
                 let _ = child.wait();
@@ -335,7 +479,19 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
     let ok = finals.iter().all(|s| s.state == ExperimentState::Done);
     if args.serve {
         eprintln!("serving on {}; press Ctrl-C to stop", args.listen);
-        crate::shutdown_signal().await;
+        let stop = crate::shutdown_signal();
+        tokio::pin!(stop);
+        loop {
+            tokio::select! {
+                _ = &mut stop => break,
+                _ = tokio::time::sleep(Duration::from_millis(500)) => {
+                    if let Err(e) = cluster.supervise() {
+                        let _ = cluster.stop().await;
+                        return Err(e);
+                    }
+                }
+            }
+        }
     }
     cluster.stop().await?;
     Ok(if ok { 0 } else { 1 })
@@ -345,10 +501,22 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
 async fn follow(cluster: &mut LocalCluster, ids: &[String]) -> anyhow::Result<Vec<Status>> {
     let multi = MultiProgress::new();
     let mut bars = BTreeMap::new();
-    loop {
+    let mut answered = Instant::now();
+    'poll: loop {
+        cluster.supervise()?;
         let mut finals = Vec::new();
         for id in ids {
-            let s = fetch_status(&cluster.session, &cluster.keys, id).await?;
+            // A coordinator that its watchdog stopped is restarted above; wait for it.
+            let s = match fetch_status(&cluster.session, &cluster.keys, id).await {
+                Ok(s) => s,
+                Err(e) if answered.elapsed() < Duration::from_secs(60) => {
+                    tracing::debug!("no status yet: {e:#}");
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    continue 'poll;
+                }
+                Err(e) => return Err(e.context("the coordinator stopped answering for 60 s")),
+            };
+            answered = Instant::now();
             let bar = bars
                 .entry(id.clone())
                 .or_insert_with(|| multi.add(progress_bar(id, s.total)));

@@ -5,11 +5,13 @@
 pub mod experiments;
 mod server;
 mod state;
+mod watchdog;
 
 use std::path::PathBuf;
 
 pub use server::run;
 pub use state::Limits;
+pub use watchdog::DEFAULT_STALL_TIMEOUT;
 
 #[derive(Debug, Clone)]
 pub struct CoordinatorConfig {

@@ -1,13 +1,13 @@
 //! Zenoh wiring: queryables, the liveliness watch, the group-commit task and the publishers.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use prehend_protocol::codec::{self, Encoding};
 use prehend_protocol::experiment::{self, ExperimentSpec};
-use prehend_protocol::public::{ModelSnapshot, ResultsPage, Stats};
+use prehend_protocol::public::{Health, ModelSnapshot, ResultsPage, Stats};
 use prehend_protocol::work::{LeaseRequest, ModelBlob, ModelRequest, Report, ReportAck};
 use prehend_protocol::{ErrorReply, Keys};
 use prehend_store::Store;
@@ -18,6 +18,7 @@ use zenoh::sample::SampleKind;
 use crate::CoordinatorConfig;
 use crate::experiments::{Endpoint, Experiment};
 use crate::state::{Accepted, ArchiveJob, State, Triage};
+use crate::watchdog::Watchdog;
 
 /// Upper bound on the results folded into one store transaction and one flush.
 const MAX_GROUP: usize = 32_768;
@@ -28,11 +29,34 @@ struct Shared {
     store: Arc<Store>,
     keys: Keys,
     commits: mpsc::UnboundedSender<PendingReport>,
+    watchdog: Arc<Watchdog>,
+    /// Reports sent to the commit loop and not acknowledged yet, by arrival.
+    unacked: Mutex<BTreeMap<u64, Instant>>,
+    next_report: AtomicU64,
 }
 
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, State> {
         self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn unacked(&self) -> MutexGuard<'_, BTreeMap<u64, Instant>> {
+        self.unacked.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn oldest_unacked(&self, now: Instant) -> Option<f64> {
+        let oldest = *self.unacked().values().next()?;
+        Some(now.saturating_duration_since(oldest).as_secs_f64())
+    }
+
+    fn health(&self) -> Health {
+        let now = Instant::now();
+        Health {
+            unacked_reports: self.unacked().len() as u64,
+            oldest_unacked_report_s: self.oldest_unacked(now),
+            stall_timeout_s: self.watchdog.bound().as_secs_f64(),
+            busy: self.watchdog.busy(now),
+        }
     }
 }
 
@@ -44,12 +68,70 @@ struct PendingReport {
     ack: oneshot::Sender<Result<ReportAck, ErrorReply>>,
 }
 
-/// Runs the coordinator on `session` until `shutdown` resolves.
+/// A SIGTERM stop takes at most this long in all; the final flush gets what the rest leaves.
+const FINAL_FLUSH_BOUND: Duration = Duration::from_secs(5);
+
+/// Runs the coordinator on `session` until `shutdown` resolves, then stops within a bounded
+/// time (a stop during start-up, a replay say, returns at once: the store reopens after any
+/// stop).
 pub async fn run(
     config: CoordinatorConfig,
     session: zenoh::Session,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<()> {
+    tokio::pin!(shutdown);
+    let running = tokio::select! {
+        r = start(config, session) => r?,
+        _ = &mut shutdown => {
+            tracing::info!("stopped during start-up");
+            return Ok(());
+        }
+    };
+    shutdown.await;
+    running.stop().await;
+    Ok(())
+}
+
+struct Running {
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    store: Arc<Store>,
+    watchdog: Arc<Watchdog>,
+}
+
+impl Running {
+    /// Ends every task and makes the store durable, waiting for sled at most
+    /// [`FINAL_FLUSH_BOUND`]: every acknowledged trial was flushed before its ack, so a flush
+    /// that does not return loses nothing by the exit.
+    async fn stop(self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+        let store = self.store.clone();
+        let flush = tokio::task::spawn_blocking(move || store.flush());
+        match tokio::time::timeout(FINAL_FLUSH_BOUND, flush).await {
+            Ok(Ok(Ok(()))) => tracing::info!("coordinator stopped"),
+            Ok(Ok(Err(e))) => tracing::error!("final flush failed: {e}; stopping anyway"),
+            Ok(Err(e)) => tracing::error!("final flush task failed: {e}; stopping anyway"),
+            Err(_) => {
+                let busy: Vec<String> = self
+                    .watchdog
+                    .busy(Instant::now())
+                    .iter()
+                    .map(|b| format!("{} ({}) in '{}' for {:.1} s", b.task, b.detail, b.stage, b.elapsed_s))
+                    .collect();
+                tracing::error!(
+                    "the final flush did not return within {} s (store work still running: {}); \
+                     stopping without it: every acknowledged trial is on disk, and the store \
+                     reopens",
+                    FINAL_FLUSH_BOUND.as_secs(),
+                    if busy.is_empty() { "none".to_string() } else { busy.join("; ") }
+                );
+            }
+        }
+    }
+}
+
+async fn start(config: CoordinatorConfig, session: zenoh::Session) -> anyhow::Result<Running> {
     let store = {
         let path = config.store.clone();
         tokio::task::spawn_blocking(move || Store::open(&path)).await??
@@ -62,15 +144,24 @@ pub async fn run(
     };
     let keys = Keys::new(&config.prefix);
     let (tx, rx) = mpsc::unbounded_channel();
+    let watchdog = state.watchdog.clone();
+    watchdog.spawn_monitor(fatal);
     let shared = Arc::new(Shared {
         state: Mutex::new(state),
         store: store.clone(),
         keys: keys.clone(),
         commits: tx,
+        watchdog: watchdog.clone(),
+        unacked: Mutex::new(BTreeMap::new()),
+        next_report: AtomicU64::new(0),
     });
 
     let experiments_q = session
         .declare_queryable(format!("{}/experiments/**", keys.prefix()))
+        .await
+        .map_err(zerr)?;
+    let health_q = session
+        .declare_queryable(keys.coordinator())
         .await
         .map_err(zerr)?;
     let lease_q = session
@@ -99,13 +190,19 @@ pub async fn run(
         .history(true)
         .await
         .map_err(zerr)?;
-    tracing::info!(store = %config.store.display(), prefix = keys.prefix(), "coordinator ready");
+    tracing::info!(
+        store = %config.store.display(),
+        prefix = keys.prefix(),
+        stall_timeout_s = config.limits.stall_timeout.as_secs_f64(),
+        "coordinator ready"
+    );
 
     let tasks = vec![
         critical(
             "experiments",
             serve(experiments_q, shared.clone(), handle_experiments),
         ),
+        critical("health", serve(health_q, shared.clone(), handle_health)),
         critical("lease", serve(lease_q, shared.clone(), handle_lease)),
         critical("models", serve(models_q, shared.clone(), handle_models)),
         critical(
@@ -127,13 +224,11 @@ pub async fn run(
             publish_loop(session.clone(), shared.clone()),
         ),
     ];
-    shutdown.await;
-    for t in &tasks {
-        t.abort();
-    }
-    store.flush().await.context("final flush")?;
-    tracing::info!("coordinator stopped");
-    Ok(())
+    Ok(Running {
+        tasks,
+        store,
+        watchdog,
+    })
 }
 
 /// Spawns one of the coordinator's tasks. A panic in it is a bug that may have left the state
@@ -281,6 +376,11 @@ fn handle_experiments(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>
     Ok((key, reply))
 }
 
+fn handle_health(shared: &Shared, query: &Query) -> Result<(String, Vec<u8>), ErrorReply> {
+    let enc = encoding(query)?;
+    Ok((shared.keys.coordinator(), enc.encode(&shared.health())))
+}
+
 /// A submission is an experiment spec in JSON, or `{"builtin": "<name>"}`, or TOML text.
 fn parse_submission(body: &[u8]) -> Result<ExperimentSpec, ErrorReply> {
     let text = std::str::from_utf8(body)
@@ -337,6 +437,8 @@ async fn serve_reports(
             .lock()
             .triage(&report.worker, report.lease, report.results);
         let (ack_tx, ack_rx) = oneshot::channel();
+        let seq = shared.next_report.fetch_add(1, Ordering::Relaxed);
+        shared.unacked().insert(seq, Instant::now());
         if shared
             .commits
             .send(PendingReport {
@@ -347,6 +449,7 @@ async fn serve_reports(
             })
             .is_err()
         {
+            shared.unacked().remove(&seq);
             reply(
                 &query,
                 Err(ErrorReply::new(
@@ -358,6 +461,7 @@ async fn serve_reports(
             continue;
         }
         let key = shared.keys.report();
+        let shared = shared.clone();
         // Each report waits for its group's flush on its own task, so reports keep flowing.
         tokio::spawn(async move {
             let result = match ack_rx.await {
@@ -365,6 +469,7 @@ async fn serve_reports(
                 Ok(Err(e)) => Err(e),
                 Err(_) => Err(ErrorReply::new("unavailable", "commit was interrupted")),
             };
+            shared.unacked().remove(&seq);
             reply(&query, result).await;
         });
     }
@@ -379,7 +484,11 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
     let (archive_tx, archive_rx) = mpsc::channel(1);
     // Aborted with this loop's task when the coordinator stops; a move cut short is finished
     // by the next one (`Store::archive` is idempotent).
-    let _archiver = AbortOnDrop(tokio::spawn(archive_loop(archive_rx, store.clone())));
+    let _archiver = AbortOnDrop(tokio::spawn(archive_loop(
+        archive_rx,
+        store.clone(),
+        shared.watchdog.clone(),
+    )));
     while let Some(first) = rx.recv().await {
         let mut pending = vec![first];
         let mut size = pending[0].accepted.len();
@@ -397,18 +506,29 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             .flat_map(|p| std::mem::take(&mut p.accepted))
             .collect();
         let requests: Vec<_> = group.iter().map(|a| a.request.clone()).collect();
+        let watch = shared.watchdog.watch(
+            "commit group",
+            format!("{} results from {} reports", group.len(), pending.len()),
+        );
+        // The commit and its flush, on a blocking thread: sled's blocking flush, never
+        // `flush_async` (see `Store::flush`).
         let commit = {
             let store = store.clone();
-            tokio::task::spawn_blocking(move || store.commit(&requests)).await
+            tokio::task::spawn_blocking(move || {
+                watch.stage("commit");
+                let outcomes = store.commit(&requests).map_err(|e| format!("commit failed: {e}"))?;
+                watch.stage("flush");
+                store.flush().map_err(|e| format!("flush failed: {e}"))?;
+                Ok::<_, String>((outcomes, watch))
+            })
+            .await
         };
-        let outcomes = match commit {
+        let (outcomes, watch) = match commit {
             Ok(Ok(o)) => o,
-            Ok(Err(e)) => fatal(&format!("commit failed: {e}")),
+            Ok(Err(e)) => fatal(&e),
             Err(e) => fatal(&format!("commit task failed: {e}")),
         };
-        if let Err(e) = store.flush().await {
-            fatal(&format!("flush failed: {e}"));
-        }
+        watch.stage("apply");
         let (fresh, archive_due) = {
             let mut state = shared.lock();
             let fresh = state.apply(&group, &outcomes);
@@ -434,6 +554,7 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             offset += n;
             let _ = p.ack.send(Ok(ack));
         }
+        drop(watch);
         for job in archive_due {
             let _ = archive_tx.send(job).await;
         }
@@ -444,7 +565,11 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
 /// slice at a time: between slices it takes every job waiting (merged per experiment), so the
 /// commit loop, which waits while a job is queued, waits at most one slice (a catch-up of
 /// millions of items, after an upgrade say, never stalls commits for long).
-async fn archive_loop(mut rx: mpsc::Receiver<ArchiveJob>, store: Arc<Store>) {
+async fn archive_loop(
+    mut rx: mpsc::Receiver<ArchiveJob>,
+    store: Arc<Store>,
+    watchdog: Arc<Watchdog>,
+) {
     const SLICE: u64 = 131_072;
     let mut due: BTreeMap<String, u64> = BTreeMap::new();
     let take = |job: ArchiveJob, due: &mut BTreeMap<String, u64>| {
@@ -466,16 +591,26 @@ async fn archive_loop(mut rx: mpsc::Receiver<ArchiveJob>, store: Arc<Store>) {
         };
         let job = ArchiveJob { exp, items_below };
         let started = std::time::Instant::now();
+        let watch = watchdog.watch(
+            "archive move",
+            format!("items of {} below {}", job.exp, job.items_below),
+        );
         let moved = {
             let (store, job) = (store.clone(), job.clone());
-            tokio::task::spawn_blocking(move || job.run(&store, SLICE)).await
+            tokio::task::spawn_blocking(move || {
+                watch.stage("move");
+                let moved = job.run(&store, SLICE)?;
+                // sled's deletes, made durable now rather than with the next commit.
+                watch.stage("flush");
+                if let Err(e) = store.flush() {
+                    fatal(&format!("flush failed: {e}"));
+                }
+                Ok::<_, prehend_store::StoreError>(moved)
+            })
+            .await
         };
         match moved {
             Ok(Ok(moved)) => {
-                // sled's deletes, made durable now rather than with the next commit.
-                if let Err(e) = store.flush().await {
-                    fatal(&format!("flush failed: {e}"));
-                }
                 tracing::debug!(
                     exp = %job.exp,
                     items = moved,
@@ -589,6 +724,7 @@ async fn publish_loop(session: zenoh::Session, shared: Arc<Shared>) {
                     queued: state.queued(),
                     leased: state.leased(),
                     workers: state.workers.iter().cloned().collect(),
+                    oldest_unacked_report_s: None,
                 };
                 last_total = state.committed_total;
                 last_stats = Instant::now();
@@ -601,7 +737,8 @@ async fn publish_loop(session: zenoh::Session, shared: Arc<Shared>) {
                 .put(shared.keys.progress(&ev.id), codec::to_json(&ev))
                 .await;
         }
-        if let Some(s) = stats {
+        if let Some(mut s) = stats {
+            s.oldest_unacked_report_s = shared.oldest_unacked(Instant::now());
             let _ = session.put(shared.keys.stats(), codec::to_json(&s)).await;
         }
     }

@@ -19,6 +19,7 @@ use prehend_store::{
 };
 
 use crate::experiments::{self, Committed, Effects, Experiment, Plan, PlanCtx};
+use crate::watchdog::Watchdog;
 
 mod checkpoint;
 pub use checkpoint::ArchiveJob;
@@ -271,6 +272,8 @@ pub struct State {
     pub workers: BTreeSet<String>,
     pub limits: Limits,
     pub committed_total: u64,
+    /// Watches the store work of the commit loop, the archiver and the flushes below.
+    pub watchdog: Arc<Watchdog>,
 }
 
 /// The coordinator's bounds on memory and restart work.
@@ -282,6 +285,9 @@ pub struct Limits {
     pub plan_window: u64,
     /// A checkpoint is written after this many absorbed outcomes (and when an experiment ends).
     pub checkpoint_every: u64,
+    /// A commit group, flush or archive move that runs longer than this stops the coordinator
+    /// (`watchdog.rs`).
+    pub stall_timeout: Duration,
 }
 
 impl Default for Limits {
@@ -293,6 +299,7 @@ impl Default for Limits {
             // quarter of this.
             plan_window: 65_536,
             checkpoint_every: 100_000,
+            stall_timeout: crate::watchdog::DEFAULT_STALL_TIMEOUT,
         }
     }
 }
@@ -346,7 +353,11 @@ impl State {
                 format!("the store cannot write ({f}); the coordinator restarts"),
             ));
         }
-        self.store.flush_blocking().map_err(internal)?;
+        {
+            let w = self.watchdog.watch("flush", format!("of the submission of {id}"));
+            w.stage("flush");
+            self.store.flush().map_err(internal)?;
+        }
         tracing::info!(%id, "experiment submitted");
         self.status(&id)
     }
@@ -457,10 +468,12 @@ impl State {
             exp: id.to_string(),
             items_below: rt.slots.keys().next().copied().unwrap_or(rt.next_item),
         });
+        let w = self.watchdog.watch("flush", format!("of the end of {id}"));
+        w.stage("flush");
         if let Err(e) = self
             .store
             .put_experiment(&rt.rec)
-            .and_then(|_| self.store.flush_blocking())
+            .and_then(|_| self.store.flush())
         {
             tracing::error!(%id, "cannot store the experiment's final state: {e}");
         }

@@ -13,6 +13,7 @@ use prehend_store::{ExperimentRecord, Store, StoreError};
 
 use super::{ExpRuntime, Limits, SlotState, State, checkpoint, put_snapshots};
 use crate::experiments::{self, Experiment, Planned};
+use crate::watchdog::Watchdog;
 
 impl State {
     /// Loads every experiment from the store and brings it to where its log ends.
@@ -27,6 +28,7 @@ impl State {
             workers: BTreeSet::new(),
             limits,
             committed_total: 0,
+            watchdog: Watchdog::new(limits.stall_timeout),
         };
         let mut records = store.experiments()?;
         records.sort_by_key(|r| (r.created_unix, r.id.clone()));

@@ -238,7 +238,7 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
     {
         let store = Store::open(&copy).unwrap();
         store.keep_latest_models(&id, checkpoint::NAME, 0).unwrap();
-        store.flush_blocking().unwrap();
+        store.flush().unwrap();
     }
     let mut resumed = fingerprint(&open(&path, limits), &id);
     let replayed = fingerprint(&open(&copy, limits), &id);
@@ -258,7 +258,7 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
         store
             .put_model(&id, checkpoint::NAME, u64::MAX, b"not a checkpoint")
             .unwrap();
-        store.flush_blocking().unwrap();
+        store.flush().unwrap();
     }
     let s = open(&path, limits);
     let mut again = fingerprint(&s, &id);
@@ -278,7 +278,7 @@ fn checkpoint_and_tail_equal_a_replay_of_the_whole_log() {
     s.store
         .put_model(&id, checkpoint::NAME, version, &forged)
         .unwrap();
-    s.store.flush_blocking().unwrap();
+    s.store.flush().unwrap();
     drop(s);
     let mut whole = fingerprint(&open(&path, limits), &id);
     whole.queue = live.queue.clone();

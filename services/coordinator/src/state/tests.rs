@@ -56,7 +56,7 @@ pub(super) fn report(
     let (accepted, t) = state.triage(worker, lease, results);
     let requests: Vec<_> = accepted.iter().map(|a| a.request.clone()).collect();
     let outcomes = state.store.commit(&requests).unwrap();
-    state.store.flush_blocking().unwrap();
+    state.store.flush().unwrap();
     let fresh = state.apply(&accepted, &outcomes);
     let committed = fresh.iter().filter(|f| **f).count() as u32;
     let dup = fresh.len() as u32 - committed;
