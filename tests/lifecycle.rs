@@ -45,8 +45,8 @@ fn wait_until(timeout: Duration, what: &str, mut ok: impl FnMut() -> bool) {
     }
 }
 
-/// Starts `prehend up` with two workers on a long smoke run; returns it and its workers' pids
-/// once both run.
+/// Starts `prehend up` with two workers on a long smoke run; returns it and the pids of its
+/// children (the coordinator and both workers) once all three run.
 fn up(dir: &Path) -> (Proc, Vec<u32>) {
     let file = dir.join("long.toml");
     std::fs::write(&file, smoke_file(20_000)).unwrap();
@@ -68,9 +68,11 @@ fn up(dir: &Path) -> (Proc, Vec<u32>) {
         dir,
     );
     let pid = p.child.id();
-    wait_until(Duration::from_secs(60), "two worker processes", || {
-        children(pid).len() == 2
-    });
+    wait_until(
+        Duration::from_secs(60),
+        "a coordinator and two worker processes",
+        || children(pid).len() == 3,
+    );
     (p, children(pid))
 }
 
@@ -79,10 +81,15 @@ fn prehend_up_stopped_by_sigterm_stops_its_workers() {
     let dir = tempfile::tempdir().unwrap();
     let (mut p, workers) = up(dir.path());
     std::thread::sleep(Duration::from_secs(2));
-    let status = p.terminate();
+    unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
+    let status = wait_exit(
+        &mut p.child,
+        Duration::from_secs(10),
+        "prehend up did not exit within 10 s of SIGTERM during a run",
+    );
     assert_eq!(status.code(), Some(130), "prehend up exits 130 on a signal");
     for w in workers {
-        assert!(!alive(w), "worker {w} outlived prehend up");
+        assert!(!alive(w), "child {w} outlived prehend up");
     }
     let log = std::fs::read_to_string(dir.path().join("up.log")).unwrap();
     assert!(log.contains("signal received"), "{log}");
@@ -93,7 +100,7 @@ fn prehend_up_killed_takes_its_workers_with_it() {
     let dir = tempfile::tempdir().unwrap();
     let (mut p, workers) = up(dir.path());
     p.kill9();
-    wait_until(Duration::from_secs(15), "the workers to exit", || {
+    wait_until(Duration::from_secs(15), "the coordinator and workers to exit", || {
         workers.iter().all(|&w| !alive(w))
     });
 }

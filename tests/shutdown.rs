@@ -29,7 +29,7 @@ fn stalling_coordinator(c: &Cluster, n: u32, stall_timeout: &str) -> (Proc, std:
 #[test]
 fn a_stalled_commit_is_shown_then_stopped_and_a_restart_finishes_exactly_once() {
     let mut c = Cluster::new();
-    let (mut coordinator, marker) = stalling_coordinator(&c, 8, "5");
+    let (mut coordinator, marker) = stalling_coordinator(&c, 1, "5");
     c.start_worker("w1", &[]);
     c.wait_workers(1);
     let id = c.submit(&c.write_experiment("stall", &smoke_file(80)));
@@ -77,7 +77,7 @@ fn prehend_up_restarts_a_coordinator_its_watchdog_stopped() {
         .env("PREHEND_STALL_TIMEOUT", "2")
         .env(
             "PREHEND_INJECT_STALL",
-            format!("commit group/flush:5:{}", marker.display()),
+            format!("commit group/flush:1:{}", marker.display()),
         )
         .output()
         .unwrap();

@@ -51,8 +51,10 @@ impl Shared {
 
     fn health(&self) -> Health {
         let now = Instant::now();
+        // One guard at a time: a temporary guard lives to the end of its statement.
+        let unacked_reports = self.unacked().len() as u64;
         Health {
-            unacked_reports: self.unacked().len() as u64,
+            unacked_reports,
             oldest_unacked_report_s: self.oldest_unacked(now),
             stall_timeout_s: self.watchdog.bound().as_secs_f64(),
             busy: self.watchdog.busy(now),
