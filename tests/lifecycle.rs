@@ -100,9 +100,11 @@ fn prehend_up_killed_takes_its_workers_with_it() {
     let dir = tempfile::tempdir().unwrap();
     let (mut p, workers) = up(dir.path());
     p.kill9();
-    wait_until(Duration::from_secs(15), "the coordinator and workers to exit", || {
-        workers.iter().all(|&w| !alive(w))
-    });
+    wait_until(
+        Duration::from_secs(15),
+        "the coordinator and workers to exit",
+        || workers.iter().all(|&w| !alive(w)),
+    );
 }
 
 /// Socket inodes of `pid` in the LISTEN state (from /proc/<pid>/fd and /proc/net/tcp{,6}).

@@ -72,7 +72,13 @@ fn prehend_up_restarts_a_coordinator_its_watchdog_stopped() {
     let marker = c.dir.path().join("stalled");
     let file = c.write_experiment("stall-up", &smoke_file(60));
     let out = Command::new(bin())
-        .args(["up", "--workers", "1", "--store", c.store().to_str().unwrap()])
+        .args([
+            "up",
+            "--workers",
+            "1",
+            "--store",
+            c.store().to_str().unwrap(),
+        ])
         .args(["--listen", &c.ep, "--experiment", &file])
         .env("PREHEND_STALL_TIMEOUT", "2")
         .env(
@@ -139,7 +145,11 @@ fn prehend_up_serve_stops_within_10_s_of_sigterm() {
     }
     // Served: a client query answers.
     let out = c.cli(&["status"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let t0 = Instant::now();
     unsafe { libc::kill(up.child.id() as i32, libc::SIGTERM) };
     let status = wait_exit(
@@ -150,7 +160,10 @@ fn prehend_up_serve_stops_within_10_s_of_sigterm() {
     let took = t0.elapsed();
     let text = std::fs::read_to_string(&log).unwrap();
     assert_eq!(status.code(), Some(0), "{text}");
-    assert!(!text.contains("killed"), "something had to be killed: {text}");
+    assert!(
+        !text.contains("killed"),
+        "something had to be killed: {text}"
+    );
     eprintln!("prehend up --serve stopped {took:?} after SIGTERM");
     // The store reopens and serves both experiments as done.
     let mut c = c;

@@ -124,7 +124,12 @@ impl Coordinator {
     }
 }
 
-fn spawn_coordinator(store: &Path, listen: &str, prefix: &str, log: &Path) -> anyhow::Result<Child> {
+fn spawn_coordinator(
+    store: &Path,
+    listen: &str,
+    prefix: &str,
+    log: &Path,
+) -> anyhow::Result<Child> {
     let exe = std::env::current_exe().context("locating the prehend binary")?;
     let log = std::fs::OpenOptions::new()
         .create(true)
@@ -171,7 +176,9 @@ fn accepts(listen: &str) -> bool {
     addr.to_socket_addrs()
         .ok()
         .and_then(|mut a| a.next())
-        .is_some_and(|a| std::net::TcpStream::connect_timeout(&a, Duration::from_millis(200)).is_ok())
+        .is_some_and(|a| {
+            std::net::TcpStream::connect_timeout(&a, Duration::from_millis(200)).is_ok()
+        })
 }
 
 impl LocalCluster {
@@ -216,9 +223,14 @@ impl LocalCluster {
         .open()
         .await
         .with_context(|| format!("connecting to the coordinator at {listen}"))?;
-        while prehend_protocol::net::query(&session, &keys.experiments(), None, Duration::from_secs(1))
-            .await
-            .is_err()
+        while prehend_protocol::net::query(
+            &session,
+            &keys.experiments(),
+            None,
+            Duration::from_secs(1),
+        )
+        .await
+        .is_err()
         {
             early_exit(&mut coordinator)?;
             tokio::time::sleep(Duration::from_millis(50)).await;

@@ -119,14 +119,23 @@ impl Running {
                     .watchdog
                     .busy(Instant::now())
                     .iter()
-                    .map(|b| format!("{} ({}) in '{}' for {:.1} s", b.task, b.detail, b.stage, b.elapsed_s))
+                    .map(|b| {
+                        format!(
+                            "{} ({}) in '{}' for {:.1} s",
+                            b.task, b.detail, b.stage, b.elapsed_s
+                        )
+                    })
                     .collect();
                 tracing::error!(
                     "the final flush did not return within {} s (store work still running: {}); \
                      stopping without it: every acknowledged trial is on disk, and the store \
                      reopens",
                     FINAL_FLUSH_BOUND.as_secs(),
-                    if busy.is_empty() { "none".to_string() } else { busy.join("; ") }
+                    if busy.is_empty() {
+                        "none".to_string()
+                    } else {
+                        busy.join("; ")
+                    }
                 );
             }
         }
@@ -518,7 +527,9 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             let store = store.clone();
             tokio::task::spawn_blocking(move || {
                 watch.stage("commit");
-                let outcomes = store.commit(&requests).map_err(|e| format!("commit failed: {e}"))?;
+                let outcomes = store
+                    .commit(&requests)
+                    .map_err(|e| format!("commit failed: {e}"))?;
                 watch.stage("flush");
                 store.flush().map_err(|e| format!("flush failed: {e}"))?;
                 Ok::<_, String>((outcomes, watch))

@@ -232,10 +232,16 @@ mod tests {
         assert_eq!(dog.overdue(t0), None, "within the bound");
         let busy = dog.busy(t0);
         assert_eq!(busy.len(), 1);
-        assert_eq!((busy[0].task.as_str(), busy[0].stage.as_str()), ("commit group", "flush"));
+        assert_eq!(
+            (busy[0].task.as_str(), busy[0].stage.as_str()),
+            ("commit group", "flush")
+        );
         let late = t0 + Duration::from_millis(200);
         let what = dog.overdue(late).expect("over the bound");
-        assert!(what.contains("commit group (3 results from 1 report)"), "{what}");
+        assert!(
+            what.contains("commit group (3 results from 1 report)"),
+            "{what}"
+        );
         assert!(what.contains("stuck in stage 'flush'"), "{what}");
         assert!(what.contains("(before it: commit "), "{what}");
         drop(w);
@@ -251,7 +257,9 @@ mod tests {
         std::thread::sleep(Duration::from_millis(30));
         let b = dog.watch("flush", "b".into());
         b.stage("flush");
-        let what = dog.overdue(Instant::now() + Duration::from_millis(15)).unwrap();
+        let what = dog
+            .overdue(Instant::now() + Duration::from_millis(15))
+            .unwrap();
         assert!(what.starts_with("the archive move (a)"), "{what}");
     }
 }

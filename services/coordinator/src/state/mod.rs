@@ -354,7 +354,9 @@ impl State {
             ));
         }
         {
-            let w = self.watchdog.watch("flush", format!("of the submission of {id}"));
+            let w = self
+                .watchdog
+                .watch("flush", format!("of the submission of {id}"));
             w.stage("flush");
             self.store.flush().map_err(internal)?;
         }
