@@ -17,7 +17,8 @@ use prehend_protocol::trial::{SmokeSpec, TrialSpec};
 use serde::Deserialize;
 
 use crate::records::{self, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome};
-use crate::{Result, Store, StoreError, keys};
+use crate::block::{self, Block};
+use crate::{Result, SAME_RECORDS_SINCE, SCHEMA_VERSION, Store, StoreError, keys};
 
 /// The schema this module reads.
 pub const FROM_SCHEMA: u32 = 3;
@@ -212,4 +213,151 @@ fn migrate_into(old: &Path, new: &Path) -> Result<Migrated> {
     to.flush()?;
     drop(to);
     Ok(report)
+}
+
+// On-open conversions: a store of schema 4 or 5 holds this schema's records in an older layout,
+// and is brought up to date when it is opened (no copy; `Store::open` calls `check_schema`).
+impl Store {
+    /// Reads the schema version and brings a store of an older schema with the same records
+    /// (4 and 5) up to this one; refuses any other.
+    pub(crate) fn check_schema(&self) -> Result<()> {
+        match self.meta.get(keys::SCHEMA)? {
+            Some(v) => {
+                let found = v.as_ref().try_into().map(u32::from_be_bytes).map_err(|_| {
+                    StoreError::Corrupt {
+                        tree: "meta",
+                        message: "schema version".into(),
+                    }
+                })?;
+                if (SAME_RECORDS_SINCE..SCHEMA_VERSION).contains(&found) {
+                    if found < crate::LOG_IN_FILES_SINCE {
+                        tracing::info!(found, "moving the trial log out of sled");
+                        self.move_log_out_of_sled()?;
+                    }
+                    // Marked 6 before any item key changes, so that no older build opens a
+                    // store half converted; the flag has the next open finish the job.
+                    let mut mark = sled::Batch::default();
+                    mark.insert(keys::ITEMS_INTO_BLOCKS, &[]);
+                    mark.insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes());
+                    self.meta.apply_batch(mark)?;
+                    self.db.flush()?;
+                }
+                if (SAME_RECORDS_SINCE..=SCHEMA_VERSION).contains(&found) {
+                    if self.meta.contains_key(keys::ITEMS_INTO_BLOCKS)? {
+                        tracing::info!(found, "putting items in blocks (schema {SCHEMA_VERSION})");
+                        self.items_into_blocks()?;
+                        self.meta.remove(keys::ITEMS_INTO_BLOCKS)?;
+                        self.db.flush()?;
+                    }
+                    // Also after a crash between marking and dropping.
+                    if self
+                        .db
+                        .tree_names()
+                        .iter()
+                        .any(|n| n.as_ref() == b"outcomes")
+                    {
+                        self.db.drop_tree("outcomes")?;
+                        self.db.flush()?;
+                    }
+                } else {
+                    return Err(StoreError::Schema {
+                        path: self.path.clone(),
+                        found,
+                        expected: SCHEMA_VERSION,
+                    });
+                }
+            }
+            None => {
+                self.meta
+                    .insert(keys::SCHEMA, &SCHEMA_VERSION.to_be_bytes())?;
+                self.db.flush()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Rewrites schema 5's one sled key per item as blocks (`block.rs`), a block per
+    /// transaction (its records in, the per-item keys out), so a crash in the middle leaves
+    /// each item in one layout or the other and the next open finishes.
+    fn items_into_blocks(&self) -> Result<()> {
+        let corrupt = || StoreError::Corrupt {
+            tree: "items",
+            message: "a key without an experiment".into(),
+        };
+        let mut pending: Option<(String, Block, Vec<sled::IVec>)> = None;
+        let write = |(exp, fresh, old): (String, Block, Vec<sled::IVec>)| -> Result<()> {
+            let b = block::of(fresh.first);
+            let mut blk = self.block(&exp, b)?.unwrap_or(Block::empty(b));
+            for (n, v) in fresh.into_entries() {
+                blk.set(n, v);
+            }
+            self.write_blocks(std::iter::once((exp.as_str(), b, &blk)), &old)
+        };
+        for kv in self.items.iter() {
+            let (k, v) = kv?;
+            if !keys::is_item_key(&k) {
+                continue;
+            }
+            let exp = keys::exp_of_item_key(&k).ok_or_else(corrupt)?;
+            let n = keys::suffix_u64(&k);
+            let same = |p: &(String, Block, Vec<sled::IVec>)| {
+                p.0 == exp && block::of(p.1.first) == block::of(n)
+            };
+            if !pending.as_ref().is_some_and(same) {
+                if let Some(p) = pending.take() {
+                    write(p)?;
+                }
+                pending = Some((exp.to_string(), Block::empty(block::of(n)), Vec::new()));
+            }
+            let p = pending.as_mut().expect("set above");
+            p.1.set(n, v.to_vec());
+            p.2.push(k);
+        }
+        if let Some(p) = pending.take() {
+            write(p)?;
+        }
+        self.db.flush()?;
+        Ok(())
+    }
+
+    /// Moves a schema-4 store's trial log from sled's `outcomes` tree into the log files, in
+    /// one pass in key order (experiment, then position). Idempotent (appends skip what the
+    /// files hold), so a crash in the middle is finished by the next open; the tree is
+    /// dropped once the store is marked with a newer schema.
+    fn move_log_out_of_sled(&self) -> Result<()> {
+        let outcomes = self.db.open_tree("outcomes")?;
+        let mut pending: Option<(String, u64, Vec<Vec<u8>>)> = None;
+        let write = |p: &(String, u64, Vec<Vec<u8>>)| -> Result<()> {
+            self.archive.of(&p.0)?.log.append(p.1, &p.2).map(drop)
+        };
+        for kv in outcomes.iter() {
+            let (k, v) = kv?;
+            let exp = k
+                .iter()
+                .position(|b| *b == 0)
+                .and_then(|at| String::from_utf8(k[..at].to_vec()).ok())
+                .ok_or_else(|| StoreError::Corrupt {
+                    tree: "outcomes",
+                    message: "a key without an experiment".into(),
+                })?;
+            let seq = keys::suffix_u64(&k);
+            match &mut pending {
+                Some((e, first, values))
+                    if *e == exp && *first + values.len() as u64 == seq && values.len() < 4096 =>
+                {
+                    values.push(v.to_vec())
+                }
+                _ => {
+                    if let Some(p) = pending.take() {
+                        write(&p)?;
+                    }
+                    pending = Some((exp, seq, vec![v.to_vec()]));
+                }
+            }
+        }
+        if let Some(p) = pending.take() {
+            write(&p)?;
+        }
+        Ok(())
+    }
 }

@@ -746,15 +746,11 @@ impl RestartOutcome {
 /// The restart seed of (candidate, restart) in an experiment seeded `seed`: the same wherever
 /// the fit runs.
 pub fn restart_seed(seed: u64, candidate: Candidate, restart: u32) -> u64 {
-    let mut z = seed
-        ^ ((candidate.clusters as u64) << 48)
-        ^ ((candidate.girdles as u64) << 32)
-        ^ u64::from(restart);
-    // SplitMix64 finaliser.
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    crate::seed::splitmix64(
+        seed ^ ((candidate.clusters as u64) << 48)
+            ^ ((candidate.girdles as u64) << 32)
+            ^ u64::from(restart),
+    )
 }
 
 /// Fits one (candidate, restart) on `train` and scores it on `validation`: the whole item in

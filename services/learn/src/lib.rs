@@ -49,6 +49,7 @@ pub mod qlearning;
 pub mod quality;
 pub mod reach;
 pub mod reach_model;
+pub mod seed;
 pub mod small_circle;
 pub mod steerable;
 pub mod supervisor;

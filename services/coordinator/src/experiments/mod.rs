@@ -252,16 +252,8 @@ pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
     (entry.create)(spec)
 }
 
-/// SplitMix64 of (seed, index): independent-looking per-trial seeds.
-pub fn mix(seed: u64, index: u64) -> u64 {
-    let mut z = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(index)
-        .wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+/// Per-item seeds: SplitMix64 of (seed, index), the one seed mixer (`prehend_learn::seed`).
+pub use prehend_learn::seed::mix;
 
 #[cfg(test)]
 mod tests {
