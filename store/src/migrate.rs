@@ -16,8 +16,8 @@ use prehend_protocol::public::ExperimentState;
 use prehend_protocol::trial::{SmokeSpec, TrialSpec};
 use serde::Deserialize;
 
-use crate::records::{self, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome};
 use crate::block::{self, Block};
+use crate::records::{self, CommitRequest, ExperimentRecord, ItemRecord, ItemState, LoggedOutcome};
 use crate::{Result, SAME_RECORDS_SINCE, SCHEMA_VERSION, Store, StoreError, keys};
 
 /// The schema this module reads.

@@ -440,3 +440,142 @@ pub fn run_item(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, S
         _ => prehend_sim::run_trial(spec, models).map_err(|e| e.to_string()),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prehend_protocol::fit::GmmFitSpec;
+
+    fn config(threads: usize) -> WorkerConfig {
+        WorkerConfig::new("t".into(), threads)
+    }
+
+    fn null_item(item: u64) -> WorkItem {
+        WorkItem {
+            exp: "e".into(),
+            item,
+            attempt: 1,
+            spec: TrialSpec::Null,
+        }
+    }
+
+    fn model(name: &str, version: u64) -> ModelRef {
+        ModelRef {
+            name: name.into(),
+            version,
+        }
+    }
+
+    #[test]
+    fn a_batch_is_sized_to_the_target_time_within_threads_and_the_bound() {
+        let c = config(2);
+        // 10 ms an item and a 250 ms target: 25 items.
+        assert_eq!(next_batch_size(&c, 10, Duration::from_millis(100)), 25);
+        // Slow items: never fewer than one per thread.
+        assert_eq!(next_batch_size(&c, 2, Duration::from_secs(4)), 2);
+        // Fast items, or a batch that took no measurable time: the bound.
+        assert_eq!(next_batch_size(&c, 100, Duration::from_nanos(100)), 4096);
+        assert_eq!(next_batch_size(&c, 100, Duration::ZERO), 4096);
+    }
+
+    #[test]
+    fn the_cache_forgets_its_oldest_entries_past_its_bounds() {
+        let mut cache = ModelCache::default();
+        for v in 0..CACHE_ENTRIES as u64 + 3 {
+            cache.insert("e", model("m", v), vec![0; 8]);
+        }
+        assert_eq!(cache.order.len(), CACHE_ENTRIES);
+        assert_eq!(cache.bytes, CACHE_ENTRIES * 8);
+        let m = &cache.models["e"];
+        assert!(!m.contains_key(&model("m", 2)), "the oldest are gone");
+        assert!(m.contains_key(&model("m", 3)));
+        assert!(m.contains_key(&model("m", CACHE_ENTRIES as u64 + 2)));
+
+        // By bytes: a model larger than the bound evicts the rest but is kept itself, so the
+        // batch that needs it can run.
+        cache.insert("f", model("big", 1), vec![0; CACHE_BYTES + 1]);
+        assert_eq!(cache.order.len(), 1);
+        assert_eq!(cache.bytes, CACHE_BYTES + 1);
+        assert!(cache.models["f"].contains_key(&model("big", 1)));
+        assert!(cache.models["e"].is_empty());
+
+        cache.clear();
+        assert_eq!((cache.order.len(), cache.bytes), (0, 0));
+        assert!(cache.models.is_empty());
+    }
+
+    #[test]
+    fn items_run_on_every_thread_come_back_in_lease_order() {
+        let items: Vec<WorkItem> = (0..50).map(null_item).collect();
+        let stop = AtomicBool::new(false);
+        let out = run_items(&items, &HashMap::new(), 3, Duration::ZERO, &stop);
+        assert_eq!(out.len(), 50);
+        for (k, r) in out.iter().enumerate() {
+            assert_eq!(r.item, k as u64);
+            assert!(
+                matches!(r.result, ItemStatus::Done(TrialOutcome::Null)),
+                "{r:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_stopping_worker_releases_what_it_has_not_run() {
+        let items: Vec<WorkItem> = (0..5).map(null_item).collect();
+        let stop = AtomicBool::new(true);
+        let out = run_items(&items, &HashMap::new(), 2, Duration::ZERO, &stop);
+        assert!(
+            out.iter().all(|r| matches!(r.result, ItemStatus::Released)),
+            "{out:?}"
+        );
+    }
+
+    fn gmm_fit(data: ModelRef) -> TrialSpec {
+        TrialSpec::Fit(FitSpec::Gmm(GmmFitSpec {
+            data,
+            k: 1,
+            restart: 0,
+            seed: 7,
+            max_iter: 100,
+            tol: 1e-9,
+            reg_covar: 1e-6,
+        }))
+    }
+
+    #[test]
+    fn a_fit_item_runs_on_its_data_set_and_fails_clearly_without_it() {
+        // One component on 1-D data: the maximum-likelihood mean and variance in closed form.
+        let values = vec![1.0, 2.0, 4.0, 7.0];
+        let bytes = codec::to_postcard(&Dataset {
+            dim: 1,
+            values: values.clone(),
+        });
+        let data = model("data", 1);
+        let mut models = ModelMap::new();
+        models.insert(data.clone(), Arc::new(bytes));
+        let Ok(TrialOutcome::Fit(FitOutcome::Gmm(fit))) = run_item(&gmm_fit(data.clone()), &models)
+        else {
+            panic!("the fit did not run");
+        };
+        let mean = values.iter().sum::<f64>() / 4.0;
+        let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / 4.0;
+        assert!((fit.means[0][0] - mean).abs() < 1e-12, "{fit:?}");
+        assert!((fit.weights[0] - 1.0).abs() < 1e-12);
+        let ll = -0.5 * 4.0 * ((2.0 * std::f64::consts::PI * (var + 1e-6)).ln())
+            - 0.5 * values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (var + 1e-6);
+        assert!(
+            (fit.log_likelihood - ll).abs() < 1e-9,
+            "{} vs {ll}",
+            fit.log_likelihood
+        );
+
+        let missing = run_item(&gmm_fit(model("data", 2)), &models).unwrap_err();
+        assert!(
+            missing.contains("data set 'data' version 2 is not available"),
+            "{missing}"
+        );
+        models.insert(model("junk", 1), Arc::new(vec![0xff; 3]));
+        let junk = run_item(&gmm_fit(model("junk", 1)), &models).unwrap_err();
+        assert!(junk.starts_with("fit: undecodable data set"), "{junk}");
+    }
+}
