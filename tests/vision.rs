@@ -194,7 +194,10 @@ fn aspect_models_are_learned_served_and_replayed() {
         let e = ask_policy(&s, &id, "aspect", "{not json")
             .await
             .unwrap_err();
-        assert!(e.contains("an aspect query is JSON"), "{e}");
+        assert!(
+            e.contains("aspect query: ") && e.contains("expected JSON"),
+            "{e}"
+        );
     });
 
     let orientation = orientation_policy(&c, &id, &status);
@@ -377,7 +380,7 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
                 json!({"width": 1, "height": 1, "pixels": [7.0]}),
                 "16 to 1024",
             ),
-            (json!({"image": "x"}), "an orientation query is JSON"),
+            (json!({"image": "x"}), "orientation query: "),
         ] {
             let e = ask_policy(&session, id, "orientation", &q.to_string())
                 .await

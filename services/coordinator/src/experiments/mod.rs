@@ -177,6 +177,23 @@ pub trait Experiment: Send {
     }
 }
 
+/// A policy's JSON query, decoded. An undecodable one is a `bad_request` that names the policy
+/// and shows the form it takes, the same way for every kind.
+pub fn policy_query<Q: serde::de::DeserializeOwned>(
+    policy: &str,
+    query: &[u8],
+    form: &str,
+) -> Result<Q, ErrorReply> {
+    serde_json::from_slice(query)
+        .map_err(|e| ErrorReply::bad_request(format!("{policy} query: {e}; expected JSON {form}")))
+}
+
+/// A policy's answer as JSON.
+pub fn policy_answer<T: serde::Serialize>(answer: &T) -> Result<Vec<u8>, ErrorReply> {
+    serde_json::to_vec(answer)
+        .map_err(|e| ErrorReply::new("internal", format!("cannot encode the answer: {e}")))
+}
+
 /// A report with one table: the experiment's scores.
 pub fn scores_document(scores: &BTreeMap<String, f64>) -> Document {
     let table = Table {

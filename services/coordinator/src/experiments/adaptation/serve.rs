@@ -73,9 +73,7 @@ pub(super) fn policy(a: &Adaptation, name: &str, query: &[u8]) -> Result<Vec<u8>
             excerpt(name)
         )));
     }
-    let q: AdaptQuery = serde_json::from_slice(query).map_err(|e| {
-        ErrorReply::bad_request(format!("policy query: {e}; expected JSON {EXAMPLE}"))
-    })?;
+    let q: AdaptQuery = crate::experiments::policy_query("policy", query, EXAMPLE)?;
     if AdaptObject::parse(&q.object).is_none() {
         return Err(ErrorReply::not_found(format!(
             "unknown object '{}'; objects: small-can, big-can, box, ruler",
@@ -122,6 +120,5 @@ pub(super) fn policy(a: &Adaptation, name: &str, query: &[u8]) -> Result<Vec<u8>
         projected_membership: p.projected_membership,
         zeta_star: p.zeta_star.iter().copied().collect(),
     };
-    serde_json::to_vec(&reply)
-        .map_err(|e| ErrorReply::new("internal", format!("cannot encode the answer: {e}")))
+    crate::experiments::policy_answer(&reply)
 }

@@ -266,9 +266,7 @@ pub fn answer(
     grasps: &Grasps,
     query: &[u8],
 ) -> Result<serde_json::Value, ErrorReply> {
-    let q: GraspQuery = serde_json::from_slice(query).map_err(|e| {
-        ErrorReply::bad_request(format!("policy query: {e}; expected JSON {EXAMPLE}"))
-    })?;
+    let q: GraspQuery = crate::experiments::policy_query("policy", query, EXAMPLE)?;
     let names: Vec<&str> = objects.iter().map(|o| o.name()).collect();
     let i = objects
         .iter()

@@ -62,11 +62,11 @@ impl Haptic {
                 "this experiment serves the policy 'haptic', not '{name}'"
             )));
         }
-        let q: PolicyQuery = serde_json::from_slice(query).map_err(|e| {
-            ErrorReply::bad_request(format!(
-                "policy query: {e}; expected JSON {{\"run\": 0, \"controller\": \"t1\", \"pattern\": [ids], \"band\": -1}} or {{\"run\": 0, \"controller\": \"t1\", \"history\": [[eps, eps_dot], ...]}} (controllers: t1, t2, one-two, t12; null at the start)"
-            ))
-        })?;
+        let q: PolicyQuery = crate::experiments::policy_query(
+            "policy",
+            query,
+            r#"{"run": 0, "controller": "t1", "pattern": [ids], "band": -1} or {"run": 0, "controller": "t1", "history": [[eps, eps_dot], ...]} (controllers: t1, t2, one-two, t12; null at the start)"#,
+        )?;
         if self.phase == 0 {
             return Err(ErrorReply::new(
                 "unavailable",
@@ -126,8 +126,7 @@ impl Haptic {
             greedy: action_name(answer.greedy),
             unvisited: answer.unvisited,
         };
-        serde_json::to_vec(&reply)
-            .map_err(|e| ErrorReply::new("internal", format!("cannot encode the answer: {e}")))
+        crate::experiments::policy_answer(&reply)
     }
 
     /// Serialised Q-table of `run` (postcard), for exact comparisons.

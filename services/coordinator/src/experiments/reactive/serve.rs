@@ -77,7 +77,8 @@ pub(super) fn model_for<'a>(
 }
 
 pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
-    let q: ReachQuery = serde_json::from_slice(query).map_err(|e| bad(e.to_string()))?;
+    let q: ReachQuery =
+        crate::experiments::policy_query("reach", query, &format!("like {EXAMPLE}"))?;
     let start = vector("start", q.start)?;
     let goal = vector("goal", q.goal)?;
     let approach = vector("approach", q.approach)?;
@@ -168,6 +169,5 @@ pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, Erro
             .map(|c| if *c { "contact-plane" } else { "demonstration" }.into())
             .collect(),
     };
-    serde_json::to_vec(&reply)
-        .map_err(|e| ErrorReply::new("internal", format!("cannot encode the answer: {e}")))
+    crate::experiments::policy_answer(&reply)
 }

@@ -60,11 +60,11 @@ fn recommended_json(r: &Recommended) -> Value {
 }
 
 pub fn answer(served: Option<Arc<Served>>, query: &[u8]) -> Result<Vec<u8>, ErrorReply> {
-    let q: Query = serde_json::from_slice(query).map_err(|e| {
-        bad(format!(
-            "an orientation query is JSON {{\"png\": ...}} or {{\"width\": ..., \"height\": ..., \"pixels\": [...]}}: {e}"
-        ))
-    })?;
+    let q: Query = crate::experiments::policy_query(
+        "orientation",
+        query,
+        r#"{"png": ...} or {"width": ..., "height": ..., "pixels": [...]}"#,
+    )?;
     let Some(served) = served else {
         return Err(ErrorReply::new(
             "unavailable",

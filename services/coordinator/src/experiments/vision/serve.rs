@@ -148,11 +148,11 @@ pub fn answer(
     learn: &AspectLearnParams,
     query: &[u8],
 ) -> Result<Vec<u8>, ErrorReply> {
-    let q: Query = serde_json::from_slice(query).map_err(|e| {
-        bad(format!(
-            "an aspect query is JSON {{\"object\": ..., \"png\": ...}} or {{\"object\": ..., \"width\": ..., \"height\": ..., \"pixels\": [...]}}: {e}"
-        ))
-    })?;
+    let q: Query = crate::experiments::policy_query(
+        "aspect",
+        query,
+        r#"{"object": ..., "png": ...} or {"object": ..., "width": ..., "height": ..., "pixels": [...]}"#,
+    )?;
     let names: Vec<&str> = models.iter().map(|(o, _)| o.name()).collect();
     let Some((object, model)) = models.iter().find(|(o, _)| o.name() == q.object) else {
         return Err(ErrorReply::not_found(format!(

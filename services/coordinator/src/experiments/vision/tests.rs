@@ -365,7 +365,7 @@ fn the_aspect_policy_answers_and_refuses_bad_images() {
     );
     refused(
         serde_json::json!({"object": "cup", "colour": true}),
-        "aspect query is JSON",
+        "aspect query: unknown field",
     );
     // Noise: thousands of edgels, refused before any matching when the model is large.
     let many = vec![(
