@@ -395,8 +395,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
         _ = &mut signal => return Ok(130),
     };
     eprintln!(
-        "listening on {} (prefix '{}'); {workers} worker processes",
-        args.listen, args.prefix
+        "listening on {} (prefix '{}'); {workers} worker processes; logs in {}",
+        args.listen,
+        args.prefix,
+        cluster.store.join("{coordinator,workers}.log").display()
     );
     let started = Instant::now();
     let run = async {
