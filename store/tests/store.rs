@@ -1,40 +1,10 @@
 use prehend_protocol::experiment::builtin;
 use prehend_protocol::public::ExperimentState;
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::trial::TrialOutcome;
 use prehend_store::*;
 
-/// Opens a store, waiting while a `Store` just dropped still holds sled's file lock (sled's
-/// flusher thread lets it go a moment after the drop).
-fn open_store(path: &std::path::Path) -> Store {
-    for _ in 0..100 {
-        match Store::open(path) {
-            Err(StoreError::InUse { .. }) => {
-                std::thread::sleep(std::time::Duration::from_millis(50))
-            }
-            other => return other.unwrap(),
-        }
-    }
-    panic!("{} stayed in use", path.display())
-}
-
-fn item(phase: u32) -> ItemRecord {
-    ItemRecord {
-        phase,
-        spec: TrialSpec::Null,
-        state: ItemState::Pending,
-        attempts: 0,
-    }
-}
-
-fn req(exp: &str, item: u64) -> CommitRequest {
-    CommitRequest {
-        exp: exp.into(),
-        item,
-        attempt: 1,
-        worker: "w".into(),
-        result: Ok(TrialOutcome::Null),
-    }
-}
+mod common;
+use common::{commit_fresh, item, open_store, req};
 
 #[test]
 fn commit_is_idempotent_and_ordered() {
@@ -653,14 +623,7 @@ fn planning_committing_and_archiving_at_once_lose_and_repeat_nothing() {
             while next < n {
                 let to = planned.load(Ordering::SeqCst).min(next + 29);
                 let reqs: Vec<_> = (next..to).map(|i| req("e", i)).collect();
-                let outcomes = store.commit(&reqs).unwrap();
-                assert!(
-                    outcomes
-                        .iter()
-                        .all(|o| matches!(o, CommitOutcome::Committed { .. })),
-                    "{outcomes:?}"
-                );
-                store.flush().unwrap();
+                commit_fresh(&store, &reqs);
                 committed.store(to, Ordering::SeqCst);
                 next = to;
             }

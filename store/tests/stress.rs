@@ -11,8 +11,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
-use prehend_store::*;
+mod common;
+use common::{commit_fresh, item, open_store, req};
 
 const ROUNDS: u64 = 300;
 /// Items each round plans and commits, in groups.
@@ -23,35 +23,6 @@ const GROUP: u64 = 16;
 const FLUSHERS: usize = 8;
 /// No round takes near this on a healthy store (about 0.1 s here).
 const ROUND_BOUND: Duration = Duration::from_secs(60);
-
-fn open_store(path: &std::path::Path) -> Store {
-    for _ in 0..200 {
-        match Store::open(path) {
-            Err(StoreError::InUse { .. }) => std::thread::sleep(Duration::from_millis(25)),
-            other => return other.unwrap(),
-        }
-    }
-    panic!("{} stayed in use", path.display())
-}
-
-fn item() -> ItemRecord {
-    ItemRecord {
-        phase: 0,
-        spec: TrialSpec::Null,
-        state: ItemState::Pending,
-        attempts: 0,
-    }
-}
-
-fn req(item: u64) -> CommitRequest {
-    CommitRequest {
-        exp: "e".into(),
-        item,
-        attempt: 1,
-        worker: "w".into(),
-        result: Ok(TrialOutcome::Null),
-    }
-}
 
 /// Ends the test process with the round named if a round outlives [`ROUND_BOUND`]: a hang
 /// must fail, not wait for CI's limit.
@@ -94,17 +65,10 @@ fn commits_archives_snapshots_flushes_and_shutdowns_at_once_never_hang() {
             let (store, committed) = (store.clone(), committed.clone());
             std::thread::spawn(move || {
                 for from in (first..end).step_by(GROUP as usize) {
-                    let items: Vec<_> = (from..from + GROUP).map(|i| (i, item())).collect();
+                    let items: Vec<_> = (from..from + GROUP).map(|i| (i, item(0))).collect();
                     store.put_items("e", &items).unwrap();
-                    let reqs: Vec<_> = (from..from + GROUP).map(req).collect();
-                    let outcomes = store.commit(&reqs).unwrap();
-                    assert!(
-                        outcomes
-                            .iter()
-                            .all(|o| matches!(o, CommitOutcome::Committed { .. })),
-                        "{outcomes:?}"
-                    );
-                    store.flush().unwrap();
+                    let reqs: Vec<_> = (from..from + GROUP).map(|i| req("e", i)).collect();
+                    commit_fresh(&store, &reqs);
                     committed.store(from + GROUP, Ordering::SeqCst);
                 }
             })
