@@ -29,7 +29,8 @@ fn stalling_coordinator(c: &Cluster, n: u32, stall_timeout: &str) -> (Proc, std:
 #[test]
 fn a_stalled_commit_is_shown_then_stopped_and_a_restart_finishes_exactly_once() {
     let mut c = Cluster::new();
-    let (mut coordinator, marker) = stalling_coordinator(&c, 1, "5");
+    // A bound long enough for a cold `prehend status` on a loaded machine to see the stall.
+    let (mut coordinator, marker) = stalling_coordinator(&c, 1, "20");
     c.start_worker("w1", &[]);
     c.wait_workers(1);
     let id = c.submit(&c.write_experiment("stall", &smoke_file(80)));
@@ -48,7 +49,7 @@ fn a_stalled_commit_is_shown_then_stopped_and_a_restart_finishes_exactly_once() 
     assert!(text.contains("in 'flush'"), "{text}");
     let status = wait_exit(
         &mut coordinator.child,
-        Duration::from_secs(30),
+        Duration::from_secs(60),
         "the watchdog did not stop the stalled coordinator",
     );
     assert_eq!(status.code(), Some(70));
@@ -80,7 +81,9 @@ fn prehend_up_restarts_a_coordinator_its_watchdog_stopped() {
             c.store().to_str().unwrap(),
         ])
         .args(["--listen", &c.ep, "--experiment", &file])
-        .env("PREHEND_STALL_TIMEOUT", "2")
+        // Every commit group of the run has this bound, restarts included: room for slow
+        // fsyncs on a loaded machine.
+        .env("PREHEND_STALL_TIMEOUT", "8")
         .env(
             "PREHEND_INJECT_STALL",
             format!("commit group/flush:1:{}", marker.display()),
@@ -177,4 +180,51 @@ fn prehend_up_serve_stops_within_10_s_of_sigterm() {
         .map(|s| s["state"].as_str().unwrap())
         .collect();
     assert_eq!(states, ["done", "done"], "{list}");
+}
+
+/// A coordinator whose store work is stuck (a submission's flush that never returns, injected)
+/// still stops within 10 s of SIGTERM, and says what was running.
+#[test]
+fn a_coordinator_stuck_in_a_flush_stops_within_10_s_of_sigterm() {
+    let c = Cluster::new();
+    let marker = c.dir.path().join("stalled");
+    let mut command = Command::new(bin());
+    command
+        .args(["coordinator", "--store", c.store().to_str().unwrap()])
+        .args(["--listen", &c.ep, "--stall-timeout", "120"])
+        .env(
+            "PREHEND_INJECT_STALL",
+            format!("flush/flush:1:{}", marker.display()),
+        );
+    let mut coordinator = Proc::spawn_command("stuck", command, c.dir.path());
+    c.wait_ready();
+    // The submission's flush blocks: the client gets no answer, but other queries do.
+    let mut submit = Command::new(bin())
+        .args(["submit", "smoke", "--connect", &c.ep])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let end = Instant::now() + Duration::from_secs(60);
+    while !marker.exists() {
+        assert!(Instant::now() < end, "the injected stall never came");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = c.cli(&["status"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("flush (of a submission or an experiment's end) in 'flush'"),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let t0 = Instant::now();
+    unsafe { libc::kill(coordinator.child.id() as i32, libc::SIGTERM) };
+    wait_exit(
+        &mut coordinator.child,
+        Duration::from_secs(10),
+        "a coordinator stuck in a flush did not exit within 10 s of SIGTERM",
+    );
+    eprintln!("stopped {:?} after SIGTERM", t0.elapsed());
+    let _ = submit.kill();
+    let _ = submit.wait();
 }

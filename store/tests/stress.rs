@@ -105,6 +105,8 @@ fn commits_archives_snapshots_flushes_and_shutdowns_at_once_never_hang() {
             threads.push(std::thread::spawn(move || {
                 while !stop.load(Ordering::SeqCst) {
                     store.flush().unwrap();
+                    // Let the commit loop in: the flusher's lock is not fair.
+                    std::thread::yield_now();
                 }
             }));
         }

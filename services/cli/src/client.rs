@@ -76,11 +76,34 @@ pub async fn fetch_status(
 
 pub async fn status(net: &NetArgs, id: Option<&str>, json: bool) -> anyhow::Result<i32> {
     let (session, keys) = open(net).await?;
-    let list: Vec<Status> = match id {
-        Some(id) => vec![fetch_status(&session, &keys, id).await?],
-        None => {
-            let bytes = net::query(&session, &keys.experiments(), None, TIMEOUT).await?;
-            serde_json::from_slice(&bytes).context("undecodable experiment list")?
+    let list = async {
+        anyhow::Ok(match id {
+            Some(id) => vec![fetch_status(&session, &keys, id).await?],
+            None => {
+                let bytes = net::query(&session, &keys.experiments(), None, TIMEOUT).await?;
+                serde_json::from_slice::<Vec<Status>>(&bytes)
+                    .context("undecodable experiment list")?
+            }
+        })
+    };
+    // Asked beside the list, so that a stall shows even when the list does not come.
+    let health_key = keys.coordinator();
+    let health = net::query(&session, &health_key, None, TIMEOUT);
+    let (list, health) = tokio::join!(list, health);
+    let health_line = || match &health {
+        Ok(bytes) => match serde_json::from_slice::<Health>(bytes) {
+            Ok(h) => Ok(health_line(&h)),
+            Err(e) => Err(format!("undecodable coordinator health reply: {e}")),
+        },
+        Err(e) => Err(format!("no coordinator health: {e}")),
+    };
+    let list = match list {
+        Ok(list) => list,
+        Err(e) => {
+            if let Ok(line) = health_line() {
+                eprintln!("{line}");
+            }
+            return Err(e);
         }
     };
     if json {
@@ -92,12 +115,9 @@ pub async fn status(net: &NetArgs, id: Option<&str>, json: bool) -> anyhow::Resu
     } else {
         print!("{}", status_table(&list));
         // The coordinator's store work: a stall shows here before its watchdog fires.
-        match net::query(&session, &keys.coordinator(), None, TIMEOUT).await {
-            Ok(bytes) => match serde_json::from_slice::<Health>(&bytes) {
-                Ok(h) => println!("{}", health_line(&h)),
-                Err(e) => eprintln!("undecodable coordinator health reply: {e}"),
-            },
-            Err(e) => eprintln!("no coordinator health: {e}"),
+        match health_line() {
+            Ok(line) => println!("{line}"),
+            Err(e) => eprintln!("{e}"),
         }
     }
     Ok(0)

@@ -385,6 +385,7 @@ fn raise_open_files_limit() {
 }
 
 fn main() {
+    parent_at_start();
     limit_malloc_arenas();
     raise_open_files_limit();
     let cli = Cli::parse();
@@ -442,10 +443,16 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
                 anyhow::bail!("--stall-timeout must be a positive number of seconds");
             }
             config.limits.stall_timeout = std::time::Duration::from_secs_f64(stall_timeout);
-            let parent = unsafe { libc::getppid() };
+            let parent = parent_at_start();
+            if exit_with_parent && parent == 1 {
+                anyhow::bail!("the parent process (prehend up) is gone already");
+            }
+            // Noticed on a thread of its own, and bounded: a stop comes within 10 s even if
+            // every runtime thread is held by the store.
+            let signal = signal_with_deadline(STOP_DEADLINE, "coordinator");
             let stop = async move {
                 tokio::select! {
-                    _ = shutdown_signal() => tracing::info!("signal received: stopping"),
+                    _ = signal => tracing::info!("signal received: stopping"),
                     _ = parent_gone(parent), if exit_with_parent => {
                         tracing::warn!("the parent process (prehend up) is gone: stopping")
                     }
@@ -478,7 +485,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
                 flag.store(true, std::sync::atomic::Ordering::SeqCst);
             });
             if exit_with_parent {
-                tokio::spawn(exit_with(unsafe { libc::getppid() }, stop.clone()));
+                tokio::spawn(exit_with(parent_at_start(), stop.clone()));
             }
             prehend_worker::run(config, session.clone(), stop).await?;
             let _ = session.close().await;
@@ -546,6 +553,58 @@ fn default_worker_name() -> String {
         if host.is_empty() { "worker" } else { &host },
         std::process::id()
     )
+}
+
+/// This process's parent when `main` began (before any slow start-up, so that a parent that
+/// dies meanwhile is still noticed).
+fn parent_at_start() -> i32 {
+    // SAFETY: getppid has no preconditions.
+    *PARENT.get_or_init(|| unsafe { libc::getppid() })
+}
+
+static PARENT: std::sync::OnceLock<i32> = std::sync::OnceLock::new();
+
+/// A stopping coordinator exits by then, whatever holds it.
+const STOP_DEADLINE: std::time::Duration = std::time::Duration::from_secs(9);
+
+/// Resolves on the first SIGINT or SIGTERM, noticed on an OS thread with a runtime of its own
+/// (the main runtime's threads may all be blocked). If the process still runs `deadline`
+/// later, it says so and exits.
+fn signal_with_deadline(
+    deadline: std::time::Duration,
+    what: &'static str,
+) -> impl std::future::Future<Output = ()> {
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let watcher = std::thread::Builder::new()
+        .name("prehend-signals".into())
+        .spawn(move || {
+            let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            else {
+                return;
+            };
+            rt.block_on(shutdown_signal());
+            let _ = tx.send(());
+            std::thread::sleep(deadline);
+            eprintln!(
+                "prehend {what}: still running {} s after the signal: exiting anyway (every \
+                 acknowledged trial is on disk, and the store reopens)",
+                deadline.as_secs()
+            );
+            std::process::exit(1);
+        });
+    async move {
+        match watcher {
+            Ok(_) => {
+                if rx.await.is_err() {
+                    // The watcher could not start its runtime: wait here instead.
+                    shutdown_signal().await;
+                }
+            }
+            Err(_) => shutdown_signal().await,
+        }
+    }
 }
 
 /// Resolves once this process's parent is no longer `parent` (it was re-parented).

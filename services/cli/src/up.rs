@@ -55,8 +55,10 @@ pub struct LocalCluster {
     coordinator: Coordinator,
 }
 
-/// Watchdog stops (status 70) taken in a row before `prehend up` gives up.
+/// Watchdog stops (status 70) restarted in a row; the next one ends `prehend up`.
 const MAX_RESTARTS: usize = 5;
+/// A coordinator that ran this long before it stopped begins a new count.
+const RESTARTS_FORGOTTEN: Duration = Duration::from_secs(600);
 /// A SIGTERM stop waits this long for the workers, then as long for the coordinator: within
 /// 10 s in all.
 const WORKER_STOP: Duration = Duration::from_secs(4);
@@ -69,7 +71,9 @@ struct Coordinator {
     listen: String,
     prefix: String,
     log: PathBuf,
+    /// Restarts in a row, and when the running one started.
     restarts: usize,
+    started: Instant,
 }
 
 impl Coordinator {
@@ -83,6 +87,7 @@ impl Coordinator {
             prefix: prefix.to_string(),
             log,
             restarts: 0,
+            started: Instant::now(),
         })
     }
 
@@ -106,21 +111,38 @@ impl Coordinator {
                 self.log_tail()
             );
         }
-        self.restarts += 1;
-        if self.restarts > MAX_RESTARTS {
+        // In a row: a coordinator that ran a while since its last start begins a new count.
+        if self.started.elapsed() > RESTARTS_FORGOTTEN {
+            self.restarts = 0;
+        }
+        if self.restarts == MAX_RESTARTS {
             anyhow::bail!(
-                "the coordinator stopped with status 70 {MAX_RESTARTS} times; its log, {}, ends:\n{}",
+                "the coordinator stopped with status 70 {} times in a row; its log, {}, ends:\n{}",
+                MAX_RESTARTS + 1,
                 self.log.display(),
                 self.log_tail()
             );
         }
+        self.restarts += 1;
         eprintln!(
             "\nthe coordinator stopped with status 70 (nothing acknowledged is lost):\n{}\nrestarting it on the same store ({} of at most {MAX_RESTARTS})",
             self.log_tail(),
             self.restarts
         );
         self.child = spawn_coordinator(&self.store, &self.listen, &self.prefix, &self.log)?;
+        self.started = Instant::now();
         Ok(())
+    }
+}
+
+/// A coordinator left running by an early exit (an error or a signal during start-up) is
+/// killed: nothing acknowledged is lost, and it would hold the store and the port.
+impl Drop for Coordinator {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
     }
 }
 
@@ -255,8 +277,11 @@ impl LocalCluster {
     /// SIGTERM the workers (they finish or release their batch), then the coordinator; each
     /// that does not stop in its time is killed, with a word on which. Within 10 s in all.
     pub async fn stop(mut self) -> anyhow::Result<()> {
-        for child in &self.workers {
-            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        for child in &mut self.workers {
+            // Not one already reaped: its pid may belong to another process now.
+            if matches!(child.try_wait(), Ok(None)) {
+                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            }
         }
         let deadline = Instant::now() + WORKER_STOP;
         for (i, child) in self.workers.iter_mut().enumerate() {
@@ -348,8 +373,7 @@ pub fn spawn_workers(
 /// On any early exit (an error before `stop`), no worker or coordinator process is left behind.
 impl Drop for LocalCluster {
     fn drop(&mut self) {
-        let workers = self.workers.iter_mut();
-        for child in workers.chain(std::iter::once(&mut self.coordinator.child)) {
+        for child in &mut self.workers {
             if matches!(child.try_wait(), Ok(None)) {
                 let _ = child.kill();
                 let _ = child.wait();
@@ -448,56 +472,67 @@ pub async fn run(args: UpArgs) -> anyhow::Result<i32> {
         started.elapsed().as_secs_f64(),
         cluster.store.display()
     );
-    // Every finished experiment comes with a written report (Markdown and PNG figures); its
-    // kind's summary table is printed here.
-    for s in finals.iter().filter(|s| s.state == ExperimentState::Done) {
-        let dir = cluster.store.join("reports").join(&s.id);
-        match crate::report::fetch_and_write(&cluster.session, &cluster.keys, &s.id, &dir).await {
-            Ok((path, table)) => {
-                if !table.is_empty() {
-                    println!("\n{}:\n{table}", s.id);
+    // The reports, unless a signal comes first (a stop stays within its 10 s).
+    let reports = async {
+        // Every finished experiment comes with a written report (Markdown and PNG figures); its
+        // kind's summary table is printed here.
+        for s in finals.iter().filter(|s| s.state == ExperimentState::Done) {
+            let dir = cluster.store.join("reports").join(&s.id);
+            match crate::report::fetch_and_write(&cluster.session, &cluster.keys, &s.id, &dir).await
+            {
+                Ok((path, table)) => {
+                    if !table.is_empty() {
+                        println!("\n{}:\n{table}", s.id);
+                    }
+                    eprintln!("report for {}: {}", s.id, path.display());
                 }
-                eprintln!("report for {}: {}", s.id, path.display());
+                Err(e) => eprintln!("could not write the report for {}: {e:#}", s.id),
             }
-            Err(e) => eprintln!("could not write the report for {}: {e:#}", s.id),
         }
-    }
-    // Replicated experiments: every score's 95% interval over the seeds.
-    for (base, ids) in group_ids.iter().filter(|(_, g)| g.len() > 1) {
-        let group: Vec<Status> = finals
-            .iter()
-            .filter(|s| ids.contains(&s.id))
-            .cloned()
-            .collect();
-        // Two groups of one name (the same file twice) get a directory each.
-        let mut dir = cluster
-            .store
-            .join("reports")
-            .join(format!("{base}-replicates"));
-        let mut n = 1;
-        while dir.exists() {
-            n += 1;
-            dir = cluster
+        // Replicated experiments: every score's 95% interval over the seeds.
+        for (base, ids) in group_ids.iter().filter(|(_, g)| g.len() > 1) {
+            let group: Vec<Status> = finals
+                .iter()
+                .filter(|s| ids.contains(&s.id))
+                .cloned()
+                .collect();
+            // Two groups of one name (the same file twice) get a directory each.
+            let mut dir = cluster
                 .store
                 .join("reports")
-                .join(format!("{base}-replicates-{n}"));
-        }
-        match crate::replicates::write(&group, &dir) {
-            Ok(path) => {
-                println!("\n{}", crate::replicates::terminal(&group));
-                eprintln!("replicate summary: {}", path.display());
+                .join(format!("{base}-replicates"));
+            let mut n = 1;
+            while dir.exists() {
+                n += 1;
+                dir = cluster
+                    .store
+                    .join("reports")
+                    .join(format!("{base}-replicates-{n}"));
             }
-            Err(e) => eprintln!("could not write the replicate summary: {e:#}"),
+            match crate::replicates::write(&group, &dir) {
+                Ok(path) => {
+                    println!("\n{}", crate::replicates::terminal(&group));
+                    eprintln!("replicate summary: {}", path.display());
+                }
+                Err(e) => eprintln!("could not write the replicate summary: {e:#}"),
+            }
         }
+    };
+    let interrupted = tokio::select! {
+        _ = reports => false,
+        _ = &mut signal => true,
+    };
+    if interrupted {
+        eprintln!("\nsignal received: stopping the workers and the coordinator");
+        cluster.stop().await?;
+        return Ok(130);
     }
     let ok = finals.iter().all(|s| s.state == ExperimentState::Done);
     if args.serve {
         eprintln!("serving on {}; press Ctrl-C to stop", args.listen);
-        let stop = crate::shutdown_signal();
-        tokio::pin!(stop);
         loop {
             tokio::select! {
-                _ = &mut stop => break,
+                _ = &mut signal => break,
                 _ = tokio::time::sleep(Duration::from_millis(500)) => {
                     if let Err(e) = cluster.supervise() {
                         let _ = cluster.stop().await;

@@ -51,11 +51,15 @@ impl Shared {
 
     fn health(&self) -> Health {
         let now = Instant::now();
-        // One guard at a time: a temporary guard lives to the end of its statement.
-        let unacked_reports = self.unacked().len() as u64;
+        // One guard, read once: a temporary guard lives to the end of its statement, so a
+        // second call here would lock it again.
+        let (unacked_reports, oldest) = {
+            let unacked = self.unacked();
+            (unacked.len() as u64, unacked.values().next().copied())
+        };
         Health {
             unacked_reports,
-            oldest_unacked_report_s: self.oldest_unacked(now),
+            oldest_unacked_report_s: oldest.map(|t| now.saturating_duration_since(t).as_secs_f64()),
             stall_timeout_s: self.watchdog.bound().as_secs_f64(),
             busy: self.watchdog.busy(now),
         }
@@ -71,7 +75,7 @@ struct PendingReport {
 }
 
 /// A SIGTERM stop takes at most this long in all; the final flush gets what the rest leaves.
-const FINAL_FLUSH_BOUND: Duration = Duration::from_secs(5);
+const FINAL_FLUSH_BOUND: Duration = Duration::from_secs(3);
 
 /// Runs the coordinator on `session` until `shutdown` resolves, then stops within a bounded
 /// time (a stop during start-up, a replay say, returns at once: the store reopens after any
@@ -293,7 +297,34 @@ async fn serve(
     while let Ok(query) = q.recv_async().await {
         injected_panic(query.key_expr().as_str());
         let result = handler(&shared, &query);
-        reply(&query, result).await;
+        let flush_due = result.is_ok() && shared.lock().take_flush_due();
+        if !flush_due {
+            reply(&query, result).await;
+            continue;
+        }
+        // What the handler wrote (a submission, an experiment's end) is durable before the
+        // reply says so. The flush runs on a blocking thread with the state unlocked, and the
+        // reply waits for it on a task of its own, so this queryable keeps answering.
+        let shared = shared.clone();
+        tokio::spawn(async move {
+            let flushed = tokio::task::spawn_blocking(move || {
+                let w = shared
+                    .watchdog
+                    .watch("flush", "of a submission or an experiment's end".into());
+                w.stage("flush");
+                shared.store.flush()
+            })
+            .await;
+            let result = match flushed {
+                Ok(Ok(())) => result,
+                Ok(Err(e)) => Err(ErrorReply::new("internal", format!("flush failed: {e}"))),
+                Err(e) => Err(ErrorReply::new(
+                    "internal",
+                    format!("flush task failed: {e}"),
+                )),
+            };
+            reply(&query, result).await;
+        });
     }
 }
 
@@ -542,10 +573,10 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             Err(e) => fatal(&format!("commit task failed: {e}")),
         };
         watch.stage("apply");
-        let (fresh, archive_due) = {
+        let (fresh, archive_due, flush_due) = {
             let mut state = shared.lock();
             let fresh = state.apply(&group, &outcomes);
-            (fresh, state.take_archive_due())
+            (fresh, state.take_archive_due(), state.take_flush_due())
         };
         // Hand each report its own counts, in the order its results were grouped.
         let mut offset = 0;
@@ -567,7 +598,24 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             offset += n;
             let _ = p.ack.send(Ok(ack));
         }
-        drop(watch);
+        if flush_due {
+            // An experiment ended: its final record, durable now rather than with the next
+            // group (the acks above needed only the group's own flush).
+            watch.stage("flush the ends");
+            let store = store.clone();
+            let flushed = tokio::task::spawn_blocking(move || {
+                let r = store.flush();
+                (r, watch)
+            })
+            .await;
+            match flushed {
+                Ok((Ok(()), _)) => {}
+                Ok((Err(e), _)) => fatal(&format!("flush failed: {e}")),
+                Err(e) => fatal(&format!("flush task failed: {e}")),
+            }
+        } else {
+            drop(watch);
+        }
         for job in archive_due {
             let _ = archive_tx.send(job).await;
         }

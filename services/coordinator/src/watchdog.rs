@@ -223,7 +223,8 @@ mod tests {
 
     #[test]
     fn a_run_over_the_bound_is_named_with_its_stage_and_the_stages_before() {
-        let dog = Watchdog::new(Duration::from_millis(100));
+        // A long bound and made-up instants: nothing here depends on how fast the machine is.
+        let dog = Watchdog::new(Duration::from_secs(10));
         let w = dog.watch("commit group", "3 results from 1 report".into());
         w.stage("commit");
         std::thread::sleep(Duration::from_millis(20));
@@ -236,7 +237,7 @@ mod tests {
             (busy[0].task.as_str(), busy[0].stage.as_str()),
             ("commit group", "flush")
         );
-        let late = t0 + Duration::from_millis(200);
+        let late = t0 + Duration::from_secs(11);
         let what = dog.overdue(late).expect("over the bound");
         assert!(
             what.contains("commit group (3 results from 1 report)"),
@@ -251,14 +252,14 @@ mod tests {
 
     #[test]
     fn the_longest_overdue_run_is_reported() {
-        let dog = Watchdog::new(Duration::from_millis(10));
+        let dog = Watchdog::new(Duration::from_secs(10));
         let a = dog.watch("archive move", "a".into());
         a.stage("move");
         std::thread::sleep(Duration::from_millis(30));
         let b = dog.watch("flush", "b".into());
         b.stage("flush");
         let what = dog
-            .overdue(Instant::now() + Duration::from_millis(15))
+            .overdue(Instant::now() + Duration::from_secs(11))
             .unwrap();
         assert!(what.starts_with("the archive move (a)"), "{what}");
     }

@@ -272,8 +272,11 @@ pub struct State {
     pub workers: BTreeSet<String>,
     pub limits: Limits,
     pub committed_total: u64,
-    /// Watches the store work of the commit loop, the archiver and the flushes below.
+    /// Watches the store work of the commit loop, the archiver and the flushes of its callers.
     pub watchdog: Arc<Watchdog>,
+    /// Something was written that must be flushed before the caller replies (a submission) or
+    /// soon (an experiment's end): see [`State::take_flush_due`].
+    flush_due: bool,
 }
 
 /// The coordinator's bounds on memory and restart work.
@@ -353,15 +356,18 @@ impl State {
                 format!("the store cannot write ({f}); the coordinator restarts"),
             ));
         }
-        {
-            let w = self
-                .watchdog
-                .watch("flush", format!("of the submission of {id}"));
-            w.stage("flush");
-            self.store.flush().map_err(internal)?;
-        }
+        // The caller flushes (`take_flush_due`) after letting the state go, and replies after
+        // the flush: a flush never runs under the state lock, where a stuck one would hold
+        // every handler.
+        self.flush_due = true;
         tracing::info!(%id, "experiment submitted");
         self.status(&id)
+    }
+
+    /// Whether a submission or an experiment's end was written since the last call: the
+    /// caller flushes the store (outside the state lock) before it replies.
+    pub fn take_flush_due(&mut self) -> bool {
+        std::mem::take(&mut self.flush_due)
     }
 
     /// Plans new items for every experiment whose queue is empty (or, for a windowed kind,
@@ -470,15 +476,11 @@ impl State {
             exp: id.to_string(),
             items_below: rt.slots.keys().next().copied().unwrap_or(rt.next_item),
         });
-        let w = self.watchdog.watch("flush", format!("of the end of {id}"));
-        w.stage("flush");
-        if let Err(e) = self
-            .store
-            .put_experiment(&rt.rec)
-            .and_then(|_| self.store.flush())
-        {
+        if let Err(e) = self.store.put_experiment(&rt.rec) {
             tracing::error!(%id, "cannot store the experiment's final state: {e}");
         }
+        // Made durable by the caller once the state is unlocked (`take_flush_due`).
+        self.flush_due = true;
         tracing::info!(%id, state = state.as_str(), done = rt.done, failed = rt.failed, "experiment finished");
     }
 

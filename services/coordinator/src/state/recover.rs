@@ -29,6 +29,7 @@ impl State {
             limits,
             committed_total: 0,
             watchdog: Watchdog::new(limits.stall_timeout),
+            flush_due: false,
         };
         let mut records = store.experiments()?;
         records.sort_by_key(|r| (r.created_unix, r.id.clone()));
