@@ -187,7 +187,7 @@ pub struct Health {
 pub struct Busy {
     /// `commit group`, `archive move` or `flush`.
     pub task: String,
-    /// The stage it is in: `commit`, `flush`, `apply`, `move`.
+    /// The stage it is in: `commit`, `flush`, `apply`, `flush the ends`, `move`.
     pub stage: String,
     pub detail: String,
     pub elapsed_s: f64,
