@@ -30,24 +30,27 @@ def test_metrics_put_score_first_and_series_overall_first():
     assert series_of(curves, "score") == ["score", "score/box", "score/cup"]
 
 
-def test_outcome_counts():
+def test_outcome_counts_use_the_served_category():
     items = [
-        {"state": "done", "outcome": {"smoke": {"shape": "box", "settled": True}}},
-        {"state": "done", "outcome": {"smoke": {"shape": "box", "settled": False}}},
-        {"state": "done", "outcome": "null"},
-        {"state": "failed", "outcome": None},
-        {"state": "pending", "outcome": None},
+        {"state": "done", "category": "box settled"},
+        {"state": "done", "category": "box moving"},
+        {"state": "done", "category": "box settled"},
+        {"state": "done"},  # a coordinator that names no category
+        {"state": "failed", "category": None},
+        {"state": "pending"},
     ]
-    assert outcome_counts(items) == {"box moving": 1, "box settled": 1, "failed": 1, "null": 1, "pending": 1}
+    assert outcome_counts(items) == {"box moving": 1, "box settled": 2, "done": 1, "failed": 1, "pending": 1}
 
 
-def test_outcome_categories_of_scored_multi_phase_kinds():
+def test_outcome_categories_of_multi_phase_kinds_carry_the_phase():
     items = [
-        {"phase": "learning", "state": "done", "outcome": {"haptic": {"score": 0.95, "timed_out": False}}},
-        {"phase": "learning", "state": "done", "outcome": {"haptic": {"score": 0.2, "timed_out": False}}},
-        {"phase": "test", "state": "done", "outcome": {"haptic": {"score": 0.1, "timed_out": True}}},
-        {"phase": "models", "state": "failed", "outcome": None},
+        {"phase": "learning", "state": "done", "category": "score ≥ 0.7"},
+        {"phase": "learning", "state": "done", "category": "score < 0.7"},
+        {"phase": "test", "state": "done", "category": "timed out"},
+        {"phase": "models", "state": "failed"},
+        {"phase": "trials", "state": "done", "category": "null"},
     ]
     assert outcome_counts(items) == {
-        "learning: score < 0.7": 1, "learning: score ≥ 0.7": 1, "models: failed": 1, "test: timed out": 1,
+        "learning: score < 0.7": 1, "learning: score ≥ 0.7": 1, "models: failed": 1, "null": 1,
+        "test: timed out": 1,
     }

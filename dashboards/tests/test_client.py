@@ -7,7 +7,6 @@ import time
 import pytest
 
 import prehend_client
-from prehend_client.client import curves_from_results
 
 
 def test_submit_follow_progress_to_the_end_then_status_and_results(system, workers):
@@ -146,3 +145,18 @@ def test_nothing_listening_gives_a_connect_error():
     with pytest.raises(prehend_client.ConnectError) as info:
         prehend_client.connect(ep)
     assert ep in str(info.value)
+
+
+def curves_from_results(results):
+    """The smoke kind's curve points rebuilt from its results (``settle_time_s/<shape>`` at x =
+    item number), to check what the coordinator streams and serves against."""
+    out = {}
+    for item in results:
+        smoke = (item.get("outcome") or {}).get("smoke") if isinstance(item.get("outcome"), dict) else None
+        if isinstance(smoke, dict) and "settle_time_s" in smoke and item.get("seq") is not None:
+            out.setdefault(f"settle_time_s/{smoke.get('shape', 'object')}", []).append(
+                (float(item["item"]), float(smoke["settle_time_s"]))
+            )
+    for pts in out.values():
+        pts.sort()
+    return out

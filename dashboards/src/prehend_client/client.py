@@ -298,15 +298,10 @@ class Client:
         points; the full series is in :meth:`results`).
 
         Progress events carry only the points added since the previous event, so a client
-        that joins late asks for the history: ``<prefix>/experiments/<id>/curves`` when the
-        coordinator serves it, else the points are rebuilt from the results for the outcome
-        kinds this client knows (smoke: ``settle_time_s/<shape>`` at x = log position).
+        that joins late asks for the history, ``<prefix>/experiments/<id>/curves``: the
+        coordinator serves it, and nothing is rebuilt here from the results.
         """
-        try:
-            raw = self.get(self.key("experiments", id, "curves"))
-        except NotFound:
-            self.status(id)  # an unknown experiment raises NotFound here
-            return curves_from_results(self.results(id))
+        raw = self.get(self.key("experiments", id, "curves"))
         out: Dict[str, List[Tuple[float, float]]] = {}
         points = raw.get("points", raw) if isinstance(raw, dict) else raw
         if isinstance(points, dict):  # {series: [[x, y], ...]}
@@ -383,25 +378,6 @@ class ProgressStream:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
-
-
-def curves_from_results(results: List[Dict[str, Any]]) -> Dict[str, List[Tuple[float, float]]]:
-    """Rebuilds curve points from an experiment's results, for the outcome kinds known here.
-    A point's x is its item number (the coordinator absorbs outcomes in item order)."""
-    out: Dict[str, List[Tuple[float, float]]] = {}
-    for item in results:
-        outcome = item.get("outcome")
-        seq = item.get("item")
-        if not isinstance(outcome, dict) or seq is None or item.get("seq") is None:
-            continue
-        smoke = outcome.get("smoke")
-        if isinstance(smoke, dict) and "settle_time_s" in smoke:
-            out.setdefault(f"settle_time_s/{smoke.get('shape', 'object')}", []).append(
-                (float(seq), float(smoke["settle_time_s"]))
-            )
-    for pts in out.values():
-        pts.sort()
-    return out
 
 
 def _event_from_status(st: Dict[str, Any]) -> Dict[str, Any]:

@@ -55,9 +55,6 @@ def moving_average(points: Points, window: int) -> Tuple[List[float], List[float
     return xs, ys
 
 
-SCORE_THRESHOLD = 0.7
-
-
 def outcome_category(item: Dict[str, Any]) -> str:
     """A short category for one result, for the distribution of trial outcomes; prefixed by
     the phase for multi-phase kinds (phases other than ``trials``)."""
@@ -70,29 +67,10 @@ def _category(item: Dict[str, Any]) -> str:
     state = item.get("state", "?")
     if state != "done":
         return state  # pending / failed
-    # The coordinator names each outcome's category (its kind decides); older coordinators
-    # did not, so the outcome is inspected below.
-    if isinstance(item.get("category"), str) and item["category"]:
-        return item["category"]
-    outcome = item.get("outcome")
-    if isinstance(outcome, dict) and outcome:
-        kind, body = next(iter(outcome.items()))
-        if kind == "smoke" and isinstance(body, dict):
-            return f"{body.get('shape', 'object')} {'settled' if body.get('settled') else 'moving'}"
-        if isinstance(body, dict) and body.get("timed_out"):
-            return "timed out"
-        if isinstance(body, dict) and isinstance(body.get("score"), (int, float)):
-            return f"score ≥ {SCORE_THRESHOLD}" if body["score"] >= SCORE_THRESHOLD else f"score < {SCORE_THRESHOLD}"
-        if kind == "grasp" and isinstance(body, dict):
-            if body.get("timed_out"):
-                return "grasp timed out"
-            if body.get("ferrari_canny", 0) > 0:
-                return "force closure"
-            return "converged" if body.get("converged") else "no closure"
-        return kind
-    if isinstance(outcome, str):
-        return outcome
-    return "done"
+    # The coordinator names each outcome's category (its kind decides, in Rust:
+    # `TrialOutcome::category`); nothing about kinds is derived again here.
+    category = item.get("category")
+    return category if isinstance(category, str) and category else "done"
 
 
 def outcome_counts(results: Iterable[Dict[str, Any]]) -> Dict[str, int]:
