@@ -26,6 +26,21 @@ fn stalling_coordinator(c: &Cluster, n: u32, stall_timeout: &str) -> (Proc, std:
     (p, marker)
 }
 
+/// `prehend status` (stdout, then stderr) once the injected stall has begun.
+fn status_once_stalled(c: &Cluster, marker: &std::path::Path) -> String {
+    let end = Instant::now() + Duration::from_secs(120);
+    while !marker.exists() {
+        assert!(Instant::now() < end, "the injected stall never came");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = c.cli(&["status"]);
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
 #[test]
 fn a_stalled_commit_is_shown_then_stopped_and_a_restart_finishes_exactly_once() {
     let mut c = Cluster::new();
@@ -34,14 +49,8 @@ fn a_stalled_commit_is_shown_then_stopped_and_a_restart_finishes_exactly_once() 
     c.start_worker("w1", &[]);
     c.wait_workers(1);
     let id = c.submit(&c.write_experiment("stall", &smoke_file(80)));
-    let stalled = Instant::now() + Duration::from_secs(120);
-    while !marker.exists() {
-        assert!(Instant::now() < stalled, "the injected stall never came");
-        std::thread::sleep(Duration::from_millis(50));
-    }
     // Before the watchdog fires, `prehend status` shows the waiting report and the stage.
-    let out = c.cli(&["status"]);
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = status_once_stalled(&c, &marker);
     assert!(
         text.contains("waiting for their commit") && text.contains("commit group"),
         "{text}"
@@ -205,17 +214,10 @@ fn a_coordinator_stuck_in_a_flush_stops_within_10_s_of_sigterm() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    let end = Instant::now() + Duration::from_secs(60);
-    while !marker.exists() {
-        assert!(Instant::now() < end, "the injected stall never came");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = c.cli(&["status"]);
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = status_once_stalled(&c, &marker);
     assert!(
         text.contains("flush (of a submission or an experiment's end) in 'flush'"),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
+        "{text}"
     );
     let t0 = Instant::now();
     unsafe { libc::kill(coordinator.child.id() as i32, libc::SIGTERM) };
