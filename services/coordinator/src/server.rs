@@ -44,22 +44,20 @@ impl Shared {
         self.unacked.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    fn oldest_unacked(&self, now: Instant) -> Option<f64> {
-        let oldest = *self.unacked().values().next()?;
-        Some(now.saturating_duration_since(oldest).as_secs_f64())
+    /// Reports waiting for their ack, and seconds the oldest has waited: one read of the map.
+    fn unacked_summary(&self, now: Instant) -> (u64, Option<f64>) {
+        let unacked = self.unacked();
+        let oldest = unacked.values().next();
+        let age = oldest.map(|t| now.saturating_duration_since(*t).as_secs_f64());
+        (unacked.len() as u64, age)
     }
 
     fn health(&self) -> Health {
         let now = Instant::now();
-        // One guard, read once: a temporary guard lives to the end of its statement, so a
-        // second call here would lock it again.
-        let (unacked_reports, oldest) = {
-            let unacked = self.unacked();
-            (unacked.len() as u64, unacked.values().next().copied())
-        };
+        let (unacked_reports, oldest_unacked_report_s) = self.unacked_summary(now);
         Health {
             unacked_reports,
-            oldest_unacked_report_s: oldest.map(|t| now.saturating_duration_since(t).as_secs_f64()),
+            oldest_unacked_report_s,
             stall_timeout_s: self.watchdog.bound().as_secs_f64(),
             busy: self.watchdog.busy(now),
         }
@@ -604,13 +602,13 @@ async fn commit_loop(mut rx: mpsc::UnboundedReceiver<PendingReport>, shared: Arc
             watch.stage("flush the ends");
             let store = store.clone();
             let flushed = tokio::task::spawn_blocking(move || {
-                let r = store.flush();
-                (r, watch)
+                let _watched = watch;
+                store.flush()
             })
             .await;
             match flushed {
-                Ok((Ok(()), _)) => {}
-                Ok((Err(e), _)) => fatal(&format!("flush failed: {e}")),
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => fatal(&format!("flush failed: {e}")),
                 Err(e) => fatal(&format!("flush task failed: {e}")),
             }
         } else {
@@ -799,7 +797,7 @@ async fn publish_loop(session: zenoh::Session, shared: Arc<Shared>) {
                 .await;
         }
         if let Some(mut s) = stats {
-            s.oldest_unacked_report_s = shared.oldest_unacked(Instant::now());
+            s.oldest_unacked_report_s = shared.unacked_summary(Instant::now()).1;
             let _ = session.put(shared.keys.stats(), codec::to_json(&s)).await;
         }
     }
