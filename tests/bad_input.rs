@@ -187,6 +187,16 @@ fn bad_payloads_get_error_replies_and_the_coordinator_carries_on() {
         }
         expect_error(&s, "prehend/experiments/a/b/c", None, "no such key").await;
         expect_error(&s, "prehend/experiments?enc=xml", None, "encoding").await;
+        // The health key: a bad encoding is an error; garbage or a large payload is ignored
+        // (a GET there takes none), and the answer is the health all the same.
+        expect_error(&s, "prehend/coordinator?enc=xml", None, "encoding").await;
+        for payload in [vec![0xff, 0x00, 0x13], vec![b'{'; 512 << 10]] {
+            let bytes = net::query(&s, "prehend/coordinator", Some(payload), T)
+                .await
+                .expect("the coordinator answers its health");
+            let h: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+            assert!(h["unacked_reports"].is_u64() && h["busy"].is_array(), "{h}");
+        }
 
         // The worker path: garbage, truncated, wrong version, out-of-range.
         let lease = codec::to_postcard(&LeaseRequest {
