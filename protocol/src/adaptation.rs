@@ -459,3 +459,28 @@ pub fn round_name(round: u32, corrected_only: bool, reused_from: Option<AdaptObj
         (None, false) => format!("omega{round}"),
     }
 }
+
+impl crate::trial::TrialType for AdaptEpisodeSpec {
+    const NAME: &'static str = "adapt";
+    type Outcome = AdaptEpisodeOutcome;
+    fn check(&self, o: &AdaptEpisodeOutcome) -> Result<(), String> {
+        o.validate(self)
+    }
+    fn model_refs(&self) -> Vec<&ModelRef> {
+        self.models()
+    }
+}
+
+impl crate::trial::TrialResult for AdaptEpisodeOutcome {
+    const NAME: &'static str = "adapt";
+    fn category(&self) -> String {
+        if self.dropped {
+            return "dropped".into();
+        }
+        match &self.metrics {
+            Some(m) if m.force_closure >= 0.9 => "force closure ≥ 90%".into(),
+            Some(_) => "force closure < 90%".into(),
+            None => "held".into(),
+        }
+    }
+}

@@ -297,3 +297,33 @@ impl CanonicalFitOutcome {
         Ok(())
     }
 }
+
+impl crate::trial::TrialType for TeleopSpec {
+    const NAME: &'static str = "teleop";
+    type Outcome = TeleopOutcome;
+    fn check(&self, o: &TeleopOutcome) -> Result<(), String> {
+        crate::outcome_check::teleop(self, o)
+    }
+}
+
+impl crate::trial::TrialResult for TeleopOutcome {
+    const NAME: &'static str = "teleop";
+    fn category(&self) -> String {
+        format!("{} samples", self.labels.len())
+    }
+}
+
+impl crate::trial::TrialType for ReachGraspSpec {
+    const NAME: &'static str = "reach-grasp";
+    type Outcome = ReachGraspOutcome;
+    fn check(&self, o: &ReachGraspOutcome) -> Result<(), String> {
+        o.validate()
+    }
+}
+
+impl crate::trial::TrialResult for ReachGraspOutcome {
+    const NAME: &'static str = "reach-grasp";
+    fn category(&self) -> String {
+        if self.success { "held" } else { "dropped" }.into()
+    }
+}

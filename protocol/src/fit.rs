@@ -90,3 +90,31 @@ impl Dataset {
         }
     }
 }
+
+impl crate::trial::TrialType for FitSpec {
+    const NAME: &'static str = "fit";
+    type Outcome = FitOutcome;
+    fn check(&self, o: &FitOutcome) -> Result<(), String> {
+        match (self, o) {
+            (FitSpec::Gmm(f), FitOutcome::Gmm(o)) => crate::outcome_check::fit(f, o),
+            (FitSpec::Canonical(f), FitOutcome::Canonical(o)) => o.validate(f, None),
+            (FitSpec::Gmm(_), FitOutcome::Canonical(_))
+            | (FitSpec::Canonical(_), FitOutcome::Gmm(_)) => {
+                Err("a fit outcome of another model answers this fit".into())
+            }
+        }
+    }
+    fn model_refs(&self) -> Vec<&ModelRef> {
+        vec![self.data()]
+    }
+}
+
+impl crate::trial::TrialResult for FitOutcome {
+    const NAME: &'static str = "fit";
+    fn category(&self) -> String {
+        match self {
+            FitOutcome::Gmm(o) => format!("K = {}", o.k),
+            FitOutcome::Canonical(o) => format!("M = {}, {} girdles", o.clusters, o.girdles),
+        }
+    }
+}

@@ -321,6 +321,47 @@ pub struct GraspOutcome {
     pub shake: Option<ShakeResult>,
 }
 
+impl crate::trial::TrialType for GraspSpec {
+    const NAME: &'static str = "grasp";
+    type Outcome = GraspOutcome;
+    fn check(&self, o: &GraspOutcome) -> Result<(), String> {
+        crate::outcome_check::grasp(self, o)
+    }
+    fn grasp(&self) -> Option<&GraspSpec> {
+        Some(self)
+    }
+}
+
+impl crate::trial::TrialType for GraspUntilSpec {
+    const NAME: &'static str = "grasp-until";
+    type Outcome = GraspOutcome;
+    fn check(&self, o: &GraspOutcome) -> Result<(), String> {
+        crate::outcome_check::grasp_until(self, o)
+    }
+    fn grasp(&self) -> Option<&GraspSpec> {
+        Some(&self.grasp)
+    }
+}
+
+impl crate::trial::TrialResult for GraspOutcome {
+    const NAME: &'static str = "grasp";
+    fn category(&self) -> String {
+        if self.timed_out {
+            "grasp timed out"
+        } else if self.ferrari_canny > 0.0 {
+            "force closure"
+        } else if self.converged {
+            "converged"
+        } else {
+            "no closure"
+        }
+        .into()
+    }
+    fn trace(&self) -> Option<&[TracePoint]> {
+        Some(&self.trace)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -431,3 +431,41 @@ pub struct PolicyReply {
     pub greedy: String,
     pub unvisited: bool,
 }
+
+impl crate::trial::TrialType for HapticEpisodeSpec {
+    const NAME: &'static str = "haptic";
+    type Outcome = HapticEpisodeOutcome;
+    fn check(&self, o: &HapticEpisodeOutcome) -> Result<(), String> {
+        crate::outcome_check::haptic(self, o)
+    }
+    fn model_refs(&self) -> Vec<&ModelRef> {
+        self.policy.refs()
+    }
+    fn grasp(&self) -> Option<&crate::grasp::GraspSpec> {
+        Some(&self.grasp)
+    }
+}
+
+impl HapticEpisodeOutcome {
+    /// "timed out", or the score against the 0.7 the paper counts as a good grasp.
+    pub fn category(&self) -> String {
+        if self.timed_out {
+            "timed out"
+        } else if self.score >= 0.7 {
+            "score ≥ 0.7"
+        } else {
+            "score < 0.7"
+        }
+        .into()
+    }
+}
+
+impl crate::trial::TrialResult for HapticEpisodeOutcome {
+    const NAME: &'static str = "haptic";
+    fn category(&self) -> String {
+        HapticEpisodeOutcome::category(self)
+    }
+    fn trace(&self) -> Option<&[crate::grasp::TracePoint]> {
+        Some(&self.trace)
+    }
+}

@@ -5,7 +5,7 @@
 
 use crate::canonical::{TeleopOutcome, TeleopSpec};
 use crate::finite;
-use crate::fit::{FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
+use crate::fit::{GmmFitOutcome, GmmFitSpec};
 use crate::grasp::{GraspOutcome, GraspSpec, GraspUntilSpec, ShakeResult, TracePoint};
 use crate::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec};
 use crate::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
@@ -15,38 +15,15 @@ use crate::vision_grasp::{PolicyGraspOutcome, PolicyGraspSpec};
 /// pressures taxel units, log-likelihoods at most ~1e6 for our data sets).
 pub const MAGNITUDE: f64 = 1e9;
 
-/// `Err` says which value is out of its range, or that the outcome answers another kind.
+/// `Err` says which value is out of its range, or that the outcome answers another trial type.
+/// Every number is checked against [`MAGNITUDE`] first; then the trial type's own
+/// [`TrialType::check`](crate::trial::TrialType::check) runs.
 pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
     finite::check_within(outcome, MAGNITUDE).map_err(|e| e.to_string())?;
-    match (spec, outcome) {
-        (TrialSpec::Null, TrialOutcome::Null) => Ok(()),
-        (TrialSpec::Smoke(_), TrialOutcome::Smoke(o)) => smoke(o),
-        (TrialSpec::Grasp(g), TrialOutcome::Grasp(o)) => grasp(g, o),
-        (TrialSpec::GraspUntil(g), TrialOutcome::Grasp(o)) => grasp_until(g, o),
-        (TrialSpec::Haptic(h), TrialOutcome::Haptic(o)) => haptic(h, o),
-        (TrialSpec::Fit(FitSpec::Gmm(f)), TrialOutcome::Fit(FitOutcome::Gmm(o))) => fit(f, o),
-        (TrialSpec::Adapt(a), TrialOutcome::Adapt(o)) => o.validate(a),
-        (TrialSpec::Fit(FitSpec::Canonical(f)), TrialOutcome::Fit(FitOutcome::Canonical(o))) => {
-            o.validate(f, None)
-        }
-        (TrialSpec::Teleop(t), TrialOutcome::Teleop(o)) => teleop(t, o),
-        (TrialSpec::ReachGrasp(_), TrialOutcome::ReachGrasp(o)) => o.validate(),
-        (TrialSpec::ReachDemo(d), TrialOutcome::ReachDemo(o)) => o.validate(d),
-        (TrialSpec::Reactive(r), TrialOutcome::Reactive(o)) => o.validate(r),
-        (TrialSpec::Aspect(a), TrialOutcome::Aspect(o)) => o.validate(a),
-        (TrialSpec::ViewGrasps(v), TrialOutcome::ViewGrasps(o)) => o.validate(v),
-        (TrialSpec::OrientationLearn(l), TrialOutcome::OrientationLearn(o)) => o.validate(l),
-        (TrialSpec::PolicyGrasp(p), TrialOutcome::PolicyGrasp(o)) => policy_grasp(p, o),
-        (TrialSpec::OrientationDraw(d), TrialOutcome::OrientationDraw(o)) => o.validate(d),
-        _ => Err(format!(
-            "a {} outcome does not answer a {} trial",
-            outcome.kind(),
-            spec.kind()
-        )),
-    }
+    spec.check(outcome)
 }
 
-fn teleop(t: &TeleopSpec, o: &TeleopOutcome) -> Result<(), String> {
+pub(crate) fn teleop(t: &TeleopSpec, o: &TeleopOutcome) -> Result<(), String> {
     let n = o.labels.len();
     let most = (f64::from(t.samples_per_family) * 5.0 * (1.0 + t.transitions)).ceil() as usize + 1;
     ensure(n <= most, || {
@@ -79,23 +56,23 @@ fn teleop(t: &TeleopSpec, o: &TeleopOutcome) -> Result<(), String> {
     )
 }
 
-fn ensure(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {
+pub(crate) fn ensure(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {
     if ok { Ok(()) } else { Err(what()) }
 }
 
-fn in_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+pub(crate) fn in_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
     ensure((lo..=hi).contains(&v), || {
         format!("{name} is {v}, outside [{lo}, {hi}]")
     })
 }
 
 /// A unit vector or quaternion, within 1e-6 of norm 1.
-fn unit_norm(name: &str, v: &[f64]) -> Result<(), String> {
+pub(crate) fn unit_norm(name: &str, v: &[f64]) -> Result<(), String> {
     let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
     in_range(name, norm, 1.0 - 1e-6, 1.0 + 1e-6)
 }
 
-fn smoke(o: &SmokeOutcome) -> Result<(), String> {
+pub(crate) fn smoke(o: &SmokeOutcome) -> Result<(), String> {
     ensure(
         ["box", "cylinder", "prism"].contains(&o.shape.as_str()),
         || format!("shape '{:.40}' is not box, cylinder or prism", o.shape),
@@ -110,7 +87,7 @@ fn smoke(o: &SmokeOutcome) -> Result<(), String> {
 
 /// What a grasp and a haptic episode share: probes within the budget, a trace as long as the
 /// probes (plus one first point per controller or segment), non-negative residuals and μ₀.
-fn probes_and_trace(
+pub(crate) fn probes_and_trace(
     budget: u32,
     probes: u32,
     controllers: usize,
@@ -149,7 +126,7 @@ fn probes_and_trace(
     Ok(())
 }
 
-fn grasp(g: &GraspSpec, o: &GraspOutcome) -> Result<(), String> {
+pub(crate) fn grasp(g: &GraspSpec, o: &GraspOutcome) -> Result<(), String> {
     probes_and_trace(
         g.max_probes,
         o.probes,
@@ -172,7 +149,7 @@ fn grasp(g: &GraspSpec, o: &GraspOutcome) -> Result<(), String> {
 
 /// A grasp stopped by a threshold: a plain grasp's checks, and an early stop only where the
 /// rule stops (ε below the threshold at the last point), so a worker cannot invent one.
-fn grasp_until(g: &GraspUntilSpec, o: &GraspOutcome) -> Result<(), String> {
+pub(crate) fn grasp_until(g: &GraspUntilSpec, o: &GraspOutcome) -> Result<(), String> {
     grasp(&g.grasp, o)?;
     if o.converged || o.timed_out {
         return Ok(());
@@ -186,7 +163,7 @@ fn grasp_until(g: &GraspUntilSpec, o: &GraspOutcome) -> Result<(), String> {
     })
 }
 
-fn haptic(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String> {
+pub(crate) fn haptic(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String> {
     ensure((o.run, o.index) == (h.run, h.index), || {
         format!(
             "run {} episode {} answers run {} episode {}",
@@ -225,7 +202,7 @@ fn haptic(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String>
 
 /// An episode's checks, its first controller the one the spec forces, and final contacts a
 /// hand can have: fingers T, 1, 2 once each, unit normals, points within a metre.
-fn policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), String> {
+pub(crate) fn policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), String> {
     haptic(&p.episode, &o.episode)?;
     if let Some(c) = p.first {
         ensure(
@@ -250,7 +227,7 @@ fn policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), Strin
     Ok(())
 }
 
-fn fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
+pub(crate) fn fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
     ensure((o.k, o.restart) == (f.k, f.restart), || {
         format!(
             "K = {} restart {} answers K = {} restart {}",
@@ -272,7 +249,7 @@ fn fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fit::GmmFitSpec;
+    use crate::fit::{FitOutcome, FitSpec, GmmFitSpec};
     use crate::work::ModelRef;
 
     fn smoke_ok() -> SmokeOutcome {

@@ -396,6 +396,44 @@ pub const MAX_QUERY_WORK: f64 = 5e5;
 pub const MAX_REACH_M: f64 = 0.8;
 pub const MIN_REACH_M: f64 = 0.01;
 
+impl crate::trial::TrialType for DemoSpec {
+    const NAME: &'static str = "reach-demo";
+    type Outcome = DemoOutcome;
+    fn check(&self, o: &DemoOutcome) -> Result<(), String> {
+        o.validate(self)
+    }
+}
+
+impl crate::trial::TrialResult for DemoOutcome {
+    const NAME: &'static str = "reach-demo";
+    fn category(&self) -> String {
+        "demonstration".into()
+    }
+}
+
+impl crate::trial::TrialType for ReactiveSpec {
+    const NAME: &'static str = "reactive";
+    type Outcome = ReactiveOutcome;
+    fn check(&self, o: &ReactiveOutcome) -> Result<(), String> {
+        o.validate(self)
+    }
+    fn model_refs(&self) -> Vec<&ModelRef> {
+        vec![&self.model]
+    }
+}
+
+impl crate::trial::TrialResult for ReactiveOutcome {
+    const NAME: &'static str = "reactive";
+    fn category(&self) -> String {
+        match self.clutter_contact {
+            ClutterContact::None => "no clutter contact",
+            ClutterContact::Glancing => "glancing contact",
+            ClutterContact::Hard => "hard contact",
+        }
+        .into()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

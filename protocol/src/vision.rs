@@ -380,3 +380,26 @@ impl AspectSpec {
         )
     }
 }
+
+impl crate::trial::TrialType for AspectSpec {
+    const NAME: &'static str = "aspect";
+    type Outcome = AspectOutcome;
+    fn check(&self, o: &AspectOutcome) -> Result<(), String> {
+        o.validate(self)
+    }
+    /// An aspect item renders and learns from its object's whole data set (about a minute for
+    /// 2,000 images in a release build; a debug build on a busy machine takes several times
+    /// longer), so its lease allows half a second per image of 128 × 128 pixels, more for
+    /// larger images.
+    fn lease_allowance(&self) -> std::time::Duration {
+        let pixels = (f64::from(self.size) / 128.0).powi(2).max(1.0);
+        std::time::Duration::from_secs_f64(0.5 * f64::from(self.images) * pixels)
+    }
+}
+
+impl crate::trial::TrialResult for AspectOutcome {
+    const NAME: &'static str = "aspect";
+    fn category(&self) -> String {
+        format!("{} constellations", self.filtered.constellations)
+    }
+}

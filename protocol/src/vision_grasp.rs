@@ -543,6 +543,97 @@ impl OrientationLearnOutcome {
     }
 }
 
+impl crate::trial::TrialType for ViewGraspsSpec {
+    const NAME: &'static str = "view-grasps";
+    type Outcome = ViewGraspsOutcome;
+    fn check(&self, o: &ViewGraspsOutcome) -> Result<(), String> {
+        o.validate(self)
+    }
+    /// Two grasp types' native controllers from every yaw: under a tenth of a second each in a
+    /// release build.
+    fn lease_allowance(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(0.5 * f64::from(2 * self.yaws))
+    }
+}
+
+impl crate::trial::TrialResult for ViewGraspsOutcome {
+    const NAME: &'static str = "view-grasps";
+    fn category(&self) -> String {
+        "grasps from every yaw".into()
+    }
+}
+
+impl crate::trial::TrialType for OrientationLearnSpec {
+    const NAME: &'static str = "orientation-learn";
+    type Outcome = OrientationLearnOutcome;
+    fn check(&self, o: &OrientationLearnOutcome) -> Result<(), String> {
+        o.validate(self)
+    }
+    /// Learns case by case for each grasp type: every case matches every feature (up to
+    /// `max_features`) over the image; about 0.3 s per case and type at 64 × 64 with 50
+    /// features in a release build, so 2 s leaves room for more features, a debug build and a
+    /// busy machine.
+    fn lease_allowance(&self) -> std::time::Duration {
+        let pixels = (f64::from(self.size) / 64.0).powi(2).max(0.25);
+        let cases = (self.train.len() * self.learn.passes as usize + self.test.len()) as f64;
+        let types = GraspType::ALL.len() as f64;
+        std::time::Duration::from_secs_f64(2.0 * cases * types * pixels)
+    }
+}
+
+impl crate::trial::TrialResult for OrientationLearnOutcome {
+    const NAME: &'static str = "orientation-learn";
+    fn category(&self) -> String {
+        format!("{} features", self.features.iter().sum::<u32>())
+    }
+}
+
+impl crate::trial::TrialType for PolicyGraspSpec {
+    const NAME: &'static str = "policy-grasp";
+    type Outcome = Box<PolicyGraspOutcome>;
+    fn check(&self, o: &Box<PolicyGraspOutcome>) -> Result<(), String> {
+        crate::outcome_check::policy_grasp(self, o)
+    }
+    fn model_refs(&self) -> Vec<&crate::work::ModelRef> {
+        self.episode.policy.refs()
+    }
+    fn grasp(&self) -> Option<&crate::grasp::GraspSpec> {
+        Some(&self.episode.grasp)
+    }
+}
+
+impl crate::trial::TrialResult for Box<PolicyGraspOutcome> {
+    const NAME: &'static str = "policy-grasp";
+    fn category(&self) -> String {
+        self.episode.category()
+    }
+    fn trace(&self) -> Option<&[crate::grasp::TracePoint]> {
+        Some(&self.episode.trace)
+    }
+}
+
+impl crate::trial::TrialType for OrientationDrawSpec {
+    const NAME: &'static str = "orientation-draw";
+    type Outcome = OrientationDrawOutcome;
+    fn check(&self, o: &OrientationDrawOutcome) -> Result<(), String> {
+        o.validate(self)
+    }
+    fn model_refs(&self) -> Vec<&crate::work::ModelRef> {
+        vec![&self.model]
+    }
+    /// Renders and matches every feature on each view: 2 s a view is generous.
+    fn lease_allowance(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(2.0 * self.views.len() as f64)
+    }
+}
+
+impl crate::trial::TrialResult for OrientationDrawOutcome {
+    const NAME: &'static str = "orientation-draw";
+    fn category(&self) -> String {
+        format!("{} drawings", self.drawings.len())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

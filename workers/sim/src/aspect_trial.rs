@@ -146,3 +146,9 @@ fn drawings(spec: &AspectSpec, images: &[AspectImage], model: &[Learned]) -> Vec
         })
         .collect()
 }
+
+impl crate::Simulate for prehend_protocol::vision::AspectSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run(self)
+    }
+}

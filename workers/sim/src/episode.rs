@@ -358,6 +358,19 @@ fn run_from(
     Ok((episode, o.contacts.clone()))
 }
 
+impl crate::Simulate for prehend_protocol::haptic::HapticEpisodeSpec {
+    fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        let policy = resolve(self, models)?;
+        run(self, &policy)
+    }
+}
+
+impl crate::Simulate for prehend_protocol::vision_grasp::PolicyGraspSpec {
+    fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run_policy_grasp(self, models).map(Box::new)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

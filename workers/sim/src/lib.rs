@@ -12,6 +12,7 @@ pub mod ecvd;
 pub mod episode;
 pub mod grasp;
 pub mod hand;
+pub mod kinds;
 pub mod object;
 pub mod orientation_draw;
 pub mod physical;
@@ -29,7 +30,7 @@ pub mod view_grasps;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
 
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec, TrialType};
 use prehend_protocol::work::ModelRef;
 
 #[derive(Debug, thiserror::Error)]
@@ -67,40 +68,33 @@ impl Models for HashMap<ModelRef, Arc<Vec<u8>>> {
     }
 }
 
-/// Runs one simulated trial to completion on the calling thread. Deterministic: the same spec
-/// and models give a bit-identical outcome on one build. Fit items are not simulations: the
-/// worker runs them with `prehend_learn::fit_job`.
-pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, TrialError> {
-    match spec {
-        TrialSpec::Null => Ok(TrialOutcome::Null),
-        TrialSpec::Smoke(s) => smoke::run(s).map(TrialOutcome::Smoke),
-        TrialSpec::Grasp(g) => grasp::run(g).map(TrialOutcome::Grasp),
-        TrialSpec::GraspUntil(g) => grasp::run_until(g).map(TrialOutcome::Grasp),
-        TrialSpec::Haptic(h) => {
-            let policy = episode::resolve(h, models)?;
-            episode::run(h, &policy).map(TrialOutcome::Haptic)
+/// How the simulator runs one trial type. Every type in the protocol's list of trial types
+/// needs an impl (the compiler names a missing one): [`run_trial`] is generated from that list.
+pub trait Simulate: TrialType {
+    /// Runs the trial to completion on the calling thread. Deterministic: the same spec and
+    /// models give a bit-identical outcome on one build.
+    fn simulate(&self, models: &dyn Models) -> Result<Self::Outcome, TrialError>;
+}
+
+macro_rules! run_trial_over {
+    ($( $variant:ident, )*) => {
+        /// Runs one simulated trial to completion on the calling thread ([`Simulate`]).
+        pub fn run_trial(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, TrialError> {
+            match spec {
+                TrialSpec::Null => Ok(TrialOutcome::Null),
+                $( TrialSpec::$variant(s) => Simulate::simulate(s, models).map(TrialOutcome::from), )*
+            }
         }
-        TrialSpec::Adapt(a) => adaptation::run(a, models).map(TrialOutcome::Adapt),
-        TrialSpec::Teleop(t) => teleop::run(t).map(TrialOutcome::Teleop),
-        TrialSpec::ReachGrasp(r) => reach_grasp::run(r).map(TrialOutcome::ReachGrasp),
-        TrialSpec::ReachDemo(d) => reactive::demonstrate(d).map(TrialOutcome::ReachDemo),
-        TrialSpec::Reactive(r) => {
-            let stored = reactive::resolve(&r.model, models)?;
-            reactive::run(r, &stored).map(TrialOutcome::Reactive)
-        }
-        TrialSpec::Aspect(a) => aspect_trial::run(a).map(TrialOutcome::Aspect),
-        TrialSpec::ViewGrasps(v) => view_grasps::run_view_grasps(v).map(TrialOutcome::ViewGrasps),
-        TrialSpec::OrientationLearn(l) => {
-            view_grasps::run_orientation_learn(l).map(TrialOutcome::OrientationLearn)
-        }
-        TrialSpec::OrientationDraw(d) => {
-            orientation_draw::run(d, models).map(TrialOutcome::OrientationDraw)
-        }
-        TrialSpec::PolicyGrasp(p) => {
-            episode::run_policy_grasp(p, models).map(|o| TrialOutcome::PolicyGrasp(Box::new(o)))
-        }
-        TrialSpec::Fit(_) => Err(TrialError::InvalidSpec(
+    };
+}
+
+prehend_protocol::for_each_trial_spec!(run_trial_over);
+
+/// Fit items are not simulations: the worker runs them with `prehend_learn::fit_job`.
+impl Simulate for prehend_protocol::fit::FitSpec {
+    fn simulate(&self, _: &dyn Models) -> Result<Self::Outcome, TrialError> {
+        Err(TrialError::InvalidSpec(
             "a fit item is not a simulation; workers run it with prehend_learn::fit_job".into(),
-        )),
+        ))
     }
 }

@@ -68,6 +68,12 @@ pub fn run(
     Ok(OrientationDrawOutcome { drawings })
 }
 
+impl crate::Simulate for prehend_protocol::vision_grasp::OrientationDrawSpec {
+    fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run(self, models)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -321,6 +321,12 @@ fn blend(a: &[f64], b: &[f64], share: f64) -> Vec<f64> {
     a.iter().zip(b).map(|(x, y)| x + share * (y - x)).collect()
 }
 
+impl crate::Simulate for prehend_protocol::canonical::ReachGraspSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

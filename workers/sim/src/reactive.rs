@@ -566,6 +566,19 @@ pub fn resolve(r: &ModelRef, models: &dyn crate::Models) -> Result<StoredReach, 
     Ok(stored)
 }
 
+impl crate::Simulate for prehend_protocol::reactive::DemoSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        demonstrate(self)
+    }
+}
+
+impl crate::Simulate for prehend_protocol::reactive::ReactiveSpec {
+    fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        let stored = resolve(&self.model, models)?;
+        run(self, &stored)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

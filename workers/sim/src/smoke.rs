@@ -174,6 +174,12 @@ fn hull(pts: &[Vector]) -> Result<ColliderBuilder, TrialError> {
         .ok_or_else(|| TrialError::InvalidSpec("degenerate convex hull".into()))
 }
 
+impl crate::Simulate for prehend_protocol::trial::SmokeSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -401,6 +401,12 @@ fn close_on(
     (q, touching)
 }
 
+impl crate::Simulate for prehend_protocol::canonical::TeleopSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -167,6 +167,18 @@ pub fn run_orientation_learn(
     })
 }
 
+impl crate::Simulate for prehend_protocol::vision_grasp::ViewGraspsSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run_view_grasps(self)
+    }
+}
+
+impl crate::Simulate for prehend_protocol::vision_grasp::OrientationLearnSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run_orientation_learn(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

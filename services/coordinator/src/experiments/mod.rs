@@ -10,6 +10,7 @@
 //! [`Registered`] entry, and one line in [`REGISTRY`] (docs/architecture.md, "Adding a kind").
 
 pub mod adaptation;
+pub mod bounce;
 pub mod canonical;
 pub mod fit_demo;
 pub mod grasp_demo;
@@ -22,9 +23,10 @@ use std::collections::BTreeMap;
 
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
+use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::{Block, Document, Table};
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec, TrialType};
 
 /// What an experiment wants next.
 pub enum Plan {
@@ -71,6 +73,23 @@ pub struct Committed<'a> {
     pub phase: u32,
     pub spec: &'a TrialSpec,
     pub result: &'a Result<TrialOutcome, String>,
+}
+
+impl<'a> Committed<'a> {
+    /// This item as trial type `T`: its spec, and its outcome or the reason it failed. `None`
+    /// when the item is of another type. How a kind reads its own outcomes without naming the
+    /// shared enums' variants; the coordinator has checked the outcome against its spec
+    /// ([`TrialType::check`]) before logging it.
+    pub fn view<T: TrialType>(&self) -> Option<(&'a T, Result<&'a T::Outcome, &'a str>)> {
+        let spec = self.spec.view::<T>()?;
+        let result = match self.result {
+            Ok(o) => o
+                .view::<T::Outcome>()
+                .ok_or("an outcome of another trial type"),
+            Err(e) => Err(e.as_str()),
+        };
+        Some((spec, result))
+    }
 }
 
 /// A versioned model snapshot for the store's `models` tree. A version, once written, never
@@ -211,24 +230,25 @@ pub fn scores_document(scores: &BTreeMap<String, f64>) -> Document {
     }
 }
 
-/// One registered kind: its name (as in the protocol's registry) and how to create it.
-pub struct Registered {
-    pub kind: &'static str,
-    pub create: fn(&ExperimentSpec) -> Result<Box<dyn Experiment>, String>,
+/// How the coordinator runs a kind, implemented by the kind's folder on its parameter type.
+/// [`create`] is generated from the protocol's list of kinds, so a kind without this impl is
+/// a compile error that names its parameter type.
+pub trait Kind {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String>;
 }
 
-/// Every kind the coordinator can run.
-pub static REGISTRY: &[Registered] = &[
-    trials::SMOKE,
-    trials::NULL,
-    haptic::KIND,
-    grasp_demo::KIND,
-    fit_demo::KIND,
-    adaptation::KIND,
-    canonical::KIND,
-    reactive::KIND,
-    vision::KIND,
-];
+macro_rules! create_over {
+    ($( $variant:ident, )*) => {
+        /// A fresh experiment for the spec, of the spec's kind.
+        pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+            match &spec.params {
+                $( KindParams::$variant(p) => Kind::create(p, spec), )*
+            }
+        }
+    };
+}
+
+prehend_protocol::for_each_kind!(create_over);
 
 /// Planning for single-phase kinds: up to `ctx.budget` items at a time until every item is
 /// planned, then wait for them, then done. Item `i`'s spec depends only on `i`, never on how
@@ -260,15 +280,6 @@ pub fn plan_single_phase(
     }
 }
 
-pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
-    let kind = spec.kind();
-    let entry = REGISTRY
-        .iter()
-        .find(|r| r.kind == kind)
-        .ok_or_else(|| format!("this coordinator cannot run experiments of kind '{kind}'"))?;
-    (entry.create)(spec)
-}
-
 /// Per-item seeds: SplitMix64 of (seed, index), the one seed mixer (`prehend_learn::seed`).
 pub use prehend_learn::seed::mix;
 
@@ -276,14 +287,9 @@ pub use prehend_learn::seed::mix;
 mod tests {
     use super::*;
 
-    /// The protocol's kinds and the coordinator's registry name the same kinds, once each.
+    /// Every built-in experiment can be created, and plans at most its spec's total.
     #[test]
-    fn every_protocol_kind_is_registered_once() {
-        for k in prehend_protocol::kinds::KINDS {
-            let n = REGISTRY.iter().filter(|r| r.kind == k.name).count();
-            assert_eq!(n, 1, "kind {}", k.name);
-        }
-        assert_eq!(REGISTRY.len(), prehend_protocol::kinds::KINDS.len());
+    fn every_builtin_is_created() {
         for name in prehend_protocol::experiment::builtin_names() {
             let spec = prehend_protocol::experiment::builtin(name).unwrap();
             let exp = create(&spec).unwrap();

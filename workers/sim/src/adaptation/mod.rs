@@ -9,6 +9,12 @@ pub mod control;
 pub mod hold;
 pub mod metrics;
 pub mod perturb;
+impl crate::Simulate for prehend_protocol::adaptation::AdaptEpisodeSpec {
+    fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
+        run(self, models)
+    }
+}
+
 #[cfg(test)]
 mod tests;
 

@@ -173,3 +173,15 @@ pub enum SegmentEnd {
     Stopped,
     TimedOut,
 }
+
+impl crate::Simulate for GraspSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<GraspOutcome, TrialError> {
+        run(self)
+    }
+}
+
+impl crate::Simulate for GraspUntilSpec {
+    fn simulate(&self, _: &dyn crate::Models) -> Result<GraspOutcome, TrialError> {
+        run_until(self)
+    }
+}

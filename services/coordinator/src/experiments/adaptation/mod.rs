@@ -25,13 +25,14 @@ use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
-use super::{Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served};
+use super::{Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served};
 use lane::Lane;
 
-pub const KIND: Registered = Registered {
-    kind: "adaptation",
-    create: |spec| Ok(Box::new(Adaptation::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::adaptation::AdaptationParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(Adaptation::new(spec)?))
+    }
+}
 
 /// Bumped whenever the checkpoint's layout changes: an older one is refused and the whole log
 /// replayed.

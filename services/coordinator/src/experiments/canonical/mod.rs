@@ -38,14 +38,14 @@ use prehend_protocol::work::ModelRef;
 use serde::Serialize;
 
 use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
-    mix,
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served, Snapshot, mix,
 };
 
-pub const KIND: Registered = Registered {
-    kind: "canonical",
-    create: |spec| Ok(Box::new(Canonical::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::kinds::canonical::CanonicalParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(Canonical::new(spec)?))
+    }
+}
 
 /// A candidate's best restart under one criterion, with its mixture.
 #[derive(Debug, Clone)]

@@ -21,14 +21,14 @@ use prehend_protocol::work::ModelRef;
 use serde::Serialize;
 
 use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
-    mix,
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served, Snapshot, mix,
 };
 
-pub const KIND: Registered = Registered {
-    kind: "fit-demo",
-    create: |spec| Ok(Box::new(FitDemo::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::kinds::fit_demo::FitDemoParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(FitDemo::new(spec)?))
+    }
+}
 
 const DATASET: &str = "dataset";
 /// Salt of the data set's seed.

@@ -19,12 +19,13 @@ use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use serde::{Deserialize, Serialize};
 
-use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, Registered, mix};
+use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, mix};
 
-pub const KIND: Registered = Registered {
-    kind: "grasp-demo",
-    create: |spec| Ok(Box::new(GraspDemo::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::kinds::trials::GraspDemoParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(GraspDemo::new(spec)?))
+    }
+}
 
 /// The grasp spec of item `index`.
 pub fn spec_for(seed: u64, index: u64) -> GraspSpec {

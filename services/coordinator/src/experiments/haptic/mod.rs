@@ -59,14 +59,13 @@ use prehend_protocol::report::Document;
 use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
 
-use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, mix,
-};
+use super::{Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served, mix};
 
-pub const KIND: Registered = Registered {
-    kind: "haptic",
-    create: |spec| Ok(Box::new(Haptic::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::haptic::HapticKindParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(Haptic::new(spec)?))
+    }
+}
 
 const PHASES: [&str; 3] = ["models", "learning", "test"];
 /// Salts of the per-phase seed streams.

@@ -30,14 +30,14 @@ use prehend_protocol::work::ModelRef;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, PolicyTask, Registered,
-    Served, Snapshot,
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, PolicyTask, Served, Snapshot,
 };
 
-pub const KIND: Registered = Registered {
-    kind: "reactive",
-    create: |spec| Ok(Box::new(Reactive::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::kinds::reactive::ReactiveParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(Reactive::new(spec)?))
+    }
+}
 
 /// The model the reaches run and the policy serves.
 pub const MODEL: &str = "reach";

@@ -9,17 +9,19 @@ use prehend_protocol::trial::{SmokeSpec, TrialOutcome, TrialSpec};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, Registered, mix};
+use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, mix};
 
-pub const SMOKE: Registered = Registered {
-    kind: "smoke",
-    create: |spec| Ok(Box::new(Trials::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::kinds::trials::SmokeParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(Trials::new(spec)?))
+    }
+}
 
-pub const NULL: Registered = Registered {
-    kind: "null",
-    create: |spec| Ok(Box::new(Trials::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::kinds::trials::NullParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(Trials::new(spec)?))
+    }
+}
 
 pub struct Trials {
     smoke: bool,

@@ -36,8 +36,7 @@ use serde::{Deserialize, Serialize};
 use haptic_part::HapticPart;
 
 use super::{
-    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Registered, Served, Snapshot,
-    mix,
+    Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served, Snapshot, mix,
 };
 
 /// Changed whenever the checkpoint's layout changes: an older one is refused and the whole log
@@ -45,10 +44,11 @@ use super::{
 /// with a small count where this stands.
 const CHECKPOINT_FORMAT: u32 = 0x5649_5302;
 
-pub const KIND: Registered = Registered {
-    kind: "vision",
-    create: |spec| Ok(Box::new(Vision::new(spec)?)),
-};
+impl super::Kind for prehend_protocol::kinds::vision::VisionParams {
+    fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
+        Ok(Box::new(Vision::new(spec)?))
+    }
+}
 
 /// The methods compared, in report order.
 pub const METHODS: [&str; 3] = ["filtered", "unfiltered", "random"];
