@@ -8,7 +8,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use prehend_protocol::adaptation::{AdaptReply, StoredMixture};
+use prehend_protocol::kinds::adaptation::{AdaptReply, StoredMixture};
 use serde_json::Value;
 
 async fn ask(s: &zenoh::Session, id: &str, q: &str) -> Result<AdaptReply, String> {

@@ -14,8 +14,8 @@ use nalgebra::Vector3;
 use prehend_learn::aspect_learning::{edge_params, estimate, from_model};
 use prehend_learn::edgel::EdgelMap;
 use prehend_learn::steerable::Gray;
-use prehend_protocol::vision::{AspectLearnParams, AspectModel, AspectObject};
-use prehend_sim::aspect::{AspectCamera, aspect_scene, render_aspect};
+use prehend_protocol::kinds::vision::{AspectLearnParams, AspectModel, AspectObject};
+use prehend_sim::kinds::vision::aspect::{AspectCamera, aspect_scene, render_aspect};
 use rand::SeedableRng;
 use serde_json::{Value, json};
 
@@ -57,7 +57,7 @@ fn aspect_models_are_learned_served_and_replayed() {
         (32 + 1..=5 * 32 + 1).contains(&in_phase("grasp test")),
         "{n} items"
     );
-    let h = prehend_protocol::haptic::HapticParams::quick();
+    let h = prehend_protocol::kinds::haptic::HapticParams::quick();
     let haptic = in_phase("haptic models") + in_phase("haptic learning") + in_phase("haptic test");
     assert_eq!(in_phase("haptic models") as u64, h.model_phase_trials());
     assert_eq!(
@@ -248,7 +248,7 @@ fn builtin_learn() -> AspectLearnParams {
 fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
     use prehend_learn::orientation_model::{learners, recommend, texel_field};
     use prehend_protocol::grasp::ObjectFamily;
-    use prehend_protocol::vision_grasp::{OrientationModel, PrismView, image_seed};
+    use prehend_protocol::kinds::vision::{OrientationModel, PrismView, image_seed};
 
     let s = &status["scores"];
     for family in ["rect-prism", "tri-prism"] {
@@ -298,14 +298,14 @@ fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
     // A prism the experiment never drew, rendered as its learner sees prisms.
     let seed = 987_654;
     let (prism_params, pose) =
-        prehend_sim::view_grasps::draw(ObjectFamily::TriPrism, seed).unwrap();
+        prehend_sim::kinds::vision::view_grasps::draw(ObjectFamily::TriPrism, seed).unwrap();
     let view = PrismView {
         family: ObjectFamily::TriPrism,
         params: prism_params,
         yaw: pose.yaw,
         seed: image_seed(seed),
     };
-    let img = prehend_sim::view_grasps::render(&view, 64).unwrap();
+    let img = prehend_sim::kinds::vision::view_grasps::render(&view, 64).unwrap();
     let pixels: Vec<f32> = img
         .intensity
         .iter()

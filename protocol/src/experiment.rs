@@ -354,9 +354,9 @@ pub fn builtin(name: &str) -> Option<ExperimentSpec> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::haptic::HapticKindParams;
+    use crate::kinds::haptic::HapticKindParams;
 
-    fn haptic(s: &ExperimentSpec) -> &crate::haptic::HapticParams {
+    fn haptic(s: &ExperimentSpec) -> &crate::kinds::haptic::HapticParams {
         match &s.params {
             KindParams::Haptic(HapticKindParams { haptic }) => haptic,
             other => panic!("not haptic: {other:?}"),

@@ -12,7 +12,7 @@ pub enum FitSpec {
     /// One EM restart of a full-covariance Gaussian mixture.
     Gmm(GmmFitSpec),
     /// One (candidate, restart) of seed 004's canonical-grasp selection.
-    Canonical(crate::canonical::CanonicalFitSpec),
+    Canonical(crate::kinds::canonical::CanonicalFitSpec),
 }
 
 impl FitSpec {
@@ -44,7 +44,7 @@ pub struct GmmFitSpec {
 #[serde(rename_all = "kebab-case")]
 pub enum FitOutcome {
     Gmm(GmmFitOutcome),
-    Canonical(crate::canonical::CanonicalFitOutcome),
+    Canonical(crate::kinds::canonical::CanonicalFitOutcome),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -64,8 +64,8 @@ pub struct GmmFitOutcome {
 
 impl GmmFitOutcome {
     /// The fitted mixture in its stored and served form.
-    pub fn mixture(&self) -> crate::adaptation::Mixture {
-        crate::adaptation::Mixture {
+    pub fn mixture(&self) -> crate::kinds::adaptation::Mixture {
+        crate::kinds::adaptation::Mixture {
             weights: self.weights.clone(),
             means: self.means.clone(),
             covariances: self.covariances.clone(),

@@ -5,26 +5,20 @@
 //! wrapped in an [`Envelope`] that carries [`WIRE_VERSION`], so a peer from another release gets a
 //! clear error instead of a misdecoded message.
 
-pub mod adaptation;
-pub mod canonical;
 pub mod codec;
 pub mod error;
 pub mod experiment;
 pub mod finite;
 pub mod fit;
 pub mod grasp;
-pub mod haptic;
 pub mod keys;
 pub mod kinds;
 #[cfg(feature = "net")]
 pub mod net;
 pub mod outcome_check;
 pub mod public;
-pub mod reactive;
 pub mod report;
 pub mod trial;
-pub mod vision;
-pub mod vision_grasp;
 pub mod work;
 
 pub use codec::{Encoding, WIRE_VERSION};

@@ -3,13 +3,13 @@
 //! anything, and a finite but absurd value (1e308) would otherwise reach a learner. An outcome
 //! that fails is logged as a failed trial with the reason (as a NaN is), never as data.
 
-use crate::canonical::{TeleopOutcome, TeleopSpec};
 use crate::finite;
 use crate::fit::{GmmFitOutcome, GmmFitSpec};
 use crate::grasp::{GraspOutcome, GraspSpec, GraspUntilSpec, ShakeResult, TracePoint};
-use crate::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec};
+use crate::kinds::canonical::{TeleopOutcome, TeleopSpec};
+use crate::kinds::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec};
+use crate::kinds::vision::{PolicyGraspOutcome, PolicyGraspSpec};
 use crate::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
-use crate::vision_grasp::{PolicyGraspOutcome, PolicyGraspSpec};
 
 /// No number in any outcome is larger in magnitude (positions are metres, angles radians,
 /// pressures taxel units, log-likelihoods at most ~1e6 for our data sets).
@@ -337,8 +337,10 @@ mod tests {
     #[test]
     fn a_policy_grasp_outcome_is_range_checked() {
         use crate::grasp::{ContactSubset, GraspContact, ObjectFamily, ObjectPose};
-        use crate::haptic::{Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, PolicyRef, Segment};
-        use crate::vision_grasp::{PolicyGraspOutcome, PolicyGraspSpec};
+        use crate::kinds::haptic::{
+            Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, PolicyRef, Segment,
+        };
+        use crate::kinds::vision::{PolicyGraspOutcome, PolicyGraspSpec};
         let model = |name: &str| ModelRef {
             name: name.into(),
             version: 0,
@@ -415,7 +417,7 @@ mod tests {
 
     #[test]
     fn a_reach_grasp_outcome_is_range_checked() {
-        use crate::canonical::{DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget};
+        use crate::kinds::canonical::{DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget};
         let spec = TrialSpec::ReachGrasp(ReachGraspSpec {
             object: DemoObject::Rail,
             target: ReachTarget::Random,

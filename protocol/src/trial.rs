@@ -234,36 +234,36 @@ trial_types! {
     /// A simulated hand grasps an object with control-basis controllers.
     Grasp(crate::grasp::GraspSpec) => crate::grasp::GraspOutcome,
     /// A policy-driven grasp episode of the haptic experiment.
-    Haptic(crate::haptic::HapticEpisodeSpec) => crate::haptic::HapticEpisodeOutcome,
+    Haptic(crate::kinds::haptic::HapticEpisodeSpec) => crate::kinds::haptic::HapticEpisodeOutcome,
     /// A model-fitting job (run by `services/learn`, not the simulation).
     Fit(crate::fit::FitSpec) => crate::fit::FitOutcome,
     /// An episode of the grasp-adaptation experiment (seed 003).
-    Adapt(crate::adaptation::AdaptEpisodeSpec) => crate::adaptation::AdaptEpisodeOutcome,
+    Adapt(crate::kinds::adaptation::AdaptEpisodeSpec) => crate::kinds::adaptation::AdaptEpisodeOutcome,
     /// A scripted teleoperation session that records grasps (seed 004, part B).
-    Teleop(crate::canonical::TeleopSpec) => crate::canonical::TeleopOutcome,
+    Teleop(crate::kinds::canonical::TeleopSpec) => crate::kinds::canonical::TeleopOutcome,
     /// A reach-and-grasp trial of a canonical (or random) grasp (seed 004, part B).
-    ReachGrasp(crate::canonical::ReachGraspSpec) => crate::canonical::ReachGraspOutcome,
+    ReachGrasp(crate::kinds::canonical::ReachGraspSpec) => crate::kinds::canonical::ReachGraspOutcome,
     /// The recorded demonstration of a reach (seed 002).
-    ReachDemo(crate::reactive::DemoSpec) => crate::reactive::DemoOutcome,
+    ReachDemo(crate::kinds::reactive::DemoSpec) => crate::kinds::reactive::DemoOutcome,
     /// A reactive reach-and-grasp through clutter (seed 002).
-    Reactive(crate::reactive::ReactiveSpec) => crate::reactive::ReactiveOutcome,
+    Reactive(crate::kinds::reactive::ReactiveSpec) => crate::kinds::reactive::ReactiveOutcome,
     /// An aspect-recognition run on one split of an object's rendered data set (seed 004,
     /// part A).
-    Aspect(crate::vision::AspectSpec) => crate::vision::AspectOutcome,
+    Aspect(crate::kinds::vision::AspectSpec) => crate::kinds::vision::AspectOutcome,
     /// A grasp stopped early by a fixed ε threshold (the haptic experiment's non-learned
     /// early-stop baseline). It reports a grasp's outcome.
     GraspUntil(crate::grasp::GraspUntilSpec),
     /// A prism's image and its grasps from a turn of wrist yaws (seed 000, Sec. 6.2).
-    ViewGrasps(crate::vision_grasp::ViewGraspsSpec) => crate::vision_grasp::ViewGraspsOutcome,
+    ViewGrasps(crate::kinds::vision::ViewGraspsSpec) => crate::kinds::vision::ViewGraspsOutcome,
     /// Seed 000's orientation learner, per grasp type, on one fold's training objects.
-    OrientationLearn(crate::vision_grasp::OrientationLearnSpec)
-        => crate::vision_grasp::OrientationLearnOutcome,
+    OrientationLearn(crate::kinds::vision::OrientationLearnSpec)
+        => crate::kinds::vision::OrientationLearnOutcome,
     /// A learned haptic policy's greedy episode on a part (a) prism, blind or primed by vision.
-    PolicyGrasp(crate::vision_grasp::PolicyGraspSpec)
-        => Box<crate::vision_grasp::PolicyGraspOutcome>,
+    PolicyGrasp(crate::kinds::vision::PolicyGraspSpec)
+        => Box<crate::kinds::vision::PolicyGraspOutcome>,
     /// The served orientation model's recommendations drawn on sample prism images.
-    OrientationDraw(crate::vision_grasp::OrientationDrawSpec)
-        => crate::vision_grasp::OrientationDrawOutcome,
+    OrientationDraw(crate::kinds::vision::OrientationDrawSpec)
+        => crate::kinds::vision::OrientationDrawOutcome,
     /// A ball dropped onto the floor (the example kind, `bounce`).
     Drop(crate::kinds::bounce::DropSpec) => crate::kinds::bounce::DropOutcome,
 }

@@ -8,11 +8,11 @@
 
 use proptest::prelude::*;
 
-use prehend_protocol::adaptation::{AdaptEpisodeOutcome, AdaptQuery, StoredMixture};
 use prehend_protocol::codec::{from_json, from_postcard, to_json, to_postcard};
 use prehend_protocol::experiment::{ExperimentSpec, builtin, builtin_names};
 use prehend_protocol::fit::Dataset;
-use prehend_protocol::haptic::PolicyQuery;
+use prehend_protocol::kinds::adaptation::{AdaptEpisodeOutcome, AdaptQuery, StoredMixture};
+use prehend_protocol::kinds::haptic::PolicyQuery;
 use prehend_protocol::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
 use prehend_protocol::work::{
     ItemResult, ItemStatus, LeaseReply, LeaseRequest, ModelBlob, ModelRef, ModelRequest, Report,

@@ -10,9 +10,11 @@
 //! `kinds!` invocation below; the coordinator's registry (`services/coordinator/src/experiments`)
 //! adds the planner and learner. See docs/architecture.md, "Adding a kind".
 
+pub mod adaptation;
 pub mod bounce;
 pub mod canonical;
 pub mod fit_demo;
+pub mod haptic;
 pub mod reactive;
 pub mod trials;
 pub mod vision;
@@ -171,18 +173,18 @@ kinds! {
     Null(trials::NullParams) = "null",
         doc: "trials that return at once: measures dispatch",
         builtins: trials::NULL_BUILTINS;
-    Haptic(crate::haptic::HapticKindParams) = "haptic",
+    Haptic(crate::kinds::haptic::HapticKindParams) = "haptic",
         doc: "seeds 000/001: dynamic models of grasp controllers, a Q-learned switching policy, tests against native controllers and an oracle",
-        builtins: crate::haptic::BUILTINS;
+        builtins: crate::kinds::haptic::BUILTINS;
     GraspDemo(trials::GraspDemoParams) = "grasp-demo",
         doc: "the four seed-000 grasp controllers on three object families, with lift/shake",
         builtins: trials::GRASP_DEMO_BUILTINS;
     FitDemo(fit_demo::FitDemoParams) = "fit-demo",
         doc: "EM restarts of a Gaussian mixture as fit work items, with a BIC model selection",
         builtins: fit_demo::BUILTINS;
-    Adaptation(crate::adaptation::AdaptationParams) = "adaptation",
+    Adaptation(crate::kinds::adaptation::AdaptationParams) = "adaptation",
         doc: "seed 003: grasp adaptation, GMMs learned from a demonstration, tactile corrections and self-demonstration, served through GMR",
-        builtins: crate::adaptation::BUILTINS;
+        builtins: crate::kinds::adaptation::BUILTINS;
     Canonical(canonical::CanonicalParams) = "canonical",
         doc: "seed 004 part B: canonical grasps (position × Watson/girdle orientation × eigengrasp mixtures) from a scripted teleoperator, ICL model selection spread over the workers",
         builtins: canonical::BUILTINS;

@@ -7,10 +7,10 @@ use std::path::Path;
 
 use anyhow::{Context, bail};
 use nalgebra::Vector3;
-use prehend_protocol::vision::AspectObject;
-use prehend_protocol::vision_grasp::{FAMILIES, PrismView, image_seed};
-use prehend_sim::aspect::{AspectCamera, aspect_scene, render_aspect};
+use prehend_protocol::kinds::vision::AspectObject;
+use prehend_protocol::kinds::vision::{FAMILIES, PrismView, image_seed};
 use prehend_sim::camera::Image;
+use prehend_sim::kinds::vision::aspect::{AspectCamera, aspect_scene, render_aspect};
 use rand::SeedableRng;
 
 pub fn write(
@@ -84,18 +84,18 @@ pub fn write_prism(family: &str, seed: u64, size: u32, out: &Path) -> anyhow::Re
     let Some(family) = FAMILIES.into_iter().find(|f| f.as_str() == family) else {
         bail!("unknown prism family '{family}'; families: rect-prism, tri-prism");
     };
-    let (lo, hi) = prehend_protocol::vision_grasp::SIZE_RANGE;
+    let (lo, hi) = prehend_protocol::kinds::vision::SIZE_RANGE;
     if !(lo..=hi).contains(&size) {
         bail!("--size must be {lo} to {hi} pixels");
     }
-    let (params, pose) = prehend_sim::view_grasps::draw(family, seed)?;
+    let (params, pose) = prehend_sim::kinds::vision::view_grasps::draw(family, seed)?;
     let view = PrismView {
         family,
         params,
         yaw: pose.yaw,
         seed: image_seed(seed),
     };
-    let img = prehend_sim::view_grasps::render(&view, size)?;
+    let img = prehend_sim::kinds::vision::view_grasps::render(&view, size)?;
     write_png(&img, out)?;
     println!(
         "{}: {} {:?}, yaw {:.4} rad",

@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use prehend_learn::reach_model::StoredReach;
-use prehend_protocol::reactive::{OBJECT_RADIUS_M, ReactiveOutcome, ReactiveSpec};
+use prehend_protocol::kinds::reactive::{OBJECT_RADIUS_M, ReactiveOutcome, ReactiveSpec};
 use prehend_protocol::report::{Figure, Panel, Series, Style, circle, palette};
-use prehend_sim::reach_timeline::Timeline;
+use prehend_sim::kinds::reactive::reach_timeline::Timeline;
 
 const REACH_RRD_PY: &str = include_str!("../../../dashboards/src/prehend_dash/reach_rrd.py");
 
@@ -77,7 +77,7 @@ fn figure(t: &Timeline, o: &ReactiveOutcome, spec: &ReactiveSpec) -> Figure {
             points: contacts,
         });
     }
-    let time = |f: &&prehend_sim::reach_timeline::Frame| f.t;
+    let time = |f: &&prehend_sim::kinds::reactive::reach_timeline::Frame| f.t;
     let fingers = reach
         .first()
         .map_or(0, |f| f.setpoint.as_ref().unwrap().apertures.len());
@@ -165,7 +165,7 @@ pub fn write_reach(
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("creating output directory {}", out_dir.display()))?;
     let (outcome, timeline) =
-        prehend_sim::reactive::record(spec, stored).context("re-running the reach")?;
+        prehend_sim::kinds::reactive::record(spec, stored).context("re-running the reach")?;
     if &outcome != logged {
         eprintln!(
             "warning: the re-run reach differs from the logged outcome (a worker of another build?); drawing the re-run"

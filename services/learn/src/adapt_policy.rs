@@ -3,7 +3,7 @@
 //! The hand's controller on the workers and the coordinator's served policy both use this.
 
 use nalgebra::{DMatrix, DVector};
-use prehend_protocol::adaptation::{DIM, Mixture, PRESSURE, THETA, ZETA};
+use prehend_protocol::kinds::adaptation::{DIM, Mixture, PRESSURE, THETA, ZETA};
 
 use crate::error::LearnError;
 use crate::gmm::Gmm;

@@ -16,7 +16,7 @@
 //! the same height are all estimates, and the error is their mean (the paper).
 
 use nalgebra::{Matrix3, Vector3};
-use prehend_protocol::vision::{
+use prehend_protocol::kinds::vision::{
     AspectLearnParams, AspectModel, AspectObject, ChainModel, MethodResult, Symmetry,
 };
 use rand::seq::SliceRandom;

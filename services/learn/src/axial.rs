@@ -27,7 +27,7 @@ fn ln_area_s3() -> f64 {
 /// Concentrations are capped here. Data on one exact orientation would otherwise give κ = ∞.
 /// At this cap the angular spread is about 0.3° (for the Watson density, a rotation angle θ
 /// near the mode has density ∝ exp(−κθ²/4)).
-pub const KAPPA_MAX: f64 = prehend_protocol::canonical::KAPPA_MAX;
+pub const KAPPA_MAX: f64 = prehend_protocol::kinds::canonical::KAPPA_MAX;
 
 /// ln Γ(x) for x > 0 (Lanczos, g = 7, 9 terms; relative error below 1e-15 in this use).
 pub fn ln_gamma(x: f64) -> f64 {

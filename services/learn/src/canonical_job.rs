@@ -3,7 +3,7 @@
 //! item runs on it (a worker). Conversions between the wire types and `canonical`'s.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Quaternion, UnitQuaternion, Vector3, Vector4};
-use prehend_protocol::canonical::{
+use prehend_protocol::kinds::canonical::{
     CanonicalFitOutcome, CanonicalFitSpec, GraspDataset, TeleopOutcome, WireComponent,
 };
 

@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 use prehend_protocol::grasp::{GraspContact, GraspOutcome};
-use prehend_protocol::vision_grasp::{
+use prehend_protocol::kinds::vision::{
     OrientationFeature, OrientationModel, OrientationSettings, Recommended, YawGrasp,
 };
 
@@ -55,7 +55,7 @@ pub fn export(f: &Feature) -> OrientationFeature {
 /// The served model's learners, one per grasp type (in [`GraspType::ALL`] order), as the
 /// `orientation` policy and the report's drawings rebuild them.
 ///
-/// [`GraspType::ALL`]: prehend_protocol::vision_grasp::GraspType::ALL
+/// [`GraspType::ALL`]: prehend_protocol::kinds::vision::GraspType::ALL
 pub fn learners(model: &OrientationModel) -> Result<Vec<OrientationLearner>, LearnError> {
     model
         .features

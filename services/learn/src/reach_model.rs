@@ -3,7 +3,7 @@
 //! them, so that the coordinator and any client plan with the hand the trials run.
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use prehend_protocol::reactive::{DemoOutcome, HandTable};
+use prehend_protocol::kinds::reactive::{DemoOutcome, HandTable};
 use serde::{Deserialize, Serialize};
 
 use crate::dmp::DmpParams;
@@ -150,7 +150,7 @@ impl HandKinematics for TabulatedHand<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use prehend_protocol::reactive::FingerTable;
+    use prehend_protocol::kinds::reactive::FingerTable;
 
     /// A finger of 10 cm turning about the palm's z from aperture 0 to 1: the table's tip at
     /// a sample is exact, and halfway between two samples it is the chord's midpoint.

@@ -48,7 +48,7 @@ pub struct SmallCircle {
 
 /// Concentrations are kept in this range: a fit to a handful of aspects on one circle would
 /// otherwise run τ to infinity.
-pub const TAU_RANGE: (f64, f64) = prehend_protocol::vision::TAU_RANGE;
+pub const TAU_RANGE: (f64, f64) = prehend_protocol::kinds::vision::TAU_RANGE;
 
 impl SmallCircle {
     pub fn ln_pdf(&self, a: &Vector3<f64>) -> f64 {
@@ -122,7 +122,7 @@ impl SmallCircle {
             let [th, ph] = angles(axis);
             let mut nll = |p: &[f64]| {
                 if !(TAU_RANGE.0.ln()..=TAU_RANGE.1.ln()).contains(&p[2])
-                    || p[3].abs() > prehend_protocol::vision::NU_MAX
+                    || p[3].abs() > prehend_protocol::kinds::vision::NU_MAX
                 {
                     return f64::INFINITY;
                 }

@@ -6,8 +6,8 @@ use std::time::Instant;
 
 use prehend_learn::adapt_policy::{mixture_from_gmm, select_by_bic};
 use prehend_learn::gmm::EmConfig;
-use prehend_protocol::adaptation::*;
 use prehend_protocol::fit::Dataset;
+use prehend_protocol::kinds::adaptation::*;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 

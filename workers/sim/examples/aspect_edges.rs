@@ -5,8 +5,8 @@
 use plotters::prelude::*;
 use prehend_learn::aspect_learning::edge_params;
 use prehend_learn::edgel::EdgelMap;
-use prehend_protocol::vision::{AspectLearnParams, AspectObject, AspectSpec};
-use prehend_sim::aspect_trial::{gray, render_data_set};
+use prehend_protocol::kinds::vision::{AspectLearnParams, AspectObject, AspectSpec};
+use prehend_sim::kinds::vision::aspect_trial::{gray, render_data_set};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -6,8 +6,8 @@
 
 use prehend_learn::aspect_learning::{AspectImage, edge_params, symmetric_error};
 use prehend_learn::edgel::{EdgelChain, EdgelMap};
-use prehend_protocol::vision::{AspectLearnParams, AspectObject, AspectSpec};
-use prehend_sim::aspect_trial::{gray, render_data_set};
+use prehend_protocol::kinds::vision::{AspectLearnParams, AspectObject, AspectSpec};
+use prehend_sim::kinds::vision::aspect_trial::{gray, render_data_set};
 use rand::{Rng, SeedableRng};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

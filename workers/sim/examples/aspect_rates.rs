@@ -5,8 +5,8 @@
 
 use std::time::Instant;
 
-use prehend_protocol::vision::{AspectLearnParams, AspectObject, AspectSpec};
-use prehend_sim::aspect_trial;
+use prehend_protocol::kinds::vision::{AspectLearnParams, AspectObject, AspectSpec};
+use prehend_sim::kinds::vision::aspect_trial;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -7,10 +7,10 @@
 use nalgebra::Vector3;
 use prehend_learn::aspect_learning::edge_params;
 use prehend_learn::edgel::{EdgelChain, EdgelMap};
-use prehend_protocol::vision::{AspectLearnParams, AspectObject};
-use prehend_sim::aspect::{AspectCamera, aspect_scene, render_aspect};
-use prehend_sim::aspect_trial::gray;
+use prehend_protocol::kinds::vision::{AspectLearnParams, AspectObject};
 use prehend_sim::camera::Noise;
+use prehend_sim::kinds::vision::aspect::{AspectCamera, aspect_scene, render_aspect};
+use prehend_sim::kinds::vision::aspect_trial::gray;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use prehend_learn::canonical::{self, EmSettings, SELECTIONS};
 use prehend_learn::canonical_job;
-use prehend_protocol::canonical::{DemoObject, TeleopSpec};
+use prehend_protocol::kinds::canonical::{DemoObject, TeleopSpec};
 
 fn main() {
     let args: Vec<u64> = std::env::args()
@@ -28,7 +28,7 @@ fn main() {
             transitions: 0.1,
             seed,
         };
-        let record = prehend_sim::teleop::run(&spec).expect("teleoperation");
+        let record = prehend_sim::kinds::canonical::teleop::run(&spec).expect("teleoperation");
         let data = canonical_job::dataset(&record).expect("a data set");
         println!(
             "{}: {} samples ({} transitions), eigengrasps K = {}",

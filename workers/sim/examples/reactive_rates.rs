@@ -3,8 +3,8 @@
 //! [FIRST_SEED] [N] [CLUTTER] [VIEWS] [ETA_PERCENT] [CLEARANCE_MM]`. Prints one line per
 //! condition. CLEARANCE_MM overrides the finger goals' tuned clearance (for tuning).
 
-use prehend_protocol::reactive::{ClutterContact, ReachCondition, ReactiveSpec};
-use prehend_sim::reactive::{demonstrated_model, run};
+use prehend_protocol::kinds::reactive::{ClutterContact, ReachCondition, ReactiveSpec};
+use prehend_sim::kinds::reactive::{demonstrated_model, run};
 
 fn main() {
     let mut args = std::env::args()

@@ -1,6 +1,6 @@
 //! Exploration: part (a)'s data and learner on a few prisms.
-use prehend_protocol::vision_grasp::*;
-use prehend_sim::view_grasps::*;
+use prehend_protocol::kinds::vision::*;
+use prehend_sim::kinds::vision::view_grasps::*;
 use std::time::Instant;
 
 fn main() {
@@ -74,7 +74,7 @@ fn main() {
                     family,
                     params: o.params,
                     yaw: o.pose.yaw,
-                    seed: prehend_protocol::vision_grasp::image_seed(1000 + i),
+                    seed: prehend_protocol::kinds::vision::image_seed(1000 + i),
                 },
                 hand,
                 mu0,

@@ -1,31 +1,19 @@
 //! Prehend's simulated robots: rapier scenes, hands, objects, sensors, controllers and the trial
 //! runners that turn a [`TrialSpec`] into a [`TrialOutcome`]. Pure: no network, no disk.
 
-pub mod adaptation;
-pub mod aspect;
-pub mod aspect_trial;
 pub mod bench;
 pub mod bench_render;
 pub mod camera;
 pub mod convert;
-pub mod ecvd;
-pub mod episode;
 pub mod grasp;
 pub mod hand;
 pub mod kinds;
 pub mod object;
-pub mod orientation_draw;
 pub mod physical;
-pub mod reach_grasp;
-pub mod reach_kinematics;
-pub mod reach_timeline;
-pub mod reactive;
 pub mod scene;
 pub mod smoke;
-pub mod teleop;
 #[cfg(test)]
 mod tests;
-pub mod view_grasps;
 
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;

@@ -6,7 +6,7 @@
 
 use prehend_learn::canonical::{self, EmSettings};
 use prehend_learn::canonical_job;
-use prehend_protocol::canonical::{DemoObject, GraspDataset, TeleopSpec};
+use prehend_protocol::kinds::canonical::{DemoObject, GraspDataset, TeleopSpec};
 
 fn demonstrations(object: DemoObject) -> GraspDataset {
     let spec = TeleopSpec {
@@ -15,7 +15,7 @@ fn demonstrations(object: DemoObject) -> GraspDataset {
         transitions: 0.1,
         seed: 1,
     };
-    canonical_job::dataset(&prehend_sim::teleop::run(&spec).unwrap()).unwrap()
+    canonical_job::dataset(&prehend_sim::kinds::canonical::teleop::run(&spec).unwrap()).unwrap()
 }
 
 /// The selected candidate and its adjusted Rand index against the families.

@@ -10,9 +10,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use prehend_protocol::canonical::GraspDataset;
 use prehend_protocol::codec;
 use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec};
+use prehend_protocol::kinds::canonical::GraspDataset;
 use prehend_protocol::net::{self, NetError};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{

@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use prehend_protocol::adaptation::{AdaptMetrics, AdaptObject, FINGERTIPS, JOINT_GROUPS};
+use prehend_protocol::kinds::adaptation::{AdaptMetrics, AdaptObject, FINGERTIPS, JOINT_GROUPS};
 use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table, palette};
 use rand::{Rng, SeedableRng};
 

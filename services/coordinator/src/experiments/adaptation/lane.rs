@@ -7,12 +7,12 @@
 use std::collections::BTreeMap;
 
 use prehend_learn::adapt_policy::{gmm_from_mixture, valid_rows};
-use prehend_protocol::adaptation::{
+use prehend_protocol::codec::to_postcard;
+use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
+use prehend_protocol::kinds::adaptation::{
     AdaptEpisodeOutcome, AdaptEpisodeSpec, AdaptMetrics, AdaptMode, AdaptObject, AdaptationTable,
     DIM, Lineage, StoredMixture, round_name,
 };
-use prehend_protocol::codec::to_postcard;
-use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
 use prehend_protocol::work::ModelRef;
 use serde::{Deserialize, Serialize};
 

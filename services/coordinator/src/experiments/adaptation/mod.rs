@@ -17,10 +17,10 @@ mod tests;
 use std::collections::BTreeMap;
 
 use prehend_protocol::ErrorReply;
-use prehend_protocol::adaptation::{AdaptObject, AdaptationTable};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{FitOutcome, FitSpec};
 use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::adaptation::{AdaptObject, AdaptationTable};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
@@ -28,7 +28,7 @@ use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use super::{Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served};
 use lane::Lane;
 
-impl super::Kind for prehend_protocol::adaptation::AdaptationParams {
+impl super::Kind for prehend_protocol::kinds::adaptation::AdaptationParams {
     fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
         Ok(Box::new(Adaptation::new(spec)?))
     }

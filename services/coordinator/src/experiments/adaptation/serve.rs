@@ -3,8 +3,8 @@
 
 use prehend_learn::adapt_policy::AdaptPolicy;
 use prehend_protocol::ErrorReply;
-use prehend_protocol::adaptation::{AdaptObject, AdaptQuery, AdaptReply};
 use prehend_protocol::experiment::excerpt;
+use prehend_protocol::kinds::adaptation::{AdaptObject, AdaptQuery, AdaptReply};
 
 use super::Adaptation;
 use super::lane::Fitted;

@@ -1,12 +1,12 @@
 use std::collections::BTreeMap;
 
 use prehend_learn::fit_job;
-use prehend_protocol::adaptation::{
-    AdaptEpisodeOutcome, AdaptMetrics, AdaptMode, AdaptReply, DIM, StoredMixture,
-};
 use prehend_protocol::codec;
 use prehend_protocol::experiment::builtin;
 use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec};
+use prehend_protocol::kinds::adaptation::{
+    AdaptEpisodeOutcome, AdaptMetrics, AdaptMode, AdaptReply, DIM, StoredMixture,
+};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use rand::{Rng, SeedableRng};
 
@@ -17,7 +17,7 @@ type Log = Vec<(Planned, Result<TrialOutcome, String>)>;
 
 /// A synthetic episode: a valid grasp around one posture, or a dropped object when `drop` says.
 fn episode(
-    spec: &prehend_protocol::adaptation::AdaptEpisodeSpec,
+    spec: &prehend_protocol::kinds::adaptation::AdaptEpisodeSpec,
     drop: bool,
 ) -> AdaptEpisodeOutcome {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed);

@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 
 use prehend_learn::canonical::{Candidate, RestartScore};
-use prehend_protocol::canonical::{CanonicalFitOutcome, GraspDataset};
+use prehend_protocol::kinds::canonical::{CanonicalFitOutcome, GraspDataset};
 use serde::{Deserialize, Serialize};
 
 use super::grasps::{Group, Tally};

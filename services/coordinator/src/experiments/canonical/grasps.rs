@@ -10,11 +10,11 @@ use prehend_learn::canonical::SELECTIONS;
 use prehend_learn::canonical_job;
 use prehend_learn::interval::wilson95;
 use prehend_protocol::ErrorReply;
-use prehend_protocol::canonical::{
-    DemoObject, GraspDataset, ReachGraspOutcome, ReachGraspSpec, ReachTarget, WireComponent,
-};
 use prehend_protocol::experiment::excerpt;
 use prehend_protocol::kinds::canonical::CanonicalTable;
+use prehend_protocol::kinds::canonical::{
+    DemoObject, GraspDataset, ReachGraspOutcome, ReachGraspSpec, ReachTarget, WireComponent,
+};
 use serde::{Deserialize, Serialize};
 
 use super::Chosen;

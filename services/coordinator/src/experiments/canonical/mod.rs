@@ -24,13 +24,13 @@ use std::collections::BTreeMap;
 use prehend_learn::canonical::{self, Candidate, RestartScore, SELECTIONS};
 use prehend_learn::canonical_job;
 use prehend_protocol::ErrorReply;
-use prehend_protocol::canonical::{
-    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec, WireComponent,
-};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{FitOutcome, FitSpec};
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::canonical::CanonicalTable;
+use prehend_protocol::kinds::canonical::{
+    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec, WireComponent,
+};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
@@ -643,7 +643,7 @@ mod tests {
             let TrialSpec::Teleop(t) = &item.spec else {
                 unreachable!()
             };
-            let result = prehend_sim::teleop::run(t)
+            let result = prehend_sim::kinds::canonical::teleop::run(t)
                 .map(TrialOutcome::Teleop)
                 .map_err(|e| e.to_string());
             exp.absorb(
@@ -711,7 +711,7 @@ mod tests {
             let TrialSpec::ReachGrasp(r) = &item.spec else {
                 panic!("not a grasp trial: {:?}", item.spec)
             };
-            let result = prehend_sim::reach_grasp::run(r)
+            let result = prehend_sim::kinds::canonical::reach_grasp::run(r)
                 .map(TrialOutcome::ReachGrasp)
                 .map_err(|e| e.to_string());
             exp.absorb(

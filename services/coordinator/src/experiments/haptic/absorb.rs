@@ -6,7 +6,7 @@ use prehend_learn::membership::Pattern;
 use prehend_learn::qlearning::{HapticState, QTable, Transition};
 use prehend_learn::supervisor::{Action, ActionMask};
 use prehend_protocol::grasp::{ContactSubset, GraspUntilSpec, ObjectFamily};
-use prehend_protocol::haptic::{
+use prehend_protocol::kinds::haptic::{
     HapticEpisodeSpec, PortraitTrace, STOP_GRID, WireState, WireTransition,
 };
 use prehend_protocol::public::CurvePoint;

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use prehend_learn::dynamic_model::ModelLibrary;
 use prehend_protocol::grasp::ContactSubset;
-use prehend_protocol::haptic::{PortraitTrace, StopThreshold};
+use prehend_protocol::kinds::haptic::{PortraitTrace, StopThreshold};
 use serde::{Deserialize, Serialize};
 
 use super::{Arm, Haptic, RunState, SegmentKey, TrialResult};

@@ -12,7 +12,7 @@ use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Ta
 
 use prehend_learn::dynamic_model::ModelLibrary;
 use prehend_learn::interval::wilson95;
-use prehend_protocol::haptic::{
+use prehend_protocol::kinds::haptic::{
     CurveEntry, HapticReport as Report, PortraitTrace, ReportRow, Stats,
 };
 
@@ -108,7 +108,7 @@ fn thresholds(report: &Report) -> String {
         .collect();
     format!(
         "ε thresholds of the `epsilon-threshold` arm: of 0 (never stop early) and {:?}, the one with the best mean γ_probe^probes × score (γ_probe = {}) of the oracle controller's models-phase grasps stopped at the first probe where every finger touches and ε < τ: {}.",
-        prehend_protocol::haptic::STOP_GRID,
+        prehend_protocol::kinds::haptic::STOP_GRID,
         report.params.gamma_probe,
         parts.join("; ")
     )

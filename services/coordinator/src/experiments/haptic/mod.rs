@@ -53,15 +53,15 @@ use prehend_learn::supervisor::{Rule, Supervisor};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{ContactSubset, GraspOutcome, GraspSpec, ObjectFamily};
-use prehend_protocol::haptic::{HapticParams, PortraitTrace};
 use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::haptic::{HapticParams, PortraitTrace};
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
 
 use super::{Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served, mix};
 
-impl super::Kind for prehend_protocol::haptic::HapticKindParams {
+impl super::Kind for prehend_protocol::kinds::haptic::HapticKindParams {
     fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
         Ok(Box::new(Haptic::new(spec)?))
     }
@@ -156,7 +156,7 @@ pub struct Haptic {
     /// Models-phase grasps stopped by threshold `STOP_GRID[k]`, per (family, controller, k).
     stop_results: BTreeMap<(u8, ContactSubset, u8), Vec<TrialResult>>,
     /// Per family, the ε threshold of the `Threshold` arm (chosen with the oracle).
-    thresholds: BTreeMap<u8, prehend_protocol::haptic::StopThreshold>,
+    thresholds: BTreeMap<u8, prehend_protocol::kinds::haptic::StopThreshold>,
     runs: Vec<RunState>,
     test: BTreeMap<Arm, Vec<TrialResult>>,
     /// Arm of each test item, in planning order.
@@ -306,7 +306,7 @@ impl Haptic {
     }
 
     /// The reference to `run`'s final policy (stored once the learning phase is absorbed).
-    pub fn final_policy(&self, run: u32) -> prehend_protocol::haptic::PolicyRef {
+    pub fn final_policy(&self, run: u32) -> prehend_protocol::kinds::haptic::PolicyRef {
         self.policy_ref(run, self.params.learning_trials)
     }
 

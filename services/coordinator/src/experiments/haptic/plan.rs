@@ -1,7 +1,9 @@
 //! Planning: every phase's item specs, and which items to queue next.
 
 use prehend_protocol::grasp::{ContactSubset, GraspSpec, GraspUntilSpec, ObjectFamily};
-use prehend_protocol::haptic::{Chooser, HapticEpisodeSpec, HapticParams, PolicyRef, STOP_GRID};
+use prehend_protocol::kinds::haptic::{
+    Chooser, HapticEpisodeSpec, HapticParams, PolicyRef, STOP_GRID,
+};
 use prehend_protocol::trial::TrialSpec;
 use prehend_protocol::work::ModelRef;
 

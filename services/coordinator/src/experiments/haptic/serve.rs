@@ -7,7 +7,7 @@ use prehend_learn::membership::Pattern;
 use prehend_learn::qlearning::HapticState;
 use prehend_learn::supervisor::{Action, ActionMask};
 use prehend_protocol::ErrorReply;
-use prehend_protocol::haptic::{PolicyQuery, PolicyReply, WireState};
+use prehend_protocol::kinds::haptic::{PolicyQuery, PolicyReply, WireState};
 
 use super::{Haptic, fam_name};
 

@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 
 use prehend_protocol::grasp::ObjectFamily;
-use prehend_protocol::haptic::{CurveEntry, HapticReport, ReportRow, Stats};
+use prehend_protocol::kinds::haptic::{CurveEntry, HapticReport, ReportRow, Stats};
 
 use super::{Arm, Haptic, PHASES, TrialResult, fam_name};
 

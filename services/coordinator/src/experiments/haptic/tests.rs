@@ -4,8 +4,8 @@ use std::collections::BTreeMap;
 
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::ObjectFamily;
-use prehend_protocol::haptic::{HapticKindParams, HapticParams, STOP_GRID};
 use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::haptic::{HapticKindParams, HapticParams, STOP_GRID};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 
@@ -144,7 +144,7 @@ fn stored_checkpoints_and_deltas_rebuild_every_version() {
     let mut checked = 0;
     for l in &log {
         if let TrialSpec::Haptic(h) = &l.spec {
-            let policy = prehend_sim::episode::resolve(h, &models).unwrap();
+            let policy = prehend_sim::kinds::haptic::resolve(h, &models).unwrap();
             let version = if l.phase == 1 {
                 exp.table_version(h.index)
             } else {
@@ -377,7 +377,7 @@ fn replay_rebuilds_the_served_q_tables_bit_for_bit() {
 #[test]
 fn shake_groups_tell_apart_runs_that_stopped_at_different_probes() {
     use prehend_protocol::grasp::ObjectPose;
-    use prehend_protocol::haptic::{HapticEpisodeOutcome, Segment};
+    use prehend_protocol::kinds::haptic::{HapticEpisodeOutcome, Segment};
     let mut exp = Haptic::new(&spec()).unwrap();
     let outcome = |run: u32, probes: u32| {
         Ok(TrialOutcome::Haptic(HapticEpisodeOutcome {

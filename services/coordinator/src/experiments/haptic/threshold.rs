@@ -10,7 +10,7 @@
 //! The intermediate grasps' quality is measured, not guessed: μ₀ at a probe where the trial
 //! did not stop is not in the models phase's traces.
 
-use prehend_protocol::haptic::StopThreshold;
+use prehend_protocol::kinds::haptic::StopThreshold;
 
 use super::TrialResult;
 

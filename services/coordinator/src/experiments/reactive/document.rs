@@ -3,7 +3,7 @@
 
 use prehend_learn::interval::wilson95;
 use prehend_protocol::kinds::reactive::ReactiveTable;
-use prehend_protocol::reactive::{OBJECT_RADIUS_M, ReachCondition};
+use prehend_protocol::kinds::reactive::{OBJECT_RADIUS_M, ReachCondition};
 use prehend_protocol::report::{
     Block, Document, Figure, Panel, Series, Style, Table, circle, palette,
 };

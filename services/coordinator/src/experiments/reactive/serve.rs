@@ -7,7 +7,7 @@ use prehend_learn::reach::{FieldSwitches, ReachRequest};
 use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::excerpt;
-use prehend_protocol::reactive::{
+use prehend_protocol::kinds::reactive::{
     EcvdJson, MAX_QUERY_ECVDS, MAX_QUERY_WORK, MAX_REACH_M, MIN_REACH_M, REACH_TAUS, ReachQuery,
     ReachReply,
 };

@@ -1,6 +1,6 @@
 use nalgebra::Vector3;
 use prehend_protocol::experiment::builtin;
-use prehend_protocol::reactive::{EcvdJson, ReachQuery, ReachReply};
+use prehend_protocol::kinds::reactive::{EcvdJson, ReachQuery, ReachReply};
 
 use super::*;
 
@@ -26,7 +26,7 @@ fn items(plan: Plan) -> Vec<Planned> {
 
 /// The demonstration as a worker records it (the simulator's own).
 fn demo_outcome() -> Result<TrialOutcome, String> {
-    prehend_sim::reactive::demonstrate(&DEMO)
+    prehend_sim::kinds::reactive::demonstrate(&DEMO)
         .map(TrialOutcome::ReachDemo)
         .map_err(|e| e.to_string())
 }
@@ -319,7 +319,7 @@ fn the_report_validates_with_and_without_data() {
         let TrialSpec::Reactive(spec) = &p.spec else {
             unreachable!()
         };
-        let result = prehend_sim::reactive::run(spec, &stored)
+        let result = prehend_sim::kinds::reactive::run(spec, &stored)
             .map(TrialOutcome::Reactive)
             .map_err(|e| e.to_string());
         prehend_protocol::outcome_check::check(&p.spec, result.as_ref().unwrap()).unwrap();

@@ -23,14 +23,14 @@ use std::sync::Arc;
 use prehend_learn::orientation_model::{graded, yaw_grasp};
 use prehend_learn::quality;
 use prehend_protocol::grasp::{ObjectFamily, ObjectPose, ObjectSpec};
-use prehend_protocol::haptic::{Chooser, HapticEpisodeSpec};
-use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
-use prehend_protocol::vision_grasp::{
+use prehend_protocol::kinds::haptic::{Chooser, HapticEpisodeSpec};
+use prehend_protocol::kinds::vision::{
     FAMILIES, GraspType, MAX_DRAWN_VIEWS, OrientationDrawSpec, OrientationDrawing,
     OrientationLearnSpec, OrientationModel, PolicyGraspSpec, PrismView, Recommended, TrainView,
     ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, grasp_spec, image_seed,
 };
+use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 use serde::{Deserialize, Serialize};
 
@@ -523,7 +523,7 @@ impl GraspPart {
     fn absorb_learned(
         &mut self,
         spec: &OrientationLearnSpec,
-        o: &prehend_protocol::vision_grasp::OrientationLearnOutcome,
+        o: &prehend_protocol::kinds::vision::OrientationLearnOutcome,
         out: &mut Effects,
     ) -> bool {
         let slot = spec.fold.map_or(GRASP_FOLDS as usize, |f| f as usize);

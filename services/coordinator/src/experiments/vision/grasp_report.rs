@@ -8,8 +8,8 @@ use std::collections::BTreeMap;
 use prehend_learn::interval::wilson95;
 use prehend_learn::orientation_learning::error_modulo;
 use prehend_protocol::grasp::ObjectFamily;
+use prehend_protocol::kinds::vision::{FAMILIES, GraspType};
 use prehend_protocol::report::{Block, Figure, Panel, Series, Style, Table, palette};
-use prehend_protocol::vision_grasp::{FAMILIES, GraspType};
 
 use super::super::Experiment;
 use super::document::{drawn_constellation, flipped};

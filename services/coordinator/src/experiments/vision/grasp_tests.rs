@@ -9,8 +9,8 @@ use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{
     ContactSubset, GraspContact, GraspOutcome, GraspSpec, ObjectFamily, ObjectPose,
 };
-use prehend_protocol::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec, Segment};
-use prehend_protocol::vision_grasp::{
+use prehend_protocol::kinds::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec, Segment};
+use prehend_protocol::kinds::vision::{
     GraspType, OrientationDrawOutcome, OrientationDrawing, OrientationLearnOutcome,
     OrientationLearnSpec, PolicyGraspOutcome, Recommended, ViewGraspsOutcome, ViewGraspsSpec,
     YawGrasp,
@@ -206,7 +206,7 @@ fn learn_outcome(s: &OrientationLearnSpec) -> OrientationLearnOutcome {
         model: s
             .fold
             .is_none()
-            .then(|| prehend_protocol::vision_grasp::OrientationModel {
+            .then(|| prehend_protocol::kinds::vision::OrientationModel {
                 size: s.size,
                 learn: s.learn.clone(),
                 features: vec![Vec::new(), Vec::new()],
@@ -380,7 +380,7 @@ fn run() -> (Driver, Vec<(Vec<u8>, u64)>) {
             // The learned policies: the haptic experiment's final tables, every run tested.
             TrialSpec::PolicyGrasp(pg) => {
                 let e = &pg.episode;
-                assert_eq!(e.chooser, prehend_protocol::haptic::Chooser::Greedy);
+                assert_eq!(e.chooser, prehend_protocol::kinds::haptic::Chooser::Greedy);
                 assert_eq!(e.policy.table.version, 3, "the final table");
                 assert_eq!(e.policy.table.name, format!("q-run{}", e.run));
                 assert!(e.grasp.object.params.is_some() && e.grasp.object.pose.is_some());
@@ -665,7 +665,7 @@ fn the_label_is_the_yaw_whose_neighbourhood_scores_best() {
         })
         .collect();
     let p = super::grasp::PrismData {
-        view: prehend_protocol::vision_grasp::PrismView {
+        view: prehend_protocol::kinds::vision::PrismView {
             family: ObjectFamily::RectPrism,
             params: vec![0.05, 0.04, 0.08],
             yaw: 0.0,

@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use prehend_protocol::haptic::HapticParams;
+use prehend_protocol::kinds::haptic::HapticParams;
 use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
 

@@ -27,10 +27,10 @@ use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::vision::VisionTable;
+use prehend_protocol::kinds::vision::{AspectModel, AspectObject, Drawing, MethodResult};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
-use prehend_protocol::vision::{AspectModel, AspectObject, Drawing, MethodResult};
 use serde::{Deserialize, Serialize};
 
 use haptic_part::HapticPart;

@@ -14,7 +14,7 @@ use std::sync::Arc;
 
 use prehend_learn::orientation_learning::OrientationLearner;
 use prehend_protocol::ErrorReply;
-use prehend_protocol::vision_grasp::{GraspType, OrientationModel, Recommended};
+use prehend_protocol::kinds::vision::{GraspType, OrientationModel, Recommended};
 use serde::Deserialize;
 use serde_json::{Value, json};
 

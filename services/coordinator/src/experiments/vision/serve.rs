@@ -17,7 +17,7 @@ use prehend_learn::edgel::EdgelMap;
 use prehend_learn::steerable::Gray;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::excerpt;
-use prehend_protocol::vision::{AspectLearnParams, AspectModel, AspectObject};
+use prehend_protocol::kinds::vision::{AspectLearnParams, AspectModel, AspectObject};
 use serde::Deserialize;
 use serde_json::json;
 

@@ -2,7 +2,7 @@ use base64::Engine;
 use prehend_learn::edgel::{EdgeParams, EdgelChain, EdgelMap};
 use prehend_learn::steerable::Gray;
 use prehend_protocol::experiment::{ExperimentSpec, builtin};
-use prehend_protocol::vision::{AspectOutcome, ChainModel};
+use prehend_protocol::kinds::vision::{AspectOutcome, ChainModel};
 use rand::SeedableRng;
 use serde_json::Value;
 
@@ -250,7 +250,7 @@ fn plate_model(object: AspectObject, learn: &AspectLearnParams) -> AspectModel {
     }
 }
 
-use prehend_protocol::vision::AspectLearnParams;
+use prehend_protocol::kinds::vision::AspectLearnParams;
 use std::sync::Arc;
 
 fn ask(

@@ -33,10 +33,10 @@ use prehend_learn::quality;
 use prehend_learn::supervisor::{Action, ActionMask, Context, finger_bits};
 use prehend_protocol::codec;
 use prehend_protocol::grasp::{ContactSubset, GraspContact, ObjectSpec, TracePoint};
-use prehend_protocol::haptic::{
+use prehend_protocol::kinds::haptic::{
     Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, Segment, WireState, WireTransition,
 };
-use prehend_protocol::vision_grasp::{PolicyGraspOutcome, PolicyGraspSpec};
+use prehend_protocol::kinds::vision::{PolicyGraspOutcome, PolicyGraspSpec};
 
 use crate::grasp::{Flow, GraspRun, run_observed};
 use crate::{Models, TrialError};
@@ -358,14 +358,14 @@ fn run_from(
     Ok((episode, o.contacts.clone()))
 }
 
-impl crate::Simulate for prehend_protocol::haptic::HapticEpisodeSpec {
+impl crate::Simulate for prehend_protocol::kinds::haptic::HapticEpisodeSpec {
     fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         let policy = resolve(self, models)?;
         run(self, &policy)
     }
 }
 
-impl crate::Simulate for prehend_protocol::vision_grasp::PolicyGraspSpec {
+impl crate::Simulate for prehend_protocol::kinds::vision::PolicyGraspSpec {
     fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run_policy_grasp(self, models).map(Box::new)
     }
@@ -427,7 +427,7 @@ mod tests {
             index: 0,
             grasp,
             chooser: Chooser::Greedy,
-            policy: prehend_protocol::haptic::PolicyRef {
+            policy: prehend_protocol::kinds::haptic::PolicyRef {
                 base: ModelRef {
                     name: "policy".into(),
                     version: 0,

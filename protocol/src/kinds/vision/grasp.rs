@@ -204,7 +204,7 @@ pub struct ViewGraspsOutcome {
 /// takes every decision after it (switch, continue or stop).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyGraspSpec {
-    pub episode: crate::haptic::HapticEpisodeSpec,
+    pub episode: crate::kinds::haptic::HapticEpisodeSpec,
     pub first: Option<ContactSubset>,
 }
 
@@ -212,7 +212,7 @@ pub struct PolicyGraspSpec {
 /// other arms are).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyGraspOutcome {
-    pub episode: crate::haptic::HapticEpisodeOutcome,
+    pub episode: crate::kinds::haptic::HapticEpisodeOutcome,
     pub contacts: Vec<crate::grasp::GraspContact>,
 }
 
@@ -353,7 +353,7 @@ impl OrientationDrawOutcome {
                     && d.theta_f.is_finite()
                     && d.theta_f.abs() <= 100.0
                     && (0.0..std::f64::consts::TAU + 1e-9).contains(&d.hand)
-                    && d.edgels.len() <= crate::vision::MAX_DRAWN_EDGELS
+                    && d.edgels.len() <= crate::kinds::vision::MAX_DRAWN_EDGELS
                     && !d.elements.is_empty()
                     && d.elements.len() <= 64
                     && d.edgels.iter().chain(&d.elements).all(inside),
@@ -375,7 +375,7 @@ pub struct OrientationLearnOutcome {
     pub model: Option<OrientationModel>,
 }
 
-use crate::vision::check;
+use crate::kinds::vision::check;
 
 /// Images part (a) renders: 32 to 256 pixels a side.
 pub const SIZE_RANGE: (u32, u32) = (32, 256);

@@ -25,8 +25,8 @@ use rand_chacha::rand_core::SeedableRng;
 use crate::hand::Hand;
 use prehend_learn::axial::standard_normal;
 
-pub use prehend_protocol::canonical::DemoObject;
-use prehend_protocol::canonical::{TeleopOutcome, TeleopSpec};
+pub use prehend_protocol::kinds::canonical::DemoObject;
+use prehend_protocol::kinds::canonical::{TeleopOutcome, TeleopSpec};
 
 /// The geometry and the grasp families of a demonstration object.
 pub trait DemoGeometry {
@@ -401,7 +401,7 @@ fn close_on(
     (q, touching)
 }
 
-impl crate::Simulate for prehend_protocol::canonical::TeleopSpec {
+impl crate::Simulate for prehend_protocol::kinds::canonical::TeleopSpec {
     fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run(self)
     }

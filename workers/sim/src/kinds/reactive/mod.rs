@@ -12,7 +12,7 @@
 //! 1. **approach**: from a seeded azimuth, descending 5–25°, at a seeded height of 12–18 cm on
 //!    the object's axis (near its top, the closing fingers slip over it and flick it away); the
 //!    palm stops [`PALM_CLEARANCE_M`] off the surface;
-//! 2. **sense**: one or more stereo views ([`crate::ecvd`]) give the object's and the
+//! 2. **sense**: one or more stereo views ([`crate::kinds::reactive::ecvd`]) give the object's and the
 //!    clutter's descriptors (the source collider labels them, as matching the object's model
 //!    does in the paper);
 //! 3. **reach**: the planned palm poses and finger apertures ([`prehend_learn::reach`]) drive the
@@ -25,12 +25,16 @@
 //! 5. **lift and shake** ([`crate::physical`]), the touching fingers pressing with the hand's
 //!    grip force.
 
+pub mod ecvd;
+pub mod reach_kinematics;
+pub mod reach_timeline;
+
 use ::nalgebra::{Isometry3, Point3, Vector3};
 use prehend_learn::reach::{DEMO_WIDEST, FieldSwitches, HandKinematics, ReachRequest};
 use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_learn::task_frame::TaskFrame;
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
-use prehend_protocol::reactive::{
+use prehend_protocol::kinds::reactive::{
     ClutterContact, DEMO, DemoOutcome, DemoSpec, FingerTable, HandTable, PATH_POINTS, REACH_TAUS,
     ReachCondition, ReactiveOutcome, ReactiveSpec,
 };
@@ -42,15 +46,15 @@ use rapier3d::prelude::RigidBodyType;
 
 use crate::TrialError;
 use crate::convert::pose_to_rapier;
-use crate::ecvd::{EcvdConfig, StereoView, sense, sense_alone};
 use crate::hand::Hand;
+use crate::kinds::reactive::ecvd::{EcvdConfig, StereoView, sense, sense_alone};
+use crate::kinds::reactive::reach_kinematics::SimHand;
 use crate::object::{Geometry, Object};
 use crate::physical;
-use crate::reach_kinematics::SimHand;
-use crate::reach_timeline::{self, SetPoint, Timeline};
 use crate::scene::{DT, Scene};
+use reach_timeline::{SetPoint, Timeline};
 
-pub use prehend_protocol::reactive::OBJECT_RADIUS_M;
+pub use prehend_protocol::kinds::reactive::OBJECT_RADIUS_M;
 pub const OBJECT_HEIGHT_M: f64 = 0.25;
 /// Clutter stands beside the hand's way in (seen from above): its near sides between
 /// [`CORRIDOR_CLEAR_M`] and that plus [`FLANK_M`] off the line from the start to the goal,
@@ -566,13 +570,13 @@ pub fn resolve(r: &ModelRef, models: &dyn crate::Models) -> Result<StoredReach, 
     Ok(stored)
 }
 
-impl crate::Simulate for prehend_protocol::reactive::DemoSpec {
+impl crate::Simulate for prehend_protocol::kinds::reactive::DemoSpec {
     fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         demonstrate(self)
     }
 }
 
-impl crate::Simulate for prehend_protocol::reactive::ReactiveSpec {
+impl crate::Simulate for prehend_protocol::kinds::reactive::ReactiveSpec {
     fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         let stored = resolve(&self.model, models)?;
         run(self, &stored)

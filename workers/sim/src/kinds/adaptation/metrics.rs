@@ -14,7 +14,7 @@ use nalgebra::DVector;
 use prehend_learn::Contact;
 use prehend_learn::adapt_policy::Prediction;
 use prehend_learn::quality::ferrari_canny;
-use prehend_protocol::adaptation::{AdaptMetrics, RATE_HZ, THETA};
+use prehend_protocol::kinds::adaptation::{AdaptMetrics, RATE_HZ, THETA};
 
 use super::control::Reading;
 use super::hold::Hold;

@@ -8,7 +8,7 @@ use prehend_learn::aspect_learning::{
 };
 use prehend_learn::edgel::EdgelMap;
 use prehend_learn::steerable::Gray;
-use prehend_protocol::vision::{
+use prehend_protocol::kinds::vision::{
     AspectOutcome, AspectSpec, Drawing, MAX_DRAWINGS, MAX_DRAWN_EDGELS, MethodResult,
 };
 use rand::SeedableRng;
@@ -16,8 +16,8 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::TrialError;
-use crate::aspect::{AspectCamera, aspect_scene, aspects, render_aspect};
 use crate::camera::Image;
+use crate::kinds::vision::aspect::{AspectCamera, aspect_scene, aspects, render_aspect};
 
 /// The data set's images and their aspects: image k depends on the data seed and k only, so
 /// every split of an object (on any worker) sees the same images.
@@ -147,7 +147,7 @@ fn drawings(spec: &AspectSpec, images: &[AspectImage], model: &[Learned]) -> Vec
         .collect()
 }
 
-impl crate::Simulate for prehend_protocol::vision::AspectSpec {
+impl crate::Simulate for prehend_protocol::kinds::vision::AspectSpec {
     fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run(self)
     }

@@ -3,11 +3,13 @@
 //! (candidate, restart) of the model selection is then a fit work item, with and without the
 //! finger model; the coordinator reduces them by ICL (and the baselines).
 
+mod wire;
+pub use wire::*;
+
 use serde::{Deserialize, Serialize};
 
 use super::{Builtin, KindParams, Params, check_int, check_real};
 use crate::ProtocolError;
-use crate::canonical::DemoObject;
 
 /// The `[canonical]` table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

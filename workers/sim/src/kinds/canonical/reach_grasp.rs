@@ -18,8 +18,10 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use prehend_learn::axial::standard_normal;
 use prehend_learn::canonical_job::target_orientation;
-use prehend_protocol::canonical::{DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget};
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
+use prehend_protocol::kinds::canonical::{
+    DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget,
+};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
@@ -27,13 +29,13 @@ use rand_chacha::rand_core::SeedableRng;
 use crate::TrialError;
 use crate::convert::pose_to_rapier;
 use crate::hand::Hand;
-use crate::object::{Geometry, Object, Part};
-use crate::physical;
-use crate::scene::{DT, Scene};
-use crate::teleop::{
+use crate::kinds::canonical::teleop::{
     DemoGeometry, HANDLE_RADIUS, HANDLE_X, HEAD_CENTER, HEAD_HALF, RAIL_HALF_LENGTH, RAIL_RADIUS,
     closed_posture,
 };
+use crate::object::{Geometry, Object, Part};
+use crate::physical;
+use crate::scene::{DT, Scene};
 
 /// Where the fixture holds the object's frame (well above the support).
 pub const MOUNT: [f64; 3] = [0.0, 0.0, 0.35];
@@ -177,7 +179,7 @@ fn gaussian3(rng: &mut ChaCha8Rng, sd: f64) -> Vector3<f64> {
 pub fn run(spec: &ReachGraspSpec) -> Result<ReachGraspOutcome, TrialError> {
     spec.validate().map_err(TrialError::InvalidSpec)?;
     let hand = Hand::builtin(HandKind::Jpl3).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
-    if hand.ndofs != prehend_protocol::canonical::REACH_HAND_DOFS {
+    if hand.ndofs != prehend_protocol::kinds::canonical::REACH_HAND_DOFS {
         return Err(TrialError::InvalidSpec(
             "the jpl3 hand changed its joints".into(),
         ));
@@ -321,7 +323,7 @@ fn blend(a: &[f64], b: &[f64], share: f64) -> Vec<f64> {
     a.iter().zip(b).map(|(x, y)| x + share * (y - x)).collect()
 }
 
-impl crate::Simulate for prehend_protocol::canonical::ReachGraspSpec {
+impl crate::Simulate for prehend_protocol::kinds::canonical::ReachGraspSpec {
     fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run(self)
     }
@@ -330,7 +332,7 @@ impl crate::Simulate for prehend_protocol::canonical::ReachGraspSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::teleop::{Script, demonstrate};
+    use crate::kinds::canonical::teleop::{Script, demonstrate};
     use nalgebra::Vector4;
 
     /// Noise-free demonstrated grasps of every family as reach targets.

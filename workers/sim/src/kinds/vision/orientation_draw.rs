@@ -4,13 +4,13 @@
 
 use prehend_learn::edgel::{EdgeParams, EdgelMap};
 use prehend_learn::orientation_model::{learners, texel_field};
-use prehend_protocol::vision::MAX_DRAWN_EDGELS;
-use prehend_protocol::vision_grasp::{
+use prehend_protocol::kinds::vision::MAX_DRAWN_EDGELS;
+use prehend_protocol::kinds::vision::{
     GraspType, OrientationDrawOutcome, OrientationDrawSpec, OrientationDrawing, OrientationModel,
 };
 
-use crate::aspect_trial::gray;
-use crate::view_grasps::render;
+use crate::kinds::vision::aspect_trial::gray;
+use crate::kinds::vision::view_grasps::render;
 use crate::{Models, TrialError};
 
 /// Edgels shown under the drawing (the aspect part's detector settings).
@@ -68,7 +68,7 @@ pub fn run(
     Ok(OrientationDrawOutcome { drawings })
 }
 
-impl crate::Simulate for prehend_protocol::vision_grasp::OrientationDrawSpec {
+impl crate::Simulate for prehend_protocol::kinds::vision::OrientationDrawSpec {
     fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run(self, models)
     }
@@ -79,12 +79,12 @@ mod tests {
     use super::*;
     use prehend_learn::orientation_model::recommend;
     use prehend_protocol::grasp::ObjectFamily;
-    use prehend_protocol::vision_grasp::{
+    use prehend_protocol::kinds::vision::{
         OrientationLearnSpec, OrientationSettings, PrismView, TrainView, image_seed,
     };
     use prehend_protocol::work::ModelRef;
 
-    use crate::view_grasps::{draw, run_orientation_learn};
+    use crate::kinds::vision::view_grasps::{draw, run_orientation_learn};
 
     fn view(family: ObjectFamily, seed: u64) -> PrismView {
         let (params, pose) = draw(family, seed).unwrap();
@@ -149,8 +149,12 @@ mod tests {
         assert!(out.drawings.len() >= 2, "{} drawings", out.drawings.len());
         let served_learners = learners(&model).unwrap();
         for d in &out.drawings {
-            let field =
-                crate::view_grasps::field(&views[d.view as usize], 64, &learn.scales).unwrap();
+            let field = crate::kinds::vision::view_grasps::field(
+                &views[d.view as usize],
+                64,
+                &learn.scales,
+            )
+            .unwrap();
             let learner = &served_learners[d.grasp.index()];
             let served = recommend(learner, &field).unwrap();
             assert!((served.yaw - d.hand).abs() < 1e-12, "{d:?}");

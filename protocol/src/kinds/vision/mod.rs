@@ -2,13 +2,16 @@
 //! rendered data set (the served model) and one item per split learns on the split's training
 //! images and scores the filtered, unfiltered and random methods on its test images.
 
+mod aspect;
+mod grasp;
+pub use aspect::*;
+pub use grasp::*;
+
 use serde::{Deserialize, Serialize};
 
 use super::{Builtin, KindParams, Params, check_int};
 use crate::ProtocolError;
-use crate::haptic::HapticParams;
-use crate::vision::{AspectLearnParams, AspectObject, AspectSpec};
-use crate::vision_grasp::{OrientationSettings, SIZE_RANGE};
+use crate::kinds::haptic::HapticParams;
 
 /// The `[vision]` table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

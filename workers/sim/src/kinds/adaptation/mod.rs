@@ -9,7 +9,7 @@ pub mod control;
 pub mod hold;
 pub mod metrics;
 pub mod perturb;
-impl crate::Simulate for prehend_protocol::adaptation::AdaptEpisodeSpec {
+impl crate::Simulate for prehend_protocol::kinds::adaptation::AdaptEpisodeSpec {
     fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run(self, models)
     }
@@ -20,10 +20,10 @@ mod tests;
 
 use nalgebra::{Point3, Vector3};
 use prehend_learn::adapt_policy::AdaptPolicy;
-use prehend_protocol::adaptation::{
+use prehend_protocol::fit::Dataset;
+use prehend_protocol::kinds::adaptation::{
     AdaptEpisodeOutcome, AdaptEpisodeSpec, AdaptMode, DIM, PRESSURE, RATE_HZ, StoredMixture, THETA,
 };
-use prehend_protocol::fit::Dataset;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -9,7 +9,7 @@ use prehend_learn::constellation::PrimitiveField;
 use prehend_learn::orientation_learning::{Case, OrientationLearner, Step};
 use prehend_learn::orientation_model::{export, params, recommend, texel_field, yaw_grasp};
 use prehend_protocol::grasp::{ObjectFamily, ObjectPose, ObjectSpec};
-use prehend_protocol::vision_grasp::{
+use prehend_protocol::kinds::vision::{
     GraspType, OrientationLearnOutcome, OrientationLearnSpec, OrientationModel,
     OrientationSettings, PrismView, ViewGraspsOutcome, ViewGraspsSpec, grasp_spec,
 };
@@ -17,9 +17,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::TrialError;
-use crate::aspect::{AspectCamera, floating_scene, render_aspect};
-use crate::aspect_trial::gray;
 use crate::camera::Image;
+use crate::kinds::vision::aspect::{AspectCamera, floating_scene, render_aspect};
+use crate::kinds::vision::aspect_trial::gray;
 use crate::object::Object;
 
 /// The camera of part (a): straight down on the prism from 20 cm (its top 15–18 cm away), no occluders (the
@@ -167,13 +167,13 @@ pub fn run_orientation_learn(
     })
 }
 
-impl crate::Simulate for prehend_protocol::vision_grasp::ViewGraspsSpec {
+impl crate::Simulate for prehend_protocol::kinds::vision::ViewGraspsSpec {
     fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run_view_grasps(self)
     }
 }
 
-impl crate::Simulate for prehend_protocol::vision_grasp::OrientationLearnSpec {
+impl crate::Simulate for prehend_protocol::kinds::vision::OrientationLearnSpec {
     fn simulate(&self, _: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
         run_orientation_learn(self)
     }
@@ -183,7 +183,7 @@ impl crate::Simulate for prehend_protocol::vision_grasp::OrientationLearnSpec {
 mod tests {
     use super::*;
     use prehend_learn::orientation_learning::error_modulo;
-    use prehend_protocol::vision_grasp::{TrainView, image_seed};
+    use prehend_protocol::kinds::vision::{TrainView, image_seed};
 
     fn view(seed: u64) -> PrismView {
         let (params, pose) = draw(ObjectFamily::RectPrism, seed).unwrap();

@@ -15,7 +15,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector3};
 use prehend_learn::adapt_policy::{AdaptPolicy, Prediction, REST_NOISE};
-use prehend_protocol::adaptation::{PRESSURE, THETA, ZETA};
+use prehend_protocol::kinds::adaptation::{PRESSURE, THETA, ZETA};
 use rand_chacha::ChaCha8Rng;
 
 use super::hold::Hold;

@@ -3,8 +3,8 @@
 //! index and middle opposite), squeezes, and takes the object's weight.
 
 use ::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use prehend_protocol::adaptation::AdaptObject;
 use prehend_protocol::grasp::{HandKind, Material, ObjectPose, ObjectSpec};
+use prehend_protocol::kinds::adaptation::AdaptObject;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;

@@ -2,11 +2,13 @@
 //! (recorded by a worker) becomes the motor primitives; then every arm (a reach condition with
 //! its η and number of views) runs on the same seeds.
 
+mod wire;
+pub use wire::*;
+
 use serde::{Deserialize, Serialize};
 
 use super::{Builtin, KindParams, Params, check_int, check_real};
 use crate::ProtocolError;
-use crate::reactive::{MAX_CLUTTER, MAX_VIEWS, ReachCondition};
 
 /// One condition of the comparison.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
