@@ -6,9 +6,10 @@
 //! own keys (`trials = 500` for smoke, a `[haptic]` table for haptic). Each parameter type is
 //! exactly the set of those keys, with `deny_unknown_fields`.
 //!
-//! Adding a kind on this side is one module here with its [`Params`] type and one line in the
-//! `kinds!` invocation below; the coordinator's registry (`services/coordinator/src/experiments`)
-//! adds the planner and learner. See docs/architecture.md, "Adding a kind".
+//! Adding a kind on this side is a folder here (its [`Params`] type, built-ins and wire types),
+//! its module line and one line in the `kinds!` invocation below, plus a `trial_types!` line
+//! (`crate::trial`) for each trial type it adds. The coordinator and the simulator generate
+//! their dispatch from these lists. See docs/architecture.md, "Adding a kind".
 
 pub mod adaptation;
 pub mod bounce;

@@ -76,7 +76,7 @@ pub struct GraspDataset {
 
 /// One reach-and-grasp trial in rapier: the palm reaches a grasp's position and orientation
 /// in the object's frame, preshapes, closes, and lifts and shakes the object
-/// (`workers/sim/src/reach_grasp.rs`).
+/// (`workers/sim/src/kinds/canonical/reach_grasp.rs`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReachGraspSpec {
     pub object: DemoObject,

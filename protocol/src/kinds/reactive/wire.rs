@@ -1,4 +1,4 @@
-//! Seed 002's reactive reach-and-grasp trials through clutter (`workers/sim/src/reactive.rs`).
+//! Seed 002's reactive reach-and-grasp trials through clutter (`workers/sim/src/kinds/reactive/mod.rs`).
 
 use serde::{Deserialize, Serialize};
 
@@ -224,7 +224,7 @@ pub struct ReactiveSpec {
     pub model: ModelRef,
 }
 
-/// The radius of the upright cylinder the trials grasp (m; `workers/sim/src/reactive.rs`).
+/// The radius of the upright cylinder the trials grasp (m; `workers/sim/src/kinds/reactive/mod.rs`).
 pub const OBJECT_RADIUS_M: f64 = 0.035;
 
 pub const MAX_VIEWS: u32 = 8;

@@ -6,8 +6,10 @@
 //! bit, whatever the number of workers and their speed, and a restart rebuilds an experiment
 //! exactly by replaying its trial log.
 //!
-//! Adding a kind: its parameter type in `protocol/src/kinds/`, a folder here with a
-//! [`Registered`] entry, and one line in [`REGISTRY`] (docs/architecture.md, "Adding a kind").
+//! Adding a kind: its parameter type in `protocol/src/kinds/<k>/`, and a folder here with an
+//! [`Experiment`] and a [`Kind`] impl on that parameter type. [`create`] is generated from the
+//! protocol's list, so the only line outside the folder is its `pub mod` (docs/architecture.md,
+//! "Adding a kind").
 
 pub mod adaptation;
 pub mod bounce;
