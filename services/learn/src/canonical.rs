@@ -210,14 +210,12 @@ impl GraspMixture {
         let mut total = 0.0;
         for i in 0..data.len() {
             Self::ln_joint(&evals, data, i, &mut row);
-            let max = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            if !max.is_finite() {
+            let ln_p = crate::numerics::log_sum_exp(&row);
+            if !ln_p.is_finite() {
                 return Err(LearnError::NonFinite(
                     "a sample has zero density under every component",
                 ));
             }
-            let sum: f64 = row.iter().map(|v| (v - max).exp()).sum();
-            let ln_p = max + sum.ln();
             total += ln_p;
             for (j, v) in row.iter().enumerate() {
                 r[(i, j)] = (v - ln_p).exp();

@@ -6,6 +6,7 @@
 //! form μ = atan2(Σ sin θ, Σ cos θ) and A(κ) = I₁(κ)/I₀(κ) = R̄ (the mean resultant length),
 //! solved here by Newton's method on the exponentially scaled Bessel functions.
 
+use crate::numerics::log_sum_exp;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
 
@@ -300,14 +301,6 @@ impl VonMisesMixture {
         }
         Ok(best.expect("k = 1 at least").1)
     }
-}
-
-fn log_sum_exp(v: &[f64]) -> f64 {
-    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if !m.is_finite() {
-        return m;
-    }
-    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
 }
 
 /// The two-sample Kolmogorov–Smirnov distance D = sup_t |F_a(t) − F_b(t)| of the empirical

@@ -55,10 +55,7 @@ fn blend_weights(ecvds: &[Ecvd], p: &Vector3<f64>, sigma: &Vector3<f64>) -> Vec<
             -0.5 * (0..3).map(|k| (d[k] / sigma[k]).powi(2)).sum::<f64>()
         })
         .collect();
-    let top = log_r.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let r: Vec<f64> = log_r.iter().map(|l| (l - top).exp()).collect();
-    let total: f64 = r.iter().sum();
-    r.into_iter().map(|v| v / total).collect()
+    crate::numerics::softmax(&log_r).unwrap_or_default()
 }
 
 /// The finger field: logistic-sigmoid potentials about each edge, whose derivative

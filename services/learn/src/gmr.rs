@@ -45,6 +45,7 @@
 //! out of the membership function, whose Eq. 5 has no priors: a component with no data is not
 //! part of the demonstrated set).
 
+use crate::numerics;
 use nalgebra::{Cholesky, DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -619,21 +620,18 @@ impl Gmr {
             logs.push(-0.5 * z.norm_squared());
             dirs.push(solve_upper_t(&f.l, &z));
         }
-        let max = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let mut grad = DVector::zeros(x.len());
-        if max == f64::NEG_INFINITY {
-            return (max, grad);
-        }
-        let sum: f64 = logs.iter().map(|l| (l - max).exp()).sum();
-        for (l, dir) in logs.iter().zip(&dirs) {
-            let s = (l - max).exp() / sum;
+        let Some(weights) = numerics::softmax(&logs) else {
+            return (f64::NEG_INFINITY, grad);
+        };
+        for (&s, dir) in weights.iter().zip(&dirs) {
             if s > 0.0 {
                 for (i, &a) in active.iter().enumerate() {
                     grad[a] += s * dir[i];
                 }
             }
         }
-        (max + sum.ln(), grad)
+        (numerics::log_sum_exp(&logs), grad)
     }
 }
 
@@ -657,13 +655,7 @@ fn not_spd() -> LearnError {
 /// `exp(v_k − LSE(v))`; all −∞ cannot happen (some weight is positive, densities are finite in
 /// log space), but then the result would be uniform.
 fn softmax(v: &[f64]) -> Vec<f64> {
-    let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if max == f64::NEG_INFINITY {
-        return vec![1.0 / v.len() as f64; v.len()];
-    }
-    let e: Vec<f64> = v.iter().map(|x| (x - max).exp()).collect();
-    let sum: f64 = e.iter().sum();
-    e.into_iter().map(|x| x / sum).collect()
+    numerics::softmax(v).unwrap_or_else(|| vec![1.0 / v.len() as f64; v.len()])
 }
 
 /// `L⁻¹ b` (forward substitution, `L` lower triangular with a positive diagonal).

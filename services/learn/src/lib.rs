@@ -42,6 +42,7 @@ pub mod gmr;
 pub mod interval;
 pub mod membership;
 pub mod nelder_mead;
+pub mod numerics;
 pub mod orientation_learning;
 pub mod orientation_model;
 pub mod policy;

@@ -68,14 +68,11 @@ pub fn posterior(
         })
         .filter(|(_, l)| *l > f64::NEG_INFINITY && !l.is_nan())
         .collect();
-    let Some(max) = logs.iter().map(|(_, l)| *l).reduce(f64::max) else {
+    let values: Vec<f64> = logs.iter().map(|(_, l)| *l).collect();
+    let Some(p) = crate::numerics::softmax(&values) else {
         return Vec::new();
     };
-    let total: f64 = logs.iter().map(|(_, l)| (l - max).exp()).sum();
-    let mut out: Vec<(ModelId, f64)> = logs
-        .into_iter()
-        .map(|(id, l)| (id, (l - max).exp() / total))
-        .collect();
+    let mut out: Vec<(ModelId, f64)> = logs.into_iter().map(|(id, _)| id).zip(p).collect();
     out.sort_by_key(|(id, _)| *id);
     out
 }

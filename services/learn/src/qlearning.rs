@@ -400,22 +400,16 @@ impl QTable {
     pub fn boltzmann(&self, s: &HapticState, allowed: ActionMask, tau: f64) -> [f64; N_ACTIONS] {
         let q = self.values(s);
         let mut p = [0.0; N_ACTIONS];
-        let Some(max) = allowed.iter().map(|a| q[a.index()]).reduce(f64::max) else {
-            return p;
-        };
         let tau = if tau.is_finite() && tau > 0.0 {
             tau
         } else {
             self.config.tau_min
         };
-        let mut total = 0.0;
-        for a in allowed.iter() {
-            let w = ((q[a.index()] - max) / tau).exp();
-            p[a.index()] = w;
-            total += w;
-        }
-        for v in &mut p {
-            *v /= total;
+        let values: Vec<f64> = allowed.iter().map(|a| q[a.index()]).collect();
+        if let Some(w) = crate::numerics::softmax_at(&values, tau) {
+            for (a, w) in allowed.iter().zip(w) {
+                p[a.index()] = w;
+            }
         }
         p
     }

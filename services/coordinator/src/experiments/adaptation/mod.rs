@@ -19,7 +19,6 @@ use std::collections::BTreeMap;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{FitOutcome, FitSpec};
-use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::adaptation::{AdaptObject, AdaptationTable};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
@@ -47,9 +46,10 @@ pub struct Adaptation {
 
 impl Adaptation {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let KindParams::Adaptation(p) = &spec.params else {
-            return Err(format!("not an adaptation experiment: {}", spec.kind()));
-        };
+        let p: &prehend_protocol::kinds::adaptation::AdaptationParams = spec
+            .params
+            .view()
+            .ok_or_else(|| format!("not an adaptation experiment: {}", spec.kind()))?;
         let table = p.adaptation.clone();
         let mut lanes = Vec::new();
         for rep in 1..=table.repetitions {

@@ -26,7 +26,6 @@ use prehend_learn::canonical_job;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{FitOutcome, FitSpec};
-use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::canonical::CanonicalTable;
 use prehend_protocol::kinds::canonical::{
     CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec, WireComponent,
@@ -94,9 +93,10 @@ pub struct Chosen {
 
 impl Canonical {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let KindParams::Canonical(p) = &spec.params else {
-            return Err(format!("not a canonical experiment: {}", spec.kind()));
-        };
+        let p: &prehend_protocol::kinds::canonical::CanonicalParams = spec
+            .params
+            .view()
+            .ok_or_else(|| format!("not a canonical experiment: {}", spec.kind()))?;
         let n = p.canonical.objects.len();
         Ok(Self {
             table: p.canonical.clone(),
@@ -605,6 +605,7 @@ impl Canonical {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use prehend_protocol::kinds::KindParams;
     use prehend_protocol::kinds::canonical::CanonicalParams;
 
     fn spec() -> ExperimentSpec {

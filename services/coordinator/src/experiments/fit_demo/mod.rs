@@ -12,7 +12,6 @@ use prehend_learn::adapt_policy::gmm_from_mixture;
 use prehend_learn::{LearnError, fit_job, gmm};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
-use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::fit_demo::FitDemoTable;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table, palette};
@@ -56,9 +55,10 @@ pub struct Candidate {
 
 impl FitDemo {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let KindParams::FitDemo(p) = &spec.params else {
-            return Err(format!("not a fit-demo: {}", spec.kind()));
-        };
+        let p: &prehend_protocol::kinds::fit_demo::FitDemoParams = spec
+            .params
+            .view()
+            .ok_or_else(|| format!("not a fit-demo: {}", spec.kind()))?;
         Ok(Self {
             table: p.fit.clone(),
             seed: spec.seed,

@@ -14,7 +14,6 @@ use std::collections::BTreeMap;
 
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
-use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use serde::{Deserialize, Serialize};
@@ -104,9 +103,10 @@ impl Cell {
 
 impl GraspDemo {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let KindParams::GraspDemo(p) = &spec.params else {
-            return Err(format!("not a grasp-demo: {}", spec.kind()));
-        };
+        let p: &prehend_protocol::kinds::trials::GraspDemoParams = spec
+            .params
+            .view()
+            .ok_or_else(|| format!("not a grasp-demo: {}", spec.kind()))?;
         Ok(Self {
             seed: spec.seed,
             total: p.trials,

@@ -53,7 +53,6 @@ use prehend_learn::supervisor::{Rule, Supervisor};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{ContactSubset, GraspOutcome, GraspSpec, ObjectFamily};
-use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::haptic::{HapticParams, PortraitTrace};
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::TrialSpec;
@@ -227,9 +226,10 @@ fn family_of(i: u64) -> ObjectFamily {
 
 impl Haptic {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let KindParams::Haptic(p) = &spec.params else {
-            return Err(format!("not a haptic experiment: {}", spec.kind()));
-        };
+        let p: &prehend_protocol::kinds::haptic::HapticKindParams = spec
+            .params
+            .view()
+            .ok_or_else(|| format!("not a haptic experiment: {}", spec.kind()))?;
         Self::from_params(p.haptic.clone(), spec.seed)
     }
 

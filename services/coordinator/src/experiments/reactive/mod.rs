@@ -20,7 +20,6 @@ use prehend_learn::reach_model::StoredReach;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::codec::{from_postcard, to_postcard};
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::reactive::ReactiveTable;
 use prehend_protocol::kinds::reactive::{ClutterContact, DEMO, ReactiveOutcome, ReactiveSpec};
 use prehend_protocol::public::CurvePoint;
@@ -109,9 +108,10 @@ pub struct Reactive {
 
 impl Reactive {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let KindParams::Reactive(p) = &spec.params else {
-            return Err(format!("not a reactive experiment: {}", spec.kind()));
-        };
+        let p: &prehend_protocol::kinds::reactive::ReactiveParams = spec
+            .params
+            .view()
+            .ok_or_else(|| format!("not a reactive experiment: {}", spec.kind()))?;
         let table = p.reactive.clone();
         let learned = Learned {
             arms: vec![ArmStats::default(); table.arms.len()],

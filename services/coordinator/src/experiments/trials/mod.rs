@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::kinds::KindParams;
+use prehend_protocol::kinds::trials::{NullParams, SmokeParams};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{SmokeSpec, TrialOutcome, TrialSpec};
 
@@ -11,13 +11,13 @@ use serde::{Deserialize, Serialize};
 
 use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, mix};
 
-impl super::Kind for prehend_protocol::kinds::trials::SmokeParams {
+impl super::Kind for SmokeParams {
     fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
         Ok(Box::new(Trials::new(spec)?))
     }
 }
 
-impl super::Kind for prehend_protocol::kinds::trials::NullParams {
+impl super::Kind for NullParams {
     fn create(&self, spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
         Ok(Box::new(Trials::new(spec)?))
     }
@@ -43,10 +43,12 @@ struct Summary {
 
 impl Trials {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let (smoke, total) = match &spec.params {
-            KindParams::Smoke(p) => (true, p.trials),
-            KindParams::Null(p) => (false, p.trials),
-            other => return Err(format!("not a trials kind: {}", other.kind())),
+        let (smoke, total) = if let Some(p) = spec.params.view::<SmokeParams>() {
+            (true, p.trials)
+        } else if let Some(p) = spec.params.view::<NullParams>() {
+            (false, p.trials)
+        } else {
+            return Err(format!("not a trials kind: {}", spec.kind()));
         };
         Ok(Self {
             smoke,

@@ -25,7 +25,6 @@ use std::sync::Arc;
 use prehend_learn::ttest::{self, TTest};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::kinds::KindParams;
 use prehend_protocol::kinds::vision::VisionTable;
 use prehend_protocol::kinds::vision::{AspectModel, AspectObject, Drawing, MethodResult};
 use prehend_protocol::public::CurvePoint;
@@ -129,9 +128,10 @@ pub struct Vision {
 
 impl Vision {
     pub fn new(spec: &ExperimentSpec) -> Result<Self, String> {
-        let KindParams::Vision(p) = &spec.params else {
-            return Err(format!("not a vision experiment: {}", spec.kind()));
-        };
+        let p: &prehend_protocol::kinds::vision::VisionParams = spec
+            .params
+            .view()
+            .ok_or_else(|| format!("not a vision experiment: {}", spec.kind()))?;
         Ok(Self {
             table: p.vision.clone(),
             seed: spec.seed,
