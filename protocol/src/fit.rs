@@ -1,28 +1,134 @@
 //! Fit work items: model-fitting jobs that a worker runs with `services/learn` instead of a
 //! simulation (one EM restart, one model-selection candidate). They are leased, committed and
 //! replayed like every trial.
+//!
+//! The fit types are listed once, in [`fit_types!`] below, like the trial types: each is a
+//! [`FitType`] with its own outcome type, and a kind reads its own through
+//! [`TrialSpec::view`](crate::trial::TrialSpec::view) without naming [`FitSpec`]. They share the
+//! one `Fit` trial variant so that the postcard encoding of stored items stays as it was.
 
 use serde::{Deserialize, Serialize};
 
+use crate::trial::{OutcomeVariant, SpecVariant, TrialOutcome, TrialResult, TrialSpec, TrialType};
 use crate::work::ModelRef;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum FitSpec {
-    /// One EM restart of a full-covariance Gaussian mixture.
-    Gmm(GmmFitSpec),
-    /// One (candidate, restart) of seed 004's canonical-grasp selection.
-    Canonical(crate::kinds::canonical::CanonicalFitSpec),
+/// A fit type: a [`TrialType`] that runs on one data set of its experiment.
+pub trait FitType: TrialType {
+    /// The data set the fit runs on.
+    fn data(&self) -> &ModelRef;
 }
 
-impl FitSpec {
-    /// The data set the fit runs on.
-    pub fn data(&self) -> &ModelRef {
-        match self {
-            FitSpec::Gmm(g) => &g.data,
-            FitSpec::Canonical(c) => &c.data,
+/// The fit types, listed once: `Variant(SpecType) => OutcomeType`. It generates [`FitSpec`],
+/// [`FitOutcome`], the views and `From` impls that make each type a trial type of its own, and
+/// [`for_each_fit_type!`](crate::for_each_fit_type) for the worker's dispatch. Postcard stores
+/// the variant's index, so new types go at the end.
+macro_rules! fit_types {
+    (
+        $d:tt;
+        $( $(#[$m:meta])* $v:ident($sty:ty) => $oty:ty, )*
+    ) => {
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(rename_all = "kebab-case")]
+        pub enum FitSpec {
+            $( $(#[$m])* $v($sty), )*
         }
-    }
+
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(rename_all = "kebab-case")]
+        pub enum FitOutcome {
+            $( $v($oty), )*
+        }
+
+        $(
+            impl From<$sty> for TrialSpec {
+                fn from(s: $sty) -> Self {
+                    TrialSpec::Fit(FitSpec::$v(s))
+                }
+            }
+            impl SpecVariant for $sty {
+                fn view(spec: &TrialSpec) -> Option<&Self> {
+                    match spec.view::<FitSpec>()? {
+                        FitSpec::$v(s) => Some(s),
+                        #[allow(unreachable_patterns)]
+                        _ => None,
+                    }
+                }
+            }
+            impl From<$oty> for TrialOutcome {
+                fn from(o: $oty) -> Self {
+                    TrialOutcome::Fit(FitOutcome::$v(o))
+                }
+            }
+            impl OutcomeVariant for $oty {
+                fn view(outcome: &TrialOutcome) -> Option<&Self> {
+                    match outcome.view::<FitOutcome>()? {
+                        FitOutcome::$v(o) => Some(o),
+                        #[allow(unreachable_patterns)]
+                        _ => None,
+                    }
+                }
+            }
+        )*
+
+        impl FitSpec {
+            /// The data set the fit runs on.
+            pub fn data(&self) -> &ModelRef {
+                match self {
+                    $( FitSpec::$v(s) => s.data(), )*
+                }
+            }
+
+            fn check_outcome(&self, o: &FitOutcome) -> Result<(), String> {
+                match (self, o) {
+                    $( (FitSpec::$v(s), FitOutcome::$v(o)) => s.check(o), )*
+                    #[allow(unreachable_patterns)]
+                    _ => Err(format!(
+                        "a {} outcome does not answer a {} fit",
+                        o.name(),
+                        self.name()
+                    )),
+                }
+            }
+
+            fn name(&self) -> &'static str {
+                match self {
+                    $( FitSpec::$v(_) => <$sty as TrialType>::NAME, )*
+                }
+            }
+        }
+
+        impl FitOutcome {
+            fn name(&self) -> &'static str {
+                match self {
+                    $( FitOutcome::$v(_) => <$oty as TrialResult>::NAME, )*
+                }
+            }
+
+            fn category_of(&self) -> String {
+                match self {
+                    $( FitOutcome::$v(o) => o.category(), )*
+                }
+            }
+        }
+
+        /// Calls `m! { Variant, … }` with every [`FitSpec`] variant, so that the crate that
+        /// runs fits (`services/learn`) generates its dispatch from the one list.
+        #[macro_export]
+        macro_rules! for_each_fit_type {
+            ($d m:ident) => {
+                $d m! { $( $v, )* }
+            };
+        }
+    };
+}
+
+fit_types! {
+    $;
+    /// One EM restart of a full-covariance Gaussian mixture (`fit-demo`, `adaptation`).
+    Gmm(GmmFitSpec) => GmmFitOutcome,
+    /// One (candidate, restart) of seed 004's canonical-grasp selection.
+    Canonical(crate::kinds::canonical::CanonicalFitSpec)
+        => crate::kinds::canonical::CanonicalFitOutcome,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,13 +144,6 @@ pub struct GmmFitSpec {
     pub max_iter: u32,
     pub tol: f64,
     pub reg_covar: f64,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum FitOutcome {
-    Gmm(GmmFitOutcome),
-    Canonical(crate::kinds::canonical::CanonicalFitOutcome),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -91,30 +190,44 @@ impl Dataset {
     }
 }
 
-impl crate::trial::TrialType for FitSpec {
+impl TrialType for FitSpec {
     const NAME: &'static str = "fit";
     type Outcome = FitOutcome;
     fn check(&self, o: &FitOutcome) -> Result<(), String> {
-        match (self, o) {
-            (FitSpec::Gmm(f), FitOutcome::Gmm(o)) => crate::outcome_check::fit(f, o),
-            (FitSpec::Canonical(f), FitOutcome::Canonical(o)) => o.validate(f, None),
-            (FitSpec::Gmm(_), FitOutcome::Canonical(_))
-            | (FitSpec::Canonical(_), FitOutcome::Gmm(_)) => {
-                Err("a fit outcome of another model answers this fit".into())
-            }
-        }
+        self.check_outcome(o)
     }
     fn model_refs(&self) -> Vec<&ModelRef> {
         vec![self.data()]
     }
 }
 
-impl crate::trial::TrialResult for FitOutcome {
+impl TrialResult for FitOutcome {
     const NAME: &'static str = "fit";
     fn category(&self) -> String {
-        match self {
-            FitOutcome::Gmm(o) => format!("K = {}", o.k),
-            FitOutcome::Canonical(o) => format!("M = {}, {} girdles", o.clusters, o.girdles),
-        }
+        self.category_of()
+    }
+}
+
+impl TrialType for GmmFitSpec {
+    const NAME: &'static str = "gmm-fit";
+    type Outcome = GmmFitOutcome;
+    fn check(&self, o: &GmmFitOutcome) -> Result<(), String> {
+        crate::outcome_check::fit(self, o)
+    }
+    fn model_refs(&self) -> Vec<&ModelRef> {
+        vec![&self.data]
+    }
+}
+
+impl FitType for GmmFitSpec {
+    fn data(&self) -> &ModelRef {
+        &self.data
+    }
+}
+
+impl TrialResult for GmmFitOutcome {
+    const NAME: &'static str = "gmm-fit";
+    fn category(&self) -> String {
+        format!("K = {}", self.k)
     }
 }

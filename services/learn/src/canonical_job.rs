@@ -138,7 +138,15 @@ pub fn training_only(data: &GraspDataset) -> GraspDataset {
     }
 }
 
-/// Runs one fit item on the training split (a worker).
+impl crate::fit_job::RunFit for CanonicalFitSpec {
+    type Data = GraspDataset;
+    /// Runs one fit item on the training split (a worker).
+    fn run(&self, data: &GraspDataset) -> Result<CanonicalFitOutcome, LearnError> {
+        run(self, data)
+    }
+}
+
+/// Runs one fit item on the training split.
 pub fn run(
     spec: &CanonicalFitSpec,
     data: &GraspDataset,

@@ -2,9 +2,12 @@
 //! the item refers to. Also the seeded synthetic data set of the `fit-demo` kind.
 
 use nalgebra::{DMatrix, DVector};
-use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec, GmmFitOutcome};
+use prehend_protocol::codec;
+use prehend_protocol::fit::{Dataset, FitSpec, FitType, GmmFitOutcome, GmmFitSpec};
+use prehend_protocol::trial::TrialOutcome;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
 
 use crate::LearnError;
 use crate::gmm::{self, EmConfig};
@@ -26,42 +29,65 @@ pub fn matrix(data: &Dataset) -> Result<DMatrix<f64>, LearnError> {
     ))
 }
 
-/// Runs one fit item on its data set.
-pub fn run(spec: &FitSpec, data: &Dataset) -> Result<FitOutcome, LearnError> {
-    match spec {
-        FitSpec::Canonical(_) => Err(LearnError::InvalidParameter {
-            name: "fit spec",
-            reason: "a canonical fit runs on a grasp data set (canonical_job::run)",
-        }),
-        FitSpec::Gmm(g) => {
-            let x = matrix(data)?;
-            let cfg = EmConfig {
-                max_iter: g.max_iter,
-                tol: g.tol,
-                reg_covar: g.reg_covar,
-            };
-            let fit = gmm::fit_restart(&x, g.k as usize, g.seed, &cfg)?;
-            Ok(FitOutcome::Gmm(GmmFitOutcome {
-                k: g.k,
-                restart: g.restart,
-                log_likelihood: fit.log_likelihood,
-                iterations: fit.iterations,
-                converged: fit.converged,
-                weights: fit.gmm.weights.clone(),
-                means: fit
-                    .gmm
-                    .means
-                    .iter()
-                    .map(|m| m.iter().copied().collect())
-                    .collect(),
-                covariances: fit
-                    .gmm
-                    .covariances
-                    .iter()
-                    .map(|c| c.transpose().iter().copied().collect())
-                    .collect(),
-            }))
+/// A fit type as a worker runs it, on its data set decoded from the stored bytes.
+pub trait RunFit: FitType {
+    type Data: DeserializeOwned;
+    fn run(&self, data: &Self::Data) -> Result<Self::Outcome, LearnError>;
+}
+
+macro_rules! run_fit_over {
+    ($( $v:ident, )*) => {
+        /// Runs one fit item on the stored bytes of its data set.
+        pub fn run_fit(fit: &FitSpec, data: &[u8]) -> Result<TrialOutcome, String> {
+            match fit {
+                $( FitSpec::$v(f) => run_as(f, data), )*
+            }
         }
+    };
+}
+prehend_protocol::for_each_fit_type!(run_fit_over);
+
+fn run_as<F: RunFit>(fit: &F, bytes: &[u8]) -> Result<TrialOutcome, String>
+where
+    F::Outcome: Into<TrialOutcome>,
+{
+    let data: F::Data =
+        codec::from_postcard(bytes).map_err(|e| format!("undecodable data set: {e}"))?;
+    fit.run(&data).map(Into::into).map_err(|e| e.to_string())
+}
+
+impl RunFit for GmmFitSpec {
+    type Data = Dataset;
+    /// One EM restart.
+    fn run(&self, data: &Dataset) -> Result<GmmFitOutcome, LearnError> {
+        let g = self;
+        let x = matrix(data)?;
+        let cfg = EmConfig {
+            max_iter: g.max_iter,
+            tol: g.tol,
+            reg_covar: g.reg_covar,
+        };
+        let fit = gmm::fit_restart(&x, g.k as usize, g.seed, &cfg)?;
+        Ok(GmmFitOutcome {
+            k: g.k,
+            restart: g.restart,
+            log_likelihood: fit.log_likelihood,
+            iterations: fit.iterations,
+            converged: fit.converged,
+            weights: fit.gmm.weights.clone(),
+            means: fit
+                .gmm
+                .means
+                .iter()
+                .map(|m| m.iter().copied().collect())
+                .collect(),
+            covariances: fit
+                .gmm
+                .covariances
+                .iter()
+                .map(|c| c.transpose().iter().copied().collect())
+                .collect(),
+        })
     }
 }
 

@@ -11,8 +11,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use prehend_protocol::codec;
-use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec};
-use prehend_protocol::kinds::canonical::GraspDataset;
 use prehend_protocol::net::{self, NetError};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::{
@@ -423,19 +421,7 @@ pub fn run_item(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, S
                     data.name, data.version
                 )
             })?;
-            let undecodable = |e| format!("fit: undecodable data set: {e}");
-            match fit {
-                FitSpec::Gmm(_) => {
-                    let data: Dataset = codec::from_postcard(bytes).map_err(undecodable)?;
-                    prehend_learn::fit_job::run(fit, &data).map(TrialOutcome::Fit)
-                }
-                FitSpec::Canonical(c) => {
-                    let data: GraspDataset = codec::from_postcard(bytes).map_err(undecodable)?;
-                    prehend_learn::canonical_job::run(c, &data)
-                        .map(|o| TrialOutcome::Fit(FitOutcome::Canonical(o)))
-                }
-            }
-            .map_err(|e| format!("fit: {e}"))
+            prehend_learn::fit_job::run_fit(fit, bytes).map_err(|e| format!("fit: {e}"))
         }
         _ => prehend_sim::run_trial(spec, models).map_err(|e| e.to_string()),
     }
@@ -444,7 +430,7 @@ pub fn run_item(spec: &TrialSpec, models: &dyn Models) -> Result<TrialOutcome, S
 #[cfg(test)]
 mod tests {
     use super::*;
-    use prehend_protocol::fit::GmmFitSpec;
+    use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
 
     fn config(threads: usize) -> WorkerConfig {
         WorkerConfig::new("t".into(), threads)
@@ -531,7 +517,7 @@ mod tests {
     }
 
     fn gmm_fit(data: ModelRef) -> TrialSpec {
-        TrialSpec::Fit(FitSpec::Gmm(GmmFitSpec {
+        GmmFitSpec {
             data,
             k: 1,
             restart: 0,
@@ -539,7 +525,8 @@ mod tests {
             max_iter: 100,
             tol: 1e-9,
             reg_covar: 1e-6,
-        }))
+        }
+        .into()
     }
 
     #[test]
@@ -553,10 +540,10 @@ mod tests {
         let data = model("data", 1);
         let mut models = ModelMap::new();
         models.insert(data.clone(), Arc::new(bytes));
-        let Ok(TrialOutcome::Fit(FitOutcome::Gmm(fit))) = run_item(&gmm_fit(data.clone()), &models)
-        else {
-            panic!("the fit did not run");
-        };
+        let outcome = run_item(&gmm_fit(data.clone()), &models).expect("the fit runs");
+        let fit = outcome
+            .view::<GmmFitOutcome>()
+            .expect("a GMM fit's outcome");
         let mean = values.iter().sum::<f64>() / 4.0;
         let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / 4.0;
         assert!((fit.means[0][0] - mean).abs() < 1e-12, "{fit:?}");

@@ -327,3 +327,27 @@ impl crate::trial::TrialResult for ReachGraspOutcome {
         if self.success { "held" } else { "dropped" }.into()
     }
 }
+
+impl crate::trial::TrialType for CanonicalFitSpec {
+    const NAME: &'static str = "canonical-fit";
+    type Outcome = CanonicalFitOutcome;
+    fn check(&self, o: &CanonicalFitOutcome) -> Result<(), String> {
+        o.validate(self, None)
+    }
+    fn model_refs(&self) -> Vec<&ModelRef> {
+        vec![&self.data]
+    }
+}
+
+impl crate::fit::FitType for CanonicalFitSpec {
+    fn data(&self) -> &ModelRef {
+        &self.data
+    }
+}
+
+impl crate::trial::TrialResult for CanonicalFitOutcome {
+    const NAME: &'static str = "canonical-fit";
+    fn category(&self) -> String {
+        format!("M = {}, {} girdles", self.clusters, self.girdles)
+    }
+}

@@ -17,6 +17,7 @@ pub mod canonical;
 pub mod fit_demo;
 pub mod grasp_demo;
 pub mod haptic;
+mod nested;
 pub mod reactive;
 pub mod trials;
 pub mod vision;
@@ -28,7 +29,7 @@ use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::KindParams;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::{Block, Document, Table};
-use prehend_protocol::trial::{TrialOutcome, TrialSpec, TrialType};
+use prehend_protocol::trial::{OutcomeVariant, TrialOutcome, TrialSpec, TrialType};
 
 /// What an experiment wants next.
 pub enum Plan {
@@ -83,14 +84,25 @@ impl<'a> Committed<'a> {
     /// shared enums' variants; the coordinator has checked the outcome against its spec
     /// ([`TrialType::check`]) before logging it.
     pub fn view<T: TrialType>(&self) -> Option<(&'a T, Result<&'a T::Outcome, &'a str>)> {
-        let spec = self.spec.view::<T>()?;
-        let result = match self.result {
-            Ok(o) => o
-                .view::<T::Outcome>()
-                .ok_or("an outcome of another trial type"),
-            Err(e) => Err(e.as_str()),
-        };
-        Some((spec, result))
+        view(self.spec, self.result)
+    }
+}
+
+/// A spec and its result as trial type `T` ([`Committed::view`] for code that holds the two
+/// apart).
+pub fn view<'a, T: TrialType>(
+    spec: &'a TrialSpec,
+    result: &'a Result<TrialOutcome, String>,
+) -> Option<(&'a T, Result<&'a T::Outcome, &'a str>)> {
+    let spec = spec.view::<T>()?;
+    Some((spec, outcome_view::<T::Outcome>(result)))
+}
+
+/// A result's outcome as type `O`, or why there is none.
+pub fn outcome_view<O: OutcomeVariant>(result: &Result<TrialOutcome, String>) -> Result<&O, &str> {
+    match result {
+        Ok(o) => o.view::<O>().ok_or("an outcome of another trial type"),
+        Err(e) => Err(e.as_str()),
     }
 }
 

@@ -216,7 +216,7 @@ impl Lane {
             seconds,
             amplitude,
         };
-        self.emit(prehend_protocol::trial::TrialSpec::Adapt(spec));
+        self.emit(spec.into());
     }
 
     /// Evaluations of `model`: the held-out perturbations of this object and repetition, the
@@ -286,8 +286,8 @@ impl Lane {
         for k in 1..=max_k {
             for restart in 0..self.table.restarts {
                 let seed = mix(self.seed, self.emitted);
-                self.emit(prehend_protocol::trial::TrialSpec::Fit(
-                    prehend_protocol::fit::FitSpec::Gmm(GmmFitSpec {
+                self.emit(
+                    GmmFitSpec {
                         data: data.clone(),
                         k,
                         restart,
@@ -295,8 +295,9 @@ impl Lane {
                         max_iter: MAX_ITER,
                         tol: TOL,
                         reg_covar: REG_COVAR,
-                    }),
-                ));
+                    }
+                    .into(),
+                );
             }
         }
         self.groups.insert(

@@ -18,11 +18,11 @@ use std::collections::BTreeMap;
 
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::fit::{FitOutcome, FitSpec};
-use prehend_protocol::kinds::adaptation::{AdaptObject, AdaptationTable};
+use prehend_protocol::fit::GmmFitSpec;
+use prehend_protocol::kinds::adaptation::{AdaptEpisodeSpec, AdaptObject, AdaptationTable};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::trial::TrialSpec;
 
 use super::{Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served};
 use lane::Lane;
@@ -86,17 +86,17 @@ impl Adaptation {
 
     /// The lane an item belongs to: episodes carry it, fits name it in their data set.
     fn lane_of(&self, spec: &TrialSpec) -> Option<usize> {
-        let id = match spec {
-            TrialSpec::Adapt(a) => a.lane as usize,
-            TrialSpec::Fit(FitSpec::Gmm(g)) => g
-                .data
+        let id = if let Some(a) = spec.view::<AdaptEpisodeSpec>() {
+            a.lane as usize
+        } else {
+            let g = spec.view::<GmmFitSpec>()?;
+            g.data
                 .name
                 .strip_prefix('L')?
                 .split('/')
                 .next()?
                 .parse()
-                .ok()?,
-            _ => return None,
+                .ok()?
         };
         (id < self.lanes.len()).then_some(id)
     }
@@ -199,29 +199,23 @@ impl Experiment for Adaptation {
         // A replay absorbs before any plan: the lane's first item (the demonstration) must be
         // counted as emitted first, or every later item's number and seed would be off by one.
         lane.begin();
-        match c.spec {
-            TrialSpec::Adapt(a) => {
-                let outcome = match c.result {
-                    Ok(TrialOutcome::Adapt(o)) if o.validate(a).is_ok() => Ok(o),
-                    _ => Err(()),
-                };
-                if let Some(m) = outcome.as_ref().ok().and_then(|o| o.metrics) {
-                    out.points.push(CurvePoint {
-                        series: "force_closure".into(),
-                        x: self.absorbed as f64,
-                        y: m.force_closure,
-                    });
-                }
-                lane.absorb_episode(a, outcome, &mut out.snapshots);
+        if let Some((a, result)) = c.view::<AdaptEpisodeSpec>() {
+            let outcome = match result {
+                Ok(o) if o.validate(a).is_ok() => Ok(o),
+                _ => Err(()),
+            };
+            if let Some(m) = outcome.as_ref().ok().and_then(|o| o.metrics) {
+                out.points.push(CurvePoint {
+                    series: "force_closure".into(),
+                    x: self.absorbed as f64,
+                    y: m.force_closure,
+                });
             }
-            TrialSpec::Fit(FitSpec::Gmm(g)) => {
-                let o = match c.result {
-                    Ok(TrialOutcome::Fit(FitOutcome::Gmm(o))) => Some(o),
-                    _ => None,
-                };
-                lane.absorb_fit(g, o, &mut out.snapshots);
-            }
-            _ => self.rejected += 1,
+            lane.absorb_episode(a, outcome, &mut out.snapshots);
+        } else if let Some((g, result)) = c.view::<GmmFitSpec>() {
+            lane.absorb_fit(g, result.ok(), &mut out.snapshots);
+        } else {
+            self.rejected += 1;
         }
         self.lanes[l].settle();
         self.start_reuse_from(l);

@@ -1,9 +1,9 @@
 use std::collections::BTreeMap;
 
-use prehend_learn::fit_job;
+use prehend_learn::fit_job::RunFit;
 use prehend_protocol::codec;
 use prehend_protocol::experiment::builtin;
-use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec};
+use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
 use prehend_protocol::kinds::adaptation::{
     AdaptEpisodeOutcome, AdaptMetrics, AdaptMode, AdaptReply, DIM, StoredMixture,
 };
@@ -91,21 +91,17 @@ fn drive_with(
             Plan::Done => break,
         };
         for p in items {
-            let result = match &p.spec {
-                TrialSpec::Adapt(a) => {
-                    let d = matches!(a.mode, AdaptMode::Correction { .. }) && {
-                        corrections += 1;
-                        drop(corrections)
-                    };
-                    Ok(TrialOutcome::Adapt(episode(a, d)))
-                }
-                TrialSpec::Fit(f) => {
-                    let data: Dataset = codec::from_postcard(&store[&f.data().name]).unwrap();
-                    fit_job::run(f, &data)
-                        .map(TrialOutcome::Fit)
-                        .map_err(|e| e.to_string())
-                }
-                other => panic!("unexpected item {other:?}"),
+            let result = if let Some(a) = p.spec.view::<AdaptEpisodeSpec>() {
+                let d = matches!(a.mode, AdaptMode::Correction { .. }) && {
+                    corrections += 1;
+                    drop(corrections)
+                };
+                Ok(episode(a, d).into())
+            } else if let Some(f) = p.spec.view::<GmmFitSpec>() {
+                let data: Dataset = codec::from_postcard(&store[&f.data.name]).unwrap();
+                f.run(&data).map(Into::into).map_err(|e| e.to_string())
+            } else {
+                panic!("unexpected item {:?}", p.spec)
             };
             let mut result = result;
             tamper(&p.spec, &mut result);
@@ -436,13 +432,15 @@ fn a_fit_report_with_an_invalid_mixture_is_rejected() {
         &mut exp,
         |_| false,
         |spec, result| {
-            if let (TrialSpec::Fit(FitSpec::Gmm(g)), Ok(TrialOutcome::Fit(FitOutcome::Gmm(o)))) =
-                (spec, result)
+            if let (Some(g), Ok(o)) = (spec.view::<GmmFitSpec>(), &*result)
+                && let Some(o) = o.view::<GmmFitOutcome>()
                 && g.k == 1
                 && g.restart == 0
             {
+                let mut o = o.clone();
                 o.covariances[0][0] = f64::NAN;
                 o.log_likelihood = 1e12;
+                *result = Ok(o.into());
             }
         },
     );

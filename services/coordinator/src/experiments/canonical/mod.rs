@@ -25,14 +25,13 @@ use prehend_learn::canonical::{self, Candidate, RestartScore, SELECTIONS};
 use prehend_learn::canonical_job;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::fit::{FitOutcome, FitSpec};
 use prehend_protocol::kinds::canonical::CanonicalTable;
 use prehend_protocol::kinds::canonical::{
-    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, TeleopSpec, WireComponent,
+    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, ReachGraspSpec, TeleopSpec,
+    WireComponent,
 };
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 use serde::Serialize;
 
@@ -233,54 +232,46 @@ impl Canonical {
 
     /// Absorbs one teleoperation record or fit.
     fn absorb_one(&mut self, c: &Committed, out: &mut Effects) {
-        match (c.spec, c.result) {
-            (TrialSpec::Teleop(spec), result) => {
-                self.teleops_absorbed += 1;
-                let object = self.table.objects.iter().position(|&o| o == spec.object);
-                let data = match (object, result) {
-                    (Some(i), Ok(TrialOutcome::Teleop(record))) => {
-                        canonical_job::dataset(record).ok().map(|d| (i, d))
-                    }
-                    _ => None,
-                };
-                match data {
-                    Some((i, d)) => self.datasets[i] = Some(d),
-                    None => self.failed += 1,
-                }
-            }
-            (TrialSpec::Fit(FitSpec::Canonical(spec)), result) => {
-                self.fits_absorbed += 1;
-                let object = self
-                    .table
-                    .objects
-                    .iter()
-                    .position(|&o| Self::data_ref(o) == spec.data);
-                let (Some(i), Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)))) = (object, result)
-                else {
-                    self.failed += 1;
-                    return;
-                };
-                match self.absorb_fit(i, spec, o) {
-                    Err(()) => self.failed += 1,
-                    // One curve point per improvement of a candidate's best, not per fit.
-                    Ok(Some(icl)) => out.points.push(CurvePoint {
-                        series: format!(
-                            "{}/icl{}",
-                            self.table.objects[i].name(),
-                            if o.fingers { "" } else { "/no-fingers" }
-                        ),
-                        x: f64::from(o.clusters)
-                            + f64::from(o.girdles) / (f64::from(o.clusters) + 1.0),
-                        y: icl,
-                    }),
-                    Ok(None) => {}
-                }
-            }
-            (TrialSpec::ReachGrasp(_), result) => self.grasps.absorb(match result {
-                Ok(TrialOutcome::ReachGrasp(o)) => Some(o),
+        if let Some((spec, result)) = c.view::<TeleopSpec>() {
+            self.teleops_absorbed += 1;
+            let object = self.table.objects.iter().position(|&o| o == spec.object);
+            let data = match (object, result) {
+                (Some(i), Ok(record)) => canonical_job::dataset(record).ok().map(|d| (i, d)),
                 _ => None,
-            }),
-            _ => self.failed += 1,
+            };
+            match data {
+                Some((i, d)) => self.datasets[i] = Some(d),
+                None => self.failed += 1,
+            }
+        } else if let Some((spec, result)) = c.view::<CanonicalFitSpec>() {
+            self.fits_absorbed += 1;
+            let object = self
+                .table
+                .objects
+                .iter()
+                .position(|&o| Self::data_ref(o) == spec.data);
+            let (Some(i), Ok(o)) = (object, result) else {
+                self.failed += 1;
+                return;
+            };
+            match self.absorb_fit(i, spec, o) {
+                Err(()) => self.failed += 1,
+                // One curve point per improvement of a candidate's best, not per fit.
+                Ok(Some(icl)) => out.points.push(CurvePoint {
+                    series: format!(
+                        "{}/icl{}",
+                        self.table.objects[i].name(),
+                        if o.fingers { "" } else { "/no-fingers" }
+                    ),
+                    x: f64::from(o.clusters) + f64::from(o.girdles) / (f64::from(o.clusters) + 1.0),
+                    y: icl,
+                }),
+                Ok(None) => {}
+            }
+        } else if let Some((_, result)) = c.view::<ReachGraspSpec>() {
+            self.grasps.absorb(result.ok());
+        } else {
+            self.failed += 1;
         }
     }
 
@@ -320,17 +311,18 @@ impl Experiment for Canonical {
         objects + fits + grasps
     }
     fn restore(&mut self, _item: u64, planned: &Planned) {
-        match planned.spec {
-            TrialSpec::Teleop(_) => self.teleops_planned += 1,
-            TrialSpec::Fit(_) => self.fits_planned += 1,
-            _ => {
-                self.grasps_planned += 1;
-                // Resumed from a checkpoint taken between the selection and the grasp plan:
-                // the plan depends only on the selections, so rebuild it for these items.
-                if !self.grasps.built && !self.selections.is_empty() {
-                    self.grasps
-                        .build(&self.table, self.seed, &self.selections, &self.datasets);
-                }
+        let spec = &planned.spec;
+        if spec.view::<TeleopSpec>().is_some() {
+            self.teleops_planned += 1;
+        } else if spec.view::<CanonicalFitSpec>().is_some() {
+            self.fits_planned += 1;
+        } else {
+            self.grasps_planned += 1;
+            // Resumed from a checkpoint taken between the selection and the grasp plan:
+            // the plan depends only on the selections, so rebuild it for these items.
+            if !self.grasps.built && !self.selections.is_empty() {
+                self.grasps
+                    .build(&self.table, self.seed, &self.selections, &self.datasets);
             }
         }
     }
@@ -351,12 +343,13 @@ impl Experiment for Canonical {
                 .enumerate()
                 .map(|(i, &object)| Planned {
                     phase: 0,
-                    spec: TrialSpec::Teleop(TeleopSpec {
+                    spec: TeleopSpec {
                         object,
                         samples_per_family: self.table.samples_per_family,
                         transitions: self.table.transitions,
                         seed: mix(self.seed, i as u64),
-                    }),
+                    }
+                    .into(),
                 })
                 .collect();
             self.teleops_planned = n;
@@ -382,7 +375,7 @@ impl Experiment for Canonical {
                 .filter(|(object, _)| self.datasets[*object].is_some())
                 .map(|(_, spec)| Planned {
                     phase: 1,
-                    spec: TrialSpec::Fit(FitSpec::Canonical(spec)),
+                    spec: spec.into(),
                 })
                 .collect();
             self.fits_planned = items.len() as u64;
@@ -405,7 +398,7 @@ impl Experiment for Canonical {
                         .into_iter()
                         .map(|spec| Planned {
                             phase: 2,
-                            spec: TrialSpec::ReachGrasp(spec),
+                            spec: spec.into(),
                         })
                         .collect(),
                 ));
@@ -434,7 +427,7 @@ impl Experiment for Canonical {
             out.snapshots
                 .push(self.json_snapshot("selection", 0, self.selection_json()));
         }
-        if matches!(c.spec, TrialSpec::ReachGrasp(_))
+        if c.spec.view::<ReachGraspSpec>().is_some()
             && self.grasps.absorbed == self.grasps.groups.len()
         {
             out.snapshots
@@ -607,6 +600,7 @@ mod tests {
     use super::*;
     use prehend_protocol::kinds::KindParams;
     use prehend_protocol::kinds::canonical::CanonicalParams;
+    use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
     fn spec() -> ExperimentSpec {
         let mut spec = prehend_protocol::experiment::builtin("canonical-quick").unwrap();
@@ -641,11 +635,9 @@ mod tests {
             panic!("no demonstrations planned")
         };
         for (i, item) in teleops.iter().enumerate() {
-            let TrialSpec::Teleop(t) = &item.spec else {
-                unreachable!()
-            };
+            let t = item.spec.view::<TeleopSpec>().unwrap();
             let result = prehend_sim::kinds::canonical::teleop::run(t)
-                .map(TrialOutcome::Teleop)
+                .map(Into::into)
                 .map_err(|e| e.to_string());
             exp.absorb(
                 &Committed {
@@ -675,13 +667,11 @@ mod tests {
         let mut results = vec![None; n];
         for j in 0..n {
             let i = order(j, n);
-            let TrialSpec::Fit(FitSpec::Canonical(f)) = &fits[i].spec else {
-                unreachable!()
-            };
+            let f = fits[i].spec.view::<CanonicalFitSpec>().unwrap();
             let d = &data[usize::from(f.data.name.ends_with("hammer"))];
             results[i] = Some(
                 canonical_job::run(f, d)
-                    .map(|o| TrialOutcome::Fit(FitOutcome::Canonical(o)))
+                    .map(Into::into)
                     .map_err(|e| e.to_string()),
             );
         }
@@ -709,11 +699,9 @@ mod tests {
         };
         assert_eq!(exp.total(), (log.len() + grasps.len()) as u64);
         for item in grasps {
-            let TrialSpec::ReachGrasp(r) = &item.spec else {
-                panic!("not a grasp trial: {:?}", item.spec)
-            };
+            let r = item.spec.view::<ReachGraspSpec>().expect("a grasp trial");
             let result = prehend_sim::kinds::canonical::reach_grasp::run(r)
-                .map(TrialOutcome::ReachGrasp)
+                .map(Into::into)
                 .map_err(|e| e.to_string());
             exp.absorb(
                 &Committed {
@@ -790,7 +778,7 @@ mod tests {
         // Every cluster of every distinct selected mixture, and the random grasps, ran.
         let grasp_items = log
             .iter()
-            .filter(|(p, _)| matches!(p.spec, TrialSpec::ReachGrasp(_)))
+            .filter(|(p, _)| p.spec.view::<ReachGraspSpec>().is_some())
             .count();
         assert!(grasp_items >= 2 * 2 + 2 * 2, "{grasp_items}");
         assert!(live.scores().contains_key("rail/random_success"));
@@ -804,8 +792,8 @@ mod tests {
     fn a_checkpoint_and_the_log_after_it_rebuild_the_run() {
         let (live, log) = run_logged(|j, _| j);
         let count = |f: fn(&TrialSpec) -> bool| log.iter().filter(|(p, _)| f(&p.spec)).count();
-        let teleops = count(|s| matches!(s, TrialSpec::Teleop(_)));
-        let fits = count(|s| matches!(s, TrialSpec::Fit(_)));
+        let teleops = count(|s| s.view::<TeleopSpec>().is_some());
+        let fits = count(|s| s.view::<CanonicalFitSpec>().is_some());
         let absorb = |exp: &mut Canonical, range: std::ops::Range<usize>| {
             for i in range {
                 let (planned, result) = &log[i];
@@ -1008,8 +996,8 @@ mod tests {
             let mut o = good.clone();
             lie(&mut o);
             o.log_likelihood = 1e8;
-            let spec_t = TrialSpec::Fit(FitSpec::Canonical(spec.clone()));
-            let result = Ok(TrialOutcome::Fit(FitOutcome::Canonical(o)));
+            let spec_t: TrialSpec = spec.clone().into();
+            let result = Ok(o.into());
             exp.absorb(
                 &Committed {
                     item: 0,

@@ -11,11 +11,10 @@ use std::collections::BTreeMap;
 use prehend_learn::adapt_policy::gmm_from_mixture;
 use prehend_learn::{LearnError, fit_job, gmm};
 use prehend_protocol::experiment::ExperimentSpec;
-use prehend_protocol::fit::{Dataset, FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
+use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
 use prehend_protocol::kinds::fit_demo::FitDemoTable;
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table, palette};
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 use serde::Serialize;
 
@@ -176,17 +175,13 @@ impl Experiment for FitDemo {
         }
         let total = self.total();
         let mut planned = self.planned;
-        let plan = super::plan_single_phase(&mut planned, total, ctx, |i| {
-            TrialSpec::Fit(FitSpec::Gmm(self.fit_spec(i)))
-        });
+        let plan = super::plan_single_phase(&mut planned, total, ctx, |i| self.fit_spec(i).into());
         self.planned = planned;
         Ok(plan)
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         self.absorbed += 1;
-        let (TrialSpec::Fit(FitSpec::Gmm(spec)), Ok(TrialOutcome::Fit(FitOutcome::Gmm(o)))) =
-            (c.spec, c.result)
-        else {
+        let Some((spec, Ok(o))) = c.view::<GmmFitSpec>() else {
             self.failed += 1;
             return;
         };
@@ -320,6 +315,8 @@ impl Experiment for FitDemo {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use prehend_learn::fit_job::RunFit;
+    use prehend_protocol::trial::TrialOutcome;
 
     fn spec() -> ExperimentSpec {
         prehend_protocol::experiment::builtin("fit-demo").unwrap()
@@ -347,14 +344,8 @@ mod tests {
         let mut results: Vec<Option<Result<TrialOutcome, String>>> = vec![None; n];
         for j in 0..n {
             let i = order(j);
-            let TrialSpec::Fit(f) = &items[i].spec else {
-                unreachable!()
-            };
-            results[i] = Some(
-                fit_job::run(f, &data)
-                    .map(TrialOutcome::Fit)
-                    .map_err(|e| e.to_string()),
-            );
+            let f = items[i].spec.view::<GmmFitSpec>().unwrap();
+            results[i] = Some(f.run(&data).map(Into::into).map_err(|e| e.to_string()));
         }
         let results: Vec<_> = results.into_iter().map(Option::unwrap).collect();
         let mut resumed = None;
@@ -436,12 +427,7 @@ mod tests {
         ];
         let mut lied = 0;
         for (i, item) in items.iter().enumerate() {
-            let TrialSpec::Fit(f) = &item.spec else {
-                unreachable!()
-            };
-            let Ok(FitOutcome::Gmm(mut o)) = fit_job::run(f, &data) else {
-                panic!("a GMM fit")
-            };
+            let mut o = item.spec.view::<GmmFitSpec>().unwrap().run(&data).unwrap();
             // Every lie claims the best log-likelihood there is.
             if i % 3 == 0 {
                 lies[lied % lies.len()](&mut o);
@@ -453,7 +439,7 @@ mod tests {
                     item: i as u64,
                     phase: 0,
                     spec: &item.spec,
-                    result: &Ok(TrialOutcome::Fit(FitOutcome::Gmm(o))),
+                    result: &Ok(o.into()),
                 },
                 &mut Effects::default(),
             );

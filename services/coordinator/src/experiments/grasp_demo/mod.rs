@@ -15,7 +15,6 @@ use std::collections::BTreeMap;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{ContactSubset, GraspSpec, ObjectFamily};
 use prehend_protocol::public::CurvePoint;
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use serde::{Deserialize, Serialize};
 
 use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned, mix};
@@ -135,7 +134,7 @@ impl Experiment for GraspDemo {
             &mut self.planned,
             self.total,
             ctx,
-            |i| TrialSpec::Grasp(spec_for(self.seed, i)),
+            |i| spec_for(self.seed, i).into(),
         ))
     }
     fn windowed(&self) -> bool {
@@ -154,7 +153,7 @@ impl Experiment for GraspDemo {
         Ok(())
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
-        let (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) = (c.spec, c.result) else {
+        let Some((g, Ok(o))) = c.view::<GraspSpec>() else {
             self.failed += 1;
             return;
         };

@@ -5,9 +5,11 @@ use prehend_learn::dynamic_model::split_trace;
 use prehend_learn::membership::Pattern;
 use prehend_learn::qlearning::{HapticState, QTable, Transition};
 use prehend_learn::supervisor::{Action, ActionMask};
-use prehend_protocol::grasp::{ContactSubset, GraspUntilSpec, ObjectFamily};
+use prehend_protocol::grasp::{
+    ContactSubset, GraspOutcome, GraspSpec, GraspUntilSpec, ObjectFamily,
+};
 use prehend_protocol::kinds::haptic::{
-    HapticEpisodeSpec, PortraitTrace, STOP_GRID, WireState, WireTransition,
+    HapticEpisodeOutcome, HapticEpisodeSpec, PortraitTrace, STOP_GRID, WireState, WireTransition,
 };
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
@@ -18,7 +20,7 @@ use super::{
     Arm, CURVE_WINDOW, Committed, Effects, Haptic, POLICY_MODEL, PORTRAIT_TRACES, SALT_TEST,
     SegmentKey, TrialResult, fam, mix, q_config, threshold,
 };
-use crate::experiments::Snapshot;
+use crate::experiments::{Snapshot, outcome_view, view};
 
 impl Haptic {
     /// Freezes the library, picks the oracle's controllers and stores the policy and every
@@ -118,11 +120,11 @@ impl Haptic {
     }
 
     fn absorb_model(&mut self, spec: &TrialSpec, result: &Result<TrialOutcome, String>) {
-        if let TrialSpec::GraspUntil(u) = spec {
+        if let Some((u, result)) = view::<GraspUntilSpec>(spec, result) {
             self.absorb_stop_trial(u, result);
             return;
         }
-        let (TrialSpec::Grasp(g), Ok(TrialOutcome::Grasp(o))) = (spec, result) else {
+        let Some((g, Ok(o))) = view::<GraspSpec>(spec, result) else {
             self.failed[0] += 1;
             return;
         };
@@ -157,8 +159,8 @@ impl Haptic {
 
     /// A models-phase grasp stopped by a threshold of the grid: the threshold choice's data
     /// (never the model library's: its trace is cut short).
-    fn absorb_stop_trial(&mut self, u: &GraspUntilSpec, result: &Result<TrialOutcome, String>) {
-        let Ok(TrialOutcome::Grasp(o)) = result else {
+    fn absorb_stop_trial(&mut self, u: &GraspUntilSpec, result: Result<&GraspOutcome, &str>) {
+        let Ok(o) = result else {
             self.failed[0] += 1;
             return;
         };
@@ -179,7 +181,7 @@ impl Haptic {
         result: &Result<TrialOutcome, String>,
         out: &mut Effects,
     ) {
-        let TrialSpec::Haptic(h) = spec else {
+        let Some((h, result)) = view::<HapticEpisodeSpec>(spec, result) else {
             self.failed[1] += 1;
             return;
         };
@@ -201,11 +203,11 @@ impl Haptic {
         &mut self,
         r: usize,
         h: &HapticEpisodeSpec,
-        result: &Result<TrialOutcome, String>,
+        result: Result<&HapticEpisodeOutcome, &str>,
         out: &mut Effects,
     ) {
         let run = &mut self.runs[r];
-        let Ok(TrialOutcome::Haptic(o)) = result else {
+        let Ok(o) = result else {
             run.failed += 1;
             self.failed[1] += 1;
             return;
@@ -254,26 +256,24 @@ impl Haptic {
         let Some(&arm) = self.test_arms.get(item_in_phase as usize) else {
             return;
         };
-        let r = match (spec, result) {
-            (
-                TrialSpec::Grasp(g) | TrialSpec::GraspUntil(GraspUntilSpec { grasp: g, .. }),
-                Ok(TrialOutcome::Grasp(o)),
-            ) => TrialResult::of_grasp(g, o),
+        let episode = view::<HapticEpisodeSpec>(spec, result);
+        let r = if let Some((g, Ok(o))) = view::<GraspSpec>(spec, result) {
+            TrialResult::of_grasp(g, o)
+        } else if let Some((u, Ok(o))) = view::<GraspUntilSpec>(spec, result) {
+            TrialResult::of_grasp(&u.grasp, o)
+        } else if let Some((h, Ok(o))) = episode {
             // The object comes from the spec the coordinator planned, never from the report.
-            (TrialSpec::Haptic(h), Ok(TrialOutcome::Haptic(o))) => TrialResult {
+            TrialResult {
                 family: h.grasp.object.family,
                 score: o.score,
                 probes: o.probes,
                 shake: o.shake.map(|s| s.success),
-            },
-            _ => {
-                self.failed[2] += 1;
-                return;
             }
+        } else {
+            self.failed[2] += 1;
+            return;
         };
-        if let (Arm::Learned(run), TrialSpec::Haptic(h), Ok(TrialOutcome::Haptic(o))) =
-            (arm, spec, result)
-        {
+        if let (Arm::Learned(run), Some((h, Ok(o)))) = (arm, episode) {
             let j = h.index;
             let v = self.test.entry(arm).or_default();
             self.learned_index.insert((run, j), v.len());
@@ -312,7 +312,7 @@ impl Haptic {
         else {
             return;
         };
-        let Ok(TrialOutcome::Haptic(o)) = result else {
+        let Ok(o) = outcome_view::<HapticEpisodeOutcome>(result) else {
             self.failed[2] += 1;
             return;
         };

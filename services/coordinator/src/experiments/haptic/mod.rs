@@ -53,7 +53,7 @@ use prehend_learn::supervisor::{Rule, Supervisor};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::grasp::{ContactSubset, GraspOutcome, GraspSpec, ObjectFamily};
-use prehend_protocol::kinds::haptic::{HapticParams, PortraitTrace};
+use prehend_protocol::kinds::haptic::{HapticEpisodeSpec, HapticParams, PortraitTrace};
 use prehend_protocol::report::Document;
 use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
@@ -355,7 +355,7 @@ impl Experiment for Haptic {
             ));
         }
         self.planned[ph] += 1;
-        if let (1, TrialSpec::Haptic(h)) = (ph, &planned.spec)
+        if let (1, Some(h)) = (ph, planned.spec.view::<HapticEpisodeSpec>())
             && let Some(r) = self.runs.get_mut(h.run as usize)
         {
             r.planned += 1;
@@ -385,8 +385,8 @@ impl Experiment for Haptic {
     /// slow episode never holds up another's. The models and test phases, whose statistics
     /// pool every item, are one stream in item order.
     fn stream(&self, phase: u32, spec: &TrialSpec) -> u32 {
-        match (phase, spec) {
-            (1, TrialSpec::Haptic(h)) => 1 + h.run,
+        match (phase, spec.view::<HapticEpisodeSpec>()) {
+            (1, Some(h)) => 1 + h.run,
             _ => 0,
         }
     }

@@ -159,12 +159,14 @@ impl Haptic {
         };
         let run = runs.first().copied().unwrap_or(0);
         let k = u64::from(run) * u64::from(self.params.test_trials) + u64::from(*j);
-        match self.test_item(k) {
-            TrialSpec::Haptic(mut h) => {
+        let spec = self.test_item(k);
+        match spec.view::<HapticEpisodeSpec>() {
+            Some(h) => {
+                let mut h = h.clone();
                 h.grasp.physical_test = true;
-                TrialSpec::Haptic(h)
+                h.into()
             }
-            other => other,
+            None => spec,
         }
     }
 

@@ -21,10 +21,11 @@ use prehend_protocol::ErrorReply;
 use prehend_protocol::codec::{from_postcard, to_postcard};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::reactive::ReactiveTable;
-use prehend_protocol::kinds::reactive::{ClutterContact, DEMO, ReactiveOutcome, ReactiveSpec};
+use prehend_protocol::kinds::reactive::{
+    ClutterContact, DEMO, DemoOutcome, DemoSpec, ReactiveOutcome, ReactiveSpec,
+};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_protocol::work::ModelRef;
 use serde::{Deserialize, Serialize};
 
@@ -139,10 +140,12 @@ impl Reactive {
 
     fn absorb_demo(&mut self, c: &Committed, out: &mut Effects) {
         let fitted = match c.result {
-            Ok(TrialOutcome::ReachDemo(demo)) => {
-                StoredReach::from_demonstration(demo).map_err(|e| format!("cannot fit: {e}"))
-            }
-            Ok(o) => Err(format!("a {} outcome", o.kind())),
+            Ok(o) => match o.view::<DemoOutcome>() {
+                Some(demo) => {
+                    StoredReach::from_demonstration(demo).map_err(|e| format!("cannot fit: {e}"))
+                }
+                None => Err(format!("a {} outcome", o.kind())),
+            },
             Err(e) => Err(e.clone()),
         };
         match fitted {
@@ -166,13 +169,18 @@ impl Reactive {
         Some((spec.seed.checked_sub(self.table.first_seed)?, a))
     }
 
-    fn absorb_reach(&mut self, spec: &ReactiveSpec, c: &Committed, out: &mut Effects) {
+    fn absorb_reach(
+        &mut self,
+        spec: &ReactiveSpec,
+        result: Result<&ReactiveOutcome, &str>,
+        out: &mut Effects,
+    ) {
         let Some((s, a)) = self.locate(spec) else {
             return;
         };
         let arm_name = self.table.arms[a].name();
         let stats = &mut self.learned.arms[a];
-        let Ok(TrialOutcome::Reactive(o)) = c.result else {
+        let Ok(o) = result else {
             stats.failed += 1;
             return;
         };
@@ -218,9 +226,10 @@ impl Experiment for Reactive {
         u64::from(self.learned.demos.max(1)) + self.reaches()
     }
     fn restore(&mut self, _item: u64, planned: &Planned) {
-        match planned.spec {
-            TrialSpec::ReachDemo(_) => self.learned.demos += 1,
-            _ => self.learned.reaches += 1,
+        if planned.spec.view::<DemoSpec>().is_some() {
+            self.learned.demos += 1;
+        } else {
+            self.learned.reaches += 1;
         }
     }
     fn plan(&mut self, ctx: PlanCtx, _: &mut Effects) -> Result<Plan, String> {
@@ -236,7 +245,7 @@ impl Experiment for Reactive {
             l.demos += 1;
             return Ok(Plan::Items(vec![Planned {
                 phase: 0,
-                spec: TrialSpec::ReachDemo(DEMO),
+                spec: DEMO.into(),
             }]));
         }
         let (planned, total) = (self.learned.reaches, self.reaches());
@@ -248,7 +257,7 @@ impl Experiment for Reactive {
             let items = (planned..planned + n)
                 .map(|r| Planned {
                     phase: 1,
-                    spec: TrialSpec::Reactive(self.reach_spec(r)),
+                    spec: self.reach_spec(r).into(),
                 })
                 .collect();
             self.learned.reaches += n;
@@ -275,10 +284,12 @@ impl Experiment for Reactive {
         Ok(())
     }
     fn absorb(&mut self, c: &Committed, out: &mut Effects) {
-        match c.spec {
-            TrialSpec::ReachDemo(_) if self.learned.stored.is_none() => self.absorb_demo(c, out),
-            TrialSpec::Reactive(spec) => self.absorb_reach(spec, c, out),
-            _ => {}
+        if c.spec.view::<DemoSpec>().is_some() {
+            if self.learned.stored.is_none() {
+                self.absorb_demo(c, out);
+            }
+        } else if let Some((spec, result)) = c.view::<ReactiveSpec>() {
+            self.absorb_reach(spec, result, out);
         }
     }
     fn scores(&self) -> BTreeMap<String, f64> {

@@ -1,6 +1,7 @@
 use nalgebra::Vector3;
 use prehend_protocol::experiment::builtin;
 use prehend_protocol::kinds::reactive::{EcvdJson, ReachQuery, ReachReply};
+use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
 use super::*;
 

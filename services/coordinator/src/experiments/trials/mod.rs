@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::trials::{NullParams, SmokeParams};
 use prehend_protocol::public::CurvePoint;
-use prehend_protocol::trial::{SmokeSpec, TrialOutcome, TrialSpec};
+use prehend_protocol::trial::{SmokeOutcome, SmokeSpec, TrialSpec};
 
 use serde::{Deserialize, Serialize};
 
@@ -83,7 +83,7 @@ impl Experiment for Trials {
                 if smoke {
                     // A per-trial seed that differs between experiments with different master
                     // seeds.
-                    TrialSpec::Smoke(SmokeSpec { seed: mix(seed, i) })
+                    SmokeSpec { seed: mix(seed, i) }.into()
                 } else {
                     TrialSpec::Null
                 }
@@ -108,18 +108,20 @@ impl Experiment for Trials {
         let s = &mut self.summary;
         s.committed += 1;
         match c.result {
-            Ok(TrialOutcome::Smoke(o)) => {
-                s.settled += u64::from(o.settled);
-                s.settle_time_sum += o.settle_time_s;
-                s.contacts_sum += u64::from(o.contacts);
-                *s.shapes.entry(o.shape.clone()).or_default() += 1;
-                out.points.push(CurvePoint {
-                    series: format!("settle_time_s/{}", o.shape),
-                    x: c.item as f64,
-                    y: o.settle_time_s,
-                });
+            Ok(o) => {
+                // A null trial's outcome carries nothing to count.
+                if let Some(o) = o.view::<SmokeOutcome>() {
+                    s.settled += u64::from(o.settled);
+                    s.settle_time_sum += o.settle_time_s;
+                    s.contacts_sum += u64::from(o.contacts);
+                    *s.shapes.entry(o.shape.clone()).or_default() += 1;
+                    out.points.push(CurvePoint {
+                        series: format!("settle_time_s/{}", o.shape),
+                        x: c.item as f64,
+                        y: o.settle_time_s,
+                    });
+                }
             }
-            Ok(_) => {}
             Err(_) => s.failed += 1,
         }
     }

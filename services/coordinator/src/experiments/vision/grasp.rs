@@ -22,7 +22,7 @@ use std::sync::Arc;
 
 use prehend_learn::orientation_model::{graded, yaw_grasp};
 use prehend_learn::quality;
-use prehend_protocol::grasp::{ObjectFamily, ObjectPose, ObjectSpec};
+use prehend_protocol::grasp::{GraspSpec, ObjectFamily, ObjectPose, ObjectSpec};
 use prehend_protocol::kinds::haptic::{Chooser, HapticEpisodeSpec};
 use prehend_protocol::kinds::vision::{
     FAMILIES, GraspType, MAX_DRAWN_VIEWS, OrientationDrawSpec, OrientationDrawing,
@@ -30,18 +30,24 @@ use prehend_protocol::kinds::vision::{
     ViewGraspsOutcome, ViewGraspsSpec, YawGrasp, grasp_spec, image_seed,
 };
 use prehend_protocol::kinds::vision::{GRASP_FOLDS, GraspVisionTable};
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::trial::TrialSpec;
 use prehend_protocol::work::ModelRef;
 use serde::{Deserialize, Serialize};
 
+use super::super::haptic::Haptic;
+use super::super::nested::Nested;
 use super::super::{Committed, Effects, Planned, Snapshot, mix};
-use super::haptic_part::HapticPart;
 use super::orientation_serve::Served;
 
 /// Phase numbers within the vision kind.
 pub const DATA: u32 = 1;
 pub const LEARN: u32 = 2;
 pub const TEST: u32 = 3;
+
+/// Part (a)'s blind learned policy: the haptic experiment, nested as phases 4–6 and streams
+/// from 2000 (after the aspect objects' and part (a)'s own streams).
+pub type HapticPart = Nested<Haptic, 4, 3, 2000>;
+pub const HAPTIC_PHASES: [&str; 3] = ["haptic models", "haptic learning", "haptic test"];
 
 /// The arms that run test trials, in test-item order: three real grasps from the recommended
 /// yaw (vision's choice of type, and each type), then the learned haptic policy blind and
@@ -208,7 +214,7 @@ impl GraspPart {
     pub fn new(table: GraspVisionTable, seed: u64) -> Result<Self, String> {
         let n = 2 * table.objects as usize;
         let mut part = Self {
-            haptic: HapticPart::new(table.haptic.clone(), mix(seed, 0x4a7))?,
+            haptic: HapticPart::new(Haptic::from_params(table.haptic.clone(), mix(seed, 0x4a7))?),
             table,
             seed,
             state: GraspState {
@@ -372,7 +378,7 @@ impl GraspPart {
         object: &ObjectSpec,
         primed: Option<(GraspType, f64)>,
     ) -> TrialSpec {
-        let h = self.haptic.haptic.params();
+        let h = self.haptic.inner.params();
         let run = i as u32 % h.runs;
         let (g, yaw) = primed.unwrap_or((GraspType::ThreeFinger, 0.0));
         let mut grasp = grasp_spec(self.test_seed(i, arm), object, g, yaw);
@@ -384,7 +390,7 @@ impl GraspPart {
                 index: i as u32,
                 grasp,
                 chooser: Chooser::Greedy,
-                policy: self.haptic.haptic.final_policy(run),
+                policy: self.haptic.inner.final_policy(run),
                 switch_mid_run: h.switch_mid_run,
             },
             first: primed.map(|(g, _)| g.controller()),
@@ -420,7 +426,7 @@ impl GraspPart {
             let s = &self.state;
             let next = s.started.iter().position(|b| !b);
             // The test phase also needs the haptic experiment's final policies.
-            let learned = self.haptic.haptic.policies_final();
+            let learned = self.haptic.inner.policies_final();
             let ready =
                 |k: usize| k == 0 || (s.absorbed[k - 1] == s.planned[k - 1] && (k < 2 || learned));
             let Some(k) = next.filter(|&k| ready(k)) else {
@@ -454,30 +460,27 @@ impl GraspPart {
         };
         let stage = stage as usize;
         self.state.absorbed[stage] += 1;
-        let ok = match (c.spec, c.result) {
-            (TrialSpec::ViewGrasps(spec), Ok(TrialOutcome::ViewGrasps(o))) => {
-                self.absorb_data(spec, o)
-            }
-            (TrialSpec::OrientationLearn(spec), Ok(TrialOutcome::OrientationLearn(o))) => {
-                self.absorb_learned(spec, o, out)
-            }
-            (TrialSpec::Grasp(spec), Ok(TrialOutcome::Grasp(o))) => {
-                self.absorb_test(spec.seed, yaw_grasp(o))
-            }
-            (TrialSpec::OrientationDraw(spec), Ok(TrialOutcome::OrientationDraw(o))) => {
-                // The outcome check keeps every view index within the spec's views.
-                self.state.drawings = o
-                    .drawings
-                    .iter()
-                    .map(|d| (spec.views[d.view as usize].family, d.clone()))
-                    .collect();
-                true
-            }
-            (TrialSpec::PolicyGrasp(spec), Ok(TrialOutcome::PolicyGrasp(o))) => self.absorb_test(
+        let ok = if let Some((spec, Ok(o))) = c.view::<ViewGraspsSpec>() {
+            self.absorb_data(spec, o)
+        } else if let Some((spec, Ok(o))) = c.view::<OrientationLearnSpec>() {
+            self.absorb_learned(spec, o, out)
+        } else if let Some((spec, Ok(o))) = c.view::<GraspSpec>() {
+            self.absorb_test(spec.seed, yaw_grasp(o))
+        } else if let Some((spec, Ok(o))) = c.view::<OrientationDrawSpec>() {
+            // The outcome check keeps every view index within the spec's views.
+            self.state.drawings = o
+                .drawings
+                .iter()
+                .map(|d| (spec.views[d.view as usize].family, d.clone()))
+                .collect();
+            true
+        } else if let Some((spec, Ok(o))) = c.view::<PolicyGraspSpec>() {
+            self.absorb_test(
                 spec.episode.grasp.seed,
                 graded(&o.contacts, o.episode.mu0, o.episode.probes),
-            ),
-            _ => false,
+            )
+        } else {
+            false
         };
         if !ok {
             self.state.failed[stage] += 1;

@@ -78,7 +78,7 @@ impl GraspPart {
     pub fn scores(&self, out: &mut BTreeMap<String, f64>) {
         // The haptic experiment inside: its own test of the learned policies (seed 000's
         // Fig. 9b, on its own objects) beside the arms here.
-        for (k, v) in self.haptic.haptic.scores() {
+        for (k, v) in self.haptic.inner.scores() {
             out.insert(format!("haptic/{k}"), v);
         }
         for family in FAMILIES {
@@ -262,7 +262,7 @@ impl GraspPart {
              tested on its own objects (cylinders and both prisms, free-force reward). Its sections follow, one level down."
                 .into(),
         ));
-        let inner = self.haptic.haptic.document();
+        let inner = self.haptic.inner.document();
         if let Some(summary) = inner.summary {
             blocks.push(Block::Table(summary));
         }

@@ -15,6 +15,7 @@ use prehend_protocol::kinds::vision::{
     OrientationLearnSpec, PolicyGraspOutcome, Recommended, ViewGraspsOutcome, ViewGraspsSpec,
     YawGrasp,
 };
+use prehend_protocol::trial::TrialOutcome;
 
 use super::grasp::{DATA, LEARN, TEST, choose};
 use super::*;

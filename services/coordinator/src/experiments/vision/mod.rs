@@ -15,7 +15,6 @@
 mod document;
 pub mod grasp;
 mod grasp_report;
-mod haptic_part;
 mod orientation_serve;
 mod serve;
 
@@ -26,13 +25,15 @@ use prehend_learn::ttest::{self, TTest};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::vision::VisionTable;
-use prehend_protocol::kinds::vision::{AspectModel, AspectObject, Drawing, MethodResult};
+use prehend_protocol::kinds::vision::{
+    AspectModel, AspectObject, AspectSpec, Drawing, MethodResult,
+};
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
+use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
 
-use haptic_part::HapticPart;
+use grasp::HapticPart;
 
 use super::{
     Committed, Effects, Endpoint, Experiment, Plan, PlanCtx, Planned, Served, Snapshot, mix,
@@ -164,7 +165,9 @@ impl Vision {
         let k = item % per;
         let data_seed = self.data_seed(self.table.objects[object]);
         let split = (k > 0).then(|| (k - 1) as u32);
-        TrialSpec::Aspect(self.table.item(object, split, data_seed, mix(data_seed, k)))
+        self.table
+            .item(object, split, data_seed, mix(data_seed, k))
+            .into()
     }
 
     fn object_index(&self, object: AspectObject) -> Option<usize> {
@@ -197,7 +200,7 @@ impl Experiment for Vision {
         let mut phases = vec!["aspect".to_string()];
         if self.grasp.is_some() {
             phases.extend(["grasp data", "grasp learn", "grasp test"].map(String::from));
-            phases.extend(haptic_part::PHASES.map(String::from));
+            phases.extend(grasp::HAPTIC_PHASES.map(String::from));
         }
         phases
     }
@@ -261,9 +264,9 @@ impl Experiment for Vision {
         })
     }
     fn stream(&self, phase: u32, spec: &TrialSpec) -> u32 {
-        match (spec, &self.grasp) {
+        match (spec.view::<AspectSpec>(), &self.grasp) {
             (_, Some(g)) if HapticPart::is_mine(phase) => g.haptic.stream(phase, spec),
-            (TrialSpec::Aspect(a), _) => self.object_index(a.object).unwrap_or(0) as u32,
+            (Some(a), _) => self.object_index(a.object).unwrap_or(0) as u32,
             // Part (a): one stream per phase, after the aspect objects' streams.
             _ => 1000 + phase,
         }
@@ -317,13 +320,13 @@ impl Experiment for Vision {
             }
             return;
         }
-        let TrialSpec::Aspect(spec) = c.spec else {
+        let Some((spec, result)) = c.view::<AspectSpec>() else {
             return;
         };
         let Some(k) = self.object_index(spec.object) else {
             return;
         };
-        let Ok(TrialOutcome::Aspect(o)) = c.result else {
+        let Ok(o) = result else {
             self.results[k].failed += 1;
             return;
         };

@@ -3,6 +3,7 @@ use prehend_learn::edgel::{EdgeParams, EdgelChain, EdgelMap};
 use prehend_learn::steerable::Gray;
 use prehend_protocol::experiment::{ExperimentSpec, builtin};
 use prehend_protocol::kinds::vision::{AspectOutcome, ChainModel};
+use prehend_protocol::trial::TrialOutcome;
 use rand::SeedableRng;
 use serde_json::Value;
 

@@ -1,65 +1,61 @@
-//! Part (a)'s blind learned policy: the haptic experiment (`[vision.grasp.haptic]`) run inside
-//! the vision experiment, so that its learned policies are this experiment's models and its
-//! trials this experiment's log (a replay rebuilds both).
+//! One experiment run inside another: vision's part (a) runs the haptic experiment
+//! (`[vision.grasp.haptic]`) this way, so that the inner experiment's models are the outer's
+//! models and its trials the outer's log (a replay rebuilds both). It uses the inner experiment
+//! only through [`Experiment`], so any kind can be nested.
 //!
-//! The inner experiment numbers its items from 0 in the order it planned them (its test phase
-//! finds an item's arm by that number), its phases 0–2 and its streams from 0; here they are
-//! the vision experiment's item numbers, phases [`BASE`]`..BASE + 3` and streams from
-//! [`STREAMS`]. Items not absorbed yet keep their inner number in a map; the map is what is in
+//! The inner experiment numbers its items from 0 in the order it planned them (haptic's test
+//! phase finds an item's arm by that number), its phases from 0 and its streams from 0; here
+//! they are the outer experiment's item numbers, phases `BASE..BASE + PHASES` and streams from
+//! `STREAMS`. Items not absorbed yet keep their inner number in a map; the map is what is in
 //! flight, so it stays small.
 
 use std::collections::BTreeMap;
 
-use prehend_protocol::kinds::haptic::HapticParams;
 use prehend_protocol::trial::TrialSpec;
 use serde::{Deserialize, Serialize};
 
-use super::super::haptic::Haptic;
-use super::super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned};
-
-/// The vision phase of the inner experiment's phase 0.
-pub const BASE: u32 = 4;
-/// The vision stream of the inner experiment's stream 0.
-const STREAMS: u32 = 2000;
-
-pub const PHASES: [&str; 3] = ["haptic models", "haptic learning", "haptic test"];
+use super::{Committed, Effects, Experiment, Plan, PlanCtx, Planned};
 
 /// What the wrapper counts, besides the inner experiment's own state.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Counters {
     /// Inner items planned (the next one's inner number).
     pub planned: u64,
-    /// Vision item → inner item, for the items not absorbed yet (the inner outstanding).
+    /// Outer item → inner item, for the items not absorbed yet (the inner outstanding).
     pub inner: BTreeMap<u64, u64>,
     pub done: bool,
 }
 
-pub struct HapticPart {
-    pub haptic: Haptic,
+/// Experiment `E` as phases `BASE..BASE + PHASES` and streams from `STREAMS` of another.
+pub struct Nested<E, const BASE: u32, const PHASES: u32, const STREAMS: u32> {
+    pub inner: E,
     pub counters: Counters,
 }
 
-impl HapticPart {
-    pub fn new(params: HapticParams, seed: u64) -> Result<Self, String> {
-        Ok(Self {
-            haptic: Haptic::from_params(params, seed)?,
+impl<E: Experiment, const BASE: u32, const PHASES: u32, const STREAMS: u32>
+    Nested<E, BASE, PHASES, STREAMS>
+{
+    pub fn new(inner: E) -> Self {
+        Self {
+            inner,
             counters: Counters::default(),
-        })
+        }
     }
 
+    /// Whether an outer phase is one of the inner experiment's.
     pub fn is_mine(phase: u32) -> bool {
-        (BASE..BASE + 3).contains(&phase)
+        (BASE..BASE + PHASES).contains(&phase)
     }
 
     pub fn phase(&self) -> u32 {
-        BASE + self.haptic.phase()
+        BASE + self.inner.phase()
     }
 
     pub fn restore(&mut self, item: u64, planned: &Planned) {
         let inner = self.counters.planned;
         self.counters.planned += 1;
         self.counters.inner.insert(item, inner);
-        self.haptic.restore(
+        self.inner.restore(
             inner,
             &Planned {
                 phase: planned.phase - BASE,
@@ -76,7 +72,7 @@ impl HapticPart {
         }
         let c = &self.counters;
         let ctx = PlanCtx::unbounded(c.planned, c.inner.len() as u64);
-        let items = match self.haptic.plan(ctx, out)? {
+        let items = match self.inner.plan(ctx, out)? {
             Plan::Items(items) => items,
             Plan::Wait => Vec::new(),
             Plan::Done => {
@@ -99,14 +95,14 @@ impl HapticPart {
     }
 
     pub fn stream(&self, phase: u32, spec: &TrialSpec) -> u32 {
-        STREAMS + self.haptic.stream(phase - BASE, spec)
+        STREAMS + self.inner.stream(phase - BASE, spec)
     }
 
     pub fn absorb(&mut self, c: &Committed, out: &mut Effects) {
         let Some(inner) = self.counters.inner.remove(&c.item) else {
             return;
         };
-        self.haptic.absorb(
+        self.inner.absorb(
             &Committed {
                 item: inner,
                 phase: c.phase - BASE,
@@ -118,7 +114,7 @@ impl HapticPart {
     }
 
     pub fn checkpoint(&self) -> Option<Vec<u8>> {
-        let inner = self.haptic.checkpoint()?;
+        let inner = self.inner.checkpoint()?;
         Some(prehend_protocol::codec::to_postcard(&(
             &self.counters,
             inner,
@@ -129,6 +125,6 @@ impl HapticPart {
         let inner: Vec<u8>;
         (self.counters, inner) =
             prehend_protocol::codec::from_postcard(bytes).map_err(|e| e.to_string())?;
-        self.haptic.resume(&inner)
+        self.inner.resume(&inner)
     }
 }
