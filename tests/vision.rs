@@ -246,7 +246,7 @@ fn builtin_learn() -> AspectLearnParams {
 /// learners rebuilt from the served model do, and refuses bad images saying why. Returns the
 /// served model.
 fn orientation_policy(c: &Cluster, id: &str, status: &Value) -> Value {
-    use prehend_learn::orientation_model::{learners, recommend, texel_field};
+    use prehend_learn::kinds::vision::{learners, recommend, texel_field};
     use prehend_protocol::grasp::ObjectFamily;
     use prehend_protocol::kinds::vision::{OrientationModel, PrismView, image_seed};
 

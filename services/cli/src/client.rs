@@ -7,9 +7,9 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use prehend_protocol::Keys;
 use prehend_protocol::codec;
+use prehend_protocol::kinds::reactive::{ReactiveOutcome, ReactiveSpec};
 use prehend_protocol::net::{self, NetOptions};
 use prehend_protocol::public::{Health, ItemView, ProgressEvent, ResultsPage, Status};
-use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 
 use crate::NetArgs;
 
@@ -414,16 +414,19 @@ pub async fn trial_show(
     };
     let spec = detail.spec;
     let out_dir = out.to_path_buf();
-    let paths = match (&spec, outcome) {
-        (TrialSpec::Reactive(r), TrialOutcome::Reactive(o)) => {
+    let reach = spec
+        .view::<ReactiveSpec>()
+        .zip(outcome.view::<ReactiveOutcome>());
+    let paths = match reach {
+        Some((r, o)) => {
             let stored = reach_model(&session, &keys, id, &r.model.name).await?;
-            let (r, rrd) = (r.clone(), rrd.map(|p| p.to_path_buf()));
+            let (r, o, rrd) = (r.clone(), o.clone(), rrd.map(|p| p.to_path_buf()));
             tokio::task::spawn_blocking(move || {
                 crate::reach_show::write_reach(&r, &o, &stored, &out_dir, rrd.as_deref())
             })
             .await??
         }
-        (_, outcome) => {
+        None => {
             if rrd.is_some() {
                 anyhow::bail!(
                     "--rrd records reactive reaches; item {item} is a {} trial",
@@ -448,7 +451,7 @@ async fn reach_model(
     keys: &Keys,
     id: &str,
     name: &str,
-) -> anyhow::Result<prehend_learn::reach_model::StoredReach> {
+) -> anyhow::Result<prehend_learn::kinds::reactive::StoredReach> {
     let key = keys.model(id, name);
     let bytes = net::query(session, &key, None, Duration::from_secs(60))
         .await

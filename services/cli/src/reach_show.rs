@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use prehend_learn::reach_model::StoredReach;
+use prehend_learn::kinds::reactive::StoredReach;
 use prehend_protocol::kinds::reactive::{OBJECT_RADIUS_M, ReactiveOutcome, ReactiveSpec};
 use prehend_protocol::report::{Figure, Panel, Series, Style, circle, palette};
 use prehend_sim::kinds::reactive::reach_timeline::Timeline;

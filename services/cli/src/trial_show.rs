@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use plotters::prelude::*;
-use prehend_protocol::grasp::TracePoint;
+use prehend_protocol::grasp::{GraspSpec, TracePoint};
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};
 use prehend_sim::camera::{Image, grasp_snapshots};
 
@@ -31,7 +31,7 @@ pub fn write_trial_pngs(
         );
     };
     // A policy chooses an episode's controllers at run time: only its start is re-rendered.
-    let all_snapshots = matches!(spec, TrialSpec::Grasp(_));
+    let all_snapshots = spec.view::<GraspSpec>().is_some();
     let shots = grasp_snapshots(grasp, W, H).context("re-running the trial for its renders")?;
     for (name, img) in shots {
         if !all_snapshots && name != "start" {

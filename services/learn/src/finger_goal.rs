@@ -12,7 +12,7 @@ use crate::error::LearnError;
 use crate::fields::{ContactLine, Ecvd, contact_line};
 use crate::reach::HandKinematics;
 
-/// The parameters the paper leaves open (the values: `reach_model::tuned_finger_goal`, chosen
+/// The parameters the paper leaves open (the values: `kinds::reactive::tuned_finger_goal`, chosen
 /// on the tuning seeds).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ContactGoal {

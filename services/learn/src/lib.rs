@@ -19,11 +19,9 @@
 //! Every parameter the papers leave open is documented at its definition and in
 //! `docs/learning.md`.
 
-pub mod adapt_policy;
 pub mod aspect_learning;
 pub mod axial;
 pub mod canonical;
-pub mod canonical_job;
 pub mod circular;
 pub mod constellation;
 pub mod contact;
@@ -40,16 +38,14 @@ pub mod fit_job;
 pub mod gmm;
 pub mod gmr;
 pub mod interval;
+pub mod kinds;
 pub mod membership;
 pub mod nelder_mead;
 pub mod numerics;
 pub mod orientation_learning;
-pub mod orientation_model;
-pub mod policy;
 pub mod qlearning;
 pub mod quality;
 pub mod reach;
-pub mod reach_model;
 pub mod seed;
 pub mod small_circle;
 pub mod steerable;

@@ -494,7 +494,7 @@ fn library_and_patterns_serialise_with_postcard_and_json() {
 
 #[test]
 fn recorder_and_policy_answers() {
-    use prehend_learn::policy::{EpisodeRecorder, HapticPolicy};
+    use prehend_learn::kinds::haptic::{EpisodeRecorder, HapticPolicy};
     use prehend_learn::supervisor::Supervisor;
     let (lib, params) = three_model_library();
     let mut rec = EpisodeRecorder::new();

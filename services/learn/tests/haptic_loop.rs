@@ -4,8 +4,8 @@
 //! and the oracle that knows the object type.
 
 use prehend_learn::dynamic_model::{MergeConfig, ModelLibrary, RunTrace};
+use prehend_learn::kinds::haptic::EpisodeRecorder;
 use prehend_learn::membership::MembershipTracker;
-use prehend_learn::policy::EpisodeRecorder;
 use prehend_learn::qlearning::{Explorer, HapticState, QConfig, QTable};
 use prehend_learn::quality::score;
 use prehend_learn::supervisor::{Action, Context, Supervisor};

@@ -263,7 +263,7 @@ fn per_case_symmetry_and_the_utility_of_recommendations() {
 /// the learner does, on images neither has seen.
 #[test]
 fn the_stored_model_recommends_as_the_learner_does() {
-    use prehend_learn::orientation_model::{export, import};
+    use prehend_learn::kinds::vision::{export, import};
     let (learner, _, _) = run(l_plate, 1, 1);
     let stored: Vec<_> = learner.features.iter().map(export).collect();
     let served = import(learner.params.clone(), &stored).unwrap();

@@ -4,8 +4,8 @@
 
 use nalgebra::Vector2;
 use prehend_learn::dynamic_model::{MergeConfig, ModelLibrary, RunTrace, band_of};
+use prehend_learn::kinds::haptic::EpisodeRecorder;
 use prehend_learn::membership::Pattern;
-use prehend_learn::policy::EpisodeRecorder;
 use prehend_learn::qlearning::{HapticState, QConfig, QTable};
 use prehend_learn::supervisor::{Action, ActionMask};
 use prehend_protocol::grasp::ContactSubset;

@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use prehend_learn::adapt_policy::{mixture_from_gmm, select_by_bic};
 use prehend_learn::gmm::EmConfig;
+use prehend_learn::kinds::adaptation::{mixture_from_gmm, select_by_bic};
 use prehend_protocol::fit::Dataset;
 use prehend_protocol::kinds::adaptation::*;
 use prehend_protocol::trial::{TrialOutcome, TrialSpec};

@@ -9,7 +9,7 @@
 use std::time::Instant;
 
 use prehend_learn::canonical::{self, EmSettings, SELECTIONS};
-use prehend_learn::canonical_job;
+use prehend_learn::kinds::canonical as canonical_job;
 use prehend_protocol::kinds::canonical::{DemoObject, TeleopSpec};
 
 fn main() {

@@ -5,7 +5,7 @@
 //! labels by the adjusted Rand index, on validation set 2.
 
 use prehend_learn::canonical::{self, EmSettings};
-use prehend_learn::canonical_job;
+use prehend_learn::kinds::canonical as canonical_job;
 use prehend_protocol::kinds::canonical::{DemoObject, GraspDataset, TeleopSpec};
 
 fn demonstrations(object: DemoObject) -> GraspDataset {

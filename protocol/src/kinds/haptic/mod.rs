@@ -6,7 +6,7 @@
 //! experiment (the policy without its table, stored once, and the run's Q-table at a version),
 //! which the worker fetches once and caches. A version never changes once written, so a
 //! trial's spec still determines its outcome and a replay of the trial log is exact. The models'
-//! bytes are postcard of `prehend_learn::policy::HapticPolicy` (this crate cannot name the learn
+//! bytes are postcard of `prehend_learn::kinds::haptic::HapticPolicy` (this crate cannot name the learn
 //! crate's types). Plain serde types only (postcard-encodable).
 //!
 //! The `[haptic]` table ([`HapticParams`]), the report ([`HapticReport`]) and the policy query

@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use prehend_learn::adapt_policy::{gmm_from_mixture, valid_rows};
+use prehend_learn::kinds::adaptation::{gmm_from_mixture, valid_rows};
 use prehend_protocol::codec::to_postcard;
 use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};
 use prehend_protocol::kinds::adaptation::{

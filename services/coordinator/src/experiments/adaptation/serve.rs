@@ -1,7 +1,7 @@
 //! Serving: the `gmm` models (an index, and every mixture at `gmm/<object>/<round>[/<rep>]`)
 //! and the `adaptation` policy (GMR at the projected normals).
 
-use prehend_learn::adapt_policy::AdaptPolicy;
+use prehend_learn::kinds::adaptation::AdaptPolicy;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::excerpt;
 use prehend_protocol::kinds::adaptation::{AdaptObject, AdaptQuery, AdaptReply};

@@ -3,7 +3,7 @@
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector4};
 use prehend_learn::canonical::SELECTIONS;
-use prehend_learn::canonical_job;
+use prehend_learn::kinds::canonical as canonical_job;
 use prehend_protocol::kinds::canonical::WireComponent;
 use prehend_protocol::report::{Block, Document, Figure, Panel, Series, Style, Table};
 

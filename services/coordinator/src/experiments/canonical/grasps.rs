@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use prehend_learn::canonical::SELECTIONS;
-use prehend_learn::canonical_job;
 use prehend_learn::interval::wilson95;
+use prehend_learn::kinds::canonical as canonical_job;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::excerpt;
 use prehend_protocol::kinds::canonical::CanonicalTable;

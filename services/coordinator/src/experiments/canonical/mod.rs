@@ -22,7 +22,7 @@ mod grasps;
 use std::collections::BTreeMap;
 
 use prehend_learn::canonical::{self, Candidate, RestartScore, SELECTIONS};
-use prehend_learn::canonical_job;
+use prehend_learn::kinds::canonical as canonical_job;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::canonical::CanonicalTable;

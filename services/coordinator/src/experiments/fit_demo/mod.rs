@@ -8,7 +8,7 @@
 
 use std::collections::BTreeMap;
 
-use prehend_learn::adapt_policy::gmm_from_mixture;
+use prehend_learn::kinds::adaptation::gmm_from_mixture;
 use prehend_learn::{LearnError, fit_job, gmm};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::fit::{Dataset, GmmFitOutcome, GmmFitSpec};

@@ -47,7 +47,7 @@ pub use summary::{median, stats};
 use std::collections::{BTreeMap, BTreeSet};
 
 use prehend_learn::dynamic_model::{MergeConfig, ModelLibrary};
-use prehend_learn::policy::HapticPolicy;
+use prehend_learn::kinds::haptic::HapticPolicy;
 use prehend_learn::qlearning::{HapticState, QConfig, QTable};
 use prehend_learn::supervisor::{Rule, Supervisor};
 use prehend_protocol::ErrorReply;

@@ -16,7 +16,7 @@ mod serve;
 
 use std::collections::BTreeMap;
 
-use prehend_learn::reach_model::StoredReach;
+use prehend_learn::kinds::reactive::StoredReach;
 use prehend_protocol::ErrorReply;
 use prehend_protocol::codec::{from_postcard, to_postcard};
 use prehend_protocol::experiment::ExperimentSpec;

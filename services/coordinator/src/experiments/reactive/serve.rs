@@ -3,8 +3,8 @@
 
 use nalgebra::Vector3;
 use prehend_learn::fields::Ecvd;
+use prehend_learn::kinds::reactive::{StoredReach, TabulatedHand};
 use prehend_learn::reach::{FieldSwitches, ReachRequest};
-use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::excerpt;
 use prehend_protocol::kinds::reactive::{

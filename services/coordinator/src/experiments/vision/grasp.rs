@@ -20,7 +20,7 @@ use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::sync::Arc;
 
-use prehend_learn::orientation_model::{graded, yaw_grasp};
+use prehend_learn::kinds::vision::{graded, yaw_grasp};
 use prehend_learn::quality;
 use prehend_protocol::grasp::{GraspSpec, ObjectFamily, ObjectPose, ObjectSpec};
 use prehend_protocol::kinds::haptic::{Chooser, HapticEpisodeSpec};

@@ -40,8 +40,7 @@ pub struct Served {
 
 impl Served {
     pub fn new(model: &OrientationModel) -> Result<Self, String> {
-        let learners =
-            prehend_learn::orientation_model::learners(model).map_err(|e| e.to_string())?;
+        let learners = prehend_learn::kinds::vision::learners(model).map_err(|e| e.to_string())?;
         Ok(Self {
             size: model.size,
             scales: model.learn.scales.clone(),
@@ -79,12 +78,12 @@ pub fn answer(served: Option<Arc<Served>>, query: &[u8]) -> Result<Vec<u8>, Erro
             img.width, img.height
         )));
     }
-    let field = prehend_learn::orientation_model::texel_field(&img, &served.scales)
+    let field = prehend_learn::kinds::vision::texel_field(&img, &served.scales)
         .map_err(|e| bad(e.to_string()))?;
     let per_type: Vec<Option<Recommended>> = served
         .learners
         .iter()
-        .map(|l| prehend_learn::orientation_model::recommend(l, &field))
+        .map(|l| prehend_learn::kinds::vision::recommend(l, &field))
         .collect();
     let chosen = choose(&per_type);
     let best = chosen.and_then(|g| per_type[g.index()]);

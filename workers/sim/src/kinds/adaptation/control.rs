@@ -14,7 +14,7 @@
 //! PID reaches through its integral term.
 
 use nalgebra::{DMatrix, DVector, Vector3};
-use prehend_learn::adapt_policy::{AdaptPolicy, Prediction, REST_NOISE};
+use prehend_learn::kinds::adaptation::{AdaptPolicy, Prediction, REST_NOISE};
 use prehend_protocol::kinds::adaptation::{PRESSURE, THETA, ZETA};
 use rand_chacha::ChaCha8Rng;
 

@@ -12,7 +12,7 @@
 
 use nalgebra::DVector;
 use prehend_learn::Contact;
-use prehend_learn::adapt_policy::Prediction;
+use prehend_learn::kinds::adaptation::Prediction;
 use prehend_learn::quality::ferrari_canny;
 use prehend_protocol::kinds::adaptation::{AdaptMetrics, RATE_HZ, THETA};
 

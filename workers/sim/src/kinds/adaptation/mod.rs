@@ -19,7 +19,7 @@ impl crate::Simulate for prehend_protocol::kinds::adaptation::AdaptEpisodeSpec {
 mod tests;
 
 use nalgebra::{Point3, Vector3};
-use prehend_learn::adapt_policy::AdaptPolicy;
+use prehend_learn::kinds::adaptation::AdaptPolicy;
 use prehend_protocol::fit::Dataset;
 use prehend_protocol::kinds::adaptation::{
     AdaptEpisodeOutcome, AdaptEpisodeSpec, AdaptMode, DIM, PRESSURE, RATE_HZ, StoredMixture, THETA,

@@ -1,7 +1,7 @@
 use std::collections::BTreeMap;
 
-use prehend_learn::adapt_policy::{S_MIN, mixture_from_gmm, select_by_bic, valid_rows};
 use prehend_learn::gmm::EmConfig;
+use prehend_learn::kinds::adaptation::{S_MIN, mixture_from_gmm, select_by_bic, valid_rows};
 use prehend_protocol::codec::to_postcard;
 use prehend_protocol::fit::Dataset;
 use prehend_protocol::kinds::adaptation::*;

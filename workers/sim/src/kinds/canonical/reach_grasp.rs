@@ -17,7 +17,7 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use prehend_learn::axial::standard_normal;
-use prehend_learn::canonical_job::target_orientation;
+use prehend_learn::kinds::canonical::target_orientation;
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use prehend_protocol::kinds::canonical::{
     DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget,

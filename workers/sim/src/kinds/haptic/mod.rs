@@ -15,7 +15,7 @@
 //!    same object (its drawn geometry and pose are passed on explicitly).
 //!    At every decision where `Terminate` is allowed but not taken, the score of stopping
 //!    there (μ₀ of the running subset's sensed contacts) is reported as a terminal transition
-//!    too (see `prehend_learn::policy`); every transition carries the probes it spent.
+//!    too (see `prehend_learn::kinds::haptic`); every transition carries the probes it spent.
 //! 6. `Terminate`, or the 50-probe budget, ends the episode: the reward is `score(μ₀)` of the
 //!    final contacts; the final grasp takes the lift/shake test when the spec asks for it.
 //!
@@ -26,8 +26,8 @@
 //! concurrent edit removed it.)
 
 use nalgebra::Vector3;
+use prehend_learn::kinds::haptic::{EpisodeRecorder, HapticPolicy};
 use prehend_learn::membership::MembershipTracker;
-use prehend_learn::policy::{EpisodeRecorder, HapticPolicy};
 use prehend_learn::qlearning::{Explorer, HapticState, Transition, eps_band};
 use prehend_learn::quality;
 use prehend_learn::supervisor::{Action, ActionMask, Context, finger_bits};

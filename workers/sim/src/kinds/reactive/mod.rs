@@ -30,8 +30,8 @@ pub mod reach_kinematics;
 pub mod reach_timeline;
 
 use ::nalgebra::{Isometry3, Point3, Vector3};
+use prehend_learn::kinds::reactive::{StoredReach, TabulatedHand};
 use prehend_learn::reach::{DEMO_WIDEST, FieldSwitches, HandKinematics, ReachRequest};
-use prehend_learn::reach_model::{StoredReach, TabulatedHand};
 use prehend_learn::task_frame::TaskFrame;
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use prehend_protocol::kinds::reactive::{

@@ -3,7 +3,7 @@
 //! recommendation is drawn with the constellation that made it, where it was found.
 
 use prehend_learn::edgel::{EdgeParams, EdgelMap};
-use prehend_learn::orientation_model::{learners, texel_field};
+use prehend_learn::kinds::vision::{learners, texel_field};
 use prehend_protocol::kinds::vision::MAX_DRAWN_EDGELS;
 use prehend_protocol::kinds::vision::{
     GraspType, OrientationDrawOutcome, OrientationDrawSpec, OrientationDrawing, OrientationModel,
@@ -77,7 +77,7 @@ impl crate::Simulate for prehend_protocol::kinds::vision::OrientationDrawSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use prehend_learn::orientation_model::recommend;
+    use prehend_learn::kinds::vision::recommend;
     use prehend_protocol::grasp::ObjectFamily;
     use prehend_protocol::kinds::vision::{
         OrientationLearnSpec, OrientationSettings, PrismView, TrainView, image_seed,
@@ -97,7 +97,7 @@ mod tests {
     }
 
     /// On a model learned from rendered prisms, every drawing is what the served policy says
-    /// for that image: the same yaw and response as `orientation_model::recommend` on the
+    /// for that image: the same yaw and response as `kinds::vision::recommend` on the
     /// image rendered afresh, by the feature found where the drawing puts its first element;
     /// the outcome passes the coordinator's range checks; a missing model is an error that
     /// names it.

@@ -6,8 +6,8 @@ use std::f64::consts::TAU;
 
 use nalgebra::Vector3;
 use prehend_learn::constellation::PrimitiveField;
+use prehend_learn::kinds::vision::{export, params, recommend, texel_field, yaw_grasp};
 use prehend_learn::orientation_learning::{Case, OrientationLearner, Step};
-use prehend_learn::orientation_model::{export, params, recommend, texel_field, yaw_grasp};
 use prehend_protocol::grasp::{ObjectFamily, ObjectPose, ObjectSpec};
 use prehend_protocol::kinds::vision::{
     GraspType, OrientationLearnOutcome, OrientationLearnSpec, OrientationModel,
