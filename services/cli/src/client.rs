@@ -422,7 +422,7 @@ pub async fn trial_show(
             let stored = reach_model(&session, &keys, id, &r.model.name).await?;
             let (r, o, rrd) = (r.clone(), o.clone(), rrd.map(|p| p.to_path_buf()));
             tokio::task::spawn_blocking(move || {
-                crate::reach_show::write_reach(&r, &o, &stored, &out_dir, rrd.as_deref())
+                crate::kinds::reactive::write_reach(&r, &o, &stored, &out_dir, rrd.as_deref())
             })
             .await??
         }

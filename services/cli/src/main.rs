@@ -1,11 +1,10 @@
 //! `prehend`: run a coordinator and workers, submit and watch experiments, benchmark.
 
-mod aspect_image;
 mod bench;
 mod bench_em;
 mod bench_scale;
 mod client;
-mod reach_show;
+mod kinds;
 mod render;
 mod replicates;
 mod report;
@@ -519,13 +518,13 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             size,
             seed,
             out,
-        } => aspect_image::write(&object, &aspect, roll, size, seed, &out),
+        } => kinds::vision::write(&object, &aspect, roll, size, seed, &out),
         Command::PrismImage {
             family,
             seed,
             size,
             out,
-        } => aspect_image::write_prism(&family, seed, size, &out),
+        } => kinds::vision::write_prism(&family, seed, size, &out),
         Command::Store(StoreCommand::Usage { dir }) => store_usage(&dir),
         Command::Store(StoreCommand::Migrate { old, new }) => store_migrate(&old, &new),
         Command::Store(StoreCommand::Check { dir }) => store_check(&dir),

@@ -11,7 +11,7 @@ use prehend_protocol::kinds::reactive::{OBJECT_RADIUS_M, ReactiveOutcome, Reacti
 use prehend_protocol::report::{Figure, Panel, Series, Style, circle, palette};
 use prehend_sim::kinds::reactive::reach_timeline::Timeline;
 
-const REACH_RRD_PY: &str = include_str!("../../../dashboards/src/prehend_dash/reach_rrd.py");
+const REACH_RRD_PY: &str = include_str!("../../../../../dashboards/src/prehend_dash/reach_rrd.py");
 
 fn line(label: &str, colour: u8, style: Style, points: Vec<[f64; 2]>) -> Series {
     Series {
