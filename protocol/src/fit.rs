@@ -7,6 +7,7 @@
 //! [`TrialSpec::view`](crate::trial::TrialSpec::view) without naming [`FitSpec`]. They share the
 //! one `Fit` trial variant so that the postcard encoding of stored items stays as it was.
 
+use crate::outcome_check::{ensure, in_range};
 use serde::{Deserialize, Serialize};
 
 use crate::trial::{OutcomeVariant, SpecVariant, TrialOutcome, TrialResult, TrialSpec, TrialType};
@@ -212,7 +213,7 @@ impl TrialType for GmmFitSpec {
     const NAME: &'static str = "gmm-fit";
     type Outcome = GmmFitOutcome;
     fn check(&self, o: &GmmFitOutcome) -> Result<(), String> {
-        crate::outcome_check::fit(self, o)
+        check_gmm_fit(self, o)
     }
     fn model_refs(&self) -> Vec<&ModelRef> {
         vec![&self.data]
@@ -230,4 +231,23 @@ impl TrialResult for GmmFitOutcome {
     fn category(&self) -> String {
         format!("K = {}", self.k)
     }
+}
+
+fn check_gmm_fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
+    ensure((o.k, o.restart) == (f.k, f.restart), || {
+        format!(
+            "K = {} restart {} answers K = {} restart {}",
+            o.k, o.restart, f.k, f.restart
+        )
+    })?;
+    ensure(o.iterations <= f.max_iter, || {
+        format!(
+            "{} iterations, beyond max_iter {}",
+            o.iterations, f.max_iter
+        )
+    })?;
+    for &w in &o.weights {
+        in_range("weight", w, 0.0, 1.0)?;
+    }
+    Ok(())
 }

@@ -4,11 +4,7 @@
 //! that fails is logged as a failed trial with the reason (as a NaN is), never as data.
 
 use crate::finite;
-use crate::fit::{GmmFitOutcome, GmmFitSpec};
 use crate::grasp::{GraspOutcome, GraspSpec, GraspUntilSpec, ShakeResult, TracePoint};
-use crate::kinds::canonical::{TeleopOutcome, TeleopSpec};
-use crate::kinds::haptic::{HapticEpisodeOutcome, HapticEpisodeSpec};
-use crate::kinds::vision::{PolicyGraspOutcome, PolicyGraspSpec};
 use crate::trial::{SmokeOutcome, TrialOutcome, TrialSpec};
 
 /// No number in any outcome is larger in magnitude (positions are metres, angles radians,
@@ -21,39 +17,6 @@ pub const MAGNITUDE: f64 = 1e9;
 pub fn check(spec: &TrialSpec, outcome: &TrialOutcome) -> Result<(), String> {
     finite::check_within(outcome, MAGNITUDE).map_err(|e| e.to_string())?;
     spec.check(outcome)
-}
-
-pub(crate) fn teleop(t: &TeleopSpec, o: &TeleopOutcome) -> Result<(), String> {
-    let n = o.labels.len();
-    let most = (f64::from(t.samples_per_family) * 5.0 * (1.0 + t.transitions)).ceil() as usize + 1;
-    ensure(n <= most, || {
-        format!("{n} samples, more than the script records")
-    })?;
-    ensure(
-        o.positions.len() == n && o.orientations.len() == n && o.dofs <= 32,
-        || "sample arrays of different lengths".into(),
-    )?;
-    ensure(o.joints.len() == n * o.dofs as usize, || {
-        "joint rows of the wrong length".into()
-    })?;
-    ensure(
-        o.families.len() <= 16 && o.families.iter().all(|f| f.len() <= 80),
-        || "too many or too long family names".into(),
-    )?;
-    for p in o.positions.iter().flatten() {
-        in_range("position", *p, -10.0, 10.0)?;
-    }
-    for q in &o.orientations {
-        unit_norm("orientation's norm", q)?;
-    }
-    for j in &o.joints {
-        in_range("joint angle", *j, -10.0, 10.0)?;
-    }
-    let families = o.families.len() as i32;
-    ensure(
-        o.labels.iter().all(|&l| (-1..families).contains(&l)),
-        || "a label outside the families".into(),
-    )
 }
 
 pub(crate) fn ensure(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {
@@ -163,93 +126,10 @@ pub(crate) fn grasp_until(g: &GraspUntilSpec, o: &GraspOutcome) -> Result<(), St
     })
 }
 
-pub(crate) fn haptic(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String> {
-    ensure((o.run, o.index) == (h.run, h.index), || {
-        format!(
-            "run {} episode {} answers run {} episode {}",
-            o.run, o.index, h.run, h.index
-        )
-    })?;
-    let budget = h.grasp.max_probes;
-    probes_and_trace(
-        budget,
-        o.probes,
-        o.segments.len(),
-        &o.trace,
-        o.mu0,
-        o.shake.as_ref(),
-    )?;
-    in_range("score", o.score, -1.0, 1.0)?;
-    // Decisions may spend no probe, so allow twice the budget (and a few) of each.
-    let decisions = 2 * budget as usize + 8;
-    ensure(o.segments.len() <= decisions, || {
-        format!("{} segments", o.segments.len())
-    })?;
-    ensure(o.transitions.len() <= decisions, || {
-        format!("{} transitions", o.transitions.len())
-    })?;
-    for t in &o.transitions {
-        in_range("transition reward", t.reward, -1.0, 1.0)?;
-        ensure(t.probes <= budget && t.action < 5, || {
-            format!(
-                "a transition of action {} over {} probes",
-                t.action, t.probes
-            )
-        })?;
-    }
-    Ok(())
-}
-
-/// An episode's checks, its first controller the one the spec forces, and final contacts a
-/// hand can have: fingers T, 1, 2 once each, unit normals, points within a metre.
-pub(crate) fn policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), String> {
-    haptic(&p.episode, &o.episode)?;
-    if let Some(c) = p.first {
-        ensure(
-            o.episode.segments.first().map(|s| s.controller) == Some(c),
-            || format!("the episode did not start with {}", c.as_str()),
-        )?;
-    }
-    ensure(o.contacts.len() <= 3, || {
-        format!("{} final contacts for a 3-finger hand", o.contacts.len())
-    })?;
-    let mut fingers = 0u8;
-    for k in &o.contacts {
-        ensure(k.finger < 3 && fingers & (1 << k.finger) == 0, || {
-            format!("finger {} twice or out of range", k.finger)
-        })?;
-        fingers |= 1 << k.finger;
-        unit_norm("contact normal's norm", &k.normal)?;
-        for v in k.position {
-            in_range("contact position", v, -1.0, 1.0)?;
-        }
-    }
-    Ok(())
-}
-
-pub(crate) fn fit(f: &GmmFitSpec, o: &GmmFitOutcome) -> Result<(), String> {
-    ensure((o.k, o.restart) == (f.k, f.restart), || {
-        format!(
-            "K = {} restart {} answers K = {} restart {}",
-            o.k, o.restart, f.k, f.restart
-        )
-    })?;
-    ensure(o.iterations <= f.max_iter, || {
-        format!(
-            "{} iterations, beyond max_iter {}",
-            o.iterations, f.max_iter
-        )
-    })?;
-    for &w in &o.weights {
-        in_range("weight", w, 0.0, 1.0)?;
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fit::{FitOutcome, FitSpec, GmmFitSpec};
+    use crate::fit::{FitOutcome, FitSpec, GmmFitOutcome, GmmFitSpec};
     use crate::work::ModelRef;
 
     fn smoke_ok() -> SmokeOutcome {

@@ -1,6 +1,7 @@
 //! Canonical grasps (seed 004, part B): the teleoperator's demonstration trials, the grasp data
 //! set they become, and the (candidate, restart) fit items of the model selection.
 
+use crate::outcome_check::{ensure, in_range, unit_norm};
 use serde::{Deserialize, Serialize};
 
 use crate::work::ModelRef;
@@ -302,7 +303,7 @@ impl crate::trial::TrialType for TeleopSpec {
     const NAME: &'static str = "teleop";
     type Outcome = TeleopOutcome;
     fn check(&self, o: &TeleopOutcome) -> Result<(), String> {
-        crate::outcome_check::teleop(self, o)
+        check_teleop(self, o)
     }
 }
 
@@ -350,4 +351,37 @@ impl crate::trial::TrialResult for CanonicalFitOutcome {
     fn category(&self) -> String {
         format!("M = {}, {} girdles", self.clusters, self.girdles)
     }
+}
+
+fn check_teleop(t: &TeleopSpec, o: &TeleopOutcome) -> Result<(), String> {
+    let n = o.labels.len();
+    let most = (f64::from(t.samples_per_family) * 5.0 * (1.0 + t.transitions)).ceil() as usize + 1;
+    ensure(n <= most, || {
+        format!("{n} samples, more than the script records")
+    })?;
+    ensure(
+        o.positions.len() == n && o.orientations.len() == n && o.dofs <= 32,
+        || "sample arrays of different lengths".into(),
+    )?;
+    ensure(o.joints.len() == n * o.dofs as usize, || {
+        "joint rows of the wrong length".into()
+    })?;
+    ensure(
+        o.families.len() <= 16 && o.families.iter().all(|f| f.len() <= 80),
+        || "too many or too long family names".into(),
+    )?;
+    for p in o.positions.iter().flatten() {
+        in_range("position", *p, -10.0, 10.0)?;
+    }
+    for q in &o.orientations {
+        unit_norm("orientation's norm", q)?;
+    }
+    for j in &o.joints {
+        in_range("joint angle", *j, -10.0, 10.0)?;
+    }
+    let families = o.families.len() as i32;
+    ensure(
+        o.labels.iter().all(|&l| (-1..families).contains(&l)),
+        || "a label outside the families".into(),
+    )
 }

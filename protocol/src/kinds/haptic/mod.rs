@@ -13,6 +13,7 @@
 //! and reply ([`PolicyQuery`], [`PolicyReply`]) are here too, so clients never need the
 //! coordinator's crate.
 
+use crate::outcome_check::{ensure, in_range, probes_and_trace};
 use serde::{Deserialize, Serialize};
 
 use std::collections::BTreeMap;
@@ -436,7 +437,7 @@ impl crate::trial::TrialType for HapticEpisodeSpec {
     const NAME: &'static str = "haptic";
     type Outcome = HapticEpisodeOutcome;
     fn check(&self, o: &HapticEpisodeOutcome) -> Result<(), String> {
-        crate::outcome_check::haptic(self, o)
+        check_episode(self, o)
     }
     fn model_refs(&self) -> Vec<&ModelRef> {
         self.policy.refs()
@@ -468,4 +469,41 @@ impl crate::trial::TrialResult for HapticEpisodeOutcome {
     fn trace(&self) -> Option<&[crate::grasp::TracePoint]> {
         Some(&self.trace)
     }
+}
+
+fn check_episode(h: &HapticEpisodeSpec, o: &HapticEpisodeOutcome) -> Result<(), String> {
+    ensure((o.run, o.index) == (h.run, h.index), || {
+        format!(
+            "run {} episode {} answers run {} episode {}",
+            o.run, o.index, h.run, h.index
+        )
+    })?;
+    let budget = h.grasp.max_probes;
+    probes_and_trace(
+        budget,
+        o.probes,
+        o.segments.len(),
+        &o.trace,
+        o.mu0,
+        o.shake.as_ref(),
+    )?;
+    in_range("score", o.score, -1.0, 1.0)?;
+    // Decisions may spend no probe, so allow twice the budget (and a few) of each.
+    let decisions = 2 * budget as usize + 8;
+    ensure(o.segments.len() <= decisions, || {
+        format!("{} segments", o.segments.len())
+    })?;
+    ensure(o.transitions.len() <= decisions, || {
+        format!("{} transitions", o.transitions.len())
+    })?;
+    for t in &o.transitions {
+        in_range("transition reward", t.reward, -1.0, 1.0)?;
+        ensure(t.probes <= budget && t.action < 5, || {
+            format!(
+                "a transition of action {} over {} probes",
+                t.action, t.probes
+            )
+        })?;
+    }
+    Ok(())
 }

@@ -7,6 +7,7 @@
 //! grasp type, on a fold's training objects (their images rendered again by the worker) and
 //! recommends for the held-out fold.
 
+use crate::outcome_check::{ensure, in_range, unit_norm};
 use serde::{Deserialize, Serialize};
 
 use crate::grasp::{ContactSubset, ObjectFamily};
@@ -592,7 +593,7 @@ impl crate::trial::TrialType for PolicyGraspSpec {
     const NAME: &'static str = "policy-grasp";
     type Outcome = Box<PolicyGraspOutcome>;
     fn check(&self, o: &Box<PolicyGraspOutcome>) -> Result<(), String> {
-        crate::outcome_check::policy_grasp(self, o)
+        check_policy_grasp(self, o)
     }
     fn model_refs(&self) -> Vec<&crate::work::ModelRef> {
         self.episode.policy.refs()
@@ -659,4 +660,32 @@ mod tests {
         assert_eq!(GraspType::TwoFinger.symmetry(ObjectFamily::TriPrism), 3);
         assert_eq!(GraspType::ThreeFinger.symmetry(ObjectFamily::TriPrism), 3);
     }
+}
+
+/// An episode's checks, its first controller the one the spec forces, and final contacts a
+/// hand can have: fingers T, 1, 2 once each, unit normals, points within a metre.
+fn check_policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), String> {
+    // The episode passes the haptic kind's own check.
+    crate::trial::TrialType::check(&p.episode, &o.episode)?;
+    if let Some(c) = p.first {
+        ensure(
+            o.episode.segments.first().map(|s| s.controller) == Some(c),
+            || format!("the episode did not start with {}", c.as_str()),
+        )?;
+    }
+    ensure(o.contacts.len() <= 3, || {
+        format!("{} final contacts for a 3-finger hand", o.contacts.len())
+    })?;
+    let mut fingers = 0u8;
+    for k in &o.contacts {
+        ensure(k.finger < 3 && fingers & (1 << k.finger) == 0, || {
+            format!("finger {} twice or out of range", k.finger)
+        })?;
+        fingers |= 1 << k.finger;
+        unit_norm("contact normal's norm", &k.normal)?;
+        for v in k.position {
+            in_range("contact position", v, -1.0, 1.0)?;
+        }
+    }
+    Ok(())
 }
