@@ -36,7 +36,6 @@ use prehend_protocol::grasp::{ContactSubset, GraspContact, ObjectSpec, TracePoin
 use prehend_protocol::kinds::haptic::{
     Chooser, HapticEpisodeOutcome, HapticEpisodeSpec, Segment, WireState, WireTransition,
 };
-use prehend_protocol::kinds::vision::{PolicyGraspOutcome, PolicyGraspSpec};
 
 use crate::grasp::{Flow, GraspRun, run_observed};
 use crate::{Models, TrialError};
@@ -133,15 +132,16 @@ pub fn run(
     run_from(spec, policy, None).map(|(o, _)| o)
 }
 
-/// A part (a) prism's policy episode (blind, or primed by vision's grasp type): the episode
-/// and its final contacts.
-pub fn run_policy_grasp(
-    spec: &PolicyGraspSpec,
+/// An episode of the policy its spec names (fetched from `models`), with the first controller
+/// forced when `first` is given: the episode and the final contacts of its last controller.
+/// Vision's policy grasps (blind, or primed by the grasp type) run through this.
+pub fn run_primed(
+    spec: &HapticEpisodeSpec,
     models: &dyn Models,
-) -> Result<PolicyGraspOutcome, TrialError> {
-    let policy = resolve(&spec.episode, models)?;
-    let (episode, contacts) = run_from(&spec.episode, &policy, spec.first)?;
-    Ok(PolicyGraspOutcome { episode, contacts })
+    first: Option<ContactSubset>,
+) -> Result<(HapticEpisodeOutcome, Vec<GraspContact>), TrialError> {
+    let policy = resolve(spec, models)?;
+    run_from(spec, &policy, first)
 }
 
 /// [`run`], with the first controller forced when `first` is given (recorded as the start
@@ -365,19 +365,15 @@ impl crate::Simulate for prehend_protocol::kinds::haptic::HapticEpisodeSpec {
     }
 }
 
-impl crate::Simulate for prehend_protocol::kinds::vision::PolicyGraspSpec {
-    fn simulate(&self, models: &dyn crate::Models) -> Result<Self::Outcome, crate::TrialError> {
-        run_policy_grasp(self, models).map(Box::new)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kinds::vision::policy_grasp::run as run_policy_grasp;
     use prehend_learn::dynamic_model::{MergeConfig, ModelLibrary, split_trace};
     use prehend_learn::qlearning::{QConfig, QTable};
     use prehend_learn::supervisor::{Rule, Supervisor};
     use prehend_protocol::grasp::{GraspSpec, ObjectFamily};
+    use prehend_protocol::kinds::vision::PolicyGraspSpec;
     use prehend_protocol::work::ModelRef;
 
     /// A greedy policy that runs T12 and, in states it never visited, keeps running it and

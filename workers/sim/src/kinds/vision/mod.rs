@@ -4,4 +4,5 @@
 pub mod aspect;
 pub mod aspect_trial;
 pub mod orientation_draw;
+pub mod policy_grasp;
 pub mod view_grasps;
