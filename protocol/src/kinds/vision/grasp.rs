@@ -635,33 +635,6 @@ impl crate::trial::TrialResult for OrientationDrawOutcome {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn prisms_the_simulator_would_refuse_are_refused() {
-        assert!(prism_ok(ObjectFamily::RectPrism, &[0.05, 0.04, 0.08]));
-        assert!(!prism_ok(ObjectFamily::RectPrism, &[0.05, -0.04, 0.08]));
-        assert!(!prism_ok(ObjectFamily::RectPrism, &[0.05, 0.04]));
-        let tri = [0.03, 0.0, -0.015, 0.026, -0.015, -0.026, 0.07];
-        assert!(prism_ok(ObjectFamily::TriPrism, &tri));
-        let mut flat = tri;
-        flat[4] = 0.03; // the third corner on the first: no area
-        flat[5] = 0.0;
-        assert!(!prism_ok(ObjectFamily::TriPrism, &flat));
-        assert!(!prism_ok(ObjectFamily::Cylinder, &[0.03, 0.08]));
-    }
-
-    #[test]
-    fn a_grasps_symmetry_combines_the_objects_and_the_hands() {
-        assert_eq!(GraspType::TwoFinger.symmetry(ObjectFamily::RectPrism), 2);
-        assert_eq!(GraspType::ThreeFinger.symmetry(ObjectFamily::RectPrism), 6);
-        assert_eq!(GraspType::TwoFinger.symmetry(ObjectFamily::TriPrism), 3);
-        assert_eq!(GraspType::ThreeFinger.symmetry(ObjectFamily::TriPrism), 3);
-    }
-}
-
 /// An episode's checks, its first controller the one the spec forces, and final contacts a
 /// hand can have: fingers T, 1, 2 once each, unit normals, points within a metre.
 fn check_policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(), String> {
@@ -688,4 +661,31 @@ fn check_policy_grasp(p: &PolicyGraspSpec, o: &PolicyGraspOutcome) -> Result<(),
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prisms_the_simulator_would_refuse_are_refused() {
+        assert!(prism_ok(ObjectFamily::RectPrism, &[0.05, 0.04, 0.08]));
+        assert!(!prism_ok(ObjectFamily::RectPrism, &[0.05, -0.04, 0.08]));
+        assert!(!prism_ok(ObjectFamily::RectPrism, &[0.05, 0.04]));
+        let tri = [0.03, 0.0, -0.015, 0.026, -0.015, -0.026, 0.07];
+        assert!(prism_ok(ObjectFamily::TriPrism, &tri));
+        let mut flat = tri;
+        flat[4] = 0.03; // the third corner on the first: no area
+        flat[5] = 0.0;
+        assert!(!prism_ok(ObjectFamily::TriPrism, &flat));
+        assert!(!prism_ok(ObjectFamily::Cylinder, &[0.03, 0.08]));
+    }
+
+    #[test]
+    fn a_grasps_symmetry_combines_the_objects_and_the_hands() {
+        assert_eq!(GraspType::TwoFinger.symmetry(ObjectFamily::RectPrism), 2);
+        assert_eq!(GraspType::ThreeFinger.symmetry(ObjectFamily::RectPrism), 6);
+        assert_eq!(GraspType::TwoFinger.symmetry(ObjectFamily::TriPrism), 3);
+        assert_eq!(GraspType::ThreeFinger.symmetry(ObjectFamily::TriPrism), 3);
+    }
 }
