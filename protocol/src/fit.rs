@@ -83,28 +83,12 @@ macro_rules! fit_types {
                 match (self, o) {
                     $( (FitSpec::$v(s), FitOutcome::$v(o)) => s.check(o), )*
                     #[allow(unreachable_patterns)]
-                    _ => Err(format!(
-                        "a {} outcome does not answer a {} fit",
-                        o.name(),
-                        self.name()
-                    )),
-                }
-            }
-
-            fn name(&self) -> &'static str {
-                match self {
-                    $( FitSpec::$v(_) => <$sty as TrialType>::NAME, )*
+                    _ => Err("a fit outcome of another model answers this fit".into()),
                 }
             }
         }
 
         impl FitOutcome {
-            fn name(&self) -> &'static str {
-                match self {
-                    $( FitOutcome::$v(_) => <$oty as TrialResult>::NAME, )*
-                }
-            }
-
             fn category_of(&self) -> String {
                 match self {
                     $( FitOutcome::$v(o) => o.category(), )*

@@ -407,5 +407,30 @@ mod tests {
             let e = run(&lie).unwrap_err();
             assert!(e.contains(needle), "{e}");
         }
+        // Another fit type's outcome, and a trial type's that is not a fit, are refused.
+        let canonical = crate::kinds::canonical::CanonicalFitOutcome {
+            clusters: 1,
+            girdles: 0,
+            restart: 0,
+            fingers: false,
+            log_likelihood: -1.0,
+            iterations: 1,
+            converged: true,
+            components: Vec::new(),
+        };
+        assert_eq!(
+            check(&t, &canonical.into()).unwrap_err(),
+            "a fit outcome of another model answers this fit"
+        );
+        let e = check(&t, &TrialOutcome::Null).unwrap_err();
+        assert!(e.contains("does not answer a fit trial"), "{e}");
+        // The fit's own view sees its spec and outcome, and no other type's.
+        assert!(t.view::<GmmFitSpec>().is_some());
+        assert!(
+            t.view::<crate::kinds::canonical::CanonicalFitSpec>()
+                .is_none()
+        );
+        let answer: TrialOutcome = o.clone().into();
+        assert_eq!(answer.view::<GmmFitOutcome>(), Some(&o));
     }
 }
