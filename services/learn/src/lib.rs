@@ -39,6 +39,7 @@ pub mod gmm;
 pub mod gmr;
 pub mod interval;
 pub mod kinds;
+pub mod mcnemar;
 pub mod membership;
 pub mod nelder_mead;
 pub mod numerics;
