@@ -78,18 +78,26 @@ macro_rules! fit_types {
                     $( FitSpec::$v(s) => s.data(), )*
                 }
             }
+        }
 
-            fn check_outcome(&self, o: &FitOutcome) -> Result<(), String> {
+        impl TrialType for FitSpec {
+            const NAME: &'static str = "fit";
+            type Outcome = FitOutcome;
+            fn check(&self, o: &FitOutcome) -> Result<(), String> {
                 match (self, o) {
                     $( (FitSpec::$v(s), FitOutcome::$v(o)) => s.check(o), )*
                     #[allow(unreachable_patterns)]
                     _ => Err("a fit outcome of another model answers this fit".into()),
                 }
             }
+            fn model_refs(&self) -> Vec<&ModelRef> {
+                vec![self.data()]
+            }
         }
 
-        impl FitOutcome {
-            fn category_of(&self) -> String {
+        impl TrialResult for FitOutcome {
+            const NAME: &'static str = "fit";
+            fn category(&self) -> String {
                 match self {
                     $( FitOutcome::$v(o) => o.category(), )*
                 }
@@ -172,24 +180,6 @@ impl Dataset {
         } else {
             self.values.len() / self.dim as usize
         }
-    }
-}
-
-impl TrialType for FitSpec {
-    const NAME: &'static str = "fit";
-    type Outcome = FitOutcome;
-    fn check(&self, o: &FitOutcome) -> Result<(), String> {
-        self.check_outcome(o)
-    }
-    fn model_refs(&self) -> Vec<&ModelRef> {
-        vec![self.data()]
-    }
-}
-
-impl TrialResult for FitOutcome {
-    const NAME: &'static str = "fit";
-    fn category(&self) -> String {
-        self.category_of()
     }
 }
 
