@@ -88,9 +88,13 @@ impl FingerField {
     }
 }
 
-/// The reaching field: Gaussian potentials about each edge, pushing the hand along the task
-/// frame's Y axis with c_i = ϱ (d_i · Y) σ_d⁻² exp(−½ d_iᵀ d_i σ_d⁻²), d_i from the edge's line
-/// to the hand. Only Y, as the paper has it: the approach (X) is never slowed.
+/// The reaching field: Gaussian potentials about each edge, c_i = ϱ d_i σ_d⁻² exp(−½ d_iᵀ d_i
+/// σ_d⁻²), d_i from the edge's line to the point the field acts on. The paper acts on the
+/// end-effector only and keeps only the component along the task frame's Y ([`Self::push`]).
+/// Here it acts on every point of the hand that can meet clutter ([`Self::hand_push`]): the
+/// palm, the finger bases, the finger links and the fingertips, in 3D, and the hand, one rigid
+/// body on a floating wrist, moves by the points' summed push across the approach (the
+/// approach, the task frame's X, is never slowed, as in the paper).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ReachField {
     pub rho: f64,
@@ -100,20 +104,31 @@ pub struct ReachField {
 }
 
 impl ReachField {
-    /// The push on the hand at `hand` (task-frame coordinates, as are the descriptors), before
-    /// the schedule's strength: a vector along Y.
-    pub fn push(&self, hand: &Vector3<f64>, ecvds: &[Ecvd]) -> Vector3<f64> {
-        let w = blend_weights(ecvds, hand, &self.widths);
+    /// The field's push at one point `p` (task-frame coordinates, as are the descriptors),
+    /// before the schedule's strength: all three components, pointing away from the edges.
+    pub fn point_push(&self, p: &Vector3<f64>, ecvds: &[Ecvd]) -> Vector3<f64> {
+        let w = blend_weights(ecvds, p, &self.widths);
         let s2 = self.sigma_d * self.sigma_d;
-        let y: f64 = ecvds
+        ecvds
             .iter()
             .zip(w)
             .map(|(e, w)| {
-                let d = e.offset_to(hand);
-                w * self.rho * d.y / s2 * (-0.5 * d.norm_squared() / s2).exp()
+                let d = e.offset_to(p);
+                d * (w * self.rho / s2 * (-0.5 * d.norm_squared() / s2).exp())
             })
-            .sum();
-        Vector3::new(0.0, y, 0.0)
+            .sum()
+    }
+
+    /// The paper's push on the end-effector at `hand`: [`Self::point_push`]'s Y component.
+    pub fn push(&self, hand: &Vector3<f64>, ecvds: &[Ecvd]) -> Vector3<f64> {
+        Vector3::new(0.0, self.point_push(hand, ecvds).y, 0.0)
+    }
+
+    /// The push on the whole hand whose clutter-meeting points are `points` (task frame): the
+    /// sum of their pushes, without the component along the approach (X).
+    pub fn hand_push(&self, points: &[Vector3<f64>], ecvds: &[Ecvd]) -> Vector3<f64> {
+        let total: Vector3<f64> = points.iter().map(|p| self.point_push(p, ecvds)).sum();
+        Vector3::new(0.0, total.y, total.z)
     }
 }
 
@@ -267,6 +282,45 @@ mod tests {
         assert!((right.y - expected).abs() < 1e-12);
         // Far from every edge, nothing: the field decays with the kernel, not the blend.
         assert!(r.push(&Vector3::new(5.0, 5.0, 0.0), &e).y.abs() < 1e-100);
+    }
+
+    /// One descriptor placed by hand, a vertical edge through (0.1, 0.02, 0): a point at
+    /// (0.12, 0.05, 0.3) is offset d = (0.02, 0.03, 0) from its line (the height along the edge
+    /// does not count), so with ϱ = 1 and σ_d = 0.05 the push is d / 0.0025 · exp(−½ · 0.0013 /
+    /// 0.0025) in all three components; a second point on the far side pushes the other way,
+    /// and the hand's push is the two summed, X dropped.
+    #[test]
+    fn the_hand_push_sums_each_points_3d_push_across_the_approach() {
+        let r = ReachField {
+            rho: 1.0,
+            sigma_d: 0.05,
+            widths: Vector3::new(0.1, 0.1, 0.1),
+        };
+        let e = [edge([0.1, 0.02, 0.0], [0.0, 0.0, 1.0])];
+        let p = Vector3::new(0.12, 0.05, 0.3);
+        let k = (-0.5 * 0.0013 / 0.0025f64).exp() / 0.0025;
+        let got = r.point_push(&p, &e);
+        for (g, want) in got.iter().zip([0.02 * k, 0.03 * k, 0.0]) {
+            assert!((g - want).abs() < 1e-9, "{got:?}");
+        }
+        // A slanted edge: the offset is perpendicular to it, so it has a Z component too.
+        let slant = [edge([0.0, 0.0, 0.0], [1.0, 0.0, 1.0])];
+        let q = Vector3::new(0.0, 0.0, 0.02);
+        // d = q − (e·q) e = (0, 0, 0.02) − 0.01·(1, 0, 1) = (−0.01, 0, 0.01).
+        let d: Vector3<f64> = Vector3::new(-0.01, 0.0, 0.01);
+        let want = d / 0.0025 * (-0.5 * d.norm_squared() / 0.0025f64).exp();
+        assert!((r.point_push(&q, &slant) - want).norm() < 1e-9);
+        // Two points on either side of the vertical edge, 1 and 4 cm off in Y.
+        let near = Vector3::new(0.1, 0.03, 0.1);
+        let far = Vector3::new(0.1, -0.02, 0.1);
+        let each = |y: f64| y / 0.0025 * (-0.5 * y * y / 0.0025).exp();
+        let hand = r.hand_push(&[near, far], &e);
+        assert!(
+            (hand.y - (each(0.01) + each(-0.04))).abs() < 1e-9,
+            "{hand:?}"
+        );
+        assert_eq!((hand.x, hand.z), (0.0, 0.0));
+        assert_eq!(r.hand_push(&[], &e), Vector3::zeros());
     }
 
     #[test]

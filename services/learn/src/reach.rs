@@ -28,6 +28,17 @@ pub trait HandKinematics {
     fn tip(&self, f: usize, palm: &Isometry3<f64>, aperture: f64) -> Vector3<f64>;
     /// The apertures the fingers can take: (most closed, widest).
     fn aperture_range(&self) -> (f64, f64);
+    /// The points of the hand that meet clutter, where the reaching field acts: the palm's
+    /// origin, and each finger's base, the middle of its base–tip chord and its tip.
+    fn contact_points(&self, palm: &Isometry3<f64>, apertures: &[f64]) -> Vec<Vector3<f64>> {
+        let mut points = vec![palm.translation.vector];
+        for (f, a) in apertures.iter().enumerate().take(self.fingers()) {
+            let base = self.finger_frame(f, palm, *a).translation.vector;
+            let tip = self.tip(f, palm, *a);
+            points.extend([base, (base + tip) / 2.0, tip]);
+        }
+        points
+    }
 }
 
 /// The motor primitives of one demonstrated grasp, and the fields that adapt them: the model
@@ -65,6 +76,9 @@ pub struct ReachRequest<'a> {
     /// for a finger that sees no descriptors.
     pub fingers_start: &'a [f64],
     pub fingers_goal: Option<&'a [f64]>,
+    /// Hold the fingers at `fingers_start` throughout (a static preshape): no preshape
+    /// primitive and no finger field; the reaching field acts on the hand held so.
+    pub static_preshape: bool,
     /// ECV descriptors of obstacles (world coordinates): the reaching field pushes the hand
     /// away from them.
     pub obstacles: &'a [Ecvd],
@@ -194,6 +208,13 @@ impl ReachModel {
                 got: hand.fingers(),
             });
         }
+        if req.fingers_start.len() != n {
+            return Err(LearnError::Dimension {
+                what: "fingers' start apertures",
+                expected: n,
+                got: req.fingers_start.len(),
+            });
+        }
         let frame = TaskFrame::new(req.start, req.goal, req.approach)?;
         let orientation = frame.orientation();
         let palm_at = |q: &Vector3<f64>| {
@@ -263,40 +284,68 @@ impl ReachModel {
                     .unzip()
             }
         };
-        // The transport first: its fields depend on the hand's position only.
+        // The fingers' free preshape (or the static one): where the hand's points are while
+        // the reaching field acts. The finger field acts later, in the last 30%, and only
+        // opens the fingers, so the transport does not wait for it.
+        let free_apertures = match req.static_preshape {
+            true => Vec::new(),
+            false => {
+                self.preshape
+                    .rollout_free(&run(req.fingers_start, &finger_goals))?
+                    .y
+            }
+        };
+        let apertures_at = |k: usize| -> &[f64] {
+            match req.static_preshape {
+                true => req.fingers_start,
+                false => &free_apertures[k.min(free_apertures.len() - 1)],
+            }
+        };
+        let step_of = |t: f64| (t / req.dt).round() as usize;
+        let task_push = |q: &[f64], k: usize, x: f64| -> Vector3<f64> {
+            let palm = Isometry3::translation(q[0], q[1], q[2]);
+            let points = hand.contact_points(&palm, apertures_at(k));
+            self.reach_push(&points, x, &task_obstacles)
+        };
+        // The transport first: its field depends on where the hand's points are.
         let transport = self
             .transport
-            .rollout(&run(&s[..], &g[..]), &mut |_, x, y, _| {
+            .rollout(&run(&s[..], &g[..]), &mut |t, x, y, _| {
                 if !reach_on {
                     return vec![0.0; 3];
                 }
-                let u = self.reach_push(&Vector3::new(y[0], y[1], y[2]), x, &task_obstacles);
+                let u = task_push(y, step_of(t), x);
                 vec![u.x, u.y, u.z]
             })?;
         // Then the fingers, each pushed open by the edges near its tip, on the same clock.
-        let step_of = |t: f64| ((t / req.dt).round() as usize).min(transport.y.len() - 1);
+        let step_of = |t: f64| step_of(t).min(transport.y.len() - 1);
         let palm_of = |k: usize| {
             let q = &transport.y[k];
             palm_at(&Vector3::new(q[0], q[1], q[2]))
         };
-        let preshape =
-            self.preshape
-                .rollout(&run(req.fingers_start, &finger_goals), &mut |t, x, y, _| {
-                    if !fingers_on {
-                        return vec![0.0; n];
-                    }
-                    let palm = palm_of(step_of(t));
-                    (0..n)
-                        .map(|f| self.finger_push(hand, &palm, f, y[f], x, &object))
-                        .collect()
-                })?;
+        let apertures = match req.static_preshape {
+            true => vec![req.fingers_start.to_vec(); transport.y.len()],
+            false => {
+                self.preshape
+                    .rollout(&run(req.fingers_start, &finger_goals), &mut |t, x, y, _| {
+                        if !fingers_on {
+                            return vec![0.0; n];
+                        }
+                        let palm = palm_of(step_of(t));
+                        (0..n)
+                            .map(|f| self.finger_push(hand, &palm, f, y[f], x, &object))
+                            .collect()
+                    })?
+                    .y
+            }
+        };
         // The pushes at the set-points, for recordings and clients.
         let (mut reach_push, mut finger_push) = (Vec::new(), Vec::new());
         if req.record_pushes {
             for (k, q) in transport.y.iter().enumerate() {
                 let x = transport.x[k];
                 let u = if reach_on {
-                    self.reach_push(&Vector3::new(q[0], q[1], q[2]), x, &task_obstacles)
+                    task_push(q, k, x)
                 } else {
                     Vector3::zeros()
                 };
@@ -305,7 +354,7 @@ impl ReachModel {
                 finger_push.push(
                     (0..n)
                         .map(|f| match fingers_on {
-                            true => self.finger_push(hand, &palm, f, preshape.y[k][f], x, &object),
+                            true => self.finger_push(hand, &palm, f, apertures[k][f], x, &object),
                             false => 0.0,
                         })
                         .collect(),
@@ -316,7 +365,7 @@ impl ReachModel {
             t: transport.t,
             phase: transport.x,
             palm: (0..transport.y.len()).map(palm_of).collect(),
-            apertures: preshape.y,
+            apertures,
             reach_push,
             finger_push,
             fields_active: reach_on || fingers_on,
@@ -325,11 +374,17 @@ impl ReachModel {
         })
     }
 
-    /// The reaching field's coupling term at task-frame position `q` and phase `x`: the term
-    /// −τ⁻² u is added to the transformation system, and a push is −u / s(x).
-    fn reach_push(&self, q: &Vector3<f64>, x: f64, task_obstacles: &[Ecvd]) -> Vector3<f64> {
+    /// The reaching field's coupling term on the hand whose points meeting clutter are
+    /// `points` (task frame) at phase `x`: the term −τ⁻² u is added to the transformation
+    /// system, and a push is −u / s(x).
+    fn reach_push(&self, points: &[Vector3<f64>], x: f64, task_obstacles: &[Ecvd]) -> Vector3<f64> {
         let k = self.reach_schedule.strength(&self.transport.basis, x);
-        -k * self.reach_field.push(q, task_obstacles)
+        // Outside its window the schedule is a Gaussian tail: skip the sum over every point
+        // and descriptor where it could not move the hand by a nanometre.
+        if k < 1e-9 {
+            return Vector3::zeros();
+        }
+        -k * self.reach_field.hand_push(points, task_obstacles)
     }
 
     /// The finger field's coupling term of finger `f` at `aperture` (the object's descriptors
@@ -445,7 +500,7 @@ mod tests {
             preshape,
             reach_field: ReachField {
                 rho: 2.0,
-                sigma_d: 0.05,
+                sigma_d: 0.03,
                 widths: Vector3::new(0.1, 0.1, 0.1),
             },
             finger_field: FingerField {
@@ -473,6 +528,7 @@ mod tests {
             approach: Vector3::new(1.0, 0.0, 0.0),
             fingers_start: &FINGERS_START,
             fingers_goal: Some(&FINGERS_GOAL),
+            static_preshape: false,
             // The same edges as obstacles and as the object: the switches pick the field.
             obstacles: ecvds,
             object: ecvds,
@@ -511,13 +567,18 @@ mod tests {
             .collect()
     }
 
-    /// Clutter 2 cm beside the path's middle, on the far side from the start (task Y).
-    const POST: (f64, f64) = (0.2, 0.07);
+    /// Clutter beside the path's middle, on the far side from the start (task Y), where the
+    /// free hand's opened fingertip passes it by 4 mm.
+    const POST: (f64, f64) = (0.2, 0.15);
 
+    /// The closest any of the hand's contact points comes to the post (seen from above).
     fn distance_to_post(plan: &ReachPlan) -> f64 {
+        let post = nalgebra::Vector2::new(POST.0, POST.1);
         plan.palm
             .iter()
-            .map(|p| (p.translation.vector.xy() - nalgebra::Vector2::new(POST.0, POST.1)).norm())
+            .zip(&plan.apertures)
+            .flat_map(|(palm, a)| ToyHand.contact_points(palm, a))
+            .map(|p| (p.xy() - post).norm())
             .fold(f64::INFINITY, f64::min)
     }
 
@@ -563,8 +624,8 @@ mod tests {
         assert!(pushed.fields_active);
         ends_at_goal(&pushed, &req);
         let (d0, d1) = (distance_to_post(&free), distance_to_post(&pushed));
-        // Measured: 3.4 cm without the field, 7.4 cm with it.
-        assert!(d1 > d0 + 0.02, "free {d0} m, with the field {d1} m");
+        // Measured: the closest hand point 4 mm from it without the field, 5.1 cm with it.
+        assert!(d1 > d0 + 0.03, "free {d0} m, with the field {d1} m");
     }
 
     #[test]

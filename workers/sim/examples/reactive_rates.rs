@@ -1,7 +1,9 @@
 //! Clutter-contact, knock-over and lift rates of the reactive reach against the static
 //! preshape on the same seeds: `cargo run --release -p prehend-sim --example reactive_rates
 //! [FIRST_SEED] [N] [CLUTTER] [VIEWS] [ETA_PERCENT] [CLEARANCE_MM]`. Prints one line per
-//! condition. CLEARANCE_MM overrides the finger goals' tuned clearance (for tuning).
+//! condition. CLEARANCE_MM overrides the finger goals' tuned clearance, and the environment's
+//! `REACH_RHO`, `REACH_SIGMA_D` and `REACH_WIDTH` (m) the reaching field's (for tuning, on tuning
+//! seeds only); `ARMS=fields,no-fields` runs those conditions only.
 
 use prehend_protocol::kinds::reactive::{ClutterContact, ReachCondition, ReactiveSpec};
 use prehend_sim::kinds::reactive::{demonstrated_model, run};
@@ -19,11 +21,26 @@ fn main() {
     if let Some(mm) = args.next() {
         model.model.finger_goal.clearance = mm as f64 / 1000.0;
     }
-    let conditions = ReachCondition::ALL.map(|c| (c.name(), c));
+    let env = |k: &str| std::env::var(k).ok().map(|v| v.parse::<f64>().expect(k));
+    let field = &mut model.model.reach_field;
+    field.rho = env("REACH_RHO").unwrap_or(field.rho);
+    field.sigma_d = env("REACH_SIGMA_D").unwrap_or(field.sigma_d);
+    if let Some(w) = env("REACH_WIDTH") {
+        field.widths = nalgebra::Vector3::repeat(w);
+    }
+    let only = std::env::var("ARMS").ok();
+    let conditions = ReachCondition::ALL
+        .into_iter()
+        .filter(|c| {
+            only.as_ref()
+                .is_none_or(|o| o.split(',').any(|n| n == c.name()))
+        })
+        .map(|c| (c.name(), c));
     println!(
-        "seeds {first}..{}, {clutter} clutter items, {views} view(s), eta {eta}, finger-goal clearance {} m",
+        "seeds {first}..{}, {clutter} clutter items, {views} view(s), eta {eta}, finger-goal clearance {} m, reach field {:?}",
         first + n,
-        model.model.finger_goal.clearance
+        model.model.finger_goal.clearance,
+        model.model.reach_field
     );
     for (name, condition) in conditions {
         let (mut glancing, mut hard, mut knocked, mut lifted, mut gap) = (0, 0, 0, 0, 0.0);

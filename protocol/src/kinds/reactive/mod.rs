@@ -57,10 +57,11 @@ impl Arm {
 pub struct ReactiveTable {
     /// Trials per arm; trial `s` of every arm runs seed `first_seed + s`.
     pub seeds: u32,
-    /// The first trial seed. 2000 onwards are the held-out seeds of docs/reactive.md; the
-    /// parameters were chosen on 1000–1019.
+    /// The first trial seed. 7000–7199 are the report seeds of docs/reactive.md, named before
+    /// any report run in the ring scene; its parameters were chosen on 5000–5099 (and the
+    /// earlier flank scene's on 1000–1019, reported on 2000–2049).
     pub first_seed: u64,
-    /// Clutter items around the object.
+    /// Clutter items on the ring around the object.
     pub clutter: u32,
     pub arms: Vec<Arm>,
 }
@@ -68,9 +69,9 @@ pub struct ReactiveTable {
 impl Default for ReactiveTable {
     fn default() -> Self {
         Self {
-            seeds: 50,
-            first_seed: 2000,
-            clutter: 8,
+            seeds: 200,
+            first_seed: 7000,
+            clutter: 12,
             arms: full_arms(),
         }
     }
@@ -142,11 +143,12 @@ impl Params for ReactiveParams {
 pub static BUILTINS: &[Builtin] = &[
     Builtin {
         name: "reactive-quick",
-        doc: "reactive reaching through 8 clutter items: fields against the static preshape and the bare motor primitives, 10 seeds each",
+        doc: "reactive reaching into a ring of 12 clutter items: fields against the static preshape and the bare motor primitives, 10 tuning seeds each",
         params: || {
             KindParams::Reactive(ReactiveParams {
                 reactive: ReactiveTable {
                     seeds: 10,
+                    first_seed: 5000,
                     arms: vec![
                         Arm::new(ReachCondition::Fields),
                         Arm::new(ReachCondition::StaticPreshape),
@@ -159,7 +161,7 @@ pub static BUILTINS: &[Builtin] = &[
     },
     Builtin {
         name: "reactive-full",
-        doc: "seed 002's protocol: 50 held-out seeds per arm; fields, each field alone, none, the static preshape, eta 0 and 0.5, three views",
+        doc: "seed 002's protocol: 200 report seeds per arm; fields, each field alone, none, the static preshapes (widest and the demonstration's final aperture, without and with the reaching field), eta 0 and 0.5, three views",
         params: || KindParams::Reactive(ReactiveParams::default()),
     },
 ];

@@ -9,25 +9,41 @@ use crate::work::ModelRef;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReachCondition {
-    /// Both fields: the paper's method.
+    /// Both fields and the dynamic preshape: the paper's method.
     Fields,
     /// The reaching field only.
     ReachField,
     /// The finger field only.
     FingerField,
-    /// The motor primitives alone.
+    /// The motor primitives alone (dynamic preshape, no fields).
     NoFields,
-    /// The paper's baseline: the same transport, the fingers held at a static wide preshape.
+    /// The paper's baseline: no fields, the fingers held at a static wide preshape (the
+    /// demonstration's widest opening).
     StaticPreshape,
+    /// The reaching field with the fingers held at the static wide preshape.
+    FieldsStaticPreshape,
+    /// No fields, the fingers held at the demonstration's own final aperture.
+    StaticFinalPreshape,
+}
+
+/// Where a static preshape holds the fingers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StaticAperture {
+    /// The demonstration's widest opening.
+    Widest,
+    /// The demonstration's final aperture (its preshape at contact).
+    DemoFinal,
 }
 
 impl ReachCondition {
-    pub const ALL: [ReachCondition; 5] = [
+    pub const ALL: [ReachCondition; 7] = [
         Self::Fields,
         Self::ReachField,
         Self::FingerField,
         Self::NoFields,
         Self::StaticPreshape,
+        Self::FieldsStaticPreshape,
+        Self::StaticFinalPreshape,
     ];
     pub fn name(self) -> &'static str {
         match self {
@@ -36,15 +52,26 @@ impl ReachCondition {
             Self::FingerField => "finger-field",
             Self::NoFields => "no-fields",
             Self::StaticPreshape => "static-preshape",
+            Self::FieldsStaticPreshape => "fields-static-preshape",
+            Self::StaticFinalPreshape => "static-final-preshape",
         }
     }
     /// Whether the reaching and the finger field act.
     pub fn switches(self) -> (bool, bool) {
         match self {
             Self::Fields => (true, true),
-            Self::ReachField => (true, false),
+            Self::ReachField | Self::FieldsStaticPreshape => (true, false),
             Self::FingerField => (false, true),
-            Self::NoFields | Self::StaticPreshape => (false, false),
+            Self::NoFields | Self::StaticPreshape | Self::StaticFinalPreshape => (false, false),
+        }
+    }
+    /// Where the fingers are held, for the static preshapes (`None`: the preshape primitive
+    /// moves them).
+    pub fn static_aperture(self) -> Option<StaticAperture> {
+        match self {
+            Self::StaticPreshape | Self::FieldsStaticPreshape => Some(StaticAperture::Widest),
+            Self::StaticFinalPreshape => Some(StaticAperture::DemoFinal),
+            _ => None,
         }
     }
 }

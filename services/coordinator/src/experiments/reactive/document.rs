@@ -37,6 +37,8 @@ fn colour(condition: ReachCondition) -> u8 {
         ReachCondition::FingerField => palette::PURPLE,
         ReachCondition::NoFields => palette::ORANGE,
         ReachCondition::StaticPreshape => palette::RED,
+        ReachCondition::FieldsStaticPreshape => palette::CYAN,
+        ReachCondition::StaticFinalPreshape => palette::BROWN,
     }
 }
 

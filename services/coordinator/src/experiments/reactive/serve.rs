@@ -111,7 +111,9 @@ pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, Erro
     // Planning costs set-points × descriptors near every finger and the hand; refuse what
     // would hold the coordinator up.
     let steps = REACH_TAUS * model.transport.tau / dt;
-    let work = steps * (obstacles.len() + fingers * object.len()) as f64;
+    // The reaching field acts on the palm and three points per finger (`contact_points`).
+    let hand_points = 1 + 3 * fingers;
+    let work = steps * (hand_points * obstacles.len() + fingers * object.len()) as f64;
     if work > MAX_QUERY_WORK {
         return Err(bad(format!(
             "{} obstacle and {} object descriptors at dt = {dt} s are too much work for one query ({work:.0} > {MAX_QUERY_WORK:.0} set-point × descriptor evaluations); send fewer descriptors or a larger dt",
@@ -125,6 +127,7 @@ pub(super) fn policy(stored: &StoredReach, query: &[u8]) -> Result<Vec<u8>, Erro
         approach,
         fingers_start: &model.preshape.demo_start,
         fingers_goal: None,
+        static_preshape: false,
         obstacles: &obstacles,
         object: &object,
         eta,

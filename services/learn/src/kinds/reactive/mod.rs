@@ -12,15 +12,17 @@ use crate::fields::{FingerField, ReachField};
 use crate::finger_goal::ContactGoal;
 use crate::reach::{HandKinematics, ReachModel};
 
-/// The fields' parameters, chosen on the tuning seeds 1000–1019 (docs/reactive.md): the reaching
-/// field's scale ρ, distance σ_d and kernel widths; the finger field's ρ, contact-plane σ_c and
-/// widths (thin across the finger, long along it); and the finger goals' contact-plane weights
-/// and clearance.
+/// The fields' parameters (docs/reactive.md): the reaching field's scale ρ, distance σ_d and
+/// kernel widths, chosen for the ring scene on tuning seeds 5000–5039 with 12 items (σ_d = 3 cm:
+/// the kernel's push peaks at σ_d from an edge, so a point near clutter is pushed hardest, not one
+/// 5 cm off; ρ from 1 to 8 and σ_d from 3 to 5 cm all gave 17.5–25% contact there); the finger
+/// field's ρ, contact-plane σ_c and widths (thin across the finger, long along it) and the finger
+/// goals' contact-plane weights and clearance, chosen on seeds 1000–1019 in the earlier scene.
 pub fn tuned_fields() -> (ReachField, FingerField, ContactGoal) {
     (
         ReachField {
             rho: 2.0,
-            sigma_d: 0.05,
+            sigma_d: 0.03,
             widths: Vector3::new(0.1, 0.1, 0.1),
         },
         FingerField {

@@ -25,6 +25,7 @@
 //! 5. **lift and shake** ([`crate::physical`]), the touching fingers pressing with the hand's
 //!    grip force.
 
+pub mod clutter;
 pub mod ecvd;
 pub mod reach_kinematics;
 pub mod reach_timeline;
@@ -36,7 +37,7 @@ use prehend_learn::task_frame::TaskFrame;
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use prehend_protocol::kinds::reactive::{
     ClutterContact, DEMO, DemoOutcome, DemoSpec, FingerTable, HandTable, PATH_POINTS, REACH_TAUS,
-    ReachCondition, ReactiveOutcome, ReactiveSpec,
+    ReactiveOutcome, ReactiveSpec, StaticAperture,
 };
 use prehend_protocol::work::ModelRef;
 use rand::Rng;
@@ -56,18 +57,8 @@ use reach_timeline::{SetPoint, Timeline};
 
 pub use prehend_protocol::kinds::reactive::OBJECT_RADIUS_M;
 pub const OBJECT_HEIGHT_M: f64 = 0.25;
-/// Clutter stands beside the hand's way in (seen from above): its near sides between
-/// [`CORRIDOR_CLEAR_M`] and that plus [`FLANK_M`] off the line from the start to the goal,
-/// from [`FLANK_FROM`] to [`FLANK_TO`] of the way. The corridor is wider than the narrow hand
-/// (palm and fingers at the demonstration's early apertures span ±6–9 cm) and narrower than the
-/// hand opened wide (±14 cm): the paper's "dense enough that a static preshape collides in most
-/// trials". The last part of the way, where any grasp opens the hand, is left free.
-pub const CORRIDOR_CLEAR_M: f64 = 0.09;
-pub const FLANK_M: f64 = 0.06;
-pub const FLANK_FROM: f64 = 0.15;
-pub const FLANK_TO: f64 = 0.7;
-/// Clutter heights: tall enough that most items reach the hand at the grasp height.
-pub const CLUTTER_HEIGHT_M: (f64, f64) = (0.10, 0.22);
+/// Draws of the approach before the roomiest is taken ([`draw_reach`]).
+pub const APPROACH_TRIES: usize = 64;
 /// The grasp heights on the object's axis.
 pub const GRASP_HEIGHT_M: (f64, f64) = (0.12, 0.18);
 /// The palm's face stops this far from the object's surface.
@@ -186,51 +177,36 @@ fn simulate(
         Hand::builtin(HandKind::Barrett).map_err(|e| TrialError::InvalidSpec(e.to_string()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
 
-    // Where and how to reach.
-    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
-    let descent = rng.random_range(5f64.to_radians()..25f64.to_radians());
-    let height = rng.random_range(GRASP_HEIGHT_M.0..GRASP_HEIGHT_M.1);
-    let approach = Vector3::new(
-        descent.cos() * azimuth.cos(),
-        descent.cos() * azimuth.sin(),
-        -descent.sin(),
-    );
-    let centre = Vector3::new(0.0, 0.0, height);
-    // Back along the approach until the tilted palm's near edge clears the object too.
-    let [_, palm_width, palm_half] = hand.desc.palm_half_extents;
-    let flat = Vector3::new(approach.x, approach.y, 0.0).normalize();
-    let stand_off = (OBJECT_RADIUS_M + palm_half + PALM_CLEARANCE_M) / descent.cos()
-        + palm_width * descent.tan();
-    let goal = centre - approach * stand_off;
-    let side = Vector3::new(-flat.y, flat.x, 0.0);
-    let back = rng.random_range(START_BACK_M.0..START_BACK_M.1);
-    let start = goal - approach * back + side * START_SIDE_M;
-
     let sim_hand = SimHand {
         hand: &hand,
         posture: power_posture(&hand),
     };
-    let static_preshape = matches!(spec.condition, ReachCondition::StaticPreshape);
-    // The apertures the model's demonstration starts and ends at.
-    let first = if static_preshape {
-        DEMO_WIDEST
-    } else {
-        model.preshape.demo_start[0]
+    // The clutter first, then a way in to the object between it.
+    let items = clutter::draw_ring(&mut rng, spec.clutter as usize, OBJECT_RADIUS_M);
+    let Reach {
+        azimuth,
+        approach,
+        centre,
+        goal,
+        start,
+        frame,
+    } = draw_reach(&mut rng, &sim_hand, &items)?;
+
+    let first = match spec.condition.static_aperture() {
+        Some(StaticAperture::Widest) => DEMO_WIDEST,
+        Some(StaticAperture::DemoFinal) => model.preshape.demo_goal[0],
+        None => model.preshape.demo_start[0],
     };
     let fingers = hand.fingers.len();
     let fingers_start = vec![first; fingers];
 
     // The scene, the object free to tip, the clutter around it.
     // The hand waits at the start, facing as the plan will have it (the task frame's axes).
-    let frame = TaskFrame::new(start, goal, approach)
-        .map_err(|e| TrialError::InvalidSpec(format!("approach: {e}")))?;
     let start_palm = Isometry3::from_parts(start.into(), frame.orientation());
     let object = object();
     let mut scene = Scene::new(hand.clone(), &object, &SimHand::palm(&start_palm))?;
-    // The object's model descriptors (drawn first: the clutter's seeded placement follows).
     let object_ecvds = model_ecvds(&scene, &centre, &mut rng);
-    let clutter_footprints =
-        place_clutter(&mut scene, &mut rng, spec.clutter as usize, &start, &goal);
+    let clutter_footprints = clutter::insert(&mut scene, &items);
 
     // Sense the clutter.
     let config = EcvdConfig::default();
@@ -254,6 +230,7 @@ fn simulate(
         approach,
         fingers_start: &fingers_start,
         fingers_goal: None,
+        static_preshape: spec.condition.static_aperture().is_some(),
         obstacles: &obstacle_ecvds,
         object: &object_ecvds,
         eta: spec.eta,
@@ -288,13 +265,7 @@ fn simulate(
     });
 
     // Reach.
-    let at_start = |k: usize| {
-        if static_preshape {
-            fingers_start.clone()
-        } else {
-            plan.apertures[k].clone()
-        }
-    };
+    let at_start = |k: usize| plan.apertures[k].clone();
     let setpoint = |k: usize| SetPoint {
         phase: plan.phase[k],
         palm: (&plan.palm[k]).into(),
@@ -436,49 +407,81 @@ fn simulate(
     Ok((outcome, timeline))
 }
 
+/// A trial's way in to the object.
+struct Reach {
+    azimuth: f64,
+    approach: Vector3<f64>,
+    /// The grasp's centre on the object's axis.
+    centre: Vector3<f64>,
+    goal: Vector3<f64>,
+    start: Vector3<f64>,
+    frame: TaskFrame,
+}
+
+/// Draws the approach (azimuth, descent 5–25°, grasp height, the start 20–40 cm back) until
+/// the hand has room among `items` at its goal and where it waits at the start
+/// ([`clutter::grasp_room`]); after
+/// [`APPROACH_TRIES`] draws, the roomiest of them.
+fn draw_reach(
+    rng: &mut ChaCha8Rng,
+    hand: &SimHand,
+    items: &[clutter::Item],
+) -> Result<Reach, TrialError> {
+    let [_, palm_width, palm_half] = hand.hand.desc.palm_half_extents;
+    let (closed, _) = hand.aperture_range();
+    let mut best: Option<(f64, Reach)> = None;
+    for _ in 0..APPROACH_TRIES {
+        let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
+        let descent = rng.random_range(5f64.to_radians()..25f64.to_radians());
+        let height = rng.random_range(GRASP_HEIGHT_M.0..GRASP_HEIGHT_M.1);
+        let back = rng.random_range(START_BACK_M.0..START_BACK_M.1);
+        let approach = Vector3::new(
+            descent.cos() * azimuth.cos(),
+            descent.cos() * azimuth.sin(),
+            -descent.sin(),
+        );
+        let centre = Vector3::new(0.0, 0.0, height);
+        // Back along the approach until the tilted palm's near edge clears the object too.
+        let flat = Vector3::new(approach.x, approach.y, 0.0).normalize();
+        let stand_off = (OBJECT_RADIUS_M + palm_half + PALM_CLEARANCE_M) / descent.cos()
+            + palm_width * descent.tan();
+        let goal = centre - approach * stand_off;
+        let side = Vector3::new(-flat.y, flat.x, 0.0);
+        let start = goal - approach * back + side * START_SIDE_M;
+        let frame = TaskFrame::new(start, goal, approach)
+            .map_err(|e| TrialError::InvalidSpec(format!("approach: {e}")))?;
+        let palm = Isometry3::from_parts(goal.into(), frame.orientation());
+        let mut room = clutter::grasp_room(hand, &palm, &approach, (closed, DEMO_WIDEST));
+        // And the hand waits in free space at the start.
+        let waiting = Isometry3::from_parts(start.into(), frame.orientation());
+        room.extend(clutter::grasp_room(
+            hand,
+            &waiting,
+            &approach,
+            (closed, DEMO_WIDEST),
+        ));
+        let clearance = clutter::clearance(&room, items);
+        let reach = Reach {
+            azimuth,
+            approach,
+            centre,
+            goal,
+            start,
+            frame,
+        };
+        if clearance > clutter::ROOM_MARGIN_M {
+            return Ok(reach);
+        }
+        if best.as_ref().is_none_or(|(c, _)| clearance > *c) {
+            best = Some((clearance, reach));
+        }
+    }
+    Ok(best.expect("at least one try").1)
+}
+
 /// [`PATH_POINTS`] steps of a plan of `n`, evenly spaced from the first to the last.
 fn path_steps(n: usize) -> impl Iterator<Item = usize> {
     (0..PATH_POINTS).map(move |i| i * (n - 1) / (PATH_POINTS - 1))
-}
-
-/// Places `n` clutter items (3–5 cm across, [`CLUTTER_HEIGHT_M`] tall, boxes or cylinders)
-/// flanking the reach from `start` to `goal`, not overlapping each other or the object; returns
-/// the footprints of those that found room (50 tries each): (x, y, radius of a circle round it).
-pub fn place_clutter(
-    scene: &mut Scene,
-    rng: &mut ChaCha8Rng,
-    n: usize,
-    start: &Vector3<f64>,
-    goal: &Vector3<f64>,
-) -> Vec<[f64; 3]> {
-    let (s, g) = (start.xy(), goal.xy());
-    let across = {
-        let d = (g - s).normalize();
-        ::nalgebra::Vector2::new(-d.y, d.x)
-    };
-    let mut placed: Vec<(::nalgebra::Vector2<f64>, f64)> = Vec::new();
-    for _ in 0..n {
-        for _ in 0..50 {
-            let size = rng.random_range(0.03..0.05);
-            let rad = 0.75 * size;
-            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-            let off = rng.random_range(CORRIDOR_CLEAR_M..CORRIDOR_CLEAR_M + FLANK_M) + rad;
-            let p = s + (g - s) * rng.random_range(FLANK_FROM..FLANK_TO) + across * (side * off);
-            let clear_of_object = p.norm() > OBJECT_RADIUS_M + rad + 0.01;
-            let clear_of_others = placed.iter().all(|(q, r)| (p - q).norm() > r + rad + 0.005);
-            if !(clear_of_object && clear_of_others) {
-                continue;
-            }
-            let height = rng.random_range(CLUTTER_HEIGHT_M.0..CLUTTER_HEIGHT_M.1);
-            let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-            let cylinder = rng.random_bool(0.5);
-            scene.insert_clutter_item(p.x, p.y, yaw, size, height, cylinder);
-            placed.push((p, rad));
-            break;
-        }
-    }
-    scene.register_clutter();
-    placed.iter().map(|(p, r)| [p.x, p.y, *r]).collect()
 }
 
 /// The open hand with fingers 1 and 2 spread side by side, opposite the thumb (the BH8's
@@ -587,6 +590,7 @@ impl crate::Simulate for prehend_protocol::kinds::reactive::ReactiveSpec {
 mod tests {
     use super::*;
     use ::nalgebra::UnitQuaternion;
+    use prehend_protocol::kinds::reactive::ReachCondition;
 
     fn spec(seed: u64, condition: ReachCondition) -> ReactiveSpec {
         ReactiveSpec {
@@ -703,25 +707,32 @@ mod tests {
         assert!(matches!(run(&bad, &model), Err(TrialError::InvalidSpec(_))));
     }
 
-    /// Flanking clutter is hit by a hand held wide open all the way in far more often than by
-    /// the demonstrated preshape, which opens late (tuning seeds 1000–1019 measured 65% against
-    /// 5%; docs/reactive.md reports held-out seeds).
+    /// In the ring of clutter the bare primitive's own path meets clutter, and the reaching
+    /// field is what keeps the hand off it (tuning seeds 5000–5009, 12 items, measured: no
+    /// fields 8 of 10, fields 2, the static wide preshape 10; docs/reactive.md reports other
+    /// seeds).
     #[test]
-    fn the_static_preshape_hits_flanking_clutter_more_often_than_the_demonstrated_one() {
+    fn without_fields_the_hand_meets_the_clutter_ring_and_the_fields_keep_it_off() {
         let model = demonstrated_model();
         let hits = |condition| {
-            (1000..1010)
+            (5000..5010)
                 .filter(|seed| {
-                    let o = run(&spec(*seed, condition), &model).unwrap();
+                    let o = run(
+                        &ReactiveSpec {
+                            clutter: 12,
+                            ..spec(*seed, condition)
+                        },
+                        &model,
+                    )
+                    .unwrap();
                     o.clutter_contact != ClutterContact::None
                 })
                 .count()
         };
-        let fields = ReachCondition::Fields;
-        let (wide, demonstrated) = (hits(ReachCondition::StaticPreshape), hits(fields));
+        let (bare, fields) = (hits(ReachCondition::NoFields), hits(ReachCondition::Fields));
         assert!(
-            wide >= 6 && demonstrated <= 2,
-            "{wide} against {demonstrated} of 10"
+            bare >= 6 && fields <= 3,
+            "no fields {bare}, fields {fields} of 10"
         );
     }
 }
