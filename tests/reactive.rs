@@ -117,7 +117,7 @@ fn reactive_quick_survives_a_restart_and_serves_reaches() {
     let png = out.join("reactive-paths.png");
     assert!(std::fs::metadata(&png).unwrap().len() > 1000, "{png:?}");
 
-    // Item 1 is seed 2000's reach with both fields: drawn, and recorded for rerun, whose own
+    // Item 1 is seed 5000's reach with both fields: drawn, and recorded for rerun, whose own
     // reader must accept the file and find the scene, the descriptors and the fields in it.
     let show = c.dir.path().join("show");
     let rrd = show.join("reach.rrd");

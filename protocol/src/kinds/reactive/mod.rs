@@ -179,8 +179,8 @@ kind = "reactive"
 
 [reactive]
 seeds = 50
-first_seed = 2000
-clutter = 8
+first_seed = 7000
+clutter = 12
 
 [[reactive.arms]]
 condition = "fields"
@@ -202,7 +202,7 @@ condition = "static-preshape"
             .unwrap_err()
             .to_string();
         assert!(e.contains("feilds"), "{e}");
-        let bad = text.replace("clutter = 8", "clutter = 99");
+        let bad = text.replace("clutter = 12", "clutter = 99");
         let e = crate::experiment::ExperimentSpec::from_toml(&bad)
             .unwrap_err()
             .to_string();
@@ -213,7 +213,7 @@ condition = "static-preshape"
     fn arms_are_named_and_checked() {
         let p = ReactiveParams::default();
         p.validate().unwrap();
-        assert_eq!(p.total(), 1 + 50 * 8);
+        assert_eq!(p.total(), 1 + 200 * 10);
         let names: Vec<String> = p.reactive.arms.iter().map(Arm::name).collect();
         assert_eq!(names[0], "fields");
         assert!(names.contains(&"fields-eta0.5".to_string()));

@@ -76,9 +76,9 @@ fn the_demonstration_comes_first_then_every_arm_on_the_same_seeds() {
         })
         .collect();
     // Seed-major: each seed runs every arm before the next seed starts.
-    assert_eq!(specs[0].seed, 2000);
-    assert_eq!(specs[1].seed, 2000);
-    assert_eq!(specs[3].seed, 2001);
+    assert_eq!(specs[0].seed, 5000);
+    assert_eq!(specs[1].seed, 5000);
+    assert_eq!(specs[3].seed, 5001);
     assert_ne!(specs[0].condition, specs[1].condition);
     assert!(specs.iter().all(|s| s.model == model_ref()));
     assert!(matches!(
@@ -314,7 +314,7 @@ fn the_report_validates_with_and_without_data() {
     absorb_demo(&mut exp);
     let reaches = items(exp.plan(ctx(1, 0), &mut Effects::default()).unwrap());
     let mut fx = Effects::default();
-    // Two real reaches (seed 2000, the first two arms) from the simulator.
+    // Two real reaches (seed 5000, the first two arms) from the simulator.
     let stored = exp.learned.stored.clone().unwrap();
     for (i, p) in reaches.iter().take(2).enumerate() {
         let TrialSpec::Reactive(spec) = &p.spec else {
