@@ -64,7 +64,24 @@ pub struct ReactiveTable {
     /// Clutter items on the ring around the object.
     pub clutter: u32,
     pub arms: Vec<Arm>,
+    /// The difficulty sweep's clutter densities: after the main seeds, every arm runs
+    /// `sweep_seeds` more seeds (the same ones at every density) with each of these item
+    /// counts. Empty: no sweep.
+    pub sweep: Vec<u32>,
+    pub sweep_seeds: u32,
 }
+
+impl ReactiveTable {
+    /// Reaches at the main density, and in the sweep.
+    pub fn main_reaches(&self) -> u64 {
+        u64::from(self.seeds) * self.arms.len() as u64
+    }
+    pub fn sweep_reaches(&self) -> u64 {
+        self.sweep.len() as u64 * u64::from(self.sweep_seeds) * self.arms.len() as u64
+    }
+}
+
+pub const MAX_SWEEP: usize = 8;
 
 impl Default for ReactiveTable {
     fn default() -> Self {
@@ -73,6 +90,8 @@ impl Default for ReactiveTable {
             first_seed: 7000,
             clutter: 12,
             arms: full_arms(),
+            sweep: vec![0, 4, 8, 16, 24],
+            sweep_seeds: 40,
         }
     }
 }
@@ -120,6 +139,26 @@ impl Params for ReactiveParams {
                 t.arms.len()
             )));
         }
+        check_int("reactive", "sweep_seeds", t.sweep_seeds, 0, 100_000)?;
+        if t.sweep.len() > MAX_SWEEP {
+            return Err(ProtocolError::Spec(format!(
+                "[reactive] sweep: {} densities given, at most {MAX_SWEEP}",
+                t.sweep.len()
+            )));
+        }
+        for (k, d) in t.sweep.iter().enumerate() {
+            check_int("reactive", "sweep", *d, 0, MAX_CLUTTER)?;
+            if t.sweep[..k].contains(d) {
+                return Err(ProtocolError::Spec(format!(
+                    "[reactive] sweep lists {d} items twice"
+                )));
+            }
+        }
+        if !t.sweep.is_empty() && t.sweep_seeds == 0 {
+            return Err(ProtocolError::Spec(
+                "[reactive] a sweep needs sweep_seeds ≥ 1".into(),
+            ));
+        }
         let mut names: Vec<String> = Vec::new();
         for a in &t.arms {
             check_real("reactive.arms", "eta", a.eta, 0.0, 1.0, false)?;
@@ -135,8 +174,8 @@ impl Params for ReactiveParams {
         Ok(())
     }
     fn total(&self) -> u64 {
-        // The demonstration, then every arm on every seed.
-        1 + u64::from(self.reactive.seeds) * self.reactive.arms.len() as u64
+        // The demonstration, then every arm on every seed, then the sweep.
+        1 + self.reactive.main_reaches() + self.reactive.sweep_reaches()
     }
 }
 
@@ -149,6 +188,7 @@ pub static BUILTINS: &[Builtin] = &[
                 reactive: ReactiveTable {
                     seeds: 10,
                     first_seed: 5000,
+                    sweep: Vec::new(),
                     arms: vec![
                         Arm::new(ReachCondition::Fields),
                         Arm::new(ReachCondition::StaticPreshape),
@@ -161,7 +201,7 @@ pub static BUILTINS: &[Builtin] = &[
     },
     Builtin {
         name: "reactive-full",
-        doc: "seed 002's protocol: 200 report seeds per arm; fields, each field alone, none, the static preshapes (widest and the demonstration's final aperture, without and with the reaching field), eta 0 and 0.5, three views",
+        doc: "seed 002's protocol: 200 report seeds per arm, and a sweep of 0, 4, 8, 16 and 24 items on 40 more; fields, each field alone, none, the static preshapes (widest and the demonstration's final aperture, without and with the reaching field), eta 0 and 0.5, three views",
         params: || KindParams::Reactive(ReactiveParams::default()),
     },
 ];
@@ -196,7 +236,23 @@ condition = "static-preshape"
         };
         assert_eq!(p.reactive.arms.len(), 2);
         assert_eq!(p.reactive.arms[1], Arm::new(ReachCondition::StaticPreshape));
+        // The sweep's defaults are reactive-full's: 5 densities × 40 seeds × 2 arms.
+        assert_eq!(spec.total(), 1 + 100 + 400);
+        let no_sweep = text.replace("clutter = 12", "clutter = 12\nsweep = []");
+        let spec = crate::experiment::ExperimentSpec::from_toml(&no_sweep).unwrap();
         assert_eq!(spec.total(), 1 + 100);
+        for (bad, needle) in [
+            ("sweep = [0, 4, 4]", "4 items twice"),
+            ("sweep = [0, 99]", "sweep = 99"),
+            ("sweep = [1, 2, 3, 4, 5, 6, 7, 8, 9]", "at most 8"),
+            ("sweep = [4]\nsweep_seeds = 0", "sweep_seeds"),
+        ] {
+            let text = text.replace("clutter = 12", &format!("clutter = 12\n{bad}"));
+            let e = crate::experiment::ExperimentSpec::from_toml(&text)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle), "{bad}: {e}");
+        }
         let typo = text.replace("condition = \"fields\"", "condition = \"feilds\"");
         let e = crate::experiment::ExperimentSpec::from_toml(&typo)
             .unwrap_err()
@@ -213,7 +269,7 @@ condition = "static-preshape"
     fn arms_are_named_and_checked() {
         let p = ReactiveParams::default();
         p.validate().unwrap();
-        assert_eq!(p.total(), 1 + 200 * 10);
+        assert_eq!(p.total(), 1 + 200 * 10 + 5 * 40 * 10);
         let names: Vec<String> = p.reactive.arms.iter().map(Arm::name).collect();
         assert_eq!(names[0], "fields");
         assert!(names.contains(&"fields-eta0.5".to_string()));

@@ -8,7 +8,9 @@ use prehend_protocol::report::{
     Block, Document, Figure, Panel, Series, Style, Table, circle, palette,
 };
 
-use super::{ArmStats, EXAMPLES, Moments};
+use prehend_learn::mcnemar::exact_p;
+
+use super::{ArmStats, EXAMPLES, Learned, Moments, Reactive};
 
 fn rate(k: u64, n: u64) -> String {
     match wilson95(k, n) {
@@ -154,7 +156,102 @@ fn paths(table: &ReactiveTable, arms: &[ArmStats]) -> Option<Figure> {
     })
 }
 
-pub(super) fn document(table: &ReactiveTable, arms: &[ArmStats], fitted: bool) -> Document {
+/// The reference arm against every other on the main seeds: McNemar's exact test on the
+/// seeds where only one of the two touched clutter.
+fn paired(table: &ReactiveTable, learned: &Learned) -> Option<Table> {
+    let reference = Reactive::reference_arm(table);
+    let name = table.arms.get(reference)?.name();
+    let rows: Vec<Vec<String>> = table
+        .arms
+        .iter()
+        .zip(&learned.pairs)
+        .enumerate()
+        .filter(|(a, (_, p))| *a != reference && p.seeds > 0)
+        .map(|(_, (arm, p))| {
+            vec![
+                arm.name(),
+                p.seeds.to_string(),
+                p.only_reference.to_string(),
+                p.only_other.to_string(),
+                format!("{:.2e}", exact_p(p.only_reference, p.only_other)),
+            ]
+        })
+        .collect();
+    (!rows.is_empty()).then(|| Table {
+        caption: Some(format!(
+            "Paired on the main seeds: {name} against each arm. Clutter contact in only one of the two, and McNemar's exact two-sided p (binomial on the discordant seeds; seeds where either reach failed are left out)."
+        )),
+        header: [
+            "other arm",
+            "seeds both ran",
+            &format!("only {name} touched"),
+            "only the other touched",
+            "McNemar p",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+    })
+}
+
+/// Contact rate against clutter density, every arm: the sweep's densities and the main one.
+fn sweep(table: &ReactiveTable, learned: &Learned) -> Option<Figure> {
+    if table.sweep.is_empty() {
+        return None;
+    }
+    let series = table
+        .arms
+        .iter()
+        .enumerate()
+        .filter_map(|(a, arm)| {
+            let mut points: Vec<[f64; 2]> = table
+                .sweep
+                .iter()
+                .zip(&learned.sweep)
+                .filter(|(_, t)| t[a].n > 0)
+                .map(|(d, t)| [f64::from(*d), 100.0 * t[a].contact as f64 / t[a].n as f64])
+                .collect();
+            let main = &learned.arms[a];
+            if main.n > 0 && !table.sweep.contains(&table.clutter) {
+                let k = main.glancing + main.hard;
+                points.push([f64::from(table.clutter), 100.0 * k as f64 / main.n as f64]);
+            }
+            points.sort_by(|p, q| p[0].total_cmp(&q[0]));
+            (!points.is_empty()).then(|| Series {
+                label: arm.name(),
+                colour: colour(arm.condition),
+                style: if arm.eta != 1.0 || arm.views != 1 {
+                    Style::Dashed
+                } else {
+                    Style::Line
+                },
+                width: 2,
+                points,
+            })
+        })
+        .collect::<Vec<_>>();
+    (!series.is_empty()).then(|| Figure {
+        file: "reactive-sweep.png".into(),
+        caption: format!(
+            "Where each arm breaks: the share of reaches that touched clutter against the number of clutter items on the ring, {} seeds per density after the main ones (at {} items: the main seeds).",
+            table.sweep_seeds, table.clutter
+        ),
+        columns: 1,
+        panel_width: 640,
+        panel_height: 420,
+        panels: vec![Panel {
+            title: "clutter contact against clutter density".into(),
+            x_label: "clutter items".into(),
+            y_label: "reaches touching clutter (%)".into(),
+            x_range: None,
+            y_range: Some([0.0, 100.0]),
+            series,
+        }],
+    })
+}
+
+pub(super) fn document(table: &ReactiveTable, learned: &Learned) -> Document {
+    let (arms, fitted) = (&learned.arms[..], learned.stored.is_some());
     let header: Vec<String> = [
         "arm",
         "reaches",
@@ -237,6 +334,12 @@ pub(super) fn document(table: &ReactiveTable, arms: &[ArmStats], fitted: bool) -
             rows,
         }),
     ];
+    if let Some(t) = paired(table, learned) {
+        blocks.push(Block::Table(t));
+    }
+    if let Some(f) = sweep(table, learned) {
+        blocks.push(Block::Figure(f));
+    }
     if let Some(f) = paths(table, arms) {
         blocks.push(Block::Figure(f));
     }

@@ -22,7 +22,7 @@ use prehend_protocol::codec::{from_postcard, to_postcard};
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::reactive::ReactiveTable;
 use prehend_protocol::kinds::reactive::{
-    ClutterContact, DEMO, DemoOutcome, DemoSpec, ReactiveOutcome, ReactiveSpec,
+    ClutterContact, DEMO, DemoOutcome, DemoSpec, ReachCondition, ReactiveOutcome, ReactiveSpec,
 };
 use prehend_protocol::public::CurvePoint;
 use prehend_protocol::report::Document;
@@ -91,6 +91,24 @@ impl Moments {
     }
 }
 
+/// Reaches and clutter contacts of one arm at one density of the sweep.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Tally {
+    pub n: u64,
+    pub contact: u64,
+    pub lifted: u64,
+    pub failed: u64,
+}
+
+/// The reference arm against another on the main seeds where both ran: clutter contact in
+/// only one of the two (McNemar's discordant pairs), and the seeds both completed.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Pairs {
+    pub only_reference: u64,
+    pub only_other: u64,
+    pub seeds: u64,
+}
+
 /// Everything absorbing builds: what a checkpoint holds.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct Learned {
@@ -100,6 +118,13 @@ struct Learned {
     stored: Option<StoredReach>,
     demo_error: Option<String>,
     arms: Vec<ArmStats>,
+    /// By density, then arm.
+    sweep: Vec<Vec<Tally>>,
+    /// The reference arm against each arm (itself included, all zero).
+    pairs: Vec<Pairs>,
+    /// Main seeds with some arms still out: each arm's contact (`Some(None)`: the reach
+    /// failed). Seeds are planned one after another, so this holds the seeds in flight only.
+    pending: BTreeMap<u64, Vec<Option<Option<bool>>>>,
 }
 
 pub struct Reactive {
@@ -116,25 +141,80 @@ impl Reactive {
         let table = p.reactive.clone();
         let learned = Learned {
             arms: vec![ArmStats::default(); table.arms.len()],
+            sweep: vec![vec![Tally::default(); table.arms.len()]; table.sweep.len()],
+            pairs: vec![Pairs::default(); table.arms.len()],
             ..Learned::default()
         };
         Ok(Self { table, learned })
     }
 
     fn reaches(&self) -> u64 {
-        u64::from(self.table.seeds) * self.table.arms.len() as u64
+        self.table.main_reaches() + self.table.sweep_reaches()
     }
 
+    /// Reach `r`: the main seeds first, seed-major; then each density of the sweep in turn,
+    /// on the seeds after the main ones.
     fn reach_spec(&self, r: u64) -> ReactiveSpec {
-        let arms = self.table.arms.len() as u64;
-        let (s, arm) = (r / arms, &self.table.arms[(r % arms) as usize]);
+        let t = &self.table;
+        let arms = t.arms.len() as u64;
+        let main = t.main_reaches();
+        let (seed_index, clutter, within) = if r < main {
+            (r / arms, t.clutter, r % arms)
+        } else {
+            let r = r - main;
+            let block = u64::from(t.sweep_seeds) * arms;
+            let density = t.sweep[(r / block) as usize];
+            let r = r % block;
+            (u64::from(t.seeds) + r / arms, density, r % arms)
+        };
+        let arm = &t.arms[within as usize];
         ReactiveSpec {
-            seed: self.table.first_seed + s,
+            seed: t.first_seed + seed_index,
             condition: arm.condition,
             eta: arm.eta,
             views: arm.views,
-            clutter: self.table.clutter,
+            clutter,
             model: model_ref(),
+        }
+    }
+
+    /// The arm the paired tests compare every other against: the paper's method at the
+    /// default η and one view, else the first arm.
+    pub fn reference_arm(table: &ReactiveTable) -> usize {
+        table
+            .arms
+            .iter()
+            .position(|a| a.condition == ReachCondition::Fields && a.eta == 1.0 && a.views == 1)
+            .unwrap_or(0)
+    }
+
+    /// Notes arm `a`'s contact on main seed `s`; once every arm of the seed is in, counts its
+    /// discordant pairs against the reference arm.
+    fn pair(&mut self, s: u64, a: usize, contact: Option<bool>) {
+        let arms = self.table.arms.len();
+        let slots = self
+            .learned
+            .pending
+            .entry(s)
+            .or_insert_with(|| vec![None; arms]);
+        if slots[a].is_some() {
+            return;
+        }
+        slots[a] = Some(contact);
+        if slots.iter().any(Option::is_none) {
+            return;
+        }
+        let slots = self.learned.pending.remove(&s).unwrap_or_default();
+        let reference = Self::reference_arm(&self.table);
+        let Some(Some(r)) = slots[reference] else {
+            return;
+        };
+        for (pairs, slot) in self.learned.pairs.iter_mut().zip(&slots) {
+            if let Some(Some(o)) = slot {
+                pairs.seeds += 1;
+                pairs.only_reference += u64::from(r && !o);
+                pairs.only_other += u64::from(*o && !r);
+            }
         }
     }
 
@@ -161,12 +241,20 @@ impl Reactive {
         }
     }
 
-    /// A reach's (seed index, arm index), from its spec.
-    fn locate(&self, spec: &ReactiveSpec) -> Option<(u64, usize)> {
-        let a = self.table.arms.iter().position(|arm| {
+    /// A reach's place, from its spec: its arm, and a main seed index or a sweep density
+    /// index (`None` for a spec this experiment did not plan).
+    fn locate(&self, spec: &ReactiveSpec) -> Option<(Place, usize)> {
+        let t = &self.table;
+        let a = t.arms.iter().position(|arm| {
             arm.condition == spec.condition && arm.eta == spec.eta && arm.views == spec.views
         })?;
-        Some((spec.seed.checked_sub(self.table.first_seed)?, a))
+        let s = spec.seed.checked_sub(t.first_seed)?;
+        let seeds = u64::from(t.seeds);
+        if s < seeds {
+            return (spec.clutter == t.clutter).then_some((Place::Main(s), a));
+        }
+        let d = t.sweep.iter().position(|d| *d == spec.clutter)?;
+        (s - seeds < u64::from(t.sweep_seeds)).then_some((Place::Sweep(d), a))
     }
 
     fn absorb_reach(
@@ -175,9 +263,31 @@ impl Reactive {
         result: Result<&ReactiveOutcome, &str>,
         out: &mut Effects,
     ) {
-        let Some((s, a)) = self.locate(spec) else {
+        let Some((place, a)) = self.locate(spec) else {
             return;
         };
+        let s = match place {
+            Place::Main(s) => s,
+            Place::Sweep(d) => {
+                let tally = &mut self.learned.sweep[d][a];
+                match result {
+                    Ok(o) => {
+                        tally.n += 1;
+                        tally.contact += u64::from(o.clutter_contact != ClutterContact::None);
+                        tally.lifted += u64::from(o.lifted);
+                    }
+                    Err(_) => tally.failed += 1,
+                }
+                return;
+            }
+        };
+        self.pair(
+            s,
+            a,
+            result
+                .ok()
+                .map(|o| o.clutter_contact != ClutterContact::None),
+        );
         let arm_name = self.table.arms[a].name();
         let stats = &mut self.learned.arms[a];
         let Ok(o) = result else {
@@ -206,6 +316,15 @@ impl Reactive {
             y: (stats.glancing + stats.hard) as f64 / stats.n as f64,
         });
     }
+}
+
+/// Where a reach belongs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Place {
+    /// A main seed (its index).
+    Main(u64),
+    /// A density of the sweep (its index).
+    Sweep(usize),
 }
 
 pub fn model_ref() -> ModelRef {
@@ -277,8 +396,13 @@ impl Experiment for Reactive {
     }
     fn resume(&mut self, bytes: &[u8]) -> Result<(), String> {
         let learned: Learned = from_postcard(bytes).map_err(|e| e.to_string())?;
-        if learned.arms.len() != self.table.arms.len() {
-            return Err("a checkpoint of another arm list".into());
+        let arms = self.table.arms.len();
+        if learned.arms.len() != arms
+            || learned.pairs.len() != arms
+            || learned.sweep.len() != self.table.sweep.len()
+            || learned.sweep.iter().any(|d| d.len() != arms)
+        {
+            return Err("a checkpoint of another arm list or sweep".into());
         }
         self.learned = learned;
         Ok(())
@@ -320,6 +444,21 @@ impl Experiment for Reactive {
                 out.insert(key("failed"), s.failed as f64);
             }
         }
+        let reference = Self::reference_arm(&self.table);
+        for (a, (arm, p)) in self.table.arms.iter().zip(&self.learned.pairs).enumerate() {
+            if a != reference && p.seeds > 0 {
+                let p = prehend_learn::mcnemar::exact_p(p.only_reference, p.only_other);
+                out.insert(format!("mcnemar_p/{}", arm.name()), p);
+            }
+        }
+        for (d, tallies) in self.table.sweep.iter().zip(&self.learned.sweep) {
+            for (arm, t) in self.table.arms.iter().zip(tallies) {
+                if t.n > 0 {
+                    let rate = t.contact as f64 / t.n as f64;
+                    out.insert(format!("sweep_contact/{}/{d}", arm.name()), rate);
+                }
+            }
+        }
         out
     }
     fn served(&self) -> Vec<Served> {
@@ -347,11 +486,7 @@ impl Experiment for Reactive {
         Ok(Box::new(move || serve::policy(&stored, &query)))
     }
     fn document(&self) -> Document {
-        document::document(
-            &self.table,
-            &self.learned.arms,
-            self.learned.stored.is_some(),
-        )
+        document::document(&self.table, &self.learned)
     }
 }
 

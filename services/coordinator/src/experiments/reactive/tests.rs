@@ -335,3 +335,103 @@ fn the_report_validates_with_and_without_data() {
     doc.validate().unwrap();
     assert_eq!(doc.figures().count(), 1);
 }
+
+/// A reach outcome built by hand: clutter touched or not.
+fn outcome(contact: bool) -> ReactiveOutcome {
+    ReactiveOutcome {
+        clutter_contact: if contact {
+            ClutterContact::Hard
+        } else {
+            ClutterContact::None
+        },
+        clutter_impulse: if contact { 0.1 } else { 0.0 },
+        knocked_over: false,
+        lifted: !contact,
+        lift_slip_m: 0.0,
+        fingertip_gap_m: 0.07,
+        first_contact_spread_s: None,
+        object_ecvds: 100,
+        obstacle_ecvds: 100,
+        palm_path: vec![[0.0; 3]; prehend_protocol::kinds::reactive::PATH_POINTS],
+        aperture_path: vec![0.5; prehend_protocol::kinds::reactive::PATH_POINTS],
+        clutter: Vec::new(),
+    }
+}
+
+/// The sweep runs after the main seeds, every arm at every density on the same further seeds;
+/// the paired counts come from the main seeds only, once every arm of a seed is in, and match
+/// a count by hand; the report shows both.
+#[test]
+fn the_sweep_follows_the_main_seeds_and_pairs_count_the_discordant_seeds() {
+    use prehend_protocol::kinds::reactive::{Arm, ReactiveParams};
+    let mut spec = builtin("reactive-quick").unwrap();
+    let table = ReactiveTable {
+        seeds: 4,
+        first_seed: 100,
+        clutter: 12,
+        arms: vec![
+            Arm::new(ReachCondition::NoFields),
+            Arm::new(ReachCondition::Fields),
+        ],
+        sweep: vec![0, 24],
+        sweep_seeds: 2,
+    };
+    spec.params = prehend_protocol::kinds::KindParams::Reactive(ReactiveParams {
+        reactive: table.clone(),
+    });
+    let mut exp = Reactive::new(&spec).unwrap();
+    assert_eq!(exp.total(), 1 + 4 * 2 + 2 * 2 * 2);
+    absorb_demo(&mut exp);
+    let reaches = items(exp.plan(ctx(1, 0), &mut Effects::default()).unwrap());
+    let specs: Vec<ReactiveSpec> = reaches
+        .iter()
+        .map(|p| p.spec.view::<ReactiveSpec>().unwrap().clone())
+        .collect();
+    let at = |k: usize| (specs[k].seed, specs[k].clutter, specs[k].condition);
+    assert_eq!(at(0), (100, 12, ReachCondition::NoFields));
+    assert_eq!(at(7), (103, 12, ReachCondition::Fields));
+    assert_eq!(at(8), (104, 0, ReachCondition::NoFields));
+    assert_eq!(at(11), (105, 0, ReachCondition::Fields));
+    assert_eq!(at(12), (104, 24, ReachCondition::NoFields));
+    assert_eq!(at(15), (105, 24, ReachCondition::Fields));
+    // No fields touches on seeds 100, 101, 102; fields on 101 and 103. By hand: only the
+    // reference (fields) touched on 103, only no-fields on 100 and 102.
+    let touched = |s: &ReactiveSpec| match (s.clutter, s.condition) {
+        (12, ReachCondition::NoFields) => s.seed != 103,
+        (12, _) => s.seed == 101 || s.seed == 103,
+        (0, _) => false,
+        _ => true,
+    };
+    let mut fx = Effects::default();
+    // Absorbed out of order, arm by arm: a seed counts only once both arms are in.
+    let mut order: Vec<usize> = (0..specs.len()).collect();
+    order.sort_by_key(|k| (k % 2, *k));
+    for (n, k) in order.into_iter().enumerate() {
+        let result = Ok(TrialOutcome::Reactive(outcome(touched(&specs[k]))));
+        absorb_one(&mut exp, 1 + k as u64, &reaches[k], result, &mut fx);
+        if n == 7 {
+            assert_eq!(exp.learned.pairs[0].seeds, 0, "no seed has both arms yet");
+        }
+    }
+    assert!(exp.learned.pending.is_empty());
+    let pairs = exp.learned.pairs[0];
+    assert_eq!(
+        (pairs.seeds, pairs.only_reference, pairs.only_other),
+        (4, 1, 2)
+    );
+    let scores = exp.scores();
+    assert_eq!(scores["clutter_contact/no-fields"], 0.75);
+    assert_eq!(scores["sweep_contact/no-fields/0"], 0.0);
+    assert_eq!(scores["sweep_contact/fields/24"], 1.0);
+    // McNemar on (1, 2): p = 2 · P(X ≤ 1 | n = 3) = 2 · 4/8 = 1, capped at 1.
+    assert_eq!(scores["mcnemar_p/no-fields"], 1.0);
+    assert!(!scores.contains_key("mcnemar_p/fields"));
+    let doc = exp.document();
+    doc.validate().unwrap();
+    let files: Vec<&str> = doc.figures().map(|f| f.file.as_str()).collect();
+    assert_eq!(files, ["reactive-sweep.png", "reactive-paths.png"]);
+    // A checkpoint holds the pairs and the sweep.
+    let mut again = Reactive::new(&spec).unwrap();
+    again.resume(&exp.checkpoint().unwrap()).unwrap();
+    assert_eq!(again.scores(), scores);
+}
