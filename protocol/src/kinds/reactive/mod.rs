@@ -57,8 +57,9 @@ impl Arm {
 pub struct ReactiveTable {
     /// Trials per arm; trial `s` of every arm runs seed `first_seed + s`.
     pub seeds: u32,
-    /// The first trial seed. 7000–7199 are the report seeds of docs/reactive.md, named before
-    /// any report run in the ring scene; its parameters were chosen on 5000–5099 (and the
+    /// The first trial seed. 7000–7239 are the report seeds of docs/reactive.md (the main
+    /// seeds, then the sweep's), named before any report run in the ring scene; its
+    /// parameters were chosen on 5000–5099 (and the
     /// earlier flank scene's on 1000–1019, reported on 2000–2049).
     pub first_seed: u64,
     /// Clutter items on the ring around the object.
