@@ -32,6 +32,15 @@ fn mean(m: &Moments, scale: f64) -> String {
     }
 }
 
+/// A mean impulse over every reach (0 where nothing was touched), to three decimals.
+fn impulse(m: &Moments) -> String {
+    match (m.mean(), m.half_width()) {
+        (Some(v), Some(h)) => format!("{v:.3} ± {h:.3}"),
+        (Some(v), None) => format!("{v:.3}"),
+        _ => "–".into(),
+    }
+}
+
 fn colour(condition: ReachCondition) -> u8 {
     match condition {
         ReachCondition::Fields => palette::BLUE,
@@ -262,6 +271,7 @@ pub(super) fn document(table: &ReactiveTable, learned: &Learned) -> Document {
         "lifted [95% CI]",
         "fingertip gap (mm)",
         "first-contact spread (ms)",
+        "contact impulse (N·s)",
     ]
     .map(String::from)
     .to_vec();
@@ -288,6 +298,7 @@ pub(super) fn document(table: &ReactiveTable, learned: &Learned) -> Document {
                 rate(s.lifted, s.n),
                 mean(&s.gap, 1e3),
                 mean(&s.spread, 1e3),
+                impulse(&s.impulse),
             ]
         })
         .collect();
@@ -308,11 +319,13 @@ pub(super) fn document(table: &ReactiveTable, learned: &Learned) -> Document {
         "–".into(),
         "–".into(),
         "–".into(),
+        "–".into(),
     ]);
     rows.push(vec![
         "paper: static preshape".into(),
         "50".into(),
         "86%".into(),
+        "–".into(),
         "–".into(),
         "–".into(),
         "–".into(),
