@@ -233,6 +233,14 @@ mod tests {
         }
     }
 
+    fn reach() -> ReachField {
+        ReachField {
+            rho: 1.0,
+            sigma_d: 0.05,
+            widths: Vector3::new(0.1, 0.1, 0.1),
+        }
+    }
+
     proptest! {
         #[test]
         fn finger_pushes_are_never_negative(
@@ -267,11 +275,7 @@ mod tests {
 
     #[test]
     fn the_reach_push_points_away_from_the_edge_along_y_only() {
-        let r = ReachField {
-            rho: 1.0,
-            sigma_d: 0.05,
-            widths: Vector3::new(0.1, 0.1, 0.1),
-        };
+        let r = reach();
         let e = [edge([0.0, 0.0, 0.0], [0.0, 0.0, 1.0])];
         let left = r.push(&Vector3::new(0.02, -0.03, 0.0), &e);
         let right = r.push(&Vector3::new(0.02, 0.03, 0.0), &e);
@@ -291,11 +295,7 @@ mod tests {
     /// and the hand's push is the two summed, X dropped.
     #[test]
     fn the_hand_push_sums_each_points_3d_push_across_the_approach() {
-        let r = ReachField {
-            rho: 1.0,
-            sigma_d: 0.05,
-            widths: Vector3::new(0.1, 0.1, 0.1),
-        };
+        let r = reach();
         let e = [edge([0.1, 0.02, 0.0], [0.0, 0.0, 1.0])];
         let p = Vector3::new(0.12, 0.05, 0.3);
         let k = (-0.5 * 0.0013 / 0.0025f64).exp() / 0.0025;

@@ -242,8 +242,13 @@ fn sweep(table: &ReactiveTable, learned: &Learned) -> Option<Figure> {
     (!series.is_empty()).then(|| Figure {
         file: "reactive-sweep.png".into(),
         caption: format!(
-            "Where each arm breaks: the share of reaches that touched clutter against the number of clutter items on the ring, {} seeds per density after the main ones (at {} items: the main seeds).",
-            table.sweep_seeds, table.clutter
+            "Where each arm breaks: the share of reaches that touched clutter against the number of clutter items on the ring, {} seeds per density after the main ones (at {} items: the main seeds).{}",
+            table.sweep_seeds,
+            table.clutter,
+            match learned.sweep.iter().flatten().map(|t| t.failed).sum::<u64>() {
+                0 => String::new(),
+                k => format!(" {k} sweep reaches failed and are left out."),
+            }
         ),
         columns: 1,
         panel_width: 640,

@@ -91,12 +91,11 @@ impl Moments {
     }
 }
 
-/// Reaches and clutter contacts of one arm at one density of the sweep.
+/// Reaches, clutter contacts and failed reaches of one arm at one density of the sweep.
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
 pub struct Tally {
     pub n: u64,
     pub contact: u64,
-    pub lifted: u64,
     pub failed: u64,
 }
 
@@ -274,7 +273,6 @@ impl Reactive {
                     Ok(o) => {
                         tally.n += 1;
                         tally.contact += u64::from(o.clutter_contact != ClutterContact::None);
-                        tally.lifted += u64::from(o.lifted);
                     }
                     Err(_) => tally.failed += 1,
                 }

@@ -434,4 +434,22 @@ fn the_sweep_follows_the_main_seeds_and_pairs_count_the_discordant_seeds() {
     let mut again = Reactive::new(&spec).unwrap();
     again.resume(&exp.checkpoint().unwrap()).unwrap();
     assert_eq!(again.scores(), scores);
+    // A failed sweep reach is left out of its rate, and the sweep's caption says so.
+    let mut failing = Reactive::new(&spec).unwrap();
+    absorb_demo(&mut failing);
+    let k = 8; // the sweep's first reach: seed 104 at 0 items
+    absorb_one(
+        &mut failing,
+        1 + k as u64,
+        &reaches[k],
+        Err("diverged".into()),
+        &mut fx,
+    );
+    let ok = Ok(TrialOutcome::Reactive(outcome(false)));
+    absorb_one(&mut failing, 2 + k as u64, &reaches[k + 1], ok, &mut fx);
+    assert_eq!(failing.learned.sweep[0][0].failed, 1);
+    assert!(!failing.scores().contains_key("sweep_contact/no-fields/0"));
+    let doc = failing.document();
+    let caption = &doc.figures().next().unwrap().caption;
+    assert!(caption.contains("1 sweep reaches failed"), "{caption}");
 }

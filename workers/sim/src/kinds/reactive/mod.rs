@@ -265,17 +265,16 @@ fn simulate(
     });
 
     // Reach.
-    let at_start = |k: usize| plan.apertures[k].clone();
     let setpoint = |k: usize| SetPoint {
         phase: plan.phase[k],
         palm: (&plan.palm[k]).into(),
-        apertures: at_start(k),
+        apertures: plan.apertures[k].clone(),
         reach_push: plan.reach_push[k].map(|u| -u),
         finger_push: plan.finger_push[k].iter().map(|u| -u).collect(),
     };
     scene.world.bodies[scene.wrist]
         .set_next_kinematic_position(pose_to_rapier(&SimHand::palm(&plan.palm[0])));
-    scene.set_joints(&sim_hand.joints(&at_start(0)))?;
+    scene.set_joints(&sim_hand.joints(&plan.apertures[0]))?;
     scene.rebuild_contacts();
     // Free to tip from now on. Only now: a collision-only update (`set_joints`) with a body
     // turned dynamic but not yet stepped trips rapier's island bookkeeping.
@@ -286,7 +285,7 @@ fn simulate(
     for k in 1..plan.palm.len() {
         let palm = SimHand::palm(&plan.palm[k]);
         scene.world.bodies[scene.wrist].set_next_kinematic_position(pose_to_rapier(&palm));
-        scene.set_motor_targets(&sim_hand.joints(&at_start(k)))?;
+        scene.set_motor_targets(&sim_hand.joints(&plan.apertures[k]))?;
         scene.world.step();
         clutter_impulse += scene.clutter_impulse();
         let touching = scene.clutter_contacts() > 0;
@@ -400,7 +399,7 @@ fn simulate(
             .map(|k| plan.palm[k].translation.vector.into())
             .collect(),
         aperture_path: path_steps(plan.palm.len())
-            .map(|k| at_start(k).iter().sum::<f64>() / fingers as f64)
+            .map(|k| plan.apertures[k].iter().sum::<f64>() / fingers as f64)
             .collect(),
         clutter: clutter_footprints,
     };
