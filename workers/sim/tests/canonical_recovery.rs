@@ -2,7 +2,9 @@
 //! the handrail's five as Watson clusters, the hammer's five as girdle clusters (without the
 //! finger model, which is not yet robust on the hammer: docs/canonical.md). Smaller than the
 //! paper's protocol (M ≤ 6, Q = 6) to stay quick; the clusters are checked against the script's
-//! labels by the adjusted Rand index, on validation set 2.
+//! labels by the adjusted Rand index, on validation set 2. The teleoperator is the clean script
+//! (difficulty 0): the pipeline must recover what is plainly there; the messier settings are
+//! measured by the sweep (docs/canonical.md).
 
 use prehend_learn::canonical::{self, EmSettings};
 use prehend_learn::kinds::canonical as canonical_job;
@@ -14,8 +16,10 @@ fn demonstrations(object: DemoObject) -> GraspDataset {
         samples_per_family: 200,
         transitions: 0.1,
         seed: 1,
+        difficulty: 0.0,
     };
-    canonical_job::dataset(&prehend_sim::kinds::canonical::teleop::run(&spec).unwrap()).unwrap()
+    let record = prehend_sim::kinds::canonical::teleop::run(&spec).unwrap();
+    canonical_job::dataset(&record, 1).unwrap()
 }
 
 /// The selected candidate and its adjusted Rand index against the families.

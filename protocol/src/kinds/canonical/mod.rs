@@ -21,6 +21,11 @@ pub struct CanonicalTable {
     pub samples_per_family: u32,
     /// Transition samples, as a fraction of the family samples.
     pub transitions: f64,
+    /// The teleoperator's messiness, one data set per value, object and replicate (0 is the
+    /// clean script, 1 the paper-like point; docs/canonical.md).
+    pub difficulties: Vec<f64>,
+    /// Data sets per (object, difficulty), each from its own demonstration seed.
+    pub replicates: u32,
     /// Candidates: every M ≤ max_clusters with every number of girdles.
     pub max_clusters: u32,
     /// EM restarts per candidate (Q).
@@ -42,6 +47,8 @@ impl Default for CanonicalTable {
             objects: DemoObject::ALL.to_vec(),
             samples_per_family: 200,
             transitions: 0.1,
+            difficulties: vec![PAPER_DIFFICULTY],
+            replicates: 1,
             max_clusters: 10,
             restarts: 80,
             lambda: 5.0,
@@ -58,6 +65,63 @@ impl Default for CanonicalTable {
 pub struct CanonicalParams {
     #[serde(default)]
     pub canonical: CanonicalTable,
+}
+
+/// How far in front of the palm (along its inward normal, −z) the hand's grasp centre lies, m:
+/// where a power grasp holds a 3 cm handle. Demonstrations record, and cluster targets give,
+/// the grasp centre's position rather than the palm's, so that turning the hand about the
+/// grasped axis leaves the position where it is, as the paper's independence of position and
+/// orientation within a cluster assumes (docs/canonical.md).
+pub const GRASP_DEPTH: f64 = 0.035;
+
+/// The difficulty whose messiness is the paper's teleoperation (docs/canonical.md).
+pub const PAPER_DIFFICULTY: f64 = 1.0;
+
+impl CanonicalTable {
+    /// The data sets, in plan order: by difficulty, then replicate, then object.
+    pub fn data_sets(&self) -> Vec<DataSet> {
+        let mut out = Vec::new();
+        for (d, &difficulty) in self.difficulties.iter().enumerate() {
+            for replicate in 0..self.replicates {
+                for &object in &self.objects {
+                    out.push(DataSet {
+                        object,
+                        difficulty,
+                        point: d as u32,
+                        replicate,
+                    });
+                }
+            }
+        }
+        out
+    }
+}
+
+/// One demonstration and everything fitted to it: an object at one difficulty, one replicate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DataSet {
+    pub object: DemoObject,
+    pub difficulty: f64,
+    /// The difficulty's index in the table.
+    pub point: u32,
+    pub replicate: u32,
+}
+
+impl DataSet {
+    /// Its name in model keys and reports: the object alone when the experiment has one data
+    /// set per object, else `<object>/d<difficulty>/r<replicate>`.
+    pub fn name(&self, single: bool) -> String {
+        if single {
+            self.object.name().to_string()
+        } else {
+            format!(
+                "{}/d{}/r{}",
+                self.object.name(),
+                self.difficulty,
+                self.replicate
+            )
+        }
+    }
 }
 
 /// Candidates with M ≤ m clusters and any number of girdles.
@@ -79,6 +143,15 @@ impl Params for CanonicalParams {
         }
         let range = |name: &str, v: u32, lo: u32, hi: u32| check_int("canonical", name, v, lo, hi);
         range("samples_per_family", t.samples_per_family, 10, 10_000)?;
+        range("replicates", t.replicates, 1, 100)?;
+        if t.difficulties.is_empty() || t.difficulties.len() > 20 {
+            return Err(ProtocolError::Spec(
+                "[canonical] difficulties must list 1 to 20 values".into(),
+            ));
+        }
+        for &d in &t.difficulties {
+            check_real("canonical", "difficulties", d, 0.0, 3.0, false)?;
+        }
         range("max_clusters", t.max_clusters, 1, 20)?;
         range("restarts", t.restarts, 1, 1000)?;
         range("max_iter", t.max_iter, 1, 100_000)?;
@@ -90,17 +163,17 @@ impl Params for CanonicalParams {
     }
     fn total(&self) -> u64 {
         let t = &self.canonical;
-        t.objects.len() as u64 * (items_before_grasps(t) + most_grasp_trials(t))
+        t.data_sets().len() as u64 * (items_before_grasps(t) + most_grasp_trials(t))
     }
 }
 
-/// Items per object before the grasp trials: one demonstration, then every candidate ×
+/// Items per data set before the grasp trials: one demonstration, then every candidate ×
 /// restart, with and without the finger model.
 pub fn items_before_grasps(t: &CanonicalTable) -> u64 {
     1 + 2 * candidate_count(t.max_clusters) * u64::from(t.restarts)
 }
 
-/// The most grasp trials one object can get: every selection rule picks a different mixture
+/// The most grasp trials one data set can get: every selection rule picks a different mixture
 /// of the most clusters, plus the random baseline. The exact count is known once the
 /// selection is.
 pub fn most_grasp_trials(t: &CanonicalTable) -> u64 {
@@ -115,10 +188,11 @@ pub const SELECTION_RULES: u64 = 6;
 pub static BUILTINS: &[Builtin] = &[
     Builtin {
         name: "canonical-quick",
-        doc: "canonical grasps on a handrail and a hammer: M ≤ 6 × 3 EM restarts, 60 samples per family, 4 reach-and-grasp trials per cluster and 12 random grasps per object",
+        doc: "canonical grasps on a handrail and a hammer from the clean script (difficulty 0): M ≤ 6 × 3 EM restarts, 60 samples per family, 4 reach-and-grasp trials per cluster and 12 random grasps per object",
         params: || {
             KindParams::Canonical(CanonicalParams {
                 canonical: CanonicalTable {
+                    difficulties: vec![0.0],
                     samples_per_family: 60,
                     max_clusters: 6,
                     restarts: 3,
@@ -130,8 +204,25 @@ pub static BUILTINS: &[Builtin] = &[
         },
     },
     Builtin {
+        name: "canonical-sweep",
+        doc: "the selection rules over the teleoperator's difficulty: 0, 0.5, 1, 1.5, 2 × 3 replicates × both objects, M ≤ 7 × Q = 8, 200 samples per family, 5 reach-and-grasp trials per cluster and 20 random grasps per data set",
+        params: || {
+            KindParams::Canonical(CanonicalParams {
+                canonical: CanonicalTable {
+                    difficulties: vec![0.0, 0.5, 1.0, 1.5, 2.0],
+                    replicates: 3,
+                    max_clusters: 7,
+                    restarts: 8,
+                    grasp_trials: 5,
+                    random_trials: 20,
+                    ..CanonicalTable::default()
+                },
+            })
+        },
+    },
+    Builtin {
         name: "canonical-full",
-        doc: "seed 004's protocol: M ≤ 10 × Q = 80 EM restarts on both objects, 200 samples per family, 20 reach-and-grasp trials per cluster and 100 random grasps per object",
+        doc: "seed 004's protocol at the paper-like difficulty 1: M ≤ 10 × Q = 80 EM restarts on both objects, 200 samples per family, 20 reach-and-grasp trials per cluster and 100 random grasps per object",
         params: || KindParams::Canonical(CanonicalParams::default()),
     },
 ];

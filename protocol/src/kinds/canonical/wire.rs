@@ -37,6 +37,8 @@ pub struct TeleopSpec {
     /// Transition samples, as a fraction of the family samples.
     pub transitions: f64,
     pub seed: u64,
+    /// How messy the teleoperator is (`workers/sim`'s `Messiness::at`; 0 is the clean script).
+    pub difficulty: f64,
 }
 
 /// The recorded session: one row per sample, in the order recorded.
@@ -93,7 +95,8 @@ pub struct ReachGraspSpec {
 pub enum ReachTarget {
     /// A canonical grasp: a cluster's mean.
     Cluster {
-        /// The palm's target position in the object frame (m).
+        /// The grasp centre's target position in the object frame (m); the palm stands
+        /// `GRASP_DEPTH` behind it along the target orientation's normal.
         position: [f64; 3],
         /// The orientation target as quaternions (i, j, k, w): one axis (a Watson mean), or
         /// the two axes spanning a girdle's circle, of which the hand reaches the point nearest

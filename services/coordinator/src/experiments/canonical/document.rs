@@ -39,7 +39,7 @@ impl Canonical {
             .and_then(|c| c.as_ref())
     }
 
-    fn success_of(&self, object: usize, c: &Chosen) -> Tally {
+    pub(super) fn success_of(&self, object: usize, c: &Chosen) -> Tally {
         self.grasps.mixture_tally(object, MixtureKey::of(c))
     }
 
@@ -49,7 +49,7 @@ impl Canonical {
         let mixture = canonical_job::from_wire(&chosen.components).ok()?;
         let v2 = canonical_job::grasp_data(data, 2, chosen.fingers);
         let labels = mixture.labels(&v2).ok()?;
-        let name = self.table.objects[object].name();
+        let name = self.set_name(object);
         let mut positions = Vec::new();
         let mut normals = Vec::new();
         for (j, c) in chosen.components.iter().enumerate() {
@@ -105,7 +105,7 @@ impl Canonical {
         }
         let icl = self.icl_series(object);
         Some(Figure {
-            file: format!("canonical-{name}.png"),
+            file: format!("canonical-{}.png", name.replace('/', "-")),
             caption: format!(
                 "{name}: the paper's selection ({} clusters, {} girdles). Left: palm positions of validation set 2 by assigned cluster, and the cluster means (large). Middle: palm normals (the palm's z axis) by cluster; a Watson mean is a large dot, a girdle's circle of orientations a trace. Right: each cluster count's best ICL on validation set 1 (lower is better); without the finger model the samples have no eigengrasp coordinates, so that curve is on another scale.",
                 chosen.clusters, chosen.girdles
@@ -179,7 +179,7 @@ impl Canonical {
     }
 
     fn rules_table(&self, object: usize) -> Table {
-        let name = self.table.objects[object].name();
+        let name = self.set_name(object);
         let chosen = self.selections.get(object);
         let rows = SELECTIONS
             .iter()
@@ -261,7 +261,7 @@ impl Canonical {
         Some(Table {
             caption: Some(format!(
                 "{}: the clusters of the paper's selection, and the success of reach-and-grasp trials from each cluster's mean.",
-                self.table.objects[object].name()
+                self.set_name(object)
             )),
             header: [
                 "cluster",
@@ -296,7 +296,7 @@ pub(super) fn document(exp: &Canonical) -> Document {
         .to_vec(),
         rows: (0..exp.objects())
             .map(|i| {
-                let name = exp.table.objects[i].name().to_string();
+                let name = exp.set_name(i);
                 let random = exp.grasps.random_tally(i).cell();
                 match exp.paper(i) {
                     Some(c) => vec![
@@ -312,13 +312,22 @@ pub(super) fn document(exp: &Canonical) -> Document {
             })
             .collect(),
     };
-    let mut blocks = Vec::new();
+    let sweep = exp.sets.len() > exp.table.objects.len();
+    let mut blocks = if sweep {
+        super::sweep::blocks(exp)
+    } else {
+        Vec::new()
+    };
     for i in 0..exp.objects() {
         blocks.push(Block::Heading {
             level: 2,
-            text: exp.table.objects[i].name().to_string(),
+            text: exp.set_name(i),
         });
         blocks.push(Block::Table(exp.rules_table(i)));
+        // A sweep shows each difficulty's first replicate in full; the rest by their tables.
+        if sweep && exp.sets[i].replicate > 0 {
+            continue;
+        }
         if let Some(t) = exp.clusters_table(i) {
             blocks.push(Block::Table(t));
         }

@@ -13,7 +13,7 @@ use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::excerpt;
 use prehend_protocol::kinds::canonical::CanonicalTable;
 use prehend_protocol::kinds::canonical::{
-    DemoObject, GraspDataset, ReachGraspOutcome, ReachGraspSpec, ReachTarget, WireComponent,
+    DataSet, GraspDataset, ReachGraspOutcome, ReachGraspSpec, ReachTarget, WireComponent,
 };
 use serde::{Deserialize, Serialize};
 
@@ -114,7 +114,7 @@ pub fn cluster_target(c: &WireComponent, data: &GraspDataset) -> ReachTarget {
     }
 }
 
-/// The seed of trial `t` on object `i`: shared by every condition.
+/// The seed of trial `t` on data set `i`: shared by every condition.
 fn trial_seed(seed: u64, object: usize, t: u64) -> u64 {
     mix(mix(seed, 1_000 + object as u64), t)
 }
@@ -131,10 +131,11 @@ pub fn distinct(chosen: &[Option<Chosen>]) -> Vec<&Chosen> {
 }
 
 impl Grasps {
-    /// Builds the plan from the selections (per object) and returns the trials in item order.
+    /// Builds the plan from the selections (per data set) and returns the trials in item order.
     pub fn build(
         &mut self,
         table: &CanonicalTable,
+        sets: &[DataSet],
         seed: u64,
         selections: &[Vec<Option<Chosen>>],
         datasets: &[Option<GraspDataset>],
@@ -142,7 +143,7 @@ impl Grasps {
         let mut specs = Vec::new();
         self.groups.clear();
         for (i, chosen) in selections.iter().enumerate() {
-            let (Some(data), object) = (&datasets[i], table.objects[i]) else {
+            let (Some(data), object) = (&datasets[i], sets[i].object) else {
                 continue;
             };
             for c in distinct(chosen) {
@@ -260,17 +261,19 @@ fn unit(q: &[f64; 4], what: &str) -> Result<UnitQuaternion<f64>, ErrorReply> {
 /// Answers `canonical-grasps`: the paper's selected mixture's clusters as hand targets for the
 /// object at the queried pose, best measured success first, then by weight.
 pub fn answer(
-    objects: &[DemoObject],
+    sets: &[DataSet],
+    names: &[String],
     selections: &[Vec<Option<Chosen>>],
     datasets: &[Option<GraspDataset>],
     grasps: &Grasps,
     query: &[u8],
 ) -> Result<serde_json::Value, ErrorReply> {
     let q: GraspQuery = crate::experiments::policy_query("policy", query, EXAMPLE)?;
-    let names: Vec<&str> = objects.iter().map(|o| o.name()).collect();
-    let i = objects
+    // A data set by its name, or an object by its name: that object's first data set.
+    let i = names
         .iter()
-        .position(|o| o.name() == q.object)
+        .position(|n| *n == q.object)
+        .or_else(|| sets.iter().position(|s| s.object.name() == q.object))
         .ok_or_else(|| {
             ErrorReply::not_found(format!(
                 "unknown object '{}'; this experiment has: {}",
@@ -314,10 +317,9 @@ pub fn answer(
         .iter()
         .enumerate()
         .map(|(j, c)| {
-            let in_object = Isometry3::from_parts(
-                Translation3::from(Vector3::from(c.position_mean)),
-                canonical_job::target_orientation(&c.axes, &hand_in_object),
-            );
+            let rotation = canonical_job::target_orientation(&c.axes, &hand_in_object);
+            let palm = canonical_job::palm_position(&Vector3::from(c.position_mean), &rotation);
+            let in_object = Isometry3::from_parts(Translation3::from(palm), rotation);
             let world = pose * in_object;
             let t = grasps.tally(&Group::Cluster {
                 object: i,
@@ -346,7 +348,8 @@ pub fn answer(
             .then(b.weight.total_cmp(&a.weight))
     });
     Ok(serde_json::json!({
-        "object": q.object,
+        "object": sets[i].object.name(),
+        "data_set": names[i],
         "selection": SELECTIONS[0].name,
         "clusters": chosen.clusters,
         "girdles": chosen.girdles,

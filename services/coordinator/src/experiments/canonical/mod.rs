@@ -18,6 +18,7 @@
 mod checkpoint;
 mod document;
 mod grasps;
+mod sweep;
 
 use std::collections::BTreeMap;
 
@@ -27,7 +28,7 @@ use prehend_protocol::ErrorReply;
 use prehend_protocol::experiment::ExperimentSpec;
 use prehend_protocol::kinds::canonical::CanonicalTable;
 use prehend_protocol::kinds::canonical::{
-    CanonicalFitOutcome, CanonicalFitSpec, DemoObject, GraspDataset, ReachGraspSpec, TeleopSpec,
+    CanonicalFitOutcome, CanonicalFitSpec, DataSet, GraspDataset, ReachGraspSpec, TeleopSpec,
     WireComponent,
 };
 use prehend_protocol::public::CurvePoint;
@@ -45,6 +46,9 @@ impl super::Kind for prehend_protocol::kinds::canonical::CanonicalParams {
     }
 }
 
+/// The seed stream of the training/validation splits (mixed onto a data set's seed).
+const SPLIT_STREAM: u64 = 0x5_0117;
+
 /// A candidate's best restart under one criterion, with its mixture.
 #[derive(Debug, Clone)]
 struct Kept {
@@ -52,11 +56,13 @@ struct Kept {
     outcome: CanonicalFitOutcome,
 }
 
-/// The best restarts, per (object index, finger model, BIC?, candidate).
+/// The best restarts, per (data set index, finger model, BIC?, candidate).
 type Best = BTreeMap<(usize, bool, bool, Candidate), Kept>;
 
 pub struct Canonical {
     table: CanonicalTable,
+    /// Every demonstration's data set, in plan order (`CanonicalTable::data_sets`).
+    sets: Vec<DataSet>,
     seed: u64,
     teleops_planned: u64,
     fits_planned: u64,
@@ -66,13 +72,13 @@ pub struct Canonical {
     teleops_absorbed: usize,
     fits_absorbed: u64,
     best: Best,
-    /// What each rule chose, per object: computed once, when the last fit is absorbed (empty
+    /// What each rule chose, per data set: computed once, when the last fit is absorbed (empty
     /// until then).
     selections: Vec<Vec<Option<Chosen>>>,
     grasps: grasps::Grasps,
 }
 
-/// What a selection chose on one object.
+/// What a selection chose on one data set.
 #[derive(Debug, Clone, Serialize)]
 pub struct Chosen {
     pub selection: &'static str,
@@ -96,9 +102,11 @@ impl Canonical {
             .params
             .view()
             .ok_or_else(|| format!("not a canonical experiment: {}", spec.kind()))?;
-        let n = p.canonical.objects.len();
+        let sets = p.canonical.data_sets();
+        let n = sets.len();
         Ok(Self {
             table: p.canonical.clone(),
+            sets,
             seed: spec.seed,
             teleops_planned: 0,
             fits_planned: 0,
@@ -113,8 +121,26 @@ impl Canonical {
         })
     }
 
+    /// How many data sets (demonstrations) the experiment fits.
     fn objects(&self) -> usize {
-        self.table.objects.len()
+        self.sets.len()
+    }
+
+    /// Data set `i`'s name: the object alone when there is one data set per object.
+    pub fn set_name(&self, i: usize) -> String {
+        self.sets[i].name(self.sets.len() == self.table.objects.len())
+    }
+
+    /// The teleoperation trial of data set `i`. Data set `i` of a one-difficulty,
+    /// one-replicate experiment is object `i`, on the seed it always had.
+    fn teleop_spec(&self, i: usize) -> TeleopSpec {
+        TeleopSpec {
+            object: self.sets[i].object,
+            samples_per_family: self.table.samples_per_family,
+            transitions: self.table.transitions,
+            seed: mix(self.seed, i as u64),
+            difficulty: self.sets[i].difficulty,
+        }
     }
 
     fn per_object(&self) -> u64 {
@@ -122,14 +148,19 @@ impl Canonical {
             * u64::from(self.table.restarts)
     }
 
-    fn data_ref(object: DemoObject) -> ModelRef {
+    /// The seed of data set `i`'s split into training and validation sets.
+    fn split_seed(&self, i: usize) -> u64 {
+        mix(mix(self.seed, i as u64), SPLIT_STREAM)
+    }
+
+    fn data_ref(&self, i: usize) -> ModelRef {
         ModelRef {
-            name: format!("data/{}", object.name()),
+            name: format!("data/{}", self.set_name(i)),
             version: 0,
         }
     }
 
-    /// The fit of index `j` of the `select` phase: object, then finger model (on, off), then
+    /// The fit of index `j` of the `select` phase: data set, then finger model (on, off), then
     /// candidate, then restart.
     pub fn fit_spec(&self, j: u64) -> (usize, CanonicalFitSpec) {
         let candidates = canonical::candidates(self.table.max_clusters as usize);
@@ -142,7 +173,7 @@ impl Canonical {
         (
             object,
             CanonicalFitSpec {
-                data: Self::data_ref(self.table.objects[object]),
+                data: self.data_ref(object),
                 clusters: c.clusters as u32,
                 girdles: c.girdles as u32,
                 restart: (rest % q) as u32,
@@ -194,7 +225,7 @@ impl Canonical {
         Ok(improved)
     }
 
-    /// What each selection chose on `object` from the fits absorbed so far.
+    /// What each selection chose on data set `object` from the fits absorbed so far.
     pub fn chosen(&self, object: usize) -> Vec<Option<Chosen>> {
         let Some(data) = &self.datasets[object] else {
             return SELECTIONS.iter().map(|_| None).collect();
@@ -234,9 +265,11 @@ impl Canonical {
     fn absorb_one(&mut self, c: &Committed, out: &mut Effects) {
         if let Some((spec, result)) = c.view::<TeleopSpec>() {
             self.teleops_absorbed += 1;
-            let object = self.table.objects.iter().position(|&o| o == spec.object);
+            let object = (0..self.objects()).find(|&i| self.teleop_spec(i) == *spec);
             let data = match (object, result) {
-                (Some(i), Ok(record)) => canonical_job::dataset(record).ok().map(|d| (i, d)),
+                (Some(i), Ok(record)) => canonical_job::dataset(record, self.split_seed(i))
+                    .ok()
+                    .map(|d| (i, d)),
                 _ => None,
             };
             match data {
@@ -245,11 +278,7 @@ impl Canonical {
             }
         } else if let Some((spec, result)) = c.view::<CanonicalFitSpec>() {
             self.fits_absorbed += 1;
-            let object = self
-                .table
-                .objects
-                .iter()
-                .position(|&o| Self::data_ref(o) == spec.data);
+            let object = (0..self.objects()).find(|&i| self.data_ref(i) == spec.data);
             let (Some(i), Ok(o)) = (object, result) else {
                 self.failed += 1;
                 return;
@@ -260,7 +289,7 @@ impl Canonical {
                 Ok(Some(icl)) => out.points.push(CurvePoint {
                     series: format!(
                         "{}/icl{}",
-                        self.table.objects[i].name(),
+                        self.set_name(i),
                         if o.fingers { "" } else { "/no-fingers" }
                     ),
                     x: f64::from(o.clusters) + f64::from(o.girdles) / (f64::from(o.clusters) + 1.0),
@@ -322,7 +351,7 @@ impl Experiment for Canonical {
             // the plan depends only on the selections, so rebuild it for these items.
             if !self.grasps.built && !self.selections.is_empty() {
                 self.grasps
-                    .build(&self.table, self.seed, &self.selections, &self.datasets);
+                    .build(&self.table, &self.sets, self.seed, &self.selections, &self.datasets);
             }
         }
     }
@@ -336,20 +365,10 @@ impl Experiment for Canonical {
         let outstanding = ctx.outstanding;
         let n = self.objects() as u64;
         if self.teleops_planned == 0 {
-            let items = self
-                .table
-                .objects
-                .iter()
-                .enumerate()
-                .map(|(i, &object)| Planned {
+            let items = (0..self.objects())
+                .map(|i| Planned {
                     phase: 0,
-                    spec: TeleopSpec {
-                        object,
-                        samples_per_family: self.table.samples_per_family,
-                        transitions: self.table.transitions,
-                        seed: mix(self.seed, i as u64),
-                    }
-                    .into(),
+                    spec: self.teleop_spec(i).into(),
                 })
                 .collect();
             self.teleops_planned = n;
@@ -362,7 +381,7 @@ impl Experiment for Canonical {
             for (i, data) in self.datasets.iter().enumerate() {
                 if let Some(d) = data {
                     out.snapshots.push(Snapshot {
-                        name: Self::data_ref(self.table.objects[i]).name,
+                        name: self.data_ref(i).name,
                         version: 0,
                         bytes: prehend_protocol::codec::to_postcard(&canonical_job::training_only(
                             d,
@@ -390,7 +409,7 @@ impl Experiment for Canonical {
             }
             let specs = self
                 .grasps
-                .build(&self.table, self.seed, &self.selections, &self.datasets);
+                .build(&self.table, &self.sets, self.seed, &self.selections, &self.datasets);
             self.grasps_planned = specs.len() as u64;
             if !specs.is_empty() {
                 return Ok(Plan::Items(
@@ -418,7 +437,7 @@ impl Experiment for Canonical {
             // absorbing the grasp trials it planned.
             if self.grasps_planned > 0 {
                 self.grasps
-                    .build(&self.table, self.seed, &self.selections, &self.datasets);
+                    .build(&self.table, &self.sets, self.seed, &self.selections, &self.datasets);
             }
             // The store keeps what was selected, and every candidate's scores (version 0), and
             // the selection with its grasp tallies once they are all in (version 1).
@@ -437,14 +456,16 @@ impl Experiment for Canonical {
     fn scores(&self) -> BTreeMap<String, f64> {
         let mut out = BTreeMap::new();
         out.insert("failed".into(), (self.failed + self.grasps.failed) as f64);
-        for (object, chosen) in self.table.objects.iter().zip(&self.selections) {
+        for (i, chosen) in self.selections.iter().enumerate() {
             if let Some(Some(c)) = chosen.first() {
-                out.insert(format!("{}/clusters", object.name()), c.clusters as f64);
-                out.insert(format!("{}/girdles", object.name()), c.girdles as f64);
-                out.insert(format!("{}/ari", object.name()), c.ari);
+                let name = self.set_name(i);
+                out.insert(format!("{name}/clusters"), c.clusters as f64);
+                out.insert(format!("{name}/girdles"), c.girdles as f64);
+                out.insert(format!("{name}/ari"), c.ari);
             }
         }
-        for (i, object) in self.table.objects.iter().enumerate() {
+        for i in 0..self.objects() {
+            let name = self.set_name(i);
             let paper = self
                 .selections
                 .get(i)
@@ -454,10 +475,10 @@ impl Experiment for Canonical {
                     .mixture_tally(i, grasps::MixtureKey::of(&c))
                     .rate()
             }) {
-                out.insert(format!("{}/success", object.name()), rate);
+                out.insert(format!("{name}/success"), rate);
             }
             if let Some(rate) = self.grasps.random_tally(i).rate() {
-                out.insert(format!("{}/random_success", object.name()), rate);
+                out.insert(format!("{name}/random_success"), rate);
             }
         }
         out
@@ -494,8 +515,10 @@ impl Experiment for Canonical {
                 prehend_protocol::experiment::excerpt(name)
             )));
         }
+        let names: Vec<String> = (0..self.objects()).map(|i| self.set_name(i)).collect();
         let reply = grasps::answer(
-            &self.table.objects,
+            &self.sets,
+            &names,
             &self.selections,
             &self.datasets,
             &self.grasps,
@@ -513,11 +536,10 @@ impl Canonical {
     /// clusters, and the random baseline's.
     fn selection_json(&self) -> serde_json::Value {
         let objects: Vec<serde_json::Value> = self
-            .table
-            .objects
+            .sets
             .iter()
             .enumerate()
-            .map(|(i, object)| {
+            .map(|(i, set)| {
                 let chosen = self.selections.get(i).cloned().unwrap_or_default();
                 let selections: Vec<serde_json::Value> = chosen
                     .iter()
@@ -547,7 +569,10 @@ impl Canonical {
                     .and_then(|c| c.as_ref())
                     .map(|c| c.components.clone());
                 serde_json::json!({
-                    "object": object.name(),
+                    "object": set.object.name(),
+                    "data_set": self.set_name(i),
+                    "difficulty": set.difficulty,
+                    "replicate": set.replicate,
                     "selections": selections,
                     "canonical_grasps": components,
                     "random_grasps": self.grasps.random_tally(i),
@@ -579,7 +604,7 @@ impl Canonical {
             .iter()
             .map(|((object, fingers, bic, candidate), kept)| {
                 serde_json::json!({
-                    "object": self.table.objects[*object].name(),
+                    "object": self.set_name(*object),
                     "fingers": fingers,
                     "criterion": if *bic { "bic" } else { "icl" },
                     "clusters": candidate.clusters,
@@ -874,12 +899,17 @@ mod tests {
         let targets = reply["targets"].as_array().unwrap();
         assert_eq!(targets.len(), reply["clusters"].as_u64().unwrap() as usize);
         let chosen = exp.chosen(0)[0].clone().unwrap();
-        // The object is turned 90° about z and moved: each target is its cluster's mean, so
-        // moved, in the world.
+        // The object is turned 90° about z and moved: each target is the palm behind its
+        // cluster's mean grasp centre, so moved, in the world.
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::z_axis(),
+            std::f64::consts::FRAC_PI_2,
+        );
         for t in targets {
             let c = &chosen.components[t["cluster"].as_u64().unwrap() as usize];
             let p: Vec<f64> = serde_json::from_value(t["position"].clone()).unwrap();
-            let m = c.position_mean;
+            let rotation = canonical_job::target_orientation(&c.axes, &turn.inverse());
+            let m = canonical_job::palm_position(&c.position_mean.into(), &rotation);
             let want = [1.0 - m[1], 2.0 + m[0], 0.5 + m[2]];
             for k in 0..3 {
                 assert!((p[k] - want[k]).abs() < 1e-9, "{p:?} {want:?}");
@@ -1017,5 +1047,100 @@ mod tests {
         }
         assert_eq!(exp.failed, before.0 + 5);
         assert_eq!(chosen(&exp), before.1);
+    }
+
+    /// A sweep: one data set per (difficulty, replicate, object), each its own demonstration at
+    /// its own difficulty, fitted and selected apart, named in models and scores, and reported
+    /// by difficulty.
+    #[test]
+    fn a_sweep_fits_every_data_set_apart() {
+        let mut spec = spec();
+        if let KindParams::Canonical(p) = &mut spec.params {
+            p.canonical.objects = vec![prehend_protocol::kinds::canonical::DemoObject::Rail];
+            p.canonical.difficulties = vec![0.0, 1.0];
+            p.canonical.replicates = 2;
+            p.canonical.max_clusters = 2;
+            p.canonical.restarts = 1;
+            p.canonical.grasp_trials = 0;
+            p.canonical.random_trials = 0;
+        }
+        let mut exp = Canonical::new(&spec).unwrap();
+        let mut fx = Effects::default();
+        let Plan::Items(teleops) = exp.plan(PlanCtx::unbounded(0, 0), &mut fx).unwrap() else {
+            panic!("no demonstrations planned")
+        };
+        let specs: Vec<&TeleopSpec> = teleops
+            .iter()
+            .map(|t| t.spec.view::<TeleopSpec>().unwrap())
+            .collect();
+        let difficulties: Vec<f64> = specs.iter().map(|t| t.difficulty).collect();
+        assert_eq!(difficulties, [0.0, 0.0, 1.0, 1.0]);
+        let mut seeds: Vec<u64> = specs.iter().map(|t| t.seed).collect();
+        seeds.dedup();
+        assert_eq!(seeds.len(), 4, "every data set its own demonstration");
+        for (i, item) in teleops.iter().enumerate() {
+            let t = item.spec.view::<TeleopSpec>().unwrap();
+            let result = prehend_sim::kinds::canonical::teleop::run(t)
+                .map(Into::into)
+                .map_err(|e| e.to_string());
+            exp.absorb(
+                &Committed {
+                    item: i as u64,
+                    phase: 0,
+                    spec: &item.spec,
+                    result: &result,
+                },
+                &mut fx,
+            );
+        }
+        let mut fx = Effects::default();
+        let Plan::Items(fits) = exp
+            .plan(PlanCtx::unbounded(teleops.len() as u64, 0), &mut fx)
+            .unwrap()
+        else {
+            panic!("no fits planned")
+        };
+        let names: Vec<&str> = fx.snapshots.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["data/rail/d0/r0", "data/rail/d0/r1", "data/rail/d1/r0", "data/rail/d1/r1"]
+        );
+        for (i, item) in fits.iter().enumerate() {
+            let f = item.spec.view::<CanonicalFitSpec>().unwrap();
+            let snapshot = fx.snapshots.iter().find(|s| s.name == f.data.name).unwrap();
+            let data: GraspDataset = prehend_protocol::codec::from_postcard(&snapshot.bytes).unwrap();
+            let result = canonical_job::run(f, &data)
+                .map(Into::into)
+                .map_err(|e| e.to_string());
+            exp.absorb(
+                &Committed {
+                    item: (teleops.len() + i) as u64,
+                    phase: 1,
+                    spec: &item.spec,
+                    result: &result,
+                },
+                &mut Effects::default(),
+            );
+        }
+        assert_eq!(exp.selections.len(), 4);
+        let scores = exp.scores();
+        assert_eq!(scores["failed"], 0.0);
+        for name in ["rail/d0/r0", "rail/d1/r1"] {
+            assert!(scores.contains_key(&format!("{name}/ari")), "{scores:?}");
+        }
+        let doc = serde_json::to_string(&exp.document()).unwrap();
+        assert!(doc.contains("Difficulty sweep") && doc.contains("canonical-sweep.png"));
+        // A data set by its name, or the object's first.
+        let q = |object: &str| {
+            format!(r#"{{"object": "{object}", "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}}"#)
+        };
+        let ask = |object: &str| -> serde_json::Value {
+            serde_json::from_slice(&exp.policy("canonical-grasps", q(object).as_bytes()).unwrap())
+                .unwrap()
+        };
+        let (first, d0) = (ask("rail"), ask("rail/d0/r0"));
+        assert_eq!(first["data_set"], "rail/d0/r0");
+        assert_eq!(first["targets"], d0["targets"]);
+        assert_eq!(ask("rail/d1/r1")["data_set"], "rail/d1/r1");
     }
 }

@@ -14,25 +14,48 @@ use crate::canonical::{
 };
 use crate::eigengrasp::Eigengrasps;
 
+/// The palm's position for a grasp centre `centre` and a hand orientation `rotation` (object
+/// frame): the palm is `GRASP_DEPTH` behind the centre along its normal (its z axis).
+pub fn palm_position(centre: &Vector3<f64>, rotation: &UnitQuaternion<f64>) -> Vector3<f64> {
+    centre + rotation * Vector3::z() * prehend_protocol::kinds::canonical::GRASP_DEPTH
+}
+
+/// The grasp centre of a palm pose: the inverse of [`palm_position`].
+pub fn grasp_centre(palm: &Vector3<f64>, rotation: &UnitQuaternion<f64>) -> Vector3<f64> {
+    palm - rotation * Vector3::z() * prehend_protocol::kinds::canonical::GRASP_DEPTH
+}
+
 /// Share of the joint variance the eigengrasps keep (seed 004).
 pub const MIN_EXPLAINED: f64 = 0.98;
 
-/// The split of sample `i` of `n` (the teleoperator records in shuffled order): the first 60%
-/// train, the next 20% validation set 1, the last 20% validation set 2.
-pub fn split_of(i: usize, n: usize) -> u8 {
-    match i * 5 / n.max(1) {
-        0..=2 => 0,
-        3 => 1,
-        _ => 2,
+/// The split of `n` samples: a seeded random 60% train, 20% validation set 1, 20% validation
+/// set 2 (the counts rounded down, the rest to training). The record is in time order, so the
+/// split is drawn, not cut.
+pub fn random_split(n: usize, seed: u64) -> Vec<u8> {
+    use rand::Rng;
+    use rand_chacha::rand_core::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        order.swap(i, rng.random_range(0..=i));
     }
+    let mut split = vec![0u8; n];
+    for (rank, &i) in order.iter().enumerate() {
+        split[i] = match rank {
+            r if r < n / 5 => 1,
+            r if r < 2 * (n / 5) => 2,
+            _ => 0,
+        };
+    }
+    split
 }
 
-/// The data set of a teleoperation record: its split, and eigengrasp coordinates of every
-/// posture from the principal components of the training postures.
-pub fn dataset(record: &TeleopOutcome) -> Result<GraspDataset, LearnError> {
+/// The data set of a teleoperation record: its split (drawn with `split_seed`), and eigengrasp
+/// coordinates of every posture from the principal components of the training postures.
+pub fn dataset(record: &TeleopOutcome, split_seed: u64) -> Result<GraspDataset, LearnError> {
     let n = record.labels.len();
     let d = record.dofs as usize;
-    let split: Vec<u8> = (0..n).map(|i| split_of(i, n)).collect();
+    let split = random_split(n, split_seed);
     let train: Vec<usize> = (0..n).filter(|&i| split[i] == 0).collect();
     let postures = DMatrix::from_fn(train.len(), d, |r, c| record.joints[train[r] * d + c]);
     let eigen = Eigengrasps::fit(&postures, MIN_EXPLAINED)?;
@@ -304,3 +327,37 @@ pub fn target_orientation(axes: &[[f64; 4]], current: &UnitQuaternion<f64>) -> U
         [] => *current,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_split_is_60_20_20_drawn_from_its_seed() {
+        let split = random_split(1000, 7);
+        let count = |k: u8| split.iter().filter(|s| **s == k).count();
+        assert_eq!((count(0), count(1), count(2)), (600, 200, 200));
+        assert_eq!(split, random_split(1000, 7));
+        assert_ne!(split, random_split(1000, 8));
+        // Drawn, not cut: each fifth of the record holds every set.
+        for fifth in split.chunks(200) {
+            for k in 0..3 {
+                assert!(fifth.contains(&k), "{k}");
+            }
+        }
+        let odd = random_split(11, 1);
+        assert_eq!(odd.iter().filter(|s| **s == 0).count(), 7);
+    }
+
+    #[test]
+    fn palm_and_grasp_centre_are_inverse() {
+        let r = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        let c = Vector3::new(0.1, -0.02, 0.03);
+        let palm = palm_position(&c, &r);
+        let depth = prehend_protocol::kinds::canonical::GRASP_DEPTH;
+        assert!(((palm - c).norm() - depth).abs() < 1e-12);
+        assert!(((palm - c).normalize() - r * Vector3::z()).norm() < 1e-12);
+        assert!((grasp_centre(&palm, &r) - c).norm() < 1e-12);
+    }
+}
+

@@ -17,7 +17,7 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use prehend_learn::axial::standard_normal;
-use prehend_learn::kinds::canonical::target_orientation;
+use prehend_learn::kinds::canonical::{palm_position, target_orientation};
 use prehend_protocol::grasp::{HandKind, ObjectFamily};
 use prehend_protocol::kinds::canonical::{
     DemoObject, ReachGraspOutcome, ReachGraspSpec, ReachTarget,
@@ -205,13 +205,14 @@ pub fn run(spec: &ReachGraspSpec) -> Result<ReachGraspOutcome, TrialError> {
             position,
             axes,
             preshape,
-        } => (
-            Isometry3::from_parts(
-                Translation3::from(Vector3::from(*position)),
-                target_orientation(axes, &home_in_object),
-            ),
-            preshape.as_deref(),
-        ),
+        } => {
+            let rotation = target_orientation(axes, &home_in_object);
+            let palm = palm_position(&Vector3::from(*position), &rotation);
+            (
+                Isometry3::from_parts(Translation3::from(palm), rotation),
+                preshape.as_deref(),
+            )
+        }
         ReachTarget::Random => (random_grasp(spec.object, &mut rng), None),
     };
     let target = believed * in_object;
@@ -332,7 +333,7 @@ impl crate::Simulate for prehend_protocol::kinds::canonical::ReachGraspSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kinds::canonical::teleop::{Script, demonstrate};
+    use crate::kinds::canonical::teleop::{Messiness, Script, demonstrate};
     use nalgebra::Vector4;
 
     /// Noise-free demonstrated grasps of every family as reach targets.
@@ -341,8 +342,11 @@ mod tests {
         let script = Script {
             samples_per_family: 3,
             transitions: 0.0,
-            orientation_noise: 0.0,
-            position_noise: 0.0,
+            mess: Messiness {
+                orientation_noise: 0.0,
+                position_noise: 0.0,
+                ..Messiness::at(0.0)
+            },
             joint_noise: 0.0,
         };
         let d = demonstrate(&hand, object, &script, seed);
@@ -369,21 +373,26 @@ mod tests {
     }
 
     /// The teleoperator's grasps survive lift and shake (the rail's; the hammer's handle grasps
-    /// away from its end) more often than random grasps do. Reaches end on target.
+    /// away from its end) more often than random grasps do. Reaches end on target, except
+    /// where the hand meets the object on the way: at the hammer's station next to its head,
+    /// a hand turned far about the handle touches the head before it arrives.
     #[test]
     fn demonstrated_grasps_hold_and_random_ones_mostly_do_not() {
         let mut held = [0usize; 2];
         for (o, object) in DemoObject::ALL.into_iter().enumerate() {
+            let (mut on_target, mut reaches) = (0, 0);
             for (family, spec) in demonstrated(object, 7) {
                 let out = run(&spec).unwrap();
-                assert!(
-                    out.reach_error_m < 0.005 && out.reach_error_rad < 0.05,
-                    "{out:?}"
-                );
+                let arrived = out.reach_error_m < 0.005 && out.reach_error_rad < 0.05;
+                let next_to_head = object == DemoObject::Hammer && family == 3;
+                assert!(arrived || next_to_head, "{family}: {out:?}");
+                on_target += usize::from(arrived);
+                reaches += 1;
                 if object == DemoObject::Rail || (1..=3).contains(&family) {
                     held[o] += usize::from(out.success);
                 }
             }
+            assert!(on_target + 2 >= reaches, "{on_target} of {reaches} on target");
         }
         assert!(held[0] >= 13, "rail: {} of 15 held", held[0]);
         assert!(held[1] >= 5, "hammer handle: {} of 9 held", held[1]);

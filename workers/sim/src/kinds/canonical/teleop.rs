@@ -24,6 +24,7 @@ use rand_chacha::rand_core::SeedableRng;
 
 use crate::hand::Hand;
 use prehend_learn::axial::standard_normal;
+use prehend_learn::kinds::canonical::grasp_centre;
 
 pub use prehend_protocol::kinds::canonical::DemoObject;
 use prehend_protocol::kinds::canonical::{TeleopOutcome, TeleopSpec};
@@ -31,7 +32,9 @@ use prehend_protocol::kinds::canonical::{TeleopOutcome, TeleopSpec};
 /// The geometry and the grasp families of a demonstration object.
 pub trait DemoGeometry {
     fn signed_distance(self, p: &Vector3<f64>) -> f64;
-    fn families(self) -> Vec<Family>;
+    /// The families, with the neighbouring ones `separation` times as far apart as in the
+    /// clean script.
+    fn families(self, separation: f64) -> Vec<Family>;
 }
 
 impl DemoGeometry for DemoObject {
@@ -47,7 +50,7 @@ impl DemoGeometry for DemoObject {
         }
     }
 
-    fn families(self) -> Vec<Family> {
+    fn families(self, separation: f64) -> Vec<Family> {
         let yaw = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a);
         let roll = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), a);
         let pi = std::f64::consts::PI;
@@ -74,14 +77,21 @@ impl DemoGeometry for DemoObject {
                         roll(pi) * b,
                         power,
                     ),
-                    Family::watson("side", along(-0.1, 0.1), roll(-pi / 2.0) * a, power),
+                    Family::watson(
+                        "side",
+                        along(-0.1, 0.1),
+                        roll(-separation * pi / 2.0) * a,
+                        power,
+                    ),
                 ]
             }
             DemoObject::Hammer => {
                 let across = yaw(pi / 2.0);
-                let mut out: Vec<Family> = [-0.17, -0.10, -0.03, 0.04]
+                // Four stations 7 cm apart about x = −6.5 cm in the clean script.
+                let mut out: Vec<Family> = [-1.5, -0.5, 0.5, 1.5]
                     .iter()
-                    .map(|&x| Family {
+                    .map(|&k| -0.065 + k * 0.07 * separation)
+                    .map(|x| Family {
                         name: format!("handle power grasp at x = {x:+.2} m"),
                         stretch: (Vector3::new(x, 0.0, 0.0), Vector3::new(x, 0.0, 0.0)),
                         rotation: across,
@@ -161,28 +171,88 @@ impl Family {
     }
 }
 
-/// The teleoperator's noise and the share of transition samples.
+/// The session's size, its messiness and the share of transition samples.
 #[derive(Debug, Clone, Copy)]
 pub struct Script {
+    /// Family samples per family on average (the families share 5 × this).
     pub samples_per_family: usize,
     /// Transition samples, as a fraction of the family samples.
     pub transitions: f64,
-    /// Orientation jitter (rad, standard deviation of the rotation angle).
-    pub orientation_noise: f64,
-    /// Position jitter (m, per axis).
-    pub position_noise: f64,
+    pub mess: Messiness,
     /// Joint-angle noise (rad).
     pub joint_noise: f64,
 }
 
-impl Default for Script {
-    fn default() -> Self {
+impl Script {
+    pub fn at(difficulty: f64) -> Self {
         Script {
             samples_per_family: 200,
             transitions: 0.1,
-            orientation_noise: 4f64.to_radians(),
-            position_noise: 0.004,
+            mess: Messiness::at(difficulty),
             joint_noise: 0.03,
+        }
+    }
+}
+
+/// How far the teleoperator departs from a clean script, as one number d ≥ 0 (the experiment's
+/// `difficulty`) and the parameters it sets. d = 0 is the clean script: independent samples,
+/// equal families, 4° and 4 mm of jitter, full turns, transitions with the open hand lifted
+/// clear. d = 1 is the paper-like point (docs/canonical.md says why); d = 2 is worse than a
+/// careful operator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Messiness {
+    /// Orientation jitter about the palm's normal (a grip across the handle at a slant), rad,
+    /// standard deviation.
+    pub orientation_noise: f64,
+    /// Orientation jitter about the palm's two in-plane axes (the palm tilting on the object),
+    /// rad, standard deviation of each.
+    pub tilt_noise: f64,
+    /// Position jitter in the palm's plane (the grip off centre), m per axis.
+    pub position_noise: f64,
+    /// Position jitter along the palm's normal (the palm pressed in or held off), m.
+    pub normal_noise: f64,
+    /// Standard deviation of a family's log share of the samples (0: equal families).
+    pub size_spread: f64,
+    /// Mean samples per visit to a family (1: every sample a fresh grasp).
+    pub visit_length: f64,
+    /// Sample-to-sample correlation of the jitter within a visit.
+    pub jitter_correlation: f64,
+    /// Per-sample step of the slide along a stretch and of the turn, as a share of its range.
+    pub drift: f64,
+    /// Share of a girdle family's turn range that its grasps cover (1: the whole range).
+    pub turn_coverage: f64,
+    /// Scale of the separation between neighbouring families (1: the clean script's): the
+    /// hammer's stations' spacing and the rail's side grasp's roll away from overhand.
+    pub separation: f64,
+    /// Share of the moves between visits that are regrasps in contact (the rest lift the open
+    /// hand clear).
+    pub contact_regrasps: f64,
+    /// How far a lifted move raises the hand, m (uniform in the range).
+    pub lift: (f64, f64),
+}
+
+impl Messiness {
+    /// The setting at difficulty `d` (clamped at 0): each parameter moves linearly from the
+    /// clean script (d = 0) through the paper-like point (d = 1).
+    pub fn at(d: f64) -> Self {
+        let d = if d.is_finite() { d.max(0.0) } else { 0.0 };
+        let up_to_one = d.min(1.0);
+        Messiness {
+            orientation_noise: (4.0 + 6.0 * d).to_radians(),
+            tilt_noise: (4.0 + d).to_radians(),
+            position_noise: 0.004 + 0.006 * d,
+            normal_noise: 0.004 + 0.001 * d,
+            size_spread: 0.5 * d,
+            visit_length: 1.0 + 39.0 * d,
+            jitter_correlation: 0.9 * up_to_one,
+            drift: 0.1,
+            turn_coverage: (1.0 - 0.4 * d).max(0.2),
+            separation: (1.0 - 0.15 * d).max(0.4),
+            contact_regrasps: (0.5 * d).min(1.0),
+            lift: (
+                0.03 * (1.0 - 0.5 * up_to_one),
+                0.08 * (1.0 - 0.5 * up_to_one),
+            ),
         }
     }
 }
@@ -190,6 +260,7 @@ impl Default for Script {
 /// The recorded demonstrations: one row per sample.
 #[derive(Debug, Clone)]
 pub struct Demonstrations {
+    /// The hand's grasp centre per sample (`GRASP_DEPTH` in front of the palm), object frame.
     pub positions: Vec<Vector3<f64>>,
     /// Palm orientations as unit quaternions (i, j, k, w), sign-normalised to w ≥ 0.
     pub orientations: Vec<Vector4<f64>>,
@@ -200,52 +271,62 @@ pub struct Demonstrations {
     pub families: Vec<String>,
 }
 
-/// Records a seeded exploration of `object` by `hand`. Samples come in a shuffled order, so
-/// that any contiguous split mixes every family.
+/// Records a seeded exploration of `object` by `hand`, in the order recorded.
 pub fn demonstrate(hand: &Hand, object: DemoObject, script: &Script, seed: u64) -> Demonstrations {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let families = object.families();
-    let mut poses: Vec<(Isometry3<f64>, Option<usize>)> = Vec::new();
-    for (f, fam) in families.iter().enumerate() {
-        for _ in 0..script.samples_per_family {
-            poses.push((family_pose(fam, script, &mut rng), Some(f)));
+    let mess = &script.mess;
+    let families = object.families(mess.separation);
+    let arcs: Vec<(f64, f64)> = families
+        .iter()
+        .map(|f| covered_arc(f, mess.turn_coverage, &mut rng))
+        .collect();
+    let counts = family_counts(
+        families.len(),
+        families.len() * script.samples_per_family,
+        mess.size_spread,
+        &mut rng,
+    );
+    let visits = plan_visits(&counts, mess.visit_length, &mut rng);
+    let family_total: usize = counts.iter().sum();
+    let transitions = (script.transitions * family_total as f64).round() as usize;
+    let gaps = visits.len().saturating_sub(1).max(1);
+    // Each sample: its palm pose, its label, and how far its fingers close (1 grasps, 0 open).
+    let mut samples: Vec<(Isometry3<f64>, Option<usize>, f64)> = Vec::new();
+    let mut previous: Option<Isometry3<f64>> = None;
+    for (v, &(f, length)) in visits.iter().enumerate() {
+        let poses = visit_poses(&families[f], arcs[f], length, mess, &mut rng);
+        // The move from the last visit's final pose to this visit's first, in `m` samples.
+        let m = (v * transitions / gaps).saturating_sub(((v.max(1) - 1) * transitions) / gaps);
+        if let Some(from) = previous.filter(|_| v > 0) {
+            let contact = rng.random_bool(mess.contact_regrasps.clamp(0.0, 1.0));
+            for k in 0..m {
+                let t = (k + 1) as f64 / (m + 1) as f64;
+                let pose = move_pose(&from, &poses[0], t, contact, mess, &mut rng);
+                samples.push((pose, None, if contact { 0.5 } else { 0.0 }));
+            }
         }
+        previous = poses.last().copied();
+        samples.extend(poses.into_iter().map(|p| (p, Some(f), 1.0)));
     }
-    let transitions = (script.transitions * poses.len() as f64).round() as usize;
-    for _ in 0..transitions {
-        let a = &families[rng.random_range(0..families.len())];
-        let b = &families[rng.random_range(0..families.len())];
-        let (pa, pb) = (
-            family_pose(a, script, &mut rng),
-            family_pose(b, script, &mut rng),
-        );
-        let t = rng.random_range(0.2..0.8);
-        let rotation = pa.rotation.slerp(&pb.rotation, t);
-        // Between grasps the hand is lifted clear of the object.
-        let lift = rotation * Vector3::z() * rng.random_range(0.03..0.08);
-        let translation = pa.translation.vector.lerp(&pb.translation.vector, t) + lift;
-        poses.push((
-            Isometry3::from_parts(Translation3::from(translation), rotation),
-            None,
-        ));
-    }
-    // Fisher–Yates, so splits by position mix families.
-    for i in (1..poses.len()).rev() {
-        poses.swap(i, rng.random_range(0..=i));
-    }
-    let n = poses.len();
+    let n = samples.len();
     let mut joints = DMatrix::zeros(n, hand.ndofs);
     let (mut positions, mut orientations, mut labels) = (vec![], vec![], vec![]);
-    for (i, (pose, label)) in poses.iter().enumerate() {
+    let open = hand.open_joints();
+    for (i, (pose, label, closing)) in samples.iter().enumerate() {
         let precision = label.is_some_and(|f| families[f].precision);
-        let q = match label {
-            Some(_) => close_on(hand, object, pose, precision).0,
-            None => hand.open_joints(),
+        let q = if *closing > 0.0 {
+            let closed = close_on(hand, object, pose, precision).0;
+            open.iter()
+                .zip(&closed)
+                .map(|(o, c)| o + closing * (c - o))
+                .collect()
+        } else {
+            open.clone()
         };
         for (j, v) in q.iter().enumerate() {
             joints[(i, j)] = v + standard_normal(&mut rng) * script.joint_noise;
         }
-        positions.push(pose.translation.vector);
+        positions.push(grasp_centre(&pose.translation.vector, &pose.rotation));
         let c = pose.rotation.coords;
         orientations.push(if c.w < 0.0 { -c } else { c });
         labels.push(*label);
@@ -259,6 +340,168 @@ pub fn demonstrate(hand: &Hand, object: DemoObject, script: &Script, seed: u64) 
     }
 }
 
+/// The part of a girdle family's turn range its grasps cover: `coverage` of the whole, placed
+/// at random inside it. A Watson family has no turn.
+fn covered_arc(fam: &Family, coverage: f64, rng: &mut ChaCha8Rng) -> (f64, f64) {
+    let Some((_, range)) = fam.girdle else {
+        return (0.0, 0.0);
+    };
+    let width = 2.0 * range * coverage.clamp(0.0, 1.0);
+    let lo = -range + rng.random::<f64>() * (2.0 * range - width);
+    (lo, lo + width)
+}
+
+/// How many samples each family gets: shares proportional to exp(spread · z), z standard
+/// normal, rounded so that they add up to `total`, each at least one.
+fn family_counts(families: usize, total: usize, spread: f64, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    let weights: Vec<f64> = (0..families)
+        .map(|_| (spread * standard_normal(rng)).exp())
+        .collect();
+    let sum: f64 = weights.iter().sum();
+    let spare = total.saturating_sub(families);
+    let mut counts: Vec<usize> = weights
+        .iter()
+        .map(|w| 1 + (w / sum * spare as f64).floor() as usize)
+        .collect();
+    // Largest remainders first, so that the counts add up.
+    let mut order: Vec<usize> = (0..families).collect();
+    let remainder = |i: usize| weights[i] / sum * spare as f64 - (counts[i] - 1) as f64;
+    order.sort_by(|&a, &b| remainder(b).total_cmp(&remainder(a)));
+    let mut missing = total.saturating_sub(counts.iter().sum());
+    for &i in order.iter().cycle() {
+        if missing == 0 {
+            break;
+        }
+        counts[i] += 1;
+        missing -= 1;
+    }
+    counts
+}
+
+/// The order of visits: (family, samples), until every family has its count. The next family
+/// is drawn in proportion to what it has left, never the one just visited while another is
+/// left; a visit's length is 1 plus an exponential of mean `mean_length − 1`, rounded down.
+fn plan_visits(counts: &[usize], mean_length: f64, rng: &mut ChaCha8Rng) -> Vec<(usize, usize)> {
+    let mut left = counts.to_vec();
+    let mut visits = Vec::new();
+    let mut last: Option<usize> = None;
+    loop {
+        let open: Vec<usize> = (0..left.len())
+            .filter(|&f| left[f] > 0 && (Some(f) != last || left.iter().filter(|&&l| l > 0).count() == 1))
+            .collect();
+        if open.is_empty() {
+            return visits;
+        }
+        let total: usize = open.iter().map(|&f| left[f]).sum();
+        let mut pick = rng.random_range(0..total);
+        let f = *open
+            .iter()
+            .find(|&&f| {
+                if pick < left[f] {
+                    true
+                } else {
+                    pick -= left[f];
+                    false
+                }
+            })
+            .expect("a pick below the total");
+        let extra = -(mean_length - 1.0).max(0.0) * (1.0 - rng.random::<f64>()).ln();
+        let length = (1 + extra.floor() as usize).min(left[f]);
+        left[f] -= length;
+        visits.push((f, length));
+        last = Some(f);
+    }
+}
+
+/// The palm poses of one visit to `fam`: the grasp starts anywhere on its stretch and in its
+/// covered arc, then slides and turns by small reflected steps, and the jitter drifts with
+/// the given correlation.
+fn visit_poses(
+    fam: &Family,
+    arc: (f64, f64),
+    length: usize,
+    mess: &Messiness,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Isometry3<f64>> {
+    let (mut slide, mut turn) = (rng.random::<f64>(), arc.0 + rng.random::<f64>() * (arc.1 - arc.0));
+    let rho = mess.jitter_correlation.clamp(0.0, 0.999);
+    let fresh = (1.0 - rho * rho).sqrt();
+    let normal3 = |rng: &mut ChaCha8Rng| {
+        Vector3::new(standard_normal(rng), standard_normal(rng), standard_normal(rng))
+    };
+    // Jitter in the palm's frame (x, y in its plane, z its normal), as standard deviations.
+    let turn_sd = Vector3::new(mess.tilt_noise, mess.tilt_noise, mess.orientation_noise);
+    let shift_sd = Vector3::new(mess.position_noise, mess.position_noise, mess.normal_noise);
+    let mut tilt = normal3(rng).component_mul(&turn_sd);
+    let mut shift = normal3(rng).component_mul(&shift_sd);
+    let mut out = Vec::with_capacity(length);
+    for k in 0..length {
+        if k > 0 {
+            slide = reflect(slide + standard_normal(rng) * mess.drift, 0.0, 1.0);
+            turn = reflect(
+                turn + standard_normal(rng) * mess.drift * (arc.1 - arc.0),
+                arc.0,
+                arc.1,
+            );
+            tilt = tilt * rho + normal3(rng).component_mul(&turn_sd) * fresh;
+            shift = shift * rho + normal3(rng).component_mul(&shift_sd) * fresh;
+        }
+        out.push(family_pose(fam, slide, turn, &tilt, &shift));
+    }
+    out
+}
+
+/// `x` folded back into [lo, hi] at the ends.
+fn reflect(x: f64, lo: f64, hi: f64) -> f64 {
+    let w = hi - lo;
+    if w <= 0.0 {
+        return lo;
+    }
+    let t = (x - lo).rem_euclid(2.0 * w);
+    lo + if t > w { 2.0 * w - t } else { t }
+}
+
+/// A pose on the move between two grasps, a share `t` of the way. A regrasp in contact keeps
+/// the palm at least its grasp's distance from the spine (so a move round the rail goes round,
+/// not through it), with the fingers half closed; otherwise the hand is lifted clear, open.
+fn move_pose(
+    from: &Isometry3<f64>,
+    to: &Isometry3<f64>,
+    t: f64,
+    contact: bool,
+    mess: &Messiness,
+    rng: &mut ChaCha8Rng,
+) -> Isometry3<f64> {
+    let rotation = from.rotation.slerp(&to.rotation, t);
+    let mut position = from.translation.vector.lerp(&to.translation.vector, t);
+    let normal = rotation * Vector3::z();
+    if contact {
+        let radial = Vector3::new(0.0, position.y, position.z);
+        let wanted = radius_of(from).min(radius_of(to));
+        if radial.norm() < wanted {
+            let out = Vector3::new(0.0, normal.y, normal.z);
+            let dir = if radial.norm() > 1e-6 {
+                radial.normalize()
+            } else if out.norm() > 1e-6 {
+                out.normalize()
+            } else {
+                Vector3::z()
+            };
+            position.y = dir.y * wanted;
+            position.z = dir.z * wanted;
+        }
+    } else {
+        let (lo, hi) = mess.lift;
+        position += normal * (lo + rng.random::<f64>() * (hi - lo).max(0.0));
+    }
+    Isometry3::from_parts(Translation3::from(position), rotation)
+}
+
+/// A pose's distance from the x axis (the rail's and the handle's spine).
+fn radius_of(pose: &Isometry3<f64>) -> f64 {
+    pose.translation.vector.yz().norm()
+}
+
 /// Runs a teleoperation trial with the jpl3 hand.
 pub fn run(spec: &TeleopSpec) -> Result<TeleopOutcome, crate::TrialError> {
     let hand = Hand::builtin(prehend_protocol::grasp::HandKind::Jpl3)
@@ -266,10 +509,14 @@ pub fn run(spec: &TeleopSpec) -> Result<TeleopOutcome, crate::TrialError> {
     let script = Script {
         samples_per_family: spec.samples_per_family as usize,
         transitions: spec.transitions,
-        ..Script::default()
+        ..Script::at(spec.difficulty)
     };
-    let d = demonstrate(&hand, spec.object, &script, spec.seed);
-    Ok(TeleopOutcome {
+    Ok(record(demonstrate(&hand, spec.object, &script, spec.seed)))
+}
+
+/// The demonstrations as the trial reports them.
+pub fn record(d: Demonstrations) -> TeleopOutcome {
+    TeleopOutcome {
         positions: d.positions.iter().map(|p| [p.x, p.y, p.z]).collect(),
         orientations: d
             .orientations
@@ -284,38 +531,32 @@ pub fn run(spec: &TeleopSpec) -> Result<TeleopOutcome, crate::TrialError> {
             .map(|l| l.map_or(-1, |f| f as i32))
             .collect(),
         families: d.families,
-    })
+    }
 }
 
-/// A palm pose of a family: a point on its stretch, turned about its girdle axis if it has one,
-/// with jitter.
-fn family_pose(fam: &Family, script: &Script, rng: &mut ChaCha8Rng) -> Isometry3<f64> {
-    let point = fam.stretch.0.lerp(&fam.stretch.1, rng.random());
+/// A palm pose of a family: the point a share `slide` along its stretch, turned by `turn` about
+/// its girdle axis if it has one, then turned by the rotation vector `tilt` and shifted by
+/// `shift`, both in the palm's own frame.
+fn family_pose(
+    fam: &Family,
+    slide: f64,
+    turn: f64,
+    tilt: &Vector3<f64>,
+    shift: &Vector3<f64>,
+) -> Isometry3<f64> {
+    let point = fam.stretch.0.lerp(&fam.stretch.1, slide);
     let turn = match fam.girdle {
-        Some((axis, range)) => UnitQuaternion::from_axis_angle(
-            &nalgebra::Unit::new_normalize(axis),
-            rng.random_range(-range..range),
-        ),
+        Some((axis, _)) => {
+            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), turn)
+        }
         None => UnitQuaternion::identity(),
     };
-    let jitter = {
-        let axis = Vector3::new(
-            standard_normal(rng),
-            standard_normal(rng),
-            standard_normal(rng),
-        );
-        UnitQuaternion::from_scaled_axis(
-            axis.normalize() * standard_normal(rng) * script.orientation_noise,
-        )
-    };
-    let rotation = jitter * turn * fam.rotation;
-    let offset = turn * fam.rotation * Vector3::z() * fam.standoff;
-    let noise = Vector3::new(
-        standard_normal(rng),
-        standard_normal(rng),
-        standard_normal(rng),
-    ) * script.position_noise;
-    Isometry3::from_parts(Translation3::from(point + offset + noise), rotation)
+    let palm = turn * fam.rotation;
+    let offset = palm * Vector3::z() * fam.standoff;
+    Isometry3::from_parts(
+        Translation3::from(point + offset + palm * shift),
+        palm * UnitQuaternion::from_scaled_axis(*tilt),
+    )
 }
 
 /// The end of every finger's closing path. Abduction stays put; flexion closes, the distal
@@ -417,7 +658,7 @@ mod tests {
         let hand = Hand::builtin(HandKind::Jpl3).unwrap();
         let script = Script {
             samples_per_family: 20,
-            ..Script::default()
+            ..Script::at(0.0)
         };
         for object in [DemoObject::Rail, DemoObject::Hammer] {
             let d = demonstrate(&hand, object, &script, 3);
@@ -428,11 +669,11 @@ mod tests {
             // whose curling plane misses a thin rail stops where it passes closest).
             let (mut touching, mut fingers) = (0, 0);
             for i in (0..d.positions.len()).filter(|&i| d.labels[i].is_some()) {
-                let palm = Isometry3::from_parts(
-                    Translation3::from(d.positions[i]),
-                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(d.orientations[i])),
-                );
-                let precision = object.families()[d.labels[i].unwrap()].precision;
+                let rotation =
+                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(d.orientations[i]));
+                let at = prehend_learn::kinds::canonical::palm_position(&d.positions[i], &rotation);
+                let palm = Isometry3::from_parts(Translation3::from(at), rotation);
+                let precision = object.families(1.0)[d.labels[i].unwrap()].precision;
                 touching += close_on(&hand, object, &palm, precision).1;
                 fingers += hand.fingers.len();
             }
@@ -449,6 +690,91 @@ mod tests {
                     .all(|q| (q.norm() - 1.0).abs() < 1e-9 && q.w >= 0.0)
             );
         }
+    }
+
+    /// The difficulty's parameters, as docs/canonical.md lists them.
+    #[test]
+    fn messiness_follows_the_difficulty() {
+        let clean = Messiness::at(0.0);
+        assert!((clean.orientation_noise.to_degrees() - 4.0).abs() < 1e-9);
+        assert!((clean.position_noise - 0.004).abs() < 1e-12);
+        assert_eq!(
+            (clean.size_spread, clean.visit_length, clean.jitter_correlation),
+            (0.0, 1.0, 0.0)
+        );
+        assert_eq!((clean.turn_coverage, clean.separation, clean.contact_regrasps), (1.0, 1.0, 0.0));
+        let paper = Messiness::at(1.0);
+        assert!((paper.orientation_noise.to_degrees() - 10.0).abs() < 1e-9);
+        assert!((paper.position_noise - 0.010).abs() < 1e-12);
+        assert!((paper.visit_length - 40.0).abs() < 1e-12);
+        assert!((paper.turn_coverage - 0.6).abs() < 1e-12);
+        assert!((paper.separation - 0.85).abs() < 1e-12);
+        assert!((paper.contact_regrasps - 0.5).abs() < 1e-12);
+        assert_eq!(Messiness::at(-1.0), clean);
+        assert_eq!(Messiness::at(f64::NAN), clean);
+    }
+
+    /// Mean length of the runs of one family's samples in the record (transitions skipped).
+    fn mean_run(labels: &[Option<usize>]) -> f64 {
+        let family: Vec<usize> = labels.iter().flatten().copied().collect();
+        let runs = family.windows(2).filter(|w| w[0] != w[1]).count() + 1;
+        family.len() as f64 / runs as f64
+    }
+
+    /// The clean script draws every sample afresh; a messy session visits one family at a time,
+    /// its families differ in size, its turns cover part of a girdle, and some moves between
+    /// visits stay on the handle with the fingers half closed.
+    #[test]
+    fn a_messy_session_has_visits_unequal_families_and_regrasps_in_contact() {
+        let hand = Hand::builtin(HandKind::Jpl3).unwrap();
+        let at = |d: f64| Script {
+            samples_per_family: 100,
+            ..Script::at(d)
+        };
+        let clean = demonstrate(&hand, DemoObject::Hammer, &at(0.0), 5);
+        let messy = demonstrate(&hand, DemoObject::Hammer, &at(1.0), 5);
+        assert!(mean_run(&clean.labels) < 2.0, "{}", mean_run(&clean.labels));
+        assert!(mean_run(&messy.labels) > 10.0, "{}", mean_run(&messy.labels));
+        let counts = |d: &Demonstrations| -> Vec<usize> {
+            (0..5)
+                .map(|f| d.labels.iter().filter(|l| **l == Some(f)).count())
+                .collect()
+        };
+        assert_eq!(counts(&clean), [100; 5]);
+        let sizes = counts(&messy);
+        assert_eq!(sizes.iter().sum::<usize>(), 500);
+        assert!(
+            sizes.iter().max().unwrap() * 2 > sizes.iter().min().unwrap() * 3,
+            "{sizes:?}"
+        );
+        assert_eq!(messy.labels.iter().filter(|l| l.is_none()).count(), 50);
+        // Regrasps in contact: transition samples with the fingers closed part way, their
+        // grasp centre near the handle's axis.
+        let open = hand.open_joints();
+        let in_contact = (0..messy.labels.len())
+            .filter(|&i| messy.labels[i].is_none())
+            .filter(|&i| {
+                let moved: f64 = (0..open.len())
+                    .map(|j| (messy.joints[(i, j)] - open[j]).abs())
+                    .sum();
+                moved > 0.5 && messy.positions[i].yz().norm() < 0.03
+            })
+            .count();
+        assert!(in_contact >= 5, "{in_contact} transition samples in contact");
+        // A station's turns about the handle span part of the ±90°: the palm normal's angle
+        // about x.
+        let turns: Vec<f64> = (0..messy.labels.len())
+            .filter(|&i| messy.labels[i] == Some(1))
+            .map(|i| {
+                let q = messy.orientations[i];
+                let n = UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(q))
+                    * Vector3::z();
+                n.y.atan2(n.z).to_degrees()
+            })
+            .collect();
+        let span = turns.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            - turns.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!((60.0..150.0).contains(&span), "a span of {span:.0}°");
     }
 
     #[test]
