@@ -18,7 +18,11 @@ use prehend_protocol::kinds::canonical::{DemoObject, TeleopSpec};
 /// MESS_COVER, MESS_SEP, MESS_CONTACT), to measure one ingredient at a time.
 fn demonstrate(spec: &TeleopSpec) -> prehend_protocol::kinds::canonical::TeleopOutcome {
     use prehend_sim::kinds::canonical::teleop;
-    let env = |name: &str| std::env::var(name).ok().map(|v| v.parse::<f64>().expect(name));
+    let env = |name: &str| {
+        std::env::var(name)
+            .ok()
+            .map(|v| v.parse::<f64>().expect(name))
+    };
     let mut script = teleop::Script {
         samples_per_family: spec.samples_per_family as usize,
         transitions: spec.transitions,
@@ -26,7 +30,11 @@ fn demonstrate(spec: &TeleopSpec) -> prehend_protocol::kinds::canonical::TeleopO
     };
     let m = &mut script.mess;
     let overrides: [(&str, &mut f64, f64); 11] = [
-        ("MESS_ORIENT_DEG", &mut m.orientation_noise, 1f64.to_radians()),
+        (
+            "MESS_ORIENT_DEG",
+            &mut m.orientation_noise,
+            1f64.to_radians(),
+        ),
         ("MESS_TILT_DEG", &mut m.tilt_noise, 1f64.to_radians()),
         ("MESS_POS_MM", &mut m.position_noise, 1e-3),
         ("MESS_NORMAL_MM", &mut m.normal_noise, 1e-3),

@@ -93,8 +93,13 @@ impl Canonical {
         if self.fits_done() {
             self.selections = (0..self.objects()).map(|i| self.chosen(i)).collect();
             if s.grasps_built || self.grasps_planned > 0 {
-                self.grasps
-                    .build(&self.table, &self.sets, self.seed, &self.selections, &self.datasets);
+                self.grasps.build(
+                    &self.table,
+                    &self.sets,
+                    self.seed,
+                    &self.selections,
+                    &self.datasets,
+                );
             }
         }
         self.grasps.tallies = s.tallies;

@@ -105,7 +105,7 @@ impl Canonical {
         }
         let icl = self.icl_series(object);
         Some(Figure {
-            file: format!("canonical-{}.png", name.replace('/', "-")),
+            file: format!("canonical-{}.png", name.replace(['/', '.'], "-")),
             caption: format!(
                 "{name}: the paper's selection ({} clusters, {} girdles). Left: palm positions of validation set 2 by assigned cluster, and the cluster means (large). Middle: palm normals (the palm's z axis) by cluster; a Watson mean is a large dot, a girdle's circle of orientations a trace. Right: each cluster count's best ICL on validation set 1 (lower is better); without the finger model the samples have no eigengrasp coordinates, so that curve is on another scale.",
                 chosen.clusters, chosen.girdles

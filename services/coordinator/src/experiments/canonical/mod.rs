@@ -350,8 +350,13 @@ impl Experiment for Canonical {
             // Resumed from a checkpoint taken between the selection and the grasp plan:
             // the plan depends only on the selections, so rebuild it for these items.
             if !self.grasps.built && !self.selections.is_empty() {
-                self.grasps
-                    .build(&self.table, &self.sets, self.seed, &self.selections, &self.datasets);
+                self.grasps.build(
+                    &self.table,
+                    &self.sets,
+                    self.seed,
+                    &self.selections,
+                    &self.datasets,
+                );
             }
         }
     }
@@ -407,9 +412,13 @@ impl Experiment for Canonical {
             if !self.fits_done() {
                 return Ok(Plan::Wait);
             }
-            let specs = self
-                .grasps
-                .build(&self.table, &self.sets, self.seed, &self.selections, &self.datasets);
+            let specs = self.grasps.build(
+                &self.table,
+                &self.sets,
+                self.seed,
+                &self.selections,
+                &self.datasets,
+            );
             self.grasps_planned = specs.len() as u64;
             if !specs.is_empty() {
                 return Ok(Plan::Items(
@@ -436,8 +445,13 @@ impl Experiment for Canonical {
             // The grasp plan depends only on the selections: a replay rebuilds it before
             // absorbing the grasp trials it planned.
             if self.grasps_planned > 0 {
-                self.grasps
-                    .build(&self.table, &self.sets, self.seed, &self.selections, &self.datasets);
+                self.grasps.build(
+                    &self.table,
+                    &self.sets,
+                    self.seed,
+                    &self.selections,
+                    &self.datasets,
+                );
             }
             // The store keeps what was selected, and every candidate's scores (version 0), and
             // the selection with its grasp tallies once they are all in (version 1).
@@ -1057,7 +1071,7 @@ mod tests {
         let mut spec = spec();
         if let KindParams::Canonical(p) = &mut spec.params {
             p.canonical.objects = vec![prehend_protocol::kinds::canonical::DemoObject::Rail];
-            p.canonical.difficulties = vec![0.0, 1.0];
+            p.canonical.difficulties = vec![0.0, 0.5];
             p.canonical.replicates = 2;
             p.canonical.max_clusters = 2;
             p.canonical.restarts = 1;
@@ -1074,7 +1088,7 @@ mod tests {
             .map(|t| t.spec.view::<TeleopSpec>().unwrap())
             .collect();
         let difficulties: Vec<f64> = specs.iter().map(|t| t.difficulty).collect();
-        assert_eq!(difficulties, [0.0, 0.0, 1.0, 1.0]);
+        assert_eq!(difficulties, [0.0, 0.0, 0.5, 0.5]);
         let mut seeds: Vec<u64> = specs.iter().map(|t| t.seed).collect();
         seeds.dedup();
         assert_eq!(seeds.len(), 4, "every data set its own demonstration");
@@ -1103,12 +1117,18 @@ mod tests {
         let names: Vec<&str> = fx.snapshots.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,
-            ["data/rail/d0/r0", "data/rail/d0/r1", "data/rail/d1/r0", "data/rail/d1/r1"]
+            [
+                "data/rail/d0/r0",
+                "data/rail/d0/r1",
+                "data/rail/d0.5/r0",
+                "data/rail/d0.5/r1"
+            ]
         );
         for (i, item) in fits.iter().enumerate() {
             let f = item.spec.view::<CanonicalFitSpec>().unwrap();
             let snapshot = fx.snapshots.iter().find(|s| s.name == f.data.name).unwrap();
-            let data: GraspDataset = prehend_protocol::codec::from_postcard(&snapshot.bytes).unwrap();
+            let data: GraspDataset =
+                prehend_protocol::codec::from_postcard(&snapshot.bytes).unwrap();
             let result = canonical_job::run(f, &data)
                 .map(Into::into)
                 .map_err(|e| e.to_string());
@@ -1125,22 +1145,29 @@ mod tests {
         assert_eq!(exp.selections.len(), 4);
         let scores = exp.scores();
         assert_eq!(scores["failed"], 0.0);
-        for name in ["rail/d0/r0", "rail/d1/r1"] {
+        for name in ["rail/d0/r0", "rail/d0.5/r1"] {
             assert!(scores.contains_key(&format!("{name}/ari")), "{scores:?}");
         }
-        let doc = serde_json::to_string(&exp.document()).unwrap();
+        let document = exp.document();
+        document.validate().unwrap();
+        let doc = serde_json::to_string(&document).unwrap();
         assert!(doc.contains("Difficulty sweep") && doc.contains("canonical-sweep.png"));
         // A data set by its name, or the object's first.
         let q = |object: &str| {
-            format!(r#"{{"object": "{object}", "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}}"#)
+            format!(
+                r#"{{"object": "{object}", "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}}"#
+            )
         };
         let ask = |object: &str| -> serde_json::Value {
-            serde_json::from_slice(&exp.policy("canonical-grasps", q(object).as_bytes()).unwrap())
-                .unwrap()
+            serde_json::from_slice(
+                &exp.policy("canonical-grasps", q(object).as_bytes())
+                    .unwrap(),
+            )
+            .unwrap()
         };
         let (first, d0) = (ask("rail"), ask("rail/d0/r0"));
         assert_eq!(first["data_set"], "rail/d0/r0");
         assert_eq!(first["targets"], d0["targets"]);
-        assert_eq!(ask("rail/d1/r1")["data_set"], "rail/d1/r1");
+        assert_eq!(ask("rail/d0.5/r1")["data_set"], "rail/d0.5/r1");
     }
 }

@@ -76,10 +76,7 @@ fn paired_cell(paper: &[Option<&Chosen>], other: &[Option<&Chosen>]) -> String {
     };
     let wins = diffs.iter().filter(|d| **d > 0.01).count();
     let losses = diffs.iter().filter(|d| **d < -0.01).count();
-    format!(
-        "{m:+.2} ({wins}/{}/{losses})",
-        diffs.len() - wins - losses
-    )
+    format!("{m:+.2} ({wins}/{}/{losses})", diffs.len() - wins - losses)
 }
 
 pub(super) fn blocks(exp: &Canonical) -> Vec<Block> {
@@ -183,8 +180,12 @@ fn figure(exp: &Canonical) -> Figure {
                         .enumerate()
                         .filter_map(|(p, &d)| {
                             let sets = exp.replicates_of(object, p as u32);
-                            let aris: Vec<f64> =
-                                exp.rule_on(r, &sets).iter().flatten().map(|c| c.ari).collect();
+                            let aris: Vec<f64> = exp
+                                .rule_on(r, &sets)
+                                .iter()
+                                .flatten()
+                                .map(|c| c.ari)
+                                .collect();
                             Some([d, mean(&aris)?])
                         })
                         .collect(),

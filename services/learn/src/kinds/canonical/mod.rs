@@ -360,4 +360,3 @@ mod tests {
         assert!((grasp_centre(&palm, &r) - c).norm() < 1e-12);
     }
 }
-

@@ -392,7 +392,10 @@ mod tests {
                     held[o] += usize::from(out.success);
                 }
             }
-            assert!(on_target + 2 >= reaches, "{on_target} of {reaches} on target");
+            assert!(
+                on_target + 2 >= reaches,
+                "{on_target} of {reaches} on target"
+            );
         }
         assert!(held[0] >= 13, "rail: {} of 15 held", held[0]);
         assert!(held[1] >= 5, "hammer handle: {} of 9 held", held[1]);

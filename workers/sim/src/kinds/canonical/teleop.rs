@@ -387,7 +387,9 @@ fn plan_visits(counts: &[usize], mean_length: f64, rng: &mut ChaCha8Rng) -> Vec<
     let mut last: Option<usize> = None;
     loop {
         let open: Vec<usize> = (0..left.len())
-            .filter(|&f| left[f] > 0 && (Some(f) != last || left.iter().filter(|&&l| l > 0).count() == 1))
+            .filter(|&f| {
+                left[f] > 0 && (Some(f) != last || left.iter().filter(|&&l| l > 0).count() == 1)
+            })
             .collect();
         if open.is_empty() {
             return visits;
@@ -423,11 +425,18 @@ fn visit_poses(
     mess: &Messiness,
     rng: &mut ChaCha8Rng,
 ) -> Vec<Isometry3<f64>> {
-    let (mut slide, mut turn) = (rng.random::<f64>(), arc.0 + rng.random::<f64>() * (arc.1 - arc.0));
+    let (mut slide, mut turn) = (
+        rng.random::<f64>(),
+        arc.0 + rng.random::<f64>() * (arc.1 - arc.0),
+    );
     let rho = mess.jitter_correlation.clamp(0.0, 0.999);
     let fresh = (1.0 - rho * rho).sqrt();
     let normal3 = |rng: &mut ChaCha8Rng| {
-        Vector3::new(standard_normal(rng), standard_normal(rng), standard_normal(rng))
+        Vector3::new(
+            standard_normal(rng),
+            standard_normal(rng),
+            standard_normal(rng),
+        )
     };
     // Jitter in the palm's frame (x, y in its plane, z its normal), as standard deviations.
     let turn_sd = Vector3::new(mess.tilt_noise, mess.tilt_noise, mess.orientation_noise);
@@ -699,10 +708,21 @@ mod tests {
         assert!((clean.orientation_noise.to_degrees() - 4.0).abs() < 1e-9);
         assert!((clean.position_noise - 0.004).abs() < 1e-12);
         assert_eq!(
-            (clean.size_spread, clean.visit_length, clean.jitter_correlation),
+            (
+                clean.size_spread,
+                clean.visit_length,
+                clean.jitter_correlation
+            ),
             (0.0, 1.0, 0.0)
         );
-        assert_eq!((clean.turn_coverage, clean.separation, clean.contact_regrasps), (1.0, 1.0, 0.0));
+        assert_eq!(
+            (
+                clean.turn_coverage,
+                clean.separation,
+                clean.contact_regrasps
+            ),
+            (1.0, 1.0, 0.0)
+        );
         let paper = Messiness::at(1.0);
         assert!((paper.orientation_noise.to_degrees() - 10.0).abs() < 1e-9);
         assert!((paper.position_noise - 0.010).abs() < 1e-12);
@@ -734,7 +754,11 @@ mod tests {
         let clean = demonstrate(&hand, DemoObject::Hammer, &at(0.0), 5);
         let messy = demonstrate(&hand, DemoObject::Hammer, &at(1.0), 5);
         assert!(mean_run(&clean.labels) < 2.0, "{}", mean_run(&clean.labels));
-        assert!(mean_run(&messy.labels) > 10.0, "{}", mean_run(&messy.labels));
+        assert!(
+            mean_run(&messy.labels) > 10.0,
+            "{}",
+            mean_run(&messy.labels)
+        );
         let counts = |d: &Demonstrations| -> Vec<usize> {
             (0..5)
                 .map(|f| d.labels.iter().filter(|l| **l == Some(f)).count())
@@ -760,15 +784,18 @@ mod tests {
                 moved > 0.5 && messy.positions[i].yz().norm() < 0.03
             })
             .count();
-        assert!(in_contact >= 5, "{in_contact} transition samples in contact");
+        assert!(
+            in_contact >= 5,
+            "{in_contact} transition samples in contact"
+        );
         // A station's turns about the handle span part of the ±90°: the palm normal's angle
         // about x.
         let turns: Vec<f64> = (0..messy.labels.len())
             .filter(|&i| messy.labels[i] == Some(1))
             .map(|i| {
                 let q = messy.orientations[i];
-                let n = UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(q))
-                    * Vector3::z();
+                let n =
+                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(q)) * Vector3::z();
                 n.y.atan2(n.z).to_degrees()
             })
             .collect();
