@@ -93,13 +93,7 @@ impl Canonical {
         if self.fits_done() {
             self.selections = (0..self.objects()).map(|i| self.chosen(i)).collect();
             if s.grasps_built || self.grasps_planned > 0 {
-                self.grasps.build(
-                    &self.table,
-                    &self.sets,
-                    self.seed,
-                    &self.selections,
-                    &self.datasets,
-                );
+                self.build_grasp_plan();
             }
         }
         self.grasps.tallies = s.tallies;

@@ -304,6 +304,18 @@ impl Canonical {
         }
     }
 
+    /// The grasp phase's plan from the selections (it depends on nothing else); returns its
+    /// trials in item order.
+    fn build_grasp_plan(&mut self) -> Vec<ReachGraspSpec> {
+        self.grasps.build(
+            &self.table,
+            &self.sets,
+            self.seed,
+            &self.selections,
+            &self.datasets,
+        )
+    }
+
     /// Every fit is in: the selections can be made.
     fn fits_done(&self) -> bool {
         self.teleops_absorbed == self.objects()
@@ -350,13 +362,7 @@ impl Experiment for Canonical {
             // Resumed from a checkpoint taken between the selection and the grasp plan:
             // the plan depends only on the selections, so rebuild it for these items.
             if !self.grasps.built && !self.selections.is_empty() {
-                self.grasps.build(
-                    &self.table,
-                    &self.sets,
-                    self.seed,
-                    &self.selections,
-                    &self.datasets,
-                );
+                self.build_grasp_plan();
             }
         }
     }
@@ -412,13 +418,7 @@ impl Experiment for Canonical {
             if !self.fits_done() {
                 return Ok(Plan::Wait);
             }
-            let specs = self.grasps.build(
-                &self.table,
-                &self.sets,
-                self.seed,
-                &self.selections,
-                &self.datasets,
-            );
+            let specs = self.build_grasp_plan();
             self.grasps_planned = specs.len() as u64;
             if !specs.is_empty() {
                 return Ok(Plan::Items(
@@ -445,13 +445,7 @@ impl Experiment for Canonical {
             // The grasp plan depends only on the selections: a replay rebuilds it before
             // absorbing the grasp trials it planned.
             if self.grasps_planned > 0 {
-                self.grasps.build(
-                    &self.table,
-                    &self.sets,
-                    self.seed,
-                    &self.selections,
-                    &self.datasets,
-                );
+                self.build_grasp_plan();
             }
             // The store keeps what was selected, and every candidate's scores (version 0), and
             // the selection with its grasp tallies once they are all in (version 1).
@@ -666,28 +660,19 @@ mod tests {
         run_logged(order).0
     }
 
-    fn run_logged(order: impl Fn(usize, usize) -> usize) -> (Canonical, Log) {
-        let mut log: Log = Vec::new();
-        let mut exp = Canonical::new(&spec()).unwrap();
+    /// Plans, runs (in this process) and absorbs the demonstrations, logging them; returns the
+    /// fits then planned and the data sets published for them.
+    fn demonstrate(exp: &mut Canonical, log: &mut Log) -> (Vec<Planned>, Effects) {
         let mut fx = Effects::default();
         let Plan::Items(teleops) = exp.plan(PlanCtx::unbounded(0, 0), &mut fx).unwrap() else {
             panic!("no demonstrations planned")
         };
-        for (i, item) in teleops.iter().enumerate() {
+        for item in &teleops {
             let t = item.spec.view::<TeleopSpec>().unwrap();
             let result = prehend_sim::kinds::canonical::teleop::run(t)
                 .map(Into::into)
                 .map_err(|e| e.to_string());
-            exp.absorb(
-                &Committed {
-                    item: i as u64,
-                    phase: 0,
-                    spec: &item.spec,
-                    result: &result,
-                },
-                &mut fx,
-            );
-            log.push((item.clone(), result));
+            absorb_logged(exp, 0, item, result, log);
         }
         let mut fx = Effects::default();
         let Plan::Items(fits) = exp
@@ -696,6 +681,33 @@ mod tests {
         else {
             panic!("no fits planned")
         };
+        (fits, fx)
+    }
+
+    /// Absorbs the next item of the log.
+    fn absorb_logged(
+        exp: &mut Canonical,
+        phase: u32,
+        item: &Planned,
+        result: Result<TrialOutcome, String>,
+        log: &mut Log,
+    ) {
+        exp.absorb(
+            &Committed {
+                item: log.len() as u64,
+                phase,
+                spec: &item.spec,
+                result: &result,
+            },
+            &mut Effects::default(),
+        );
+        log.push((item.clone(), result));
+    }
+
+    fn run_logged(order: impl Fn(usize, usize) -> usize) -> (Canonical, Log) {
+        let mut log: Log = Vec::new();
+        let mut exp = Canonical::new(&spec()).unwrap();
+        let (fits, fx) = demonstrate(&mut exp, &mut log);
         assert_eq!(fx.snapshots.len(), 2, "one data set per object");
         let data: Vec<GraspDataset> = fx
             .snapshots
@@ -721,18 +733,8 @@ mod tests {
                     .map_err(|e| e.to_string()),
             );
         }
-        for (i, (item, result)) in fits.iter().zip(results).enumerate() {
-            let result = result.unwrap();
-            exp.absorb(
-                &Committed {
-                    item: (teleops.len() + i) as u64,
-                    phase: 1,
-                    spec: &item.spec,
-                    result: &result,
-                },
-                &mut Effects::default(),
-            );
-            log.push((item.clone(), result));
+        for (item, result) in fits.iter().zip(results) {
+            absorb_logged(&mut exp, 1, item, result.unwrap(), &mut log);
         }
         let Plan::Items(grasps) = exp
             .plan(
@@ -1079,41 +1081,17 @@ mod tests {
             p.canonical.random_trials = 0;
         }
         let mut exp = Canonical::new(&spec).unwrap();
-        let mut fx = Effects::default();
-        let Plan::Items(teleops) = exp.plan(PlanCtx::unbounded(0, 0), &mut fx).unwrap() else {
-            panic!("no demonstrations planned")
-        };
-        let specs: Vec<&TeleopSpec> = teleops
+        let mut log = Log::new();
+        let (fits, fx) = demonstrate(&mut exp, &mut log);
+        let specs: Vec<&TeleopSpec> = log
             .iter()
-            .map(|t| t.spec.view::<TeleopSpec>().unwrap())
+            .map(|(t, _)| t.spec.view::<TeleopSpec>().unwrap())
             .collect();
         let difficulties: Vec<f64> = specs.iter().map(|t| t.difficulty).collect();
         assert_eq!(difficulties, [0.0, 0.0, 0.5, 0.5]);
         let mut seeds: Vec<u64> = specs.iter().map(|t| t.seed).collect();
         seeds.dedup();
         assert_eq!(seeds.len(), 4, "every data set its own demonstration");
-        for (i, item) in teleops.iter().enumerate() {
-            let t = item.spec.view::<TeleopSpec>().unwrap();
-            let result = prehend_sim::kinds::canonical::teleop::run(t)
-                .map(Into::into)
-                .map_err(|e| e.to_string());
-            exp.absorb(
-                &Committed {
-                    item: i as u64,
-                    phase: 0,
-                    spec: &item.spec,
-                    result: &result,
-                },
-                &mut fx,
-            );
-        }
-        let mut fx = Effects::default();
-        let Plan::Items(fits) = exp
-            .plan(PlanCtx::unbounded(teleops.len() as u64, 0), &mut fx)
-            .unwrap()
-        else {
-            panic!("no fits planned")
-        };
         let names: Vec<&str> = fx.snapshots.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,
@@ -1124,7 +1102,7 @@ mod tests {
                 "data/rail/d0.5/r1"
             ]
         );
-        for (i, item) in fits.iter().enumerate() {
+        for item in &fits {
             let f = item.spec.view::<CanonicalFitSpec>().unwrap();
             let snapshot = fx.snapshots.iter().find(|s| s.name == f.data.name).unwrap();
             let data: GraspDataset =
@@ -1132,15 +1110,7 @@ mod tests {
             let result = canonical_job::run(f, &data)
                 .map(Into::into)
                 .map_err(|e| e.to_string());
-            exp.absorb(
-                &Committed {
-                    item: (teleops.len() + i) as u64,
-                    phase: 1,
-                    spec: &item.spec,
-                    result: &result,
-                },
-                &mut Effects::default(),
-            );
+            absorb_logged(&mut exp, 1, item, result, &mut log);
         }
         assert_eq!(exp.selections.len(), 4);
         let scores = exp.scores();
