@@ -149,8 +149,13 @@ impl Params for CanonicalParams {
                 "[canonical] difficulties must list 1 to 20 values".into(),
             ));
         }
-        for &d in &t.difficulties {
+        for (k, &d) in t.difficulties.iter().enumerate() {
             check_real("canonical", "difficulties", d, 0.0, 3.0, false)?;
+            if t.difficulties[..k].contains(&d) {
+                return Err(ProtocolError::Spec(format!(
+                    "[canonical] difficulties lists {d} twice; use replicates for more data sets at one difficulty"
+                )));
+            }
         }
         range("max_clusters", t.max_clusters, 1, 20)?;
         range("restarts", t.restarts, 1, 1000)?;
@@ -226,3 +231,49 @@ pub static BUILTINS: &[Builtin] = &[
         params: || KindParams::Canonical(CanonicalParams::default()),
     },
 ];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(edit: impl Fn(&mut CanonicalTable)) -> Result<(), ProtocolError> {
+        let mut p = CanonicalParams::default();
+        edit(&mut p.canonical);
+        p.validate()
+    }
+
+    #[test]
+    fn difficulties_are_checked_and_name_their_data_sets() {
+        with(|t| t.difficulties = vec![0.0, 0.5, 3.0]).unwrap();
+        for (bad, needle) in [
+            (vec![], "1 to 20"),
+            (vec![1.0, 1.0], "twice"),
+            (vec![f64::NAN], "difficulties"),
+            (vec![-0.5], "difficulties"),
+            (vec![3.5], "difficulties"),
+        ] {
+            let e = with(|t| t.difficulties = bad.clone())
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle), "{bad:?}: {e}");
+        }
+        assert!(with(|t| t.replicates = 0).is_err());
+        let t = CanonicalTable {
+            difficulties: vec![0.0, 0.5],
+            replicates: 2,
+            ..CanonicalTable::default()
+        };
+        let names: Vec<String> = t.data_sets().iter().map(|s| s.name(false)).collect();
+        assert_eq!(names.len(), 8);
+        assert_eq!(names[0], "rail/d0/r0");
+        assert_eq!(names[7], "hammer/d0.5/r1");
+        let mut distinct = names.clone();
+        distinct.sort();
+        distinct.dedup();
+        assert_eq!(distinct.len(), 8);
+        assert_eq!(
+            CanonicalTable::default().data_sets()[1].name(true),
+            "hammer"
+        );
+    }
+}

@@ -44,7 +44,7 @@ pub struct TeleopSpec {
 /// The recorded session: one row per sample, in the order recorded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TeleopOutcome {
-    /// Palm positions in the object's frame (m).
+    /// The hand's grasp centre (`GRASP_DEPTH` in front of the palm) in the object's frame (m).
     pub positions: Vec<[f64; 3]>,
     /// Palm orientations as unit quaternions (i, j, k, w), w ≥ 0.
     pub orientations: Vec<[f64; 4]>,
@@ -58,7 +58,7 @@ pub struct TeleopOutcome {
 
 /// The demonstrations split into training (0) and validation sets 1 and 2, with eigengrasp
 /// coordinates from the training postures. The coordinator keeps it whole; workers get the
-/// training split only (the model `data/<object>`), so that no fit can be tuned to the sets it
+/// training split only (the model `data/<data set>`), so that no fit can be tuned to the sets it
 /// is scored on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GraspDataset {

@@ -12,9 +12,10 @@ use serde::{Deserialize, Serialize};
 use super::grasps::{Group, Tally};
 use super::{Canonical, Kept};
 
-/// Bumped whenever the saved state changes: an older checkpoint is refused and recovery
-/// replays the whole log.
-const FORMAT: u32 = 2;
+/// Bumped whenever the saved state changes, or what it means: an older checkpoint is refused
+/// and recovery replays the whole log. 3: positions are grasp centres, data sets per
+/// (difficulty, replicate, object).
+const FORMAT: u32 = 3;
 
 /// A candidate's best restart: its key (object, finger model, BIC?, candidate), score and fit.
 type SavedBest = (

@@ -107,7 +107,7 @@ impl Canonical {
         Some(Figure {
             file: format!("canonical-{}.png", name.replace(['/', '.'], "-")),
             caption: format!(
-                "{name}: the paper's selection ({} clusters, {} girdles). Left: palm positions of validation set 2 by assigned cluster, and the cluster means (large). Middle: palm normals (the palm's z axis) by cluster; a Watson mean is a large dot, a girdle's circle of orientations a trace. Right: each cluster count's best ICL on validation set 1 (lower is better); without the finger model the samples have no eigengrasp coordinates, so that curve is on another scale.",
+                "{name}: the paper's selection ({} clusters, {} girdles). Left: grasp-centre positions (3.5 cm in front of the palm) of validation set 2 by assigned cluster, and the cluster means (large). Middle: palm normals (the palm's z axis) by cluster; a Watson mean is a large dot, a girdle's circle of orientations a trace. Right: each cluster count's best ICL on validation set 1 (lower is better); without the finger model the samples have no eigengrasp coordinates, so that curve is on another scale.",
                 chosen.clusters, chosen.girdles
             ),
             columns: 3,
@@ -115,7 +115,7 @@ impl Canonical {
             panel_height: 420,
             panels: vec![
                 Panel {
-                    title: format!("{name}: palm positions"),
+                    title: format!("{name}: grasp centres"),
                     x_label: "x (cm, along the rail or handle)".into(),
                     y_label: "z (cm, up)".into(),
                     x_range: None,

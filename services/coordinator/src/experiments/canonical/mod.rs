@@ -1,11 +1,14 @@
 //! `canonical`: seed 004's canonical grasps, with the model selection spread over the workers.
 //!
-//! Phase `demonstrate`: one teleoperation trial per object (a worker runs the scripted
+//! Data sets: one per (difficulty, replicate, object) of the table (`CanonicalTable::data_sets`);
+//! an experiment of one difficulty and one replicate has one per object, named by it.
+//!
+//! Phase `demonstrate`: one teleoperation trial per data set (a worker runs the scripted
 //! teleoperator). When every record is in, the coordinator splits each into training and two
 //! validation sets and fits eigengrasps to the training postures. It stores the result as the
-//! model `data/<object>`.
+//! model `data/<data set>`.
 //!
-//! Phase `select`: one fit item per (object, finger model on/off, candidate, restart). Absorbing
+//! Phase `select`: one fit item per (data set, finger model on/off, candidate, restart). Absorbing
 //! in item order keeps, per candidate and criterion (ICL, BIC), the restart with the best score
 //! on validation set 1, the earlier on a tie. The selections ([`SELECTIONS`]) then pick among
 //! the kept candidates on validation set 2. Both steps depend only on the scores, so the result
@@ -265,7 +268,8 @@ impl Canonical {
     fn absorb_one(&mut self, c: &Committed, out: &mut Effects) {
         if let Some((spec, result)) = c.view::<TeleopSpec>() {
             self.teleops_absorbed += 1;
-            let object = (0..self.objects()).find(|&i| self.teleop_spec(i) == *spec);
+            // By its seed: a spec rebuilt from the stored JSON need not repeat every float bit.
+            let object = (0..self.objects()).find(|&i| self.teleop_spec(i).seed == spec.seed);
             let data = match (object, result) {
                 (Some(i), Ok(record)) => canonical_job::dataset(record, self.split_seed(i))
                     .ok()

@@ -1,6 +1,7 @@
 //! A scripted teleoperator for seed 004's canonical grasps. It explores a handrail or a hammer
-//! with the paper's grasp families and records what a teleoperation log holds: the palm's pose
-//! in the object's frame and the hand's joint angles, sample by sample. Transition samples,
+//! with the paper's grasp families and records what a teleoperation log holds: the hand's pose
+//! in the object's frame (the position of its grasp centre, `GRASP_DEPTH` in front of the
+//! palm, and the palm's orientation) and the hand's joint angles, sample by sample. Transition samples,
 //! where the hand moves between grasps without holding, are mixed in as outliers.
 //!
 //! The recording is kinematic, like the paper's log of a teleoperated hand. Each finger closes
@@ -408,7 +409,7 @@ fn plan_visits(counts: &[usize], mean_length: f64, rng: &mut ChaCha8Rng) -> Vec<
             })
             .expect("a pick below the total");
         let extra = -(mean_length - 1.0).max(0.0) * (1.0 - rng.random::<f64>()).ln();
-        let length = (1 + extra.floor() as usize).min(left[f]);
+        let length = 1 + (extra.floor() as usize).min(left[f] - 1);
         left[f] -= length;
         visits.push((f, length));
         last = Some(f);
@@ -513,6 +514,15 @@ fn radius_of(pose: &Isometry3<f64>) -> f64 {
 
 /// Runs a teleoperation trial with the jpl3 hand.
 pub fn run(spec: &TeleopSpec) -> Result<TeleopOutcome, crate::TrialError> {
+    if !(0.0..=3.0).contains(&spec.difficulty)
+        || !(10..=10_000).contains(&spec.samples_per_family)
+        || !(0.0..=1.0).contains(&spec.transitions)
+    {
+        return Err(crate::TrialError::InvalidSpec(format!(
+            "difficulty {} (0 to 3), {} samples per family (10 to 10,000), transitions {} (0 to 1)",
+            spec.difficulty, spec.samples_per_family, spec.transitions
+        )));
+    }
     let hand = Hand::builtin(prehend_protocol::grasp::HandKind::Jpl3)
         .map_err(|e| crate::TrialError::InvalidSpec(e.to_string()))?;
     let script = Script {
@@ -802,6 +812,41 @@ mod tests {
         let span = turns.iter().copied().fold(f64::NEG_INFINITY, f64::max)
             - turns.iter().copied().fold(f64::INFINITY, f64::min);
         assert!((60.0..150.0).contains(&span), "a span of {span:.0}°");
+    }
+
+    #[test]
+    fn a_spec_out_of_range_is_refused() {
+        let good = TeleopSpec {
+            object: DemoObject::Rail,
+            samples_per_family: 10,
+            transitions: 0.1,
+            seed: 1,
+            difficulty: 1.0,
+        };
+        assert!(run(&good).is_ok());
+        for bad in [
+            TeleopSpec {
+                difficulty: f64::NAN,
+                ..good.clone()
+            },
+            TeleopSpec {
+                difficulty: 1e300,
+                ..good.clone()
+            },
+            TeleopSpec {
+                samples_per_family: 1_000_000,
+                ..good.clone()
+            },
+            TeleopSpec {
+                transitions: -1.0,
+                ..good.clone()
+            },
+        ] {
+            assert!(
+                matches!(run(&bad), Err(crate::TrialError::InvalidSpec(_))),
+                "{bad:?}"
+            );
+        }
     }
 
     #[test]
