@@ -18,7 +18,9 @@ fn run(workers: usize) -> (Value, Value, Cluster, String) {
     let mut c = Cluster::new();
     // Checkpoints along the way (every 10 outcomes) and at the end: the restart below
     // resumes from the last one.
-    c.start_coordinator(&["--checkpoint-every", "10"]);
+    // One secret for both runs: the demonstrations are drawn from it, so that the two
+    // clusters (two stores) fit the same data.
+    c.start_coordinator(&["--checkpoint-every", "10", "--secret", "7"]);
     for i in 0..workers {
         c.start_worker(&format!("w{i}"), &["--throttle-ms", "5"]);
     }
@@ -131,6 +133,19 @@ fn the_selection_is_the_same_on_one_and_three_workers() {
     // A coordinator killed with -9 resumes from its checkpoint into the same selection and
     // tallies.
     c.coordinator.as_mut().unwrap().kill9();
+    // Another secret on a store whose experiments were drawn with one is refused, clearly,
+    // before the coordinator serves anything.
+    let store = c.store();
+    let o = std::process::Command::new(bin())
+        .args(["coordinator", "--store", store.to_str().unwrap()])
+        .args(["--listen", "tcp/127.0.0.1:0", "--secret", "8"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("another secret"),
+        "{stderr}"
+    );
     c.start_coordinator(&["--checkpoint-every", "10"]);
     assert_eq!(served_body(&c, &id, "selection"), one);
 
@@ -142,6 +157,8 @@ fn the_selection_is_the_same_on_one_and_three_workers() {
         md.contains("random grasps (baseline)") && md.contains("grasp success"),
         "{md}"
     );
+    // Finished, the report names the secret, to repeat the run.
+    assert!(md.contains("secret 7"), "{md}");
     for object in ["rail", "hammer"] {
         let png = out.join(format!("canonical-{object}.png"));
         assert!(std::fs::metadata(&png).unwrap().len() > 1000, "{png:?}");

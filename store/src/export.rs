@@ -23,6 +23,10 @@ enum Line {
     Export {
         format: String,
         schema: u32,
+        /// The store's secret (`Store::secret`), so that an imported store replays what its
+        /// experiments drew from it. Absent in exports of earlier builds.
+        #[serde(default)]
+        secret: Option<u64>,
     },
     Experiment(ExperimentRecord),
     Item {
@@ -75,6 +79,7 @@ pub fn export(store: &Store, out: &mut impl Write) -> Result<Counts> {
     put(&Line::Export {
         format: FORMAT.into(),
         schema: SCHEMA_VERSION,
+        secret: Some(store.secret()),
     })?;
     for rec in store.experiments()? {
         let exp = rec.id.clone();
@@ -132,7 +137,11 @@ pub fn import(input: impl BufRead, dir: &Path) -> Result<Counts> {
         }
         let parsed: Line = serde_json::from_str(&line).map_err(|e| bad(at, e))?;
         match parsed {
-            Line::Export { format, schema } => {
+            Line::Export {
+                format,
+                schema,
+                secret,
+            } => {
                 if format != FORMAT || !(SAME_RECORDS_SINCE..=SCHEMA_VERSION).contains(&schema) {
                     return Err(bad(
                         at,
@@ -141,6 +150,9 @@ pub fn import(input: impl BufRead, dir: &Path) -> Result<Counts> {
                              schemas {SAME_RECORDS_SINCE} to {SCHEMA_VERSION}"
                         ),
                     ));
+                }
+                if let Some(s) = secret {
+                    store.set_secret(s)?;
                 }
             }
             Line::Experiment(rec) => {

@@ -2,6 +2,8 @@
 //! scan returns one experiment's records in numeric order. Experiment ids never contain NUL.
 
 pub const SCHEMA: &[u8] = b"schema";
+/// In `meta`: the coordinator's secret ([`crate::Store::secret`]), a big-endian u64.
+pub const SECRET: &[u8] = b"secret";
 /// In `meta` while a store's items are being put in blocks (schema 5 to 6).
 pub const ITEMS_INTO_BLOCKS: &[u8] = b"items-into-blocks";
 

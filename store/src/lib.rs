@@ -70,6 +70,11 @@ pub enum StoreError {
     Export(String),
     #[error("archive: {0}")]
     Archive(String),
+    #[error(
+        "the store at {path} holds experiments drawn with another secret; give no --secret to \
+         keep it, or start a fresh --store to use this one"
+    )]
+    Secret { path: PathBuf },
     #[error("corrupt record in tree '{tree}': {message}")]
     Corrupt { tree: &'static str, message: String },
 }
@@ -112,6 +117,8 @@ pub struct Store {
     write_failure: Mutex<Option<String>>,
     /// Held through each flush: see [`Store::flush`].
     flusher: Mutex<()>,
+    /// See [`Store::secret`].
+    secret: std::sync::atomic::AtomicU64,
 }
 
 impl Store {
@@ -151,8 +158,10 @@ impl Store {
             writer: Mutex::new(()),
             write_failure: Mutex::new(None),
             flusher: Mutex::new(()),
+            secret: Default::default(),
         };
         store.check_schema()?;
+        store.load_secret()?;
         for exp in store.archive.experiments()? {
             store.repair_log(&exp)?;
         }
@@ -161,6 +170,54 @@ impl Store {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The coordinator's secret: seeds that no worker may derive (the canonical kind's
+    /// demonstrations and splits) are drawn from it and the experiment's public seed. Drawn from
+    /// the OS when the store is created, kept in `meta`, never sent.
+    pub fn secret(&self) -> u64 {
+        self.secret.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Sets the secret (an operator's `--secret`, to repeat a run). A store that holds
+    /// experiments keeps the secret they were drawn with: another one is refused.
+    pub fn set_secret(&self, secret: u64) -> Result<()> {
+        if secret == self.secret() {
+            return Ok(());
+        }
+        if !self.experiments.is_empty() {
+            return Err(StoreError::Secret {
+                path: self.path.clone(),
+            });
+        }
+        self.meta.insert(keys::SECRET, &secret.to_be_bytes())?;
+        self.db.flush()?;
+        self.secret
+            .store(secret, std::sync::atomic::Ordering::Relaxed);
+        Ok(())
+    }
+
+    fn load_secret(&self) -> Result<()> {
+        let secret = match self.meta.get(keys::SECRET)? {
+            Some(v) => {
+                u64::from_be_bytes(v.as_ref().try_into().map_err(|_| StoreError::Corrupt {
+                    tree: "meta",
+                    message: "the secret is not 8 bytes".into(),
+                })?)
+            }
+            None => {
+                // RandomState is seeded from the OS: no random-number crate for one draw.
+                use std::hash::{BuildHasher, Hasher};
+                let fresh = std::collections::hash_map::RandomState::new()
+                    .build_hasher()
+                    .finish();
+                self.meta.insert(keys::SECRET, &fresh.to_be_bytes())?;
+                fresh
+            }
+        };
+        self.secret
+            .store(secret, std::sync::atomic::Ordering::Relaxed);
+        Ok(())
     }
 
     /// Sets the schema version by hand; for tests of the refusal path.

@@ -652,3 +652,39 @@ fn planning_committing_and_archiving_at_once_lose_and_repeat_nothing() {
     let again = store.commit(&[req("e", 3), req("e", n - 1)]).unwrap();
     assert_eq!(again, [CommitOutcome::Duplicate, CommitOutcome::Duplicate]);
 }
+
+/// The secret is drawn once per store and kept across reopens; an operator's secret is taken
+/// by a store without experiments and refused by one that holds some.
+#[test]
+fn the_secret_is_kept_and_not_changed_under_experiments() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let first = Store::open(&a).unwrap().secret();
+    assert_eq!(Store::open(&a).unwrap().secret(), first);
+    assert_ne!(
+        Store::open(&b).unwrap().secret(),
+        first,
+        "each store draws its own"
+    );
+    let s = Store::open(&a).unwrap();
+    s.set_secret(7).unwrap();
+    assert_eq!(s.secret(), 7);
+    drop(s);
+    let s = Store::open(&a).unwrap();
+    assert_eq!(s.secret(), 7);
+    s.put_experiment(&ExperimentRecord {
+        id: "e-1".into(),
+        spec: builtin("smoke").unwrap(),
+        state: ExperimentState::Running,
+        phase: 0,
+        created_unix: 0,
+        elapsed_before_s: 0.0,
+        error: None,
+        summary: None,
+    })
+    .unwrap();
+    s.set_secret(7).unwrap();
+    let e = s.set_secret(8).unwrap_err().to_string();
+    assert!(e.contains("another secret"), "{e}");
+    assert_eq!(s.secret(), 7);
+}

@@ -93,6 +93,11 @@ enum Command {
         /// `prehend up` does so itself).
         #[arg(long, env = "PREHEND_STALL_TIMEOUT", default_value_t = prehend_coordinator::DEFAULT_STALL_TIMEOUT.as_secs_f64())]
         stall_timeout: f64,
+        /// The secret hidden seeds are drawn from (the canonical kind's demonstrations), to
+        /// repeat a finished run whose report names it. A fresh store draws its own; a store
+        /// that holds experiments refuses another. `prehend up` passes the variable on.
+        #[arg(long, env = "PREHEND_SECRET")]
+        secret: Option<u64>,
         /// Stop when the parent process goes away (`prehend up` starts its coordinator so).
         #[arg(long, hide = true)]
         exit_with_parent: bool,
@@ -423,6 +428,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
             plan_window,
             checkpoint_every,
             stall_timeout,
+            secret,
             exit_with_parent,
             net,
         } => {
@@ -438,6 +444,7 @@ async fn dispatch(command: Command) -> anyhow::Result<i32> {
                 std::time::Duration::from_secs_f64(lease_timeout.max(0.1));
             config.limits.plan_window = plan_window.max(1);
             config.limits.checkpoint_every = checkpoint_every.max(1);
+            config.secret = secret;
             if !(stall_timeout.is_finite() && stall_timeout > 0.0) {
                 anyhow::bail!("--stall-timeout must be a positive number of seconds");
             }

@@ -19,6 +19,8 @@ pub struct CoordinatorConfig {
     pub prefix: String,
     /// Lease timeout, planning window, checkpoint interval.
     pub limits: Limits,
+    /// The secret to draw hidden seeds from (`Store::secret`); `None` keeps the store's.
+    pub secret: Option<u64>,
 }
 
 impl CoordinatorConfig {
@@ -27,6 +29,7 @@ impl CoordinatorConfig {
             store,
             prefix: prehend_protocol::keys::DEFAULT_PREFIX.into(),
             limits: Limits::default(),
+            secret: None,
         }
     }
 }

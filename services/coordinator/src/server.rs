@@ -147,7 +147,15 @@ impl Running {
 async fn start(config: CoordinatorConfig, session: zenoh::Session) -> anyhow::Result<Running> {
     let store = {
         let path = config.store.clone();
-        tokio::task::spawn_blocking(move || Store::open(&path)).await??
+        let secret = config.secret;
+        tokio::task::spawn_blocking(move || {
+            let store = Store::open(&path)?;
+            if let Some(s) = secret {
+                store.set_secret(s)?;
+            }
+            Ok::<_, prehend_store::StoreError>(store)
+        })
+        .await??
     };
     let store = Arc::new(store);
     let state = {

@@ -142,6 +142,9 @@ pub struct Served {
 }
 
 pub trait Experiment: Send {
+    /// Receives the coordinator's secret once, right after creation, for seeds no worker may
+    /// derive from the public spec (canonical's demonstrations). Most kinds need none.
+    fn keyed(&mut self, _secret: u64) {}
     /// Names of the phases, in order.
     fn phases(&self) -> Vec<String>;
     /// Index of the phase now running.
@@ -253,11 +256,14 @@ pub trait Kind {
 
 macro_rules! create_over {
     ($( $variant:ident, )*) => {
-        /// A fresh experiment for the spec, of the spec's kind.
-        pub fn create(spec: &ExperimentSpec) -> Result<Box<dyn Experiment>, String> {
-            match &spec.params {
-                $( KindParams::$variant(p) => Kind::create(p, spec), )*
-            }
+        /// A fresh experiment for the spec, of the spec's kind, keyed with the coordinator's
+        /// secret (`Store::secret`).
+        pub fn create(spec: &ExperimentSpec, secret: u64) -> Result<Box<dyn Experiment>, String> {
+            let mut exp = match &spec.params {
+                $( KindParams::$variant(p) => Kind::create(p, spec)?, )*
+            };
+            exp.keyed(secret);
+            Ok(exp)
         }
     };
 }
@@ -306,7 +312,7 @@ mod tests {
     fn every_builtin_is_created() {
         for name in prehend_protocol::experiment::builtin_names() {
             let spec = prehend_protocol::experiment::builtin(name).unwrap();
-            let exp = create(&spec).unwrap();
+            let exp = create(&spec, 0).unwrap();
             assert!(exp.total() <= spec.total(), "{name}");
         }
     }

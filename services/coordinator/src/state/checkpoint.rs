@@ -144,7 +144,7 @@ fn usable(
     {
         return Ok(Err("its planned items are not in the store".into()));
     }
-    let mut exp = match experiments::create(&rt.rec.spec) {
+    let mut exp = match experiments::create(&rt.rec.spec, store.secret()) {
         Ok(e) => e,
         Err(e) => return Ok(Err(e)),
     };

@@ -336,7 +336,8 @@ impl State {
     pub fn submit(&mut self, spec: ExperimentSpec) -> Result<Status, ErrorReply> {
         spec.validate()
             .map_err(|e| ErrorReply::bad_request(e.to_string()))?;
-        let exp = experiments::create(&spec).map_err(ErrorReply::bad_request)?;
+        let exp =
+            experiments::create(&spec, self.store.secret()).map_err(ErrorReply::bad_request)?;
         let n = self.store.next_experiment_number().map_err(internal)?;
         let id = format!("{}-{n}", spec.name);
         let rec = ExperimentRecord {

@@ -35,7 +35,7 @@ impl State {
         records.sort_by_key(|r| (r.created_unix, r.id.clone()));
         for rec in records {
             let rt = match (&rec.summary, rec.state.is_final()) {
-                (Some(summary), true) => match experiments::create(&rec.spec) {
+                (Some(summary), true) => match experiments::create(&rec.spec, store.secret()) {
                     Ok(exp) => {
                         store.release(&rec.id);
                         ExpRuntime::asleep(rec.clone(), exp, summary)
@@ -79,7 +79,7 @@ pub(super) fn replayed(
     rec: ExperimentRecord,
     limits: &Limits,
 ) -> Result<Option<ExpRuntime>, StoreError> {
-    let exp = match experiments::create(&rec.spec) {
+    let exp = match experiments::create(&rec.spec, store.secret()) {
         Ok(e) => e,
         Err(e) => {
             tracing::error!(id = %rec.id, "cannot rebuild experiment: {e}");
@@ -100,7 +100,7 @@ pub(super) fn replayed(
             return Err(e);
         }
         tracing::warn!(%id, "the checkpoint does not match the store ({e}); replaying the whole log");
-        let Ok(exp) = experiments::create(&rec.spec) else {
+        let Ok(exp) = experiments::create(&rec.spec, store.secret()) else {
             return Ok(None);
         };
         rt = ExpRuntime::new(rec, exp);

@@ -313,6 +313,7 @@ pub(super) fn document(exp: &Canonical) -> Document {
             .collect(),
     };
     let sweep = exp.sets.len() > exp.table.objects.len();
+    let finished = exp.grasps.built && exp.grasps.absorbed == exp.grasps.groups.len();
     let mut blocks = if sweep {
         super::sweep::blocks(exp)
     } else {
@@ -334,6 +335,14 @@ pub(super) fn document(exp: &Canonical) -> Document {
         if let Some(f) = exp.figure(i) {
             blocks.push(Block::Figure(f));
         }
+    }
+    // Once every trial is in, the validation sets protect nothing: the report names the
+    // secret the demonstrations were drawn with, so that the run can be repeated.
+    if finished {
+        blocks.push(Block::Text(format!(
+            "The demonstrations and their splits were drawn from the coordinator's secret {} and the experiment's seed. To repeat them, on a fresh store: `PREHEND_SECRET={} prehend up --experiment <this experiment's file>` (or `prehend coordinator --secret {}`).",
+            exp.secret, exp.secret, exp.secret
+        )));
     }
     Document {
         title: "Canonical grasps: position × orientation × eigengrasp mixtures, selected by ICL"

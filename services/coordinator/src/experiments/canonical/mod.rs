@@ -67,6 +67,10 @@ pub struct Canonical {
     /// Every demonstration's data set, in plan order (`CanonicalTable::data_sets`).
     sets: Vec<DataSet>,
     seed: u64,
+    /// The coordinator's secret (`Experiment::keyed`): the demonstrations' and splits' seeds
+    /// come from it, so that a fit worker, which gets the public spec and the training split,
+    /// cannot regenerate the validation sets.
+    secret: u64,
     teleops_planned: u64,
     fits_planned: u64,
     grasps_planned: u64,
@@ -111,6 +115,7 @@ impl Canonical {
             table: p.canonical.clone(),
             sets,
             seed: spec.seed,
+            secret: 0,
             teleops_planned: 0,
             fits_planned: 0,
             grasps_planned: 0,
@@ -134,14 +139,18 @@ impl Canonical {
         self.sets[i].name(self.sets.len() == self.table.objects.len())
     }
 
-    /// The teleoperation trial of data set `i`. Data set `i` of a one-difficulty,
-    /// one-replicate experiment is object `i`, on the seed it always had.
+    /// The seed of data set `i`'s demonstration: from the secret and the experiment's seed.
+    fn demo_seed(&self, i: usize) -> u64 {
+        mix(mix(self.secret, self.seed), i as u64)
+    }
+
+    /// The teleoperation trial of data set `i`.
     fn teleop_spec(&self, i: usize) -> TeleopSpec {
         TeleopSpec {
             object: self.sets[i].object,
             samples_per_family: self.table.samples_per_family,
             transitions: self.table.transitions,
-            seed: mix(self.seed, i as u64),
+            seed: self.demo_seed(i),
             difficulty: self.sets[i].difficulty,
         }
     }
@@ -153,7 +162,7 @@ impl Canonical {
 
     /// The seed of data set `i`'s split into training and validation sets.
     fn split_seed(&self, i: usize) -> u64 {
-        mix(mix(self.seed, i as u64), SPLIT_STREAM)
+        mix(self.demo_seed(i), SPLIT_STREAM)
     }
 
     fn data_ref(&self, i: usize) -> ModelRef {
@@ -269,7 +278,7 @@ impl Canonical {
         if let Some((spec, result)) = c.view::<TeleopSpec>() {
             self.teleops_absorbed += 1;
             // By its seed: a spec rebuilt from the stored JSON need not repeat every float bit.
-            let object = (0..self.objects()).find(|&i| self.teleop_spec(i).seed == spec.seed);
+            let object = (0..self.objects()).find(|&i| self.demo_seed(i) == spec.seed);
             let data = match (object, result) {
                 (Some(i), Ok(record)) => canonical_job::dataset(record, self.split_seed(i))
                     .ok()
@@ -329,6 +338,9 @@ impl Canonical {
 }
 
 impl Experiment for Canonical {
+    fn keyed(&mut self, secret: u64) {
+        self.secret = secret;
+    }
     fn phases(&self) -> Vec<String> {
         vec!["demonstrate".into(), "select".into(), "grasp".into()]
     }
@@ -1143,5 +1155,31 @@ mod tests {
         assert_eq!(first["data_set"], "rail/d0/r0");
         assert_eq!(first["targets"], d0["targets"]);
         assert_eq!(ask("rail/d0.5/r1")["data_set"], "rail/d0.5/r1");
+    }
+
+    /// The demonstrations' seeds come from the coordinator's secret: the public spec alone does
+    /// not give them, the same secret gives the same ones.
+    #[test]
+    fn demonstration_seeds_follow_the_secret() {
+        let seeds = |secret: u64| -> Vec<u64> {
+            let mut exp = Canonical::new(&spec()).unwrap();
+            exp.keyed(secret);
+            let Plan::Items(teleops) = exp
+                .plan(PlanCtx::unbounded(0, 0), &mut Effects::default())
+                .unwrap()
+            else {
+                panic!("no demonstrations planned")
+            };
+            teleops
+                .iter()
+                .map(|t| t.spec.view::<TeleopSpec>().unwrap().seed)
+                .collect()
+        };
+        assert_eq!(seeds(5), seeds(5));
+        assert_ne!(seeds(5), seeds(6));
+        let public = spec().seed;
+        for (i, s) in seeds(5).iter().enumerate() {
+            assert_ne!(*s, mix(public, i as u64));
+        }
     }
 }

@@ -9,14 +9,15 @@ use prehend_protocol::report::{Block, Figure, Panel, Series, Style, Table};
 use super::grasps::Tally;
 use super::{Canonical, Chosen};
 
-/// Whether a selection recovered the object's families: ARI ≥ 0.9, at most one cluster more
-/// than the five families (the transitions), and five clusters of the paper's type.
+/// Whether a selection recovered the object's families: ARI ≥ 0.9 (on the family samples, so
+/// clusters of transitions alone do not count against it) and five clusters of the paper's
+/// type.
 pub fn recovered(object: DemoObject, c: &Chosen) -> bool {
     let of_type = match object {
         DemoObject::Rail => c.clusters - c.girdles,
         DemoObject::Hammer => c.girdles,
     };
-    c.ari >= 0.9 && c.clusters <= 6 && of_type >= 5
+    c.ari >= 0.9 && of_type >= 5
 }
 
 impl Canonical {
@@ -119,7 +120,7 @@ pub(super) fn blocks(exp: &Canonical) -> Vec<Block> {
     let rules = || SELECTIONS.iter().map(|s| s.name.to_string());
     blocks.push(Block::Table(Table {
         caption: Some(format!(
-            "Recovery by difficulty ({} replicates each, every replicate its own demonstration): per rule the mean ARI against the scripted families on validation set 2 (min–max), how many replicates recovered the families (ARI ≥ 0.9, at most 6 clusters, 5 of the paper's type), and each replicate's clusters/girdles. M ≤ {}, Q = {}, λ = {}, {} samples per family on average.",
+            "Recovery by difficulty ({} replicates each, every replicate its own demonstration): per rule the mean ARI against the scripted families on validation set 2 (min–max), how many replicates recovered the families (ARI ≥ 0.9 and 5 clusters of the paper's type; clusters of transitions may come on top), and each replicate's clusters/girdles. M ≤ {}, Q = {}, λ = {}, {} samples per family on average.",
             t.replicates, t.max_clusters, t.restarts, t.lambda, t.samples_per_family
         )),
         header: ["object", "difficulty"]
