@@ -137,12 +137,10 @@ fn a_store_in_use_says_so() {
 
 /// `check` finds what a damaged store would show: an item that claims a log position the log
 /// lacks. A whole store passes.
-#[test]
-fn check_finds_a_log_that_does_not_match_its_items() {
-    let dir = tempfile::tempdir().unwrap();
-    let s = Store::open(&dir.path().join("s")).unwrap();
-    let rec = ExperimentRecord {
-        id: "e-1".into(),
+/// A running smoke experiment's record.
+fn running_smoke(id: &str) -> ExperimentRecord {
+    ExperimentRecord {
+        id: id.into(),
         spec: builtin("smoke").unwrap(),
         state: ExperimentState::Running,
         phase: 0,
@@ -150,7 +148,14 @@ fn check_finds_a_log_that_does_not_match_its_items() {
         elapsed_before_s: 0.0,
         error: None,
         summary: None,
-    };
+    }
+}
+
+#[test]
+fn check_finds_a_log_that_does_not_match_its_items() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Store::open(&dir.path().join("s")).unwrap();
+    let rec = running_smoke("e-1");
     s.put_experiment(&rec).unwrap();
     s.put_items("e-1", &[(0, item(0)), (1, item(0))]).unwrap();
     s.commit(&[req("e-1", 0)]).unwrap();
@@ -672,17 +677,7 @@ fn the_secret_is_kept_and_not_changed_under_experiments() {
     drop(s);
     let s = Store::open(&a).unwrap();
     assert_eq!(s.secret(), 7);
-    s.put_experiment(&ExperimentRecord {
-        id: "e-1".into(),
-        spec: builtin("smoke").unwrap(),
-        state: ExperimentState::Running,
-        phase: 0,
-        created_unix: 0,
-        elapsed_before_s: 0.0,
-        error: None,
-        summary: None,
-    })
-    .unwrap();
+    s.put_experiment(&running_smoke("e-1")).unwrap();
     s.set_secret(7).unwrap();
     let e = s.set_secret(8).unwrap_err().to_string();
     assert!(e.contains("another secret"), "{e}");
