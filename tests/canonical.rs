@@ -157,8 +157,11 @@ fn the_selection_is_the_same_on_one_and_three_workers() {
         md.contains("random grasps (baseline)") && md.contains("grasp success"),
         "{md}"
     );
-    // Finished, the report names the secret, to repeat the run.
-    assert!(md.contains("secret 7"), "{md}");
+    // Finished, the report says where the demonstrations came from, and never the secret.
+    assert!(
+        md.contains("coordinator's secret") && !md.contains("secret 7"),
+        "{md}"
+    );
     for object in ["rail", "hammer"] {
         let png = out.join(format!("canonical-{object}.png"));
         assert!(std::fs::metadata(&png).unwrap().len() > 1000, "{png:?}");

@@ -173,8 +173,9 @@ impl Store {
     }
 
     /// The coordinator's secret: seeds that no worker may derive (the canonical kind's
-    /// demonstrations and splits) are drawn from it and the experiment's public seed. Drawn from
-    /// the OS when the store is created, kept in `meta`, never sent.
+    /// demonstrations and splits) are drawn from it and the experiment's public seed, through a
+    /// keyed one-way function. Drawn from the OS the first time this build opens the store,
+    /// kept in `meta`, never sent on the network (exports carry it).
     pub fn secret(&self) -> u64 {
         self.secret.load(std::sync::atomic::Ordering::Relaxed)
     }
@@ -211,7 +212,16 @@ impl Store {
                 let fresh = std::collections::hash_map::RandomState::new()
                     .build_hasher()
                     .finish();
+                if !self.experiments.is_empty() {
+                    // A store of an earlier build: its canonical experiments drew their
+                    // demonstrations without a secret and do not replay (docs/canonical.md).
+                    eprintln!(
+                        "note: the store at {} had no secret; one is drawn now",
+                        self.path.display()
+                    );
+                }
                 self.meta.insert(keys::SECRET, &fresh.to_be_bytes())?;
+                self.db.flush()?;
                 fresh
             }
         };

@@ -360,6 +360,8 @@ pub fn spawn_workers(
                 "PREHEND_LOG",
                 std::env::var("PREHEND_LOG").unwrap_or_else(|_| "warn".into()),
             )
+            // The coordinator's secret is for the coordinator alone.
+            .env_remove("PREHEND_SECRET")
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(log.try_clone()?)

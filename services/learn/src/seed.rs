@@ -18,6 +18,17 @@ pub fn mix(seed: u64, index: u64) -> u64 {
     splitmix64(seed.wrapping_mul(GOLDEN).wrapping_add(index))
 }
 
+/// A seed that only the holder of `secret` can compute: SipHash-2-4 keyed by the secret, of
+/// (`a`, `b`). Unlike [`mix`], whose SplitMix64 steps can all be undone, an output does not give
+/// the key back, so seeds handed out to workers do not reveal it.
+pub fn keyed(secret: u64, a: u64, b: u64) -> u64 {
+    use std::hash::Hasher;
+    let mut h = siphasher::sip::SipHasher24::new_with_keys(secret, !secret);
+    h.write_u64(a);
+    h.write_u64(b);
+    h.finish()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -37,6 +48,21 @@ mod tests {
             let state = 1234567u64.wrapping_add(GOLDEN.wrapping_mul(k as u64));
             assert_eq!(splitmix64(state), *want, "value {k}");
         }
+    }
+
+    /// SipHash-2-4 against the reference implementation's published vector: key bytes
+    /// 00..0f, message bytes 00..0e (Aumasson & Bernstein, Appendix A), 0xa129ca6149be45e5.
+    #[test]
+    fn keyed_is_siphash_2_4() {
+        use std::hash::Hasher;
+        let k0 = u64::from_le_bytes([0, 1, 2, 3, 4, 5, 6, 7]);
+        let k1 = u64::from_le_bytes([8, 9, 10, 11, 12, 13, 14, 15]);
+        let mut h = siphasher::sip::SipHasher24::new_with_keys(k0, k1);
+        h.write(&(0u8..15).collect::<Vec<u8>>());
+        assert_eq!(h.finish(), 0xa129_ca61_49be_45e5);
+        assert_eq!(keyed(5, 1, 2), keyed(5, 1, 2));
+        assert_ne!(keyed(5, 1, 2), keyed(6, 1, 2));
+        assert_ne!(keyed(5, 1, 2), keyed(5, 2, 1));
     }
 
     #[test]

@@ -336,13 +336,10 @@ pub(super) fn document(exp: &Canonical) -> Document {
             blocks.push(Block::Figure(f));
         }
     }
-    // Once every trial is in, the validation sets protect nothing: the report names the
-    // secret the demonstrations were drawn with, so that the run can be repeated.
     if finished {
-        blocks.push(Block::Text(format!(
-            "The demonstrations and their splits were drawn from the coordinator's secret {} and the experiment's seed. To repeat them, on a fresh store: `PREHEND_SECRET={} prehend up --experiment <this experiment's file>` (or `prehend coordinator --secret {}`).",
-            exp.secret, exp.secret, exp.secret
-        )));
+        blocks.push(Block::Text(
+            "The demonstrations and their splits were drawn from the coordinator's secret (not shown: it guards every experiment on this store) and the experiment's seed. A coordinator started with the same `--secret` (or `PREHEND_SECRET`) on a fresh store repeats them.".into(),
+        ));
     }
     Document {
         title: "Canonical grasps: position × orientation × eigengrasp mixtures, selected by ICL"

@@ -139,9 +139,10 @@ impl Canonical {
         self.sets[i].name(self.sets.len() == self.table.objects.len())
     }
 
-    /// The seed of data set `i`'s demonstration: from the secret and the experiment's seed.
+    /// The seed of data set `i`'s demonstration: a keyed one-way function of the secret, the
+    /// experiment's seed and `i`, so that the seeds workers see do not give the secret back.
     fn demo_seed(&self, i: usize) -> u64 {
-        mix(mix(self.secret, self.seed), i as u64)
+        prehend_learn::seed::keyed(self.secret, self.seed, i as u64)
     }
 
     /// The teleoperation trial of data set `i`.
