@@ -344,7 +344,9 @@ mod tests {
             transitions: 0.0,
             mess: Messiness {
                 orientation_noise: 0.0,
+                tilt_noise: 0.0,
                 position_noise: 0.0,
+                normal_noise: 0.0,
                 ..Messiness::at(0.0)
             },
             joint_noise: 0.0,
